@@ -1,0 +1,29 @@
+# Set-up, run, test and benchmark. Every target installs what it needs first.
+VENV    ?= .venv
+PYTHON  ?= python3
+PY      := $(VENV)/bin/python
+TELEOP  := $(VENV)/bin/teleop
+export MUJOCO_GL ?= egl
+
+.PHONY: setup run test bench clean
+
+setup: $(VENV)/.installed
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	@if [ -f webxr_client/package.json ]; then cd webxr_client && npm ci --no-audit --no-fund; fi
+	touch $@
+
+run: setup
+	$(TELEOP) sim run
+
+test: setup
+	$(PY) -m pytest -q
+
+bench: setup
+	$(TELEOP) bench sim --out results/sim --json results/sim/figures.json
+
+clean:
+	rm -rf $(VENV) results .pytest_cache

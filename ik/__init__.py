@@ -1,0 +1,1 @@
+"""Arm inverse kinematics (placo on Pinocchio), jerk-limited smoothing (ruckig), retargeting."""

@@ -1,0 +1,1 @@
+"""The serial foot pedal: protocol, reader, calibration, velocity mapping, emulator."""

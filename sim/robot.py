@@ -1,0 +1,211 @@
+"""The simulated Spot with arm: the `Robot` the server drives, on MuJoCo in real time.
+
+Physics runs on its own thread at 500 Hz; the stereo camera on another at its frame
+rate. Every call is thread-safe: commands are latched under one lock and applied at
+the next physics step; state reads are copies.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+
+import mujoco
+import numpy as np
+
+from sim import description as desc
+from sim.base_controller import BaseController, BaseLimits
+from sim.interface import Robot, RobotState, StereoFrame
+from sim.lab import ROBOT_START, LabObject
+from sim.model import BASE_JOINTS, CameraRigConfig, SimModel, build, initial_state
+from sim.realtime import RealTimeLoop
+
+log = logging.getLogger(__name__)
+
+#: A base target this far from the measured pose means something blocks the base.
+BASE_STALL_DISTANCE = 0.15
+
+
+class SimRobot(Robot):
+    def __init__(self, rig: CameraRigConfig = CameraRigConfig(), eye_size: int = 960, camera_fps: float = 30.0,
+                 base_pose=ROBOT_START, arm_q=desc.ARM_STOW, limits: BaseLimits = BaseLimits(),
+                 with_lab: bool = True, keep_periods: int = 0):
+        self.sim: SimModel = build(rig, with_lab=with_lab)
+        self.model = self.sim.model
+        self.data = mujoco.MjData(self.model)
+        initial_state(self.sim, self.data, base_pose=base_pose, arm_q=arm_q)
+        self.lock = threading.RLock()
+        self.eye_size = eye_size
+        self.camera_fps = camera_fps
+        self.base = BaseController(pose=base_pose, limits=limits)
+        self._arm_target = np.array(arm_q, dtype=float)
+        self._gripper_target = 0.0
+        m = self.model
+        self._arm_qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in desc.ARM_JOINTS])
+        self._arm_dofadr = np.array([m.jnt_dofadr[m.joint(j).id] for j in desc.ARM_JOINTS])
+        self._arm_act = np.array([m.actuator(f"{j}_pos").id for j in desc.ARM_JOINTS])
+        self._grip_qadr = m.jnt_qposadr[m.joint(desc.GRIPPER_JOINT).id]
+        self._grip_act = m.actuator(f"{desc.GRIPPER_JOINT}_pos").id
+        self._base_qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in BASE_JOINTS])
+        self._base_dofadr = np.array([m.jnt_dofadr[m.joint(j).id] for j in BASE_JOINTS])
+        self._base_pos_act = np.array([m.actuator(f"{j}_pos").id for j in BASE_JOINTS])
+        self._base_vel_act = np.array([m.actuator(f"{j}_vel").id for j in BASE_JOINTS])
+        self._arm_range = m.jnt_range[[m.joint(j).id for j in desc.ARM_JOINTS]].copy()
+        self.base_stalls = 0
+        self._physics = RealTimeLoop(self._physics_tick, m.opt.timestep, "sim-physics", keep_periods=keep_periods)
+        self._camera: RealTimeLoop | None = None
+        self._renderer = None
+        self._latest: StereoFrame | None = None
+        self._frame_listeners = []
+        self.last_camera_timing: dict[str, float] = {}
+
+    # -- lifecycle -------------------------------------------------------------------
+    def start(self, cameras: bool = True) -> None:
+        self._physics.start()
+        if cameras and self._camera is None:
+            self._camera = RealTimeLoop(self._camera_tick, 1.0 / self.camera_fps, "sim-camera",
+                                        resync_after=1.0 / self.camera_fps, on_exit=self._close_renderer,
+                                        warn=False)  # a camera slower than its rate just delivers fewer frames
+            self._camera.start()
+
+    def stop(self) -> None:
+        if self._camera is not None:
+            self._camera.stop()
+            self._camera = None
+        self._physics.stop()
+        self.base.stop()
+
+    @property
+    def physics_stats(self):
+        return self._physics.stats
+
+    # -- commands --------------------------------------------------------------------
+    def command_base(self, v_x, v_y, yaw_rate, timeout=None) -> None:
+        self.base.command(v_x, v_y, yaw_rate, now=self.data.time, timeout=timeout)
+
+    def stop_base(self) -> None:
+        self.base.stop()
+
+    def command_arm(self, q) -> None:
+        q = np.asarray(q, dtype=float)
+        if q.shape != (6,) or not np.all(np.isfinite(q)):
+            raise ValueError(f"arm target must be 6 finite joint angles, got {q!r}")
+        with self.lock:
+            self._arm_target = np.clip(q, self._arm_range[:, 0], self._arm_range[:, 1])
+
+    def command_gripper(self, opening) -> None:
+        opening = float(opening)
+        if not math.isfinite(opening):
+            raise ValueError(f"gripper opening must be finite, got {opening}")
+        with self.lock:
+            self._gripper_target = desc.gripper_angle(opening)
+
+    def set_door(self, name: str, angle: float) -> None:
+        """Drive a lab door's hinge to `angle` (0 = closed)."""
+        with self.lock:
+            self.data.ctrl[self.model.actuator(f"{name}_motor").id] = angle
+
+    # -- state -----------------------------------------------------------------------
+    def state(self) -> RobotState:
+        with self.lock:
+            d = self.data
+            pose = d.qpos[self._base_qadr].copy()
+            return RobotState(time=float(d.time), base_pose=pose, base_height=float(d.xpos[1][2]),
+                              base_velocity=self.base.velocity.copy(), arm_q=d.qpos[self._arm_qadr].copy(),
+                              arm_dq=d.qvel[self._arm_dofadr].copy(),
+                              gripper_opening=desc.gripper_opening(d.qpos[self._grip_qadr]))
+
+    @property
+    def objects(self) -> list[LabObject]:
+        return list(self.sim.objects)
+
+    def body_position(self, body: str) -> np.ndarray:
+        with self.lock:
+            return self.data.body(body).xpos.copy()
+
+    def tool_position(self) -> np.ndarray:
+        return self.body_position(desc.TOOL_FRAME)
+
+    def place_object(self, body: str, pos, quat=(1, 0, 0, 0)) -> None:
+        """Move a free object (a bottle) to a world pose, at rest."""
+        with self.lock:
+            m = self.model
+            j = m.body(body).jntadr[0]
+            qa, da = m.jnt_qposadr[j], m.jnt_dofadr[j]
+            self.data.qpos[qa:qa + 3] = pos
+            self.data.qpos[qa + 3:qa + 7] = quat
+            self.data.qvel[da:da + 6] = 0
+            mujoco.mj_forward(m, self.data)
+
+    # -- physics ---------------------------------------------------------------------
+    def step(self, n: int = 1) -> None:
+        """Advance physics by n steps on the caller's thread (tests, offline runs)."""
+        if self._physics.running:
+            raise RuntimeError("the physics thread is running; step() is for offline use")
+        for _ in range(n):
+            self._physics_tick()
+
+    def run_for(self, seconds: float) -> None:
+        self.step(int(round(seconds / self.model.opt.timestep)))
+
+    def _physics_tick(self) -> None:
+        m, d = self.model, self.data
+        with self.lock:
+            now, dt = d.time, m.opt.timestep
+            measured = d.qpos[self._base_qadr]
+            target = self.base.step(now, dt)
+            if np.hypot(*(target[:2] - measured[:2])) > BASE_STALL_DISTANCE or abs(target[2] - measured[2]) > 0.3:
+                self.base_stalls += 1
+                self.base.hold_at(measured)
+                self.base.velocity[:] = 0.0
+                target = self.base.pose
+            vx, vy, wz = self.base.velocity
+            yaw = measured[2]
+            c, s = math.cos(yaw), math.sin(yaw)
+            d.ctrl[self._base_pos_act] = target
+            d.ctrl[self._base_vel_act] = (c * vx - s * vy, s * vx + c * vy, wz)
+            d.ctrl[self._arm_act] = self._arm_target
+            d.ctrl[self._grip_act] = self._gripper_target
+            mujoco.mj_step(m, d)
+
+    # -- cameras ---------------------------------------------------------------------
+    def latest_frame(self) -> StereoFrame | None:
+        return self._latest
+
+    def add_frame_listener(self, fn) -> None:
+        """fn(frame) is called on the camera thread for every new frame; keep it short."""
+        self._frame_listeners.append(fn)
+
+    def capture(self) -> StereoFrame:
+        """Render one stereo frame now, on the caller's thread (the camera thread's job
+        when started; tests and snapshots call it directly)."""
+        from sim.stereo_camera import StereoFisheyeRenderer
+
+        if self._renderer is None:
+            self._renderer = StereoFisheyeRenderer(self.sim, self.eye_size)
+        capture_time = time.time()
+        with self.lock:
+            self._renderer.load_state(self.data)
+        frame = self._renderer.render(capture_time)
+        self.last_camera_timing = dict(self._renderer.last_timing)
+        self._latest = frame
+        return frame
+
+    def _camera_tick(self) -> None:
+        frame = self.capture()
+        for fn in list(self._frame_listeners):
+            try:
+                fn(frame)
+            except Exception:
+                log.exception("frame listener failed")
+
+    def _close_renderer(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def close(self) -> None:
+        self.stop()
+        self._close_renderer()

@@ -1,0 +1,1 @@
+"""The teleop server: serves the headset page, streams stereo video, runs the control loop."""

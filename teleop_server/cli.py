@@ -1,0 +1,133 @@
+"""`teleop`: the one command-line entry point of the stack.
+
+Each subcommand lives beside the part it drives; this module only wires them up, and
+imports lazily so `teleop --help` is instant.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+BENCHMARKS = {
+    "sim": ("physics rate and jitter, stereo camera frame time (render + remap)", "sim.bench"),
+}
+
+
+def _cmd_sim_run(args) -> int:
+    from sim import description as desc
+    from sim.robot import SimRobot
+
+    robot = SimRobot(eye_size=args.eye_size, camera_fps=args.fps, arm_q=desc.ARM_READY)
+    robot.start(cameras=not args.no_cameras)
+    print(f"simulated Spot running in the drug lab: physics {1 / robot.model.opt.timestep:.0f} Hz, "
+          f"stereo {2 * args.eye_size}x{args.eye_size} @ {args.fps:g} fps target. Ctrl-C stops.", flush=True)
+    t0 = time.time()
+    last_frames = 0
+    try:
+        while args.seconds is None or time.time() - t0 < args.seconds:
+            time.sleep(1.0)
+            s = robot.state()
+            f = robot.latest_frame()
+            n = f.frame_number if f else 0
+            st = robot.physics_stats
+            print(f"t={s.time:7.2f}s  base=({s.base_pose[0]:.2f}, {s.base_pose[1]:.2f}, {s.base_pose[2]:.2f})  "
+                  f"camera {n - last_frames} fps  physics late ticks {st.late_ticks}, resyncs {st.resyncs}",
+                  flush=True)
+            last_frames = n
+    except KeyboardInterrupt:
+        pass
+    finally:
+        robot.close()
+    return 0
+
+
+def _cmd_sim_snapshot(args) -> int:
+    import cv2
+
+    from sim import description as desc
+    from sim.robot import SimRobot
+
+    from sim.lab import ROBOT_START
+
+    pose = tuple(args.pose) if args.pose else ROBOT_START
+    robot = SimRobot(eye_size=args.eye_size, arm_q=desc.ARM_READY, base_pose=pose)
+    robot.run_for(0.5)
+    frame = robot.capture()
+    robot.close()
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(out), cv2.cvtColor(frame.image, cv2.COLOR_RGB2BGR))
+    print(f"wrote {out} ({frame.image.shape[1]}x{frame.image.shape[0]}, left | right, "
+          f"equidistant fisheye {frame.lens.fov_deg:g} deg)")
+    return 0
+
+
+def _cmd_bench(args) -> int:
+    import importlib
+
+    if args.name not in BENCHMARKS:
+        print(f"unknown benchmark {args.name!r}; choose from {', '.join(BENCHMARKS)}", file=sys.stderr)
+        return 2
+    module = importlib.import_module(BENCHMARKS[args.name][1])
+    out_dir = Path(args.out) if args.out else None
+    results = module.run(quick=args.quick, out_dir=out_dir)
+    width = max(len(k) for k in results)
+    print(f"\nteleop bench {args.name}{' (quick)' if args.quick else ''}")
+    for k, v in results.items():
+        print(f"  {k:<{width}}  {v:10.3f}" if isinstance(v, float) else f"  {k:<{width}}  {v:>10}")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
+        print(f"figures written to {args.json}")
+    if out_dir:
+        print(f"plots in {out_dir}/")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="teleop",
+        description="Immersive teleoperation of a Spot with arm: simulator, benchmarks and tools.")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    sim = sub.add_parser("sim", help="the simulated Spot with arm in the mock drug lab (MuJoCo)",
+                         description="Run the simulated robot in real time, or render a stereo snapshot.")
+    sim_sub = sim.add_subparsers(dest="sim_command", required=True, metavar="ACTION")
+    run = sim_sub.add_parser("run", help="run physics (500 Hz) and the stereo fisheye cameras in real time")
+    run.add_argument("--seconds", type=float, default=None, help="stop after this long (default: until Ctrl-C)")
+    run.add_argument("--eye-size", type=int, default=960, help="pixels per eye (square), default 960")
+    run.add_argument("--fps", type=float, default=30.0, help="camera frame rate target")
+    run.add_argument("--no-cameras", action="store_true", help="physics only")
+    run.set_defaults(func=_cmd_sim_run)
+    snap = sim_sub.add_parser("snapshot", help="render one side-by-side stereo fisheye frame to a PNG")
+    snap.add_argument("out", help="output PNG path")
+    snap.add_argument("--eye-size", type=int, default=960)
+    snap.add_argument("--pose", type=float, nargs=3, metavar=("X", "Y", "YAW"),
+                      help="base pose in the lab (m, m, rad); default: the start by the west wall")
+    snap.set_defaults(func=_cmd_sim_snapshot)
+
+    names = "; ".join(f"{k}: {v[0]}" for k, v in BENCHMARKS.items())
+    bench = sub.add_parser("bench", help="benchmarks that print p50/p95/p99 figures",
+                           description=f"Benchmarks. {names}.")
+    bench.add_argument("name", choices=sorted(BENCHMARKS), help="which benchmark")
+    bench.add_argument("--quick", action="store_true", help="a short run")
+    bench.add_argument("--json", metavar="PATH", help="write the figures as a flat JSON object")
+    bench.add_argument("--out", metavar="DIR", help="folder for plots (PNG)")
+    bench.set_defaults(func=_cmd_bench)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

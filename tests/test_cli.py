@@ -1,0 +1,47 @@
+"""The `teleop` entry point: help, snapshot, benchmark figures."""
+
+import json
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+
+
+def _teleop(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "teleop_server.cli", *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_help_lists_subcommands():
+    out = _teleop("--help")
+    assert out.returncode == 0
+    for name in ("sim", "bench"):
+        assert name in out.stdout
+
+
+def test_snapshot_writes_a_side_by_side_fisheye_png(tmp_path):
+    path = tmp_path / "snap.png"
+    out = _teleop("sim", "snapshot", str(path), "--eye-size", "320")
+    assert out.returncode == 0, out.stderr
+    img = cv2.imread(str(path))
+    assert img.shape == (320, 640, 3)
+    # Corners lie outside both image circles (black); the centres see the lab.
+    assert img[0, 0].sum() == 0 and img[0, 639].sum() == 0
+    assert img[160, 160].sum() > 0 and img[160, 480].sum() > 0
+
+
+def test_bench_sim_quick_writes_flat_json(tmp_path):
+    path = tmp_path / "sim.json"
+    out = _teleop("bench", "sim", "--quick", "--json", str(path), "--out", str(tmp_path))
+    assert out.returncode == 0, out.stderr
+    figures = json.loads(path.read_text())
+    assert all(isinstance(v, (int, float)) for v in figures.values())
+    assert figures["physics_rate_hz"] > 0 and np.isfinite(figures["camera_frame_ms_p50"])
+    assert (tmp_path / "sim_bench.png").stat().st_size > 1000
+
+
+def test_unknown_benchmark_is_a_clear_error():
+    out = _teleop("bench", "nope")
+    assert out.returncode != 0
+    assert "invalid choice" in out.stderr

@@ -1,0 +1,66 @@
+"""The physics thread keeps the robot's clock running and state is readable meanwhile."""
+
+import time
+
+import numpy as np
+
+from sim.realtime import RealTimeLoop
+from sim.robot import SimRobot
+
+
+def test_loop_ticks_on_absolute_deadlines():
+    ticks = []
+    loop = RealTimeLoop(lambda: ticks.append(time.perf_counter()), 0.01, "test")
+    loop.start()
+    time.sleep(0.5)
+    loop.stop()
+    assert 35 <= len(ticks) <= 55  # about 50 ticks: a loose bound, this is no benchmark
+
+
+def test_a_tick_that_raises_does_not_stop_the_loop():
+    calls = []
+
+    def tick():
+        calls.append(1)
+        raise RuntimeError("boom")
+
+    loop = RealTimeLoop(tick, 0.01, "test")
+    loop.start()
+    time.sleep(0.2)
+    loop.stop()
+    assert len(calls) > 5
+
+
+def test_physics_thread_advances_sim_time_and_state_reads_are_safe():
+    robot = SimRobot()
+    robot.start(cameras=False)
+    try:
+        t0 = robot.state().time
+        robot.command_base(0.5, 0.0, 0.0, timeout=1.0)
+        states = []
+        end = time.time() + 1.0
+        while time.time() < end:
+            states.append(robot.state())
+            time.sleep(0.005)
+        assert robot.state().time - t0 > 0.5
+        times = np.array([s.time for s in states])
+        assert np.all(np.diff(times) >= 0)
+        assert all(np.all(np.isfinite(s.arm_q)) for s in states)
+        assert robot.state().base_pose[0] > 2.05
+    finally:
+        robot.close()
+
+
+def test_camera_thread_delivers_numbered_frames():
+    robot = SimRobot(eye_size=240, camera_fps=15)
+    robot.start()
+    try:
+        deadline = time.time() + 20
+        while (robot.latest_frame() is None or robot.latest_frame().frame_number < 3) and time.time() < deadline:
+            time.sleep(0.05)
+        f = robot.latest_frame()
+        assert f is not None and f.frame_number >= 3
+        assert f.image.shape == (240, 480, 3)
+        assert abs(f.capture_time - time.time()) < 10
+    finally:
+        robot.close()
