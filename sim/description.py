@@ -21,7 +21,7 @@ STANDING_HEIGHT = 0.46
 
 ARM_STOW = np.array([0.0, -3.14, 3.06, 0.0, 0.0, 0.0])
 #: A ready pose: gripper in front of the body at about shoulder height.
-ARM_READY = np.array([0.0, -0.5, 1.3, 0.0, -0.8, 0.0])
+ARM_READY = np.array([0.0, -1.0, 2.0, 0.0, -1.0, 0.0])
 
 
 def leg_joint_names() -> list[str]:

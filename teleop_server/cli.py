@@ -17,6 +17,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 BENCHMARKS = {
     "sim": ("physics rate and jitter, stereo camera frame time (render + remap)", "sim.bench"),
+    "ik": ("IK and ruckig time per tick, tracking error, peak joint motion against the limits", "ik.bench"),
 }
 
 

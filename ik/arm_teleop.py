@@ -1,0 +1,140 @@
+"""The arm's control-loop API: controller samples in, smooth joint targets out, every tick.
+
+feed() may be called from any thread at the headset's rate (latest wins); tick() is
+called by the control loop at its fixed rate and never raises: a bad sample is
+rejected with a reason and the arm holds.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from ik.config import ArmConfig, load
+from ik.retarget import ClutchRetargeter, ControllerSample, validate_sample
+from ik.smoothing import JerkLimitedFilter
+from ik.solver import ArmIK
+from sim import description as desc
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ArmCommand:
+    q: np.ndarray  # six joint targets for the robot, already smoothed
+    gripper: float  # opening 0 closed .. 1 open, smoothed
+    engaged: bool
+    clamp: str | None  # why the target was moved into the workspace, if it was
+
+
+class ArmTeleop:
+    def __init__(self, config: ArmConfig | None = None, q0=desc.ARM_STOW, gripper0: float = 0.0,
+                 sample_timeout: float = 0.3):
+        self.config = config or load()
+        cfg = self.config
+        self.ik = ArmIK(cfg)
+        lo = np.array([self.ik.robot.get_joint_limits(n)[0] for n in desc.ARM_JOINTS])
+        hi = np.array([self.ik.robot.get_joint_limits(n)[1] for n in desc.ARM_JOINTS])
+        self.joints = JerkLimitedFilter(cfg.dt, cfg.max_velocity, cfg.max_acceleration, cfg.max_jerk,
+                                        position=q0, min_position=lo, max_position=hi)
+        g = cfg.gripper
+        self.gripper = JerkLimitedFilter(cfg.dt, g["max_velocity"], g["max_acceleration"], g["max_jerk"],
+                                         position=[gripper0], min_position=[0.0], max_position=[1.0])
+        self.retarget = ClutchRetargeter(cfg.retarget, cfg.workspace)
+        self.sample_timeout = sample_timeout
+        self.max_hand_speed = float(cfg.retarget["max_hand_speed"])
+        self._lock = threading.Lock()
+        self._pending: ControllerSample | None = None
+        self._last: ControllerSample | None = None
+        self._gripper_target = float(gripper0)
+        self._target: np.ndarray | None = None
+        self.rejected: dict[str, int] = {}
+        self.ik.set_q(q0)
+
+    # -- input -----------------------------------------------------------------------
+    def feed(self, sample: ControllerSample) -> str | None:
+        """Offer a sample; returns why it was rejected, or None. Latest wins."""
+        reason = validate_sample(sample)
+        with self._lock:
+            newest = self._pending or self._last
+            if reason is None and newest is not None and sample.t <= newest.t:
+                reason = "stale (older than the newest sample)"
+            if reason is None and newest is not None and self.retarget.engaged:
+                dt = sample.t - newest.t
+                jump = np.linalg.norm(np.subtract(sample.position, newest.position))
+                if jump > self.max_hand_speed * max(dt, 1e-3):
+                    reason = "controller jumped faster than a hand moves (tracking glitch)"
+            if reason is not None:
+                self.rejected[reason] = self.rejected.get(reason, 0) + 1
+                return reason
+            self._pending = sample
+        return None
+
+    # -- control loop ----------------------------------------------------------------
+    def tick(self, now: float | None = None) -> ArmCommand:
+        """One control tick; `now` on the samples' clock, for the staleness check."""
+        try:
+            return self._tick(now)
+        except Exception:  # never let the arm's loop die: hold instead
+            log.exception("arm tick failed; holding")
+            self.hold()
+            return ArmCommand(self.joints.coast(), float(self.gripper.coast()[0]), False, None)
+
+    def _tick(self, now) -> ArmCommand:
+        with self._lock:
+            sample, self._pending = self._pending, None
+            if sample is not None:
+                self._last = sample
+            current = self._last
+        timed_out = current is None or (now is not None and now - current.t > self.sample_timeout)
+        if timed_out or not current.grip:
+            if self.retarget.engaged:
+                self._release()
+            q = self.joints.coast()
+        else:
+            if not self.retarget.engaged:
+                # Engaging: the target is where the tool is, so the arm holds exactly.
+                self._engage(current)
+                self._target = self.retarget.target(current)
+                q = self.joints.update(self.joints.position)
+            else:
+                if sample is not None:
+                    self._target = self.retarget.target(current)
+                # The IK keeps converging toward the latest target between samples.
+                q = self.joints.update(self.ik.step(self._target))
+        if current is not None and not timed_out:
+            self._gripper_target = 1.0 - float(np.clip(current.trigger, 0.0, 1.0))
+        grip = float(self.gripper.update([self._gripper_target])[0])
+        return ArmCommand(q, grip, self.retarget.engaged, self.retarget.last_clamp if self.retarget.engaged else None)
+
+    def _engage(self, s: ControllerSample) -> None:
+        q = self.joints.position
+        self.ik.set_q(q)
+        self.retarget.engage(s, self.ik.tool_pose())
+
+    def _release(self) -> None:
+        self.retarget.release()
+        self._target = None
+        self.joints.stop()  # freeze where the arm is, braking within the jerk limit
+
+    def hold(self) -> None:
+        """Disengage and bring the arm to rest where it is (operator lost, authority change)."""
+        with self._lock:
+            self._pending = None
+            self._last = None
+        if self.retarget.engaged:
+            self.retarget.release()
+        self._target = None
+        self.joints.stop()
+
+    def reset(self, q, gripper: float | None = None) -> None:
+        """Take the robot's measured state as the start, at rest (after a handover)."""
+        self.hold()
+        self.joints.reset(q)
+        self.ik.set_q(q)
+        if gripper is not None:
+            self.gripper.reset([gripper])
+            self._gripper_target = float(gripper)
