@@ -25,6 +25,7 @@ test: setup
 bench: setup
 	$(TELEOP) bench sim --out results/sim --json results/sim/figures.json
 	$(TELEOP) bench ik --out results/ik --json results/ik/figures.json
+	$(TELEOP) bench pedal --out results/pedal --json results/pedal/figures.json
 
 clean:
 	rm -rf $(VENV) results .pytest_cache

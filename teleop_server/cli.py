@@ -18,6 +18,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 BENCHMARKS = {
     "sim": ("physics rate and jitter, stereo camera frame time (render + remap)", "sim.bench"),
     "ik": ("IK and ruckig time per tick, tracking error, peak joint motion against the limits", "ik.bench"),
+    "pedal": ("pedal frame -> body velocity latency through a pty, parser throughput", "pedal.bench"),
 }
 
 
@@ -113,6 +114,10 @@ def build_parser() -> argparse.ArgumentParser:
     snap.add_argument("--pose", type=float, nargs=3, metavar=("X", "Y", "YAW"),
                       help="base pose in the lab (m, m, rad); default: the start by the west wall")
     snap.set_defaults(func=_cmd_sim_snapshot)
+
+    from pedal.cli import add_parser as add_pedal
+
+    add_pedal(sub)
 
     names = "; ".join(f"{k}: {v[0]}" for k, v in BENCHMARKS.items())
     bench = sub.add_parser("bench", help="benchmarks that print p50/p95/p99 figures",

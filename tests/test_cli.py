@@ -16,7 +16,7 @@ def _teleop(*args, timeout=300):
 def test_help_lists_subcommands():
     out = _teleop("--help")
     assert out.returncode == 0
-    for name in ("sim", "bench"):
+    for name in ("sim", "bench", "pedal"):
         assert name in out.stdout
 
 
