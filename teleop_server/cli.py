@@ -59,7 +59,8 @@ def _cmd_sim_snapshot(args) -> int:
     from sim.lab import ROBOT_START
 
     pose = tuple(args.pose) if args.pose else ROBOT_START
-    robot = SimRobot(eye_size=args.eye_size, arm_q=desc.ARM_READY, base_pose=pose)
+    arm = desc.ARM_READY if args.arm == "ready" else desc.ARM_STOW
+    robot = SimRobot(eye_size=args.eye_size, arm_q=arm, base_pose=pose)
     robot.run_for(0.5)
     frame = robot.capture()
     robot.close()
@@ -113,6 +114,8 @@ def build_parser() -> argparse.ArgumentParser:
     snap.add_argument("--eye-size", type=int, default=960)
     snap.add_argument("--pose", type=float, nargs=3, metavar=("X", "Y", "YAW"),
                       help="base pose in the lab (m, m, rad); default: the start by the west wall")
+    snap.add_argument("--arm", choices=("stow", "ready"), default="stow",
+                      help="arm pose: stowed (out of view, default) or ready (gripper in front)")
     snap.set_defaults(func=_cmd_sim_snapshot)
 
     from pedal.cli import add_parser as add_pedal
