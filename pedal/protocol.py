@@ -23,6 +23,7 @@ FLAG_ENABLED = 0x02  # the pedal's enable switch is on
 
 _SAMPLE = struct.Struct("<HHHhB")  # seq, toe load, heel load, rotation, flags
 _HELLO = struct.Struct("<BHB16s")  # version, rate Hz, reserved, name
+_PAYLOAD_SIZES = {TYPE_SAMPLE: _SAMPLE.size, TYPE_HELLO: _HELLO.size}
 
 
 @dataclass(frozen=True)
@@ -120,7 +121,10 @@ class FrameParser:
             if len(buf) < 4:
                 break
             length = buf[3]
-            if length > MAX_PAYLOAD:
+            expected = _PAYLOAD_SIZES.get(buf[2])
+            if length > MAX_PAYLOAD or (expected is not None and length != expected):
+                # A corrupted length would make us wait for bytes that belong to the next
+                # frames: known types have fixed sizes, so reject it now and resync.
                 self.bad_frames += 1
                 del buf[:2]
                 continue

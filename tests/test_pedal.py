@@ -194,3 +194,15 @@ def test_struct_layout_is_documented_size():
     frame = encode_sample(PedalSample(0, 0, 0, 0, 0))
     assert len(frame) == 2 + 2 + 9 + 2
     assert struct.unpack("<H", frame[-2:])[0] == crc16(frame[2:-2])
+
+
+def test_every_single_byte_corruption_is_rejected_and_the_next_frame_recovered_at_once():
+    s = PedalSample(513, 30000, 9000, -1200, 3)
+    good = PedalSample(514, 1, 2, 3, 1)
+    frame = encode_sample(s)
+    for pos in range(len(frame)):
+        for flip in range(1, 256):
+            bad = bytearray(frame)
+            bad[pos] ^= flip
+            p = FrameParser()
+            assert p.feed(bytes(bad) + encode_sample(good)) == [good], (pos, flip)
