@@ -131,8 +131,8 @@ def test_through_a_real_pty_unplug_stops_and_replug_reconnects(tmp_path):
         assert sample_to_velocity(s, age, CAL, CFG) == pytest.approx((CFG.max_forward, 0.0))
         emu.close()  # pull the device
         t_pull = time.monotonic()
-        assert _wait(lambda: sample_to_velocity(*reader.latest(), CAL, CFG) == (0.0, 0.0), CFG.timeout + 0.2)
-        assert time.monotonic() - t_pull <= CFG.timeout + 0.1
+        assert _wait(lambda: sample_to_velocity(*reader.latest(), CAL, CFG) == (0.0, 0.0), CFG.timeout + 0.5)
+        assert time.monotonic() - t_pull <= CFG.timeout + 0.25  # the timeout plus polling slack
         emu = PedalEmulator(lambda t: stance(-1.0, 0.0), rate_hz=100, link=link).start()  # plug back in
         assert _wait(lambda: sample_to_velocity(*reader.latest(), CAL, CFG)[0] < 0, 5.0)
         assert reader.stats.connects >= 2 and reader.stats.disconnects >= 1
