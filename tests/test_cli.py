@@ -45,3 +45,11 @@ def test_unknown_benchmark_is_a_clear_error():
     out = _teleop("bench", "nope")
     assert out.returncode != 0
     assert "invalid choice" in out.stderr
+
+
+def test_sim_run_reports_status_and_stops_by_itself():
+    out = _teleop("sim", "run", "--seconds", "2.5", "--eye-size", "240", timeout=120)
+    assert out.returncode == 0, out.stderr
+    lines = [line for line in out.stdout.splitlines() if line.startswith("t=")]
+    assert len(lines) >= 2
+    assert "physics late ticks" in lines[-1]
