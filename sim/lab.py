@@ -56,8 +56,9 @@ def _wall(world, name, x0, y0, x1, y1):
     _static_box(world, name, (cx, cy, WALL_HEIGHT / 2), (hx, hy, WALL_HEIGHT / 2), (0.82, 0.80, 0.76))
 
 
-def _door(spec, world, name, hinge, length_axis, width, open_angle, closed) -> None:
-    """A hinged door panel driven by a position actuator (target 0 = closed)."""
+def _door(spec, world, name, hinge, length_axis, width, open_angle, closed) -> float:
+    """A hinged door panel driven by a position actuator (target 0 = closed); returns its
+    initial hinge target."""
     body = world.add_body(name=name, pos=[hinge[0], hinge[1], 0.0])
     body.add_joint(name=f"{name}_hinge", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1],
                    range=[-1.8, 1.8], damping=20.0)

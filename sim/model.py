@@ -9,7 +9,7 @@ compensation, so a gripped object's weight still acts on it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
@@ -58,7 +58,6 @@ class SimModel:
     objects: list[LabObject]
     door_targets: dict[str, float]
     rig: CameraRigConfig
-    ids: dict = field(default_factory=dict)
 
 
 def _mat2quat(r: np.ndarray) -> list[float]:

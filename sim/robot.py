@@ -49,7 +49,6 @@ class SimRobot(Robot):
         self._grip_qadr = m.jnt_qposadr[m.joint(desc.GRIPPER_JOINT).id]
         self._grip_act = m.actuator(f"{desc.GRIPPER_JOINT}_pos").id
         self._base_qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in BASE_JOINTS])
-        self._base_dofadr = np.array([m.jnt_dofadr[m.joint(j).id] for j in BASE_JOINTS])
         self._base_pos_act = np.array([m.actuator(f"{j}_pos").id for j in BASE_JOINTS])
         self._base_vel_act = np.array([m.actuator(f"{j}_vel").id for j in BASE_JOINTS])
         self._arm_range = m.jnt_range[[m.joint(j).id for j in desc.ARM_JOINTS]].copy()

@@ -38,10 +38,6 @@ class StereoFisheyeRenderer:
         self._frame_number = 0
         self.last_timing: dict[str, float] = {}
 
-    @property
-    def atlas(self) -> np.ndarray:
-        return self._atlas
-
     def load_state(self, data: mujoco.MjData) -> None:
         """Copy the state to render (call with the physics lock held)."""
         d = self._data

@@ -44,7 +44,7 @@ def _scene_with_markers(points):
     """The robot without the lab, plus small red spheres at world points."""
     rig = CameraRigConfig(face_size=400)
     spec, objects, doors = build_spec(rig, with_lab=False)
-    mat = spec.add_material(name="marker", rgba=[1, 0, 0, 1], emission=1.0, specular=0.0, shininess=0.0)
+    spec.add_material(name="marker", rgba=[1, 0, 0, 1], emission=1.0, specular=0.0, shininess=0.0)
     for i, p in enumerate(points):
         spec.worldbody.add_geom(name=f"marker{i}", type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=list(p),
                                 size=[0.05, 0, 0], material="marker", contype=0, conaffinity=0)

@@ -55,9 +55,6 @@ def test_ik_solution_puts_the_mujoco_tool_at_the_target():
         assert np.linalg.norm(tool_in_body - t[:3, 3]) < 1e-3
 
 
-_xr_sample = xr_sample
-
-
 def test_xr_to_robot_frame_convention():
     # WebXR forward (-z) is robot +x, WebXR right (+x) is robot -y, WebXR up (+y) is robot +z.
     np.testing.assert_allclose(XR_TO_ROBOT @ [0, 0, -1], [1, 0, 0])
@@ -68,17 +65,14 @@ def test_xr_to_robot_frame_convention():
     np.testing.assert_allclose(log_so3(r), [0.3, -0.2, 1.1], atol=1e-12)
 
 
-_scripted_hand = scripted_hand
-
-
 def test_60s_trajectory_respects_velocity_acceleration_and_jerk_limits():
     arm = ArmTeleop(q0=desc.ARM_READY)
     n = int(60.0 / DT)
     qs, vs, accs = [], [], []
     for k in range(n):
         t = k * DT
-        p, r = _scripted_hand(t)
-        arm.feed(_xr_sample(t, p, r))
+        p, r = scripted_hand(t)
+        arm.feed(xr_sample(t, p, r))
         cmd = arm.tick(t)
         qs.append(cmd.q)
         vs.append(arm.joints.velocity)
@@ -99,7 +93,7 @@ def test_60s_trajectory_respects_velocity_acceleration_and_jerk_limits():
 def _run_still(arm, t, p, r, ticks, grip=True):
     for _ in range(ticks):
         t += DT
-        arm.feed(_xr_sample(t, p, r, grip=grip))
+        arm.feed(xr_sample(t, p, r, grip=grip))
         cmd = arm.tick(t)
     return t, cmd
 
@@ -137,7 +131,7 @@ def test_release_freezes_the_arm():
     t, _ = _run_still(arm, t, p, r, 5)
     for k in range(60):  # a fast hand motion, then let go mid-motion
         t += DT
-        arm.feed(_xr_sample(t, p + [0.0, 0.004 * k, 0.0], r))
+        arm.feed(xr_sample(t, p + [0.0, 0.004 * k, 0.0], r))
         arm.tick(t)
     t, cmd = _run_still(arm, t, p + [0.0, 0.3, 0.0], r, 200, grip=False)
     q_frozen = cmd.q.copy()
@@ -156,7 +150,7 @@ def test_bad_samples_are_rejected_with_a_reason_and_the_arm_holds(bad):
     arm = ArmTeleop(q0=desc.ARM_READY)
     t, cmd = _run_still(arm, 0.0, np.zeros(3), np.eye(3), 50)
     q_before = cmd.q.copy()
-    good = _xr_sample(t + DT, np.zeros(3), np.eye(3))
+    good = xr_sample(t + DT, np.zeros(3), np.eye(3))
     sample = ControllerSample(good.t, bad.get("position", good.position), bad.get("orientation", good.orientation),
                               grip=True)
     reason = arm.feed(sample)
@@ -169,8 +163,8 @@ def test_bad_samples_are_rejected_with_a_reason_and_the_arm_holds(bad):
 def test_stale_and_glitching_samples_are_dropped():
     arm = ArmTeleop(q0=desc.ARM_READY)
     t, _ = _run_still(arm, 0.0, np.zeros(3), np.eye(3), 20)
-    assert arm.feed(_xr_sample(t - 0.5, np.zeros(3), np.eye(3))) is not None  # older than the newest
-    assert arm.feed(_xr_sample(t + DT, np.array([2.0, 0, 0]), np.eye(3))) is not None  # 2 m in 4 ms
+    assert arm.feed(xr_sample(t - 0.5, np.zeros(3), np.eye(3))) is not None  # older than the newest
+    assert arm.feed(xr_sample(t + DT, np.array([2.0, 0, 0]), np.eye(3))) is not None  # 2 m in 4 ms
 
 
 def test_samples_stop_coming_means_hold():
@@ -178,7 +172,7 @@ def test_samples_stop_coming_means_hold():
     t = 0.0
     for k in range(50):
         t += DT
-        arm.feed(_xr_sample(t, np.array([0.0, 0.003 * k, 0.0]), np.eye(3)))
+        arm.feed(xr_sample(t, np.array([0.0, 0.003 * k, 0.0]), np.eye(3)))
         arm.tick(t)
     for _ in range(400):  # the link goes quiet for 1.6 s
         t += DT
@@ -197,7 +191,7 @@ def test_unreachable_target_is_clamped_to_the_workspace_with_a_reason():
     clamps = set()
     for k in range(1500):
         t += DT
-        arm2.feed(_xr_sample(t, np.array([min(0.002 * k, 1.5), 0.0, 0.0]), np.eye(3)))
+        arm2.feed(xr_sample(t, np.array([min(0.002 * k, 1.5), 0.0, 0.0]), np.eye(3)))
         cmd = arm2.tick(t)
         clamps.add(cmd.clamp)
     assert "beyond reach" in clamps
@@ -211,7 +205,7 @@ def test_trigger_closes_the_gripper_smoothly():
     openings = []
     for _ in range(200):
         t += DT
-        arm.feed(_xr_sample(t, np.zeros(3), np.eye(3), grip=False, trigger=1.0))
+        arm.feed(xr_sample(t, np.zeros(3), np.eye(3), grip=False, trigger=1.0))
         openings.append(arm.tick(t).gripper)
     assert openings[-1] == pytest.approx(0.0, abs=1e-6)
     assert np.max(np.abs(np.diff(openings))) <= CFG.gripper["max_velocity"] * DT + 1e-9

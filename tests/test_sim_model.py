@@ -162,7 +162,7 @@ def _grasp_configuration(robot, height):
 def test_grasped_bottle_can_be_lifted():
     robot = SimRobot(base_pose=(6.0, 2.75, math.pi / 2))  # facing table_1 from the south
     bottle_center_height = 0.75 + BOTTLE_HALF_HEIGHT
-    q, tool, rot = _grasp_configuration(robot, bottle_center_height)
+    q, _, rot = _grasp_configuration(robot, bottle_center_height)
     robot.command_gripper(1.0)
     robot.command_arm(q)
     robot.data.qpos[robot._arm_qadr] = q  # start in the grasp pose: this test is about holding
