@@ -119,7 +119,9 @@ def build_parser() -> argparse.ArgumentParser:
     snap.set_defaults(func=_cmd_sim_snapshot)
 
     from pedal.cli import add_parser as add_pedal
+    from teleop_server.serve_cli import add_parser as add_serve
 
+    add_serve(sub)
     add_pedal(sub)
 
     names = "; ".join(f"{k}: {v[0]}" for k, v in BENCHMARKS.items())

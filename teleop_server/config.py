@@ -1,0 +1,43 @@
+"""What `teleop serve` can be told: network, security, video and control settings."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from teleop_server.control_loop import ControlSettings
+
+CODECS = ("h264", "vp8")
+DEFAULT_STATE_DIR = Path.home() / ".config" / "teleop"
+
+
+@dataclass
+class VideoSettings:
+    codec: str = "h264"  # preferred; the other stays offered as a fallback
+    fps: float = 30.0
+    eye_size: int = 960  # pixels per eye, square; the stream is 2 * eye_size wide
+    bitrate_start: int = 2_500_000  # bits/s until the receiver's estimate arrives
+    bitrate_min: int = 500_000
+    bitrate_max: int = 6_000_000
+
+    def __post_init__(self):
+        if self.codec not in CODECS:
+            raise ValueError(f"codec must be one of {CODECS}, got {self.codec!r}")
+        if not 1 <= self.fps <= 120:
+            raise ValueError("fps must be within 1..120")
+
+
+@dataclass
+class ServerConfig:
+    host: str = "0.0.0.0"
+    port: int = 8443
+    token: str | None = None  # None: a fresh random token is printed at start
+    http: bool = False  # plain HTTP: only for localhost (WebXR needs a secure context elsewhere)
+    robot: str = "sim"
+    state_dir: Path = DEFAULT_STATE_DIR  # certificate, saved settings
+    loopback_ice: bool = False  # offer 127.0.0.1 (same-machine clients in an isolated namespace)
+    pedal: str | None = None  # serial port or pty of the foot pedal
+    pedal_operator: str = "default"  # whose saved calibration to use
+    video: VideoSettings = field(default_factory=VideoSettings)
+    control: ControlSettings = field(default_factory=ControlSettings)
+    telemetry_hz: float = 5.0

@@ -1,0 +1,234 @@
+"""The server's control loop: newest controller sample -> IK -> arm, pedal -> base.
+
+It runs on its own thread at a fixed rate (250 Hz by default). Inputs arrive from
+the data channels on the network thread and only replace the newest value; the
+loop never waits on the network. Without a heartbeat from the operator's page within
+`heartbeat_timeout` the base stops and the arm brakes and holds; it resumes only on
+a fresh grip, so a returning link never makes the arm jump.
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from ik.arm_teleop import ArmTeleop
+from ik.retarget import ControllerSample
+from pedal.mapping import Calibration, MappingConfig, sample_to_velocity, thumbstick_to_velocity
+from sim.interface import Robot
+from sim.realtime import RealTimeLoop, percentiles
+from teleop_server.messages import PoseMessage, Rejections
+
+log = logging.getLogger(__name__)
+
+#: The arm follows this hand.
+ARM_HAND = "right"
+#: The thumbstick of this hand drives the base when there is no pedal.
+BASE_HAND = "left"
+GRIP_PRESSED = 0.5
+
+
+@dataclass
+class ControlSettings:
+    rate_hz: float = 250.0
+    heartbeat_timeout: float = 0.3  # s without a heartbeat: base stops, arm holds
+    base_command_timeout: float = 0.3  # each base command expires by itself after this
+    max_sample_lateness: float = 0.2  # s later than the fastest sample seen: too old to use
+    mapping: MappingConfig = field(default_factory=MappingConfig)
+
+
+class ClockMapper:
+    """Client timestamps -> this machine's monotonic clock.
+
+    The offset is the smallest (arrival - sent) seen, i.e. the fastest delivery; a
+    sample's lateness is how much slower than that it arrived.
+    """
+
+    def __init__(self):
+        self.offset: float | None = None
+
+    def map(self, sent: float, arrival: float) -> tuple[float, float]:
+        d = arrival - sent
+        if self.offset is None or d < self.offset:
+            self.offset = d
+        return sent + self.offset, d - self.offset
+
+
+@dataclass
+class ControlTimes:
+    """Per applied controller sample: created (client wall), arrived, applied (server wall)."""
+
+    created: float
+    arrived: float
+    applied: float
+
+
+class ControlLoop:
+    def __init__(self, robot: Robot, arm: ArmTeleop | None = None, settings: ControlSettings | None = None,
+                 pedal=None, calibration: Calibration | None = None,
+                 commander: Callable[[], str] | None = None):
+        self.robot = robot
+        self.settings = settings or ControlSettings()
+        state = robot.state()
+        self.arm = arm or ArmTeleop(q0=state.arm_q, gripper0=state.gripper_opening)
+        self.pedal = pedal
+        self.calibration = calibration or Calibration.default()
+        self._commander = commander
+        self._lock = threading.Lock()
+        self._holder: str | None = None
+        self._pose: PoseMessage | None = None
+        self._pose_arrival = 0.0  # wall clock
+        self._pose_arrival_mono = 0.0
+        self._pose_fresh = False
+        self._last_t: float | None = None
+        self._clock = ClockMapper()
+        self._heartbeat = -float("inf")
+        self.live = False
+        self.engaged = False
+        self.base_velocity = (0.0, 0.0)
+        self.base_source = "none"
+        self.rejected = Rejections()
+        self.events: list[dict] = []  # operator lost / back, for the authority and the HUD
+        self.timings: collections.deque[ControlTimes] = collections.deque(maxlen=20000)
+        self.tick_times: collections.deque[float] = collections.deque(maxlen=20000)
+        self.on_event: Callable[[dict], None] | None = None
+        self._loop = RealTimeLoop(self._tick, 1.0 / self.settings.rate_hz, "control")
+
+    # -- lifecycle -------------------------------------------------------------------
+    def start(self) -> None:
+        self._loop.start()
+
+    def stop(self) -> None:
+        self._loop.stop()
+        self.robot.stop_base()
+
+    @property
+    def stats(self):
+        return self._loop.stats
+
+    # -- inputs (any thread) ---------------------------------------------------------
+    def set_holder(self, client_id: str | None) -> None:
+        """A different operator (or none) now controls: brake, disengage, forget old input."""
+        with self._lock:
+            if client_id == self._holder:
+                return
+            self._holder = client_id
+            self._pose = None
+            self._pose_fresh = False
+            self._last_t = None
+            self._clock = ClockMapper()
+            self._heartbeat = time.monotonic() if client_id else -float("inf")
+        self.arm.hold()
+
+    def heartbeat(self, client_id: str) -> None:
+        with self._lock:
+            if client_id == self._holder:
+                self._heartbeat = time.monotonic()
+
+    def submit(self, client_id: str, msg: PoseMessage) -> str | None:
+        """Offer a pose message; returns why it was dropped, or None. Latest wins."""
+        arrival, arrival_mono = time.time(), time.monotonic()
+        with self._lock:
+            if client_id != self._holder:
+                reason = "not in control"
+            elif self._last_t is not None and msg.t <= self._last_t:
+                reason = "stale (older than the newest)"
+            else:
+                _, lateness = self._clock.map(msg.t / 1e3, arrival_mono)
+                reason = "late" if lateness > self.settings.max_sample_lateness else None
+            if reason is None:
+                self._pose, self._last_t = msg, msg.t
+                self._pose_arrival, self._pose_arrival_mono = arrival, arrival_mono
+                self._pose_fresh = True
+                self._heartbeat = max(self._heartbeat, arrival_mono)
+        if reason is not None:
+            self.rejected.add(reason)
+        return reason
+
+    # -- the loop --------------------------------------------------------------------
+    def commander(self) -> str:
+        if self._commander is not None:
+            return self._commander()
+        return "operator" if self._holder is not None else "nobody"
+
+    def _emit(self, event: dict) -> None:
+        self.events.append(event)
+        if self.on_event is not None:
+            try:
+                self.on_event(event)
+            except Exception:
+                log.exception("control event handler failed")
+
+    def _tick(self) -> None:
+        t0 = time.perf_counter()
+        now = time.monotonic()
+        with self._lock:
+            holder = self._holder
+            msg, fresh = self._pose, self._pose_fresh
+            self._pose_fresh = False
+            arrival, arrival_mono = self._pose_arrival, self._pose_arrival_mono
+            live = holder is not None and now - self._heartbeat <= self.settings.heartbeat_timeout
+            clock_offset = self._clock.offset
+        if live != self.live:
+            self.live = live
+            if holder is not None:
+                self._emit({"type": "operator_back" if live else "operator_lost", "client": holder,
+                            "time": time.time()})
+        operating = live and self.commander() == "operator"
+        if not operating:
+            self.arm.hold()
+            fresh = False
+        if fresh and ARM_HAND in msg.hands:
+            h = msg.hands[ARM_HAND]
+            sample = ControllerSample(t=msg.t / 1e3 + clock_offset, position=h.pose.position,
+                                      orientation=h.pose.orientation, grip=h.grip >= GRIP_PRESSED,
+                                      trigger=h.trigger)
+            if (reason := self.arm.feed(sample)) is not None:
+                self.rejected.add(reason)
+                fresh = False
+        cmd = self.arm.tick(now)
+        self.engaged = cmd.engaged
+        try:
+            self.robot.command_arm(cmd.q)
+            self.robot.command_gripper(cmd.gripper)
+        except Exception:
+            log.exception("arm command refused")
+        if fresh:
+            self.timings.append(ControlTimes(msg.t / 1e3, arrival, time.time()))
+        if operating:
+            vx, wz = self._base_command(msg, now - arrival_mono)
+            self.robot.command_base(vx, 0.0, wz, timeout=self.settings.base_command_timeout)
+        elif self.base_source != "none":
+            self.robot.stop_base()
+            self.base_velocity, self.base_source = (0.0, 0.0), "none"
+        self.tick_times.append(time.perf_counter() - t0)
+
+    def _base_command(self, msg: PoseMessage | None, pose_age: float) -> tuple[float, float]:
+        cfg = self.settings.mapping
+        if self.pedal is not None and self.pedal.connected.is_set():
+            sample, age = self.pedal.latest()
+            v, source = sample_to_velocity(sample, age, self.calibration, cfg), "pedal"
+        elif msg is not None and BASE_HAND in msg.hands and pose_age <= self.settings.heartbeat_timeout:
+            v, source = thumbstick_to_velocity(*msg.hands[BASE_HAND].thumbstick, cfg), "thumbstick"
+        else:
+            v, source = (0.0, 0.0), "none"
+        self.base_velocity, self.base_source = v, source
+        return v
+
+    # -- figures ---------------------------------------------------------------------
+    def latency_summary(self) -> dict:
+        t = list(self.timings)
+        arrive_to_apply = [(x.applied - x.arrived) * 1e3 for x in t]
+        create_to_apply = [(x.applied - x.created) * 1e3 for x in t]
+        return {
+            "samples": len(t),
+            "arrival_to_command_ms": percentiles(arrive_to_apply),
+            "created_to_command_ms": percentiles(create_to_apply),
+            "tick_ms": percentiles(np.asarray(self.tick_times) * 1e3),
+        }

@@ -1,0 +1,228 @@
+"""The data-channel wire format, and its validation.
+
+Every message is JSON. A message that is too big, too frequent, not JSON, of an
+unknown type, or carries a non-finite or out-of-range number is rejected with a
+reason, counted, and dropped; it never reaches the robot and never raises past here.
+Poses are in WebXR local-floor coordinates (y up, -z forward), quaternions (x, y, z, w).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+
+MAX_POSE_BYTES = 4096
+MAX_CONTROL_BYTES = 16384
+MAX_POSITION = 50.0  # m from the XR origin
+HANDS = ("left", "right")
+CONTROL_TYPES = frozenset({
+    "heartbeat", "ping", "take_control", "release_control", "frames", "handover_answer",
+    "release_to_autonomy", "select_job", "estop", "reset", "hello",
+})
+
+
+class MessageError(ValueError):
+    """A message that must be dropped; str() is the reason that is counted."""
+
+
+@dataclass(frozen=True)
+class Pose:
+    position: tuple[float, float, float]
+    orientation: tuple[float, float, float, float]
+
+
+@dataclass(frozen=True)
+class HandInput:
+    pose: Pose
+    grip: float  # 0..1
+    trigger: float  # 0..1
+    buttons: tuple[bool, ...] = ()
+    axes: tuple[float, ...] = ()  # thumbstick x, y (x right, y down), as in the WebXR gamepad
+
+    @property
+    def thumbstick(self) -> tuple[float, float]:
+        """The thumbstick: xr-standard puts it on axes 2, 3 (0, 1 on simpler pads)."""
+        if len(self.axes) >= 4:
+            return self.axes[2], self.axes[3]
+        if len(self.axes) >= 2:
+            return self.axes[0], self.axes[1]
+        return 0.0, 0.0
+
+
+@dataclass(frozen=True)
+class PoseMessage:
+    seq: int
+    t: float  # client wall clock, ms since the epoch
+    source: str  # "xr" (headset) or "desktop" (the fallback page)
+    head: Pose | None = None
+    hands: dict[str, HandInput] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ControlMessage:
+    type: str
+    body: dict
+
+
+def _decode(raw, limit: int) -> dict:
+    if isinstance(raw, bytes):
+        if len(raw) > limit:
+            raise MessageError("too large")
+        try:
+            raw = raw.decode("utf-8")
+        except UnicodeDecodeError:
+            raise MessageError("not UTF-8") from None
+    if not isinstance(raw, str):
+        raise MessageError("not text")
+    if len(raw) > limit:
+        raise MessageError("too large")
+    try:
+        msg = json.loads(raw, parse_constant=lambda c: float("nan"))
+    except (ValueError, RecursionError):
+        raise MessageError("not JSON") from None
+    if not isinstance(msg, dict):
+        raise MessageError("not an object")
+    return msg
+
+
+def _number(x, what: str, lo: float = -math.inf, hi: float = math.inf) -> float:
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        raise MessageError(f"{what} is not a number")
+    x = float(x)
+    if not math.isfinite(x):
+        raise MessageError(f"{what} is not finite")
+    if not lo <= x <= hi:
+        raise MessageError(f"{what} out of range")
+    return x
+
+
+def _vector(x, n: int, what: str, bound: float) -> tuple[float, ...]:
+    if not isinstance(x, list) or len(x) != n:
+        raise MessageError(f"{what} must be {n} numbers")
+    return tuple(_number(v, what, -bound, bound) for v in x)
+
+
+def _pose(x, what: str) -> Pose:
+    if not isinstance(x, dict):
+        raise MessageError(f"{what} is not an object")
+    p = _vector(x.get("p"), 3, f"{what}.p", MAX_POSITION)
+    q = _vector(x.get("q"), 4, f"{what}.q", 1.5)
+    norm = math.sqrt(sum(v * v for v in q))
+    if not 0.5 < norm < 1.5:
+        raise MessageError(f"{what}.q is not a unit quaternion")
+    return Pose(p, tuple(v / norm for v in q))
+
+
+def _hand(x, what: str) -> HandInput:
+    if not isinstance(x, dict):
+        raise MessageError(f"{what} is not an object")
+    buttons = x.get("buttons", [])
+    axes = x.get("axes", [])
+    if not isinstance(buttons, list) or len(buttons) > 16 or not all(isinstance(b, bool) for b in buttons):
+        raise MessageError(f"{what}.buttons must be at most 16 booleans")
+    if not isinstance(axes, list) or len(axes) > 8:
+        raise MessageError(f"{what}.axes must be at most 8 numbers")
+    return HandInput(
+        pose=_pose(x, what),
+        grip=_number(x.get("grip", 0.0), f"{what}.grip", 0.0, 1.0),
+        trigger=_number(x.get("trigger", 0.0), f"{what}.trigger", 0.0, 1.0),
+        buttons=tuple(buttons),
+        axes=tuple(_number(a, f"{what}.axes", -1.0, 1.0) for a in axes),
+    )
+
+
+def parse_pose(raw) -> PoseMessage:
+    msg = _decode(raw, MAX_POSE_BYTES)
+    if msg.get("type") != "pose":
+        raise MessageError("not a pose message")
+    seq = msg.get("seq")
+    if isinstance(seq, bool) or not isinstance(seq, int) or not 0 <= seq < 2**53:
+        raise MessageError("seq must be a non-negative integer")
+    source = msg.get("source", "xr")
+    if source not in ("xr", "desktop"):
+        raise MessageError("unknown source")
+    head = _pose(msg["head"], "head") if msg.get("head") is not None else None
+    hands_in = msg.get("hands", {})
+    if not isinstance(hands_in, dict) or not set(hands_in) <= set(HANDS):
+        raise MessageError("hands must map left/right to inputs")
+    hands = {k: _hand(v, k) for k, v in hands_in.items() if v is not None}
+    return PoseMessage(seq=seq, t=_number(msg.get("t"), "t", 0.0, 1e14), source=source, head=head, hands=hands)
+
+
+def parse_control(raw) -> ControlMessage:
+    msg = _decode(raw, MAX_CONTROL_BYTES)
+    kind = msg.get("type")
+    if kind not in CONTROL_TYPES:
+        raise MessageError("unknown message type")
+    if "t" in msg:
+        _number(msg["t"], "t", 0.0, 1e14)
+    if kind == "frames":
+        items = msg.get("items")
+        if not isinstance(items, list) or len(items) > 256:
+            raise MessageError("frames.items must be a list of at most 256 reports")
+        for it in items:
+            if not isinstance(it, list) or len(it) != 3:
+                raise MessageError("a frame report is [marker, presented_ms, decoded_ms]")
+            _number(it[0], "marker", 0, 2**20)
+            _number(it[1], "presented", 0.0, 1e14)
+            _number(it[2], "decoded", 0.0, 1e14)
+    elif kind == "release_to_autonomy":
+        _number(msg.get("level"), "level", 1, 3)
+    elif kind == "handover_answer":
+        if msg.get("answer") not in ("accept", "decline"):
+            raise MessageError("answer must be accept or decline")
+        if not isinstance(msg.get("request"), str) or len(msg["request"]) > 64:
+            raise MessageError("request must be an id")
+    elif kind == "select_job":
+        if not isinstance(msg.get("job"), str) or len(msg["job"]) > 128:
+            raise MessageError("job must be an id")
+    return ControlMessage(kind, msg)
+
+
+def json_safe(x):
+    """A copy with non-finite floats as null and numpy values as plain ones: strict JSON."""
+    if isinstance(x, dict):
+        return {str(k): json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [json_safe(v) for v in x]
+    if hasattr(x, "tolist"):
+        return json_safe(x.tolist())
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def dumps(x) -> str:
+    return json.dumps(json_safe(x), allow_nan=False)
+
+
+class RateLimit:
+    """A token bucket: at most `rate` messages a second, bursts up to `burst`."""
+
+    def __init__(self, rate: float, burst: float):
+        self.rate, self.burst = rate, burst
+        self._tokens = burst
+        self._t = time.monotonic()
+
+    def allow(self, now: float | None = None) -> bool:
+        now = time.monotonic() if now is None else now
+        self._tokens = min(self.burst, self._tokens + (now - self._t) * self.rate)
+        self._t = now
+        if self._tokens >= 1.0:
+            self._tokens -= 1.0
+            return True
+        return False
+
+
+class Rejections(Counter):
+    """Dropped messages by reason."""
+
+    def add(self, reason: str) -> None:
+        self[reason] += 1
+
+    @property
+    def total(self) -> int:
+        return sum(self.values())

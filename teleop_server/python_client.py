@@ -1,0 +1,154 @@
+"""A headless operator client on aiortc: the same wire protocol as the headset page.
+
+Used by tests and by the latency benchmark where no browser is wanted. It answers
+the server's offer, reads the frame marker from every decoded frame, reports frames
+back (so the server measures glass-to-glass on one clock), and sends poses and
+heartbeats like the page does.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import json
+import time
+
+import httpx
+from aiortc import RTCConfiguration, RTCPeerConnection, RTCSessionDescription
+from aiortc.mediastreams import MediaStreamError
+
+from teleop_server import frame_marker, webrtc_compat
+
+IDENTITY = (0.0, 0.0, 0.0, 1.0)
+
+
+def hand(position, orientation=IDENTITY, grip=0.0, trigger=0.0, axes=(0.0, 0.0, 0.0, 0.0)) -> dict:
+    return {"p": list(map(float, position)), "q": list(map(float, orientation)), "grip": grip,
+            "trigger": trigger, "buttons": [], "axes": list(axes)}
+
+
+class TeleopClient:
+    def __init__(self, url: str, token: str, name: str = "python-client", control: bool = True,
+                 heartbeat_hz: float = 10.0, verify: bool = False):
+        self.url, self.token, self.name, self.control = url.rstrip("/"), token, name, control
+        self.heartbeat_period = 1.0 / heartbeat_hz
+        self.verify = verify
+        self.pc: RTCPeerConnection | None = None
+        self.session_id: str | None = None
+        self.video: dict = {}
+        self.channels: dict = {}
+        self.events: list[dict] = []
+        self.frames: collections.deque = collections.deque(maxlen=20000)  # (marker, decoded wall time)
+        self.last_luma = None
+        self.decoded = 0
+        self.unreadable = 0
+        self._seq = 0
+        self._tasks: list[asyncio.Task] = []
+        self._reports: list = []
+        self.heartbeats = True
+        self.opened = asyncio.Event()
+        self.welcome = asyncio.Event()
+        self.first_frame = asyncio.Event()
+
+    @property
+    def headers(self) -> dict:
+        return {"Authorization": f"Bearer {self.token}"}
+
+    async def connect(self, timeout: float = 20.0) -> None:
+        webrtc_compat.cap_dtls_at_1_2()
+        async with httpx.AsyncClient(verify=self.verify, timeout=timeout) as http:
+            r = await http.post(f"{self.url}/api/sessions", json={"name": self.name, "control": self.control},
+                                headers=self.headers)
+            r.raise_for_status()
+            body = r.json()
+            self.session_id, self.video = body["id"], body["video"]
+            self.pc = RTCPeerConnection(RTCConfiguration(iceServers=[]))
+            self.pc.on("datachannel", self._on_channel)
+            self.pc.on("track", self._on_track)
+            await self.pc.setRemoteDescription(RTCSessionDescription(**body["offer"]))
+            await self.pc.setLocalDescription(await self.pc.createAnswer())
+            r = await http.post(f"{self.url}/api/sessions/{self.session_id}/answer",
+                                json={"sdp": self.pc.localDescription.sdp, "type": "answer"}, headers=self.headers)
+            r.raise_for_status()
+        await asyncio.wait_for(self.welcome.wait(), timeout)
+        self._tasks.append(asyncio.ensure_future(self._heartbeat_loop()))
+
+    def _on_channel(self, channel) -> None:
+        self.channels[channel.label] = channel
+        if channel.label == "control":
+            channel.on("message", self._on_control)
+        if {"pose", "control"} <= set(self.channels):
+            self.opened.set()
+
+    def _on_control(self, raw) -> None:
+        msg = json.loads(raw)
+        self.events.append(msg)
+        if msg.get("type") == "welcome":
+            self.video = msg.get("video") or self.video
+            self.welcome.set()
+
+    def _on_track(self, track) -> None:
+        if track.kind == "video":
+            self._tasks.append(asyncio.ensure_future(self._read_video(track)))
+
+    async def _read_video(self, track) -> None:
+        while True:
+            try:
+                frame = await track.recv()
+            except MediaStreamError:
+                return
+            now = time.time()
+            img = frame.to_ndarray(format="yuv420p")
+            luma = img[:frame.height]
+            self.last_luma = luma
+            self.decoded += 1
+            layout = self._layout()
+            marker = frame_marker.read(luma, layout) if layout else None
+            if marker is None:
+                self.unreadable += 1
+                continue
+            self.frames.append((marker, now))
+            self._reports.append([marker, now * 1e3, now * 1e3])
+            self.first_frame.set()
+            if len(self._reports) >= 5:
+                self.send_control({"type": "frames", "items": self._reports})
+                self._reports = []
+
+    def _layout(self) -> frame_marker.MarkerLayout | None:
+        m = (self.video or {}).get("marker")
+        return frame_marker.MarkerLayout(**m) if m else None
+
+    async def _heartbeat_loop(self) -> None:
+        while True:
+            await asyncio.sleep(self.heartbeat_period)
+            if self.heartbeats:
+                self.send_control({"type": "heartbeat", "t": time.time() * 1e3})
+
+    # -- sending ---------------------------------------------------------------------
+    def send_control(self, msg: dict | str) -> None:
+        ch = self.channels.get("control")
+        if ch is not None and ch.readyState == "open":
+            ch.send(msg if isinstance(msg, str) else json.dumps(msg))
+
+    def send_raw_pose(self, raw) -> None:
+        ch = self.channels.get("pose")
+        if ch is not None and ch.readyState == "open":
+            ch.send(raw)
+
+    def send_pose(self, right: dict | None = None, left: dict | None = None, head: dict | None = None,
+                  source: str = "xr") -> None:
+        self._seq += 1
+        hands = {k: v for k, v in (("right", right), ("left", left)) if v is not None}
+        msg = {"type": "pose", "seq": self._seq, "t": time.time() * 1e3, "source": source, "hands": hands}
+        if head is not None:
+            msg["head"] = head
+        self.send_raw_pose(json.dumps(msg))
+
+    def events_of(self, kind: str) -> list[dict]:
+        return [e for e in self.events if e.get("type") == kind]
+
+    async def close(self) -> None:
+        for t in self._tasks:
+            t.cancel()
+        if self.pc is not None:
+            await self.pc.close()

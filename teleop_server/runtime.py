@@ -1,0 +1,180 @@
+"""The running stack behind the web server: robot, video, control loop, clients.
+
+Created and torn down by the app's lifespan; every part that has a thread is
+started and stopped here, in order, so Ctrl-C leaves the robot stopped.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+
+from sim.interface import Robot
+from teleop_server.config import ServerConfig
+from teleop_server.control_loop import ControlLoop
+from teleop_server.operators import ControlArbiter
+from teleop_server.peer_session import PeerSession
+from teleop_server.video_track import FrameSource
+from teleop_server import webrtc_compat
+
+log = logging.getLogger(__name__)
+
+
+def make_robot(config: ServerConfig) -> Robot:
+    if config.robot != "sim":
+        raise ValueError(f"unknown robot backend {config.robot!r} (available: sim)")
+    from sim import description as desc
+    from sim.robot import SimRobot
+
+    return SimRobot(eye_size=config.video.eye_size, camera_fps=config.video.fps, arm_q=desc.ARM_READY)
+
+
+class TeleopRuntime:
+    def __init__(self, config: ServerConfig, robot: Robot | None = None):
+        self.config = config
+        webrtc_compat.apply(loopback=config.loopback_ice)
+        v = config.video
+        webrtc_compat.set_video_bitrate("h264", webrtc_compat.BitrateLimits(v.bitrate_start, v.bitrate_min, v.bitrate_max))
+        webrtc_compat.set_video_bitrate("vp8", webrtc_compat.BitrateLimits(
+            min(v.bitrate_start, 1_500_000), min(v.bitrate_min, 250_000), v.bitrate_max))
+        self.robot = robot or make_robot(config)
+        self.frames = FrameSource(self.robot)
+        self.pedal = None
+        if config.pedal:
+            from pedal.calibration import calibration_path
+            from pedal.mapping import Calibration
+            from pedal.reader import PedalReader
+
+            path = calibration_path(config.pedal_operator)
+            self.calibration = Calibration.load(path) if path.exists() else Calibration.default()
+            self.pedal = PedalReader(config.pedal)
+        else:
+            self.calibration = None
+        self.control = ControlLoop(self.robot, settings=config.control, pedal=self.pedal,
+                                   calibration=self.calibration)
+        self.control.on_event = self._on_control_event
+        self.arbiter = ControlArbiter()
+        self.sessions: dict[str, PeerSession] = {}
+        self.loop: asyncio.AbstractEventLoop | None = None
+        self.started = 0.0
+        self.authority = None  # set by sgraph_link when the autonomy runs beside the operator
+
+    # -- lifecycle -------------------------------------------------------------------
+    def start(self) -> None:
+        self.loop = asyncio.get_running_loop()
+        self.robot.start()
+        if self.pedal is not None:
+            self.pedal.start()
+        self.control.start()
+        self.started = time.time()
+
+    async def wait_for_camera(self, timeout: float = 30.0) -> None:
+        """Until the first stereo frame, so every client learns the lens at once."""
+        deadline = time.monotonic() + timeout
+        while not self.frames.describe():
+            if time.monotonic() > deadline:
+                raise RuntimeError("the robot's stereo camera delivered no frame")
+            await asyncio.sleep(0.05)
+
+    async def stop(self) -> None:
+        for s in list(self.sessions.values()):
+            await s.close()
+        self.control.stop()
+        if self.pedal is not None:
+            self.pedal.stop()
+        self.robot.stop_base()
+        close = getattr(self.robot, "close", None)
+        (close or self.robot.stop)()
+
+    # -- sessions --------------------------------------------------------------------
+    async def open_session(self, name: str, want_control: bool) -> tuple[PeerSession, dict]:
+        session = PeerSession(self, name, want_control)
+        self.sessions[session.id] = session
+        try:
+            offer = await session.offer()
+        except Exception:
+            await session.close()
+            raise
+        return session, offer
+
+    def join(self, session: PeerSession) -> bool:
+        got = self.arbiter.join(session.client, session.want_control)
+        self.control.set_holder(self.arbiter.holder)
+        self.arbiter._broadcast()
+        return got
+
+    def leave(self, session: PeerSession) -> None:
+        self.sessions.pop(session.id, None)
+        self.arbiter.leave(session.id)
+        self.control.set_holder(self.arbiter.holder)
+        self.arbiter._broadcast()
+
+    def take_control(self, client_id: str) -> None:
+        self.arbiter.take(client_id)
+        self.control.set_holder(self.arbiter.holder)
+
+    def release_control(self, client_id: str) -> None:
+        self.arbiter.release(client_id)
+        self.control.set_holder(self.arbiter.holder)
+
+    def stop_robot(self) -> None:
+        """Whoever commands: nobody does now; the base stops and the arm holds."""
+        if self.arbiter.holder is not None:
+            self.arbiter.release(self.arbiter.holder)
+        self.control.set_holder(None)
+        self.robot.stop_base()
+
+    def authority_message(self, session: PeerSession, kind: str, body: dict) -> None:
+        """Handover answers, releases to autonomy, e-stop: for the authority, if one runs."""
+        if self.authority is None:
+            session.send({"type": "error", "message": f"{kind}: no autonomy is running on this server"})
+            return
+        self.authority.handle_operator_message(session, kind, body)
+
+    def _on_control_event(self, event: dict) -> None:
+        for s in list(self.sessions.values()):
+            s.send(event)
+
+    def broadcast(self, event: dict) -> None:
+        for s in list(self.sessions.values()):
+            s.send(event)
+
+    # -- status ----------------------------------------------------------------------
+    def telemetry(self, session: PeerSession | None = None) -> dict:
+        st = self.robot.state()
+        c = self.control
+        holder = self.arbiter.holder
+        return {
+            "type": "telemetry",
+            "server_time": time.time() * 1e3,
+            "mode": c.commander(),
+            "holder": self.sessions[holder].name if holder in self.sessions else None,
+            "you": session is not None and holder == session.id,
+            "operator_live": c.live,
+            "arm_engaged": c.engaged,
+            "base_source": c.base_source,
+            "base_velocity": list(c.base_velocity),
+            "robot": {"time": st.time, "base_pose": st.base_pose.tolist(), "gripper": st.gripper_opening},
+            "pedal": None if self.pedal is None else {"connected": self.pedal.connected.is_set()},
+        }
+
+    def status(self) -> dict:
+        t = self.telemetry()
+        t.pop("type")
+        return t | {
+            "uptime_s": time.time() - self.started,
+            "clients": self.arbiter.clients(),
+            "video": self.frames.describe() | {"codec": self.config.video.codec, "fps": self.config.video.fps,
+                                               "frames": self.frames.frames},
+            "control": {"rate_hz": self.config.control.rate_hz, "ticks": c_stats(self.control),
+                        "rejected": dict(self.control.rejected)} | self.control.latency_summary(),
+            "sessions": {s.id: {"name": s.name, "rejected": dict(s.rejected), "received": dict(s.received),
+                                "codec": s.codec} | s.latency_summary()
+                         for s in self.sessions.values()},
+        }
+
+
+def c_stats(control: ControlLoop) -> dict:
+    s = control.stats
+    return {"ticks": s.ticks, "late": s.late_ticks, "resyncs": s.resyncs, "max_lateness_ms": s.max_lateness * 1e3}

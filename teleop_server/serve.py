@@ -1,0 +1,121 @@
+"""`teleop serve`: the server on a robot, over HTTPS, until Ctrl-C.
+
+Also `ServerThread`, the same server on a background thread, for tests and
+benchmarks that drive it from the outside.
+"""
+
+from __future__ import annotations
+
+import logging
+import secrets
+import socket
+import threading
+import time
+import urllib.request
+
+import uvicorn
+
+from teleop_server.app import create_app
+from teleop_server.certs import ensure_certificate, lan_addresses
+from teleop_server.config import ServerConfig
+
+log = logging.getLogger(__name__)
+
+
+def _uvicorn_config(config: ServerConfig, log_level: str = "warning") -> uvicorn.Config:
+    app = create_app(config)
+    kwargs = {}
+    if not config.http:
+        cert, key, _ = ensure_certificate(config.state_dir / "tls")
+        kwargs = {"ssl_certfile": str(cert), "ssl_keyfile": str(key)}
+    return uvicorn.Config(app, host=config.host, port=config.port, log_level=log_level,
+                          timeout_graceful_shutdown=3, ws="none", **kwargs)
+
+
+def banner(config: ServerConfig) -> str:
+    scheme = "http" if config.http else "https"
+    hosts = ["127.0.0.1"] if config.http or config.host in ("127.0.0.1", "localhost") else lan_addresses()
+    if config.host not in ("0.0.0.0", "::") and config.host not in hosts:
+        hosts = [config.host]
+    lines = ["Spot teleop server is up.", "Open on the headset (Quest browser) and press Enter VR:"]
+    lines += [f"  {scheme}://{h}:{config.port}/?token={config.token}" for h in hosts]
+    if not config.http:
+        _, _, fp = ensure_certificate(config.state_dir / "tls")
+        lines += [
+            "The certificate is self-signed for this machine: the first time, the headset warns;",
+            "choose Advanced -> Proceed. Its SHA-256 fingerprint, to compare:",
+            f"  {fp}",
+            f"Over USB instead: adb reverse tcp:{config.port} tcp:{config.port}, then "
+            f"https://localhost:{config.port}/?token={config.token}",
+        ]
+    else:
+        lines.append("Plain HTTP: WebXR works only on this machine (localhost).")
+    lines.append("Ctrl-C stops the robot and the server.")
+    return "\n".join(lines)
+
+
+def run(config: ServerConfig) -> int:
+    config.token = config.token or secrets.token_urlsafe(12)
+    server = uvicorn.Server(_uvicorn_config(config, log_level="info"))
+    # The banner prints once the socket listens; uvicorn's own startup log shows it too.
+    threading.Thread(target=_print_when_up, args=(server, config), daemon=True).start()
+    server.run()
+    return 0
+
+
+def _print_when_up(server: uvicorn.Server, config: ServerConfig) -> None:
+    while not server.started and not server.should_exit:
+        time.sleep(0.05)
+    if server.started:
+        print(banner(config), flush=True)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class ServerThread:
+    """The full server on a background thread: `with ServerThread(cfg) as srv: srv.url`."""
+
+    def __init__(self, config: ServerConfig, runtime=None, startup_timeout: float = 60.0):
+        self.config = config
+        config.token = config.token or secrets.token_urlsafe(12)
+        if not config.port:
+            config.port = free_port()
+        self.app = create_app(config, runtime)
+        ucfg = uvicorn.Config(self.app, host=config.host, port=config.port, log_level="warning",
+                              timeout_graceful_shutdown=3, ws="none")
+        self.server = uvicorn.Server(ucfg)
+        self._thread = threading.Thread(target=self.server.run, name="teleop-server", daemon=True)
+        self.startup_timeout = startup_timeout
+
+    @property
+    def url(self) -> str:
+        host = "127.0.0.1" if self.config.host in ("0.0.0.0", "") else self.config.host
+        return f"http://{host}:{self.config.port}"
+
+    @property
+    def runtime(self):
+        return self.app.state.runtime
+
+    def start(self) -> "ServerThread":
+        self._thread.start()
+        deadline = time.time() + self.startup_timeout
+        while not self.server.started:
+            if not self._thread.is_alive() or time.time() > deadline:
+                raise RuntimeError("the teleop server did not start")
+            time.sleep(0.05)
+        urllib.request.urlopen(f"{self.url}/api/health", timeout=5).read()
+        return self
+
+    def stop(self) -> None:
+        self.server.should_exit = True
+        self._thread.join(timeout=15)
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.stop()

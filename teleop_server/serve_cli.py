@@ -1,0 +1,58 @@
+"""`teleop serve` arguments -> ServerConfig; the server itself is imported only to run."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+
+
+def add_parser(sub) -> None:
+    from teleop_server.config import CODECS, DEFAULT_STATE_DIR, ServerConfig, VideoSettings
+
+    d, v = ServerConfig(), VideoSettings()
+    p = sub.add_parser("serve", help="the teleop server on a robot, ready for a headset",
+                       description="Serve the headset page, stream stereo video over WebRTC and run the "
+                                   "control loop. HTTPS with a self-signed certificate unless --http.",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--host", default=d.host, help="address to listen on")
+    p.add_argument("--port", type=int, default=d.port)
+    p.add_argument("--token", default=None, help="operator token (default: a fresh random one, printed)")
+    p.add_argument("--robot", default=d.robot, choices=("sim",), help="robot backend")
+    p.add_argument("--http", action="store_true",
+                   help="plain HTTP, for use on this machine only (WebXR needs a secure context elsewhere)")
+    p.add_argument("--codec", default=v.codec, choices=CODECS, help="preferred video codec")
+    p.add_argument("--fps", type=float, default=v.fps, help="video frame rate (camera and stream)")
+    p.add_argument("--eye-size", type=int, default=v.eye_size, help="pixels per eye; the stream is twice as wide")
+    p.add_argument("--bitrate", type=float, default=v.bitrate_start / 1e6, help="start bitrate, Mbit/s")
+    p.add_argument("--max-bitrate", type=float, default=v.bitrate_max / 1e6, help="ceiling, Mbit/s")
+    p.add_argument("--pedal", default=None, metavar="PORT", help="serial port (or pty) of the foot pedal")
+    p.add_argument("--pedal-operator", default=d.pedal_operator, help="whose pedal calibration to load")
+    p.add_argument("--heartbeat-timeout", type=float, default=d.control.heartbeat_timeout,
+                   help="seconds without the page's heartbeat before the robot holds")
+    p.add_argument("--loopback-ice", action="store_true",
+                   help="offer 127.0.0.1 to WebRTC (a client on this machine with no other network)")
+    p.add_argument("--state-dir", type=Path, default=DEFAULT_STATE_DIR, help="where the certificate is kept")
+    p.set_defaults(func=_cmd_serve)
+
+
+def config_from_args(args):
+    from teleop_server.config import ServerConfig, VideoSettings
+
+    cfg = ServerConfig(host=args.host, port=args.port, token=args.token, http=args.http, robot=args.robot,
+                       state_dir=args.state_dir, loopback_ice=args.loopback_ice, pedal=args.pedal,
+                       pedal_operator=args.pedal_operator,
+                       video=VideoSettings(codec=args.codec, fps=args.fps, eye_size=args.eye_size,
+                                           bitrate_start=int(args.bitrate * 1e6),
+                                           bitrate_max=int(max(args.max_bitrate, args.bitrate) * 1e6)))
+    cfg.control.heartbeat_timeout = args.heartbeat_timeout
+    return cfg
+
+
+def _cmd_serve(args) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.getLogger("aioice").setLevel(logging.WARNING)
+    logging.getLogger("aiortc").setLevel(logging.WARNING)
+    from teleop_server import serve
+
+    return serve.run(config_from_args(args))

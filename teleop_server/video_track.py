@@ -1,0 +1,176 @@
+"""The stereo video: the robot's newest side-by-side frame, stamped, into WebRTC.
+
+One `FrameSource` per server converts each camera frame once (RGB -> I420, the frame
+marker written into the luma) on the camera's thread; every peer's `StereoVideoTrack`
+then hands the encoder the newest converted frame. Latest wins everywhere: a slow
+encoder or link skips frames, it never builds a queue.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import fractions
+import threading
+import time
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from aiortc import MediaStreamTrack
+from av import VideoFrame
+
+from sim.interface import Robot, StereoFrame
+from teleop_server import frame_marker
+
+CLOCK_RATE = 90000
+TIME_BASE = fractions.Fraction(1, CLOCK_RATE)
+
+
+@dataclass(frozen=True)
+class ConvertedFrame:
+    number: int
+    capture_time: float  # wall clock, s
+    converted_time: float
+    i420: np.ndarray  # (H * 3 / 2) x W, the marker already in its luma
+
+
+@dataclass
+class FrameTimes:
+    capture: float
+    converted: float
+    sent: float | None = None  # handed to the encoder (first track to take it)
+
+
+class FrameSource:
+    def __init__(self, robot: Robot, keep: int = 2000):
+        self.robot = robot
+        self._lock = threading.Lock()
+        self._latest: ConvertedFrame | None = None
+        self._subscribers: list["StereoVideoTrack"] = []
+        self.times: collections.OrderedDict[int, FrameTimes] = collections.OrderedDict()
+        self._keep = keep
+        self.layout: frame_marker.MarkerLayout | None = None
+        self.lens = None
+        self.size: tuple[int, int] | None = None  # width, height of the SBS frame
+        self.frames = 0
+        robot.add_frame_listener(self._on_frame)
+
+    def describe(self) -> dict:
+        """What a client needs to draw the video: lens, frame size, marker layout."""
+        frame = self.robot.latest_frame()
+        if self.lens is None and frame is not None:
+            self._prepare(frame)
+        if self.lens is None:
+            return {}
+        return {"lens": self.lens.to_dict(), "width": self.size[0], "height": self.size[1],
+                "marker": self.layout.to_dict()}
+
+    def _prepare(self, frame: StereoFrame) -> None:
+        h, w = frame.image.shape[:2]
+        self.size = (w, h)
+        self.lens = frame.lens
+        self.layout = frame_marker.MarkerLayout.for_frame(h, frame.lens.width)
+
+    def _on_frame(self, frame: StereoFrame) -> None:
+        if self.layout is None:
+            self._prepare(frame)
+        i420 = cv2.cvtColor(frame.image, cv2.COLOR_RGB2YUV_I420)
+        h = frame.image.shape[0]
+        frame_marker.stamp(i420[:h], frame.frame_number, self.layout)
+        converted = ConvertedFrame(frame.frame_number, frame.capture_time, time.time(), i420)
+        with self._lock:
+            self._latest = converted
+            self.frames += 1
+            self.times[frame.frame_number] = FrameTimes(frame.capture_time, converted.converted_time)
+            while len(self.times) > self._keep:
+                self.times.popitem(last=False)
+            subscribers = list(self._subscribers)
+        for track in subscribers:
+            track.notify()
+
+    def latest(self) -> ConvertedFrame | None:
+        return self._latest
+
+    def mark_sent(self, number: int, when: float) -> None:
+        with self._lock:
+            t = self.times.get(number)
+            if t is not None and t.sent is None:
+                t.sent = when
+
+    def frame_times(self, number: int) -> FrameTimes | None:
+        with self._lock:
+            return self.times.get(number)
+
+    def subscribe(self, track: "StereoVideoTrack") -> None:
+        with self._lock:
+            self._subscribers.append(track)
+
+    def unsubscribe(self, track: "StereoVideoTrack") -> None:
+        with self._lock:
+            if track in self._subscribers:
+                self._subscribers.remove(track)
+
+
+class StereoVideoTrack(MediaStreamTrack):
+    """A video track that always sends the newest stereo frame, at most `max_fps`."""
+
+    kind = "video"
+
+    def __init__(self, source: FrameSource, max_fps: float = 30.0):
+        super().__init__()
+        self.source = source
+        self.min_interval = 1.0 / max_fps
+        self._loop = asyncio.get_running_loop()
+        self._event = asyncio.Event()
+        self._last_number = -1
+        self._last_pts = -1
+        self._last_sent = 0.0
+        self._t0: float | None = None
+        self.sent = 0
+        self.skipped = 0  # camera frames that were never sent (the encoder or pacing was behind)
+        source.subscribe(self)
+        if source.latest() is not None:
+            self._event.set()
+
+    def notify(self) -> None:
+        """Called on the camera thread when a new frame is ready."""
+        try:
+            self._loop.call_soon_threadsafe(self._event.set)
+        except RuntimeError:  # the loop has closed: the server is shutting down
+            pass
+
+    async def recv(self) -> VideoFrame:
+        while True:
+            if self.readyState != "live":
+                from aiortc.mediastreams import MediaStreamError
+
+                raise MediaStreamError
+            await self._event.wait()
+            self._event.clear()
+            frame = self.source.latest()
+            if frame is None or frame.number == self._last_number:
+                continue
+            wait = self._last_sent + self.min_interval * 0.95 - time.monotonic()
+            if wait > 0:  # pacing: a camera faster than the stream's rate
+                await asyncio.sleep(wait)
+                frame = self.source.latest()
+            break
+        if self._last_number >= 0:
+            self.skipped += max(0, frame.number - self._last_number - 1)
+        self._last_number = frame.number
+        if self._t0 is None:
+            self._t0 = frame.capture_time
+        pts = max(self._last_pts + 1, int(round((frame.capture_time - self._t0) * CLOCK_RATE)))
+        self._last_pts = pts
+        out = VideoFrame.from_ndarray(frame.i420, format="yuv420p")
+        out.pts = pts
+        out.time_base = TIME_BASE
+        self._last_sent = time.monotonic()
+        self.source.mark_sent(frame.number, time.time())
+        self.sent += 1
+        return out
+
+    def stop(self) -> None:
+        self.source.unsubscribe(self)
+        super().stop()

@@ -1,0 +1,286 @@
+"""The teleop server on the simulated Spot, driven by a real aiortc client over WebRTC."""
+
+import asyncio
+import json
+import time
+
+import httpx
+import numpy as np
+import pytest
+
+from sim.lab import ROBOT_START
+from teleop_server.config import ServerConfig, VideoSettings
+from teleop_server.python_client import TeleopClient, hand
+from teleop_server.serve import ServerThread
+
+HEAD = {"p": [0.0, 1.6, 0.0], "q": [0.0, 0.0, 0.0, 1.0]}
+HAND0 = np.array([0.2, 1.2, -0.4])
+
+
+@pytest.fixture(scope="module")
+def server():
+    cfg = ServerConfig(http=True, host="127.0.0.1", port=0, loopback_ice=True,
+                       video=VideoSettings(eye_size=480, fps=30))
+    with ServerThread(cfg) as srv:
+        yield srv
+
+
+def run(coro):
+    return asyncio.run(coro)
+
+
+async def connected(server, **kw) -> TeleopClient:
+    c = TeleopClient(server.url, server.config.token, **kw)
+    await c.connect()
+    return c
+
+
+async def until(pred, timeout=10.0, period=0.02):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        await asyncio.sleep(period)
+    return False
+
+
+async def close_all(server, *clients):
+    for c in clients:
+        await c.close()
+    assert await until(lambda: not server.runtime.sessions, 10.0), "sessions did not close"
+
+
+async def stream_hand(c: TeleopClient, path, grip=1.0, rate=60.0, left=None):
+    """Send hand positions at the headset's rate (one per 1/rate s)."""
+    for p in path:
+        c.send_pose(right=hand(p, grip=grip), left=left, head=HEAD)
+        await asyncio.sleep(1.0 / rate)
+
+
+# -- API and security -----------------------------------------------------------------
+
+def test_health_is_open_but_the_api_needs_the_token(server):
+    base = server.url
+    assert httpx.get(f"{base}/api/health").json() == {"ok": True}
+    assert httpx.get(f"{base}/api/status").status_code == 401
+    assert httpx.get(f"{base}/api/status", headers={"Authorization": "Bearer wrong"}).status_code == 401
+    assert httpx.post(f"{base}/api/sessions", json={"name": "x"}).status_code == 401
+    assert httpx.post(f"{base}/api/sessions", json={"name": "x"},
+                      headers={"Authorization": "Bearer nope"}).status_code == 401
+    ok = httpx.get(f"{base}/api/status", headers={"Authorization": f"Bearer {server.config.token}"})
+    assert ok.status_code == 200 and ok.json()["video"]["lens"]["fov_deg"] == 180.0
+    assert httpx.get(f"{base}/api/status?token={server.config.token}").status_code == 200
+    assert not server.runtime.sessions  # a refused request opened nothing
+
+
+def test_the_page_and_three_js_are_served(server):
+    r = httpx.get(f"{server.url}/", follow_redirects=True)
+    assert r.status_code == 200 and "Enter VR" in r.text
+    assert httpx.get(f"{server.url}/vendor/three/build/three.module.js").status_code == 200
+    assert httpx.get(f"{server.url}/client/js/main.js").status_code == 200
+
+
+def test_a_bad_answer_is_refused_and_the_session_dropped(server):
+    h = {"Authorization": f"Bearer {server.config.token}"}
+    sid = httpx.post(f"{server.url}/api/sessions", json={"name": "bad"}, headers=h).json()["id"]
+    r = httpx.post(f"{server.url}/api/sessions/{sid}/answer", json={"sdp": "v=0 garbage", "type": "answer"},
+                   headers=h)
+    assert r.status_code in (400, 500)
+    assert httpx.post(f"{server.url}/api/sessions/nope/answer", json={"sdp": "x"}, headers=h).status_code == 404
+    run(until(lambda: sid not in server.runtime.sessions, 5))
+    if sid in server.runtime.sessions:  # the failed peer may linger: close it explicitly
+        httpx.delete(f"{server.url}/api/sessions/{sid}", headers=h)
+    assert run(until(lambda: not server.runtime.sessions, 5))
+
+
+# -- video --------------------------------------------------------------------------------
+
+def test_stereo_video_arrives_decoded_with_frame_numbers(server):
+    async def body():
+        c = await connected(server)
+        assert await until(lambda: len(c.frames) >= 20, 30), f"only {len(c.frames)} frames decoded"
+        markers = [m for m, _ in c.frames]
+        luma = c.last_luma
+        sess = next(iter(server.runtime.sessions.values()))
+        codec = sess.codec
+        await close_all(server, c)
+        return markers, luma, c.unreadable, c.decoded, codec
+
+    markers, luma, unreadable, decoded, codec = run(body())
+    assert codec == "video/H264"  # the default preference (what Quest decodes in hardware)
+    assert all(b > a for a, b in zip(markers, markers[1:])), "frame numbers must increase"
+    assert unreadable <= 2 and decoded >= 20
+    h, w = luma.shape
+    assert (w, h) == (960, 480)
+    for eye in (0, 1):  # each eye shows the lab: bright, textured, inside the lens circle
+        centre = luma[h // 4:3 * h // 4, eye * h + h // 4:eye * h + 3 * h // 4].astype(float)
+        assert centre.mean() > 30 and centre.std() > 8
+    corner = luma[:20, h - 30:h - 10]  # top-right corner of the left eye: outside the lens
+    assert corner.mean() < 30
+    # Both eyes see the same scene from 6.3 cm apart: similar but not identical.
+    left, right = luma[:, :h].astype(float), luma[:, h:].astype(float)
+    assert 0.5 < np.corrcoef(left.ravel(), right.ravel())[0, 1] < 0.999
+
+
+def test_vp8_is_negotiated_when_preferred():
+    cfg = ServerConfig(http=True, host="127.0.0.1", port=0, loopback_ice=True,
+                       video=VideoSettings(eye_size=480, codec="vp8"))
+    with ServerThread(cfg) as srv:
+        async def body():
+            c = await connected(srv)
+            ok = await until(lambda: len(c.frames) >= 5, 30)
+            codec = next(iter(srv.runtime.sessions.values())).codec
+            await close_all(srv, c)
+            return ok, codec
+
+        ok, codec = run(body())
+    assert ok and codec == "video/VP8"
+
+
+# -- control ------------------------------------------------------------------------------
+
+def test_controller_motion_with_grip_moves_the_tool_by_the_same_amount(server):
+    robot = server.runtime.robot
+
+    async def body():
+        c = await connected(server)
+        await asyncio.sleep(0.3)
+        start = robot.tool_position()
+        # Press the grip where the hand is: nothing moves.
+        await stream_hand(c, [HAND0] * 20)
+        held = robot.tool_position()
+        # Move 12 cm to the operator's right and 8 cm forward over a second, grip held.
+        steps = np.linspace(0, 1, 60)[:, None]
+        path = HAND0 + steps * np.array([0.12, 0.0, -0.08])
+        await stream_hand(c, path)
+        await stream_hand(c, [path[-1]] * 60)  # hold still while the arm settles
+        end = robot.tool_position()
+        # Release the grip and move the hand back: the arm stays.
+        await stream_hand(c, [HAND0] * 30, grip=0.0)
+        after_release = robot.tool_position()
+        rejected = dict(server.runtime.control.rejected)
+        await close_all(server, c)
+        return start, held, end, after_release, rejected
+
+    start, held, end, after_release, rejected = run(body())
+    assert np.linalg.norm(held - start) < 0.005, "engaging the clutch must not move the arm"
+    # WebXR +x (right) is the robot's -y; WebXR -z (forward) is +x. The robot faces +x.
+    assert ROBOT_START[2] == 0.0
+    expected = start + np.array([0.08, -0.12, 0.0])
+    assert np.linalg.norm(end - expected) < 0.015, f"tool at {end}, expected {expected}"
+    assert np.linalg.norm(after_release - end) < 0.005
+    assert not any("not in control" in k for k in rejected)
+
+
+def test_garbage_on_the_data_channels_is_counted_and_ignored(server):
+    robot = server.runtime.robot
+
+    async def body():
+        c = await connected(server)
+        await asyncio.sleep(0.2)
+        bad_poses = [
+            "not json", b"\xff\xfe", "[]", json.dumps({"type": "pose"}),
+            json.dumps({"type": "pose", "seq": 1, "t": time.time() * 1e3,
+                        "hands": {"right": {"p": [float("nan"), 0, 0], "q": [0, 0, 0, 1]}}}).replace("NaN", "NaN"),
+            json.dumps({"type": "pose", "seq": 2, "t": time.time() * 1e3,
+                        "hands": {"right": {"p": [1e9, 0, 0], "q": [0, 0, 0, 1], "grip": 1}}}),
+            json.dumps({"type": "pose", "seq": 3, "t": time.time() * 1e3,
+                        "hands": {"right": {"p": [0, 1, 0], "q": [0, 0, 0, 0], "grip": 1}}}),
+            "x" * 10000,
+        ]
+        for raw in bad_poses:
+            c.send_raw_pose(raw)
+        for raw in ["{}", "nonsense", json.dumps({"type": "launch_missiles"}),
+                    json.dumps({"type": "frames", "items": [["a", 1, 2]]}), "[" * 5000]:
+            c.send_control(raw)
+        await asyncio.sleep(0.5)
+        sess = next(iter(server.runtime.sessions.values()))
+        rejected = sess.rejected.total
+        # The link still works: a real grip-and-move still moves the arm.
+        start = robot.tool_position()
+        await stream_hand(c, [HAND0] * 10)
+        await stream_hand(c, HAND0 + np.linspace(0, 1, 40)[:, None] * np.array([0.0, 0.08, 0.0]))
+        await stream_hand(c, [HAND0 + [0, 0.08, 0]] * 40)
+        moved = robot.tool_position() - start
+        alive = c.pc.connectionState
+        await close_all(server, c)
+        return rejected, moved, alive
+
+    rejected, moved, alive = run(body())
+    assert rejected >= 12, f"only {rejected} bad messages counted"
+    assert alive == "connected"
+    assert moved[2] > 0.06  # WebXR +y is up for the robot too
+
+
+def test_losing_the_heartbeat_stops_the_base_and_holds_the_arm(server):
+    rt = server.runtime
+
+    async def body():
+        c = await connected(server)
+        await asyncio.sleep(0.2)
+        forward = hand([-0.2, 1.2, -0.4], axes=(0, 0, 0, -1.0))  # left thumbstick pushed forward
+        t_end = time.monotonic() + 1.0
+        i = 0
+        while time.monotonic() < t_end:
+            c.send_pose(right=hand(HAND0 + [0, 0, -0.0005 * i], grip=1.0), left=forward, head=HEAD)
+            i += 1
+            await asyncio.sleep(1 / 60)
+        driving = rt.control.base_source, rt.robot.state().base_velocity[0]
+        # The page freezes: no heartbeats, no poses, the transport still up.
+        c.heartbeats = False
+        silent = time.monotonic()
+        await until(lambda: not rt.control.live, 3.0, period=0.005)
+        noticed = time.monotonic() - silent
+        await asyncio.sleep(0.8)
+        v_after = rt.robot.state().base_velocity.copy()
+        dq_after = np.abs(rt.robot.state().arm_dq).max()
+        lost = [e for e in rt.control.events if e["type"] == "operator_lost"]
+        c.heartbeats = True
+        back = await until(lambda: rt.control.live, 3.0)
+        await close_all(server, c)
+        return driving, noticed, v_after, dq_after, lost, back
+
+    driving, noticed, v_after, dq_after, lost, back = run(body())
+    assert driving[0] == "thumbstick" and driving[1] > 0.3
+    assert noticed < 0.3 + 0.25, f"took {noticed:.3f} s to notice the lost operator"
+    assert np.allclose(v_after, 0.0, atol=1e-6), "the base must stop"
+    assert dq_after < 0.01, "the arm must be at rest"
+    assert lost and back
+
+
+def test_a_second_client_watches_and_commands_only_after_taking_over(server):
+    robot = server.runtime.robot
+
+    async def body():
+        first = await connected(server, name="first")
+        second = await connected(server, name="second")
+        await asyncio.sleep(0.3)
+        arb = server.runtime.arbiter
+        holder_before = arb.holder
+        start = robot.tool_position()
+        await stream_hand(second, [HAND0] * 10)
+        await stream_hand(second, HAND0 + np.linspace(0, 1, 30)[:, None] * np.array([0.1, 0, 0]))
+        moved_by_watcher = np.linalg.norm(robot.tool_position() - start)
+        refused = server.runtime.control.rejected["not in control"]
+        second.send_control({"type": "take_control"})
+        taken = await until(lambda: arb.holder == second.session_id, 3)
+        told = await until(lambda: first.events_of("control_lost"), 3)
+        start2 = robot.tool_position()
+        await stream_hand(second, [HAND0] * 10)
+        await stream_hand(second, HAND0 + np.linspace(0, 1, 40)[:, None] * np.array([0.1, 0, 0]))
+        await stream_hand(second, [HAND0 + [0.1, 0, 0]] * 30)
+        moved_by_operator = np.linalg.norm(robot.tool_position() - start2)
+        first_ignored = server.runtime.control.rejected["not in control"]
+        await stream_hand(first, [HAND0] * 5)
+        first_refused = server.runtime.control.rejected["not in control"] - first_ignored
+        lost_event = first.events_of("control_lost")
+        await close_all(server, first, second)
+        return (holder_before == first.session_id, moved_by_watcher, refused, taken, told, moved_by_operator,
+                first_refused, lost_event)
+
+    first_held, watcher, refused, taken, told, operator, first_refused, lost = run(body())
+    assert first_held
+    assert watcher < 0.003 and refused > 0
+    assert taken and told and lost[0]["by"] == "second"
+    assert operator > 0.07
+    assert first_refused == 5

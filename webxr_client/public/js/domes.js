@@ -1,0 +1,42 @@
+// Two half-domes, one per eye, whose texture coordinates follow the equidistant lens
+// the server describes (r = f * theta), so each eye sees its camera exactly as the lens
+// saw the world. The left dome is on layer 1, the right on layer 2: three.js's XR
+// cameras render layer 1 to the left eye only and layer 2 to the right eye only.
+import * as THREE from 'three';
+
+const RADIUS = 20; // m; far enough that the HUD and controllers are always in front
+
+// Texture coordinates of direction n (viewer looks along -z) in one eye of the
+// side-by-side frame. Returns null outside the lens's field of view.
+export function lensUV(n, lens, eye, frameWidth) {
+  const theta = Math.acos(Math.max(-1, Math.min(1, -n.z)));
+  const half = (lens.fov_deg * Math.PI) / 360;
+  if (theta > half + 1e-6) return null;
+  const phi = Math.atan2(n.y, n.x);
+  const r = lens.focal * theta;
+  const ex = lens.cx + 0.5 + r * Math.cos(phi); // pixels in the eye image, x right
+  const ey = lens.cy + 0.5 - r * Math.sin(phi); // pixels, y down
+  const u = (eye * lens.width + ex) / frameWidth;
+  const v = 1 - ey / lens.height; // three.js textures have v up
+  return [u, v];
+}
+
+export function makeDome(texture, lens, eye, frameWidth) {
+  const geo = new THREE.SphereGeometry(RADIUS, 96, 64);
+  const pos = geo.attributes.position, uv = geo.attributes.uv;
+  const n = new THREE.Vector3();
+  // Outside the lens: a corner of this eye's image, which is black.
+  const outside = [(eye * lens.width + 2) / frameWidth, 1 - 2 / lens.height];
+  for (let i = 0; i < pos.count; i++) {
+    n.fromBufferAttribute(pos, i).normalize();
+    const t = lensUV(n, lens, eye, frameWidth) || outside;
+    uv.setXY(i, t[0], t[1]);
+  }
+  uv.needsUpdate = true;
+  const mat = new THREE.MeshBasicMaterial({ map: texture, side: THREE.BackSide, depthWrite: false });
+  const dome = new THREE.Mesh(geo, mat);
+  dome.layers.set(eye === 0 ? 1 : 2);
+  dome.renderOrder = -1;
+  dome.name = eye === 0 ? 'dome-left' : 'dome-right';
+  return dome;
+}

@@ -1,0 +1,63 @@
+// The operator's heads-up display: who commands, who holds control, link quality,
+// latency, arm and base state, and the autonomy's requests to answer. The same state
+// drives the page overlay (desktop) and a panel in front of the eyes (headset).
+import * as THREE from 'three';
+
+const $ = (id) => document.getElementById(id);
+
+export class Hud {
+  constructor() {
+    this.state = { mode: '-', holder: '-', you: false, link: 'connecting', rtt: null, fps: 0,
+                   latency: null, arm: '-', base: '-', request: null, notice: '' };
+    this.canvas = document.createElement('canvas');
+    this.canvas.width = 1024; this.canvas.height = 384;
+    this.texture = new THREE.CanvasTexture(this.canvas);
+    const mat = new THREE.MeshBasicMaterial({ map: this.texture, transparent: true, depthTest: false });
+    this.panel = new THREE.Mesh(new THREE.PlaneGeometry(0.8, 0.3), mat);
+    this.panel.position.set(0, -0.35, -1.2); // below the line of sight, attached to the head
+    this.panel.renderOrder = 10;
+    this._dirty = true;
+  }
+
+  update(patch) {
+    Object.assign(this.state, patch);
+    this._dirty = true;
+    const s = this.state;
+    $('hud-mode').textContent = s.mode;
+    $('hud-holder').textContent = s.you ? `you (${s.holder})` : (s.holder || 'nobody');
+    $('hud-link').textContent = `${s.link}${s.rtt != null ? `, rtt ${s.rtt.toFixed(0)} ms` : ''}, ${s.fps.toFixed(0)} fps`;
+    $('hud-latency').textContent = s.latency ? `glass-to-glass ${s.latency.p50.toFixed(0)} ms (p95 ${s.latency.p95.toFixed(0)})` : '-';
+    $('hud-arm').textContent = s.arm;
+    $('hud-base').textContent = s.base;
+    $('hud-notice').textContent = s.notice || '';
+    const req = $('hud-request');
+    req.hidden = !s.request;
+    if (s.request) $('hud-request-text').textContent = `Autonomy asks for you: ${s.request.reason}`;
+  }
+
+  drawPanel() {
+    if (!this._dirty) return;
+    this._dirty = false;
+    const s = this.state, g = this.canvas.getContext('2d');
+    g.clearRect(0, 0, 1024, 384);
+    g.fillStyle = 'rgba(0,0,0,0.6)';
+    g.fillRect(0, 0, 1024, 384);
+    g.fillStyle = '#eee';
+    g.font = '40px sans-serif';
+    const lines = [
+      `${s.mode}   control: ${s.you ? 'you' : (s.holder || 'nobody')}`,
+      `link ${s.link}  ${s.rtt != null ? `rtt ${s.rtt.toFixed(0)} ms` : ''}  ${s.fps.toFixed(0)} fps`,
+      `latency ${s.latency ? `${s.latency.p50.toFixed(0)} ms` : '-'}   arm ${s.arm}`,
+    ];
+    lines.forEach((l, i) => g.fillText(l, 24, 64 + i * 60));
+    if (s.request) {
+      g.fillStyle = '#fb3';
+      g.fillText(`Request: ${s.request.reason}`, 24, 260);
+      g.fillText('A accept   B decline', 24, 320);
+    } else if (s.notice) {
+      g.fillStyle = '#fb3';
+      g.fillText(s.notice, 24, 290);
+    }
+    this.texture.needsUpdate = true;
+  }
+}

@@ -1,0 +1,217 @@
+// The connection to the teleop server: signaling over HTTPS, one WebRTC peer with the
+// stereo video and two data channels, heartbeats, clock sync, frame reports, and
+// reconnection with backoff whenever any of it drops.
+import { MarkerReader } from './marker.js';
+
+const HEARTBEAT_MS = 100;
+const PING_MS = 1000;
+const REPORT_EVERY = 5;
+const nowMs = () => performance.timeOrigin + performance.now();
+
+export class Link extends EventTarget {
+  constructor({ token, name, video, wantControl = true }) {
+    super();
+    this.token = token;
+    this.name = name;
+    this.video = video;
+    this.wantControl = wantControl;
+    this.state = 'idle';
+    this.pc = null;
+    this.pose = null;
+    this.control = null;
+    this.sessionId = null;
+    this.videoInfo = null;
+    this.marker = null;
+    this.clockOffset = 0; // server clock - this clock, ms
+    this.rtt = null;
+    this.reports = [];
+    this.stats = { connects: 0, framesDecoded: 0, markersRead: 0, lastMarker: null, posesSent: 0,
+                   fps: 0, events: 0 };
+    this._fpsCount = 0;
+    this._fpsT = nowMs();
+    this._timers = [];
+    this._backoff = 500;
+    this._closing = false;
+  }
+
+  headers() {
+    return { 'Content-Type': 'application/json', Authorization: `Bearer ${this.token}` };
+  }
+
+  _set(state, detail) {
+    this.state = state;
+    this.dispatchEvent(new CustomEvent('state', { detail: { state, detail } }));
+  }
+
+  async start() {
+    this._closing = false;
+    while (!this._closing) {
+      try {
+        await this._connect();
+        this._backoff = 500;
+        await this._untilDropped();
+      } catch (err) {
+        this._set('error', String(err.message || err));
+        if (err.fatal) return;
+      }
+      this._teardown();
+      if (this._closing) return;
+      this._set('reconnecting', `in ${this._backoff} ms`);
+      await new Promise((r) => setTimeout(r, this._backoff));
+      this._backoff = Math.min(5000, this._backoff * 2);
+    }
+  }
+
+  async _connect() {
+    this._set('connecting');
+    const res = await fetch('/api/sessions', { method: 'POST', headers: this.headers(),
+      body: JSON.stringify({ name: this.name, control: this.wantControl }) });
+    if (res.status === 401) {
+      const e = new Error('the operator token was refused'); e.fatal = true; throw e;
+    }
+    if (!res.ok) throw new Error(`signaling failed: HTTP ${res.status}`);
+    const body = await res.json();
+    this.sessionId = body.id;
+    this._setVideoInfo(body.video);
+    const pc = new RTCPeerConnection({ iceServers: [] });
+    this.pc = pc;
+    this._dropped = new Promise((resolve) => { this._drop = resolve; });
+    pc.ontrack = (ev) => this._onTrack(ev);
+    pc.ondatachannel = (ev) => this._onChannel(ev.channel);
+    pc.onconnectionstatechange = () => {
+      const s = pc.connectionState;
+      if (s === 'connected') this._set('connected');
+      if (s === 'failed' || s === 'closed') this._drop(s);
+      if (s === 'disconnected') {
+        setTimeout(() => { if (pc.connectionState === 'disconnected') this._drop('disconnected'); }, 2000);
+      }
+    };
+    await pc.setRemoteDescription(body.offer);
+    await pc.setLocalDescription(await pc.createAnswer());
+    await this._gathered(pc, 3000);
+    const r2 = await fetch(`/api/sessions/${body.id}/answer`, { method: 'POST', headers: this.headers(),
+      body: JSON.stringify({ sdp: pc.localDescription.sdp, type: 'answer' }) });
+    if (!r2.ok) throw new Error(`answer refused: HTTP ${r2.status}`);
+    this.stats.connects += 1;
+  }
+
+  _gathered(pc, timeoutMs) {
+    if (pc.iceGatheringState === 'complete') return Promise.resolve();
+    return new Promise((resolve) => {
+      const t = setTimeout(resolve, timeoutMs);
+      pc.addEventListener('icegatheringstatechange', () => {
+        if (pc.iceGatheringState === 'complete') { clearTimeout(t); resolve(); }
+      });
+    });
+  }
+
+  _untilDropped() { return this._dropped.then((why) => { this._set('dropped', why); }); }
+
+  _setVideoInfo(info) {
+    if (info && info.marker) {
+      this.videoInfo = info;
+      this.marker = new MarkerReader(info.marker);
+      this.dispatchEvent(new CustomEvent('video-info', { detail: info }));
+    }
+  }
+
+  _onTrack(ev) {
+    const receiver = ev.receiver;
+    // Ask for the smallest playout delay the browser allows: this is live control.
+    try { receiver.jitterBufferTarget = 0; } catch (e) { /* not supported */ }
+    try { receiver.playoutDelayHint = 0; } catch (e) { /* not supported */ }
+    this.video.srcObject = new MediaStream([ev.track]);
+    this.video.play().catch(() => {});
+    const gen = (this._gen = (this._gen || 0) + 1);
+    const onFrame = (now, meta) => {
+      if (gen !== this._gen) return; // a newer connection has its own loop
+      this._frame(now, meta);
+      this.video.requestVideoFrameCallback(onFrame);
+    };
+    this.video.requestVideoFrameCallback(onFrame);
+  }
+
+  _frame(now, meta) {
+    this.stats.framesDecoded += 1;
+    this._fpsCount += 1;
+    const t = nowMs();
+    if (t - this._fpsT >= 1000) {
+      this.stats.fps = (this._fpsCount * 1000) / (t - this._fpsT);
+      this._fpsCount = 0; this._fpsT = t;
+    }
+    if (!this.marker) return;
+    const n = this.marker.read(this.video);
+    if (n === null) return;
+    this.stats.markersRead += 1;
+    this.stats.lastMarker = n;
+    const presented = performance.timeOrigin + (meta.expectedDisplayTime || now) + this.clockOffset;
+    this.reports.push([n, presented, performance.timeOrigin + now + this.clockOffset]);
+    if (this.reports.length >= REPORT_EVERY) this.flushReports();
+    this.dispatchEvent(new CustomEvent('frame', { detail: { marker: n, meta } }));
+  }
+
+  flushReports() {
+    if (this.reports.length) { this.sendControl({ type: 'frames', items: this.reports }); this.reports = []; }
+  }
+
+  _onChannel(ch) {
+    if (ch.label === 'pose') this.pose = ch;
+    if (ch.label === 'control') {
+      this.control = ch;
+      ch.onmessage = (ev) => this._onMessage(ev.data);
+      ch.onclose = () => this._drop && this._drop('control channel closed');
+      const start = () => {
+        this.sendControl({ type: 'hello', t: nowMs() });
+        this._timers.push(setInterval(() => this.sendControl({ type: 'heartbeat', t: nowMs() }), HEARTBEAT_MS));
+        this._timers.push(setInterval(() => this.ping(), PING_MS));
+        this.ping();
+      };
+      if (ch.readyState === 'open') start(); else ch.onopen = start;
+    }
+  }
+
+  ping() { this.sendControl({ type: 'ping', id: Math.floor(Math.random() * 1e9), t: nowMs() }); }
+
+  _onMessage(data) {
+    let msg;
+    try { msg = JSON.parse(data); } catch (e) { return; }
+    this.stats.events += 1;
+    if (msg.type === 'pong' && typeof msg.t === 'number') {
+      const t1 = nowMs();
+      this.rtt = t1 - msg.t;
+      this.clockOffset = msg.server_time - (msg.t + this.rtt / 2);
+    }
+    if (msg.type === 'welcome') this._setVideoInfo(msg.video);
+    this.dispatchEvent(new CustomEvent('message', { detail: msg }));
+  }
+
+  sendControl(msg) {
+    if (this.control && this.control.readyState === 'open') {
+      this.control.send(JSON.stringify(msg));
+      return true;
+    }
+    return false;
+  }
+
+  sendPose(msg) {
+    if (this.pose && this.pose.readyState === 'open' && this.pose.bufferedAmount < 16384) {
+      this.pose.send(JSON.stringify(msg));
+      this.stats.posesSent += 1;
+      return true;
+    }
+    return false;
+  }
+
+  _teardown() {
+    for (const t of this._timers) clearInterval(t);
+    this._timers = [];
+    if (this.pc) { try { this.pc.close(); } catch (e) { /* closed */ } }
+    this.pc = null; this.pose = null; this.control = null;
+    this.video.srcObject = null;
+  }
+
+  // Simulate a lost link (tests): drop the peer without telling the server.
+  drop() { if (this._drop) this._drop('dropped by the page'); }
+
+  close() { this._closing = true; if (this._drop) this._drop('closed'); this._teardown(); }
+}

@@ -1,0 +1,176 @@
+// The headset page. In a headset: Enter VR puts each eye on its camera's fisheye dome
+// (head rotation rendered here, at the headset's rate), the right controller moves the
+// arm while its grip is held, the left thumbstick or the foot pedal drives the base.
+// Without a headset: the desktop fallback shows the stereo video and maps keys and the
+// mouse onto the same messages.
+import * as THREE from 'three';
+import { makeDome } from './domes.js';
+import { Hud } from './hud.js';
+import { ButtonEdges, DesktopController, PoseSender, readXRFrame } from './input.js';
+import { Link } from './link.js';
+
+const params = new URLSearchParams(location.search);
+const token = params.get('token') || sessionStorage.getItem('teleop-token') || '';
+if (params.get('token')) sessionStorage.setItem('teleop-token', token);
+const name = params.get('name') || 'operator';
+
+const video = document.getElementById('video');
+const hud = new Hud();
+const link = new Link({ token, name, video, wantControl: params.get('watch') === null });
+const sender = new PoseSender(link);
+const desktop = new DesktopController();
+const edges = new ButtonEdges();
+
+// --- rendering -------------------------------------------------------------------
+const canvas = document.getElementById('xr-canvas');
+const renderer = new THREE.WebGLRenderer({ canvas, antialias: false });
+renderer.setPixelRatio(1);
+renderer.xr.enabled = true;
+renderer.xr.setReferenceSpaceType('local-floor');
+const scene = new THREE.Scene();
+const camera = new THREE.PerspectiveCamera(90, 1, 0.05, 100);
+camera.layers.enable(1); // outside XR the page camera shows the left eye's dome
+scene.add(camera);
+camera.add(hud.panel);
+const texture = new THREE.VideoTexture(video);
+texture.colorSpace = THREE.SRGBColorSpace;
+texture.minFilter = THREE.LinearFilter;
+texture.generateMipmaps = false;
+let domes = [];
+
+function buildDomes(info) {
+  for (const d of domes) { scene.remove(d); d.geometry.dispose(); }
+  domes = [0, 1].map((eye) => makeDome(texture, info.lens, eye, info.width));
+  for (const d of domes) scene.add(d);
+}
+
+link.addEventListener('video-info', (e) => buildDomes(e.detail));
+
+// --- messages from the server ----------------------------------------------------
+let lastTelemetry = null;
+link.addEventListener('message', (e) => {
+  const m = e.detail;
+  if (m.type === 'telemetry') {
+    lastTelemetry = m;
+    hud.update({
+      mode: m.mode, holder: m.holder, you: m.you, latency: m.glass_to_glass_ms,
+      arm: m.arm_engaged ? 'following the controller' : 'holding',
+      base: `${m.base_source} ${m.base_velocity.map((v) => v.toFixed(2)).join(' / ')}`,
+      request: m.request || null,
+    });
+  } else if (m.type === 'control_lost') {
+    hud.update({ notice: `${m.by} took control` });
+  } else if (m.type === 'control') {
+    hud.update({ you: m.you, holder: m.holder, notice: m.you ? 'you have control' : hud.state.notice });
+  } else if (m.type === 'handover_request') {
+    hud.update({ request: m });
+  } else if (m.type === 'operator_lost') {
+    hud.update({ notice: 'link to the robot lost: the robot holds' });
+  } else if (m.type === 'error') {
+    hud.update({ notice: m.message });
+  }
+  window.teleop.events.push(m);
+  if (window.teleop.events.length > 500) window.teleop.events.shift();
+});
+link.addEventListener('state', (e) => hud.update({ link: e.detail.state,
+  notice: e.detail.state === 'error' ? e.detail.detail : hud.state.notice }));
+setInterval(() => hud.update({ rtt: link.rtt, fps: link.stats.fps }), 500);
+
+// --- actions (keys, buttons, controller buttons) ---------------------------------
+function act(action) {
+  const req = hud.state.request;
+  if (action === 'take') link.sendControl({ type: 'take_control' });
+  else if (action === 'release') link.sendControl({ type: 'release_control' });
+  else if (action === 'stop') link.sendControl({ type: 'estop' });
+  else if ((action === 'accept' || action === 'decline') && req) {
+    link.sendControl({ type: 'handover_answer', request: req.id, answer: action });
+    hud.update({ request: null });
+  }
+}
+const KEY_ACTIONS = { t: 'take', r: 'release', y: 'accept', n: 'decline', escape: 'stop' };
+desktop.attach(window, (k) => { if (KEY_ACTIONS[k]) act(KEY_ACTIONS[k]); });
+desktop.attachMouse(video);
+document.getElementById('take-control').onclick = () => act('take');
+document.getElementById('release-control').onclick = () => act('release');
+document.getElementById('accept').onclick = () => act('accept');
+document.getElementById('decline').onclick = () => act('decline');
+document.getElementById('eye-view').onchange = (e) => { video.className = e.target.value === 'both' ? '' : e.target.value; };
+
+// --- the desktop loop ------------------------------------------------------------
+let xrSession = null;
+setInterval(() => {
+  if (xrSession) return;
+  const s = desktop.sample();
+  sender.send(s.hands, s.head, 'desktop');
+}, 1000 / 60);
+
+// --- the headset -----------------------------------------------------------------
+let xrFrames = 0;
+function onXRFrame(time, frame) {
+  xrFrames += 1;
+  const session = renderer.xr.getSession();
+  const ref = renderer.xr.getReferenceSpace();
+  if (frame && session && ref) {
+    const { hands, head } = readXRFrame(frame, ref, session);
+    if (Object.keys(hands).length) sender.send(hands, head, 'xr');
+    const r = hands.right;
+    if (r) {
+      if (edges.pressed('A', !!r.buttons[4])) act(hud.state.request ? 'accept' : 'take');
+      if (edges.pressed('B', !!r.buttons[5])) act(hud.state.request ? 'decline' : 'release');
+    }
+    if (head) for (const d of domes) d.position.set(head.p[0], head.p[1], head.p[2]);
+  }
+  hud.drawPanel();
+  renderer.render(scene, camera);
+}
+
+function resize() {
+  const w = window.innerWidth, h = window.innerHeight;
+  renderer.setSize(w, h, false);
+  camera.aspect = w / h;
+  camera.updateProjectionMatrix();
+}
+window.addEventListener('resize', resize);
+resize();
+
+async function enterVR() {
+  const session = await navigator.xr.requestSession('immersive-vr', { requiredFeatures: ['local-floor'] });
+  xrSession = session;
+  document.body.classList.add('xr');
+  session.addEventListener('end', () => { xrSession = null; document.body.classList.remove('xr'); });
+  renderer.setAnimationLoop(onXRFrame); // before setSession, so the first XR frame is ours
+  await renderer.xr.setSession(session);
+  return true;
+}
+
+const enterButton = document.getElementById('enter-vr');
+enterButton.onclick = () => enterVR().catch((e) => hud.update({ notice: `VR failed: ${e.message}` }));
+if (navigator.xr) {
+  navigator.xr.isSessionSupported('immersive-vr').then((ok) => { enterButton.hidden = !ok; });
+}
+
+// --- for tests and diagnostics -----------------------------------------------------
+window.teleop = {
+  link, hud, events: [], enterVR,
+  get xrFrames() { return xrFrames; },
+  get inXR() { return !!xrSession; },
+  get telemetry() { return lastTelemetry; },
+  // Mean and spread of the decoded video, per eye, on a coarse grid: proof of content.
+  videoStats() {
+    if (!video.videoWidth) return null;
+    const c = new OffscreenCanvas(64, 32), g = c.getContext('2d', { willReadFrequently: true });
+    g.drawImage(video, 0, 0, 64, 32);
+    const d = g.getImageData(0, 0, 64, 32).data;
+    const eye = (x0) => {
+      let s = 0, s2 = 0, n = 0;
+      for (let y = 4; y < 28; y++) for (let x = x0 + 4; x < x0 + 28; x++) {
+        const v = d[(y * 64 + x) * 4 + 1]; s += v; s2 += v * v; n++;
+      }
+      const m = s / n; return { mean: m, std: Math.sqrt(Math.max(0, s2 / n - m * m)) };
+    };
+    return { width: video.videoWidth, height: video.videoHeight, left: eye(0), right: eye(32) };
+  },
+};
+
+if (!token) hud.update({ notice: 'no operator token: open the URL the server printed' });
+else link.start();
