@@ -9,15 +9,17 @@ export MUJOCO_GL ?= egl
 
 setup: $(VENV)/.installed
 
-$(VENV)/.installed: pyproject.toml
+$(VENV)/.installed: pyproject.toml webxr_client/package-lock.json
+	bash .ci/system-packages
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'
-	@if [ -f webxr_client/package.json ]; then cd webxr_client && npm ci --no-audit --no-fund; fi
+	cd webxr_client && npm ci --no-audit --no-fund --loglevel=error
 	touch $@
 
+# The teleop server on the simulated Spot, over HTTPS, ready for a headset.
 run: setup
-	$(TELEOP) sim run
+	$(TELEOP) serve $(SERVE_ARGS)
 
 test: setup
 	$(PY) -m pytest -q

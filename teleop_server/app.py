@@ -28,6 +28,7 @@ THREE_DIR = CLIENT_DIR / "node_modules" / "three"
 class SessionRequest(BaseModel):
     name: str = Field("operator", max_length=64)
     control: bool = True  # ask for control (granted only if nobody holds it)
+    client: str | None = Field(None, max_length=64)  # the page's own id: a reconnect resumes its control
 
 
 class Answer(BaseModel):
@@ -78,7 +79,7 @@ def create_app(config: ServerConfig, runtime: TeleopRuntime | None = None) -> Fa
 
     @app.post("/api/sessions")
     async def open_session(req: SessionRequest, rt: TeleopRuntime = Depends(authorised)):
-        session, offer = await rt.open_session(req.name, req.control)
+        session, offer = await rt.open_session(req.name, req.control, req.client)
         return {"id": session.id, "offer": offer, "video": rt.frames.describe()}
 
     @app.post("/api/sessions/{session_id}/answer", status_code=204)

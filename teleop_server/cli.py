@@ -94,6 +94,14 @@ def _cmd_bench(args) -> int:
     return 0
 
 
+def _cmd_screenshots(args) -> int:
+    from teleop_server import screenshots
+
+    for path in screenshots.run(Path(args.out), eye_size=args.eye_size):
+        print(f"wrote {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="teleop",
@@ -123,6 +131,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_serve(sub)
     add_pedal(sub)
+
+    shots = sub.add_parser("screenshots", help="the docs' screenshots: desktop fallback and the headset's eyes")
+    shots.add_argument("--out", default="docs/img", help="output folder")
+    shots.add_argument("--eye-size", type=int, default=960)
+    shots.set_defaults(func=_cmd_screenshots)
 
     names = "; ".join(f"{k}: {v[0]}" for k, v in BENCHMARKS.items())
     bench = sub.add_parser("bench", help="benchmarks that print p50/p95/p99 figures",

@@ -41,3 +41,4 @@ class ServerConfig:
     video: VideoSettings = field(default_factory=VideoSettings)
     control: ControlSettings = field(default_factory=ControlSettings)
     telemetry_hz: float = 5.0
+    session_timeout: float = 15.0  # s of silence after which a client's session is closed

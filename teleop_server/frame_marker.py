@@ -30,7 +30,7 @@ class MarkerLayout:
 
     @classmethod
     def for_frame(cls, height: int, eye_width: int) -> "MarkerLayout":
-        cell = max(8, eye_width // 60)
+        cell = max(4, eye_width // 60)
         margin = cell // 2
         layout = cls(x=margin, y=height - margin - ROWS * cell, cell=cell)
         # The grid's inner corner must lie outside the image circle (radius = eye_width / 2).

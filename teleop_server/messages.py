@@ -155,7 +155,7 @@ def parse_pose(raw) -> PoseMessage:
 def parse_control(raw) -> ControlMessage:
     msg = _decode(raw, MAX_CONTROL_BYTES)
     kind = msg.get("type")
-    if kind not in CONTROL_TYPES:
+    if not isinstance(kind, str) or kind not in CONTROL_TYPES:
         raise MessageError("unknown message type")
     if "t" in msg:
         _number(msg["t"], "t", 0.0, 1e14)
@@ -202,14 +202,14 @@ def dumps(x) -> str:
 class RateLimit:
     """A token bucket: at most `rate` messages a second, bursts up to `burst`."""
 
-    def __init__(self, rate: float, burst: float):
+    def __init__(self, rate: float, burst: float, now: float | None = None):
         self.rate, self.burst = rate, burst
         self._tokens = burst
-        self._t = time.monotonic()
+        self._t = time.monotonic() if now is None else now
 
     def allow(self, now: float | None = None) -> bool:
         now = time.monotonic() if now is None else now
-        self._tokens = min(self.burst, self._tokens + (now - self._t) * self.rate)
+        self._tokens = min(self.burst, self._tokens + max(0.0, now - self._t) * self.rate)
         self._t = now
         if self._tokens >= 1.0:
             self._tokens -= 1.0

@@ -49,9 +49,11 @@ def codec_preferences(preferred: str):
 
 
 class PeerSession:
-    def __init__(self, runtime: "TeleopRuntime", name: str, want_control: bool):
+    def __init__(self, runtime: "TeleopRuntime", name: str, want_control: bool, client_key: str | None = None):
         self.runtime = runtime
         self.id = secrets.token_hex(8)
+        self.client_key = client_key
+        self.last_seen = time.monotonic()
         self.name = name[:64] or "operator"
         self.want_control = want_control
         self.created = time.time()
@@ -108,6 +110,7 @@ class PeerSession:
 
     def _on_pose(self, raw) -> None:
         arrival = time.time()
+        self.last_seen = time.monotonic()
         if not self._pose_limit.allow():
             self.rejected.add("pose rate")
             return
@@ -123,6 +126,7 @@ class PeerSession:
             self.rejected.add(f"pose: {reason}")
 
     def _on_control(self, raw) -> None:
+        self.last_seen = time.monotonic()
         if not self._control_limit.allow():
             self.rejected.add("control rate")
             return

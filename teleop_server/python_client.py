@@ -29,8 +29,9 @@ def hand(position, orientation=IDENTITY, grip=0.0, trigger=0.0, axes=(0.0, 0.0, 
 
 class TeleopClient:
     def __init__(self, url: str, token: str, name: str = "python-client", control: bool = True,
-                 heartbeat_hz: float = 10.0, verify: bool = False):
+                 heartbeat_hz: float = 10.0, verify=False, client_key: str | None = None):
         self.url, self.token, self.name, self.control = url.rstrip("/"), token, name, control
+        self.client_key = client_key
         self.heartbeat_period = 1.0 / heartbeat_hz
         self.verify = verify
         self.pc: RTCPeerConnection | None = None
@@ -45,7 +46,7 @@ class TeleopClient:
         self._seq = 0
         self._tasks: list[asyncio.Task] = []
         self._reports: list = []
-        self.heartbeats = True
+        self.silent = False  # True: send nothing by itself (a frozen or killed page)
         self.opened = asyncio.Event()
         self.welcome = asyncio.Event()
         self.first_frame = asyncio.Event()
@@ -57,7 +58,8 @@ class TeleopClient:
     async def connect(self, timeout: float = 20.0) -> None:
         webrtc_compat.cap_dtls_at_1_2()
         async with httpx.AsyncClient(verify=self.verify, timeout=timeout) as http:
-            r = await http.post(f"{self.url}/api/sessions", json={"name": self.name, "control": self.control},
+            r = await http.post(f"{self.url}/api/sessions", json={"name": self.name, "control": self.control,
+                                                                 "client": self.client_key},
                                 headers=self.headers)
             r.raise_for_status()
             body = r.json()
@@ -110,7 +112,7 @@ class TeleopClient:
             self.frames.append((marker, now))
             self._reports.append([marker, now * 1e3, now * 1e3])
             self.first_frame.set()
-            if len(self._reports) >= 5:
+            if len(self._reports) >= 5 and not self.silent:
                 self.send_control({"type": "frames", "items": self._reports})
                 self._reports = []
 
@@ -121,7 +123,7 @@ class TeleopClient:
     async def _heartbeat_loop(self) -> None:
         while True:
             await asyncio.sleep(self.heartbeat_period)
-            if self.heartbeats:
+            if not self.silent:
                 self.send_control({"type": "heartbeat", "t": time.time() * 1e3})
 
     # -- sending ---------------------------------------------------------------------

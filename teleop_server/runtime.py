@@ -68,6 +68,17 @@ class TeleopRuntime:
             self.pedal.start()
         self.control.start()
         self.started = time.time()
+        self._reaper = asyncio.ensure_future(self._reap_sessions())
+
+    async def _reap_sessions(self) -> None:
+        """Close sessions that went silent (a page killed without a goodbye) or never connected."""
+        while True:
+            await asyncio.sleep(1.0)
+            now = time.monotonic()
+            for s in list(self.sessions.values()):
+                if now - s.last_seen > self.config.session_timeout:
+                    log.info("session %s (%s) silent for %.0f s: closing", s.id, s.name, now - s.last_seen)
+                    await s.close()
 
     async def wait_for_camera(self, timeout: float = 30.0) -> None:
         """Until the first stereo frame, so every client learns the lens at once."""
@@ -78,6 +89,8 @@ class TeleopRuntime:
             await asyncio.sleep(0.05)
 
     async def stop(self) -> None:
+        if getattr(self, "_reaper", None) is not None:
+            self._reaper.cancel()
         for s in list(self.sessions.values()):
             await s.close()
         self.control.stop()
@@ -88,8 +101,9 @@ class TeleopRuntime:
         (close or self.robot.stop)()
 
     # -- sessions --------------------------------------------------------------------
-    async def open_session(self, name: str, want_control: bool) -> tuple[PeerSession, dict]:
-        session = PeerSession(self, name, want_control)
+    async def open_session(self, name: str, want_control: bool, client_key: str | None = None
+                           ) -> tuple[PeerSession, dict]:
+        session = PeerSession(self, name, want_control, client_key)
         self.sessions[session.id] = session
         try:
             offer = await session.offer()
@@ -99,6 +113,14 @@ class TeleopRuntime:
         return session, offer
 
     def join(self, session: PeerSession) -> bool:
+        # The same page reconnecting: its old session is dead; the new one takes its place.
+        for old in [s for s in self.sessions.values() if s is not session and session.client_key
+                    and s.client_key == session.client_key]:
+            was_holder = self.arbiter.is_holder(old.id)
+            self.sessions.pop(old.id, None)
+            self.arbiter.leave(old.id)
+            session.want_control = session.want_control or was_holder
+            asyncio.ensure_future(old.close())
         got = self.arbiter.join(session.client, session.want_control)
         self.control.set_holder(self.arbiter.holder)
         self.arbiter._broadcast()

@@ -59,7 +59,11 @@ def run(config: ServerConfig) -> int:
     server = uvicorn.Server(_uvicorn_config(config, log_level="info"))
     # The banner prints once the socket listens; uvicorn's own startup log shows it too.
     threading.Thread(target=_print_when_up, args=(server, config), daemon=True).start()
-    server.run()
+    try:
+        server.run()  # on Ctrl-C uvicorn shuts down (robot stopped, peers closed), then re-raises it
+    except KeyboardInterrupt:
+        pass
+    print("teleop server stopped.", flush=True)
     return 0
 
 

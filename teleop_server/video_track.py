@@ -68,9 +68,9 @@ class FrameSource:
 
     def _prepare(self, frame: StereoFrame) -> None:
         h, w = frame.image.shape[:2]
-        self.size = (w, h)
-        self.lens = frame.lens
         self.layout = frame_marker.MarkerLayout.for_frame(h, frame.lens.width)
+        self.size = (w, h)
+        self.lens = frame.lens  # last: describe() treats a lens as "ready"
 
     def _on_frame(self, frame: StereoFrame) -> None:
         if self.layout is None:

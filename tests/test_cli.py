@@ -16,7 +16,7 @@ def _teleop(*args, timeout=300):
 def test_help_lists_subcommands():
     out = _teleop("--help")
     assert out.returncode == 0
-    for name in ("sim", "bench", "pedal"):
+    for name in ("sim", "bench", "pedal", "serve"):
         assert name in out.stdout
 
 
@@ -53,3 +53,43 @@ def test_sim_run_reports_status_and_stops_by_itself():
     lines = [line for line in out.stdout.splitlines() if line.startswith("t=")]
     assert len(lines) >= 2
     assert "physics late ticks" in lines[-1]
+
+
+def test_serve_starts_over_https_with_its_own_certificate_and_stops_on_ctrl_c(tmp_path):
+    import signal
+    import time
+
+    import httpx
+
+    from teleop_server.serve import free_port
+
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "teleop_server.cli", "serve", "--host", "127.0.0.1",
+                             "--port", str(port), "--token", "s3cret", "--eye-size", "240",
+                             "--state-dir", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    try:
+        t0 = time.monotonic()
+        banner = []
+        for line in proc.stdout:
+            banner.append(line)
+            if "Ctrl-C stops" in line:
+                break
+        started = time.monotonic() - t0
+        text = "".join(banner)
+        assert f"https://127.0.0.1:{port}/?token=s3cret" in text, text
+        assert "adb reverse" in text and "fingerprint" in text
+        cert = tmp_path / "tls" / "cert.pem"
+        import ssl
+
+        trust = ssl.create_default_context(cafile=str(cert))  # the printed certificate, and only it
+        r = httpx.get(f"https://127.0.0.1:{port}/api/status", verify=trust, headers={"Authorization": "Bearer s3cret"})
+        assert r.status_code == 200 and r.json()["mode"] == "nobody"
+        assert httpx.get(f"https://127.0.0.1:{port}/api/status", verify=trust).status_code == 401
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=20) == 0
+        assert "teleop server stopped." in proc.stdout.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert started < 30, f"took {started:.1f} s to start"

@@ -227,7 +227,7 @@ def test_losing_the_heartbeat_stops_the_base_and_holds_the_arm(server):
             await asyncio.sleep(1 / 60)
         driving = rt.control.base_source, rt.robot.state().base_velocity[0]
         # The page freezes: no heartbeats, no poses, the transport still up.
-        c.heartbeats = False
+        c.silent = True
         silent = time.monotonic()
         await until(lambda: not rt.control.live, 3.0, period=0.005)
         noticed = time.monotonic() - silent
@@ -235,7 +235,7 @@ def test_losing_the_heartbeat_stops_the_base_and_holds_the_arm(server):
         v_after = rt.robot.state().base_velocity.copy()
         dq_after = np.abs(rt.robot.state().arm_dq).max()
         lost = [e for e in rt.control.events if e["type"] == "operator_lost"]
-        c.heartbeats = True
+        c.silent = False
         back = await until(lambda: rt.control.live, 3.0)
         await close_all(server, c)
         return driving, noticed, v_after, dq_after, lost, back
@@ -284,3 +284,31 @@ def test_a_second_client_watches_and_commands_only_after_taking_over(server):
     assert taken and told and lost[0]["by"] == "second"
     assert operator > 0.07
     assert first_refused == 5
+
+
+def test_a_reconnecting_page_resumes_control_and_a_silent_one_is_closed():
+    cfg = ServerConfig(http=True, host="127.0.0.1", port=0, loopback_ice=True, session_timeout=1.5,
+                       video=VideoSettings(eye_size=480))
+    with ServerThread(cfg) as srv:
+        async def body():
+            rt = srv.runtime
+            first = await connected(srv, client_key="tab-1")
+            watcher = await connected(srv, name="watcher", client_key="tab-2")
+            held = rt.arbiter.holder == first.session_id
+            # The page loses its link without a goodbye and comes back as a new session.
+            first.silent = True
+            again = await connected(srv, client_key="tab-1")
+            resumed = await until(lambda: rt.arbiter.holder == again.session_id, 5)
+            old_closed = await until(lambda: first.session_id not in rt.sessions, 5)
+            # A page that goes silent for longer than the session timeout is closed.
+            watcher.silent = True
+            reaped = await until(lambda: watcher.session_id not in rt.sessions, 6)
+            still_there = again.session_id in rt.sessions
+            await first.close()
+            await watcher.close()
+            await close_all(srv, again)
+            return held, resumed, old_closed, reaped, still_there
+
+        held, resumed, old_closed, reaped, still_there = run(body())
+    assert held and resumed and old_closed
+    assert reaped and still_there

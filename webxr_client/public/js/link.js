@@ -32,6 +32,10 @@ export class Link extends EventTarget {
     this._timers = [];
     this._backoff = 500;
     this._closing = false;
+    // One id per browser tab: a reconnecting page is recognised as the same operator.
+    this.clientId = sessionStorage.getItem('teleop-client')
+      || (crypto.randomUUID ? crypto.randomUUID() : `c${Math.random().toString(36).slice(2)}${Date.now()}`);
+    sessionStorage.setItem('teleop-client', this.clientId);
   }
 
   headers() {
@@ -65,7 +69,7 @@ export class Link extends EventTarget {
   async _connect() {
     this._set('connecting');
     const res = await fetch('/api/sessions', { method: 'POST', headers: this.headers(),
-      body: JSON.stringify({ name: this.name, control: this.wantControl }) });
+      body: JSON.stringify({ name: this.name, control: this.wantControl, client: this.clientId }) });
     if (res.status === 401) {
       const e = new Error('the operator token was refused'); e.fatal = true; throw e;
     }
@@ -213,5 +217,14 @@ export class Link extends EventTarget {
   // Simulate a lost link (tests): drop the peer without telling the server.
   drop() { if (this._drop) this._drop('dropped by the page'); }
 
-  close() { this._closing = true; if (this._drop) this._drop('closed'); this._teardown(); }
+  // Leave cleanly: tell the server at once, so control is free for the next operator.
+  close() {
+    this._closing = true;
+    if (this.sessionId) {
+      fetch(`/api/sessions/${this.sessionId}`, { method: 'DELETE', headers: this.headers(), keepalive: true })
+        .catch(() => {});
+    }
+    if (this._drop) this._drop('closed');
+    this._teardown();
+  }
 }

@@ -66,6 +66,8 @@ link.addEventListener('message', (e) => {
     hud.update({ request: m });
   } else if (m.type === 'operator_lost') {
     hud.update({ notice: 'link to the robot lost: the robot holds' });
+  } else if (m.type === 'operator_back') {
+    hud.update({ notice: 'link back: grip again to move the arm' });
   } else if (m.type === 'error') {
     hud.update({ notice: m.message });
   }
@@ -171,6 +173,8 @@ window.teleop = {
     return { width: video.videoWidth, height: video.videoHeight, left: eye(0), right: eye(32) };
   },
 };
+
+window.addEventListener('pagehide', () => link.close());
 
 if (!token) hud.update({ notice: 'no operator token: open the URL the server printed' });
 else link.start();

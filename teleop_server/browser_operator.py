@@ -1,0 +1,95 @@
+"""Drive the real headset page from Python: headless Chromium with an emulated Quest 3.
+
+Starts `webxr_client/driver/driver.mjs` (Node, playwright-core, IWER) and speaks its
+line protocol. Tests, the latency benchmark and the scripted mission operator use it;
+what reaches the server is only what a headset would send.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import shutil
+import subprocess
+import threading
+from pathlib import Path
+
+DRIVER = Path(__file__).resolve().parent.parent / "webxr_client" / "driver" / "driver.mjs"
+
+
+class BrowserError(RuntimeError):
+    pass
+
+
+def available() -> str | None:
+    """Why the browser operator cannot run here, or None when it can."""
+    if shutil.which("node") is None:
+        return "node is not installed"
+    chromium = os.environ.get("CHROMIUM_PATH", "/usr/bin/chromium")
+    if not Path(chromium).exists():
+        return f"no Chromium at {chromium} (Debian package 'chromium')"
+    if not (DRIVER.parent.parent / "node_modules" / "playwright-core").exists():
+        return "webxr_client's npm packages are not installed (npm ci in webxr_client)"
+    return None
+
+
+class BrowserOperator:
+    def __init__(self, log_path: Path | None = None):
+        why = available()
+        if why:
+            raise BrowserError(why)
+        self._log = open(log_path, "w") if log_path else subprocess.DEVNULL
+        self.proc = subprocess.Popen(["node", str(DRIVER)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     stderr=self._log, text=True, bufsize=1)
+        self._ids = itertools.count(1)
+        self._lock = threading.Lock()
+
+    def call(self, cmd: str, timeout: float = 60.0, **args) -> dict:
+        with self._lock:
+            i = next(self._ids)
+            self.proc.stdin.write(json.dumps({"id": i, "cmd": cmd, **args}) + "\n")
+            self.proc.stdin.flush()
+            reply = self._read(timeout)
+        if reply.get("id") != i:
+            raise BrowserError(f"out-of-order reply {reply}")
+        if not reply.get("ok"):
+            raise BrowserError(f"{cmd}: {reply.get('error')}")
+        return reply
+
+    def _read(self, timeout: float) -> dict:
+        result: list = []
+        t = threading.Thread(target=lambda: result.append(self.proc.stdout.readline()), daemon=True)
+        t.start()
+        t.join(timeout)
+        if not result:
+            self.proc.kill()
+            raise BrowserError(f"the browser driver did not answer within {timeout:.0f} s")
+        if not result[0]:
+            raise BrowserError(f"the browser driver exited (code {self.proc.poll()})")
+        return json.loads(result[0])
+
+    def __getattr__(self, cmd):
+        if cmd.startswith("_"):
+            raise AttributeError(cmd)
+        return lambda timeout=60.0, **args: self.call(cmd, timeout=timeout, **args)
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            try:
+                self.call("close", timeout=20)
+            except BrowserError:
+                pass
+            self.proc.stdin.close()
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+        if self._log is not subprocess.DEVNULL:
+            self._log.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

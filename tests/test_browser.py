@@ -1,0 +1,127 @@
+"""The real headset page in headless Chromium, an emulated Quest 3 (IWER), real WebRTC
+to the server on the simulated Spot."""
+
+import time
+
+import numpy as np
+import pytest
+
+from teleop_server.browser_operator import BrowserOperator, available
+from teleop_server.config import ServerConfig, VideoSettings
+from teleop_server.serve import ServerThread
+
+HAND0 = [0.2, 1.2, -0.4]
+
+if available():
+    raise RuntimeError(f"the browser tests need Chromium and the page's npm packages: {available()}")
+
+
+@pytest.fixture(scope="module")
+def server():
+    cfg = ServerConfig(http=True, host="127.0.0.1", port=0, loopback_ice=True,
+                       video=VideoSettings(eye_size=480, fps=30))
+    with ServerThread(cfg) as srv:
+        yield srv
+
+
+@pytest.fixture
+def browser(tmp_path):
+    with BrowserOperator(log_path=tmp_path / "browser.log") as b:
+        yield b
+
+
+def url(server, **query):
+    extra = "".join(f"&{k}={v}" for k, v in query.items())
+    return f"{server.url}/?token={server.config.token}{extra}"
+
+
+def wait_for(pred, timeout=10.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def test_headset_sees_the_stream_on_both_domes_and_moves_the_arm(server, browser, tmp_path):
+    robot = server.runtime.robot
+    browser.open(url=url(server))
+    s = browser.wait_video(frames=15)
+    assert s["link"] == "connected"
+    first = s["stats"]["lastMarker"]
+    s = browser.enter_vr()
+    assert s["inXR"] and s["xrFrames"] > 5
+    # Decoded video content, per eye: the lab, not a blank or frozen frame.
+    v = s["video"]
+    assert (v["width"], v["height"]) == (960, 480)
+    for eye in ("left", "right"):
+        assert v[eye]["mean"] > 30 and v[eye]["std"] > 8, v
+    time.sleep(1.0)
+    s = browser.state()
+    assert s["stats"]["lastMarker"] > first, "the frame numbers read from the video must advance"
+    # The emulated eyes render the domes: the XR canvas shows the lab too.
+    browser.screenshot(path=str(tmp_path / "eyes.png"), selector="#xr-canvas")
+    import cv2
+
+    img = cv2.imread(str(tmp_path / "eyes.png"), cv2.IMREAD_GRAYSCALE)
+    h, w = img.shape
+    for half in (img[:, : w // 2], img[:, w // 2:]):
+        assert half.std() > 8 and half.mean() > 30
+    # Grip, move the controller 12 cm right and 8 cm forward, hold, release.
+    browser.controller(hand="right", position=HAND0, quaternion=[0, 0, 0, 1])
+    browser.sleep(ms=500)
+    start = robot.tool_position()
+    browser.controller(hand="right", buttons={"squeeze": 1})
+    browser.sleep(ms=800)
+    held = robot.tool_position()
+    target = [HAND0[0] + 0.12, HAND0[1], HAND0[2] - 0.08]
+    browser.move(hand="right", to=target, seconds=2.0)
+    browser.sleep(ms=1500)
+    end = robot.tool_position()
+    browser.controller(hand="right", buttons={"squeeze": 0})
+    browser.sleep(ms=400)
+    browser.move(hand="right", to=HAND0, seconds=0.5)
+    browser.sleep(ms=500)
+    after = robot.tool_position()
+    assert np.linalg.norm(held - start) < 0.005, "pressing the grip must not move the arm"
+    expected = start + np.array([0.08, -0.12, 0.0])  # robot faces +x: XR right = -y, XR forward = +x
+    assert np.linalg.norm(end - expected) < 0.02, f"tool at {end}, expected {expected}"
+    assert np.linalg.norm(after - end) < 0.005, "released: the arm stays where it was"
+    sess = next(iter(server.runtime.sessions.values()))
+    # Every message the page sent was valid; on a loaded CPU a few arrive too late to use.
+    invalid = {k: n for k, n in sess.rejected.items() if k not in ("pose: late", "pose: stale (older than the newest)")}
+    assert sess.received["pose"] > 20 and not invalid, invalid
+    assert sess.rejected.total < 0.1 * sess.received["pose"]
+
+
+def test_desktop_fallback_shows_the_video_and_drives_arm_and_base(server, browser):
+    robot = server.runtime.robot
+    browser.open(url=url(server), xr=False)
+    s = browser.wait_video(frames=10)
+    assert s["video"]["left"]["std"] > 8
+    assert browser.eval(expr="document.getElementById('enter-vr').hidden")["value"] is True
+    start = robot.tool_position()
+    browser.key(key=" ", action="down")  # grip
+    browser.sleep(ms=300)
+    browser.key(key="u", ms=400)  # hand up at 0.25 m/s
+    browser.sleep(ms=800)
+    browser.key(key=" ", action="up")
+    up = robot.tool_position()[2] - start[2]
+    assert 0.05 < up < 0.16, f"tool rose {up:.3f} m"
+    x0 = robot.state().base_pose[0]
+    browser.key(key="w", ms=1200)  # base forward
+    browser.sleep(ms=800)
+    moved = robot.state().base_pose[0] - x0
+    assert moved > 0.1, f"base moved {moved:.3f} m"
+    assert np.allclose(robot.state().base_velocity, 0.0, atol=1e-3), "key up: the base stops"
+
+
+def test_the_page_reconnects_by_itself_after_the_link_drops(server, browser):
+    browser.open(url=url(server), xr=False)
+    browser.wait_video(frames=5)
+    browser.drop_link()
+    assert wait_for(lambda: browser.state()["stats"]["connects"] >= 2, 20), "no reconnect"
+    before = browser.state()["stats"]["markersRead"]
+    assert wait_for(lambda: browser.state()["stats"]["markersRead"] > before + 5, 20), "no video after reconnect"
+    assert wait_for(lambda: len(server.runtime.sessions) == 1, 20), "the dropped session must be cleaned up"

@@ -1,0 +1,249 @@
+"""The server's parts on their own: frame marker, wire format, DTLS fix, certificate,
+client arbitration, clock mapping."""
+
+import json
+import math
+import ssl
+import time
+
+import av
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from teleop_server import frame_marker, messages, webrtc_compat
+from teleop_server.certs import ensure_certificate
+from teleop_server.control_loop import ClockMapper
+from teleop_server.operators import Client, ControlArbiter
+
+
+# -- frame marker ---------------------------------------------------------------------
+
+def _encode_decode(frames_i420, codec: str, bitrate: int):
+    """Through a real encoder and decoder, as over WebRTC."""
+    h, w = frames_i420[0].shape[0] * 2 // 3, frames_i420[0].shape[1]
+    enc = av.CodecContext.create({"h264": "libx264", "vp8": "libvpx"}[codec], "w")
+    enc.width, enc.height, enc.pix_fmt, enc.bit_rate = w, h, "yuv420p", bitrate
+    enc.time_base = av.Fraction(1, 30) if hasattr(av, "Fraction") else __import__("fractions").Fraction(1, 30)
+    if codec == "h264":
+        enc.options = {"preset": "ultrafast", "tune": "zerolatency"}
+    dec = av.CodecContext.create({"h264": "h264", "vp8": "vp8"}[codec], "r")
+    out = []
+    for i, img in enumerate(frames_i420):
+        f = av.VideoFrame.from_ndarray(img, format="yuv420p")
+        f.pts = i
+        for pkt in enc.encode(f):
+            out += [d.to_ndarray(format="yuv420p")[:h] for d in dec.decode(pkt)]
+    for pkt in enc.encode(None):
+        out += [d.to_ndarray(format="yuv420p")[:h] for d in dec.decode(pkt)]
+    return out
+
+
+@pytest.mark.parametrize("codec", ["h264", "vp8"])
+def test_marker_survives_a_starved_encoder(codec):
+    rng = np.random.default_rng(1)
+    h, w = 480, 960
+    layout = frame_marker.MarkerLayout.for_frame(h, 480)
+    numbers = [0, 1, 2, 77, 1000, 65535, 65536, 2**20 - 1, 2**20, 123456]
+    import cv2
+
+    # Detailed content panning 3 px a frame (a turning robot) at a starved bitrate.
+    texture = cv2.GaussianBlur(rng.integers(0, 255, (h * 3 // 2, w + 64), dtype=np.uint8), (5, 5), 0)
+    outside = np.hypot(*np.meshgrid(np.arange(w) % 480 - 240, np.arange(h) - 240)) > 240
+    frames = []
+    for i, n in enumerate(numbers):
+        yuv = np.ascontiguousarray(texture[:, 3 * i:3 * i + w])
+        yuv[:h][outside] = 16
+        frame_marker.stamp(yuv[:h], n, layout)
+        frames.append(yuv)
+    decoded = _encode_decode(frames, codec, bitrate=300_000)
+    assert len(decoded) == len(numbers)
+    read = [frame_marker.read(y, layout) for y in decoded]
+    assert read == [n % 2**20 for n in numbers]
+
+
+def test_marker_sits_outside_the_lens_circle_and_rejects_noise():
+    for eye in (240, 480, 720, 960):
+        layout = frame_marker.MarkerLayout.for_frame(eye, eye)
+        c = layout.cell
+        corners = [(layout.x + layout.cols * c, layout.y), (layout.x + layout.cols * c, layout.y + layout.rows * c)]
+        for x, y in corners:
+            assert math.hypot(x - eye / 2, y - eye / 2) > eye / 2
+    layout = frame_marker.MarkerLayout.for_frame(480, 480)
+    rng = np.random.default_rng(0)
+    accepted = sum(frame_marker.read(rng.integers(0, 255, (480, 960), dtype=np.uint8), layout) is not None
+                   for _ in range(400))
+    assert accepted < 60  # a 4-bit checksum lets about 1 in 16 random grids through
+    assert frame_marker.read(np.zeros((480, 960), np.uint8), layout) is None  # black: no marker
+
+
+def test_unwrap_recovers_the_full_number():
+    span = 2**20
+    for n in (5, span - 3, span + 7, 10 * span + 12345):
+        assert frame_marker.unwrap(n % span, near=n + 40) == n
+        assert frame_marker.unwrap(n % span, near=max(0, n - 40)) == n
+
+
+# -- wire format ----------------------------------------------------------------------
+
+def _pose(**over):
+    msg = {"type": "pose", "seq": 1, "t": 1.7e12, "source": "xr",
+           "hands": {"right": {"p": [0.1, 1.2, -0.4], "q": [0, 0, 0, 1], "grip": 1, "trigger": 0.5,
+                               "buttons": [False, True], "axes": [0, 0, 0.2, -0.7]}},
+           "head": {"p": [0, 1.6, 0], "q": [0, 0, 0, 1]}}
+    msg.update(over)
+    return json.dumps(msg)
+
+
+def test_a_valid_pose_parses():
+    m = messages.parse_pose(_pose())
+    r = m.hands["right"]
+    assert r.grip == 1.0 and r.trigger == 0.5 and r.thumbstick == (0.2, -0.7)
+    assert m.head.position == (0.0, 1.6, 0.0)
+
+
+@pytest.mark.parametrize("raw,reason", [
+    ("nope", "not JSON"),
+    ("[1]", "not an object"),
+    (_pose(type="other"), "not a pose message"),
+    (_pose(seq=-1), "seq"),
+    (_pose(t="soon"), "t is not a number"),
+    (_pose(hands={"right": {"p": [0, 0], "q": [0, 0, 0, 1]}}), "right.p must be 3 numbers"),
+    (_pose(hands={"right": {"p": [0, 0, 0], "q": [0, 0, 0, 0]}}), "unit quaternion"),
+    (_pose(hands={"right": {"p": [0, 0, 1e6], "q": [0, 0, 0, 1]}}), "out of range"),
+    (_pose(hands={"right": {"p": [0, 0, 0], "q": [0, 0, 0, 1], "grip": 2}}), "grip out of range"),
+    (_pose(hands={"tail": {}}), "hands must map"),
+    ('{"type": "pose", "seq": 1, "t": 1, "hands": {"right": {"p": [NaN, 0, 0], "q": [0,0,0,1]}}}', "not finite"),
+    ("x" * 5000, "too large"),
+])
+def test_bad_poses_are_rejected_with_a_reason(raw, reason):
+    with pytest.raises(messages.MessageError, match=reason):
+        messages.parse_pose(raw)
+
+
+json_values = st.recursive(
+    st.none() | st.booleans() | st.floats(allow_nan=True) | st.integers() | st.text(max_size=8),
+    lambda inner: st.lists(inner, max_size=5) | st.dictionaries(
+        st.sampled_from(["type", "seq", "t", "hands", "head", "right", "left", "p", "q", "grip", "items",
+                         "answer", "request", "level", "job", "axes", "buttons"]), inner, max_size=6),
+    max_leaves=30)
+
+
+@settings(max_examples=400, deadline=None)
+@given(json_values)
+def test_any_json_either_parses_or_is_rejected_cleanly(value):
+    raw = json.dumps(value)
+    for parse in (messages.parse_pose, messages.parse_control):
+        try:
+            parse(raw)
+        except messages.MessageError:
+            pass
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=300))
+def test_any_bytes_either_parse_or_are_rejected_cleanly(raw):
+    for parse in (messages.parse_pose, messages.parse_control):
+        try:
+            parse(raw)
+        except messages.MessageError:
+            pass
+
+
+def test_rate_limit_allows_the_rate_and_drops_the_excess():
+    lim = messages.RateLimit(rate=100, burst=10, now=0.0)
+    t = 0.0
+    allowed = 0
+    for i in range(1000):  # 1000 messages in 1 s
+        allowed += lim.allow(now=t + i / 1000)
+    assert 100 <= allowed <= 115
+
+
+def test_json_safe_makes_strict_json():
+    out = messages.dumps({"a": float("nan"), "b": np.array([1.0, np.inf]), "c": (1, 2)})
+    assert json.loads(out) == {"a": None, "b": [1.0, None], "c": [1, 2]}
+
+
+# -- DTLS -----------------------------------------------------------------------------
+
+def _client_hello_size() -> int:
+    from aiortc.rtcdtlstransport import RTCCertificate, SRTP_AES128_CM_SHA1_80
+    from OpenSSL import SSL
+
+    cert = RTCCertificate.generateCertificate()
+    ctx = cert._create_ssl_context(srtp_profiles=[SRTP_AES128_CM_SHA1_80])
+    conn = SSL.Connection(ctx, None)
+    conn.set_connect_state()
+    with pytest.raises(SSL.WantReadError):
+        conn.do_handshake()
+    return len(conn.bio_read(65536))
+
+
+def test_dtls_hello_fits_one_datagram():
+    """The fix for Chromium dropping aiortc's fragmented DTLS 1.3 hello stays in place."""
+    webrtc_compat.cap_dtls_at_1_2()
+    assert _client_hello_size() < 1200
+
+
+def test_loopback_candidates_are_offered_when_asked():
+    import aioice.ice
+
+    webrtc_compat.offer_loopback_candidates()
+    assert "127.0.0.1" in aioice.ice.get_host_addresses(use_ipv4=True, use_ipv6=False)
+
+
+def test_bitrate_limits_are_checked_and_applied():
+    from aiortc.codecs import h264
+
+    webrtc_compat.set_video_bitrate("h264", webrtc_compat.BitrateLimits(2_000_000, 400_000, 5_000_000))
+    assert (h264.MIN_BITRATE, h264.DEFAULT_BITRATE, h264.MAX_BITRATE) == (400_000, 2_000_000, 5_000_000)
+    with pytest.raises(ValueError):
+        webrtc_compat.set_video_bitrate("h264", webrtc_compat.BitrateLimits(1, 2, 3))
+
+
+# -- certificate ----------------------------------------------------------------------
+
+def test_certificate_covers_the_addresses_and_is_reused(tmp_path):
+    from cryptography import x509
+
+    cert, key, fp = ensure_certificate(tmp_path, ["127.0.0.1", "192.0.2.7"])
+    c = x509.load_pem_x509_certificate(cert.read_bytes())
+    san = c.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert {str(a) for a in san.get_values_for_type(x509.IPAddress)} == {"127.0.0.1", "192.0.2.7"}
+    assert "localhost" in san.get_values_for_type(x509.DNSName)
+    assert oct(key.stat().st_mode & 0o777) == "0o600"
+    assert ensure_certificate(tmp_path, ["127.0.0.1", "192.0.2.7"])[2] == fp  # same names: reused
+    assert ensure_certificate(tmp_path, ["127.0.0.1", "192.0.2.8"])[2] != fp  # new address: new cert
+    ctx = ssl.create_default_context(cafile=str(cert))
+    assert ctx.cert_store_stats()["x509"] >= 1
+
+
+# -- client arbitration ---------------------------------------------------------------
+
+def test_one_operator_at_a_time_and_take_over_tells_the_previous():
+    told = {"a": [], "b": [], "c": []}
+    arb = ControlArbiter()
+    clients = {k: Client(k, k.upper(), told[k].append) for k in told}
+    assert arb.join(clients["a"], want_control=True)
+    assert not arb.join(clients["b"], want_control=True)  # a holds: b watches
+    assert not arb.join(clients["c"], want_control=False)
+    assert arb.holder == "a"
+    arb.take("b")
+    assert arb.holder == "b"
+    assert told["a"][0] == {"type": "control_lost", "by": "B"}
+    assert all(e["type"] != "control_lost" for e in told["c"])
+    arb.release("a")  # not the holder: no effect
+    assert arb.holder == "b"
+    arb.leave("b")
+    assert arb.holder is None
+    with pytest.raises(KeyError):
+        arb.take("ghost")
+
+
+def test_clock_mapper_keeps_spacing_and_measures_lateness():
+    m = ClockMapper()
+    sent = [100.0, 100.01, 100.02, 100.03]
+    arrival = [5.004, 5.016, 5.0241, 5.2]  # the last one was held up ~170 ms
+    mapped = [m.map(s, a) for s, a in zip(sent, arrival)]
+    assert mapped[1][0] - mapped[0][0] == pytest.approx(0.01)
+    assert mapped[3][1] == pytest.approx(0.2 - 0.03 - 0.0041 + 0.0, abs=0.01)
