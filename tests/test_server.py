@@ -312,3 +312,38 @@ def test_a_reconnecting_page_resumes_control_and_a_silent_one_is_closed():
         held, resumed, old_closed, reaped, still_there = run(body())
     assert held and resumed and old_closed
     assert reaped and still_there
+
+
+def test_the_foot_pedal_drives_the_base_and_unplugging_it_stops_the_base(tmp_path):
+    from pedal.emulator import PROFILES, PedalEmulator
+
+    link = tmp_path / "pedal"
+    emu = PedalEmulator(PROFILES["forward"], rate_hz=100, link=link).start()
+    cfg = ServerConfig(http=True, host="127.0.0.1", port=0, loopback_ice=True, pedal=str(link),
+                       state_dir=tmp_path, video=VideoSettings(eye_size=240))
+    try:
+        with ServerThread(cfg) as srv:
+            rt = srv.runtime
+
+            async def body():
+                c = await connected(srv)
+                x0 = rt.robot.state().base_pose[0]
+                # The pedal drives even though the left thumbstick says nothing.
+                for _ in range(90):
+                    c.send_pose(right=hand(HAND0), left=hand([-0.2, 1.2, -0.4]), head=HEAD)
+                    await asyncio.sleep(1 / 60)
+                source, v = rt.control.base_source, rt.robot.state().base_velocity[0]
+                walked = rt.robot.state().base_pose[0] - x0
+                emu.close()  # pull the pedal's cable mid-drive
+                pulled = time.monotonic()
+                stopped = await until(lambda: abs(rt.robot.state().base_velocity[0]) < 1e-3, 3.0, period=0.005)
+                took = time.monotonic() - pulled
+                await close_all(srv, c)
+                return source, v, walked, stopped, took
+
+            source, v, walked, stopped, took = run(body())
+    finally:
+        emu.close()
+    assert source == "pedal" and v > 0.5 and walked > 0.3
+    # Pedal timeout (0.2 s), then the base decelerates at its limit from ~1 m/s.
+    assert stopped and took < 0.2 + 1.0 / 1.5 + 0.3, f"stopped after {took:.2f} s"
