@@ -69,7 +69,28 @@ class DetectedObject:
     id: str
     label: str
     position: np.ndarray  # world frame
-    extra: dict = field(default_factory=dict)
+    extra: dict = field(default_factory=dict)  # e.g. a door's {"open": bool}
+
+
+@dataclass(frozen=True)
+class LocalGrid:
+    """A local occupancy grid around the robot, world-aligned: cell (r, c) covers
+    x in [x0 + c * res, ...), y in [y0 + r * res, ...); -1 unknown, 0 free, 100 occupied."""
+
+    x0: float
+    y0: float
+    resolution: float
+    cells: np.ndarray  # int8
+
+
+@dataclass(frozen=True)
+class PerceptionEvent:
+    """What the robot perceived at one instant: for the Situational Graph."""
+
+    time: float  # robot clock
+    pose: np.ndarray  # x, y, yaw of the base when perceived
+    objects: list  # DetectedObject
+    grid: LocalGrid
 
 
 class Robot(abc.ABC):
@@ -102,3 +123,11 @@ class Robot(abc.ABC):
     @abc.abstractmethod
     def latest_frame(self) -> StereoFrame | None:
         """The newest stereo frame (latest wins; never a queue)."""
+
+    @abc.abstractmethod
+    def perceive(self) -> PerceptionEvent:
+        """Objects in view and the local occupancy grid, now (the autonomy calls it at its rate)."""
+
+    @abc.abstractmethod
+    def open_door(self, door_id: str) -> None:
+        """Open a door the robot stands at (Spot's door behaviour; scripted in sim)."""

@@ -22,6 +22,9 @@ ROBOT_START = (2.0, 7.5, 0.0)
 WORLD_CONTYPE, WORLD_CONAFFINITY = 1, 1
 ROBOT_CONTYPE, ROBOT_CONAFFINITY = 2, 1
 
+#: Hinge angle of each door when open (0 is closed); the storage door swings inward.
+DOOR_OPEN_ANGLE = {"door_back": 1.5, "door_storage": -1.5}
+
 BOTTLE_RADIUS = 0.032
 BOTTLE_HALF_HEIGHT = 0.09
 BOTTLE_MASS = 0.3
@@ -173,8 +176,10 @@ def add_lab(spec: mujoco.MjSpec) -> tuple[list[LabObject], dict[str, float]]:
     _wall(world, "storage_wall_c", 4.0, 11, 4.0, ly)
 
     doors = {
-        "door_back": _door(spec, world, "door_back", (14.0, 7.5), (0, -1, 0), 1.0, 1.5, closed=False),
-        "door_storage": _door(spec, world, "door_storage", (2.0, 11.0), (1, 0, 0), 1.0, -1.5, closed=True),
+        "door_back": _door(spec, world, "door_back", (14.0, 7.5), (0, -1, 0), 1.0, DOOR_OPEN_ANGLE["door_back"],
+                           closed=False),
+        "door_storage": _door(spec, world, "door_storage", (2.0, 11.0), (1, 0, 0), 1.0,
+                              DOOR_OPEN_ANGLE["door_storage"], closed=True),
     }
 
     _table(world, "table_1", (6.0, 4.0))

@@ -26,6 +26,8 @@ GRIPPER_KP, GRIPPER_KV = 40.0, 1.0
 
 SPOT_YELLOW = [0.96, 0.76, 0.08, 1.0]
 SPOT_BLACK = [0.12, 0.12, 0.13, 1.0]
+#: The robot's own geoms are in this geom group, so perception rays can leave them out.
+ROBOT_GEOM_GROUP = 1
 
 
 @dataclass(frozen=True)
@@ -101,6 +103,7 @@ def build_spec(rig: CameraRigConfig = CameraRigConfig(), with_lab: bool = True):
             arm_bodies.add(b.name)
             b.gravcomp = 1.0
     for g in spec.geoms:
+        g.group = ROBOT_GEOM_GROUP
         g.contype, g.conaffinity = ROBOT_CONTYPE, ROBOT_CONAFFINITY
         parent = g.parent.name
         g.rgba = SPOT_BLACK if parent in arm_bodies and "jaw" not in g.name else SPOT_YELLOW
@@ -152,7 +155,7 @@ def build_spec(rig: CameraRigConfig = CameraRigConfig(), with_lab: bool = True):
                             quat=_mat2quat(eye_rot @ face.rotation), fovy=90.0)
     body.add_geom(name="camera_housing", type=mujoco.mjtGeom.mjGEOM_BOX,
                   pos=(np.asarray(rig.mount) - [0.035, 0, 0]).tolist(), size=[0.025, 0.06, 0.02],
-                  rgba=SPOT_BLACK, contype=0, conaffinity=0)
+                  rgba=SPOT_BLACK, contype=0, conaffinity=0, group=ROBOT_GEOM_GROUP)
 
     objects, doors = ([], {})
     if with_lab:

@@ -58,6 +58,7 @@ class SimRobot(Robot):
         self._renderer = None
         self._latest: StereoFrame | None = None
         self._frame_listeners = []
+        self._perception = None
         self.last_camera_timing: dict[str, float] = {}
 
     # -- lifecycle -------------------------------------------------------------------
@@ -100,6 +101,18 @@ class SimRobot(Robot):
             raise ValueError(f"gripper opening must be finite, got {opening}")
         with self.lock:
             self._gripper_target = desc.gripper_angle(opening)
+
+    def perceive(self):
+        if self._perception is None:
+            from sim.perception import SimPerception
+
+            self._perception = SimPerception(self)
+        return self._perception.perceive()
+
+    def open_door(self, door_id: str) -> None:
+        from sim.lab import DOOR_OPEN_ANGLE
+
+        self.set_door(door_id, DOOR_OPEN_ANGLE[door_id])
 
     def set_door(self, name: str, angle: float) -> None:
         """Drive a lab door's hinge to `angle` (0 = closed)."""
