@@ -129,3 +129,94 @@ def line_is_free(grid: Grid, a, b, clearance_cells: int = 0) -> bool:
             if np.any(grid.cells[rr[ok], cc[ok]] == OCCUPIED):
                 return False
     return True
+
+
+def plan_path(grid: Grid, start, goal, radius: float = 0.33, prefer: float = 0.9, unknown_ok: bool = False):
+    """A shortest path on the grid for a robot of `radius`, kept away from obstacles
+    (cells closer than `prefer` cost more), simplified to line-of-sight waypoints.
+    None when there is no way."""
+    import heapq
+
+    res = grid.resolution
+    blocked_src = grid.cells == OCCUPIED
+    if not unknown_ok:
+        blocked_src = blocked_src | (grid.cells == UNKNOWN)
+    free_u8 = (~blocked_src).astype(np.uint8)
+    clearance = cv2.distanceTransform(free_u8, cv2.DIST_L2, 5) * res  # metres to the nearest blocked cell
+    passable = clearance >= radius
+    h, w = grid.shape
+    (sr, sc), (gr, gc) = [tuple(int(v) for v in grid.index(*p)) for p in (start, goal)]
+    if not (0 <= sr < h and 0 <= sc < w and 0 <= gr < h and 0 <= gc < w):
+        return None
+    # Start and goal may sit a little too near something: let the robot leave and arrive.
+    for r, c in ((sr, sc), (gr, gc)):
+        passable[max(0, r - 3):r + 4, max(0, c - 3):c + 4] |= clearance[max(0, r - 3):r + 4, max(0, c - 3):c + 4] > 0
+    penalty = 1.0 + 4.0 * np.clip((prefer - clearance) / prefer, 0.0, 1.0)
+    moves = [(-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0),
+             (-1, -1, 1.414), (-1, 1, 1.414), (1, -1, 1.414), (1, 1, 1.414)]
+    dist = np.full((h, w), np.inf)
+    parent = -np.ones((h, w), np.int64)
+    dist[sr, sc] = 0.0
+    heap = [(0.0, sr, sc)]
+    while heap:
+        f, r, c = heapq.heappop(heap)
+        if (r, c) == (gr, gc):
+            break
+        d0 = dist[r, c]
+        if f - np.hypot(r - gr, c - gc) > d0 + 1e-9:
+            continue
+        for dr, dc, step in moves:
+            rr, cc = r + dr, c + dc
+            if 0 <= rr < h and 0 <= cc < w and passable[rr, cc]:
+                nd = d0 + step * penalty[rr, cc]
+                if nd < dist[rr, cc]:
+                    dist[rr, cc] = nd
+                    parent[rr, cc] = r * w + c
+                    heapq.heappush(heap, (nd + np.hypot(rr - gr, cc - gc), rr, cc))
+    if not np.isfinite(dist[gr, gc]):
+        return None
+    cells = [(gr, gc)]
+    while cells[-1] != (sr, sc):
+        p = int(parent[cells[-1]])
+        cells.append((p // w, p % w))
+    cells.reverse()
+    x, y = grid.centre(np.array([c[0] for c in cells]), np.array([c[1] for c in cells]))
+    pts = list(zip(x.tolist(), y.tolist()))
+    # Keep a waypoint only where the straight line from the last kept one would get too close.
+    keep = [pts[0]]
+    i = 0
+    while i < len(pts) - 1:
+        j = len(pts) - 1
+        while j > i + 1 and not _clear_line(clearance, grid, pts[i], pts[j], min(radius + 0.1, prefer)):
+            j -= 1
+        keep.append(pts[j])
+        i = j
+    keep[-1] = (float(goal[0]), float(goal[1]))
+    return keep[1:]
+
+
+def _clear_line(clearance: np.ndarray, grid: Grid, a, b, need: float) -> bool:
+    n = int(np.ceil(np.hypot(b[0] - a[0], b[1] - a[1]) / (grid.resolution / 2))) + 1
+    r, c = grid.index(np.linspace(a[0], b[0], n), np.linspace(a[1], b[1], n))
+    ok = grid.inside(r, c)
+    return bool(np.all(clearance[r[ok], c[ok]] >= need * 0.999)) and bool(np.all(ok))
+
+
+def reachable(grid: Grid, start, radius: float = 0.3) -> np.ndarray:
+    """Cells a robot of `radius` at `start` can reach through known free space."""
+    blocked = grid.cells != FREE
+    clearance = cv2.distanceTransform((~blocked).astype(np.uint8), cv2.DIST_L2, 5) * grid.resolution
+    passable = clearance >= radius
+    r, c = (int(v) for v in grid.index(*start))
+    h, w = grid.shape
+    passable[max(0, r - 3):r + 4, max(0, c - 3):c + 4] |= ~blocked[max(0, r - 3):r + 4, max(0, c - 3):c + 4]
+    _, labels = cv2.connectedComponents(passable.astype(np.uint8), connectivity=8)
+    if not (0 <= r < h and 0 <= c < w) or labels[r, c] == 0:
+        return np.zeros_like(passable)
+    return labels == labels[r, c]
+
+
+def near_mask(mask: np.ndarray, grid: Grid, x: float, y: float, radius: float) -> bool:
+    r, c = (int(v) for v in grid.index(x, y))
+    k = int(np.ceil(radius / grid.resolution))
+    return bool(mask[max(0, r - k):r + k + 1, max(0, c - k):c + k + 1].any())

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 from sgraph_link import affordances
 from sgraph_link.graph import FRONTIER, OBJECT, PLACE, SituationalGraph
-from sgraph_link.grid import Grid, frontiers, line_is_free
+from sgraph_link.grid import Grid, frontiers, near_mask, reachable
 from sim.interface import PerceptionEvent
 
 NEW_PLACE_DISTANCE = 2.0
@@ -29,8 +29,10 @@ class RecorderSettings:
     frontier_spacing: float = 1.5  # no two frontiers (or a frontier and a place) closer
     frontier_known_radius: float = 0.6  # a frontier is explored once this disc is known ...
     frontier_known_fraction: float = 0.97  # ... to this fraction
-    frontier_min_cells: int = 8
-    frontier_clearance: float = 0.45  # m from anything occupied (the robot's half width and margin)
+    frontier_min_cells: int = 5
+    frontier_clearance: float = 0.35  # m from anything occupied (the robot's half width and margin)
+    robot_radius: float = 0.3  # a frontier must be reachable for a robot this wide ...
+    frontier_reach_slack: float = 0.6  # ... to within this distance
     map_size: tuple = (24.0, 19.0)
     map_origin: tuple = (-2.0, -2.0)
     resolution: float = 0.1
@@ -110,13 +112,17 @@ class GraphRecorder:
         # Sample new ones from the global map around this grid (what is still unknown).
         window = self._window(local)
         px, py = sg.xy(place)
-        clearance_cells = int(math.ceil(0.3 / s.resolution))
+        reach = None
         for fr in frontiers(window, s.frontier_clearance, s.frontier_min_cells):
             if self.map.known_fraction(fr.x, fr.y, s.frontier_known_radius) >= s.frontier_known_fraction:
                 continue
             close = [n for n in sg.nodes(FRONTIER) + sg.nodes(PLACE)
                      if math.hypot(sg.xy(n)[0] - fr.x, sg.xy(n)[1] - fr.y) < s.frontier_spacing]
-            if close or not line_is_free(self.map, (px, py), (fr.x, fr.y), clearance_cells):
+            if close:
+                continue
+            if reach is None:  # only a frontier the robot can drive to through known free space
+                reach = reachable(self.map, (px, py), s.robot_radius)
+            if not near_mask(reach, self.map, fr.x, fr.y, s.frontier_reach_slack):
                 continue
             result.new_frontiers.append(sg.add_frontier(fr.x, fr.y, fr.size, fr.width, source=place))
 

@@ -21,7 +21,11 @@ ROBOT_START = (2.0, 7.5, 0.0)
 # Collision groups: the world collides with everything, the robot's parts not with each other.
 WORLD_CONTYPE, WORLD_CONAFFINITY = 1, 1
 ROBOT_CONTYPE, ROBOT_CONAFFINITY = 2, 1
+# Door panels meet the robot but not the walls their hinges sit against.
+DOOR_CONTYPE, DOOR_CONAFFINITY = 4, 2
 
+#: Doors are 1.2 m wide: Spot (0.5 m wide, 1.1 m long) needs room to line up.
+DOOR_WIDTH = 1.2
 #: Hinge angle of each door when open (0 is closed); the storage door swings inward.
 DOOR_OPEN_ANGLE = {"door_back": 1.5, "door_storage": -1.5}
 
@@ -71,7 +75,7 @@ def _door(spec, world, name, hinge, length_axis, width, open_angle, closed) -> f
     body.add_geom(name=f"{name}_panel", type=mujoco.mjtGeom.mjGEOM_BOX,
                   pos=[center[0], center[1], 1.0], size=[half[0], half[1], 0.98],
                   rgba=_rgba(0.45, 0.30, 0.18), mass=25.0,
-                  contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
+                  contype=DOOR_CONTYPE, conaffinity=DOOR_CONAFFINITY)
     act = spec.add_actuator(name=f"{name}_motor", target=f"{name}_hinge", trntype=mujoco.mjtTrn.mjTRN_JOINT)
     act.set_to_position(kp=800.0, kv=100.0)
     act.forcerange = [-400, 400]
@@ -164,21 +168,21 @@ def add_lab(spec: mujoco.MjSpec) -> tuple[list[LabObject], dict[str, float]]:
         world.add_light(name=f"ceiling{i}", pos=[x, y, 2.4], dir=[0, 0, -1], diffuse=[0.25, 0.25, 0.25],
                         attenuation=[1, 0.05, 0.01], castshadow=False)
 
-    # Outer walls, the partition to the back room (door gap y 6.5..7.5) and the storage room.
+    # Outer walls, the partition to the back room (door gap y 6.4..7.6) and the storage room.
     _wall(world, "wall_south", 0, 0, lx, 0)
     _wall(world, "wall_north", 0, ly, lx, ly)
     _wall(world, "wall_west", 0, 0, 0, ly)
     _wall(world, "wall_east", lx, 0, lx, ly)
-    _wall(world, "partition_a", 14, 0, 14, 6.5)
-    _wall(world, "partition_b", 14, 7.5, 14, ly)
+    _wall(world, "partition_a", 14, 0, 14, 6.4)
+    _wall(world, "partition_b", 14, 7.6, 14, ly)
     _wall(world, "storage_wall_a", 0, 11, 2.0, 11)
-    _wall(world, "storage_wall_b", 3.0, 11, 4.0, 11)
+    _wall(world, "storage_wall_b", 2.0 + DOOR_WIDTH, 11, 4.0, 11)
     _wall(world, "storage_wall_c", 4.0, 11, 4.0, ly)
 
     doors = {
-        "door_back": _door(spec, world, "door_back", (14.0, 7.5), (0, -1, 0), 1.0, DOOR_OPEN_ANGLE["door_back"],
-                           closed=False),
-        "door_storage": _door(spec, world, "door_storage", (2.0, 11.0), (1, 0, 0), 1.0,
+        "door_back": _door(spec, world, "door_back", (14.0, 7.6), (0, -1, 0), DOOR_WIDTH,
+                           DOOR_OPEN_ANGLE["door_back"], closed=False),
+        "door_storage": _door(spec, world, "door_storage", (2.0, 11.0), (1, 0, 0), DOOR_WIDTH,
                               DOOR_OPEN_ANGLE["door_storage"], closed=True),
     }
 

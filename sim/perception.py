@@ -22,8 +22,8 @@ RAY_GROUPS = np.array([0 if g == ROBOT_GEOM_GROUP else 1 for g in range(6)], np.
 
 
 class SimPerception:
-    def __init__(self, robot, detect_range: float = 5.0, fov_deg: float = 150.0, scan_range: float = 6.0,
-                 rays: int = 360, heights=(0.3, 0.65), resolution: float = 0.1, grid_size: float = 12.0):
+    def __init__(self, robot, detect_range: float = 5.0, fov_deg: float = 150.0, scan_range: float = 10.0,
+                 rays: int = 720, heights=(0.3, 0.65), resolution: float = 0.1, grid_size: float = 20.0):
         self.robot = robot
         self.detect_range = detect_range
         self.half_fov = math.radians(fov_deg) / 2
