@@ -32,7 +32,7 @@ class AuthorityState:
     estopped: bool = False
     link: str = "ok"  # ok, lost (short: hold), long (the autonomy brings the robot back)
     pending: Request | None = None
-    resume_operator: bool = False  # the operator was in command when the link dropped
+    resume: str = NOBODY  # who was in command when the link dropped, and takes it back when it returns
     returning: bool = False  # the autonomy is bringing the robot to the last good node
 
     def may_command(self, who: str) -> bool:
@@ -88,7 +88,7 @@ class Authority:
             return None, "e-stopped: reset first"
         if s.link != "ok":
             return None, "the operator's link is down"
-        return replace(s, commander=OPERATOR, level=4, pending=None, resume_operator=False, returning=False), \
+        return replace(s, commander=OPERATOR, level=4, pending=None, resume=NOBODY, returning=False), \
             f"operator accepts: {s.pending.reason}"
 
     @staticmethod
@@ -103,7 +103,7 @@ class Authority:
         if s.estopped:
             return None, "e-stopped: reset first"
         why = "operator takes over" + (f" (superseding request {s.pending.id})" if s.pending else "")
-        return replace(s, commander=OPERATOR, level=4, pending=None, link="ok", resume_operator=False,
+        return replace(s, commander=OPERATOR, level=4, pending=None, link="ok", resume=NOBODY,
                        returning=False), why
 
     @staticmethod
@@ -117,27 +117,25 @@ class Authority:
     def _operator_lost(s, **_):
         if s.link != "ok":
             return None, "already lost"
-        if s.commander == OPERATOR:
-            return replace(s, commander=NOBODY, link="lost", resume_operator=True), "operator link lost: hold"
-        return replace(s, link="lost"), "operator link lost"
+        # A short loss holds the robot, whoever commanded; they resume when the link returns.
+        return replace(s, commander=NOBODY, link="lost", resume=s.commander), \
+            f"operator link lost: hold ({s.commander} resumes when it returns)"
 
     @staticmethod
     def _operator_back(s, **_):
         if s.link == "ok":
             return None, "not lost"
-        resume = s.resume_operator and not s.estopped
-        commander = OPERATOR if resume else s.commander
-        level = 4 if resume else s.level
-        return replace(s, link="ok", commander=commander, level=level, resume_operator=False,
-                       returning=False if resume else s.returning), \
-            "operator link back" + (": operator resumes" if resume else "")
+        if s.estopped:
+            return replace(s, link="ok", resume=NOBODY), "operator link back (e-stopped: hold)"
+        commander = s.resume if s.resume != NOBODY else (NOBODY if s.returning else s.commander)
+        level = 4 if commander == OPERATOR else s.level
+        return replace(s, link="ok", commander=commander, level=level, resume=NOBODY, returning=False), \
+            f"operator link back: {commander} in command"
 
     @staticmethod
     def _long_loss(s, **_):
         if s.link != "lost" or s.estopped:
             return None, "only after a short loss, and not while e-stopped"
-        if s.commander == AUTONOMY and not s.returning and s.pending is None:
-            return replace(s, link="long"), "operator link lost for long; autonomy carries on"
         return replace(s, link="long", commander=AUTONOMY, returning=True, pending=None), \
             "operator link lost for long: autonomy returns to the last good node"
 
@@ -149,8 +147,7 @@ class Authority:
 
     @staticmethod
     def _estop(s, reason: str = "e-stop", **_):
-        return replace(s, commander=NOBODY, estopped=True, pending=None, returning=False,
-                       resume_operator=False), reason
+        return replace(s, commander=NOBODY, estopped=True, pending=None, returning=False, resume=NOBODY), reason
 
     @staticmethod
     def _reset(s, **_):

@@ -30,13 +30,16 @@ STANDOFF = {"person": 1.6, "door": 1.1, "bottle": 1.1}
 
 class Autonomy:
     def __init__(self, robot, handover: Handover, recorder: GraphRecorder | None = None, mode: str = "fast",
-                 perceive_every: float = 0.2):
+                 perceive_every: float = 0.2, link_ok=None):
         self.robot = robot
         self.handover = handover
         self.recorder = recorder or GraphRecorder()
         self.graph = self.recorder.graph
         self.mode = mode
         self.perceive_every = perceive_every
+        # Whether the operator's link is good where the robot is now (the authority's view by
+        # default; a radio model can say more).
+        self.link_ok = link_ok or (lambda: self.handover.state.link == "ok")
         self._last_perceive = -math.inf
         self.executor = None
         self.job: planning.Job | None = None
@@ -101,7 +104,7 @@ class Autonomy:
 
     def _perceive(self) -> None:
         ev = self.robot.perceive()
-        link_ok = self.handover.state.link == "ok"
+        link_ok = bool(self.link_ok())
         res = self.recorder.record(ev, link_ok=link_ok)
         if link_ok:
             self.last_good_place = res.place

@@ -26,7 +26,8 @@ NEW_PLACE_DISTANCE = 2.0
 class RecorderSettings:
     new_place_distance: float = NEW_PLACE_DISTANCE
     grid_capture_distance: float = 1.0  # a place keeps grids taken this close to it
-    frontier_spacing: float = 1.5  # no two frontiers (or a frontier and a place) closer
+    frontier_spacing: float = 1.5  # no two frontiers closer
+    frontier_place_distance: float = 0.8  # a frontier this near a place has been visited
     frontier_known_radius: float = 0.6  # a frontier is explored once this disc is known ...
     frontier_known_fraction: float = 0.97  # ... to this fraction
     frontier_min_cells: int = 5
@@ -105,7 +106,7 @@ class GraphRecorder:
         for f in sg.nodes(FRONTIER):
             fx, fy = sg.xy(f)
             _, dp = sg.nearest_place(fx, fy)
-            if dp < s.frontier_spacing * 0.8 or \
+            if dp < s.frontier_place_distance or \
                     self.map.known_fraction(fx, fy, s.frontier_known_radius) >= s.frontier_known_fraction:
                 sg.remove(f)
                 result.pruned_frontiers.append(f)
@@ -116,8 +117,10 @@ class GraphRecorder:
         for fr in frontiers(window, s.frontier_clearance, s.frontier_min_cells):
             if self.map.known_fraction(fr.x, fr.y, s.frontier_known_radius) >= s.frontier_known_fraction:
                 continue
-            close = [n for n in sg.nodes(FRONTIER) + sg.nodes(PLACE)
-                     if math.hypot(sg.xy(n)[0] - fr.x, sg.xy(n)[1] - fr.y) < s.frontier_spacing]
+            close = [n for n in sg.nodes(FRONTIER) if math.hypot(sg.xy(n)[0] - fr.x, sg.xy(n)[1] - fr.y)
+                     < s.frontier_spacing]
+            close += [n for n in sg.nodes(PLACE) if math.hypot(sg.xy(n)[0] - fr.x, sg.xy(n)[1] - fr.y)
+                      < s.frontier_place_distance]
             if close:
                 continue
             if reach is None:  # only a frontier the robot can drive to through known free space

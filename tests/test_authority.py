@@ -100,13 +100,21 @@ def test_request_accept_release_decline_cycle():
 def test_comms_loss_short_holds_long_returns_and_operator_resumes():
     s = Authority.handle(AuthorityState(), "take_over").after
     s = Authority.handle(s, "operator_lost").after
-    assert s.commander == NOBODY and s.resume_operator
+    assert s.commander == NOBODY and s.resume == OPERATOR
     s = Authority.handle(s, "long_loss").after
     assert s.commander == AUTONOMY and s.returning
     s = Authority.handle(s, "arrived_home").after
     assert s.commander == NOBODY
     s = Authority.handle(s, "operator_back").after
     assert s.commander == OPERATOR and s.level == 4
+
+
+def test_a_short_loss_under_the_autonomy_holds_then_resumes_it():
+    s = Authority.handle(AuthorityState(), "start_autonomy", level=1).after
+    s = Authority.handle(s, "operator_lost").after
+    assert s.commander == NOBODY
+    s = Authority.handle(s, "operator_back").after
+    assert s.commander == AUTONOMY and s.level == 1
 
 
 def test_timeline_is_appended_and_survives_a_torn_line(tmp_path):
