@@ -105,6 +105,10 @@ def create_app(config: ServerConfig, runtime: TeleopRuntime | None = None) -> Fa
         """Stop the base and hold the arm now, whoever commands."""
         rt.stop_robot()
 
+    from sgraph_link.api import make_router
+
+    app.include_router(make_router(authorised))
+
     if THREE_DIR.exists():
         app.mount("/vendor/three", StaticFiles(directory=THREE_DIR), name="three")
     app.mount("/client", StaticFiles(directory=PAGE_DIR, html=True), name="client")

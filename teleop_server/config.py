@@ -40,5 +40,10 @@ class ServerConfig:
     pedal_operator: str = "default"  # whose saved calibration to use
     video: VideoSettings = field(default_factory=VideoSettings)
     control: ControlSettings = field(default_factory=ControlSettings)
+    autonomy: str = "none"  # none, builtin (the S-graph autonomy here), external (an S-graph system via the API)
+    start_level: int | None = None  # start the autonomy at this level (None: the robot holds)
+    explore_mode: str = "fast"  # fast (wide frontiers first) or thorough
+    long_loss_after: float = 10.0  # s of lost operator link before the autonomy brings the robot back
+    timeline: Path | None = None  # the mission timeline file (JSON lines), appended
     telemetry_hz: float = 5.0
     session_timeout: float = 15.0  # s of silence after which a client's session is closed

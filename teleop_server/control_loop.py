@@ -112,6 +112,10 @@ class ControlLoop:
     def stats(self):
         return self._loop.stats
 
+    def set_commander(self, commander: Callable[[], str]) -> None:
+        """Who commands comes from here (the authority) from now on."""
+        self._commander = commander
+
     # -- inputs (any thread) ---------------------------------------------------------
     def set_holder(self, client_id: str | None) -> None:
         """A different operator (or none) now controls: brake, disengage, forget old input."""
@@ -156,6 +160,10 @@ class ControlLoop:
         if self._commander is not None:
             return self._commander()
         return "operator" if self._holder is not None else "nobody"
+
+    @property
+    def holder(self) -> str | None:
+        return self._holder
 
     def _emit(self, event: dict) -> None:
         self.events.append(event)

@@ -58,7 +58,13 @@ class TeleopRuntime:
         self.sessions: dict[str, PeerSession] = {}
         self.loop: asyncio.AbstractEventLoop | None = None
         self.started = 0.0
-        self.authority = None  # set by sgraph_link when the autonomy runs beside the operator
+        self.authority = None
+        if config.autonomy != "none":
+            from teleop_server.autonomy_link import AutonomyLink
+
+            self.authority = AutonomyLink(self, config.autonomy, timeline_path=config.timeline,
+                                          long_loss_after=config.long_loss_after, start_level=config.start_level,
+                                          explore_mode=config.explore_mode)
 
     # -- lifecycle -------------------------------------------------------------------
     def start(self) -> None:
@@ -67,6 +73,8 @@ class TeleopRuntime:
         if self.pedal is not None:
             self.pedal.start()
         self.control.start()
+        if self.authority is not None:
+            self.authority.start()
         self.started = time.time()
         self._reaper = asyncio.ensure_future(self._reap_sessions())
 
@@ -74,6 +82,8 @@ class TeleopRuntime:
         """Close sessions that went silent (a page killed without a goodbye) or never connected."""
         while True:
             await asyncio.sleep(1.0)
+            if self.authority is not None:
+                self.authority.tick_clock()
             now = time.monotonic()
             for s in list(self.sessions.values()):
                 if now - s.last_seen > self.config.session_timeout:
@@ -93,6 +103,8 @@ class TeleopRuntime:
             self._reaper.cancel()
         for s in list(self.sessions.values()):
             await s.close()
+        if self.authority is not None:
+            self.authority.stop()
         self.control.stop()
         if self.pedal is not None:
             self.pedal.stop()
@@ -124,17 +136,25 @@ class TeleopRuntime:
         got = self.arbiter.join(session.client, session.want_control)
         self.control.set_holder(self.arbiter.holder)
         self.arbiter._broadcast()
+        if got and self.authority is not None:
+            self.authority.operator_joined(session)
         return got
 
     def leave(self, session: PeerSession) -> None:
         self.sessions.pop(session.id, None)
+        was_holder = self.arbiter.is_holder(session.id)
         self.arbiter.leave(session.id)
         self.control.set_holder(self.arbiter.holder)
         self.arbiter._broadcast()
+        if was_holder and self.authority is not None:
+            self.authority.operator_lost(f"operator {session.name} disconnected")
 
     def take_control(self, client_id: str) -> None:
+        """One action: this client becomes the operator, and the operator takes over the robot."""
         self.arbiter.take(client_id)
         self.control.set_holder(self.arbiter.holder)
+        if self.authority is not None:
+            self.authority.take_over(self.sessions[client_id])
 
     def release_control(self, client_id: str) -> None:
         self.arbiter.release(client_id)
@@ -142,6 +162,8 @@ class TeleopRuntime:
 
     def stop_robot(self) -> None:
         """Whoever commands: nobody does now; the base stops and the arm holds."""
+        if self.authority is not None:
+            self.authority.handover.event("estop", "api", reason="stop requested through the API")
         if self.arbiter.holder is not None:
             self.arbiter.release(self.arbiter.holder)
         self.control.set_holder(None)
@@ -155,6 +177,11 @@ class TeleopRuntime:
         self.authority.handle_operator_message(session, kind, body)
 
     def _on_control_event(self, event: dict) -> None:
+        if self.authority is not None and event.get("client") == self.arbiter.holder:
+            if event["type"] == "operator_lost":
+                self.authority.operator_lost("operator heartbeat lost")
+            elif event["type"] == "operator_back":
+                self.authority.operator_back("operator heartbeat back")
         for s in list(self.sessions.values()):
             s.send(event)
 
@@ -179,6 +206,7 @@ class TeleopRuntime:
             "base_velocity": list(c.base_velocity),
             "robot": {"time": st.time, "base_pose": st.base_pose.tolist(), "gripper": st.gripper_opening},
             "pedal": None if self.pedal is None else {"connected": self.pedal.connected.is_set()},
+            "authority": None if self.authority is None else self.authority.snapshot(),
         }
 
     def status(self) -> dict:

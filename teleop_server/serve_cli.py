@@ -32,6 +32,16 @@ def add_parser(sub) -> None:
                    help="seconds without the page's heartbeat before the robot holds")
     p.add_argument("--loopback-ice", action="store_true",
                    help="offer 127.0.0.1 to WebRTC (a client on this machine with no other network)")
+    p.add_argument("--autonomy", default="builtin", choices=("none", "builtin", "external"),
+                   help="the S-graph autonomy beside the operator: built in, an external system through the "
+                        "API, or none (teleoperation only)")
+    p.add_argument("--start-level", type=int, choices=(1, 2, 3), default=None,
+                   help="start the autonomy at this level (default: the robot holds until the operator acts)")
+    p.add_argument("--explore", default="fast", choices=("fast", "thorough"), help="exploration mode")
+    p.add_argument("--long-loss", type=float, default=d.long_loss_after,
+                   help="seconds of lost operator link before the autonomy returns to the last good node")
+    p.add_argument("--timeline", type=Path, default=None,
+                   help="append the mission timeline here (JSON lines; default: STATE_DIR/timeline.jsonl)")
     p.add_argument("--state-dir", type=Path, default=DEFAULT_STATE_DIR, help="where the certificate is kept")
     p.set_defaults(func=_cmd_serve)
 
@@ -46,6 +56,9 @@ def config_from_args(args):
                                            bitrate_start=int(args.bitrate * 1e6),
                                            bitrate_max=int(max(args.max_bitrate, args.bitrate) * 1e6)))
     cfg.control.heartbeat_timeout = args.heartbeat_timeout
+    cfg.autonomy, cfg.start_level, cfg.explore_mode = args.autonomy, args.start_level, args.explore
+    cfg.long_loss_after = args.long_loss
+    cfg.timeline = args.timeline or (args.state_dir / "timeline.jsonl" if args.autonomy != "none" else None)
     return cfg
 
 

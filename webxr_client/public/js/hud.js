@@ -8,7 +8,7 @@ const $ = (id) => document.getElementById(id);
 export class Hud {
   constructor() {
     this.state = { mode: '-', holder: '-', you: false, link: 'connecting', rtt: null, fps: 0,
-                   latency: null, arm: '-', base: '-', request: null, notice: '' };
+                   latency: null, arm: '-', base: '-', autonomy: '-', request: null, notice: '' };
     this.canvas = document.createElement('canvas');
     this.canvas.width = 1024; this.canvas.height = 384;
     this.texture = new THREE.CanvasTexture(this.canvas);
@@ -29,6 +29,7 @@ export class Hud {
     $('hud-latency').textContent = s.latency ? `glass-to-glass ${s.latency.p50.toFixed(0)} ms (p95 ${s.latency.p95.toFixed(0)})` : '-';
     $('hud-arm').textContent = s.arm;
     $('hud-base').textContent = s.base;
+    $('hud-autonomy').textContent = s.autonomy || '-';
     $('hud-notice').textContent = s.notice || '';
     const req = $('hud-request');
     req.hidden = !s.request;

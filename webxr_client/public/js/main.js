@@ -52,18 +52,26 @@ link.addEventListener('message', (e) => {
   const m = e.detail;
   if (m.type === 'telemetry') {
     lastTelemetry = m;
+    const a = m.authority;
     hud.update({
-      mode: m.mode, holder: m.holder, you: m.you, latency: m.glass_to_glass_ms,
+      mode: a ? `${a.commander}${a.commander === 'autonomy' ? ` L${a.level}` : ''}${a.estopped ? ' (E-STOP)' : ''}`
+        : m.mode,
+      holder: m.holder, you: m.you, latency: m.glass_to_glass_ms,
       arm: m.arm_engaged ? 'following the controller' : 'holding',
       base: `${m.base_source} ${m.base_velocity.map((v) => v.toFixed(2)).join(' / ')}`,
-      request: m.request || null,
+      request: a && a.request ? a.request : null,
+      autonomy: a && a.autonomy ? (a.autonomy.job ? `${a.autonomy.job.behavior} ${a.autonomy.job.target}`
+        : a.autonomy.idle) : '-',
     });
+    updateJobs(a && a.jobs);
   } else if (m.type === 'control_lost') {
     hud.update({ notice: `${m.by} took control` });
   } else if (m.type === 'control') {
     hud.update({ you: m.you, holder: m.holder, notice: m.you ? 'you have control' : hud.state.notice });
   } else if (m.type === 'handover_request') {
-    hud.update({ request: m });
+    hud.update({ request: m, notice: `request: ${m.reason}` });
+  } else if (m.type === 'authority') {
+    hud.update({ notice: m.reason });
   } else if (m.type === 'operator_lost') {
     hud.update({ notice: 'link to the robot lost: the robot holds' });
   } else if (m.type === 'operator_back') {
@@ -84,17 +92,34 @@ function act(action) {
   if (action === 'take') link.sendControl({ type: 'take_control' });
   else if (action === 'release') link.sendControl({ type: 'release_control' });
   else if (action === 'stop') link.sendControl({ type: 'estop' });
+  else if (action === 'reset') link.sendControl({ type: 'reset' });
+  else if (action.startsWith('level')) link.sendControl({ type: 'release_to_autonomy', level: Number(action.slice(5)) });
   else if ((action === 'accept' || action === 'decline') && req) {
     link.sendControl({ type: 'handover_answer', request: req.id, answer: action });
     hud.update({ request: null });
   }
 }
-const KEY_ACTIONS = { t: 'take', r: 'release', y: 'accept', n: 'decline', escape: 'stop' };
+const KEY_ACTIONS = { t: 'take', r: 'release', y: 'accept', n: 'decline', escape: 'stop',
+                      1: 'level1', 2: 'level2', 3: 'level3' };
 desktop.attach(window, (k) => { if (KEY_ACTIONS[k]) act(KEY_ACTIONS[k]); });
 desktop.attachMouse(video);
 document.getElementById('take-control').onclick = () => act('take');
 document.getElementById('release-control').onclick = () => act('release');
 document.getElementById('accept').onclick = () => act('accept');
+for (const n of [1, 2, 3]) document.getElementById(`release-${n}`).onclick = () => act(`level${n}`);
+document.getElementById('estop').onclick = () => act('stop');
+const jobSelect = document.getElementById('job-select');
+jobSelect.onchange = () => {
+  if (jobSelect.value) link.sendControl({ type: 'select_job', job: jobSelect.value });
+  jobSelect.value = '';
+};
+function updateJobs(jobs) {
+  const want = (jobs || []).map((j) => `${j.target}|${j.behavior} ${j.target} (${j.value})`).join(',');
+  if (jobSelect.dataset.jobs === want) return;
+  jobSelect.dataset.jobs = want;
+  jobSelect.length = 1;
+  for (const j of jobs || []) jobSelect.add(new Option(`${j.behavior} ${j.target} (${j.value})`, j.target));
+}
 document.getElementById('decline').onclick = () => act('decline');
 document.getElementById('eye-view').onchange = (e) => { video.className = e.target.value === 'both' ? '' : e.target.value; };
 
