@@ -20,10 +20,43 @@ PLACE, OBJECT, FRONTIER = "place", "object", "frontier"
 BEHAVIORS = ("goTo", "openDoor", "requestTeleop")
 
 
+INDEX_CELL = 2.0  # m; the spatial index's bucket size
+
+
 class SituationalGraph:
     def __init__(self):
         self.g = nx.MultiDiGraph()
         self._counters = {PLACE: 0, FRONTIER: 0}
+        self._index: dict[str, dict[tuple[int, int], set]] = {PLACE: {}, FRONTIER: {}}
+
+    # -- spatial index (places and frontiers), so lookups stay fast on big graphs ------
+    @staticmethod
+    def _cell(x: float, y: float) -> tuple[int, int]:
+        return int(math.floor(x / INDEX_CELL)), int(math.floor(y / INDEX_CELL))
+
+    def _index_add(self, nid: str) -> None:
+        kind = self.g.nodes[nid]["kind"]
+        if kind in self._index:
+            self._index[kind].setdefault(self._cell(*self.xy(nid)), set()).add(nid)
+
+    def _index_remove(self, nid: str) -> None:
+        kind = self.g.nodes[nid]["kind"]
+        if kind in self._index:
+            self._index[kind].get(self._cell(*self.xy(nid)), set()).discard(nid)
+
+    def near(self, x: float, y: float, radius: float, kind: str) -> list[tuple[str, float]]:
+        """(node, distance) of every place or frontier within `radius` of (x, y)."""
+        cx, cy = self._cell(x, y)
+        k = int(math.ceil(radius / INDEX_CELL))
+        out = []
+        for i in range(cx - k, cx + k + 1):
+            for j in range(cy - k, cy + k + 1):
+                for nid in self._index[kind].get((i, j), ()):
+                    px, py = self.xy(nid)
+                    d = math.hypot(px - x, py - y)
+                    if d <= radius:
+                        out.append((nid, d))
+        return out
 
     # -- nodes -----------------------------------------------------------------------
     def _new_id(self, kind: str) -> str:
@@ -39,6 +72,7 @@ class SituationalGraph:
         nid = node_id or self._new_id(PLACE)
         self.g.add_node(nid, kind=PLACE, pose=[float(x), float(y), float(yaw)], grid=grid, objects=[],
                         time=float(time), link_ok=bool(link_ok))
+        self._index_add(nid)
         return nid
 
     def add_object(self, object_id: str, label: str, position, extra: dict | None = None, seen_from: str | None = None,
@@ -64,14 +98,19 @@ class SituationalGraph:
         nid = self._new_id(FRONTIER)
         self.g.add_node(nid, kind=FRONTIER, position=[float(x), float(y)], size=int(size), width=float(width),
                         source=source)
+        self._index_add(nid)
         return nid
 
     def remove(self, node_id: str) -> None:
         if node_id in self.g:
-            for n in self.g.nodes:
-                objs = self.g.nodes[n].get("objects")
-                if objs and node_id in objs:
-                    objs.remove(node_id)
+            node = self.g.nodes[node_id]
+            if node["kind"] == OBJECT:
+                for place in node["seen_from"]:
+                    if place in self.g:
+                        objs = self.g.nodes[place]["objects"]
+                        if node_id in objs:
+                            objs.remove(node_id)
+            self._index_remove(node_id)
             self.g.remove_node(node_id)
 
     def nodes(self, kind: str | None = None) -> list[str]:
@@ -86,13 +125,15 @@ class SituationalGraph:
         return float(p[0]), float(p[1])
 
     def nearest_place(self, x: float, y: float) -> tuple[str | None, float]:
-        best, dist = None, math.inf
-        for nid in self.nodes(PLACE):
-            px, py = self.xy(nid)
-            d = math.hypot(px - x, py - y)
-            if d < dist:
-                best, dist = nid, d
-        return best, dist
+        index = self._index[PLACE]
+        if not any(index.values()):
+            return None, math.inf
+        radius = INDEX_CELL
+        while True:
+            found = self.near(x, y, radius, PLACE)
+            if found:
+                return min(found, key=lambda t: (t[1], t[0]))
+            radius *= 2
 
     # -- edges -----------------------------------------------------------------------
     def add_behavior(self, u: str, v: str, behavior: str, cost: float, objects=(), valid: bool = True,
@@ -140,6 +181,7 @@ class SituationalGraph:
             if n.get("grid") is not None:
                 n["grid"] = Grid.from_dict(n["grid"])
             sg.g.add_node(nid, **n)
+            sg._index_add(nid)
         for e in d["edges"]:
             e = dict(e)
             sg.g.add_edge(e.pop("source"), e.pop("target"), key=e["behavior"], **e)

@@ -102,11 +102,13 @@ class GraphRecorder:
 
     def _update_frontiers(self, place: str, local: Grid, result: RecordResult) -> None:
         sg, s = self.graph, self.s
-        # Prune: frontiers whose surroundings are now known, or that a place now covers.
-        for f in sg.nodes(FRONTIER):
+        # Prune, where this grid changed the map: frontiers whose surroundings are now
+        # known, or that a place now covers.
+        lx, ly = local.x0 + local.shape[1] * local.resolution / 2, local.y0 + local.shape[0] * local.resolution / 2
+        half = max(local.shape) * local.resolution / 2 * math.sqrt(2)
+        for f, _ in sg.near(lx, ly, half + s.frontier_known_radius, FRONTIER):
             fx, fy = sg.xy(f)
-            _, dp = sg.nearest_place(fx, fy)
-            if dp < s.frontier_place_distance or \
+            if sg.near(fx, fy, s.frontier_place_distance, PLACE) or \
                     self.map.known_fraction(fx, fy, s.frontier_known_radius) >= s.frontier_known_fraction:
                 sg.remove(f)
                 result.pruned_frontiers.append(f)
@@ -117,15 +119,12 @@ class GraphRecorder:
         for fr in frontiers(window, s.frontier_clearance, s.frontier_min_cells):
             if self.map.known_fraction(fr.x, fr.y, s.frontier_known_radius) >= s.frontier_known_fraction:
                 continue
-            close = [n for n in sg.nodes(FRONTIER) if math.hypot(sg.xy(n)[0] - fr.x, sg.xy(n)[1] - fr.y)
-                     < s.frontier_spacing]
-            close += [n for n in sg.nodes(PLACE) if math.hypot(sg.xy(n)[0] - fr.x, sg.xy(n)[1] - fr.y)
-                      < s.frontier_place_distance]
-            if close:
+            if sg.near(fr.x, fr.y, s.frontier_spacing, FRONTIER) or \
+                    sg.near(fr.x, fr.y, s.frontier_place_distance, PLACE):
                 continue
             if reach is None:  # only a frontier the robot can drive to through known free space
-                reach = reachable(self.map, (px, py), s.robot_radius)
-            if not near_mask(reach, self.map, fr.x, fr.y, s.frontier_reach_slack):
+                reach = reachable(window, (px, py), s.robot_radius)
+            if not near_mask(reach, window, fr.x, fr.y, s.frontier_reach_slack):
                 continue
             result.new_frontiers.append(sg.add_frontier(fr.x, fr.y, fr.size, fr.width, source=place))
 

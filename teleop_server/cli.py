@@ -19,6 +19,7 @@ BENCHMARKS = {
     "sim": ("physics rate and jitter, stereo camera frame time (render + remap)", "sim.bench"),
     "ik": ("IK and ruckig time per tick, tracking error, peak joint motion against the limits", "ik.bench"),
     "pedal": ("pedal frame -> body velocity latency through a pty, parser throughput", "pedal.bench"),
+    "sgraph": ("S-graph update and planning + job selection time against graph size", "sgraph_link.bench"),
 }
 
 
