@@ -158,15 +158,13 @@ def add_lab(spec: mujoco.MjSpec) -> tuple[list[LabObject], dict[str, float]]:
     mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tex.name
     lx, ly = LAB_SIZE
     world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, pos=[lx / 2, ly / 2, 0],
-                   size=[lx / 2 + 1, ly / 2 + 1, 0.1], material="floor_mat",
+                   size=[lx / 2 + 1, ly / 2 + 1, 2.0], material="floor_mat",
                    contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
     world.add_geom(name="ceiling", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[lx / 2, ly / 2, WALL_HEIGHT + 0.05],
                    size=[lx / 2, ly / 2, 0.05], rgba=[0.9, 0.9, 0.88, 1], contype=0, conaffinity=0)
     world.add_light(name="sun", pos=[lx / 2, ly / 2, 6], dir=[0.2, 0.1, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
                     diffuse=[0.6, 0.6, 0.6], castshadow=False)
-    for i, (x, y) in enumerate(((4, 4), (10, 4), (4, 11), (10, 11), (17, 4), (17, 11))):
-        world.add_light(name=f"ceiling{i}", pos=[x, y, 2.4], dir=[0, 0, -1], diffuse=[0.25, 0.25, 0.25],
-                        attenuation=[1, 0.05, 0.01], castshadow=False)
+    # One light besides the headlight: every extra light costs the CPU renderer per vertex.
 
     # Outer walls, the partition to the back room (door gap y 6.4..7.6) and the storage room.
     _wall(world, "wall_south", 0, 0, lx, 0)

@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 
 from sim import description as desc
-from sim.fisheye import CubeFace, faces_needed
+from sim.fisheye import CubeFace, atlas_layout, faces_needed
 from sim.lab import ROBOT_CONAFFINITY, ROBOT_CONTYPE, ROBOT_START, LabObject, add_lab
 
 PHYSICS_TIMESTEP = 0.002  # 500 Hz
@@ -81,12 +81,18 @@ def build_spec(rig: CameraRigConfig = CameraRigConfig(), with_lab: bool = True):
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     spec.option.impratio = 10.0
+    # Rendering cost on a CPU rasteriser: no shadows, no multisampling, coarse tessellation
+    # of round shapes (the camera renders ten windows a frame).
     spec.visual.quality.shadowsize = 0
     spec.visual.quality.offsamples = 0
+    spec.visual.quality.numslices = 12
+    spec.visual.quality.numstacks = 6
+    spec.visual.quality.numquads = 1
     spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
     spec.visual.headlight.diffuse = [0.45, 0.45, 0.45]
-    spec.visual.global_.offwidth = max(1280, rig.face_size)
-    spec.visual.global_.offheight = max(960, rig.face_size)
+    atlas_h, atlas_w = atlas_layout(rig.fov_deg, rig.face_size)[1]
+    spec.visual.global_.offwidth = max(1280, atlas_w)
+    spec.visual.global_.offheight = max(960, atlas_h)
     spec.visual.map.znear = 0.0005  # fractions of the model extent (~35 m): near 2 cm, far 35 m
     spec.visual.map.zfar = 1.0
 

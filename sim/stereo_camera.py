@@ -1,7 +1,10 @@
-"""Renders the stereo fisheye pair: cube faces with MuJoCo's renderer, one remap to SBS.
+"""Renders the stereo fisheye pair: the windows of the cube faces both eyes need into
+one atlas with MuJoCo's renderer, then one remap to side by side.
 
 Rendering never holds the physics lock: a snapshot of the state is copied into a
 private MjData under the lock (microseconds), and the faces are rendered from that.
+The scene is built once per frame; each window only moves the camera, sets an
+off-axis frustum and a viewport; the whole atlas is read back once.
 """
 
 from __future__ import annotations
@@ -15,26 +18,37 @@ from sim.fisheye import FisheyeRemapper, make_lens
 from sim.interface import StereoFrame
 from sim.model import SimModel, face_camera_name
 
+SIDES = ("left", "right")
+
 
 class StereoFisheyeRenderer:
     """Must be created and used on one thread (it owns an OpenGL context)."""
 
     def __init__(self, sim: SimModel, eye_size: int = 960):
         self.sim = sim
+        m = sim.model
         rig = sim.rig
         self.lens = make_lens(eye_size, rig.fov_deg)
         self.remapper = FisheyeRemapper(self.lens, rig.face_size)
-        n = rig.face_size
-        self._renderer = mujoco.Renderer(sim.model, n, n)
-        self._data = mujoco.MjData(sim.model)
-        self._cameras = []
-        for side in ("left", "right"):
-            for face in self.remapper.faces:
-                cam = mujoco.MjvCamera()
-                cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
-                cam.fixedcamid = sim.model.camera(face_camera_name(side, face)).id
-                self._cameras.append(cam)
-        self._atlas = np.zeros((len(self._cameras) * n, n, 3), dtype=np.uint8)
+        h, w = self.remapper.atlas_shape
+        if h > m.vis.global_.offheight or w > m.vis.global_.offwidth:
+            raise ValueError(f"the model's offscreen buffer ({m.vis.global_.offwidth}x{m.vis.global_.offheight}) "
+                             f"is smaller than the face atlas ({w}x{h})")
+        self._gl = mujoco.GLContext(w, h)
+        self._gl.make_current()
+        self._con = mujoco.MjrContext(m, mujoco.mjtFontScale.mjFONTSCALE_100)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._con)
+        self._scene = mujoco.MjvScene(m, maxgeom=2000)
+        self._option = mujoco.MjvOption()
+        self._data = mujoco.MjData(m)
+        self._windows = []
+        for win in self.remapper.windows:
+            cam = mujoco.MjvCamera()
+            cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+            cam.fixedcamid = m.camera(face_camera_name(SIDES[win.eye], win.face)).id
+            self._windows.append((win, cam, mujoco.MjrRect(win.vx, win.vy, win.vw, win.vh)))
+        self._atlas = np.zeros((h, w, 3), dtype=np.uint8)
+        self._full = mujoco.MjrRect(0, 0, w, h)
         self._frame_number = 0
         self.last_timing: dict[str, float] = {}
 
@@ -52,16 +66,22 @@ class StereoFisheyeRenderer:
         """Render the loaded state; returns the side-by-side frame."""
         t0 = time.perf_counter()
         capture_time = time.time() if capture_time is None else capture_time
-        m, d, r = self.sim.model, self._data, self._renderer
+        m, d, scn = self.sim.model, self._data, self._scene
+        self._gl.make_current()
         mujoco.mj_kinematics(m, d)
         mujoco.mj_camlight(m, d)
-        n = self.sim.rig.face_size
-        # Geometry is the same for all faces: build the scene once, then move the camera.
-        r.update_scene(d, camera=self._cameras[0])
-        for k, cam in enumerate(self._cameras):
+        mujoco.mjv_updateScene(m, d, self._option, None, self._windows[0][1], mujoco.mjtCatBit.mjCAT_ALL, scn)
+        for k, (win, cam, rect) in enumerate(self._windows):
             if k:
-                mujoco.mjv_updateCamera(m, d, cam, r.scene)
-            r.render(out=self._atlas[k * n:(k + 1) * n])
+                mujoco.mjv_updateCamera(m, d, cam, scn)
+            for gc in scn.camera:  # mono rendering uses the average of the two: set both
+                near = gc.frustum_near  # a 90-degree face spans +-near at the near plane
+                gc.frustum_center = near * (win.x0 + win.x1) / 2
+                gc.frustum_width = near * (win.x1 - win.x0) / 2
+                gc.frustum_bottom = near * win.y0
+                gc.frustum_top = near * win.y1
+            mujoco.mjr_render(rect, scn, self._con)
+        mujoco.mjr_readPixels(self._atlas, None, self._full, self._con)
         t1 = time.perf_counter()
         image = self.remapper.remap(self._atlas)
         t2 = time.perf_counter()
@@ -70,7 +90,12 @@ class StereoFisheyeRenderer:
         return StereoFrame(image=image, frame_number=self._frame_number, capture_time=capture_time,
                            sim_time=float(d.time), lens=self.lens, baseline=self.sim.rig.baseline)
 
+    @property
+    def atlas(self) -> np.ndarray:
+        return self._atlas
+
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        if self._gl is not None:
+            self._con.free()
+            self._gl.free()
+            self._gl = None

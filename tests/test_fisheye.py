@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from sim.fisheye import FACES, build_remap, make_lens, pixel_directions, project_direction
+from sim.fisheye import FACES, atlas_layout, build_remap, make_lens, pixel_directions, project_direction
 from sim.model import CameraRigConfig, SimModel, build_spec, initial_state
 from sim.stereo_camera import StereoFisheyeRenderer
 
@@ -30,14 +30,27 @@ def test_cube_faces_are_right_handed_cameras():
         assert np.linalg.det(face.rotation) == pytest.approx(1.0)
 
 
-def test_remap_covers_the_whole_image_circle():
-    lens = make_lens(200, 190.0)
-    mx, my, nf = build_remap(lens, 64)
+@pytest.mark.parametrize("fov,blocks", [(190.0, 5), (180.0, 3), (120.0, 3)])
+def test_remap_covers_the_whole_image_circle(fov, blocks):
+    """Every pixel in the lens circle samples a rendered window of its own eye; up to
+    180 degrees the side faces are half faces (three blocks per eye, not five)."""
+    lens = make_lens(200, fov)
+    mx, my, windows = build_remap(lens, 64)
+    _, (atlas_h, atlas_w) = atlas_layout(fov, 64)
+    assert atlas_h == 2 * blocks * 64 and atlas_w == 64
     _, inside = pixel_directions(lens)
-    left_x, left_y = mx[:, :200], my[:, :200]
-    assert nf == 5
-    assert np.all(left_x[inside] >= 0) and np.all(left_y[inside] >= 0)
-    assert np.all(left_y[inside] < nf * 64) and np.all(my[:, 200:][inside] >= nf * 64)
+    for eye in (0, 1):
+        x, y = mx[:, eye * 200:(eye + 1) * 200][inside], my[:, eye * 200:(eye + 1) * 200][inside]
+        mine = [w for w in windows if w.eye == eye]
+        in_some = np.zeros(x.shape, bool)
+        for w in mine:
+            in_some |= (x >= w.vx) & (x <= w.vx + w.vw - 1) & (y >= w.vy) & (y <= w.vy + w.vh - 1)
+        assert in_some.all()
+    # The windows never overlap.
+    cover = np.zeros((atlas_h, atlas_w), int)
+    for w in windows:
+        cover[w.vy:w.vy + w.vh, w.vx:w.vx + w.vw] += 1
+    assert cover.max() == 1
 
 
 def _scene_with_markers(points):
