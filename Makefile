@@ -28,6 +28,8 @@ bench: setup
 	$(TELEOP) bench sim --out results/sim --json results/sim/figures.json
 	$(TELEOP) bench ik --out results/ik --json results/ik/figures.json
 	$(TELEOP) bench pedal --out results/pedal --json results/pedal/figures.json
+	$(TELEOP) bench sgraph --out results/sgraph --json results/sgraph/figures.json
+	$(TELEOP) bench latency --out results/latency --json results/latency/figures.json
 
 clean:
 	rm -rf $(VENV) results .pytest_cache

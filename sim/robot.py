@@ -7,8 +7,10 @@ the next physics step; state reads are copies.
 
 from __future__ import annotations
 
+import collections
 import logging
 import math
+import os
 import threading
 import time
 
@@ -24,6 +26,8 @@ from sim.realtime import RealTimeLoop
 
 log = logging.getLogger(__name__)
 
+#: Scheduling niceness of the camera thread (higher is nicer).
+CAMERA_NICE = 5
 #: A base target this far from the measured pose means something blocks the base.
 BASE_STALL_DISTANCE = 0.15
 
@@ -59,6 +63,11 @@ class SimRobot(Robot):
         self._latest: StereoFrame | None = None
         self._frame_listeners = []
         self._perception = None
+        # Latency bookkeeping: when each arm command reached the actuators, when the arm set off.
+        self.arm_applied: collections.deque = collections.deque(maxlen=20000)  # (called, in the actuators) wall
+        self.arm_onsets: collections.deque = collections.deque(maxlen=1000)  # wall times the arm began to move
+        self._arm_still_since: float | None = None
+        self._arm_moving = False
         self.last_camera_timing: dict[str, float] = {}
 
     # -- lifecycle -------------------------------------------------------------------
@@ -94,6 +103,8 @@ class SimRobot(Robot):
             raise ValueError(f"arm target must be 6 finite joint angles, got {q!r}")
         with self.lock:
             self._arm_target = np.clip(q, self._arm_range[:, 0], self._arm_range[:, 1])
+            self.data.ctrl[self._arm_act] = self._arm_target  # the actuators have it now
+            self.arm_applied.append((time.time(), time.time()))
 
     def command_gripper(self, opening) -> None:
         opening = float(opening)
@@ -181,6 +192,22 @@ class SimRobot(Robot):
             d.ctrl[self._arm_act] = self._arm_target
             d.ctrl[self._grip_act] = self._gripper_target
             mujoco.mj_step(m, d)
+            self._watch_arm_motion(d.qvel[self._arm_dofadr])
+
+    def _watch_arm_motion(self, dq) -> None:
+        """Record when the arm sets off after resting 0.2 s (motion-to-photon's start)."""
+        speed = float(np.abs(dq).max())
+        now = time.time()
+        if speed < 0.01:
+            if self._arm_still_since is None:
+                self._arm_still_since = now
+            if now - self._arm_still_since > 0.2:
+                self._arm_moving = False
+        else:
+            self._arm_still_since = None
+            if speed > 0.05 and not self._arm_moving:
+                self._arm_moving = True
+                self.arm_onsets.append(now)
 
     # -- cameras ---------------------------------------------------------------------
     def latest_frame(self) -> StereoFrame | None:
@@ -206,6 +233,13 @@ class SimRobot(Robot):
         return frame
 
     def _camera_tick(self) -> None:
+        if self._renderer is None:
+            # The renderer (and the rasteriser threads it starts, which inherit this) yields
+            # to physics and control when the CPU is full: a late frame beats a late step.
+            try:
+                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), CAMERA_NICE)
+            except (OSError, AttributeError):
+                pass
         frame = self.capture()
         for fn in list(self._frame_listeners):
             try:

@@ -77,6 +77,11 @@ def create_app(config: ServerConfig, runtime: TeleopRuntime | None = None) -> Fa
     async def status(rt: TeleopRuntime = Depends(authorised)):
         return JSONResponse(json_safe(rt.status()))
 
+    @app.get("/api/latency")
+    async def latency(rt: TeleopRuntime = Depends(authorised)):
+        """Raw timings of frames, control and pedal, for the latency benchmark."""
+        return JSONResponse(json_safe(rt.latency_records()))
+
     @app.post("/api/sessions")
     async def open_session(req: SessionRequest, rt: TeleopRuntime = Depends(authorised)):
         session, offer = await rt.open_session(req.name, req.control, req.client)

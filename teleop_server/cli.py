@@ -20,6 +20,8 @@ BENCHMARKS = {
     "ik": ("IK and ruckig time per tick, tracking error, peak joint motion against the limits", "ik.bench"),
     "pedal": ("pedal frame -> body velocity latency through a pty, parser throughput", "pedal.bench"),
     "sgraph": ("S-graph update and planning + job selection time against graph size", "sgraph_link.bench"),
+    "latency": ("glass-to-glass and its stages, control, motion-to-photon, pedal, data channel; "
+                "Python and browser clients, beside plain aiortc", "sim.latency_bench"),
 }
 
 
@@ -81,7 +83,11 @@ def _cmd_bench(args) -> int:
         return 2
     module = importlib.import_module(BENCHMARKS[args.name][1])
     out_dir = Path(args.out) if args.out else None
-    results = module.run(quick=args.quick, out_dir=out_dir)
+    extra = {}
+    if args.name == "latency":
+        extra = {"matrix": args.matrix, "clients": tuple(args.clients.split(",")), "baseline": not args.no_baseline,
+                 "seconds": args.seconds}
+    results = module.run(quick=args.quick, out_dir=out_dir, **extra)
     width = max(len(k) for k in results)
     print(f"\nteleop bench {args.name}{' (quick)' if args.quick else ''}")
     for k, v in results.items():
@@ -145,6 +151,11 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--quick", action="store_true", help="a short run")
     bench.add_argument("--json", metavar="PATH", help="write the figures as a flat JSON object")
     bench.add_argument("--out", metavar="DIR", help="folder for plots (PNG)")
+    lat = bench.add_argument_group("latency only")
+    lat.add_argument("--matrix", action="store_true", help="also compare codecs, sizes and rates (Python client)")
+    lat.add_argument("--clients", default="python,browser", help="python, browser or both")
+    lat.add_argument("--no-baseline", action="store_true", help="skip the plain-aiortc comparison runs")
+    lat.add_argument("--seconds", type=float, default=None, help="length of each run")
     bench.set_defaults(func=_cmd_bench)
     return p
 

@@ -8,6 +8,7 @@ from pathlib import Path
 from teleop_server.control_loop import ControlSettings
 
 CODECS = ("h264", "vp8")
+PIPELINES = ("low-latency", "aiortc-default")
 DEFAULT_STATE_DIR = Path.home() / ".config" / "teleop"
 
 
@@ -19,8 +20,11 @@ class VideoSettings:
     bitrate_start: int = 2_500_000  # bits/s until the receiver's estimate arrives
     bitrate_min: int = 500_000
     bitrate_max: int = 6_000_000
+    pipeline: str = "low-latency"  # or "aiortc-default": the plain-aiortc baseline for comparison
 
     def __post_init__(self):
+        if self.pipeline not in PIPELINES:
+            raise ValueError(f"pipeline must be one of {PIPELINES}")
         if self.codec not in CODECS:
             raise ValueError(f"codec must be one of {CODECS}, got {self.codec!r}")
         if not 1 <= self.fps <= 120:

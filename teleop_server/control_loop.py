@@ -1,6 +1,7 @@
 """The server's control loop: newest controller sample -> IK -> arm, pedal -> base.
 
-It runs on its own thread at a fixed rate (250 Hz by default). Inputs arrive from
+It runs on its own thread at a fixed rate (500 Hz by default; the IK and smoothing
+run at the same rate). Inputs arrive from
 the data channels on the network thread and only replace the newest value; the
 loop never waits on the network. Without a heartbeat from the operator's page within
 `heartbeat_timeout` the base stops and the arm brakes and holds; it resumes only on
@@ -10,6 +11,7 @@ a fresh grip, so a returning link never makes the arm jump.
 from __future__ import annotations
 
 import collections
+import dataclasses
 import logging
 import threading
 import time
@@ -19,6 +21,7 @@ from typing import Callable
 import numpy as np
 
 from ik.arm_teleop import ArmTeleop
+from ik.config import load as load_arm_config
 from ik.retarget import ControllerSample
 from pedal.mapping import Calibration, MappingConfig, sample_to_velocity, thumbstick_to_velocity
 from sim.interface import Robot
@@ -36,7 +39,7 @@ GRIP_PRESSED = 0.5
 
 @dataclass
 class ControlSettings:
-    rate_hz: float = 250.0
+    rate_hz: float = 500.0  # a new controller sample waits at most 2 ms for its tick
     heartbeat_timeout: float = 0.3  # s without a heartbeat: base stops, arm holds
     base_command_timeout: float = 0.3  # each base command expires by itself after this
     max_sample_lateness: float = 0.2  # s later than the fastest sample seen: too old to use
@@ -66,7 +69,7 @@ class ControlTimes:
 
     created: float
     arrived: float
-    applied: float
+    applied: float  # the arm command was issued to the robot (the sim applies it at its next step)
 
 
 class ControlLoop:
@@ -76,7 +79,10 @@ class ControlLoop:
         self.robot = robot
         self.settings = settings or ControlSettings()
         state = robot.state()
-        self.arm = arm or ArmTeleop(q0=state.arm_q, gripper0=state.gripper_opening)
+        if arm is None:
+            config = dataclasses.replace(load_arm_config(), control_rate_hz=self.settings.rate_hz)
+            arm = ArmTeleop(config, q0=state.arm_q, gripper0=state.gripper_opening)
+        self.arm = arm
         self.pedal = pedal
         self.calibration = calibration or Calibration.default()
         self._commander = commander
@@ -97,6 +103,8 @@ class ControlLoop:
         self.events: list[dict] = []  # operator lost / back, for the authority and the HUD
         self.timings: collections.deque[ControlTimes] = collections.deque(maxlen=20000)
         self.tick_times: collections.deque[float] = collections.deque(maxlen=20000)
+        self.pedal_used: collections.deque = collections.deque(maxlen=20000)  # (seq, monotonic) first use
+        self._pedal_seq = None
         self.on_event: Callable[[dict], None] | None = None
         self._loop = RealTimeLoop(self._tick, 1.0 / self.settings.rate_hz, "control")
 
@@ -222,6 +230,9 @@ class ControlLoop:
         if self.pedal is not None and self.pedal.connected.is_set():
             sample, age = self.pedal.latest()
             v, source = sample_to_velocity(sample, age, self.calibration, cfg), "pedal"
+            if sample is not None and sample.seq != self._pedal_seq:
+                self._pedal_seq = sample.seq
+                self.pedal_used.append((sample.seq, time.monotonic()))
         elif msg is not None and BASE_HAND in msg.hands and pose_age <= self.settings.heartbeat_timeout:
             v, source = thumbstick_to_velocity(*msg.hands[BASE_HAND].thumbstick, cfg), "thumbstick"
         else:

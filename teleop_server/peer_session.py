@@ -21,7 +21,7 @@ from sim.realtime import percentiles
 from teleop_server import frame_marker
 from teleop_server.messages import MessageError, RateLimit, Rejections, dumps, parse_control, parse_pose
 from teleop_server.operators import Client
-from teleop_server.video_track import StereoVideoTrack
+from teleop_server.video_track import PlainAiortcTrack, StereoVideoTrack
 
 if TYPE_CHECKING:
     from teleop_server.runtime import TeleopRuntime
@@ -65,7 +65,10 @@ class PeerSession:
         self._control_limit = RateLimit(CONTROL_RATE, CONTROL_BURST)
         self.closed = asyncio.Event()
         self.pc = RTCPeerConnection(RTCConfiguration(iceServers=[]))
-        self.track = StereoVideoTrack(runtime.frames, runtime.config.video.fps)
+        if runtime.low_latency:
+            self.track = StereoVideoTrack(runtime.frames, runtime.config.video.fps)
+        else:
+            self.track = PlainAiortcTrack(runtime.frames)
         transceiver = self.pc.addTransceiver(self.track, direction="sendonly")
         transceiver.setCodecPreferences(codec_preferences(runtime.config.video.codec))
         self.pose_channel = self.pc.createDataChannel("pose", ordered=False, maxRetransmits=0)
@@ -164,14 +167,16 @@ class PeerSession:
         latest = source.latest()
         if latest is None:
             return
-        for marker, presented_ms, decoded_ms in items:
+        for item in items:
+            marker, presented_ms, decoded_ms = item[:3]
             number = frame_marker.unwrap(int(marker), latest.number)
             times = source.frame_times(number)
             if times is None:
                 self.rejected.add("frame report: unknown frame")
                 continue
+            extra = (item[3] / 1e3, item[4] / 1e3, item[5] / 1e3) if len(item) == 6 else (None, None, None)
             self.frame_latency.append((number, times.capture, times.converted, times.sent,
-                                       decoded_ms / 1e3, presented_ms / 1e3))
+                                       decoded_ms / 1e3, presented_ms / 1e3, times) + extra)
 
     # -- outgoing --------------------------------------------------------------------
     def send(self, event: dict) -> None:
@@ -192,7 +197,7 @@ class PeerSession:
 
     def latency_summary(self) -> dict:
         rows = list(self.frame_latency)
-        g2g = [(r[5] - r[1]) * 1e3 for r in rows]
+        g2g = [(r[5] - r[1]) * 1e3 for r in rows]  # presented - capture
         return {"frames": len(rows), "glass_to_glass_ms": percentiles(g2g),
                 "pose_one_way_ms": percentiles(list(self.pose_oneway))}
 

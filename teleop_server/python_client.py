@@ -57,6 +57,7 @@ class TeleopClient:
 
     async def connect(self, timeout: float = 20.0) -> None:
         webrtc_compat.cap_dtls_at_1_2()
+        webrtc_compat.release_video_frames_on_marker()
         async with httpx.AsyncClient(verify=self.verify, timeout=timeout) as http:
             r = await http.post(f"{self.url}/api/sessions", json={"name": self.name, "control": self.control,
                                                                  "client": self.client_key},

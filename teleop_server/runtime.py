@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import os
+import sys
 import time
 
 from sim.interface import Robot
@@ -19,6 +21,8 @@ from teleop_server.video_track import FrameSource
 from teleop_server import webrtc_compat
 
 log = logging.getLogger(__name__)
+
+GIL_SWITCH_INTERVAL = 0.0005  # s
 
 
 def make_robot(config: ServerConfig) -> Robot:
@@ -35,11 +39,17 @@ class TeleopRuntime:
         self.config = config
         webrtc_compat.apply(loopback=config.loopback_ice)
         v = config.video
-        webrtc_compat.set_video_bitrate("h264", webrtc_compat.BitrateLimits(v.bitrate_start, v.bitrate_min, v.bitrate_max))
-        webrtc_compat.set_video_bitrate("vp8", webrtc_compat.BitrateLimits(
-            min(v.bitrate_start, 1_500_000), min(v.bitrate_min, 250_000), v.bitrate_max))
+        self.low_latency = v.pipeline == "low-latency"
+        if self.low_latency:  # the baseline keeps aiortc's own bitrates
+            webrtc_compat.set_video_bitrate("h264", webrtc_compat.BitrateLimits(v.bitrate_start, v.bitrate_min,
+                                                                                v.bitrate_max))
+            webrtc_compat.set_video_bitrate("vp8", webrtc_compat.BitrateLimits(
+                min(v.bitrate_start, 1_500_000), min(v.bitrate_min, 250_000), v.bitrate_max))
         self.robot = robot or make_robot(config)
-        self.frames = FrameSource(self.robot)
+        self.frames = FrameSource(self.robot, rgb=not self.low_latency)
+        from teleop_server import encoders
+
+        encoders.install(self.low_latency, v.fps, self.frames.on_encoded)
         self.pedal = None
         if config.pedal:
             from pedal.calibration import calibration_path
@@ -68,6 +78,9 @@ class TeleopRuntime:
 
     # -- lifecycle -------------------------------------------------------------------
     def start(self) -> None:
+        # Physics, camera, control and the network share one interpreter: a short GIL
+        # switch interval (Python's default is 5 ms) keeps the 500 Hz loops on time.
+        sys.setswitchinterval(GIL_SWITCH_INTERVAL)
         self.loop = asyncio.get_running_loop()
         self.robot.start()
         if self.pedal is not None:
@@ -207,6 +220,32 @@ class TeleopRuntime:
             "robot": {"time": st.time, "base_pose": st.base_pose.tolist(), "gripper": st.gripper_opening},
             "pedal": None if self.pedal is None else {"connected": self.pedal.connected.is_set()},
             "authority": None if self.authority is None else self.authority.snapshot(),
+        }
+
+    def latency_records(self) -> dict:
+        """Raw timings for the latency benchmark (wall clock seconds unless noted)."""
+        frames = []
+        for sess in self.sessions.values():
+            for row in list(sess.frame_latency):
+                number, _, _, _, decoded, presented, t, received, processing, presentation = row
+                frames.append([number, t.capture, t.rendered, t.converted, t.sent, t.encode_start, t.encode_end,
+                               t.encoded_bytes, t.render_ms, t.remap_ms, decoded, presented, received, processing,
+                               presentation])
+        robot = self.robot
+        return {
+            "pid": os.getpid(),
+            "frame_columns": ["number", "capture", "rendered", "converted", "sent", "encode_start", "encode_end",
+                              "bytes", "render_ms", "remap_ms", "decoded", "presented", "received", "processing",
+                              "presentation"],
+            "frames": frames,
+            "camera_frames": self.frames.frames,
+            "tracks": [{"sent": s.track.sent, "skipped": s.track.skipped} for s in self.sessions.values()],
+            "control": [[c.created, c.arrived, c.applied] for c in list(self.control.timings)],
+            "arm_applied": [list(x) for x in list(getattr(robot, "arm_applied", []))],
+            "arm_onsets": list(getattr(robot, "arm_onsets", [])),
+            "pedal_used": [list(x) for x in list(self.control.pedal_used)],
+            "pose_one_way_ms": [v for sess in self.sessions.values() for v in list(sess.pose_oneway)],
+            "control_tick_ms": [v * 1e3 for v in list(self.control.tick_times)],
         }
 
     def status(self) -> dict:

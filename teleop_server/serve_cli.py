@@ -26,6 +26,8 @@ def add_parser(sub) -> None:
     p.add_argument("--eye-size", type=int, default=v.eye_size, help="pixels per eye; the stream is twice as wide")
     p.add_argument("--bitrate", type=float, default=v.bitrate_start / 1e6, help="start bitrate, Mbit/s")
     p.add_argument("--max-bitrate", type=float, default=v.bitrate_max / 1e6, help="ceiling, Mbit/s")
+    p.add_argument("--pipeline", default="low-latency", choices=("low-latency", "aiortc-default"),
+                   help="video pipeline: ours, or plain aiortc (its pacing and encoder defaults) for comparison")
     p.add_argument("--pedal", default=None, metavar="PORT", help="serial port (or pty) of the foot pedal")
     p.add_argument("--pedal-operator", default=d.pedal_operator, help="whose pedal calibration to load")
     p.add_argument("--heartbeat-timeout", type=float, default=d.control.heartbeat_timeout,
@@ -54,7 +56,8 @@ def config_from_args(args):
                        pedal_operator=args.pedal_operator,
                        video=VideoSettings(codec=args.codec, fps=args.fps, eye_size=args.eye_size,
                                            bitrate_start=int(args.bitrate * 1e6),
-                                           bitrate_max=int(max(args.max_bitrate, args.bitrate) * 1e6)))
+                                           bitrate_max=int(max(args.max_bitrate, args.bitrate) * 1e6),
+                                           pipeline=args.pipeline))
     cfg.control.heartbeat_timeout = args.heartbeat_timeout
     cfg.autonomy, cfg.start_level, cfg.explore_mode = args.autonomy, args.start_level, args.explore
     cfg.long_loss_after = args.long_loss

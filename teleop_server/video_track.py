@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from aiortc import MediaStreamTrack
+from aiortc import MediaStreamTrack, VideoStreamTrack
 from av import VideoFrame
 
 from sim.interface import Robot, StereoFrame
@@ -33,18 +33,27 @@ class ConvertedFrame:
     capture_time: float  # wall clock, s
     converted_time: float
     i420: np.ndarray  # (H * 3 / 2) x W, the marker already in its luma
+    rgb: np.ndarray | None = None  # the same, RGB (only when the source keeps it)
 
 
 @dataclass
 class FrameTimes:
-    capture: float
-    converted: float
+    capture: float  # the sim state was snapshotted (a real camera: exposure)
+    rendered: float  # the stereo frame exists (after render and remap)
+    converted: float  # I420 with the marker, ready for any track
     sent: float | None = None  # handed to the encoder (first track to take it)
+    encode_start: float | None = None
+    encode_end: float | None = None
+    encoded_bytes: int = 0
+    render_ms: float = 0.0
+    remap_ms: float = 0.0
 
 
 class FrameSource:
-    def __init__(self, robot: Robot, keep: int = 2000):
+    def __init__(self, robot: Robot, keep: int = 2000, rgb: bool = False):
         self.robot = robot
+        self.rgb = rgb  # also keep the stamped RGB frame (the plain-aiortc baseline track wants RGB)
+        self._pending: dict[int, int] = {}  # id(VideoFrame) -> frame number, until encoded
         self._lock = threading.Lock()
         self._latest: ConvertedFrame | None = None
         self._subscribers: list["StereoVideoTrack"] = []
@@ -75,14 +84,23 @@ class FrameSource:
     def _on_frame(self, frame: StereoFrame) -> None:
         if self.layout is None:
             self._prepare(frame)
+        rendered = time.time()
+        timing = getattr(self.robot, "last_camera_timing", {}) or {}
         i420 = cv2.cvtColor(frame.image, cv2.COLOR_RGB2YUV_I420)
         h = frame.image.shape[0]
         frame_marker.stamp(i420[:h], frame.frame_number, self.layout)
-        converted = ConvertedFrame(frame.frame_number, frame.capture_time, time.time(), i420)
+        rgb = None
+        if self.rgb:
+            rgb = frame.image.copy()
+            for c in range(3):
+                frame_marker.stamp(rgb[..., c], frame.frame_number, self.layout)
+        converted = ConvertedFrame(frame.frame_number, frame.capture_time, time.time(), i420, rgb)
         with self._lock:
             self._latest = converted
             self.frames += 1
-            self.times[frame.frame_number] = FrameTimes(frame.capture_time, converted.converted_time)
+            self.times[frame.frame_number] = FrameTimes(
+                frame.capture_time, rendered, converted.converted_time,
+                render_ms=float(timing.get("render_ms", 0.0)), remap_ms=float(timing.get("remap_ms", 0.0)))
             while len(self.times) > self._keep:
                 self.times.popitem(last=False)
             subscribers = list(self._subscribers)
@@ -92,11 +110,23 @@ class FrameSource:
     def latest(self) -> ConvertedFrame | None:
         return self._latest
 
-    def mark_sent(self, number: int, when: float) -> None:
+    def mark_sent(self, number: int, when: float, video_frame=None) -> None:
         with self._lock:
             t = self.times.get(number)
             if t is not None and t.sent is None:
                 t.sent = when
+            if video_frame is not None:
+                self._pending[id(video_frame)] = number
+                if len(self._pending) > 64:  # frames an encoder never saw (a closed peer)
+                    self._pending.pop(next(iter(self._pending)))
+
+    def on_encoded(self, video_frame, start: float, end: float, nbytes: int) -> None:
+        """Called by the timed encoder (on an encoder thread)."""
+        with self._lock:
+            number = self._pending.pop(id(video_frame), None)
+            t = self.times.get(number) if number is not None else None
+            if t is not None and t.encode_end is None:
+                t.encode_start, t.encode_end, t.encoded_bytes = start, end, nbytes
 
     def frame_times(self, number: int) -> FrameTimes | None:
         with self._lock:
@@ -167,10 +197,39 @@ class StereoVideoTrack(MediaStreamTrack):
         out.pts = pts
         out.time_base = TIME_BASE
         self._last_sent = time.monotonic()
-        self.source.mark_sent(frame.number, time.time())
+        self.source.mark_sent(frame.number, time.time(), out)
         self.sent += 1
         return out
 
     def stop(self) -> None:
         self.source.unsubscribe(self)
         super().stop()
+
+
+class PlainAiortcTrack(VideoStreamTrack):
+    """The comparison baseline: aiortc as its examples use it. Paced by
+    `VideoStreamTrack.next_timestamp()` (30 fps on its own clock), the newest frame
+    as RGB, converted by the encoder; default encoder settings."""
+
+    def __init__(self, source: FrameSource):
+        super().__init__()
+        self.source = source
+        self.sent = 0
+        self.skipped = 0
+        self._last_number = -1
+
+    async def recv(self) -> VideoFrame:
+        pts, time_base = await self.next_timestamp()
+        frame = self.source.latest()
+        while frame is None:
+            await asyncio.sleep(0.01)
+            frame = self.source.latest()
+        out = VideoFrame.from_ndarray(frame.rgb, format="rgb24")
+        out.pts, out.time_base = pts, time_base
+        if frame.number != self._last_number:  # the same frame may go out twice: time it once
+            self.source.mark_sent(frame.number, time.time(), out)
+            if self._last_number >= 0:
+                self.skipped += max(0, frame.number - self._last_number - 1)
+            self._last_number = frame.number
+        self.sent += 1
+        return out

@@ -79,3 +79,38 @@ def apply(loopback: bool = False) -> None:
     cap_dtls_at_1_2()
     if loopback:
         offer_loopback_candidates()
+
+
+def release_video_frames_on_marker() -> None:
+    """aiortc's receiver only knows a video frame is complete when the next frame's
+    first packet arrives: one frame interval of added latency. The RTP marker bit ends
+    a frame; release it then (the receiving side, used by the Python client)."""
+    if _applied.get("marker"):
+        return
+    import aiortc.rtcrtpreceiver as receiver
+    from aiortc.jitterbuffer import JitterBuffer, JitterFrame
+
+    class MarkerJitterBuffer(JitterBuffer):
+        def _remove_frame(self, sequence_number: int):
+            packets, timestamp = [], None
+            for count in range(self.capacity):
+                packet = self._packets[(self._origin + count) % self.capacity]
+                if packet is None:
+                    return None
+                if timestamp is None:
+                    timestamp = packet.timestamp
+                elif packet.timestamp != timestamp:  # a frame that ended without a marker
+                    self.remove(count)
+                    return JitterFrame(data=b"".join(p._data for p in packets), timestamp=timestamp)
+                packets.append(packet)
+                if packet.marker:
+                    self.remove(count + 1)
+                    return JitterFrame(data=b"".join(p._data for p in packets), timestamp=timestamp)
+            return None
+
+    def jitter_buffer(capacity, prefetch=0, is_video=False):
+        cls = MarkerJitterBuffer if is_video else JitterBuffer
+        return cls(capacity=capacity, prefetch=prefetch, is_video=is_video)
+
+    receiver.JitterBuffer = jitter_buffer
+    _applied["marker"] = True

@@ -148,8 +148,13 @@ export class Link extends EventTarget {
     if (n === null) return;
     this.stats.markersRead += 1;
     this.stats.lastMarker = n;
-    const presented = performance.timeOrigin + (meta.expectedDisplayTime || now) + this.clockOffset;
-    this.reports.push([n, presented, performance.timeOrigin + now + this.clockOffset]);
+    const base = performance.timeOrigin + this.clockOffset;
+    const presented = base + (meta.expectedDisplayTime || now);
+    const item = [n, presented, base + now];
+    if (meta.receiveTime && meta.presentationTime) {  // WebRTC sources: when the last packet came, decode time
+      item.push(base + meta.receiveTime, (meta.processingDuration || 0) * 1000, base + meta.presentationTime);
+    }
+    this.reports.push(item);
     if (this.reports.length >= REPORT_EVERY) this.flushReports();
     this.dispatchEvent(new CustomEvent('frame', { detail: { marker: n, meta } }));
   }

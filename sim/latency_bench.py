@@ -1,0 +1,432 @@
+"""`teleop bench latency`: glass-to-glass, its stages, control, motion-to-photon, pedal
+and data-channel latency of the whole stack, with the simulator running.
+
+Each run starts the teleop server on the sim (its own process) at one codec, size and
+rate, connects a client (a Python aiortc client, or the real page in headless
+Chromium with IWER), drives scripted controller steps with the grip held and a pedal
+profile through the pty emulator, and collects the server's raw timings: every
+timestamp is on this machine's wall clock, so no clock sync is assumed. A comparison
+run with plain aiortc (its pacing, RGB frames, default encoder) sits beside ours.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import secrets
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sim.realtime import percentiles
+
+HAND0 = np.array([0.2, 1.2, -0.4])
+STEP = np.array([0.0, 0.06, 0.0])  # a 6 cm step up: the arm moves in view
+STEP_PERIOD = 1.5  # s between steps
+POSE_RATE = 72.0  # Hz, a Quest's frame rate
+TARGETS = {"browser_g2g_p50": 35.0, "browser_g2g_p95": 50.0, "python_g2g_p50": 25.0, "camera_fps": 30.0,
+           "control_p99": 2.0, "oneway_p95": 10.0, "mtp_p50": 100.0}
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    client: str = "python"  # python or browser
+    codec: str = "h264"
+    eye_size: int = 960
+    fps: float = 30.0
+    pipeline: str = "low-latency"  # or aiortc-default
+    seconds: float = 20.0
+
+    @property
+    def name(self) -> str:
+        ours = "ours" if self.pipeline == "low-latency" else "plain-aiortc"
+        return f"{self.client}-{ours}-{self.codec}-{2 * self.eye_size}x{self.eye_size}@{self.fps:g}"
+
+
+# -- processes -----------------------------------------------------------------------
+
+def _cpu_seconds(pid: int) -> float:
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
+def _descendants(pid: int) -> list[int]:
+    children: dict[int, list[int]] = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+                children.setdefault(ppid, []).append(int(d.name))
+            except (OSError, IndexError, ValueError):
+                pass
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        for c in children.get(p, []):
+            out.append(c)
+            todo.append(c)
+    return out
+
+
+class Server:
+    """`teleop serve` on the sim in its own process."""
+
+    def __init__(self, spec: RunSpec, pedal_path: str, state_dir: Path):
+        from teleop_server.serve import free_port
+
+        self.port = free_port()
+        self.token = secrets.token_urlsafe(8)
+        self.url = f"http://127.0.0.1:{self.port}"
+        cmd = [sys.executable, "-m", "teleop_server.cli", "serve", "--http", "--host", "127.0.0.1",
+               "--port", str(self.port), "--token", self.token, "--autonomy", "none", "--loopback-ice",
+               "--eye-size", str(spec.eye_size), "--fps", str(spec.fps), "--codec", spec.codec,
+               "--pipeline", spec.pipeline, "--pedal", pedal_path, "--state-dir", str(state_dir)]
+        self.log = open(state_dir / "server.log", "w")
+        env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+        self.proc = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT, env=env)
+        import httpx
+
+        deadline = time.time() + 60
+        while True:
+            try:
+                if httpx.get(f"{self.url}/api/health", timeout=1).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            if self.proc.poll() is not None or time.time() > deadline:
+                raise RuntimeError(f"the server did not start; see {state_dir / 'server.log'}")
+            time.sleep(0.2)
+
+    def get(self, path: str) -> dict:
+        import httpx
+
+        return httpx.get(f"{self.url}{path}", headers={"Authorization": f"Bearer {self.token}"}, timeout=30).json()
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+        self.log.close()
+
+
+# -- clients -------------------------------------------------------------------------
+
+def _hand_at(t: float, t0: float) -> np.ndarray:
+    return HAND0 + (STEP if int((t - t0) / STEP_PERIOD) % 2 else 0.0)
+
+
+async def _python_client(server: Server, spec: RunSpec, progress) -> dict:
+    from teleop_server.python_client import TeleopClient, hand
+
+    c = TeleopClient(server.url, server.token, name="bench")
+    await c.connect()
+    await asyncio.wait_for(c.first_frame.wait(), 30)
+    head = {"p": [0.0, 1.6, 0.0], "q": [0.0, 0.0, 0.0, 1.0]}
+    steps, t0 = [], time.time() + 1.0
+    last_phase = 0
+    end = t0 + spec.seconds
+    period = 1.0 / POSE_RATE
+    next_t = time.time()
+    while True:
+        now = time.time()
+        if now >= end:
+            break
+        phase = int((now - t0) / STEP_PERIOD) if now >= t0 else 0
+        if now >= t0 and phase != last_phase:
+            steps.append(now)
+            last_phase = phase
+        c.send_pose(right=hand(_hand_at(now, t0) if now >= t0 else HAND0, grip=1.0), head=head)
+        progress(now - t0)
+        next_t += period
+        await asyncio.sleep(max(0.0, next_t - time.time()))
+    decoded = c.decoded
+    await asyncio.sleep(0.3)  # the last frame reports
+    raw = await asyncio.get_running_loop().run_in_executor(None, server.get, "/api/latency")
+    await c.close()
+    return {"steps": steps, "decoded": decoded, "client_pids": [os.getpid()], "raw": raw}
+
+
+def _browser_client(server: Server, spec: RunSpec, progress, log_dir: Path) -> dict:
+    from teleop_server.browser_operator import BrowserOperator
+
+    with BrowserOperator(log_path=log_dir / "browser.log") as b:
+        # A small window: the emulated headset renders on the CPU (SwiftShader) and would
+        # otherwise take the cores the server needs; a real headset decodes and draws on its own.
+        b.open(url=f"{server.url}/?token={server.token}", xr=True, width=640, height=360)
+        b.wait_video(frames=10, timeout=60000)
+        b.enter_vr(timeout=60000)
+        b.controller(hand="right", position=HAND0.tolist(), quaternion=[0, 0, 0, 1], buttons={"squeeze": 1})
+        pids = [b.proc.pid] + _descendants(b.proc.pid)
+        cpu0 = {p: _cpu_seconds(p) for p in pids}
+        steps, t0 = [], time.time() + 1.0
+        end = t0 + spec.seconds
+        phase_done = 0
+        while time.time() < end:
+            now = time.time()
+            phase = int((now - t0) / STEP_PERIOD) if now >= t0 else 0
+            if phase != phase_done:
+                b.controller(hand="right", position=_hand_at(now, t0).tolist())
+                steps.append(now)
+                phase_done = phase
+            progress(now - t0)
+            time.sleep(0.02)
+        state = b.state()
+        cpu = sum(_cpu_seconds(p) - cpu0.get(p, 0.0) for p in pids)
+        time.sleep(0.3)  # the last frame reports
+        raw = server.get("/api/latency")
+    return {"steps": steps, "decoded": state["stats"]["framesDecoded"], "client_cpu_s": cpu,
+            "client_pids": pids, "xr_frames": state["xrFrames"], "raw": raw}
+
+
+# -- analysis ------------------------------------------------------------------------
+
+def _ms(values) -> dict:
+    v = [x for x in values if x is not None and np.isfinite(x)]
+    out = percentiles(v)
+    out["n"] = len(v)
+    return out
+
+
+def analyse(spec: RunSpec, raw: dict, client: dict, steps_wall, emulator_sent: dict, cpu: dict,
+            seconds: float) -> dict:
+    cols = raw["frame_columns"]
+    rows = [dict(zip(cols, r)) for r in raw["frames"]]
+    ok = [r for r in rows if r["presented"] is not None]
+
+    def d(a, b):
+        return [(r[b] - r[a]) * 1e3 if r.get(a) is not None and r.get(b) is not None else None for r in ok]
+
+    stages = {
+        "render": [r["render_ms"] for r in ok],
+        "remap": [r["remap_ms"] for r in ok],
+        "convert": d("rendered", "converted"),
+        "queue": d("converted", "encode_start"),
+        "encode": d("encode_start", "encode_end"),
+    }
+    if spec.client == "browser":
+        # Chromium's receiveTime is not on the page's clock, so network and jitter buffer
+        # are one stage: encoded -> handed to the compositor, less the decode time.
+        stages["network_jitter_buffer"] = [(r["presentation"] - r["encode_end"]) * 1e3 - (r["processing"] or 0.0)
+                                           if r["presentation"] and r["encode_end"] else None for r in ok]
+        stages["decode"] = [r["processing"] for r in ok]
+        stages["present"] = d("presentation", "presented")
+    else:
+        stages["network_decode"] = d("encode_end", "presented")
+    out = {"spec": asdict(spec), "name": spec.name,
+           "glass_to_glass_ms": _ms(d("capture", "presented")),
+           "frame_ready_to_photon_ms": _ms(d("rendered", "presented")),
+           "stages_ms": {k: _ms(v) for k, v in stages.items()}}
+    # Control: created at the client -> arrived -> commanded -> applied at a physics step.
+    applied = np.array(raw["arm_applied"]) if raw["arm_applied"] else np.zeros((0, 2))
+    created_arrived, arrived_cmd, arrived_applied = [], [], []
+    for created, arrived, commanded in raw["control"]:
+        created_arrived.append((arrived - created) * 1e3)
+        arrived_cmd.append((commanded - arrived) * 1e3)
+        if len(applied):
+            k = np.searchsorted(applied[:, 0], commanded, side="right") - 1
+            if k >= 0 and commanded - applied[k, 0] < 0.005:
+                arrived_applied.append((applied[k, 1] - arrived) * 1e3)
+    out["control_ms"] = {"created_to_arrived": _ms(created_arrived), "arrived_to_commanded": _ms(arrived_cmd),
+                         "arrived_to_applied": _ms(arrived_applied)}
+    out["data_channel_one_way_ms"] = _ms(raw["pose_one_way_ms"])
+    # Motion to photon: a controller step -> the first presented frame captured after the arm set off.
+    onsets = sorted(raw["arm_onsets"])
+    mtp = []
+    by_capture = sorted(ok, key=lambda r: r["capture"])
+    caps = np.array([r["capture"] for r in by_capture])
+    for ts in steps_wall:
+        later = [o for o in onsets if ts < o < ts + 1.0]
+        if not later:
+            continue
+        k = int(np.searchsorted(caps, later[0]))
+        if k < len(by_capture):
+            mtp.append((by_capture[k]["presented"] - ts) * 1e3)
+    out["motion_to_photon_ms"] = _ms(mtp)
+    # Pedal: frame written to the pty -> the control loop's first base command with it.
+    pedal = [(used - emulator_sent[seq]) * 1e3 for seq, used in raw["pedal_used"]
+             if seq in emulator_sent and 0 <= used - emulator_sent[seq] < 1.0]
+    out["pedal_to_base_command_ms"] = _ms(pedal)
+    presented_numbers = {r["number"] for r in ok}
+    out["delivered_fps"] = len(presented_numbers) / seconds
+    out["camera_fps"] = raw["camera_frames_in_run"] / seconds
+    out["dropped_frames"] = max(0, raw["camera_frames_in_run"] - len(presented_numbers))
+    out["encoded_kbit_per_s"] = sum(r["bytes"] for r in ok) * 8 / 1e3 / seconds
+    out["cpu_percent"] = cpu
+    out["control_tick_ms"] = _ms(raw["control_tick_ms"])
+    return out
+
+
+def run_one(spec: RunSpec, out_dir: Path, progress_bar=None) -> dict:
+    from pedal.emulator import PROFILES, PedalEmulator
+
+    work = Path(tempfile.mkdtemp(prefix="teleop-latency-"))
+    emu = PedalEmulator(PROFILES["sweep"], rate_hz=100.0, link=work / "pedal").start()
+    server = Server(spec, str(work / "pedal"), work)
+    try:
+        cpu0 = {"server": _cpu_seconds(server.proc.pid), "client": _cpu_seconds(os.getpid())}
+        frames0 = server.get("/api/status")["video"]["frames"]
+        t_start = time.time()
+
+        def progress(elapsed):
+            whole = int(min(spec.seconds, max(0.0, elapsed)))
+            if progress_bar is not None and whole != progress_bar.n:
+                progress_bar.update(whole - progress_bar.n)
+
+        if spec.client == "python":
+            client = asyncio.run(_python_client(server, spec, progress))
+        else:
+            client = _browser_client(server, spec, progress, work)
+        wall = time.time() - t_start
+        raw = client.pop("raw")
+        raw["camera_frames_in_run"] = server.get("/api/status")["video"]["frames"] - frames0
+        cpu = {"server": 100 * (_cpu_seconds(server.proc.pid) - cpu0["server"]) / wall}
+        if spec.client == "python":
+            cpu["client (python)"] = 100 * (_cpu_seconds(os.getpid()) - cpu0["client"]) / wall
+        else:
+            cpu["client (node + chromium)"] = 100 * client["client_cpu_s"] / wall
+        sent = dict(emu.sent_at)
+    finally:
+        server.stop()
+        emu.close()
+    result = analyse(spec, raw, client, client["steps"], sent, cpu, wall)
+    (out_dir / "raw").mkdir(parents=True, exist_ok=True)
+    (out_dir / "raw" / f"{spec.name}.json").write_text(json.dumps({"raw": raw, "client": client}, default=float))
+    return result
+
+
+# -- the benchmark -------------------------------------------------------------------
+
+def plan(quick: bool, matrix: bool, clients, baseline: bool, seconds: float | None) -> list[RunSpec]:
+    secs = seconds or (5.0 if quick else 20.0)
+    specs = []
+    if matrix:
+        for codec in ("h264", "vp8"):
+            for eye in (480, 960):
+                for fps in (30.0, 60.0):
+                    specs.append(RunSpec("python", codec, eye, fps, "low-latency", secs))
+    for client in clients:
+        specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs))
+        if baseline:
+            specs.append(RunSpec(client, "h264", 960, 30.0, "aiortc-default", secs))
+    return specs
+
+
+def run(quick: bool = False, out_dir: Path | None = None, matrix: bool = False, clients=("python", "browser"),
+        baseline: bool = True, seconds: float | None = None) -> dict:
+    from tqdm import tqdm
+
+    out_dir = Path(out_dir or "results/latency")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    results = []
+    for spec in plan(quick, matrix, clients, baseline, seconds):
+        with tqdm(total=int(spec.seconds), desc=spec.name, unit="s", mininterval=1.0) as bar:
+            results.append(run_one(spec, out_dir, bar))
+    (out_dir / "latency.json").write_text(json.dumps(results, indent=1, default=float) + "\n")
+    (out_dir / "latency.md").write_text(report(results))
+    _plots(results, out_dir)
+    return flatten(results)
+
+
+def flatten(results: list[dict]) -> dict:
+    flat = {}
+    for r in results:
+        n = r["name"]
+        for k in ("p50", "p95", "p99", "n"):
+            flat[f"{n}.g2g_ms_{k}"] = r["glass_to_glass_ms"][k]
+        flat[f"{n}.frame_ready_to_photon_ms_p50"] = r["frame_ready_to_photon_ms"]["p50"]
+        flat[f"{n}.control_arrived_to_applied_ms_p99"] = r["control_ms"]["arrived_to_applied"]["p99"]
+        flat[f"{n}.data_channel_one_way_ms_p95"] = r["data_channel_one_way_ms"]["p95"]
+        flat[f"{n}.motion_to_photon_ms_p50"] = r["motion_to_photon_ms"]["p50"]
+        flat[f"{n}.pedal_to_base_ms_p50"] = r["pedal_to_base_command_ms"]["p50"]
+        flat[f"{n}.delivered_fps"] = r["delivered_fps"]
+        flat[f"{n}.camera_fps"] = r["camera_fps"]
+    return flat
+
+
+def _fmt(p: dict) -> str:
+    return f"{p['p50']:.1f} / {p['p95']:.1f} / {p['p99']:.1f} (n={p['n']})" if p["n"] else "-"
+
+
+def report(results: list[dict]) -> str:
+    lines = ["| run | glass-to-glass p50 / p95 / p99 ms | frame ready -> photon p50 | motion-to-photon p50 | "
+             "sample -> actuator p99 | data channel p95 | pedal -> base p50 | fps camera / delivered | CPU % |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in results:
+        cpu = ", ".join(f"{k} {v:.0f}" for k, v in r["cpu_percent"].items())
+        lines.append(f"| {r['name']} | {_fmt(r['glass_to_glass_ms'])} | {r['frame_ready_to_photon_ms']['p50']:.1f} | "
+                     f"{r['motion_to_photon_ms']['p50']:.0f} | {r['control_ms']['arrived_to_applied']['p99']:.2f} | "
+                     f"{r['data_channel_one_way_ms']['p95']:.1f} | {r['pedal_to_base_command_ms']['p50']:.2f} | "
+                     f"{r['camera_fps']:.1f} / {r['delivered_fps']:.1f} | {cpu} |")
+    lines += ["", "Stages (p50 ms):", ""]
+    names = sorted({k for r in results for k in r["stages_ms"]}, key=lambda k: STAGE_ORDER.index(k))
+    lines.append("| run | " + " | ".join(names) + " |")
+    lines.append("| --- |" + " --- |" * len(names))
+    for r in results:
+        vals = [f"{r['stages_ms'][k]['p50']:.1f}" if k in r["stages_ms"] and r["stages_ms"][k]["n"] else "-"
+                for k in names]
+        lines.append(f"| {r['name']} | " + " | ".join(vals) + " |")
+    return "\n".join(lines) + "\n"
+
+
+STAGE_ORDER = ["render", "remap", "convert", "queue", "encode", "network_decode", "network_jitter_buffer",
+               "decode", "present"]
+
+
+def _plots(results: list[dict], out_dir: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    raw_dir = out_dir / "raw"
+    fig, ax = plt.subplots(figsize=(9, 4.8), dpi=110)
+    data, labels = [], []
+    for r in results:
+        doc = json.loads((raw_dir / f"{r['name']}.json").read_text())["raw"]
+        cols = doc["frame_columns"]
+        g = [(x[cols.index("presented")] - x[cols.index("capture")]) * 1e3 for x in doc["frames"]
+             if x[cols.index("presented")] is not None]
+        if g:
+            data.append(g)
+            labels.append(r["name"].replace("-h264", "\nh264"))
+    if data:
+        ax.boxplot(data, showfliers=False)
+        ax.set_xticks(range(1, len(labels) + 1), labels, fontsize=7)
+    ax.set_ylabel("glass-to-glass (ms)")
+    ax.set_title("Glass-to-glass latency, sim running (boxes: p25-p75, whiskers 1.5 IQR)")
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out_dir / "latency_distribution.png")
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(9, 4.8), dpi=110)
+    bottoms = np.zeros(len(results))
+    colours = plt.get_cmap("tab10")
+    for i, stage in enumerate(STAGE_ORDER):
+        vals = np.array([r["stages_ms"].get(stage, {}).get("p50", np.nan) if r["stages_ms"].get(stage, {}).get("n")
+                         else 0.0 for r in results], float)
+        vals = np.nan_to_num(vals)
+        if not vals.any():
+            continue
+        ax.bar(range(len(results)), vals, bottom=bottoms, label=stage, color=colours(i % 10))
+        bottoms += vals
+    ax.set_xticks(range(len(results)), [r["name"].replace("-h264", "\nh264") for r in results], fontsize=7)
+    ax.set_ylabel("ms (median per stage)")
+    ax.set_title("Where glass-to-glass goes")
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(out_dir / "latency_stages.png")
+    plt.close(fig)

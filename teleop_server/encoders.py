@@ -1,0 +1,109 @@
+"""Video encoders for the stream: aiortc's, tuned for latency, and timed.
+
+aiortc's H.264 encoder runs libx264 at its default preset (medium) and level 3.1
+(made for 720p); for a 1920 x 960 stereo frame on two CPU cores that costs tens of
+milliseconds a frame. The low-latency encoder keeps aiortc's packetisation and rate
+control and changes what costs time: preset ultrafast, zero-latency tuning, level
+4.0, two slice threads, and a VBV buffer of about one frame so no frame balloons.
+Every encoder here reports each frame's encode start and end (the latency benchmark's
+"encode" stage).
+"""
+
+from __future__ import annotations
+
+import fractions
+import time
+from typing import Callable
+
+import av
+from aiortc.codecs import h264
+from aiortc.codecs.h264 import H264Encoder
+
+OnEncoded = Callable[[object, float, float, int], None]  # (frame, start, end, bytes)
+
+
+class LowLatencyH264Encoder(H264Encoder):
+    def __init__(self, fps: float = 30.0):
+        super().__init__()
+        self.fps = fps
+
+    def _encode_frame(self, frame: av.VideoFrame, force_keyframe: bool):
+        if self.codec and (frame.width != self.codec.width or frame.height != self.codec.height
+                           or abs(self.target_bitrate - self.codec.bit_rate) / self.codec.bit_rate > 0.1):
+            self.buffer_data = b""
+            self.buffer_pts = None
+            self.codec = None
+        frame.pict_type = av.video.frame.PictureType.I if force_keyframe else av.video.frame.PictureType.NONE
+        if self.codec is None:
+            rate = int(round(self.fps))
+            self.codec = av.CodecContext.create("libx264", "w")
+            self.codec.width, self.codec.height = frame.width, frame.height
+            self.codec.bit_rate = self.target_bitrate
+            self.codec.pix_fmt = "yuv420p"
+            self.codec.framerate = fractions.Fraction(rate, 1)
+            self.codec.time_base = fractions.Fraction(1, rate)
+            self.codec.thread_count = 2
+            self.codec.options = {
+                "preset": "ultrafast",
+                "tune": "zerolatency",
+                "level": "40",
+                "profile": "baseline",
+                "sliced-threads": "1",
+                "x264-params": f"vbv-maxrate={self.target_bitrate // 1000}:"
+                               f"vbv-bufsize={max(1, self.target_bitrate // 1000 // rate * 2)}:keyint=600",
+            }
+            self.codec.profile = "Baseline"
+        data = b"".join(bytes(p) for p in self.codec.encode(frame))
+        if data:
+            yield from self._split_bitstream(data)
+
+
+class TimedEncoder:
+    """Wraps an encoder; calls `on_encoded(frame, start, end, bytes)` for every frame."""
+
+    def __init__(self, inner, on_encoded: OnEncoded):
+        self.inner = inner
+        self.on_encoded = on_encoded
+
+    def encode(self, frame, force_keyframe: bool = False):
+        start = time.time()
+        payloads, timestamp = self.inner.encode(frame, force_keyframe)
+        end = time.time()
+        try:
+            self.on_encoded(frame, start, end, sum(len(p) for p in payloads))
+        except Exception:
+            pass
+        return payloads, timestamp
+
+    def pack(self, packet):
+        return self.inner.pack(packet)
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def __setattr__(self, name, value):
+        if name in ("inner", "on_encoded"):
+            object.__setattr__(self, name, value)
+        else:
+            setattr(self.inner, name, value)
+
+
+def install(low_latency: bool, fps: float, on_encoded: OnEncoded) -> None:
+    """Make aiortc's senders use these encoders (the factory lives in one place)."""
+    import aiortc.codecs as codecs
+    import aiortc.rtcrtpsender as sender
+
+    original = getattr(codecs, "_teleop_original_get_encoder", codecs.get_encoder)
+    codecs._teleop_original_get_encoder = original
+
+    def get_encoder(codec):
+        if low_latency and codec.mimeType.lower() == "video/h264":
+            inner = LowLatencyH264Encoder(fps)
+        else:
+            inner = original(codec)
+        return TimedEncoder(inner, on_encoded) if codec.mimeType.lower().startswith("video/") else inner
+
+    sender.get_encoder = get_encoder
+
+
+assert h264.MAX_FRAME_RATE  # the module this builds on

@@ -1,0 +1,28 @@
+"""The latency benchmark runs end to end and produces sane figures (a smoke test: it
+asserts that figures exist and make sense, not how fast anything is)."""
+
+import json
+import math
+
+from sim import latency_bench
+
+
+def test_latency_bench_smoke(tmp_path):
+    figures = latency_bench.run(quick=True, out_dir=tmp_path, clients=("python",), baseline=False, seconds=3.0)
+    name = "python-ours-h264-1920x960@30"
+    assert figures[f"{name}.g2g_ms_n"] > 10
+    for key in ("g2g_ms_p50", "g2g_ms_p95", "frame_ready_to_photon_ms_p50", "data_channel_one_way_ms_p95",
+                "pedal_to_base_ms_p50", "control_arrived_to_applied_ms_p99"):
+        v = figures[f"{name}.{key}"]
+        assert math.isfinite(v) and 0 < v < 5000, (key, v)
+    assert figures[f"{name}.g2g_ms_p50"] <= figures[f"{name}.g2g_ms_p95"]
+    assert figures[f"{name}.frame_ready_to_photon_ms_p50"] < figures[f"{name}.g2g_ms_p50"]
+    assert figures[f"{name}.delivered_fps"] > 1
+    result = json.loads((tmp_path / "latency.json").read_text())[0]
+    stages = result["stages_ms"]
+    assert {"render", "remap", "encode", "network_decode"} <= set(stages)
+    assert all(stages[s]["n"] > 0 and stages[s]["p50"] >= 0 for s in ("render", "remap", "encode"))
+    assert result["cpu_percent"]["server"] > 0
+    for png in ("latency_distribution.png", "latency_stages.png"):
+        assert (tmp_path / png).stat().st_size > 5000
+    assert "glass-to-glass" in (tmp_path / "latency.md").read_text()
