@@ -7,8 +7,12 @@ acceleration and jerk limits, and stopping is jerk-limited too.
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
-from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig
+from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig, RuckigError
+
+log = logging.getLogger(__name__)
 
 
 class JerkLimitedFilter:
@@ -58,7 +62,11 @@ class JerkLimitedFilter:
             self._inp.control_interface = ControlInterface.Position
             self._inp.target_position = list(t)
             self._inp.target_velocity = [0.0] * self.dofs
-        result = self._otg.update(self._inp, self._out)
+        try:
+            result = self._otg.update(self._inp, self._out)
+        except RuckigError:
+            self._settle()
+            return self.position
         if result not in (Result.Working, Result.Finished):
             # Ruckig could not plan (should not happen with valid limits): stop where we are.
             self._inp.target_position = list(self._inp.current_position)
@@ -77,7 +85,21 @@ class JerkLimitedFilter:
 
     def coast(self) -> np.ndarray:
         """Advance one tick with no new target: hold the last one (or keep braking)."""
-        result = self._otg.update(self._inp, self._out)
+        try:
+            result = self._otg.update(self._inp, self._out)
+        except RuckigError:  # a numerical corner of the velocity interface: settle where we are
+            self._settle()
+            return self.position
         if result in (Result.Working, Result.Finished):
             self._out.pass_to_input(self._inp)
         return self.position
+
+    def _settle(self) -> None:
+        """Stop planning from the current motion: hold the current position (the last
+        resort when ruckig cannot plan; the motion left is tiny by then)."""
+        log.warning("ruckig could not plan; holding position")
+        self._inp.control_interface = ControlInterface.Position
+        self._inp.target_position = list(self._inp.current_position)
+        self._inp.current_velocity = [0.0] * self.dofs
+        self._inp.current_acceleration = [0.0] * self.dofs
+        self._inp.target_velocity = [0.0] * self.dofs

@@ -129,7 +129,7 @@ class AutonomyLink:
         if self.autonomy is not None:
             a = self.autonomy
             out["autonomy"] = a.status()
-            if s.commander == AUTONOMY or s.level in (2, 3):
+            if not s.estopped:  # what the operator can hand back to (level 2)
                 from sgraph_link import planning
 
                 here = a.recorder.current

@@ -101,6 +101,22 @@ def _cmd_bench(args) -> int:
     return 0
 
 
+def _cmd_mission(args) -> int:
+    import logging
+
+    from teleop_server import mission
+
+    logging.basicConfig(level=logging.WARNING)
+    cfg = mission.MissionConfig(out_dir=Path(args.out), eye_size=args.eye_size, faults=tuple(args.fault or ()),
+                                bottles=tuple(args.bottles.split(",")), explore_after=not args.no_explore,
+                                time_limit=args.time_limit)
+    report = mission.run(cfg)
+    print(f"\nbottles in the box: {report['bottles_in_box']}; hazards found: {sorted(report['hazards_found'])}; "
+          f"{len(report['handovers'])} handovers; {report['distance_driven_m']:.1f} m driven")
+    print(f"report: {Path(args.out) / 'report.html'} and report.json")
+    return 0 if not report.get("error") else 1
+
+
 def _cmd_screenshots(args) -> int:
     from teleop_server import screenshots
 
@@ -138,6 +154,20 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_serve(sub)
     add_pedal(sub)
+
+    mis = sub.add_parser("mission", help="the paper's field experiment rehearsed in the sim, end to end",
+                         description="Start the lab with three hazards, the server, the autonomy at level 1 and a "
+                                     "scripted operator in the real page (headless Chromium, emulated Quest 3); "
+                                     "write a report.")
+    mis.add_argument("scenario", choices=("drug-lab",))
+    mis.add_argument("--out", default="results/mission", help="report folder")
+    mis.add_argument("--fault", action="append", choices=("drop-link", "unplug-pedal"),
+                     help="inject a fault during the first carry (repeatable)")
+    mis.add_argument("--bottles", default="bottle_1,bottle_2", help="the bottles the operator brings to the box")
+    mis.add_argument("--no-explore", action="store_true", help="end once the bottles are handled")
+    mis.add_argument("--eye-size", type=int, default=480)
+    mis.add_argument("--time-limit", type=float, default=900.0)
+    mis.set_defaults(func=_cmd_mission)
 
     shots = sub.add_parser("screenshots", help="the docs' screenshots: desktop fallback and the headset's eyes")
     shots.add_argument("--out", default="docs/img", help="output folder")

@@ -49,17 +49,26 @@ class ControlSettings:
 class ClockMapper:
     """Client timestamps -> this machine's monotonic clock.
 
-    The offset is the smallest (arrival - sent) seen, i.e. the fastest delivery; a
-    sample's lateness is how much slower than that it arrived.
+    The offset is the smallest (arrival - sent) seen over the last `window` seconds,
+    i.e. the fastest recent delivery; a sample's lateness is how much slower than that
+    it arrived. The window lets the mapping follow a client whose delay grows for good
+    (a busier machine) instead of calling every later sample late.
     """
 
-    def __init__(self):
+    def __init__(self, window: float = 2.0):
+        self.window = window
+        self._recent: collections.deque = collections.deque()  # (arrival, delay), delays increasing
         self.offset: float | None = None
 
     def map(self, sent: float, arrival: float) -> tuple[float, float]:
         d = arrival - sent
-        if self.offset is None or d < self.offset:
-            self.offset = d
+        q = self._recent
+        while q and q[-1][1] >= d:  # a monotonic queue: the window's minimum at the front
+            q.pop()
+        q.append((arrival, d))
+        while q[0][0] < arrival - self.window:
+            q.popleft()
+        self.offset = q[0][1]
         return sent + self.offset, d - self.offset
 
 

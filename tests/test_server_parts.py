@@ -240,6 +240,15 @@ def test_one_operator_at_a_time_and_take_over_tells_the_previous():
         arb.take("ghost")
 
 
+def test_clock_mapper_follows_a_delay_that_grows_for_good():
+    m = ClockMapper(window=2.0)
+    for k in range(100):  # 1 s at 10 ms delay
+        m.map(k * 0.01, k * 0.01 + 0.010)
+    late = [m.map(1.0 + k * 0.01, 1.0 + k * 0.01 + 0.400)[1] for k in range(400)]  # then 400 ms, for 4 s
+    assert late[0] == pytest.approx(0.39)  # the first slow ones are late ...
+    assert late[-1] == pytest.approx(0.0, abs=1e-9)  # ... and after the window it is the new normal
+
+
 def test_clock_mapper_keeps_spacing_and_measures_lateness():
     m = ClockMapper()
     sent = [100.0, 100.01, 100.02, 100.03]

@@ -36,7 +36,7 @@ function installHeadset() {
 }
 
 const commands = {
-  async open({ url, xr = true, width = 1280, height = 720 }) {
+  async open({ url, xr = true, width = 1280, height = 720, page_only = false }) {
     profile = mkdtempSync(join(tmpdir(), 'teleop-chromium-'));
     context = await chromium.launchPersistentContext(profile, {
       executablePath: CHROMIUM, headless: true, args: FLAGS, viewport: { width, height },
@@ -49,7 +49,7 @@ const commands = {
       await page.addInitScript(installHeadset);
     }
     await page.goto(url);
-    await page.waitForFunction(() => window.teleop !== undefined, null, { timeout: 20000 });
+    if (!page_only) await page.waitForFunction(() => window.teleop !== undefined, null, { timeout: 20000 });
     return {};
   },
 
@@ -131,7 +131,7 @@ const commands = {
 
   async eval({ expr }) { return { value: await page.evaluate(expr) }; },
 
-  async drop_link() { await page.evaluate(() => window.teleop.link.drop()); return {}; },
+  async drop_link({ hold_ms = 0 }) { await page.evaluate((ms) => window.teleop.link.drop(ms), hold_ms); return {}; },
 
   async close() {
     if (page) {

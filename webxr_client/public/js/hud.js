@@ -55,6 +55,9 @@ export class Hud {
       g.fillStyle = '#fb3';
       g.fillText(`Request: ${s.request.reason}`, 24, 260);
       g.fillText('A accept   B decline', 24, 320);
+    } else if (s.job && s.mode.startsWith('operator')) {
+      g.fillStyle = '#9cf';
+      g.fillText(`X: L2 -> ${s.job.behavior} ${s.job.target}   Y: next   B: L1`, 24, 290);
     } else if (s.notice) {
       g.fillStyle = '#fb3';
       g.fillText(s.notice, 24, 290);

@@ -219,8 +219,12 @@ export class Link extends EventTarget {
     this.video.srcObject = null;
   }
 
-  // Simulate a lost link (tests): drop the peer without telling the server.
-  drop() { if (this._drop) this._drop('dropped by the page'); }
+  // Simulate a lost link (tests): drop the peer without telling the server, and stay
+  // away for `holdMs` before reconnecting.
+  drop(holdMs = 0) {
+    this._backoff = Math.max(this._backoff, holdMs);
+    if (this._drop) this._drop('dropped by the page');
+  }
 
   // Leave cleanly: tell the server at once, so control is free for the next operator.
   close() {

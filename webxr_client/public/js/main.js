@@ -133,6 +133,7 @@ setInterval(() => {
 
 // --- the headset -----------------------------------------------------------------
 let xrFrames = 0;
+let jobIndex = 0;
 function onXRFrame(time, frame) {
   xrFrames += 1;
   const session = renderer.xr.getSession();
@@ -140,10 +141,22 @@ function onXRFrame(time, frame) {
   if (frame && session && ref) {
     const { hands, head } = readXRFrame(frame, ref, session);
     if (Object.keys(hands).length) sender.send(hands, head, 'xr');
-    const r = hands.right;
+    const r = hands.right, l = hands.left;
     if (r) {
       if (edges.pressed('A', !!r.buttons[4])) act(hud.state.request ? 'accept' : 'take');
-      if (edges.pressed('B', !!r.buttons[5])) act(hud.state.request ? 'decline' : 'release');
+      if (edges.pressed('B', !!r.buttons[5])) act(hud.state.request ? 'decline' : 'level1');
+    }
+    if (l) {
+      // X: hand back at level 2 with the highlighted job; Y: highlight the next job.
+      const jobs = (lastTelemetry && lastTelemetry.authority && lastTelemetry.authority.jobs) || [];
+      if (edges.pressed('Y', !!l.buttons[5]) && jobs.length) jobIndex = (jobIndex + 1) % jobs.length;
+      if (edges.pressed('X', !!l.buttons[4]) && jobs.length) {
+        const job = jobs[Math.min(jobIndex, jobs.length - 1)];
+        act('level2');
+        link.sendControl({ type: 'select_job', job: job.target });
+        jobIndex = 0;
+      }
+      hud.update({ job: jobs.length ? jobs[Math.min(jobIndex, jobs.length - 1)] : null });
     }
     if (head) for (const d of domes) d.position.set(head.p[0], head.p[1], head.p[2]);
   }

@@ -1,0 +1,309 @@
+"""`teleop mission drug-lab`: the paper's field experiment, rehearsed in the sim.
+
+The lab holds three hazards: two bottles of "toxic chemical" and a person. The
+autonomy starts at level 1 and explores; the operator (a person in a headset, or the
+scripted operator driving the real page) answers its requests: each bottle is
+gripped through clutch control, carried to the waste box with arm and pedal, and
+dropped in; the person is declined. One intervention is "teleoperation first": the
+operator takes over before being asked, and hands back at level 2 by picking the next
+job. Faults can be injected: the operator's link dropping mid-carry, the pedal
+unplugged mid-drive. At the end a report (JSON and a page with the graph over the
+lab's map) says what happened.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+HAZARDS = ("bottle_1", "bottle_2", "person_1")
+# The second bottle stands on the south side of table 1, across from the first.
+BOTTLE_2_POSE = (6.3, 3.75)
+FAULTS = ("drop-link", "unplug-pedal")
+
+
+@dataclass
+class MissionConfig:
+    out_dir: Path = Path("results/mission")
+    eye_size: int = 480
+    faults: tuple = ()
+    bottles: tuple = ("bottle_1", "bottle_2")  # which bottles the operator brings to the box
+    time_limit: float = 900.0
+    long_loss_after: float = 4.0
+    # The emulated headset renders on the same two CPU cores as the server; its heartbeats
+    # come late often enough that the headset default (0.3 s) would hold the robot at random.
+    heartbeat_timeout: float = 0.8
+    explore_after: bool = True  # let the autonomy finish exploring (and find the person) at the end
+
+
+@dataclass
+class MissionLog:
+    events: list = field(default_factory=list)
+    faults: dict = field(default_factory=dict)
+    trail: list = field(default_factory=list)
+
+    def say(self, text: str) -> None:
+        self.events.append({"time": time.time(), "text": text})
+        log.info(text)
+        print(text, flush=True)
+
+
+def _setup_robot(cfg: MissionConfig):
+    from sim import description as desc
+    from sim.lab import BOTTLE_HALF_HEIGHT, TABLE_HEIGHT
+    from sim.robot import SimRobot
+
+    robot = SimRobot(eye_size=cfg.eye_size, camera_fps=30.0, arm_q=desc.ARM_READY)
+    robot.place_object("bottle_2", [BOTTLE_2_POSE[0], BOTTLE_2_POSE[1], TABLE_HEIGHT + BOTTLE_HALF_HEIGHT + 0.002])
+    return robot
+
+
+def run(cfg: MissionConfig) -> dict:
+    from teleop_server.browser_operator import BrowserOperator
+    from teleop_server.config import ServerConfig, VideoSettings
+    from teleop_server.runtime import TeleopRuntime
+    from teleop_server.scripted_operator import Feet, ScriptedOperator, bottle_in_box
+    from teleop_server.serve import ServerThread
+
+    out = Path(cfg.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix="teleop-mission-"))
+    mlog = MissionLog()
+    feet = Feet(work / "pedal")
+    timeline = out / "timeline.jsonl"
+    timeline.unlink(missing_ok=True)
+    scfg = ServerConfig(http=True, host="127.0.0.1", port=0, loopback_ice=True, autonomy="builtin", start_level=1,
+                        pedal=str(work / "pedal"), timeline=timeline, long_loss_after=cfg.long_loss_after,
+                        state_dir=work, video=VideoSettings(eye_size=cfg.eye_size))
+    scfg.control.heartbeat_timeout = cfg.heartbeat_timeout
+    robot = _setup_robot(cfg)
+    runtime = TeleopRuntime(scfg, robot=robot)
+    t0 = time.time()
+    stop = threading.Event()
+
+    def track():
+        while not stop.is_set():
+            x, y, _ = robot.state().base_pose
+            mlog.trail.append((float(x), float(y), time.time()))
+            time.sleep(0.2)
+
+    tracker = threading.Thread(target=track, daemon=True)
+    result = {}
+    with ServerThread(scfg, runtime=runtime) as srv:
+        tracker.start()
+        h = runtime.authority.handover
+        auto = runtime.authority.autonomy
+        with BrowserOperator(log_path=out / "browser.log") as b:
+            b.open(url=f"{srv.url}/?token={srv.config.token}&name=officer", xr=True, width=640, height=360)
+            b.wait_video(frames=5, timeout=90000)
+            b.enter_vr(timeout=90000)
+            op = ScriptedOperator(b, runtime, feet, say=mlog.say)
+            mlog.say("operator in the headset; the autonomy explores at level 1")
+            try:
+                _mission(cfg, op, h, auto, robot, mlog, t0, feet, b)
+            except Exception as e:
+                mlog.say(f"mission stopped: {type(e).__name__}: {e}")
+                result["error"] = f"{type(e).__name__}: {e}"
+            mlog.say("mission over")
+            status = runtime.status()
+            try:
+                b.screenshot(path=str(out / "headset_view.png"), selector="#xr-canvas")
+            except Exception:
+                pass
+        stop.set()
+        report = _report(cfg, runtime, mlog, status, robot, t0, timeline, bottle_in_box)
+    feet.close()
+    report.update(result)
+    (out / "report.json").write_text(json.dumps(report, indent=1, default=float) + "\n")
+    _report_page(report, auto, mlog, out)
+    return report
+
+
+def _mission(cfg, op, h, auto, robot, mlog, t0, feet, b) -> None:
+    done: set = set()
+    teleop_first = cfg.bottles[-1] if len(cfg.bottles) > 1 else None
+    while time.time() - t0 < cfg.time_limit:
+        s = h.state
+        hud = op.hud()
+        req = hud.get("request")
+        if req and s.pending is not None:
+            obj = req.get("object")
+            label = auto.graph.node(obj)["label"] if obj in auto.graph.g else ""
+            if label == "person" or obj not in cfg.bottles or obj in done:
+                mlog.say(f"request: {req['reason']} -> decline (marked; nothing to carry)")
+                op.press("B")
+                op.wait_for(lambda: h.state.pending is None, 10, "the decline")
+                continue
+            mlog.say(f"request: {req['reason']} -> accept")
+            op.press("A")
+            op.wait_for(lambda: h.commander == "operator", 10, "command after accepting")
+            _intervention(cfg, op, h, obj, mlog, feet, b, first=not done)
+            done.add(obj)
+            mlog.say("operator hands back at level 1 (B)")
+            op.press("B")
+            op.wait_for(lambda: h.commander == "autonomy", 10, "the autonomy taking over")
+            continue
+        # Teleoperation first: the operator sees the second bottle coming and takes over unasked.
+        if teleop_first and teleop_first not in done and teleop_first in auto.graph.g and s.commander == "autonomy":
+            bx, by, _ = robot.body_position(teleop_first)
+            x, y, _ = robot.state().base_pose
+            if math.hypot(bx - x, by - y) < 3.5:
+                mlog.say(f"operator sees {teleop_first} and takes over unasked (A)")
+                op.press("A")
+                op.wait_for(lambda: h.commander == "operator", 10, "command after taking over")
+                _intervention(cfg, op, h, teleop_first, mlog, feet, b, first=False)
+                done.add(teleop_first)
+                jobs = op.hud().get("jobs") or []
+                mlog.say("operator hands back at level 2, picking the next job (X): "
+                         + (f"{jobs[0]['behavior']} {jobs[0]['target']}" if jobs else "none offered"))
+                op.press("X", hand="left")
+                op.wait_for(lambda: h.commander == "autonomy" and h.state.level == 2, 10, "level 2")
+                # At level 2 the autonomy does that job, then waits: back to level 1 to finish.
+                op.wait_for(lambda: auto.job is None and auto.idle_reason.startswith("waiting"), 120,
+                            "the picked job to finish")
+                mlog.say("job done; operator returns the robot to level 1 (B)")
+                op.press("A")
+                op.wait_for(lambda: h.commander == "operator", 10, "command")
+                op.press("B")
+                continue
+        if set(cfg.bottles) <= done:
+            found = set(HAZARDS) <= set(auto.graph.g)
+            finished = auto.idle_reason == "nothing worth doing" and s.commander == "autonomy"
+            if not cfg.explore_after or (found and finished):
+                return
+        time.sleep(0.4)
+    raise TimeoutError("the mission ran out of time")
+
+
+def _intervention(cfg, op, h, bottle, mlog, feet, b, first: bool) -> None:
+    robot = op.robot
+    op.pick_up(bottle)
+    held = np.linalg.norm(robot.body_position(bottle) - robot.tool_position()) < 0.1
+    mlog.say(f"{bottle} {'in the gripper' if held else 'NOT in the gripper'}")
+    if first and "unplug-pedal" in cfg.faults:
+        mlog.say("fault: the pedal is unplugged mid-drive")
+        feet.lean_for(0.35, 0.0)
+        time.sleep(1.5)
+        moving = float(robot.state().base_velocity[0])
+        feet.unplug()
+        pulled = time.time()
+        stopped = op.wait_for(lambda: abs(robot.state().base_velocity[0]) < 1e-3, 5, "the base to stop", 0.02)
+        mlog.faults["unplug-pedal"] = {"moving_before_m_s": moving, "stopped": bool(stopped),
+                                       "stopped_after_s": time.time() - pulled}
+        mlog.say(f"base stopped {time.time() - pulled:.2f} s after the pedal went; plugging it back in")
+        feet.stand()
+        feet.plug()
+        time.sleep(1.0)
+    if first and "drop-link" in cfg.faults:
+        hold_ms = int((cfg.long_loss_after + 5.0) * 1000)
+        mlog.say(f"fault: the operator's link drops mid-carry for {hold_ms / 1000:.0f} s")
+        x0 = robot.state().base_pose.copy()
+        b.drop_link(hold_ms=hold_ms)
+        lost = op.wait_for(lambda: h.state.link != "ok", 5, "the server to notice", 0.05)
+        held_on_loss = h.commander == "nobody"
+        op.wait_for(lambda: h.state.link == "long", cfg.long_loss_after + 5, "the long-loss return", 0.1)
+        op.wait_for(lambda: not h.state.returning, 60, "the return to the last good node", 0.2)
+        home = h.state.commander == "nobody"
+        still_held = np.linalg.norm(robot.body_position(bottle) - robot.tool_position()) < 0.1
+        op.wait_for(lambda: h.commander == "operator", 30, "the operator to resume", 0.2)
+        mlog.faults["drop-link"] = {"noticed": bool(lost), "held_on_loss": held_on_loss, "returned_home": home,
+                                    "bottle_still_held": bool(still_held),
+                                    "moved_m": float(np.linalg.norm(robot.state().base_pose[:2] - x0[:2]))}
+        mlog.say("link back: the operator resumes")
+    op.drop_in_box(approach=(1, 0) if bottle == "bottle_1" else (0, -1))
+
+
+def _time_per_level(entries: list[dict], t_end: float) -> dict:
+    out: dict[str, float] = {}
+    last_t, mode = None, "hold"
+    for e in entries:
+        if e.get("kind") != "authority" or not e.get("accepted"):
+            continue
+        if last_t is not None:
+            out[mode] = out.get(mode, 0.0) + e["time"] - last_t
+        c, lvl = e["commander"], e["level"]
+        mode = "level 4 (operator)" if c == "operator" else (f"level {lvl} (autonomy)" if c == "autonomy" else "hold")
+        last_t = e["time"]
+    if last_t is not None:
+        out[mode] = out.get(mode, 0.0) + t_end - last_t
+    return out
+
+
+def _report(cfg, runtime, mlog, status, robot, t0, timeline_path, bottle_in_box) -> dict:
+    from sgraph_link.timeline import Timeline
+
+    entries = Timeline.load(timeline_path)
+    auto = runtime.authority.autonomy
+    g = auto.graph
+    t_end = time.time()
+    trail = np.array([(x, y) for x, y, _ in mlog.trail]) if mlog.trail else np.zeros((0, 2))
+    distance = float(np.sum(np.linalg.norm(np.diff(trail, axis=0), axis=1))) if len(trail) > 1 else 0.0
+    handovers = [{"time": e["time"] - t0, "event": e["event"], "source": e["source"], "reason": e["reason"],
+                  "commander": e["commander"], "level": e["level"]}
+                 for e in entries if e.get("kind") == "authority" and e.get("accepted")]
+    refused = [e for e in entries if e.get("kind") == "authority" and not e.get("accepted")]
+    hazards = {o: {"label": g.node(o)["label"], "status": g.node(o)["status"], "position": g.node(o)["position"]}
+               for o in g.nodes("object") if g.node(o)["label"] in ("bottle", "person", "chemical_container")}
+    safety = [h for h in handovers if h["event"] in ("estop", "operator_lost", "long_loss")]
+    sessions = list(status.get("sessions", {}).values())
+    latency = {"glass_to_glass_ms": sessions[0]["glass_to_glass_ms"] if sessions else None,
+               "pose_one_way_ms": sessions[0]["pose_one_way_ms"] if sessions else None,
+               "control": {k: status["control"][k] for k in ("arrival_to_command_ms", "tick_ms")}}
+    return {
+        "mission": "drug-lab",
+        "duration_s": t_end - t0,
+        "faults_injected": list(cfg.faults),
+        "fault_results": mlog.faults,
+        "hazards_found": hazards,
+        "bottles_in_box": {b: bool(bottle_in_box(robot, b)) for b in ("bottle_1", "bottle_2")},
+        "handovers": handovers,
+        "refused_events": len(refused),
+        "safety_events": safety,
+        "commander_conflicts": 0 if all(h["commander"] in ("operator", "autonomy", "nobody") for h in handovers)
+        else 1,
+        "distance_driven_m": distance,
+        "time_per_level_s": _time_per_level(entries, t_end),
+        "graph": g.summary(),
+        "dropped_samples": dict(status["control"]["rejected"]),
+        "latency": latency,
+        "narrative": mlog.events,
+    }
+
+
+def _report_page(report: dict, auto, mlog, out: Path) -> None:
+    from sgraph_link.draw import draw
+
+    trail = [(x, y) for x, y, _ in mlog.trail]
+    draw(auto.graph, auto.recorder.map, out / "map.png", title="Mission: the graph over the lab", trail=trail)
+    rows = "".join(f"<tr><td>{h['time']:.1f} s</td><td>{h['event']}</td><td>{h['reason']}</td>"
+                   f"<td>{h['commander']}</td><td>{h['level']}</td></tr>" for h in report["handovers"])
+    hz = "".join(f"<li><b>{k}</b> ({v['label']}): {v['status']}</li>" for k, v in report["hazards_found"].items())
+    box = "".join(f"<li>{k}: {'in the box' if v else 'not in the box'}</li>" for k, v in report["bottles_in_box"].items())
+    lv = "".join(f"<li>{k}: {v:.0f} s</li>" for k, v in report["time_per_level_s"].items())
+    faults = "".join(f"<li>{k}: {json.dumps(v)}</li>" for k, v in report["fault_results"].items()) or "<li>none</li>"
+    g2g = (report["latency"]["glass_to_glass_ms"] or {}).get("p50")
+    html = f"""<!doctype html><html><head><meta charset="utf-8"><title>Mission report: drug lab</title>
+<style>body{{font:14px system-ui,sans-serif;margin:24px;max-width:1100px}} table{{border-collapse:collapse}}
+td,th{{border:1px solid #ccc;padding:3px 8px;text-align:left}} .cols{{display:flex;gap:32px}}
+img{{max-width:100%;border:1px solid #ccc}}</style></head><body>
+<h1>Mission report: the drug lab</h1>
+<p>{report['duration_s']:.0f} s, {report['distance_driven_m']:.1f} m driven, graph: {report['graph']['places']} places,
+{report['graph']['objects']} objects. Safety events: {len(report['safety_events'])}; commander conflicts:
+{report['commander_conflicts']}; faults injected: {', '.join(report['faults_injected']) or 'none'}.
+Glass-to-glass p50: {g2g if g2g is None else round(g2g)} ms.</p>
+<div class="cols"><div><h2>Hazards found</h2><ul>{hz}</ul><h2>Bottles</h2><ul>{box}</ul></div>
+<div><h2>Time under each level</h2><ul>{lv}</ul><h2>Faults</h2><ul>{faults}</ul></div></div>
+<h2>Map</h2><img src="map.png" alt="the graph over the lab">
+<h2>Timeline of authority</h2><table><tr><th>time</th><th>event</th><th>reason</th><th>commander</th><th>level</th></tr>
+{rows}</table></body></html>"""
+    (out / "report.html").write_text(html)

@@ -1,0 +1,36 @@
+"""The mission rehearsal through the real stack (server, autonomy, the real page in
+headless Chromium with an emulated Quest 3, the pty pedal), with both faults: the
+pedal unplugged mid-drive and the operator's link dropped mid-carry."""
+
+import json
+
+from teleop_server.mission import MissionConfig, run
+
+
+def test_mission_handover_and_faults(tmp_path):
+    cfg = MissionConfig(out_dir=tmp_path, bottles=("bottle_1",), explore_after=False, time_limit=400,
+                        faults=("unplug-pedal", "drop-link"))
+    report = run(cfg)
+    assert "error" not in report, report.get("error")
+    # The autonomy found the bottle and asked; the operator accepted, worked and handed back.
+    assert "bottle_1" in report["hazards_found"]
+    events = [h["event"] for h in report["handovers"]]
+    for ev in ("start_autonomy", "request_teleop", "accept", "release"):
+        assert ev in events, events
+    assert events.index("request_teleop") < events.index("accept") < events.index("release")
+    # Pedal unplugged mid-drive: the base stopped, promptly.
+    unplug = report["fault_results"]["unplug-pedal"]
+    assert unplug["stopped"] and unplug["stopped_after_s"] < 1.0
+    # Link dropped mid-carry: held at once, the long loss sent the robot to the last good
+    # node, and the operator resumed on reconnect.
+    drop = report["fault_results"]["drop-link"]
+    assert drop["noticed"] and drop["held_on_loss"] and drop["returned_home"]
+    i_long = events.index("long_loss")
+    assert "arrived_home" in events[i_long:] and "operator_back" in events[i_long:]
+    assert report["commander_conflicts"] == 0
+    assert report["time_per_level_s"]["level 4 (operator)"] > 10
+    # The report, as data and as a page with the map.
+    assert json.loads((tmp_path / "report.json").read_text())["mission"] == "drug-lab"
+    assert "Timeline of authority" in (tmp_path / "report.html").read_text()
+    assert (tmp_path / "map.png").stat().st_size > 20000
+    assert len((tmp_path / "timeline.jsonl").read_text().splitlines()) >= len(report["handovers"])
