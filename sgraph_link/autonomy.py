@@ -13,11 +13,10 @@ from __future__ import annotations
 import logging
 import math
 
-import numpy as np
 
 from sgraph_link import planning
 from sgraph_link.authority import AUTONOMY
-from sgraph_link.behaviors import DONE, FAILED, RUNNING, GoTo, OpenDoor, RequestTeleop, Sequence
+from sgraph_link.behaviors import FAILED, RUNNING, GoTo, OpenDoor, RequestTeleop, Sequence
 from sgraph_link.graph import FRONTIER, OBJECT, PLACE
 from sgraph_link.grid import line_is_free, plan_path
 from sgraph_link.handover import Handover

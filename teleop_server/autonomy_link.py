@@ -12,7 +12,7 @@ import logging
 import time
 from pathlib import Path
 
-from sgraph_link.authority import AUTONOMY, NOBODY, OPERATOR
+from sgraph_link.authority import NOBODY, OPERATOR
 from sgraph_link.handover import Handover
 from sgraph_link.timeline import Timeline
 from sim.realtime import RealTimeLoop

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from teleop_server.browser_operator import BrowserOperator, available
-from teleop_server.config import ServerConfig, VideoSettings
 from teleop_server.serve import ServerThread
+
+from helpers import local_config, wait_for
 
 HAND0 = [0.2, 1.2, -0.4]
 
@@ -18,9 +19,7 @@ if available():
 
 @pytest.fixture(scope="module")
 def server():
-    cfg = ServerConfig(http=True, host="127.0.0.1", port=0, loopback_ice=True,
-                       video=VideoSettings(eye_size=480, fps=30))
-    with ServerThread(cfg) as srv:
+    with ServerThread(local_config()) as srv:
         yield srv
 
 
@@ -33,15 +32,6 @@ def browser(tmp_path):
 def url(server, **query):
     extra = "".join(f"&{k}={v}" for k, v in query.items())
     return f"{server.url}/?token={server.config.token}{extra}"
-
-
-def wait_for(pred, timeout=10.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return False
 
 
 def test_headset_sees_the_stream_on_both_domes_and_moves_the_arm(server, browser, tmp_path):

@@ -11,17 +11,10 @@ from teleop_server.config import ServerConfig, VideoSettings
 from teleop_server.python_client import TeleopClient, hand
 from teleop_server.serve import ServerThread
 
+from helpers import until
+
 HEAD = {"p": [0.0, 1.6, 0.0], "q": [0.0, 0.0, 0.0, 1.0]}
 HAND0 = np.array([0.2, 1.2, -0.4])
-
-
-async def until(pred, timeout=10.0, period=0.02):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        await asyncio.sleep(period)
-    return False
 
 
 def cfg(tmp_path, **kw) -> ServerConfig:

@@ -13,15 +13,15 @@ from teleop_server.config import ServerConfig, VideoSettings
 from teleop_server.python_client import TeleopClient, hand
 from teleop_server.serve import ServerThread
 
+from helpers import local_config, until
+
 HEAD = {"p": [0.0, 1.6, 0.0], "q": [0.0, 0.0, 0.0, 1.0]}
 HAND0 = np.array([0.2, 1.2, -0.4])
 
 
 @pytest.fixture(scope="module")
 def server():
-    cfg = ServerConfig(http=True, host="127.0.0.1", port=0, loopback_ice=True,
-                       video=VideoSettings(eye_size=480, fps=30))
-    with ServerThread(cfg) as srv:
+    with ServerThread(local_config()) as srv:
         yield srv
 
 
@@ -33,15 +33,6 @@ async def connected(server, **kw) -> TeleopClient:
     c = TeleopClient(server.url, server.config.token, **kw)
     await c.connect()
     return c
-
-
-async def until(pred, timeout=10.0, period=0.02):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        await asyncio.sleep(period)
-    return False
 
 
 async def close_all(server, *clients):

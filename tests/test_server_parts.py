@@ -4,7 +4,6 @@ client arbitration, clock mapping."""
 import json
 import math
 import ssl
-import time
 
 import av
 import numpy as np

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from sgraph_link import affordances, planning
-from sgraph_link.graph import FRONTIER, OBJECT, PLACE, SituationalGraph
+from sgraph_link.graph import FRONTIER, PLACE, SituationalGraph
 from sgraph_link.grid import FREE, OCCUPIED, UNKNOWN, Grid, frontiers, plan_path
 from sgraph_link.recording import GraphRecorder, RecorderSettings
 from sim.interface import DetectedObject, LocalGrid, PerceptionEvent
