@@ -220,7 +220,7 @@ def _intervention(cfg, op, h, bottle, mlog, feet, b, first: bool) -> None:
                                     "bottle_still_held": bool(still_held),
                                     "moved_m": float(np.linalg.norm(robot.state().base_pose[:2] - x0[:2]))}
         mlog.say("link back: the operator resumes")
-    op.drop_in_box(approach=(1, 0) if bottle == "bottle_1" else (0, -1))
+    op.drop_in_box(approach=(1, 0) if bottle == "bottle_1" else (0, -1), bottle=bottle)
 
 
 def _time_per_level(entries: list[dict], t_end: float) -> dict:

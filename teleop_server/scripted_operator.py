@@ -28,8 +28,11 @@ log = logging.getLogger(__name__)
 HAND_HOME = np.array([0.2, 1.1, -0.35])  # where the operator's right hand rests (XR, local-floor)
 ROLL_90 = [0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4)]  # hand rolled 90 degrees: jaws sideways
 IDENTITY = [0.0, 0.0, 0.0, 1.0]
-JAW_OFFSET = 0.036  # m from the tool point toward the finger, where a gripped bottle sits
-BOX_DROP_HEIGHT = 0.66  # tool height over the waste box when letting go
+JAW_OFFSET = 0.046  # m from the tool point toward the finger: the bottle's centre when going in (1.4 cm
+                   # clear of the fixed jaw; the closing finger presses it onto the jaw)
+BOX_DROP_BOTTLE_HEIGHT = 0.58  # bottle centre over the waste box when letting go (its base 9 cm lower)
+GRASP_DEPTH = 0.025
+TUCKED_REACH = 0.55  # m ahead of the body centre: the gripper just past the body's front
 
 
 def _wrap(a: float) -> float:
@@ -83,6 +86,8 @@ class ScriptedOperator:
         self.feet = feet
         self.say = say
         self.hand = HAND_HOME.copy()
+        self.watch: str | None = None  # a carried object to keep an eye on while driving
+        self._dropped = False
         self.quat = list(IDENTITY)
         self.b.controller(hand="right", position=self.hand.tolist(), quaternion=self.quat,
                           buttons={"squeeze": 0, "trigger": 0})
@@ -139,7 +144,13 @@ class ScriptedOperator:
         self.quat = list(quat)
         time.sleep(0.5)
 
-    def move_tool(self, target_world, speed: float = 0.2, tol: float = 0.012, tries: int = 5) -> float:
+    def body_point(self, ahead: float, z: float) -> np.ndarray:
+        """The world point `ahead` metres in front of the body centre, at height z."""
+        x, y, yaw = self._pose()
+        return np.array([x + ahead * math.cos(yaw), y + ahead * math.sin(yaw), z])
+
+    def move_tool(self, target_world, speed: float = 0.2, tol: float = 0.012, tries: int = 5,
+                  settle: float = 0.6) -> float:
         """Move the gripped tool point to a world position: hand moves, watch, correct."""
         err = math.inf
         for _ in range(tries):
@@ -152,12 +163,12 @@ class ScriptedOperator:
             body = np.array([c * delta[0] + s * delta[1], -s * delta[0] + c * delta[1], delta[2]])
             hand_delta = XR_TO_ROBOT.T @ body  # robot axes -> WebXR axes
             self.move_hand(self.hand + hand_delta, err / speed)
-            time.sleep(0.6)
+            time.sleep(settle)
         return err
 
     # -- the base, through the pedal -------------------------------------------------
     def drive_to(self, x: float, y: float, yaw: float | None = None, tol: float = 0.1, timeout: float = 60.0,
-                 speed: float = 0.45) -> None:
+                 speed: float = 0.45, turn: float = 0.7) -> None:
         deadline = time.time() + timeout
         try:
             while time.time() < deadline:
@@ -166,27 +177,34 @@ class ScriptedOperator:
                 dist = math.hypot(dx, dy)
                 if dist > tol:
                     err = _wrap(math.atan2(dy, dx) - pyaw)
-                    w = float(np.clip(1.6 * err, -0.7, 0.7))
+                    w = float(np.clip(1.6 * err, -turn, turn))
                     v = 0.0 if abs(err) > 0.35 else min(speed, 0.9 * dist + 0.05) * math.cos(err)
                 elif yaw is not None and abs(_wrap(yaw - pyaw)) > 0.04:
-                    v, w = 0.0, float(np.clip(1.6 * _wrap(yaw - pyaw), -0.6, 0.6))
+                    v, w = 0.0, float(np.clip(1.6 * _wrap(yaw - pyaw), -turn, turn))
                 else:
                     return
                 self.feet.lean_for(v, w)
+                if self.watch is not None and not self._dropped:
+                    gap = np.linalg.norm(self.robot.tool_position() - self.robot.body_position(self.watch))
+                    if gap > 0.1:
+                        self._dropped = True
+                        self.say(f"operator: the bottle left the gripper at base ({px:.2f}, {py:.2f}, {pyaw:.2f}), "
+                                 f"v {v:.2f} w {w:.2f}, tool {np.round(self.robot.tool_position(), 2).tolist()}")
                 time.sleep(0.05)
             raise TimeoutError(f"could not drive to ({x:.2f}, {y:.2f})")
         finally:
             self.feet.stand()
             time.sleep(0.5)
 
-    def drive_path(self, x: float, y: float, yaw: float | None = None) -> None:
+    def drive_path(self, x: float, y: float, yaw: float | None = None, gentle: bool = False) -> None:
         """Around obstacles: the way a person would take (A* on the autonomy's map)."""
         px, py, _ = self._pose()
         grid = self.rt.authority.autonomy.recorder.map if self.rt.authority and self.rt.authority.autonomy else None
         path = plan_path(grid, (px, py), (x, y), radius=0.45) if grid is not None else None
+        kw = {"speed": 0.3, "turn": 0.35} if gentle else {}  # carrying: no sudden swings
         for wx, wy in (path or [(x, y)])[:-1]:
-            self.drive_to(wx, wy, tol=0.25)
-        self.drive_to(x, y, yaw)
+            self.drive_to(wx, wy, tol=0.25, **kw)
+        self.drive_to(x, y, yaw, **kw)
 
     # -- the job ---------------------------------------------------------------------
     def grasp_pose(self, bottle: str) -> tuple[float, float, float]:
@@ -211,29 +229,38 @@ class ScriptedOperator:
 
     def pick_up(self, bottle: str) -> None:
         gx, gy, gyaw = self.grasp_pose(bottle)
-        # Get the hand ready where there is room: jaws sideways, open, up at the bottle's height.
+        # Get the hand ready where there is room: jaws sideways, open, tucked in close to the
+        # body at the bottle's height, so nothing sticks out over the table while driving up.
         self.grip(True)  # clutch in: the arm follows the hand
         self.trigger(0.0)
         self.roll(ROLL_90)
-        self.move_tool(self.robot.tool_position() + [0, 0, self.robot.body_position(bottle)[2] + 0.06
-                                                     - self.robot.tool_position()[2]])
+        self.move_tool(self.body_point(TUCKED_REACH, self.robot.body_position(bottle)[2] + 0.06))
         self.grip(False)  # clutch out: the arm holds while the base moves
         self.say(f"operator: driving to {bottle} with the pedal")
+        start = self.robot.body_position(bottle)
         self.drive_path(gx, gy, gyaw)
         self.grip(True)
         bottle_pos = self.robot.body_position(bottle)
+        if np.linalg.norm(bottle_pos - start) > 0.01:
+            self.say(f"operator: the bottle moved {1e3 * np.linalg.norm(bottle_pos - start):.0f} mm on the way in")
         axes = self.robot.data.body("arm_tool").xmat.reshape(3, 3).copy()
         jaw = axes[:, 2]  # the finger's side: a gripped bottle sits this way from the tool point
         x, y, yaw = self._pose()
         toward = axes[:, 0] * [1, 1, 0]  # in along the gripper's own axis, level
         toward /= np.linalg.norm(toward)
-        grasp_at = bottle_pos - jaw * JAW_OFFSET
+        # Deep in the jaw (the tool point 2.5 cm past the bottle's centre), so the closing
+        # finger cannot squeeze it out of the tip.
+        grasp_at = bottle_pos - jaw * JAW_OFFSET + toward * GRASP_DEPTH
         tool = self.robot.tool_position()
         # Up to the bottle's height first, well back from the table's edge; then in.
         back = float(np.dot(tool - grasp_at, toward))
-        errors = [self.move_tool(grasp_at + toward * min(back, -0.25) + [0, 0, 0.01]),
-                  self.move_tool(grasp_at - toward * 0.12 + [0, 0, 0.004]),
-                  self.move_tool(grasp_at + [0, 0, 0.004], speed=0.08)]
+        errors, shifts = [], []
+        for target, speed, tol in ((grasp_at + toward * min(back, -0.25) + [0, 0, 0.01], 0.2, 0.012),
+                                   (grasp_at - toward * 0.12 + [0, 0, 0.004], 0.15, 0.004),
+                                   (grasp_at + [0, 0, 0.004], 0.06, 0.006)):
+            errors.append(self.move_tool(target, speed=speed, tol=tol, tries=8, settle=1.0))
+            shifts.append(np.linalg.norm(self.robot.body_position(bottle) - bottle_pos))
+        self.say("operator: bottle shift after each move " + ", ".join(f"{1e3 * v:.0f}" for v in shifts) + " mm")
         moved = np.linalg.norm(self.robot.body_position(bottle) - bottle_pos)
         self.say(f"operator: jaw {np.round(jaw, 2).tolist()}, axis {np.round(axes[:, 0], 2).tolist()}, "
                  f"opening {self.robot.state().gripper_opening:.2f}")
@@ -243,19 +270,37 @@ class ScriptedOperator:
         self.trigger(1.0)
         time.sleep(1.2)
         self.move_tool(self.robot.tool_position() + [0, 0, 0.18])  # lift
+        self.move_tool(self.body_point(TUCKED_REACH, self.robot.tool_position()[2]))  # in close to carry
+        gap = np.linalg.norm(self.robot.tool_position() - self.robot.body_position(bottle))
+        self.say(f"operator: lifted; the bottle {1e3 * gap:.0f} mm from the tool point, "
+                 f"gripper {self.robot.state().gripper_opening:.2f}")
         self.grip(False)  # clutch out: the arm holds, the gripper stays closed
 
-    def drop_in_box(self, box: str = "waste_box", approach=(1, 0)) -> None:
+    def drop_in_box(self, box: str = "waste_box", approach=(1, 0), bottle: str | None = None) -> None:
         bx, by, _ = self.robot.body_position(box)
         ax, ay = approach
         self.say("operator: carrying it to the waste box")
-        self.drive_path(bx + ax * 0.85, by + ay * 0.85, math.atan2(-ay, -ax))
+        self.watch, self._dropped = bottle, False
+        self.drive_path(bx + ax * 0.85, by + ay * 0.85, math.atan2(-ay, -ax), gentle=True)
+        self.watch = None
+        if bottle is not None:
+            gap = np.linalg.norm(self.robot.tool_position() - self.robot.body_position(bottle))
+            self.say(f"operator: at the box, the bottle {1e3 * gap:.0f} mm from the tool point")
         self.grip(True)
-        self.move_tool([bx, by, BOX_DROP_HEIGHT + 0.12])
-        self.move_tool([bx, by, BOX_DROP_HEIGHT])
-        self.say("operator: letting go over the box")
+        # Aim the bottle, not the tool point, at the box: it hangs off the jaw.
+        off = np.zeros(3) if bottle is None else self.robot.tool_position() - self.robot.body_position(bottle)
+        if np.linalg.norm(off) > 0.1:
+            self.say("operator: the bottle is no longer in the gripper")
+            off = np.array([0.0, 0.0, 0.08])
+        drop = np.array([bx, by, BOX_DROP_BOTTLE_HEIGHT]) + off
+        self.move_tool(drop + [0, 0, 0.12])
+        self.move_tool(drop, tol=0.006, tries=8, settle=1.0)
+        self.say(f"operator: letting go over the box (tool at {np.round(self.robot.tool_position(), 2).tolist()}, "
+                 f"box at {np.round([bx, by], 2).tolist()})")
         self.trigger(0.0)
         time.sleep(1.5)
+        if bottle is not None:
+            self.say(f"operator: {bottle} now at {np.round(self.robot.body_position(bottle), 2).tolist()}")
         self.move_tool(self.robot.tool_position() + [0, 0, 0.12])
         self.roll(IDENTITY, 0.8)
         self.grip(False)
