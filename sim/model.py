@@ -81,6 +81,7 @@ def build_spec(rig: CameraRigConfig = CameraRigConfig(), with_lab: bool = True):
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     spec.option.impratio = 10.0
+    spec.option.noslip_iterations = 4  # held objects must not creep out of the jaws (soft contacts slip)
     # Rendering cost on a CPU rasteriser: no shadows, no multisampling, coarse tessellation
     # of round shapes (the camera renders ten windows a frame).
     spec.visual.quality.shadowsize = 0
