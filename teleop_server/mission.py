@@ -115,13 +115,14 @@ def run(cfg: MissionConfig) -> dict:
                 mlog.say(f"mission stopped: {type(e).__name__}: {e}")
                 result["error"] = f"{type(e).__name__}: {e}"
             mlog.say("mission over")
+            t_over = time.time()  # what follows (the page closing) is not part of the mission
             status = runtime.status()
             try:
                 b.screenshot(path=str(out / "headset_view.png"), selector="#xr-canvas")
             except Exception:
                 pass
         stop.set()
-        report = _report(cfg, runtime, mlog, status, robot, t0, timeline, bottle_in_box)
+        report = _report(cfg, runtime, mlog, status, robot, t0, timeline, bottle_in_box, t_over)
     feet.close()
     report.update(result)
     (out / "report.json").write_text(json.dumps(report, indent=1, default=float) + "\n")
@@ -168,14 +169,15 @@ def _mission(cfg, op, h, auto, robot, mlog, t0, feet, b) -> None:
                          + (f"{jobs[0]['behavior']} {jobs[0]['target']}" if jobs else "none offered"))
                 op.press("X", hand="left")
                 op.wait_for(lambda: h.commander == "autonomy" and h.state.level == 2, 10, "level 2")
-                # At level 2 the autonomy does that job, then waits: back to level 1 to finish.
-                op.wait_for(lambda: auto.job is None and auto.idle_reason.startswith("waiting"), 120,
-                            "the picked job to finish")
-                mlog.say("job done; operator returns the robot to level 1 (B)")
-                op.press("A")
-                op.wait_for(lambda: h.commander == "operator", 10, "command")
-                op.press("B")
                 continue
+        # At level 2 the autonomy does the picked job, then waits: the operator puts it back at level 1.
+        if s.commander == "autonomy" and s.level == 2 and auto.job is None and auto.idle_reason.startswith("waiting"):
+            mlog.say("the picked job is done; operator returns the robot to level 1 (A, then B)")
+            op.press("A")
+            op.wait_for(lambda: h.commander == "operator", 10, "command")
+            op.press("B")
+            op.wait_for(lambda: h.commander == "autonomy" and h.state.level == 1, 10, "level 1")
+            continue
         if set(cfg.bottles) <= done:
             found = set(HAZARDS) <= set(auto.graph.g)
             finished = auto.idle_reason == "nothing worth doing" and s.commander == "autonomy"
@@ -239,13 +241,13 @@ def _time_per_level(entries: list[dict], t_end: float) -> dict:
     return out
 
 
-def _report(cfg, runtime, mlog, status, robot, t0, timeline_path, bottle_in_box) -> dict:
+def _report(cfg, runtime, mlog, status, robot, t0, timeline_path, bottle_in_box, t_over) -> dict:
     from sgraph_link.timeline import Timeline
 
-    entries = Timeline.load(timeline_path)
+    entries = [e for e in Timeline.load(timeline_path) if e["time"] <= t_over]
     auto = runtime.authority.autonomy
     g = auto.graph
-    t_end = time.time()
+    t_end = t_over
     trail = np.array([(x, y) for x, y, _ in mlog.trail]) if mlog.trail else np.zeros((0, 2))
     distance = float(np.sum(np.linalg.norm(np.diff(trail, axis=0), axis=1))) if len(trail) > 1 else 0.0
     handovers = [{"time": e["time"] - t0, "event": e["event"], "source": e["source"], "reason": e["reason"],

@@ -1,6 +1,7 @@
 """The mission rehearsal through the real stack (server, autonomy, the real page in
-headless Chromium with an emulated Quest 3, the pty pedal), with both faults: the
-pedal unplugged mid-drive and the operator's link dropped mid-carry."""
+headless Chromium with an emulated Quest 3, the pty pedal): the first bottle, gripped
+through clutch control and carried to the waste box, with both faults on the way:
+the pedal unplugged mid-drive and the operator's link dropped mid-carry."""
 
 import json
 
@@ -25,12 +26,32 @@ def test_mission_handover_and_faults(tmp_path):
     # node, and the operator resumed on reconnect.
     drop = report["fault_results"]["drop-link"]
     assert drop["noticed"] and drop["held_on_loss"] and drop["returned_home"]
+    assert drop["bottle_still_held"], "the arm must hold the bottle through the link loss"
     i_long = events.index("long_loss")
     assert "arrived_home" in events[i_long:] and "operator_back" in events[i_long:]
     assert report["commander_conflicts"] == 0
+    # Through it all the bottle went where it belongs.
+    assert report["bottles_in_box"]["bottle_1"]
     assert report["time_per_level_s"]["level 4 (operator)"] > 10
     # The report, as data and as a page with the map.
     assert json.loads((tmp_path / "report.json").read_text())["mission"] == "drug-lab"
     assert "Timeline of authority" in (tmp_path / "report.html").read_text()
     assert (tmp_path / "map.png").stat().st_size > 20000
     assert len((tmp_path / "timeline.jsonl").read_text().splitlines()) >= len(report["handovers"])
+
+
+def test_the_whole_mission(tmp_path):
+    """Both bottles into the box (one asked for, one teleoperation first with a level-2
+    hand-back), the person declined, the lab explored."""
+    report = run(MissionConfig(out_dir=tmp_path, time_limit=700))
+    assert "error" not in report, report.get("error")
+    assert report["bottles_in_box"] == {"bottle_1": True, "bottle_2": True}
+    assert {"bottle_1", "bottle_2", "person_1"} <= set(report["hazards_found"])
+    assert report["hazards_found"]["person_1"]["status"] == "declined"
+    events = [h["event"] for h in report["handovers"]]
+    assert events.count("request_teleop") >= 2 and "decline" in events and "take_over" in events
+    assert any(h["event"] == "release" and h["level"] == 2 for h in report["handovers"])
+    assert report["commander_conflicts"] == 0 and report["safety_events"] == []
+    logged = [json.loads(line) for line in (tmp_path / "timeline.jsonl").read_text().splitlines()]
+    accepted = [e for e in logged if e["kind"] == "authority" and e["accepted"]]
+    assert len(accepted) >= len(report["handovers"])  # every handover is in the timeline file
