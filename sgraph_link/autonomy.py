@@ -73,6 +73,11 @@ class Autonomy:
             self.graph.node(req.object)["status"] = "declined"
         elif t.event == "take_over" and req and req.object in self.graph.g:
             self.graph.node(req.object)["status"] = "handled"
+        elif t.event == "take_over" and self.job is not None and self.job.target in self.graph.g \
+                and self.graph.node(self.job.target)["kind"] == OBJECT \
+                and self.graph.node(self.job.target)["status"] == "new":
+            # Teleoperation first: taken over on the way to a hazard, the operator deals with it.
+            self.graph.node(self.job.target)["status"] = "handled"
         else:
             return
         self.recorder.refresh()

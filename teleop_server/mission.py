@@ -287,6 +287,11 @@ def _report_page(report: dict, auto, mlog, out: Path) -> None:
 
     trail = [(x, y) for x, y, _ in mlog.trail]
     draw(auto.graph, auto.recorder.map, out / "map.png", title="Mission: the graph over the lab", trail=trail)
+    write_html(report, out)
+
+
+def write_html(report: dict, out: Path) -> None:
+    """The readable page: summary, hazards, bottles, time per level, faults, the map, the timeline."""
     rows = "".join(f"<tr><td>{h['time']:.1f} s</td><td>{h['event']}</td><td>{h['reason']}</td>"
                    f"<td>{h['commander']}</td><td>{h['level']}</td></tr>" for h in report["handovers"])
     hz = "".join(f"<li><b>{k}</b> ({v['label']}): {v['status']}</li>" for k, v in report["hazards_found"].items())
