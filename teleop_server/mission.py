@@ -155,7 +155,8 @@ def _mission(cfg, op, h, auto, robot, mlog, t0, feet, b) -> None:
             op.wait_for(lambda: h.commander == "autonomy", 10, "the autonomy taking over")
             continue
         # Teleoperation first: the operator sees the second bottle coming and takes over unasked.
-        if teleop_first and teleop_first not in done and teleop_first in auto.graph.g and s.commander == "autonomy":
+        heading_to = ((hud.get("autonomy") or {}).get("job") or {}).get("target")  # the HUD shows it
+        if teleop_first and teleop_first not in done and heading_to == teleop_first and s.commander == "autonomy":
             bx, by, _ = robot.body_position(teleop_first)
             x, y, _ = robot.state().base_pose
             if math.hypot(bx - x, by - y) < 3.5:
