@@ -200,11 +200,29 @@ class ScriptedOperator:
         """Around obstacles: the way a person would take (A* on the autonomy's map)."""
         px, py, _ = self._pose()
         grid = self.rt.authority.autonomy.recorder.map if self.rt.authority and self.rt.authority.autonomy else None
+        if grid is not None:
+            grid = self._with_tables(grid)
         path = plan_path(grid, (px, py), (x, y), radius=0.45) if grid is not None else None
         kw = {"speed": 0.3, "turn": 0.35} if gentle else {}  # carrying: no sudden swings
         for wx, wy in (path or [(x, y)])[:-1]:
             self.drive_to(wx, wy, tol=0.25, **kw)
         self.drive_to(x, y, yaw, **kw)
+
+    def _with_tables(self, grid):
+        """The map as the operator sees the room: the lidar passes under table tops that
+        the raised arm (and what it carries) would hit, so mark them as obstacles."""
+        from sgraph_link.grid import OCCUPIED, Grid
+
+        g = Grid(grid.x0, grid.y0, grid.resolution, grid.cells.copy())
+        m = self.robot.model
+        for k in range(m.ngeom):
+            if m.geom(k).name.endswith("_top"):
+                cx, cy, _ = self.robot.data.geom_xpos[k]
+                hx, hy, _ = m.geom_size[k]
+                r0, c0 = g.index(cx - hx, cy - hy)
+                r1, c1 = g.index(cx + hx, cy + hy)
+                g.cells[max(0, r0):r1 + 1, max(0, c0):c1 + 1] = OCCUPIED
+        return g
 
     # -- the job ---------------------------------------------------------------------
     def grasp_pose(self, bottle: str) -> tuple[float, float, float]:
