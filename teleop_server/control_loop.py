@@ -6,6 +6,12 @@ the data channels on the network thread and only replace the newest value; the
 loop never waits on the network. Without a heartbeat from the operator's page within
 `heartbeat_timeout` the base stops and the arm brakes and holds; it resumes only on
 a fresh grip, so a returning link never makes the arm jump.
+
+Silence is measured against the time the network thread last read its input
+(`listening()`), not the wall clock: when the server itself stalls, heartbeats wait
+unread in its sockets, and that is not the operator's link failing. A server that
+stops listening for longer than the timeout holds the robot too (it cannot hear a
+stop), and counts it as a stall instead of an operator loss.
 """
 
 from __future__ import annotations
@@ -104,6 +110,10 @@ class ControlLoop:
         self._last_t: float | None = None
         self._clock = ClockMapper()
         self._heartbeat = -float("inf")
+        self._heard_until: float | None = None  # input sent before this has been read
+        self._listened_at: float | None = None
+        self.deaf = False
+        self.stalls = 0  # times the network thread went quiet for longer than the timeout
         self.live = False
         self.engaged = False
         self.base_velocity = (0.0, 0.0)
@@ -152,6 +162,13 @@ class ControlLoop:
             if client_id == self._holder:
                 self._heartbeat = time.monotonic()
 
+    def listening(self) -> None:
+        """Called by the network thread every few tens of ms: it is running, and what
+        reached its sockets before its previous call has been read."""
+        now = time.monotonic()
+        with self._lock:
+            self._heard_until, self._listened_at = self._listened_at, now
+
     def submit(self, client_id: str, msg: PoseMessage) -> str | None:
         """Offer a pose message; returns why it was dropped, or None. Latest wins."""
         arrival, arrival_mono = time.time(), time.monotonic()
@@ -198,14 +215,22 @@ class ControlLoop:
             msg, fresh = self._pose, self._pose_fresh
             self._pose_fresh = False
             arrival, arrival_mono = self._pose_arrival, self._pose_arrival_mono
-            live = holder is not None and now - self._heartbeat <= self.settings.heartbeat_timeout
+            timeout = self.settings.heartbeat_timeout
+            heard_until = now if self._heard_until is None else self._heard_until
+            live = holder is not None and heard_until - self._heartbeat <= timeout
+            deaf = self._listened_at is not None and now - self._listened_at > timeout
             clock_offset = self._clock.offset
+        if deaf != self.deaf:
+            self.deaf = deaf
+            if deaf:
+                self.stalls += 1
+                log.warning("the network thread has not run for %.0f ms: holding the robot", timeout * 1e3)
         if live != self.live:
             self.live = live
             if holder is not None:
                 self._emit({"type": "operator_back" if live else "operator_lost", "client": holder,
                             "time": time.time()})
-        operating = live and self.commander() == "operator"
+        operating = live and not deaf and self.commander() == "operator"
         if not operating:
             self.arm.hold()
             fresh = False

@@ -16,7 +16,6 @@ import time
 from typing import Callable
 
 import av
-from aiortc.codecs import h264
 from aiortc.codecs.h264 import H264Encoder
 
 OnEncoded = Callable[[object, float, float, int], None]  # (frame, start, end, bytes)
@@ -104,6 +103,3 @@ def install(low_latency: bool, fps: float, on_encoded: OnEncoded) -> None:
         return TimedEncoder(inner, on_encoded) if codec.mimeType.lower().startswith("video/") else inner
 
     sender.get_encoder = get_encoder
-
-
-assert h264.MAX_FRAME_RATE  # the module this builds on

@@ -242,6 +242,22 @@ def _time_per_level(entries: list[dict], t_end: float) -> dict:
     return out
 
 
+def _safety_and_link_holds(handovers: list, long_loss_after: float) -> tuple[list, list]:
+    """E-stops, long losses and links lost for good are safety events; a heartbeat lost
+    and back within the long-loss time is a link hold: the robot held, then went on."""
+    safety, holds = [], []
+    for i, h in enumerate(handovers):
+        if h["event"] in ("estop", "long_loss"):
+            safety.append(h)
+        elif h["event"] == "operator_lost":
+            back = next((b for b in handovers[i + 1:] if b["event"] in ("operator_back", "long_loss")), None)
+            if back is not None and back["event"] == "operator_back" and back["time"] - h["time"] < long_loss_after:
+                holds.append({"time": h["time"], "held_s": back["time"] - h["time"], "source": h["source"]})
+            elif back is None:
+                safety.append(h)
+    return safety, holds
+
+
 def _report(cfg, runtime, mlog, status, robot, t0, timeline_path, bottle_in_box, t_over) -> dict:
     from sgraph_link.timeline import Timeline
 
@@ -257,7 +273,7 @@ def _report(cfg, runtime, mlog, status, robot, t0, timeline_path, bottle_in_box,
     refused = [e for e in entries if e.get("kind") == "authority" and not e.get("accepted")]
     hazards = {o: {"label": g.node(o)["label"], "status": g.node(o)["status"], "position": g.node(o)["position"]}
                for o in g.nodes("object") if g.node(o)["label"] in ("bottle", "person", "chemical_container")}
-    safety = [h for h in handovers if h["event"] in ("estop", "operator_lost", "long_loss")]
+    safety, holds = _safety_and_link_holds(handovers, cfg.long_loss_after)
     sessions = list(status.get("sessions", {}).values())
     latency = {"glass_to_glass_ms": sessions[0]["glass_to_glass_ms"] if sessions else None,
                "pose_one_way_ms": sessions[0]["pose_one_way_ms"] if sessions else None,
@@ -272,6 +288,8 @@ def _report(cfg, runtime, mlog, status, robot, t0, timeline_path, bottle_in_box,
         "handovers": handovers,
         "refused_events": len(refused),
         "safety_events": safety,
+        "link_holds": holds,
+        "network_stalls": status["control"]["network_stalls"],
         "commander_conflicts": 0 if all(h["commander"] in ("operator", "autonomy", "nobody") for h in handovers)
         else 1,
         "distance_driven_m": distance,
@@ -306,7 +324,8 @@ td,th{{border:1px solid #ccc;padding:3px 8px;text-align:left}} .cols{{display:fl
 img{{max-width:100%;border:1px solid #ccc}}</style></head><body>
 <h1>Mission report: the drug lab</h1>
 <p>{report['duration_s']:.0f} s, {report['distance_driven_m']:.1f} m driven, graph: {report['graph']['places']} places,
-{report['graph']['objects']} objects. Safety events: {len(report['safety_events'])}; commander conflicts:
+{report['graph']['objects']} objects. Safety events: {len(report['safety_events'])}; brief link holds:
+{len(report.get('link_holds', []))}; commander conflicts:
 {report['commander_conflicts']}; faults injected: {', '.join(report['faults_injected']) or 'none'}.
 Glass-to-glass p50: {g2g if g2g is None else round(g2g)} ms.</p>
 <div class="cols"><div><h2>Hazards found</h2><ul>{hz}</ul><h2>Bottles</h2><ul>{box}</ul></div>

@@ -23,6 +23,7 @@ from teleop_server import webrtc_compat
 log = logging.getLogger(__name__)
 
 GIL_SWITCH_INTERVAL = 0.0005  # s
+LISTEN_PERIOD = 0.02  # s between "still reading" marks for the control loop's watchdog
 
 
 def make_robot(config: ServerConfig) -> Robot:
@@ -90,6 +91,13 @@ class TeleopRuntime:
             self.authority.start()
         self.started = time.time()
         self._reaper = asyncio.ensure_future(self._reap_sessions())
+        self._listener = asyncio.ensure_future(self._tell_control_we_listen())
+
+    async def _tell_control_we_listen(self) -> None:
+        """Lets the control loop tell a silent operator from a server too busy to read."""
+        while True:
+            self.control.listening()
+            await asyncio.sleep(LISTEN_PERIOD)
 
     async def _reap_sessions(self) -> None:
         """Close sessions that went silent (a page killed without a goodbye) or never connected."""
@@ -112,8 +120,9 @@ class TeleopRuntime:
             await asyncio.sleep(0.05)
 
     async def stop(self) -> None:
-        if getattr(self, "_reaper", None) is not None:
-            self._reaper.cancel()
+        for task in (getattr(self, "_reaper", None), getattr(self, "_listener", None)):
+            if task is not None:
+                task.cancel()
         for s in list(self.sessions.values()):
             await s.close()
         if self.authority is not None:
@@ -257,7 +266,8 @@ class TeleopRuntime:
             "video": self.frames.describe() | {"codec": self.config.video.codec, "fps": self.config.video.fps,
                                                "frames": self.frames.frames},
             "control": {"rate_hz": self.config.control.rate_hz, "ticks": c_stats(self.control),
-                        "rejected": dict(self.control.rejected)} | self.control.latency_summary(),
+                        "rejected": dict(self.control.rejected), "network_stalls": self.control.stalls}
+            | self.control.latency_summary(),
             "sessions": {s.id: {"name": s.name, "rejected": dict(s.rejected), "received": dict(s.received),
                                 "codec": s.codec} | s.latency_summary()
                          for s in self.sessions.values()},

@@ -21,7 +21,6 @@ from ik.rotations import XR_TO_ROBOT
 from pedal.emulator import PedalEmulator, stance
 from pedal.mapping import MappingConfig
 from sgraph_link.grid import plan_path
-from sim.lab import BOTTLE_HALF_HEIGHT, TABLE_HEIGHT
 
 log = logging.getLogger(__name__)
 
@@ -332,6 +331,3 @@ def bottle_in_box(robot, bottle: str, box: str = "waste_box") -> bool:
     cx, cy, _ = robot.body_position(box)
     ix, iy, h = WASTE_BOX_INNER
     return abs(bx - cx) < ix / 2 and abs(by - cy) < iy / 2 and bz < h
-
-
-assert TABLE_HEIGHT and BOTTLE_HALF_HEIGHT

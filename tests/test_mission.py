@@ -5,7 +5,19 @@ the pedal unplugged mid-drive and the operator's link dropped mid-carry."""
 
 import json
 
-from teleop_server.mission import MissionConfig, run
+from teleop_server.mission import MissionConfig, _safety_and_link_holds, run
+
+
+def test_brief_link_holds_are_told_apart_from_safety_events():
+    def ev(t, name):
+        return {"time": t, "event": name, "source": "s"}
+
+    handovers = [ev(1, "operator_lost"), ev(1.5, "operator_back"),  # a late heartbeat
+                 ev(10, "operator_lost"), ev(14, "long_loss"), ev(30, "operator_back"),  # a real loss
+                 ev(40, "estop"), ev(50, "operator_lost")]  # and one never back
+    safety, holds = _safety_and_link_holds(handovers, long_loss_after=4.0)
+    assert [h["held_s"] for h in holds] == [0.5]
+    assert [h["event"] for h in safety] == ["long_loss", "estop", "operator_lost"]
 
 
 def test_mission_handover_and_faults(tmp_path):
@@ -52,6 +64,9 @@ def test_the_whole_mission(tmp_path):
     assert events.count("request_teleop") >= 2 and "decline" in events and "take_over" in events
     assert any(h["event"] == "release" and h["level"] == 2 for h in report["handovers"])
     assert report["commander_conflicts"] == 0 and report["safety_events"] == []
+    # The emulated headset shares two cores with the server and the sim: a late heartbeat
+    # may hold the robot for a moment, and then it must go on by itself.
+    assert all(h["held_s"] < 3.0 for h in report["link_holds"]), report["link_holds"]
     logged = [json.loads(line) for line in (tmp_path / "timeline.jsonl").read_text().splitlines()]
     accepted = [e for e in logged if e["kind"] == "authority" and e["accepted"]]
     assert len(accepted) >= len(report["handovers"])  # every handover is in the timeline file

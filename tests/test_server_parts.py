@@ -1,9 +1,10 @@
 """The server's parts on their own: frame marker, wire format, DTLS fix, certificate,
-client arbitration, clock mapping."""
+client arbitration, clock mapping, the link watchdog."""
 
 import json
 import math
 import ssl
+import time
 
 import av
 import numpy as np
@@ -12,7 +13,7 @@ from hypothesis import given, settings, strategies as st
 
 from teleop_server import frame_marker, messages, webrtc_compat
 from teleop_server.certs import ensure_certificate
-from teleop_server.control_loop import ClockMapper
+from teleop_server.control_loop import ClockMapper, ControlLoop, ControlSettings
 from teleop_server.operators import Client, ControlArbiter
 
 
@@ -255,3 +256,33 @@ def test_clock_mapper_keeps_spacing_and_measures_lateness():
     mapped = [m.map(s, a) for s, a in zip(sent, arrival)]
     assert mapped[1][0] - mapped[0][0] == pytest.approx(0.01)
     assert mapped[3][1] == pytest.approx(0.2 - 0.03 - 0.0041 + 0.0, abs=0.01)
+
+
+def test_a_server_too_busy_to_read_holds_the_robot_but_does_not_blame_the_operator():
+    from sim.robot import SimRobot
+
+    loop = ControlLoop(SimRobot(eye_size=64), settings=ControlSettings(heartbeat_timeout=0.1))
+    loop.set_holder("a")
+
+    def listen_for(seconds, heartbeats=True):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            loop.listening()
+            if heartbeats:
+                loop.heartbeat("a")
+            loop._tick()
+            time.sleep(0.02)
+
+    listen_for(0.1)
+    assert loop.live and not loop.deaf and [e["type"] for e in loop.events] == ["operator_back"]
+    loop.events.clear()
+    time.sleep(0.25)  # the network thread stalls: nothing read, heartbeats wait in the socket
+    loop._tick()
+    assert loop.deaf and loop.stalls == 1 and loop.base_source == "none"
+    assert loop.live and loop.events == []  # held, but the operator's link is not called lost
+    listen_for(0.1)  # it reads again and finds the waiting heartbeats
+    assert loop.live and not loop.deaf and loop.events == []
+    listen_for(0.25, heartbeats=False)  # now the page itself goes quiet while the server listens
+    assert not loop.live and [e["type"] for e in loop.events] == ["operator_lost"]
+    listen_for(0.05)
+    assert loop.live and [e["type"] for e in loop.events] == ["operator_lost", "operator_back"]
