@@ -43,10 +43,13 @@ class RunSpec:
     fps: float = 30.0
     pipeline: str = "low-latency"  # or aiortc-default
     seconds: float = 20.0
+    playout_delay: str = "zero"  # or "browser" (ours without the playout-delay extension)
 
     @property
     def name(self) -> str:
         ours = "ours" if self.pipeline == "low-latency" else "plain-aiortc"
+        if self.pipeline == "low-latency" and self.playout_delay != "zero":
+            ours += "-browser-playout"
         return f"{self.client}-{ours}-{self.codec}-{2 * self.eye_size}x{self.eye_size}@{self.fps:g}"
 
 
@@ -90,7 +93,8 @@ class Server:
         cmd = [sys.executable, "-m", "teleop_server.cli", "serve", "--http", "--host", "127.0.0.1",
                "--port", str(self.port), "--token", self.token, "--autonomy", "none", "--loopback-ice",
                "--eye-size", str(spec.eye_size), "--fps", str(spec.fps), "--codec", spec.codec,
-               "--pipeline", spec.pipeline, "--pedal", pedal_path, "--state-dir", str(state_dir)]
+               "--pipeline", spec.pipeline, "--playout-delay", spec.playout_delay, "--pedal", pedal_path,
+               "--state-dir", str(state_dir)]
         self.log = open(state_dir / "server.log", "w")
         env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
         self.proc = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT, env=env)
@@ -165,7 +169,8 @@ def _browser_client(server: Server, spec: RunSpec, progress, log_dir: Path) -> d
     with BrowserOperator(log_path=log_dir / "browser.log") as b:
         # A small window: the emulated headset renders on the CPU (SwiftShader) and would
         # otherwise take the cores the server needs; a real headset decodes and draws on its own.
-        b.open(url=f"{server.url}/?token={server.token}", xr=True, width=640, height=360)
+        # One machine, one wall clock: the page need not estimate the server's over the link.
+        b.open(url=f"{server.url}/?token={server.token}&clock=shared", xr=True, width=640, height=360)
         b.wait_video(frames=10, timeout=60000)
         b.enter_vr(timeout=60000)
         b.controller(hand="right", position=HAND0.tolist(), quaternion=[0, 0, 0, 1], buttons={"squeeze": 1})
@@ -309,7 +314,8 @@ def run_one(spec: RunSpec, out_dir: Path, progress_bar=None) -> dict:
 
 # -- the benchmark -------------------------------------------------------------------
 
-def plan(quick: bool, matrix: bool, clients, baseline: bool, seconds: float | None) -> list[RunSpec]:
+def plan(quick: bool, matrix: bool, clients, baseline: bool, seconds: float | None,
+         playout_compare: bool = False) -> list[RunSpec]:
     secs = seconds or (5.0 if quick else 20.0)
     specs = []
     if matrix:
@@ -319,19 +325,21 @@ def plan(quick: bool, matrix: bool, clients, baseline: bool, seconds: float | No
                     specs.append(RunSpec("python", codec, eye, fps, "low-latency", secs))
     for client in clients:
         specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs))
+        if playout_compare and client == "browser":
+            specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs, playout_delay="browser"))
         if baseline:
             specs.append(RunSpec(client, "h264", 960, 30.0, "aiortc-default", secs))
     return specs
 
 
 def run(quick: bool = False, out_dir: Path | None = None, matrix: bool = False, clients=("python", "browser"),
-        baseline: bool = True, seconds: float | None = None) -> dict:
+        baseline: bool = True, seconds: float | None = None, playout_compare: bool = False) -> dict:
     from tqdm import tqdm
 
     out_dir = Path(out_dir or "results/latency")
     out_dir.mkdir(parents=True, exist_ok=True)
     results = []
-    for spec in plan(quick, matrix, clients, baseline, seconds):
+    for spec in plan(quick, matrix, clients, baseline, seconds, playout_compare):
         with tqdm(total=int(spec.seconds), desc=spec.name, unit="s", mininterval=1.0) as bar:
             results.append(run_one(spec, out_dir, bar))
     (out_dir / "latency.json").write_text(json.dumps(results, indent=1, default=float) + "\n")

@@ -86,7 +86,7 @@ def _cmd_bench(args) -> int:
     extra = {}
     if args.name == "latency":
         extra = {"matrix": args.matrix, "clients": tuple(args.clients.split(",")), "baseline": not args.no_baseline,
-                 "seconds": args.seconds}
+                 "seconds": args.seconds, "playout_compare": args.playout_compare}
     results = module.run(quick=args.quick, out_dir=out_dir, **extra)
     width = max(len(k) for k in results)
     print(f"\nteleop bench {args.name}{' (quick)' if args.quick else ''}")
@@ -107,9 +107,13 @@ def _cmd_mission(args) -> int:
     from teleop_server import mission
 
     logging.basicConfig(level=logging.WARNING)
+    if args.operator == "person" and args.fault:
+        print("teleop mission: faults are injected by the scripted operator; a person makes their own")
+        return 2
     cfg = mission.MissionConfig(out_dir=Path(args.out), eye_size=args.eye_size, faults=tuple(args.fault or ()),
                                 bottles=tuple(args.bottles.split(",")), explore_after=not args.no_explore,
-                                time_limit=args.time_limit)
+                                time_limit=args.time_limit, operator=args.operator, host=args.host,
+                                port=args.port, pedal=args.pedal)
     report = mission.run(cfg)
     print(f"\nbottles in the box: {report['bottles_in_box']}; hazards found: {sorted(report['hazards_found'])}; "
           f"{len(report['handovers'])} handovers; {report['distance_driven_m']:.1f} m driven")
@@ -156,10 +160,17 @@ def build_parser() -> argparse.ArgumentParser:
     add_pedal(sub)
 
     mis = sub.add_parser("mission", help="the paper's field experiment rehearsed in the sim, end to end",
-                         description="Start the lab with three hazards, the server, the autonomy at level 1 and a "
-                                     "scripted operator in the real page (headless Chromium, emulated Quest 3); "
-                                     "write a report.")
+                         description="Start the lab with three hazards, the server, the autonomy at level 1 and an "
+                                     "operator: the scripted one in the real page (headless Chromium, emulated "
+                                     "Quest 3), or a person in a headset (--operator person: the server listens "
+                                     "over HTTPS and prints the address); write a report.")
     mis.add_argument("scenario", choices=("drug-lab",))
+    mis.add_argument("--operator", choices=("scripted", "person"), default="scripted",
+                     help="who answers the autonomy's requests")
+    mis.add_argument("--host", default="0.0.0.0", help="with --operator person: address to listen on")
+    mis.add_argument("--port", type=int, default=8443, help="with --operator person: port")
+    mis.add_argument("--pedal", default=None, metavar="PORT",
+                     help="with --operator person: the foot pedal's serial port (else the left thumbstick)")
     mis.add_argument("--out", default="results/mission", help="report folder")
     mis.add_argument("--fault", action="append", choices=("drop-link", "unplug-pedal"),
                      help="inject a fault during the first carry (repeatable)")
@@ -186,6 +197,8 @@ def build_parser() -> argparse.ArgumentParser:
     lat.add_argument("--clients", default="python,browser", help="python, browser or both")
     lat.add_argument("--no-baseline", action="store_true", help="skip the plain-aiortc comparison runs")
     lat.add_argument("--seconds", type=float, default=None, help="length of each run")
+    lat.add_argument("--playout-compare", action="store_true",
+                     help="also run ours in the browser without the zero playout-delay extension")
     bench.set_defaults(func=_cmd_bench)
     return p
 

@@ -21,8 +21,13 @@ class VideoSettings:
     bitrate_min: int = 500_000
     bitrate_max: int = 6_000_000
     pipeline: str = "low-latency"  # or "aiortc-default": the plain-aiortc baseline for comparison
+    # "zero": ask the browser to show frames as soon as decoded (RTP playout-delay
+    # extension); "browser": leave the playout delay to the browser's jitter buffer.
+    playout_delay: str = "zero"
 
     def __post_init__(self):
+        if self.playout_delay not in ("zero", "browser"):
+            raise ValueError(f"playout_delay must be 'zero' or 'browser', got {self.playout_delay!r}")
         if self.pipeline not in PIPELINES:
             raise ValueError(f"pipeline must be one of {PIPELINES}")
         if self.codec not in CODECS:

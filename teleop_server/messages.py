@@ -164,9 +164,9 @@ def parse_control(raw) -> ControlMessage:
         if not isinstance(items, list) or len(items) > 256:
             raise MessageError("frames.items must be a list of at most 256 reports")
         for it in items:
-            if not isinstance(it, list) or len(it) not in (3, 6):
+            if not isinstance(it, list) or len(it) not in (3, 6, 7):
                 raise MessageError("a frame report is [marker, presented_ms, decoded_ms] "
-                                   "(+ [received_ms, processing_ms, presentation_ms])")
+                                   "(+ [received_ms, processing_ms, presentation_ms] (+ [rtp_timestamp]))")
             _number(it[0], "marker", 0, 2**20)
             _number(it[1], "presented", 0.0, 1e14)
             _number(it[2], "decoded", 0.0, 1e14)
@@ -174,6 +174,8 @@ def parse_control(raw) -> ControlMessage:
                 _number(it[3], "received", 0.0, 1e14)
                 _number(it[4], "processing", 0.0, 1e4)
                 _number(it[5], "presentation", 0.0, 1e14)
+            if len(it) == 7:
+                _number(it[6], "rtp_timestamp", 0, 2**32 - 1)
     elif kind == "release_to_autonomy":
         _number(msg.get("level"), "level", 1, 3)
     elif kind == "handover_answer":

@@ -13,6 +13,7 @@ lab's map) says what happened.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
@@ -30,6 +31,7 @@ HAZARDS = ("bottle_1", "bottle_2", "person_1")
 # The second bottle stands on the south side of table 1, across from the first.
 BOTTLE_2_POSE = (6.3, 3.75)
 FAULTS = ("drop-link", "unplug-pedal")
+OPERATORS = ("scripted", "person")
 
 
 @dataclass
@@ -44,6 +46,19 @@ class MissionConfig:
     # come late often enough that the headset default (0.3 s) would hold the robot at random.
     heartbeat_timeout: float = 0.8
     explore_after: bool = True  # let the autonomy finish exploring (and find the person) at the end
+    # "scripted": the scripted operator in headless Chromium; "person": a person in a headset
+    # answers the requests on the HUD (the server listens on host:port over HTTPS).
+    operator: str = "scripted"
+    host: str = "0.0.0.0"
+    port: int = 8443
+    pedal: str | None = None  # the person's pedal (serial port); the left thumbstick without one
+    state_dir: Path | None = None  # where the certificate is kept (the server's default if None)
+    token: str | None = None  # the operator token (a fresh one, printed, if None)
+    loopback_ice: bool = False  # offer 127.0.0.1 (a headset client on this machine)
+
+    def __post_init__(self):
+        if self.operator not in OPERATORS:
+            raise ValueError(f"operator must be one of {OPERATORS}, got {self.operator!r}")
 
 
 @dataclass
@@ -69,6 +84,96 @@ def _setup_robot(cfg: MissionConfig):
 
 
 def run(cfg: MissionConfig) -> dict:
+    """The mission with the configured operator; returns the report (also written to out_dir)."""
+    return _run_with_person(cfg) if cfg.operator == "person" else _run_scripted(cfg)
+
+
+@contextlib.contextmanager
+def _trail(robot, mlog: MissionLog):
+    """Where the base went, every 0.2 s, for the distance and the map."""
+    stop = threading.Event()
+
+    def track():
+        while not stop.is_set():
+            x, y, _ = robot.state().base_pose
+            mlog.trail.append((float(x), float(y), time.time()))
+            time.sleep(0.2)
+
+    tracker = threading.Thread(target=track, daemon=True)
+    tracker.start()
+    try:
+        yield
+    finally:
+        stop.set()
+
+
+def _run_with_person(cfg: MissionConfig) -> dict:
+    """The lab, the server over HTTPS and the autonomy at level 1; a person in a headset
+    answers the autonomy's requests. Ends when every hazard is handled and the lab is
+    explored, at the time limit, or with Ctrl-C; the report is written in every case."""
+    from teleop_server.config import DEFAULT_STATE_DIR, ServerConfig, VideoSettings
+    from teleop_server.runtime import TeleopRuntime
+    from teleop_server.scripted_operator import bottle_in_box
+    from teleop_server.serve import ServerThread, banner
+
+    out = Path(cfg.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    mlog = MissionLog()
+    timeline = out / "timeline.jsonl"
+    timeline.unlink(missing_ok=True)
+    scfg = ServerConfig(host=cfg.host, port=cfg.port, token=cfg.token, loopback_ice=cfg.loopback_ice,
+                        autonomy="builtin", start_level=1, pedal=cfg.pedal,
+                        timeline=timeline, long_loss_after=cfg.long_loss_after,
+                        state_dir=cfg.state_dir or DEFAULT_STATE_DIR, video=VideoSettings(eye_size=cfg.eye_size))
+    robot = _setup_robot(cfg)
+    runtime = TeleopRuntime(scfg, robot=robot)
+    t0 = time.time()
+    result = {}
+    with ServerThread(scfg, runtime=runtime), _trail(robot, mlog):
+        print(banner(scfg), flush=True)
+        mlog.say("the autonomy explores at level 1; its requests appear on the headset's HUD "
+                 "(A accepts, B declines or hands back, X hands back at level 2)")
+        try:
+            result["ended"] = _supervise(cfg, runtime, robot, mlog, t0, bottle_in_box)
+        except KeyboardInterrupt:
+            result["ended"] = "stopped with Ctrl-C"
+        mlog.say(f"mission over: {result['ended']}")
+        t_over = time.time()
+        status = runtime.status()
+        report = _report(cfg, runtime, mlog, status, robot, t0, timeline, bottle_in_box, t_over)
+    report.update(result)
+    (out / "report.json").write_text(json.dumps(report, indent=1, default=float) + "\n")
+    _report_page(report, runtime.authority.autonomy, mlog, out)
+    return report
+
+
+def _supervise(cfg, runtime, robot, mlog, t0, bottle_in_box) -> str:
+    """Tell the person what happens (requests, who commands, bottles landing) until the end."""
+    h, auto = runtime.authority.handover, runtime.authority.autonomy
+    last_request, last_mode, in_box = None, None, set()
+    while time.time() - t0 < cfg.time_limit:
+        s = h.state
+        if s.pending is not None and s.pending.id != last_request:
+            last_request = s.pending.id
+            mlog.say(f"request: {s.pending.reason}: answer on the headset (A accept, B decline)")
+        mode = (s.commander, s.level, s.link)
+        if mode != last_mode:
+            last_mode = mode
+            mlog.say(f"in command: {s.commander}, level {s.level}, link {s.link}")
+        for bottle in set(cfg.bottles) - in_box:
+            if bottle_in_box(robot, bottle):
+                in_box.add(bottle)
+                mlog.say(f"{bottle} is in the waste box")
+        handled = all(o in auto.graph.g and auto.graph.node(o)["status"] not in ("new", "requested")
+                      for o in HAZARDS)
+        if in_box >= set(cfg.bottles) and handled and s.pending is None and s.commander == "autonomy" \
+                and auto.idle_reason == "nothing worth doing":
+            return "every hazard handled and the lab explored"
+        time.sleep(0.25)
+    return "time limit"
+
+
+def _run_scripted(cfg: MissionConfig) -> dict:
     from teleop_server.browser_operator import BrowserOperator
     from teleop_server.config import ServerConfig, VideoSettings
     from teleop_server.runtime import TeleopRuntime
@@ -89,18 +194,8 @@ def run(cfg: MissionConfig) -> dict:
     robot = _setup_robot(cfg)
     runtime = TeleopRuntime(scfg, robot=robot)
     t0 = time.time()
-    stop = threading.Event()
-
-    def track():
-        while not stop.is_set():
-            x, y, _ = robot.state().base_pose
-            mlog.trail.append((float(x), float(y), time.time()))
-            time.sleep(0.2)
-
-    tracker = threading.Thread(target=track, daemon=True)
     result = {}
-    with ServerThread(scfg, runtime=runtime) as srv:
-        tracker.start()
+    with ServerThread(scfg, runtime=runtime) as srv, _trail(robot, mlog):
         h = runtime.authority.handover
         auto = runtime.authority.autonomy
         with BrowserOperator(log_path=out / "browser.log") as b:
@@ -121,7 +216,6 @@ def run(cfg: MissionConfig) -> dict:
                 b.screenshot(path=str(out / "headset_view.png"), selector="#xr-canvas")
             except Exception:
                 pass
-        stop.set()
         report = _report(cfg, runtime, mlog, status, robot, t0, timeline, bottle_in_box, t_over)
     feet.close()
     report.update(result)

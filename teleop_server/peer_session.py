@@ -71,10 +71,14 @@ class PeerSession:
             self.track = PlainAiortcTrack(runtime.frames)
         transceiver = self.pc.addTransceiver(self.track, direction="sendonly")
         transceiver.setCodecPreferences(codec_preferences(runtime.config.video.codec))
-        self.pose_channel = self.pc.createDataChannel("pose", ordered=False, maxRetransmits=0)
+        # Control first: its channel opens first, and the session joins before any pose can
+        # arrive. Whichever opens first joins the session all the same.
         self.control_channel = self.pc.createDataChannel("control")
+        self.pose_channel = self.pc.createDataChannel("pose", ordered=False, maxRetransmits=0)
+        self._in_control: bool | None = None
         self.pose_channel.on("message", self._on_pose)
         self.control_channel.on("message", self._on_control)
+        self.pose_channel.on("open", self._join)
         self.control_channel.on("open", self._on_open)
         self.pc.on("connectionstatechange", self._on_state)
         self.client = Client(self.id, self.name, self.send)
@@ -98,8 +102,13 @@ class PeerSession:
         return None
 
     # -- channel events --------------------------------------------------------------
+    def _join(self) -> bool:
+        if self._in_control is None:
+            self._in_control = self.runtime.join(self)
+        return self._in_control
+
     def _on_open(self) -> None:
-        in_control = self.runtime.join(self)
+        in_control = self._join()
         self.send({"type": "welcome", "id": self.id, "in_control": in_control,
                    "video": self.runtime.frames.describe(), "server_time": time.time() * 1e3,
                    "heartbeat_timeout": self.runtime.config.control.heartbeat_timeout})
@@ -170,11 +179,12 @@ class PeerSession:
         for item in items:
             marker, presented_ms, decoded_ms = item[:3]
             number = frame_marker.unwrap(int(marker), latest.number)
+            number = self.track.rtp_index.frame_of(number, int(item[6]) if len(item) == 7 else None)
             times = source.frame_times(number)
             if times is None:
                 self.rejected.add("frame report: unknown frame")
                 continue
-            extra = (item[3] / 1e3, item[4] / 1e3, item[5] / 1e3) if len(item) == 6 else (None, None, None)
+            extra = (item[3] / 1e3, item[4] / 1e3, item[5] / 1e3) if len(item) >= 6 else (None, None, None)
             self.frame_latency.append((number, times.capture, times.converted, times.sent,
                                        decoded_ms / 1e3, presented_ms / 1e3, times) + extra)
 

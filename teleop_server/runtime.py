@@ -41,6 +41,7 @@ class TeleopRuntime:
         webrtc_compat.apply(loopback=config.loopback_ice)
         v = config.video
         self.low_latency = v.pipeline == "low-latency"
+        webrtc_compat.ask_for_zero_playout_delay(self.low_latency and v.playout_delay == "zero")
         if self.low_latency:  # the baseline keeps aiortc's own bitrates
             webrtc_compat.set_video_bitrate("h264", webrtc_compat.BitrateLimits(v.bitrate_start, v.bitrate_min,
                                                                                 v.bitrate_max))
@@ -248,7 +249,8 @@ class TeleopRuntime:
                               "presentation"],
             "frames": frames,
             "camera_frames": self.frames.frames,
-            "tracks": [{"sent": s.track.sent, "skipped": s.track.skipped} for s in self.sessions.values()],
+            "tracks": [{"sent": s.track.sent, "skipped": s.track.skipped,
+                        "reports_reattributed": s.track.rtp_index.corrected} for s in self.sessions.values()],
             "control": [[c.created, c.arrived, c.applied] for c in list(self.control.timings)],
             "arm_applied": [list(x) for x in list(getattr(robot, "arm_applied", []))],
             "arm_onsets": list(getattr(robot, "arm_onsets", [])),

@@ -9,6 +9,7 @@ from __future__ import annotations
 import logging
 import secrets
 import socket
+import ssl
 import threading
 import time
 import urllib.request
@@ -22,8 +23,8 @@ from teleop_server.config import ServerConfig
 log = logging.getLogger(__name__)
 
 
-def _uvicorn_config(config: ServerConfig, log_level: str = "warning") -> uvicorn.Config:
-    app = create_app(config)
+def _uvicorn_config(config: ServerConfig, log_level: str = "warning", app=None) -> uvicorn.Config:
+    app = app if app is not None else create_app(config)
     kwargs = {}
     if not config.http:
         cert, key, _ = ensure_certificate(config.state_dir / "tls")
@@ -89,16 +90,14 @@ class ServerThread:
         if not config.port:
             config.port = free_port()
         self.app = create_app(config, runtime)
-        ucfg = uvicorn.Config(self.app, host=config.host, port=config.port, log_level="warning",
-                              timeout_graceful_shutdown=3, ws="none")
-        self.server = uvicorn.Server(ucfg)
+        self.server = uvicorn.Server(_uvicorn_config(config, app=self.app))
         self._thread = threading.Thread(target=self.server.run, name="teleop-server", daemon=True)
         self.startup_timeout = startup_timeout
 
     @property
     def url(self) -> str:
         host = "127.0.0.1" if self.config.host in ("0.0.0.0", "") else self.config.host
-        return f"http://{host}:{self.config.port}"
+        return f"{'http' if self.config.http else 'https'}://{host}:{self.config.port}"
 
     @property
     def runtime(self):
@@ -111,7 +110,9 @@ class ServerThread:
             if not self._thread.is_alive() or time.time() > deadline:
                 raise RuntimeError("the teleop server did not start")
             time.sleep(0.05)
-        urllib.request.urlopen(f"{self.url}/api/health", timeout=5).read()
+        # Our own self-signed certificate, on this machine: nothing to verify.
+        context = None if self.config.http else ssl._create_unverified_context()
+        urllib.request.urlopen(f"{self.url}/api/health", timeout=5, context=context).read()
         return self
 
     def stop(self) -> None:

@@ -28,6 +28,9 @@ def add_parser(sub) -> None:
     p.add_argument("--max-bitrate", type=float, default=v.bitrate_max / 1e6, help="ceiling, Mbit/s")
     p.add_argument("--pipeline", default="low-latency", choices=("low-latency", "aiortc-default"),
                    help="video pipeline: ours, or plain aiortc (its pacing and encoder defaults) for comparison")
+    p.add_argument("--playout-delay", default=v.playout_delay, choices=("zero", "browser"),
+                   help="zero: the headset shows each frame as soon as it is decoded (RTP playout-delay "
+                        "extension); browser: its jitter buffer decides")
     p.add_argument("--pedal", default=None, metavar="PORT", help="serial port (or pty) of the foot pedal")
     p.add_argument("--pedal-operator", default=d.pedal_operator, help="whose pedal calibration to load")
     p.add_argument("--heartbeat-timeout", type=float, default=d.control.heartbeat_timeout,
@@ -57,7 +60,7 @@ def config_from_args(args):
                        video=VideoSettings(codec=args.codec, fps=args.fps, eye_size=args.eye_size,
                                            bitrate_start=int(args.bitrate * 1e6),
                                            bitrate_max=int(max(args.max_bitrate, args.bitrate) * 1e6),
-                                           pipeline=args.pipeline))
+                                           pipeline=args.pipeline, playout_delay=args.playout_delay))
     cfg.control.heartbeat_timeout = args.heartbeat_timeout
     cfg.autonomy, cfg.start_level, cfg.explore_mode = args.autonomy, args.start_level, args.explore
     cfg.long_loss_after = args.long_loss

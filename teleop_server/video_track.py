@@ -142,6 +142,53 @@ class FrameSource:
                 self._subscribers.remove(track)
 
 
+class RtpFrameIndex:
+    """Which sent frame a presented frame's RTP timestamp names.
+
+    The page reads the frame number from the picture the video element shows when its
+    frame callback runs; with zero playout delay that can already be the next frame,
+    while the callback's timing belongs to the one it names by RTP timestamp. The
+    RTP timestamp is the frame's pts plus a random origin the sender keeps to itself:
+    the origin is the offset most reports agree on.
+    """
+
+    VOTES_NEEDED = 3
+
+    def __init__(self, keep: int = 600):
+        self.keep = keep
+        self._number_at: collections.OrderedDict[int, int] = collections.OrderedDict()  # pts -> number
+        self._first_pts: collections.OrderedDict[int, int] = collections.OrderedDict()  # number -> pts
+        self._votes: collections.Counter = collections.Counter()
+        self.corrected = 0  # reports whose picture was a later frame than their timing
+
+    def sent(self, number: int, pts: int) -> None:
+        self._number_at[pts] = number
+        self._first_pts.setdefault(number, pts)
+        for m in (self._number_at, self._first_pts):
+            while len(m) > self.keep:
+                m.popitem(last=False)
+
+    def frame_of(self, number: int, rtp_timestamp: int | None) -> int:
+        """The frame a report describes: `number` as read from the picture, or the one
+        its RTP timestamp names once the origin is known."""
+        if rtp_timestamp is None:
+            return number
+        pts = self._first_pts.get(number)
+        if pts is not None:
+            self._votes[(rtp_timestamp - pts) % 2**32] += 1
+            if len(self._votes) > 256:  # keep the leaders only
+                self._votes = collections.Counter(dict(self._votes.most_common(8)))
+        if not self._votes:
+            return number
+        origin, votes = self._votes.most_common(1)[0]
+        named = self._number_at.get((rtp_timestamp - origin) % 2**32)
+        if votes < self.VOTES_NEEDED or named is None:
+            return number
+        if named != number:
+            self.corrected += 1
+        return named
+
+
 class StereoVideoTrack(MediaStreamTrack):
     """A video track that always sends the newest stereo frame, at most `max_fps`."""
 
@@ -159,6 +206,7 @@ class StereoVideoTrack(MediaStreamTrack):
         self._t0: float | None = None
         self.sent = 0
         self.skipped = 0  # camera frames that were never sent (the encoder or pacing was behind)
+        self.rtp_index = RtpFrameIndex()
         source.subscribe(self)
         if source.latest() is not None:
             self._event.set()
@@ -196,6 +244,7 @@ class StereoVideoTrack(MediaStreamTrack):
         out = VideoFrame.from_ndarray(frame.i420, format="yuv420p")
         out.pts = pts
         out.time_base = TIME_BASE
+        self.rtp_index.sent(frame.number, pts)
         self._last_sent = time.monotonic()
         self.source.mark_sent(frame.number, time.time(), out)
         self.sent += 1
@@ -216,6 +265,7 @@ class PlainAiortcTrack(VideoStreamTrack):
         self.source = source
         self.sent = 0
         self.skipped = 0
+        self.rtp_index = RtpFrameIndex()
         self._last_number = -1
 
     async def recv(self) -> VideoFrame:
@@ -226,6 +276,7 @@ class PlainAiortcTrack(VideoStreamTrack):
             frame = self.source.latest()
         out = VideoFrame.from_ndarray(frame.rgb, format="rgb24")
         out.pts, out.time_base = pts, time_base
+        self.rtp_index.sent(frame.number, pts)
         if frame.number != self._last_number:  # the same frame may go out twice: time it once
             self.source.mark_sent(frame.number, time.time(), out)
             if self._last_number >= 0:

@@ -6,6 +6,11 @@
 - Loopback ICE (opt-in): aioice never offers 127.0.0.1; a server and client on one
   machine inside an isolated network namespace have nothing else.
 - Encoder bitrate: aiortc has no API for it, only module constants clamping REMB.
+- Zero playout delay: aiortc cannot send the RTP playout-delay header extension.
+  With it at min = max = 0 Chromium shows each video frame as soon as it is decoded
+  instead of holding it in its jitter buffer (the page's `jitterBufferTarget = 0`
+  only lowers the minimum).
+- Marker-bit frame release (receiving side): see `release_video_frames_on_marker`.
 """
 
 from __future__ import annotations
@@ -79,6 +84,45 @@ def apply(loopback: bool = False) -> None:
     cap_dtls_at_1_2()
     if loopback:
         offer_loopback_candidates()
+
+
+PLAYOUT_DELAY_URI = "http://www.webrtc.org/experiments/rtp-hdrext/playout-delay"
+PLAYOUT_DELAY_ID = 6  # aiortc uses 1 (mid) and 3 (abs-send-time) for video
+#: 12 bits minimum, 12 bits maximum, in 10 ms units: both zero, show frames at once.
+ZERO_PLAYOUT_DELAY = b"\x00\x00\x00"
+
+
+def ask_for_zero_playout_delay(enabled: bool = True) -> None:
+    """Offer the playout-delay extension on video (or stop offering it) and, where the
+    answer accepts it, carry min = max = 0 in every video packet."""
+    from aiortc import rtp
+    from aiortc.codecs import HEADER_EXTENSIONS
+    from aiortc.rtcrtpparameters import RTCRtpHeaderExtensionParameters
+
+    video = HEADER_EXTENSIONS["video"]
+    video[:] = [e for e in video if e.uri != PLAYOUT_DELAY_URI]
+    if enabled:
+        video.append(RTCRtpHeaderExtensionParameters(id=PLAYOUT_DELAY_ID, uri=PLAYOUT_DELAY_URI))
+    if _applied.get("playout"):
+        return
+    configure, pack = rtp.HeaderExtensionsMap.configure, rtp.HeaderExtensionsMap.set
+
+    def configure_with_playout_delay(self, parameters) -> None:
+        configure(self, parameters)
+        self.playout_delay_id = next((e.id for e in parameters.headerExtensions if e.uri == PLAYOUT_DELAY_URI),
+                                     None)
+
+    def set_with_playout_delay(self, values) -> tuple[int, bytes]:
+        profile, value = pack(self, values)
+        ext_id = getattr(self, "playout_delay_id", None)
+        if ext_id is None:
+            return profile, value
+        return rtp.pack_header_extensions(rtp.unpack_header_extensions(profile, value)
+                                          + [(ext_id, ZERO_PLAYOUT_DELAY)])
+
+    rtp.HeaderExtensionsMap.configure = configure_with_playout_delay
+    rtp.HeaderExtensionsMap.set = set_with_playout_delay
+    _applied["playout"] = True
 
 
 def release_video_frames_on_marker() -> None:

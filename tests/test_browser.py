@@ -6,6 +6,7 @@ import time
 import numpy as np
 import pytest
 
+from teleop_server import webrtc_compat
 from teleop_server.browser_operator import BrowserOperator, available
 from teleop_server.serve import ServerThread
 
@@ -79,6 +80,8 @@ def test_headset_sees_the_stream_on_both_domes_and_moves_the_arm(server, browser
     assert np.linalg.norm(end - expected) < 0.02, f"tool at {end}, expected {expected}"
     assert np.linalg.norm(after - end) < 0.005, "released: the arm stays where it was"
     sess = next(iter(server.runtime.sessions.values()))
+    # Chromium accepted the zero playout delay the server asks for.
+    assert webrtc_compat.PLAYOUT_DELAY_URI in sess.pc.remoteDescription.sdp
     # Every message the page sent was valid; on a loaded CPU a few arrive too late to use.
     invalid = {k: n for k, n in sess.rejected.items() if k not in ("pose: late", "pose: stale (older than the newest)")}
     assert sess.received["pose"] > 20 and not invalid, invalid

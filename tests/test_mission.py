@@ -70,3 +70,49 @@ def test_the_whole_mission(tmp_path):
     logged = [json.loads(line) for line in (tmp_path / "timeline.jsonl").read_text().splitlines()]
     accepted = [e for e in logged if e["kind"] == "authority" and e["accepted"]]
     assert len(accepted) >= len(report["handovers"])  # every handover is in the timeline file
+
+
+def test_a_person_in_a_headset_answers_the_autonomy_over_https(tmp_path, capsys):
+    """`teleop mission --operator person`: the server on HTTPS, the autonomy at level 1, and
+    a headset client (the real aiortc peer) that accepts the first request and hands back."""
+    import asyncio
+    import threading
+
+    from teleop_server.python_client import TeleopClient
+    from teleop_server.serve import free_port
+
+    from helpers import until
+
+    port, token = free_port(), "officer-1"
+    cfg = MissionConfig(out_dir=tmp_path / "mission", operator="person", host="127.0.0.1", port=port, token=token,
+                        state_dir=tmp_path, loopback_ice=True, eye_size=240, time_limit=75)
+    box = {}
+    mission = threading.Thread(target=lambda: box.update(report=run(cfg)), daemon=True)
+    mission.start()
+
+    async def person():
+        url = f"https://127.0.0.1:{port}"
+        assert await until(lambda: f"{url}/?token={token}" in capsys.readouterr().out, 60), "no banner"
+        c = TeleopClient(url, token, name="officer", verify=False)
+        await c.connect()
+        assert await until(lambda: c.events_of("handover_request"), 55), "the autonomy never asked"
+        req = c.events_of("handover_request")[0]
+        c.send_control({"type": "handover_answer", "request": req["id"], "answer": "accept"})
+        await asyncio.sleep(2.0)
+        c.send_control({"type": "release_to_autonomy", "level": 1})
+        await asyncio.sleep(1.0)
+        decoded = c.decoded
+        await c.close()
+        return req, decoded
+
+    req, decoded = asyncio.run(person())
+    assert decoded > 10, "the headset must have seen the video"
+    mission.join(timeout=120)
+    report = box["report"]
+    assert report["ended"] == "time limit" and "error" not in report
+    assert req["object"] in report["hazards_found"]
+    events = [h["event"] for h in report["handovers"]]
+    assert events.index("request_teleop") < events.index("accept") < events.index("release")
+    assert report["time_per_level_s"]["level 4 (operator)"] > 1.0
+    assert report["time_per_level_s"]["level 1 (autonomy)"] > 10
+    assert (tmp_path / "mission" / "report.html").exists() and (tmp_path / "mission" / "map.png").exists()

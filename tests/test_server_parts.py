@@ -77,6 +77,23 @@ def test_marker_sits_outside_the_lens_circle_and_rejects_noise():
     assert frame_marker.read(np.zeros((480, 960), np.uint8), layout) is None  # black: no marker
 
 
+def test_a_report_whose_picture_ran_ahead_is_given_to_the_frame_its_rtp_timestamp_names():
+    from teleop_server.video_track import RtpFrameIndex
+
+    index, origin = RtpFrameIndex(), 4_294_000_000  # near the wrap, as a random origin may be
+    for n in range(100, 130):
+        index.sent(n, (n - 100) * 3000)
+    rtp = lambda n: (origin + (n - 100) * 3000) % 2**32  # noqa: E731
+    assert [index.frame_of(n, rtp(n)) for n in range(100, 105)] == list(range(100, 105))
+    # The picture already shows the next frame; the timing is that of the one named.
+    assert index.frame_of(111, rtp(110)) == 110 and index.frame_of(121, rtp(119)) == 119
+    assert index.corrected == 2
+    assert index.frame_of(125, None) == 125  # no RTP timestamp: the picture's number stands
+    fresh = RtpFrameIndex()
+    fresh.sent(1, 0)
+    assert fresh.frame_of(2, 77) == 2  # too few agreeing reports to know the origin yet
+
+
 def test_unwrap_recovers_the_full_number():
     span = 2**20
     for n in (5, span - 3, span + 7, 10 * span + 12345):
@@ -190,6 +207,30 @@ def test_loopback_candidates_are_offered_when_asked():
 
     webrtc_compat.offer_loopback_candidates()
     assert "127.0.0.1" in aioice.ice.get_host_addresses(use_ipv4=True, use_ipv6=False)
+
+
+def test_video_packets_ask_for_zero_playout_delay_once_negotiated():
+    from aiortc import rtp
+    from aiortc.rtcrtpparameters import RTCRtpHeaderExtensionParameters, RTCRtpParameters
+
+    webrtc_compat.ask_for_zero_playout_delay()
+
+    def packet_extensions(negotiated):
+        m = rtp.HeaderExtensionsMap()
+        m.configure(RTCRtpParameters(headerExtensions=[
+            RTCRtpHeaderExtensionParameters(id=i, uri=u) for i, u in negotiated]))
+        pkt = rtp.RtpPacket(payload_type=102, sequence_number=7, timestamp=90000)
+        pkt.extensions.mid = "0"
+        pkt.payload = b"\x65" * 40
+        raw = pkt.serialize(m)
+        parsed = rtp.RtpPacket.parse(raw, m)
+        assert parsed.payload == pkt.payload and parsed.extensions.mid == "0"
+        profile, words = int.from_bytes(raw[12:14], "big"), int.from_bytes(raw[14:16], "big")
+        return dict(rtp.unpack_header_extensions(profile, raw[16:16 + 4 * words]))
+
+    mid = (1, "urn:ietf:params:rtp-hdrext:sdes:mid")
+    assert packet_extensions([mid, (6, webrtc_compat.PLAYOUT_DELAY_URI)])[6] == b"\x00\x00\x00"
+    assert 6 not in packet_extensions([mid])  # a peer that did not accept it gets nothing new
 
 
 def test_bitrate_limits_are_checked_and_applied():

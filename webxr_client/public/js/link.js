@@ -4,14 +4,18 @@
 import { MarkerReader } from './marker.js';
 
 const HEARTBEAT_MS = 100;
-const PING_MS = 1000;
+const PING_MS = 500;
+const CLOCK_SAMPLES = 60; // pongs the clock offset is chosen from
 const REPORT_EVERY = 5;
 const nowMs = () => performance.timeOrigin + performance.now();
 
 export class Link extends EventTarget {
-  constructor({ token, name, video, wantControl = true }) {
+  // sharedClock: the page runs on the server's machine (benchmarks), so the wall clock
+  // here is the server's and needs no estimate over the network.
+  constructor({ token, name, video, wantControl = true, sharedClock = false }) {
     super();
     this.token = token;
+    this.sharedClock = sharedClock;
     this.name = name;
     this.video = video;
     this.wantControl = wantControl;
@@ -23,6 +27,7 @@ export class Link extends EventTarget {
     this.videoInfo = null;
     this.marker = null;
     this.clockOffset = 0; // server clock - this clock, ms
+    this._clockSamples = []; // [rtt, offset] of the recent pongs
     this.rtt = null;
     this.reports = [];
     this.stats = { connects: 0, framesDecoded: 0, markersRead: 0, lastMarker: null, posesSent: 0,
@@ -149,10 +154,15 @@ export class Link extends EventTarget {
     this.stats.markersRead += 1;
     this.stats.lastMarker = n;
     const base = performance.timeOrigin + this.clockOffset;
-    const presented = base + (meta.expectedDisplayTime || now);
+    // Never before the frame went to the compositor (Chromium's expected display time
+    // can lag behind it when frames are shown at once).
+    const presented = base + Math.max(meta.expectedDisplayTime || now, meta.presentationTime || 0);
     const item = [n, presented, base + now];
     if (meta.receiveTime && meta.presentationTime) {  // WebRTC sources: when the last packet came, decode time
       item.push(base + meta.receiveTime, (meta.processingDuration || 0) * 1000, base + meta.presentationTime);
+      // The picture may already be a later frame than the one these times describe:
+      // the RTP timestamp names the right one.
+      if (typeof meta.rtpTimestamp === 'number') item.push(meta.rtpTimestamp);
     }
     this.reports.push(item);
     if (this.reports.length >= REPORT_EVERY) this.flushReports();
@@ -188,7 +198,14 @@ export class Link extends EventTarget {
     if (msg.type === 'pong' && typeof msg.t === 'number') {
       const t1 = nowMs();
       this.rtt = t1 - msg.t;
-      this.clockOffset = msg.server_time - (msg.t + this.rtt / 2);
+      if (this.sharedClock) {  // the server runs on this machine: its clock is the wall clock here
+        this.clockOffset = Date.now() - nowMs();
+      } else {
+        this._clockSamples.push([this.rtt, msg.server_time - (msg.t + this.rtt / 2)]);
+        if (this._clockSamples.length > CLOCK_SAMPLES) this._clockSamples.shift();
+        // The fastest recent round trip is the one least skewed by queueing on either side.
+        this.clockOffset = this._clockSamples.reduce((a, b) => (b[0] < a[0] ? b : a))[1];
+      }
     }
     if (msg.type === 'welcome') this._setVideoInfo(msg.video);
     this.dispatchEvent(new CustomEvent('message', { detail: msg }));

@@ -16,7 +16,8 @@ const name = params.get('name') || 'operator';
 
 const video = document.getElementById('video');
 const hud = new Hud();
-const link = new Link({ token, name, video, wantControl: params.get('watch') === null });
+const link = new Link({ token, name, video, wantControl: params.get('watch') === null,
+                        sharedClock: params.get('clock') === 'shared' });
 const sender = new PoseSender(link);
 const desktop = new DesktopController();
 const edges = new ButtonEdges();
