@@ -224,9 +224,9 @@ def analyse(spec: RunSpec, raw: dict, client: dict, steps_wall, emulator_sent: d
     if spec.client == "browser":
         # Chromium's receiveTime is not on the page's clock, so network and jitter buffer
         # are one stage: encoded -> handed to the compositor, less the decode time.
-        stages["network_jitter_buffer"] = [(r["presentation"] - r["encode_end"]) * 1e3 - (r["processing"] or 0.0)
+        stages["network_jitter_buffer"] = [(r["presentation"] - r["encode_end"] - (r["processing"] or 0.0)) * 1e3
                                            if r["presentation"] and r["encode_end"] else None for r in ok]
-        stages["decode"] = [r["processing"] for r in ok]
+        stages["decode"] = [r["processing"] * 1e3 if r["processing"] is not None else None for r in ok]
         stages["present"] = d("presentation", "presented")
     else:
         stages["network_decode"] = d("encode_end", "presented")
