@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import os
 import threading
 import time
 from dataclasses import dataclass
@@ -28,8 +29,10 @@ class RealTimeLoop:
     """
 
     def __init__(self, tick, period: float, name: str, resync_after: float = 0.1, keep_periods: int = 0,
-                 on_exit=None, warn: bool = True):
+                 on_exit=None, warn: bool = True, realtime_priority: int | None = None):
         self._tick = tick
+        self.realtime_priority = realtime_priority
+        self.scheduling = "normal"  # what the thread got: "fifo N" where the OS allows it
         self._warn = warn
         self._on_exit = on_exit
         self.period = period
@@ -58,7 +61,20 @@ class RealTimeLoop:
     def running(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
 
+    def _take_realtime_priority(self) -> None:
+        """SCHED_FIFO for this thread where the OS allows it (root or CAP_SYS_NICE): a
+        periodic loop that sleeps between ticks then wakes on time on a busy CPU."""
+        if self.realtime_priority is None:
+            return
+        try:
+            os.sched_setscheduler(threading.get_native_id(), os.SCHED_FIFO,
+                                  os.sched_param(self.realtime_priority))
+            self.scheduling = f"fifo {self.realtime_priority}"
+        except (OSError, AttributeError) as e:
+            log.info("%s: no real-time priority (%s); running at normal priority", self.name, e)
+
     def _run(self) -> None:
+        self._take_realtime_priority()
         start = time.perf_counter()
         n = 0
         last = start

@@ -49,6 +49,7 @@ class ControlSettings:
     heartbeat_timeout: float = 0.3  # s without a heartbeat: base stops, arm holds
     base_command_timeout: float = 0.3  # each base command expires by itself after this
     max_sample_lateness: float = 0.2  # s later than the fastest sample seen: too old to use
+    realtime_priority: int | None = 20  # SCHED_FIFO priority of the loop's thread, where allowed
     mapping: MappingConfig = field(default_factory=MappingConfig)
 
 
@@ -125,7 +126,8 @@ class ControlLoop:
         self.pedal_used: collections.deque = collections.deque(maxlen=20000)  # (seq, monotonic) first use
         self._pedal_seq = None
         self.on_event: Callable[[dict], None] | None = None
-        self._loop = RealTimeLoop(self._tick, 1.0 / self.settings.rate_hz, "control")
+        self._loop = RealTimeLoop(self._tick, 1.0 / self.settings.rate_hz, "control",
+                                  realtime_priority=self.settings.realtime_priority)
 
     # -- lifecycle -------------------------------------------------------------------
     def start(self) -> None:
@@ -138,6 +140,10 @@ class ControlLoop:
     @property
     def stats(self):
         return self._loop.stats
+
+    @property
+    def scheduling(self) -> str:
+        return self._loop.scheduling
 
     def set_commander(self, commander: Callable[[], str]) -> None:
         """Who commands comes from here (the authority) from now on."""

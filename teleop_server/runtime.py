@@ -268,7 +268,8 @@ class TeleopRuntime:
             "video": self.frames.describe() | {"codec": self.config.video.codec, "fps": self.config.video.fps,
                                                "frames": self.frames.frames},
             "control": {"rate_hz": self.config.control.rate_hz, "ticks": c_stats(self.control),
-                        "rejected": dict(self.control.rejected), "network_stalls": self.control.stalls}
+                        "rejected": dict(self.control.rejected), "network_stalls": self.control.stalls,
+                        "scheduling": self.control.scheduling}
             | self.control.latency_summary(),
             "sessions": {s.id: {"name": s.name, "rejected": dict(s.rejected), "received": dict(s.received),
                                 "codec": s.codec} | s.latency_summary()

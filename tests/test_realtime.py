@@ -17,6 +17,25 @@ def test_loop_ticks_on_absolute_deadlines():
     assert 35 <= len(ticks) <= 55  # about 50 ticks: a loose bound, this is no benchmark
 
 
+def test_a_loop_asks_for_real_time_priority_and_says_what_it_got():
+    import os
+
+    seen = []
+    loop = RealTimeLoop(lambda: seen.append(os.sched_getscheduler(0)), 0.01, "test", realtime_priority=5)
+    loop.start()
+    time.sleep(0.1)
+    loop.stop()
+    # What the loop reports is what its thread runs at: FIFO where the OS allows it.
+    assert seen and all(p == (os.SCHED_FIFO if loop.scheduling == "fifo 5" else os.SCHED_OTHER) for p in seen)
+    assert loop.scheduling in ("fifo 5", "normal")
+    plain = RealTimeLoop(lambda: seen.append(os.sched_getscheduler(0)), 0.01, "test")
+    seen.clear()
+    plain.start()
+    time.sleep(0.05)
+    plain.stop()
+    assert seen and set(seen) == {os.SCHED_OTHER} and plain.scheduling == "normal"
+
+
 def test_a_tick_that_raises_does_not_stop_the_loop():
     calls = []
 
