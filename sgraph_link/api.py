@@ -58,10 +58,11 @@ def make_router(runtime_dependency) -> APIRouter:
 
     @router.get("/sgraph")
     async def get_graph(a=Depends(link)):
-        graph = a.autonomy.graph if a.autonomy is not None else a.external_graph
-        if graph is None:
+        if a.autonomy is not None:
+            return a.autonomy.graph_document()
+        if a.external_graph is None:
             raise HTTPException(404, "no graph yet")
-        return graph.to_dict()
+        return a.external_graph.to_dict()
 
     @router.put("/sgraph")
     async def put_graph(doc: dict, a=Depends(link)):

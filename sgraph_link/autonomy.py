@@ -10,9 +10,10 @@ it return to the last place where the link was good, and stop there.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
-
+import threading
 
 from sgraph_link import planning
 from sgraph_link.authority import AUTONOMY
@@ -27,9 +28,20 @@ log = logging.getLogger(__name__)
 STANDOFF = {"person": 1.6, "door": 1.1, "bottle": 1.1}
 
 
+def _locked(method):
+    """The autonomy's thread, the network thread and the control loop all reach it: one
+    lock keeps the graph whole while it is read or changed."""
+    @functools.wraps(method)
+    def wrapper(self, *args, **kwargs):
+        with self.lock:
+            return method(self, *args, **kwargs)
+    return wrapper
+
+
 class Autonomy:
     def __init__(self, robot, handover: Handover, recorder: GraphRecorder | None = None, mode: str = "fast",
                  perceive_every: float = 0.2, link_ok=None):
+        self.lock = threading.RLock()
         self.robot = robot
         self.handover = handover
         self.recorder = recorder or GraphRecorder()
@@ -53,18 +65,21 @@ class Autonomy:
         handover.listen(self._on_transition)
 
     # -- the operator's choices (levels 2 and 3) ---------------------------------------
+    @_locked
     def select_job(self, target: str) -> None:
         if target not in self.graph.g:
             raise KeyError(f"no node {target!r} in the graph")
         self.selected_job = target
         self.timeline.add("job_selected", target=target)
 
+    @_locked
     def select_behavior(self, target: str, behavior: str) -> None:
         place = self.recorder.current
         if place is None or not self.graph.g.has_edge(place, target, key=behavior):
             raise KeyError(f"no {behavior} to {target} at the current place")
         self.selected_behavior = (target, behavior)
 
+    @_locked
     def _on_transition(self, t, source) -> None:
         req = t.before.pending
         if t.event == "accept" and req and req.object in self.graph.g:
@@ -83,6 +98,7 @@ class Autonomy:
         self.recorder.refresh()
 
     # -- the loop --------------------------------------------------------------------
+    @_locked
     def tick(self) -> None:
         now = self.robot.state().time
         self.handover.tick(now)
@@ -273,6 +289,19 @@ class Autonomy:
             self.recorder.refresh()
 
     # -- reporting -------------------------------------------------------------------
+    @_locked
+    def offered_jobs(self, limit: int = 6) -> list[dict]:
+        """What the operator can hand back to at level 2, best first."""
+        here = self.recorder.current
+        jobs = planning.jobs(self.graph, here, self.mode) if here else []
+        return [{"target": j.target, "behavior": j.behavior, "value": round(j.value, 1)}
+                for j in sorted(jobs, key=lambda j: -j.value)[:limit]]
+
+    @_locked
+    def graph_document(self) -> dict:
+        return self.graph.to_dict()
+
+    @_locked
     def status(self) -> dict:
         return {"job": None if self.job is None else {"target": self.job.target, "behavior": self.job.behavior},
                 "idle": self.idle_reason, "mode": self.mode, "graph": self.graph.summary(),

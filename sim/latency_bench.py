@@ -249,7 +249,7 @@ def analyse(spec: RunSpec, raw: dict, client: dict, steps_wall, emulator_sent: d
     out["data_channel_one_way_ms"] = _ms(raw["pose_one_way_ms"])
     # Motion to photon: a controller step -> the first presented frame captured after the arm set off.
     onsets = sorted(raw["arm_onsets"])
-    mtp = []
+    mtp, to_moving, to_capture, to_photon = [], [], [], []
     by_capture = sorted(ok, key=lambda r: r["capture"])
     caps = np.array([r["capture"] for r in by_capture])
     for ts in steps_wall:
@@ -258,8 +258,17 @@ def analyse(spec: RunSpec, raw: dict, client: dict, steps_wall, emulator_sent: d
             continue
         k = int(np.searchsorted(caps, later[0]))
         if k < len(by_capture):
-            mtp.append((by_capture[k]["presented"] - ts) * 1e3)
+            frame = by_capture[k]
+            mtp.append((frame["presented"] - ts) * 1e3)
+            to_moving.append((later[0] - ts) * 1e3)
+            to_capture.append((frame["capture"] - later[0]) * 1e3)
+            to_photon.append((frame["presented"] - frame["capture"]) * 1e3)
     out["motion_to_photon_ms"] = _ms(mtp)
+    # Its parts: the sample's way to the arm and the arm's jerk-limited start (joint speed
+    # past 0.05 rad/s), waiting for the next camera frame, and that frame's glass-to-glass.
+    out["motion_to_photon_stages_ms"] = {"step_to_arm_moving": _ms(to_moving),
+                                         "arm_moving_to_next_capture": _ms(to_capture),
+                                         "capture_to_photon": _ms(to_photon)}
     # Pedal: frame written to the pty -> the control loop's first base command with it.
     pedal = [(used - emulator_sent[seq]) * 1e3 for seq, used in raw["pedal_used"]
              if seq in emulator_sent and 0 <= used - emulator_sent[seq] < 1.0]
@@ -378,6 +387,14 @@ def report(results: list[dict]) -> str:
                      f"{r['motion_to_photon_ms']['p50']:.0f} | {r['control_ms']['arrived_to_applied']['p99']:.2f} | "
                      f"{r['data_channel_one_way_ms']['p95']:.1f} | {r['pedal_to_base_command_ms']['p50']:.2f} | "
                      f"{r['camera_fps']:.1f} / {r['delivered_fps']:.1f} | {cpu} |")
+    lines += ["", "Motion-to-photon, its parts (p50 ms): controller step -> arm moving -> next camera frame "
+                  "-> photon", ""]
+    lines += ["| run | step -> arm moving | -> next capture | -> photon |", "| --- | --- | --- | --- |"]
+    for r in results:
+        m = r.get("motion_to_photon_stages_ms", {})
+        cells = [f"{m[k]['p50']:.0f}" if m.get(k, {}).get("n") else "-"
+                 for k in ("step_to_arm_moving", "arm_moving_to_next_capture", "capture_to_photon")]
+        lines.append(f"| {r['name']} | " + " | ".join(cells) + " |")
     lines += ["", "Stages (p50 ms):", ""]
     names = sorted({k for r in results for k in r["stages_ms"]}, key=lambda k: STAGE_ORDER.index(k))
     lines.append("| run | " + " | ".join(names) + " |")

@@ -130,10 +130,5 @@ class AutonomyLink:
             a = self.autonomy
             out["autonomy"] = a.status()
             if not s.estopped:  # what the operator can hand back to (level 2)
-                from sgraph_link import planning
-
-                here = a.recorder.current
-                jobs = planning.jobs(a.graph, here, a.mode) if here else []
-                out["jobs"] = [{"target": j.target, "behavior": j.behavior, "value": round(j.value, 1)}
-                               for j in sorted(jobs, key=lambda j: -j.value)[:6]]
+                out["jobs"] = a.offered_jobs()
         return out

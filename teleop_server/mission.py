@@ -164,8 +164,9 @@ def _supervise(cfg, runtime, robot, mlog, t0, bottle_in_box) -> str:
             if bottle_in_box(robot, bottle):
                 in_box.add(bottle)
                 mlog.say(f"{bottle} is in the waste box")
-        handled = all(o in auto.graph.g and auto.graph.node(o)["status"] not in ("new", "requested")
-                      for o in HAZARDS)
+        with auto.lock:
+            handled = all(o in auto.graph.g and auto.graph.node(o)["status"] not in ("new", "requested")
+                          for o in HAZARDS)
         if in_box >= set(cfg.bottles) and handled and s.pending is None and s.commander == "autonomy" \
                 and auto.idle_reason == "nothing worth doing":
             return "every hazard handled and the lab explored"
@@ -233,7 +234,8 @@ def _mission(cfg, op, h, auto, robot, mlog, t0, feet, b) -> None:
         req = hud.get("request")
         if req and s.pending is not None:
             obj = req.get("object")
-            label = auto.graph.node(obj)["label"] if obj in auto.graph.g else ""
+            with auto.lock:
+                label = auto.graph.node(obj)["label"] if obj in auto.graph.g else ""
             if label == "person" or obj not in cfg.bottles or obj in done:
                 mlog.say(f"request: {req['reason']} -> decline (marked; nothing to carry)")
                 op.press("B")
@@ -274,7 +276,8 @@ def _mission(cfg, op, h, auto, robot, mlog, t0, feet, b) -> None:
             op.wait_for(lambda: h.commander == "autonomy" and h.state.level == 1, 10, "level 1")
             continue
         if set(cfg.bottles) <= done:
-            found = set(HAZARDS) <= set(auto.graph.g)
+            with auto.lock:
+                found = set(HAZARDS) <= set(auto.graph.g)
             finished = auto.idle_reason == "nothing worth doing" and s.commander == "autonomy"
             if not cfg.explore_after or (found and finished):
                 return

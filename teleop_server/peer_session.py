@@ -213,16 +213,22 @@ class PeerSession:
 
     async def _telemetry_loop(self) -> None:
         period = 1.0 / self.runtime.config.telemetry_hz
+        failures = 0
         try:
             while not self.closed.is_set():
                 await asyncio.sleep(period)
-                recent = list(self.frame_latency)[-60:]
-                g2g = [(r[5] - r[1]) * 1e3 for r in recent]
-                self.send(self.runtime.telemetry(self) | {
-                    "glass_to_glass_ms": percentiles(g2g, (50, 95)) if g2g else None,
-                    "rejected": self.rejected.total,
-                    "frames_sent": self.track.sent,
-                })
+                try:
+                    recent = list(self.frame_latency)[-60:]
+                    g2g = [(r[5] - r[1]) * 1e3 for r in recent]
+                    self.send(self.runtime.telemetry(self) | {
+                        "glass_to_glass_ms": percentiles(g2g, (50, 95)) if g2g else None,
+                        "rejected": self.rejected.total,
+                        "frames_sent": self.track.sent,
+                    })
+                except Exception:  # one bad snapshot must not end the page's telemetry
+                    failures += 1
+                    if failures == 1 or failures % 100 == 0:
+                        log.exception("telemetry for %s failed (%d times)", self.id, failures)
         except asyncio.CancelledError:
             pass
 

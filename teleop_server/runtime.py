@@ -200,6 +200,18 @@ class TeleopRuntime:
         self.authority.handle_operator_message(session, kind, body)
 
     def _on_control_event(self, event: dict) -> None:
+        """From the control loop's thread: handled on the network thread, so the 500 Hz loop
+        never waits on the authority or the graph (the loop has held the robot already)."""
+        loop = self.loop
+        if loop is not None and loop.is_running():
+            try:
+                loop.call_soon_threadsafe(self._handle_control_event, event)
+                return
+            except RuntimeError:  # closing
+                pass
+        self._handle_control_event(event)
+
+    def _handle_control_event(self, event: dict) -> None:
         if self.authority is not None and event.get("client") == self.arbiter.holder:
             if event["type"] == "operator_lost":
                 self.authority.operator_lost("operator heartbeat lost")

@@ -198,9 +198,11 @@ class ScriptedOperator:
     def drive_path(self, x: float, y: float, yaw: float | None = None, gentle: bool = False) -> None:
         """Around obstacles: the way a person would take (A* on the autonomy's map)."""
         px, py, _ = self._pose()
-        grid = self.rt.authority.autonomy.recorder.map if self.rt.authority and self.rt.authority.autonomy else None
-        if grid is not None:
-            grid = self._with_tables(grid)
+        autonomy = self.rt.authority.autonomy if self.rt.authority else None
+        grid = None
+        if autonomy is not None:
+            with autonomy.lock:  # a copy, while the autonomy is not changing it
+                grid = self._with_tables(autonomy.recorder.map) if autonomy.recorder.map is not None else None
         path = plan_path(grid, (px, py), (x, y), radius=0.45) if grid is not None else None
         kw = {"speed": 0.3, "turn": 0.35} if gentle else {}  # carrying: no sudden swings
         for wx, wy in (path or [(x, y)])[:-1]:

@@ -55,7 +55,7 @@ def test_mission_handover_and_faults(tmp_path):
 def test_the_whole_mission(tmp_path):
     """Both bottles into the box (one asked for, one teleoperation first with a level-2
     hand-back), the person declined, the lab explored."""
-    report = run(MissionConfig(out_dir=tmp_path, time_limit=700))
+    report = run(MissionConfig(out_dir=tmp_path, time_limit=480))  # about 300 s when it goes well
     assert "error" not in report, report.get("error")
     assert report["bottles_in_box"] == {"bottle_1": True, "bottle_2": True}
     assert {"bottle_1", "bottle_2", "person_1"} <= set(report["hazards_found"])

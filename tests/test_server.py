@@ -205,6 +205,28 @@ def test_garbage_on_the_data_channels_is_counted_and_ignored(server):
     assert moved[2] > 0.06  # WebXR +y is up for the robot too
 
 
+def test_telemetry_goes_on_after_a_snapshot_fails(server, monkeypatch):
+    rt = server.runtime
+    real, calls = rt.telemetry, {"n": 0}
+
+    def flaky(session=None):
+        calls["n"] += 1
+        if calls["n"] in (2, 3):
+            raise RuntimeError("dictionary changed size during iteration")
+        return real(session)
+
+    monkeypatch.setattr(rt, "telemetry", flaky)
+
+    async def body():
+        c = await connected(server)
+        assert await until(lambda: calls["n"] >= 6, 10.0)
+        n = len(c.events_of("telemetry"))
+        await close_all(server, c)
+        return n
+
+    assert run(body()) >= 3  # the page still hears after the failures
+
+
 def test_losing_the_heartbeat_stops_the_base_and_holds_the_arm(server):
     rt = server.runtime
 
