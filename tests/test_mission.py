@@ -114,5 +114,10 @@ def test_a_person_in_a_headset_answers_the_autonomy_over_https(tmp_path, capsys)
     events = [h["event"] for h in report["handovers"]]
     assert events.index("request_teleop") < events.index("accept") < events.index("release")
     assert report["time_per_level_s"]["level 4 (operator)"] > 1.0
-    assert report["time_per_level_s"]["level 1 (autonomy)"] > 10
+    assert report["time_per_level_s"]["level 1 (autonomy)"] > 3.0 and report["distance_driven_m"] > 1.0
+    # The person closed the page: the robot held, and after the long loss went back to
+    # the last good node and waited there.
+    after = events[events.index("release"):]
+    assert "operator_lost" in after and after.index("operator_lost") < after.index("long_loss") \
+        < after.index("arrived_home")
     assert (tmp_path / "mission" / "report.html").exists() and (tmp_path / "mission" / "map.png").exists()
