@@ -91,7 +91,8 @@ class Server:
         self.token = secrets.token_urlsafe(8)
         self.url = f"http://127.0.0.1:{self.port}"
         cmd = [sys.executable, "-m", "teleop_server.cli", "serve", "--http", "--host", "127.0.0.1",
-               "--port", str(self.port), "--token", self.token, "--autonomy", "none", "--loopback-ice",
+               "--port", str(self.port), f"--token={self.token}",  # a token may begin with "-"
+               "--autonomy", "none", "--loopback-ice",
                "--eye-size", str(spec.eye_size), "--fps", str(spec.fps), "--codec", spec.codec,
                "--pipeline", spec.pipeline, "--playout-delay", spec.playout_delay, "--pedal", pedal_path,
                "--state-dir", str(state_dir)]
