@@ -73,6 +73,18 @@ class RealTimeLoop:
         except (OSError, AttributeError) as e:
             log.info("%s: no real-time priority (%s); running at normal priority", self.name, e)
 
+    def _give_back_realtime_priority(self) -> None:
+        """A FIFO loop that cannot keep its rate would take a core (and the GIL) from
+        everything else; it goes back to normal priority, once and for good."""
+        if not self.scheduling.startswith("fifo"):
+            return
+        try:
+            os.sched_setscheduler(threading.get_native_id(), os.SCHED_OTHER, os.sched_param(0))
+            log.warning("%s could not keep real time at %s: back to normal priority", self.name, self.scheduling)
+            self.scheduling = "normal (gave up fifo)"
+        except OSError:
+            pass
+
     def _run(self) -> None:
         self._take_realtime_priority()
         start = time.perf_counter()
@@ -87,6 +99,7 @@ class RealTimeLoop:
             lateness = now - deadline
             if lateness > self.resync_after:
                 self.stats.resyncs += 1
+                self._give_back_realtime_priority()
                 if self._warn:
                     log.warning("%s fell %.0f ms behind real time; skipping ahead", self.name, lateness * 1e3)
                 start, n = now, 0

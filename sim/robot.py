@@ -26,8 +26,6 @@ from sim.realtime import RealTimeLoop
 
 log = logging.getLogger(__name__)
 
-#: SCHED_FIFO priority of the physics thread where the OS allows it (below the control loop's).
-PHYSICS_PRIORITY = 10
 #: Scheduling niceness of the camera thread (higher is nicer).
 CAMERA_NICE = 5
 #: A base target this far from the measured pose means something blocks the base.
@@ -59,9 +57,7 @@ class SimRobot(Robot):
         self._base_vel_act = np.array([m.actuator(f"{j}_vel").id for j in BASE_JOINTS])
         self._arm_range = m.jnt_range[[m.joint(j).id for j in desc.ARM_JOINTS]].copy()
         self.base_stalls = 0
-        # Physics stands in for the robot's own controllers: it keeps real time before the camera.
-        self._physics = RealTimeLoop(self._physics_tick, m.opt.timestep, "sim-physics", keep_periods=keep_periods,
-                                     realtime_priority=PHYSICS_PRIORITY)
+        self._physics = RealTimeLoop(self._physics_tick, m.opt.timestep, "sim-physics", keep_periods=keep_periods)
         self._camera: RealTimeLoop | None = None
         self._renderer = None
         self._latest: StereoFrame | None = None

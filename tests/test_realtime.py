@@ -28,6 +28,15 @@ def test_a_loop_asks_for_real_time_priority_and_says_what_it_got():
     # What the loop reports is what its thread runs at: FIFO where the OS allows it.
     assert seen and all(p == (os.SCHED_FIFO if loop.scheduling == "fifo 5" else os.SCHED_OTHER) for p in seen)
     assert loop.scheduling in ("fifo 5", "normal")
+    if loop.scheduling == "fifo 5":  # one that cannot keep its rate gives the priority back
+        slow = RealTimeLoop(lambda: (seen.append(os.sched_getscheduler(0)), time.sleep(0.15)), 0.01, "slow",
+                            realtime_priority=5)
+        seen.clear()
+        slow.start()
+        time.sleep(0.5)
+        slow.stop()
+        assert slow.scheduling == "normal (gave up fifo)" and seen[0] == os.SCHED_FIFO
+        assert seen[-1] == os.SCHED_OTHER
     plain = RealTimeLoop(lambda: seen.append(os.sched_getscheduler(0)), 0.01, "test")
     seen.clear()
     plain.start()
