@@ -72,12 +72,12 @@ def _descendants(pid: int) -> list[int]:
                 children.setdefault(ppid, []).append(int(d.name))
             except (OSError, IndexError, ValueError):
                 pass
-    out, todo = [], [pid]
-    while todo:
-        p = todo.pop()
+    out, pending = [], [pid]
+    while pending:
+        p = pending.pop()
         for c in children.get(p, []):
             out.append(c)
-            todo.append(c)
+            pending.append(c)
     return out
 
 
