@@ -9,6 +9,7 @@ from teleop_server.control_loop import ControlSettings
 
 CODECS = ("h264", "vp8")
 PIPELINES = ("low-latency", "aiortc-default")
+PLAYOUT_DELAYS = ("zero", "browser")
 DEFAULT_STATE_DIR = Path.home() / ".config" / "teleop"
 
 
@@ -26,8 +27,8 @@ class VideoSettings:
     playout_delay: str = "zero"
 
     def __post_init__(self):
-        if self.playout_delay not in ("zero", "browser"):
-            raise ValueError(f"playout_delay must be 'zero' or 'browser', got {self.playout_delay!r}")
+        if self.playout_delay not in PLAYOUT_DELAYS:
+            raise ValueError(f"playout_delay must be one of {PLAYOUT_DELAYS}, got {self.playout_delay!r}")
         if self.pipeline not in PIPELINES:
             raise ValueError(f"pipeline must be one of {PIPELINES}")
         if self.codec not in CODECS:

@@ -116,11 +116,8 @@ def _run_with_person(cfg: MissionConfig) -> dict:
     from teleop_server.scripted_operator import bottle_in_box
     from teleop_server.serve import ServerThread, banner
 
-    out = Path(cfg.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out, timeline = _mission_folder(cfg)
     mlog = MissionLog()
-    timeline = out / "timeline.jsonl"
-    timeline.unlink(missing_ok=True)
     scfg = ServerConfig(host=cfg.host, port=cfg.port, token=cfg.token, loopback_ice=cfg.loopback_ice,
                         autonomy="builtin", start_level=1, pedal=cfg.pedal,
                         timeline=timeline, long_loss_after=cfg.long_loss_after,
@@ -142,8 +139,7 @@ def _run_with_person(cfg: MissionConfig) -> dict:
         status = runtime.status()
         report = _report(cfg, runtime, mlog, status, robot, t0, timeline, bottle_in_box, t_over)
     report.update(result)
-    (out / "report.json").write_text(json.dumps(report, indent=1, default=float) + "\n")
-    _report_page(report, runtime.authority.autonomy, mlog, out)
+    _write_report(report, runtime.authority.autonomy, mlog, out)
     return report
 
 
@@ -181,13 +177,10 @@ def _run_scripted(cfg: MissionConfig) -> dict:
     from teleop_server.scripted_operator import Feet, ScriptedOperator, bottle_in_box
     from teleop_server.serve import ServerThread
 
-    out = Path(cfg.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out, timeline = _mission_folder(cfg)
     work = Path(tempfile.mkdtemp(prefix="teleop-mission-"))
     mlog = MissionLog()
     feet = Feet(work / "pedal")
-    timeline = out / "timeline.jsonl"
-    timeline.unlink(missing_ok=True)
     scfg = ServerConfig(http=True, host="127.0.0.1", port=0, loopback_ice=True, autonomy="builtin", start_level=1,
                         pedal=str(work / "pedal"), timeline=timeline, long_loss_after=cfg.long_loss_after,
                         state_dir=work, video=VideoSettings(eye_size=cfg.eye_size))
@@ -220,8 +213,7 @@ def _run_scripted(cfg: MissionConfig) -> dict:
         report = _report(cfg, runtime, mlog, status, robot, t0, timeline, bottle_in_box, t_over)
     feet.close()
     report.update(result)
-    (out / "report.json").write_text(json.dumps(report, indent=1, default=float) + "\n")
-    _report_page(report, auto, mlog, out)
+    _write_report(report, auto, mlog, out)
     return report
 
 
@@ -398,9 +390,20 @@ def _report(cfg, runtime, mlog, status, robot, t0, timeline_path, bottle_in_box,
     }
 
 
-def _report_page(report: dict, auto, mlog, out: Path) -> None:
+def _mission_folder(cfg: MissionConfig) -> tuple[Path, Path]:
+    """The report folder, and a fresh timeline file in it."""
+    out = Path(cfg.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    timeline = out / "timeline.jsonl"
+    timeline.unlink(missing_ok=True)
+    return out, timeline
+
+
+def _write_report(report: dict, auto, mlog, out: Path) -> None:
+    """report.json, the map and report.html."""
     from sgraph_link.draw import draw
 
+    (out / "report.json").write_text(json.dumps(report, indent=1, default=float) + "\n")
     trail = [(x, y) for x, y, _ in mlog.trail]
     draw(auto.graph, auto.recorder.map, out / "map.png", title="Mission: the graph over the lab", trail=trail)
     write_html(report, out)

@@ -70,6 +70,7 @@ class TeleopRuntime:
         self.sessions: dict[str, PeerSession] = {}
         self.loop: asyncio.AbstractEventLoop | None = None
         self.started = 0.0
+        self._tasks: list[asyncio.Task] = []  # the session reaper and the listening marks
         self.authority = None
         if config.autonomy != "none":
             from teleop_server.autonomy_link import AutonomyLink
@@ -91,8 +92,8 @@ class TeleopRuntime:
         if self.authority is not None:
             self.authority.start()
         self.started = time.time()
-        self._reaper = asyncio.ensure_future(self._reap_sessions())
-        self._listener = asyncio.ensure_future(self._tell_control_we_listen())
+        self._tasks = [asyncio.ensure_future(self._reap_sessions()),
+                       asyncio.ensure_future(self._tell_control_we_listen())]
 
     async def _tell_control_we_listen(self) -> None:
         """Lets the control loop tell a silent operator from a server too busy to read."""
@@ -121,9 +122,8 @@ class TeleopRuntime:
             await asyncio.sleep(0.05)
 
     async def stop(self) -> None:
-        for task in (getattr(self, "_reaper", None), getattr(self, "_listener", None)):
-            if task is not None:
-                task.cancel()
+        for task in self._tasks:
+            task.cancel()
         for s in list(self.sessions.values()):
             await s.close()
         if self.authority is not None:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 
 def add_parser(sub) -> None:
-    from teleop_server.config import CODECS, DEFAULT_STATE_DIR, ServerConfig, VideoSettings
+    from teleop_server.config import CODECS, DEFAULT_STATE_DIR, PLAYOUT_DELAYS, ServerConfig, VideoSettings
 
     d, v = ServerConfig(), VideoSettings()
     p = sub.add_parser("serve", help="the teleop server on a robot, ready for a headset",
@@ -28,7 +28,7 @@ def add_parser(sub) -> None:
     p.add_argument("--max-bitrate", type=float, default=v.bitrate_max / 1e6, help="ceiling, Mbit/s")
     p.add_argument("--pipeline", default="low-latency", choices=("low-latency", "aiortc-default"),
                    help="video pipeline: ours, or plain aiortc (its pacing and encoder defaults) for comparison")
-    p.add_argument("--playout-delay", default=v.playout_delay, choices=("zero", "browser"),
+    p.add_argument("--playout-delay", default=v.playout_delay, choices=PLAYOUT_DELAYS,
                    help="zero: the headset shows each frame as soon as it is decoded (RTP playout-delay "
                         "extension); browser: its jitter buffer decides")
     p.add_argument("--pedal", default=None, metavar="PORT", help="serial port (or pty) of the foot pedal")

@@ -124,7 +124,7 @@ const commands = {
     return await page.evaluate(() => {
       const t = window.teleop;
       return { link: t.link.state, stats: t.link.stats, rtt: t.link.rtt, clockOffset: t.link.clockOffset,
-               clockSkew: performance.timeOrigin + performance.now() - Date.now(), inXR: t.inXR, xrFrames: t.xrFrames,
+               inXR: t.inXR, xrFrames: t.xrFrames,
                video: t.videoStats(), telemetry: t.telemetry, hud: t.hud.state,
                events: t.events.slice(-50) };
     });
