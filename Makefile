@@ -5,7 +5,7 @@ PY      := $(VENV)/bin/python
 TELEOP  := $(VENV)/bin/teleop
 export MUJOCO_GL ?= egl
 
-.PHONY: setup run test bench clean
+.PHONY: setup run check test bench clean
 
 setup: $(VENV)/.installed
 
@@ -21,7 +21,14 @@ $(VENV)/.installed: pyproject.toml webxr_client/package-lock.json
 run: setup
 	$(TELEOP) serve $(SERVE_ARGS)
 
-test: setup
+# The habits first (seconds): import layers, lint and format, the hardware contracts' types.
+check: setup
+	$(VENV)/bin/lint-imports
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
+
+test: check
 	$(PY) -m pytest -q
 
 bench: setup

@@ -13,17 +13,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hardware import description as desc
 from ik.config import ArmConfig, load
 from ik.retarget import ClutchRetargeter, ControllerSample, validate_sample
 from ik.smoothing import JerkLimitedFilter
 from ik.solver import ArmIK
-from sim import description as desc
 
 log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
 class ArmCommand:
+    """One control tick's output for the robot: smoothed joint targets and gripper opening."""
+
     q: np.ndarray  # six joint targets for the robot, already smoothed
     gripper: float  # opening 0 closed .. 1 open, smoothed
     engaged: bool
@@ -31,18 +33,29 @@ class ArmCommand:
 
 
 class ArmTeleop:
-    def __init__(self, config: ArmConfig | None = None, q0=desc.ARM_STOW, gripper0: float = 0.0,
-                 sample_timeout: float = 0.3):
+    """Controller samples in, jerk-limited joint targets out: the arm's part of the control loop."""
+
+    def __init__(
+        self, config: ArmConfig | None = None, q0=desc.ARM_STOW, gripper0: float = 0.0, sample_timeout: float = 0.3
+    ):
         self.config = config or load()
         cfg = self.config
         self.ik = ArmIK(cfg)
         lo = np.array([self.ik.robot.get_joint_limits(n)[0] for n in desc.ARM_JOINTS])
         hi = np.array([self.ik.robot.get_joint_limits(n)[1] for n in desc.ARM_JOINTS])
-        self.joints = JerkLimitedFilter(cfg.dt, cfg.max_velocity, cfg.max_acceleration, cfg.max_jerk,
-                                        position=q0, min_position=lo, max_position=hi)
+        self.joints = JerkLimitedFilter(
+            cfg.dt, cfg.max_velocity, cfg.max_acceleration, cfg.max_jerk, position=q0, min_position=lo, max_position=hi
+        )
         g = cfg.gripper
-        self.gripper = JerkLimitedFilter(cfg.dt, g["max_velocity"], g["max_acceleration"], g["max_jerk"],
-                                         position=[gripper0], min_position=[0.0], max_position=[1.0])
+        self.gripper = JerkLimitedFilter(
+            cfg.dt,
+            g["max_velocity"],
+            g["max_acceleration"],
+            g["max_jerk"],
+            position=[gripper0],
+            min_position=[0.0],
+            max_position=[1.0],
+        )
         self.retarget = ClutchRetargeter(cfg.retarget, cfg.workspace)
         self.sample_timeout = sample_timeout
         self.max_hand_speed = float(cfg.retarget["max_hand_speed"])

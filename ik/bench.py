@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.realtime import percentiles
+from core.stats import percentiles
 
 
 def scripted_hand(t: float):
@@ -38,9 +38,9 @@ def xr_sample(t, p_robot, r_robot, grip=True, trigger=0.0):
 def run(quick: bool = False, out_dir: Path | None = None) -> dict:
     from tqdm import tqdm
 
+    from hardware import description as desc
     from ik.arm_teleop import ArmTeleop
     from ik.solver import ArmIK, rotation_error
-    from sim import description as desc
 
     arm = ArmTeleop(q0=desc.ARM_READY)
     fk = ArmIK(arm.config)  # forward kinematics of what the robot receives
@@ -108,7 +108,7 @@ def _plot(path, ts, pos_err, v_ratio, res):
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
-    ax[0].plot(ts[-len(pos_err):], pos_err, lw=0.8)
+    ax[0].plot(ts[-len(pos_err) :], pos_err, lw=0.8)
     ax[0].set_ylabel("tool tracking error (mm)")
     ax[0].axvspan(20, 28, color="orange", alpha=0.15, label="stretch past reach")
     ax[0].axvspan(40, 48, color="green", alpha=0.15, label="wrist alignment")

@@ -13,6 +13,8 @@ DEFAULT_PATH = Path(__file__).resolve().parent / "limits.toml"
 
 @dataclass(frozen=True)
 class ArmConfig:
+    """The arm's limits and tuning from limits.toml: rates, joint limits, retargeting, IK weights."""
+
     control_rate_hz: float
     max_velocity: np.ndarray
     max_acceleration: np.ndarray
@@ -35,6 +37,12 @@ def load(path: Path | str | None = None) -> ArmConfig:
     for k, v in arrays.items():
         if v.shape != (6,) or np.any(v <= 0):
             raise ValueError(f"joints.{k} must be six positive numbers, got {j[k]}")
-    return ArmConfig(control_rate_hz=float(raw["control_rate_hz"]), limit_margin=float(j["limit_margin"]),
-                     gripper=raw["gripper"], retarget=raw["retarget"], workspace=raw["workspace"], ik=raw["ik"],
-                     **arrays)
+    return ArmConfig(
+        control_rate_hz=float(raw["control_rate_hz"]),
+        limit_margin=float(j["limit_margin"]),
+        gripper=raw["gripper"],
+        retarget=raw["retarget"],
+        workspace=raw["workspace"],
+        ik=raw["ik"],
+        **arrays,
+    )

@@ -11,18 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hardware.input_device import ControllerSample
 from ik.rotations import XR_TO_ROBOT, exp_so3, log_so3, quat_to_matrix, rot_z
-
-
-@dataclass(frozen=True)
-class ControllerSample:
-    """One controller reading, in WebXR (local-floor) coordinates."""
-
-    t: float  # seconds, the sender's monotonic clock
-    position: tuple  # x, y, z
-    orientation: tuple  # quaternion x, y, z, w
-    grip: bool = False
-    trigger: float = 0.0  # 0 released .. 1 pressed: closes the gripper
 
 
 def validate_sample(s: ControllerSample) -> str | None:
@@ -43,6 +33,8 @@ def validate_sample(s: ControllerSample) -> str | None:
 
 @dataclass
 class Workspace:
+    """Where the tool may go: a reach sphere around the shoulder, a floor, a keep-out box around the body."""
+
     shoulder: np.ndarray
     reach: float
     floor_z: float
@@ -50,9 +42,14 @@ class Workspace:
     keepout_max: np.ndarray
 
     @classmethod
-    def from_config(cls, ws: dict) -> "Workspace":
-        return cls(np.asarray(ws["shoulder"], float), float(ws["reach"]), float(ws["floor_z"]),
-                   np.asarray(ws["body_keepout_min"], float), np.asarray(ws["body_keepout_max"], float))
+    def from_config(cls, ws: dict) -> Workspace:
+        return cls(
+            np.asarray(ws["shoulder"], float),
+            float(ws["reach"]),
+            float(ws["floor_z"]),
+            np.asarray(ws["body_keepout_min"], float),
+            np.asarray(ws["body_keepout_max"], float),
+        )
 
     def clamp(self, p: np.ndarray) -> tuple[np.ndarray, str | None]:
         """The nearest allowed tool position, and why it was moved (None if it was not)."""
@@ -79,6 +76,8 @@ class Workspace:
 
 
 class ClutchRetargeter:
+    """Grip-held relative control: the controller's motion since the press moves the tool."""
+
     def __init__(self, retarget: dict, workspace: dict):
         self.translation_scale = float(retarget["translation_scale"])
         self.rotation_scale = float(retarget["rotation_scale"])

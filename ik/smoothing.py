@@ -16,8 +16,11 @@ log = logging.getLogger(__name__)
 
 
 class JerkLimitedFilter:
-    def __init__(self, dt: float, max_velocity, max_acceleration, max_jerk, position=None,
-                 min_position=None, max_position=None):
+    """Streaming ruckig: each new target becomes a jerk-limited motion from the current state."""
+
+    def __init__(
+        self, dt: float, max_velocity, max_acceleration, max_jerk, position=None, min_position=None, max_position=None
+    ):
         self.dt = dt
         self.dofs = len(np.atleast_1d(max_velocity))
         self._otg = Ruckig(self.dofs, dt)

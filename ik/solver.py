@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 import placo
 
+from hardware import description as desc
 from ik.config import ArmConfig, load
-from sim import description as desc
 
 
 def pose_matrix(position, rotation) -> np.ndarray:
@@ -115,8 +115,13 @@ class ArmIK:
         x, y = target[0, 3] - 0.292, target[1, 3]
         yaw = float(np.arctan2(y, x)) if np.hypot(x, y) > 0.05 else 0.0
         out = []
-        for sh1, el0, wr0 in ((-1.0, 2.0, -1.0), (-1.6, 1.6, 0.0), (-0.5, 1.0, -0.5), (-0.6, 2.3, -1.2),
-                              (-1.4, 2.4, 0.5)):
+        for sh1, el0, wr0 in (
+            (-1.0, 2.0, -1.0),
+            (-1.6, 1.6, 0.0),
+            (-0.5, 1.0, -0.5),
+            (-0.6, 2.3, -1.2),
+            (-1.4, 2.4, 0.5),
+        ):
             out.append(np.array([yaw, sh1, el0, 0.0, wr0, 0.0]))
         return out
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.realtime import percentiles
+from core.stats import percentiles
 
 
 def run(quick: bool = False, out_dir: Path | None = None) -> dict:
@@ -25,8 +25,9 @@ def run(quick: bool = False, out_dir: Path | None = None) -> dict:
     cal, cfg = Calibration.default(), MappingConfig()
     latencies = []
 
-    emu = PedalEmulator(PROFILES["sweep"], rate_hz=200.0,
-                        link=Path(tempfile.gettempdir()) / f"teleop-pedal-bench-{os.getpid()}")
+    emu = PedalEmulator(
+        PROFILES["sweep"], rate_hz=200.0, link=Path(tempfile.gettempdir()) / f"teleop-pedal-bench-{os.getpid()}"
+    )
 
     def on_sample(s, received):
         sample_to_velocity(s, 0.0, cal, cfg)
@@ -53,7 +54,7 @@ def run(quick: bool = False, out_dir: Path | None = None) -> dict:
     parser = FrameParser()
     t0 = time.perf_counter()
     for k in range(0, len(stream), 4096):
-        parser.feed(stream[k:k + 4096])
+        parser.feed(stream[k : k + 4096])
     dt = time.perf_counter() - t0
 
     res: dict[str, float] = {"samples": len(latencies), "frames_bad": reader.stats.bad_frames}

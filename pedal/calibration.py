@@ -54,13 +54,15 @@ def calibrate(reader, operator: str, prompt, seconds: float = 1.5, settle: float
         got[phase] = samples
     bal = {k: np.array([balance(s) for s in v]) for k, v in got.items()}
     rot = {k: np.array([s.rotation for s in v], float) for k, v in got.items()}
-    cal = Calibration(operator=operator,
-                      balance_neutral=float(np.median(bal["neutral"])),
-                      balance_toes=float(np.percentile(bal["toes"], 90)),
-                      balance_heels=float(np.percentile(bal["heels"], 10)),
-                      rotation_neutral=float(np.median(rot["neutral"])),
-                      rotation_left=float(np.percentile(rot["left"], 90)),
-                      rotation_right=float(np.percentile(rot["right"], 10)))
+    cal = Calibration(
+        operator=operator,
+        balance_neutral=float(np.median(bal["neutral"])),
+        balance_toes=float(np.percentile(bal["toes"], 90)),
+        balance_heels=float(np.percentile(bal["heels"], 10)),
+        rotation_neutral=float(np.median(rot["neutral"])),
+        rotation_left=float(np.percentile(rot["left"], 90)),
+        rotation_right=float(np.percentile(rot["right"], 10)),
+    )
     if not (cal.balance_heels < cal.balance_neutral < cal.balance_toes):
         raise RuntimeError("toe and heel leans were not distinct from neutral; calibrate again")
     if not (cal.rotation_right < cal.rotation_neutral < cal.rotation_left):

@@ -8,18 +8,24 @@ from pathlib import Path
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("pedal", help="the serial foot pedal: emulator, calibration, monitor",
-                       description="Emulate the pedal on a pseudo-terminal, calibrate an operator, or watch the "
-                                   "velocity a pedal produces.")
+    p = sub.add_parser(
+        "pedal",
+        help="the serial foot pedal: emulator, calibration, monitor",
+        description="Emulate the pedal on a pseudo-terminal, calibrate an operator, or watch the "
+        "velocity a pedal produces.",
+    )
     ps = p.add_subparsers(dest="pedal_command", required=True, metavar="ACTION")
     em = ps.add_parser("emulate", help="open a pseudo-terminal that speaks the pedal protocol; prints its path")
     from pedal.emulator import PROFILES
 
-    em.add_argument("--profile", choices=sorted(PROFILES), default="neutral",
-                    help="scripted stance over time (default neutral)")
-    em.add_argument("--keyboard", action="store_true",
-                    help="drive it from the keyboard: w/s lean toes/heels, a/d turn, space neutral, "
-                         "x step off, q quit")
+    em.add_argument(
+        "--profile", choices=sorted(PROFILES), default="neutral", help="scripted stance over time (default neutral)"
+    )
+    em.add_argument(
+        "--keyboard",
+        action="store_true",
+        help="drive it from the keyboard: w/s lean toes/heels, a/d turn, space neutral, x step off, q quit",
+    )
     em.add_argument("--link", default="/tmp/teleop-pedal", help="stable symlink to the pty (default /tmp/teleop-pedal)")
     em.add_argument("--rate", type=float, default=100.0, help="frames per second")
     em.add_argument("--seconds", type=float, default=None, help="stop after this long")
@@ -74,8 +80,9 @@ def _keyboard(emu, stance) -> None:
             lean = {"w": min(1.0, lean + 0.25), "s": max(-1.0, lean - 0.25), " ": 0.0}.get(c, lean)
             turn = {"a": min(1.0, turn + 0.25), "d": max(-1.0, turn - 0.25), " ": 0.0}.get(c, turn)
             present = (not present) if c == "x" else present
-            print(f"\rlean {lean:+.2f}  turn {turn:+.2f}  {'on' if present else 'off'} the plate   ", end="",
-                  flush=True)
+            print(
+                f"\rlean {lean:+.2f}  turn {turn:+.2f}  {'on' if present else 'off'} the plate   ", end="", flush=True
+            )
     finally:
         termios.tcsetattr(fd, termios.TCSADRAIN, old)
 
@@ -121,8 +128,11 @@ def _monitor(args) -> int:
             time.sleep(0.1)
             s, age = reader.latest()
             v, w = sample_to_velocity(s, age, cal, cfg)
-            print(f"v_x {v:+.2f} m/s  yaw {w:+.2f} rad/s  age {age * 1e3:6.0f} ms  "
-                  f"frames {reader.stats.frames} bad {reader.stats.bad_frames}", flush=True)
+            print(
+                f"v_x {v:+.2f} m/s  yaw {w:+.2f} rad/s  age {age * 1e3:6.0f} ms  "
+                f"frames {reader.stats.frames} bad {reader.stats.bad_frames}",
+                flush=True,
+            )
     except KeyboardInterrupt:
         pass
     finally:

@@ -11,8 +11,15 @@ import time
 import tty
 from pathlib import Path
 
-from pedal.protocol import (FLAG_ENABLED, FLAG_PRESENT, PROTOCOL_VERSION, PedalHello, PedalSample, encode_hello,
-                            encode_sample)
+from pedal.protocol import (
+    FLAG_ENABLED,
+    FLAG_PRESENT,
+    PROTOCOL_VERSION,
+    PedalHello,
+    PedalSample,
+    encode_hello,
+    encode_sample,
+)
 
 FULL_LOAD = 40000  # raw toe + heel of a standing operator
 
@@ -48,6 +55,8 @@ PROFILES = {
 
 
 class PedalEmulator:
+    """A foot pedal on a pseudo-terminal, for tests and for driving without the hardware."""
+
     def __init__(self, profile=PROFILES["neutral"], rate_hz: float = 100.0, link: str | Path | None = None):
         self.profile = profile
         self.rate_hz = rate_hz
@@ -71,7 +80,7 @@ class PedalEmulator:
     def _hello(self) -> None:
         self._write(encode_hello(PedalHello(PROTOCOL_VERSION, int(self.rate_hz), "teleop-pedal-emulator")))
 
-    def start(self) -> "PedalEmulator":
+    def start(self) -> PedalEmulator:
         self._hello()
         self._thread = threading.Thread(target=self._run, name="pedal-emulator", daemon=True)
         self._thread.start()

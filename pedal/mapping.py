@@ -17,6 +17,8 @@ from pedal.protocol import PedalSample
 
 @dataclass(frozen=True)
 class MappingConfig:
+    """How the feet map to the base: dead band, response curve, speed limits, timeout."""
+
     dead_band: float = 0.08  # fraction of the calibrated range that gives no motion
     curve: float = 1.6  # response exponent: fine control near neutral
     max_forward: float = 1.0  # m/s
@@ -43,11 +45,11 @@ class Calibration:
         path.write_text(json.dumps(asdict(self), indent=2) + "\n")
 
     @classmethod
-    def load(cls, path: Path) -> "Calibration":
+    def load(cls, path: Path) -> Calibration:
         return cls(**json.loads(Path(path).read_text()))
 
     @classmethod
-    def default(cls) -> "Calibration":
+    def default(cls) -> Calibration:
         return cls("default", 0.0, 0.8, -0.8, 0.0, 20000.0, -20000.0)
 
 
@@ -73,7 +75,7 @@ def shape(u: float, cfg: MappingConfig) -> float:
     if a <= cfg.dead_band:
         return 0.0
     a = min(1.0, (a - cfg.dead_band) / (1.0 - cfg.dead_band))
-    return math.copysign(a ** cfg.curve, u)
+    return math.copysign(a**cfg.curve, u)
 
 
 def axes_to_velocity(forward: float, turn: float, cfg: MappingConfig) -> tuple[float, float]:

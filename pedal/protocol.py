@@ -28,6 +28,8 @@ _PAYLOAD_SIZES = {TYPE_SAMPLE: _SAMPLE.size, TYPE_HELLO: _HELLO.size}
 
 @dataclass(frozen=True)
 class PedalSample:
+    """One pedal frame: toe and heel load, foot rotation, presence and enable switches."""
+
     seq: int  # u16, wraps
     toe: int  # raw load toward the toes, 0..65535
     heel: int  # raw load toward the heels, 0..65535
@@ -45,6 +47,8 @@ class PedalSample:
 
 @dataclass(frozen=True)
 class PedalHello:
+    """The pedal's greeting: firmware and protocol version, sent when it connects."""
+
     version: int
     rate_hz: int
     name: str
@@ -113,7 +117,7 @@ class FrameParser:
             if i < 0:
                 keep = 1 if buf[-1:] == SYNC[:1] else 0  # a sync split across reads
                 self.skipped_bytes += len(buf) - keep
-                del buf[:len(buf) - keep]
+                del buf[: len(buf) - keep]
                 break
             if i:
                 self.skipped_bytes += i
@@ -131,7 +135,7 @@ class FrameParser:
             end = 4 + length + 2
             if len(buf) < end:
                 break
-            body = bytes(buf[2:4 + length])
+            body = bytes(buf[2 : 4 + length])
             (crc,) = struct.unpack_from("<H", buf, 4 + length)
             if crc != crc16(body):
                 self.bad_frames += 1

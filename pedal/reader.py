@@ -21,6 +21,8 @@ log = logging.getLogger(__name__)
 
 @dataclass
 class ReaderStats:
+    """What the pedal reader has seen: frames, bad frames, reconnects, the last error."""
+
     frames: int = 0
     bad_frames: int = 0
     skipped_bytes: int = 0
@@ -30,8 +32,11 @@ class ReaderStats:
 
 
 class PedalReader:
-    def __init__(self, url: str, baudrate: int = BAUD_RATE, min_backoff: float = 0.05, max_backoff: float = 1.0,
-                 on_sample=None):
+    """A pyserial thread that keeps the newest pedal sample and reconnects when the device returns."""
+
+    def __init__(
+        self, url: str, baudrate: int = BAUD_RATE, min_backoff: float = 0.05, max_backoff: float = 1.0, on_sample=None
+    ):
         self.url = url
         self.baudrate = baudrate
         self.min_backoff, self.max_backoff = min_backoff, max_backoff
@@ -45,7 +50,7 @@ class PedalReader:
         self._port = None
         self.connected = threading.Event()
 
-    def start(self) -> "PedalReader":
+    def start(self) -> PedalReader:
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="pedal-reader", daemon=True)
         self._thread.start()

@@ -19,6 +19,8 @@ DEFAULT_RULES = Path(__file__).with_name("affordances.toml")
 
 @dataclass(frozen=True)
 class Affordance:
+    """One rule of the paper's h1-h4: what a situation affords, at what cost and reward."""
+
     name: str
     target: str  # "object" or "frontier"
     behavior: str
@@ -54,6 +56,8 @@ def load(path: Path | None = None) -> list[Affordance]:
 
 @dataclass(frozen=True)
 class Afforded:
+    """A behavior a place affords now, with the rule that made it."""
+
     place: str
     target: str
     behavior: str

@@ -16,6 +16,8 @@ from sgraph_link.graph import SituationalGraph
 
 
 class AuthorityEvent(BaseModel):
+    """An authority event from an external S-graph system, as the API takes it."""
+
     event: str = Field(..., description=f"one of {', '.join(EVENTS)}")
     source: str = Field("external", max_length=64)
     args: dict = Field(default_factory=dict)
@@ -39,8 +41,9 @@ def make_router(runtime_dependency) -> APIRouter:
             raise HTTPException(422, f"unknown event {ev.event!r}; one of {', '.join(EVENTS)}")
         try:
             if ev.event == "request_teleop":
-                t = a.handover.request_teleop(str(ev.args.get("reason", "")), ev.args.get("object"),
-                                              ev.args.get("node"))
+                t = a.handover.request_teleop(
+                    str(ev.args.get("reason", "")), ev.args.get("object"), ev.args.get("node")
+                )
             else:
                 t = a.handover.event(ev.event, ev.source, **ev.args)
         except (TypeError, ValueError) as e:

@@ -13,12 +13,26 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, replace
 
 OPERATOR, AUTONOMY, NOBODY = "operator", "autonomy", "nobody"
-EVENTS = ("request_teleop", "accept", "decline", "take_over", "release", "operator_lost", "operator_back",
-          "long_loss", "arrived_home", "estop", "reset", "start_autonomy")
+EVENTS = (
+    "request_teleop",
+    "accept",
+    "decline",
+    "take_over",
+    "release",
+    "operator_lost",
+    "operator_back",
+    "long_loss",
+    "arrived_home",
+    "estop",
+    "reset",
+    "start_autonomy",
+)
 
 
 @dataclass(frozen=True)
 class Request:
+    """An open request of the autonomy for the operator: why, about which object, where."""
+
     id: str
     reason: str
     object: str | None
@@ -27,6 +41,8 @@ class Request:
 
 @dataclass(frozen=True)
 class AuthorityState:
+    """Who commands, at which level, with the e-stop, the link and the open request."""
+
     commander: str = NOBODY
     level: int = 1
     estopped: bool = False
@@ -44,6 +60,8 @@ class AuthorityState:
 
 @dataclass(frozen=True)
 class Transition:
+    """One authority event's outcome: the states before and after, accepted or not, and why."""
+
     event: str
     before: AuthorityState
     after: AuthorityState
@@ -77,8 +95,9 @@ class Authority:
             return None, "only the autonomy in command asks for the operator"
         if s.pending is not None:
             return None, f"request {s.pending.id} is still open"
-        return replace(s, commander=NOBODY, pending=Request(id, reason, object, node)), \
-            f"autonomy asks for the operator: {reason}"
+        return replace(
+            s, commander=NOBODY, pending=Request(id, reason, object, node)
+        ), f"autonomy asks for the operator: {reason}"
 
     @staticmethod
     def _accept(s, id: str = "", **_):
@@ -88,8 +107,9 @@ class Authority:
             return None, "e-stopped: reset first"
         if s.link != "ok":
             return None, "the operator's link is down"
-        return replace(s, commander=OPERATOR, level=4, pending=None, resume=NOBODY, returning=False), \
-            f"operator accepts: {s.pending.reason}"
+        return replace(
+            s, commander=OPERATOR, level=4, pending=None, resume=NOBODY, returning=False
+        ), f"operator accepts: {s.pending.reason}"
 
     @staticmethod
     def _decline(s, id: str = "", **_):
@@ -103,8 +123,7 @@ class Authority:
         if s.estopped:
             return None, "e-stopped: reset first"
         why = "operator takes over" + (f" (superseding request {s.pending.id})" if s.pending else "")
-        return replace(s, commander=OPERATOR, level=4, pending=None, link="ok", resume=NOBODY,
-                       returning=False), why
+        return replace(s, commander=OPERATOR, level=4, pending=None, link="ok", resume=NOBODY, returning=False), why
 
     @staticmethod
     def _release(s, level: int = 1, **_):
@@ -118,8 +137,9 @@ class Authority:
         if s.link != "ok":
             return None, "already lost"
         # A short loss holds the robot, whoever commanded; they resume when the link returns.
-        return replace(s, commander=NOBODY, link="lost", resume=s.commander), \
-            f"operator link lost: hold ({s.commander} resumes when it returns)"
+        return replace(
+            s, commander=NOBODY, link="lost", resume=s.commander
+        ), f"operator link lost: hold ({s.commander} resumes when it returns)"
 
     @staticmethod
     def _operator_back(s, **_):
@@ -129,15 +149,17 @@ class Authority:
             return replace(s, link="ok", resume=NOBODY), "operator link back (e-stopped: hold)"
         commander = s.resume if s.resume != NOBODY else (NOBODY if s.returning else s.commander)
         level = 4 if commander == OPERATOR else s.level
-        return replace(s, link="ok", commander=commander, level=level, resume=NOBODY, returning=False), \
-            f"operator link back: {commander} in command"
+        return replace(
+            s, link="ok", commander=commander, level=level, resume=NOBODY, returning=False
+        ), f"operator link back: {commander} in command"
 
     @staticmethod
     def _long_loss(s, **_):
         if s.link != "lost" or s.estopped:
             return None, "only after a short loss, and not while e-stopped"
-        return replace(s, link="long", commander=AUTONOMY, returning=True, pending=None), \
-            "operator link lost for long: autonomy returns to the last good node"
+        return replace(
+            s, link="long", commander=AUTONOMY, returning=True, pending=None
+        ), "operator link lost for long: autonomy returns to the last good node"
 
     @staticmethod
     def _arrived_home(s, **_):

@@ -31,16 +31,27 @@ STANDOFF = {"person": 1.6, "door": 1.1, "bottle": 1.1}
 def _locked(method):
     """The autonomy's thread, the network thread and the control loop all reach it: one
     lock keeps the graph whole while it is read or changed."""
+
     @functools.wraps(method)
     def wrapper(self, *args, **kwargs):
         with self.lock:
             return method(self, *args, **kwargs)
+
     return wrapper
 
 
 class Autonomy:
-    def __init__(self, robot, handover: Handover, recorder: GraphRecorder | None = None, mode: str = "fast",
-                 perceive_every: float = 0.2, link_ok=None):
+    """Perceives, records the graph, picks work by level, plans, drives and asks for the operator."""
+
+    def __init__(
+        self,
+        robot,
+        handover: Handover,
+        recorder: GraphRecorder | None = None,
+        mode: str = "fast",
+        perceive_every: float = 0.2,
+        link_ok=None,
+    ):
         self.lock = threading.RLock()
         self.robot = robot
         self.handover = handover
@@ -88,9 +99,13 @@ class Autonomy:
             self.graph.node(req.object)["status"] = "declined"
         elif t.event == "take_over" and req and req.object in self.graph.g:
             self.graph.node(req.object)["status"] = "handled"
-        elif t.event == "take_over" and self.job is not None and self.job.target in self.graph.g \
-                and self.graph.node(self.job.target)["kind"] == OBJECT \
-                and self.graph.node(self.job.target)["status"] == "new":
+        elif (
+            t.event == "take_over"
+            and self.job is not None
+            and self.job.target in self.graph.g
+            and self.graph.node(self.job.target)["kind"] == OBJECT
+            and self.graph.node(self.job.target)["status"] == "new"
+        ):
             # Teleoperation first: taken over on the way to a hazard, the operator deals with it.
             self.graph.node(self.job.target)["status"] = "handled"
         else:
@@ -173,8 +188,9 @@ class Autonomy:
         steps = []
         if node["kind"] in (FRONTIER, PLACE):
             # A frontier is a place to look from: near it is enough (it may hug a wall).
-            drive = self._drive(waypoints, self.graph.xy(job.target),
-                                tolerance=0.6 if node["kind"] == FRONTIER else 0.25)
+            drive = self._drive(
+                waypoints, self.graph.xy(job.target), tolerance=0.6 if node["kind"] == FRONTIER else 0.25
+            )
         else:
             approach = self._standoff(job.place, job.target)
             drive = self._drive(waypoints, approach, face=self.graph.xy(job.target))
@@ -187,12 +203,23 @@ class Autonomy:
                 steps.append(OpenDoor(self.robot, job.target))
             elif job.behavior == "requestTeleop":
                 label = node["label"]
-                steps.append(RequestTeleop(lambda: self.handover.request_teleop(
-                    f"{label} {job.target} found", job.target, self.recorder.current)))
+                steps.append(
+                    RequestTeleop(
+                        lambda: self.handover.request_teleop(
+                            f"{label} {job.target} found", job.target, self.recorder.current
+                        )
+                    )
+                )
         self.job = job
         self.executor = Sequence(steps)
-        self.timeline.add("job", target=job.target, behavior=job.behavior, reward=job.reward, cost=job.cost,
-                          level=self.handover.state.level)
+        self.timeline.add(
+            "job",
+            target=job.target,
+            behavior=job.behavior,
+            reward=job.reward,
+            cost=job.cost,
+            level=self.handover.state.level,
+        )
 
     def _unreachable(self, job) -> None:
         self.failed.add(job.target)
@@ -266,8 +293,13 @@ class Autonomy:
             if isinstance(step, GoTo):
                 self.distance += step.travelled
         s = self.handover.state
-        self.timeline.add("job_done", target=job.target, behavior=job.behavior, status=status,
-                          **({"why": seq.failure} if status == FAILED else {}))
+        self.timeline.add(
+            "job_done",
+            target=job.target,
+            behavior=job.behavior,
+            status=status,
+            **({"why": seq.failure} if status == FAILED else {}),
+        )
         if s.returning and status != RUNNING:
             self.handover.event("arrived_home", "autonomy")
             return
@@ -294,8 +326,10 @@ class Autonomy:
         """What the operator can hand back to at level 2, best first."""
         here = self.recorder.current
         jobs = planning.jobs(self.graph, here, self.mode) if here else []
-        return [{"target": j.target, "behavior": j.behavior, "value": round(j.value, 1)}
-                for j in sorted(jobs, key=lambda j: -j.value)[:limit]]
+        return [
+            {"target": j.target, "behavior": j.behavior, "value": round(j.value, 1)}
+            for j in sorted(jobs, key=lambda j: -j.value)[:limit]
+        ]
 
     @_locked
     def graph_document(self) -> dict:
@@ -303,9 +337,14 @@ class Autonomy:
 
     @_locked
     def status(self) -> dict:
-        return {"job": None if self.job is None else {"target": self.job.target, "behavior": self.job.behavior},
-                "idle": self.idle_reason, "mode": self.mode, "graph": self.graph.summary(),
-                "last_good_place": self.last_good_place, "distance_m": self.distance}
+        return {
+            "job": None if self.job is None else {"target": self.job.target, "behavior": self.job.behavior},
+            "idle": self.idle_reason,
+            "mode": self.mode,
+            "graph": self.graph.summary(),
+            "last_good_place": self.last_good_place,
+            "distance_m": self.distance,
+        }
 
 
 def run_offline(robot, autonomy: Autonomy, seconds: float, until=None, tick_every: float = 0.05) -> float:

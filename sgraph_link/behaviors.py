@@ -19,10 +19,21 @@ def _wrap(a: float) -> float:
 
 
 class GoTo:
+    """Follows a planned path on the robot's clock and notices when the base stalls."""
+
     name = "goTo"
 
-    def __init__(self, robot, waypoints, speed: float = 0.8, yaw_rate: float = 1.0, tolerance: float = 0.35,
-                 final_tolerance: float = 0.25, stall_time: float = 4.0, face=None):
+    def __init__(
+        self,
+        robot,
+        waypoints,
+        speed: float = 0.8,
+        yaw_rate: float = 1.0,
+        tolerance: float = 0.35,
+        final_tolerance: float = 0.25,
+        stall_time: float = 4.0,
+        face=None,
+    ):
         self.robot = robot
         self.waypoints = [tuple(map(float, w)) for w in waypoints]
         self.speed, self.max_yaw_rate = speed, yaw_rate
@@ -58,8 +69,10 @@ class GoTo:
             self._best, self._best_t = d, now
         elif now - self._best_t > self.stall_time:
             self.robot.stop_base()
-            self.failure = (f"no progress for {self.stall_time:.0f} s at ({x:.2f}, {y:.2f}), "
-                            f"{d:.2f} m from waypoint {self.i + 1}/{len(self.waypoints)} ({wx:.2f}, {wy:.2f})")
+            self.failure = (
+                f"no progress for {self.stall_time:.0f} s at ({x:.2f}, {y:.2f}), "
+                f"{d:.2f} m from waypoint {self.i + 1}/{len(self.waypoints)} ({wx:.2f}, {wy:.2f})"
+            )
             return FAILED
         err = _wrap(math.atan2(wy - y, wx - x) - yaw)
         wz = float(np.clip(2.0 * err, -self.max_yaw_rate, self.max_yaw_rate))
@@ -74,8 +87,7 @@ class GoTo:
         if abs(err) < 0.08:
             self.robot.command_base(0.0, 0.0, 0.0, timeout=0.5)
             return DONE
-        self.robot.command_base(0.0, 0.0, float(np.clip(2.0 * err, -self.max_yaw_rate, self.max_yaw_rate)),
-                                timeout=0.5)
+        self.robot.command_base(0.0, 0.0, float(np.clip(2.0 * err, -self.max_yaw_rate, self.max_yaw_rate)), timeout=0.5)
         return RUNNING
 
     def cancel(self) -> None:
@@ -83,6 +95,8 @@ class GoTo:
 
 
 class OpenDoor:
+    """Opens a door the robot stands at and waits until it has swung open."""
+
     name = "openDoor"
 
     def __init__(self, robot, door_id: str, duration: float = 2.5):
@@ -101,6 +115,8 @@ class OpenDoor:
 
 
 class RequestTeleop:
+    """Asks for the operator and waits for the answer."""
+
     name = "requestTeleop"
 
     def __init__(self, ask):

@@ -9,12 +9,12 @@ from pathlib import Path
 
 import numpy as np
 
+from core.stats import percentiles
+from hardware.robot import DetectedObject, LocalGrid, PerceptionEvent
 from sgraph_link import planning
 from sgraph_link.graph import SituationalGraph
 from sgraph_link.grid import FREE, OCCUPIED, UNKNOWN
 from sgraph_link.recording import GraphRecorder, RecorderSettings
-from sim.interface import DetectedObject, LocalGrid, PerceptionEvent
-from sim.realtime import percentiles
 
 SPACING = 2.5  # m between neighbouring places
 
@@ -70,17 +70,21 @@ def run(quick: bool = False, out_dir: Path | None = None) -> dict:
     results = {}
     for n in tqdm(sizes, desc="graph sizes", unit="graph"):
         sg, side = synthetic(n, rng)
-        rec = GraphRecorder(sg, settings=RecorderSettings(map_origin=(-15.0, -15.0),
-                                                           map_size=(side + 30.0, side + 30.0)))
+        rec = GraphRecorder(
+            sg, settings=RecorderSettings(map_origin=(-15.0, -15.0), map_size=(side + 30.0, side + 30.0))
+        )
         places = sg.nodes("place")
         update, choose = [], []
         for k in range(reps):
             p = places[rng.integers(len(places))]
             x, y = sg.xy(p)
             x, y = x + rng.uniform(-1.5, 1.5), y + rng.uniform(-1.5, 1.5)
-            ev = PerceptionEvent(float(k), np.array([x, y, 0.0]),
-                                 [DetectedObject(f"seen_{n}_{k}", "person", np.array([x + 1, y, 1.0]))],
-                                 local_grid(x, y, rng))
+            ev = PerceptionEvent(
+                float(k),
+                np.array([x, y, 0.0]),
+                [DetectedObject(f"seen_{n}_{k}", "person", np.array([x + 1, y, 1.0]))],
+                local_grid(x, y, rng),
+            )
             t0 = time.perf_counter()
             res = rec.record(ev)
             update.append((time.perf_counter() - t0) * 1e3)
@@ -89,8 +93,12 @@ def run(quick: bool = False, out_dir: Path | None = None) -> dict:
             if job is not None:
                 planning.plan(sg, res.place, job.target)
             choose.append((time.perf_counter() - t0) * 1e3)
-        results[n] = {"nodes": sg.g.number_of_nodes(), "edges": sg.g.number_of_edges(),
-                      "update": percentiles(update), "plan": percentiles(choose)}
+        results[n] = {
+            "nodes": sg.g.number_of_nodes(),
+            "edges": sg.g.number_of_edges(),
+            "update": percentiles(update),
+            "plan": percentiles(choose),
+        }
     figures = {}
     for n, r in results.items():
         for what in ("update", "plan"):
@@ -112,8 +120,10 @@ def _plot(results: dict, out_dir: Path) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     n = [r["nodes"] for r in results.values()]
     fig, ax = plt.subplots(figsize=(7, 4.5), dpi=110)
-    for what, label, colour in (("update", "graph update (one perception event)", "tab:blue"),
-                                ("plan", "planning + job selection", "tab:orange")):
+    for what, label, colour in (
+        ("update", "graph update (one perception event)", "tab:blue"),
+        ("plan", "planning + job selection", "tab:orange"),
+    ):
         p50 = [r[what]["p50"] for r in results.values()]
         p95 = [r[what]["p95"] for r in results.values()]
         ax.plot(n, p50, "o-", color=colour, label=f"{label}, p50")

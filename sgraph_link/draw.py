@@ -18,16 +18,19 @@ from sgraph_link.grid import FREE, OCCUPIED, Grid  # noqa: E402
 BEHAVIOR_COLOURS = {"openDoor": "tab:purple", "requestTeleop": "tab:orange"}
 
 
-def draw(sg: SituationalGraph, grid: Grid | None, path: Path, title: str = "", trail=None,
-         walls=None) -> Path:
+def draw(sg: SituationalGraph, grid: Grid | None, path: Path, title: str = "", trail=None, walls=None) -> Path:
     fig, ax = plt.subplots(figsize=(10, 7.8), dpi=110)
     if grid is not None:
         img = np.full(grid.shape + (3,), 0.78)
         img[grid.cells == FREE] = (1.0, 1.0, 1.0)
         img[grid.cells == OCCUPIED] = (0.15, 0.15, 0.18)
         h, w = grid.shape
-        ax.imshow(img, origin="lower", extent=(grid.x0, grid.x0 + w * grid.resolution,
-                                               grid.y0, grid.y0 + h * grid.resolution), interpolation="nearest")
+        ax.imshow(
+            img,
+            origin="lower",
+            extent=(grid.x0, grid.x0 + w * grid.resolution, grid.y0, grid.y0 + h * grid.resolution),
+            interpolation="nearest",
+        )
     for x0, y0, x1, y1 in walls or []:
         ax.plot([x0, x1], [y0, y1], color="0.45", lw=1.0, ls=":")
     if trail is not None and len(trail):
@@ -41,9 +44,18 @@ def draw(sg: SituationalGraph, grid: Grid | None, path: Path, title: str = "", t
         elif kind == FRONTIER:
             ax.plot([x0, x1], [y0, y1], color="tab:green", lw=0.8, ls="--", alpha=0.7, zorder=2)
         else:
-            ax.annotate("", (x1, y1), (x0, y0), zorder=2,
-                        arrowprops=dict(arrowstyle="->", color=BEHAVIOR_COLOURS.get(k, "tab:blue"),
-                                        lw=1.5 if d["valid"] else 0.8, ls="-" if d["valid"] else ":"))
+            ax.annotate(
+                "",
+                (x1, y1),
+                (x0, y0),
+                zorder=2,
+                arrowprops=dict(
+                    arrowstyle="->",
+                    color=BEHAVIOR_COLOURS.get(k, "tab:blue"),
+                    lw=1.5 if d["valid"] else 0.8,
+                    ls="-" if d["valid"] else ":",
+                ),
+            )
     for n in sg.nodes(PLACE):
         x, y = sg.xy(n)
         ax.scatter([x], [y], s=90, color="tab:red", edgecolor="k", zorder=3)

@@ -24,6 +24,8 @@ INDEX_CELL = 2.0  # m; the spatial index's bucket size
 
 
 class SituationalGraph:
+    """The paper's Situational Graph: places, objects, frontiers and behavior edges."""
+
     def __init__(self):
         self.g = nx.MultiDiGraph()
         self._counters = {PLACE: 0, FRONTIER: 0}
@@ -67,24 +69,54 @@ class SituationalGraph:
             if f"{prefix}{i}" not in self.g:
                 return f"{prefix}{i}"
 
-    def add_place(self, x: float, y: float, yaw: float = 0.0, grid: Grid | None = None, time: float = 0.0,
-                  link_ok: bool = True, node_id: str | None = None) -> str:
+    def add_place(
+        self,
+        x: float,
+        y: float,
+        yaw: float = 0.0,
+        grid: Grid | None = None,
+        time: float = 0.0,
+        link_ok: bool = True,
+        node_id: str | None = None,
+    ) -> str:
         nid = node_id or self._new_id(PLACE)
-        self.g.add_node(nid, kind=PLACE, pose=[float(x), float(y), float(yaw)], grid=grid, objects=[],
-                        time=float(time), link_ok=bool(link_ok))
+        self.g.add_node(
+            nid,
+            kind=PLACE,
+            pose=[float(x), float(y), float(yaw)],
+            grid=grid,
+            objects=[],
+            time=float(time),
+            link_ok=bool(link_ok),
+        )
         self._index_add(nid)
         return nid
 
-    def add_object(self, object_id: str, label: str, position, extra: dict | None = None, seen_from: str | None = None,
-                   time: float = 0.0) -> str:
+    def add_object(
+        self,
+        object_id: str,
+        label: str,
+        position,
+        extra: dict | None = None,
+        seen_from: str | None = None,
+        time: float = 0.0,
+    ) -> str:
         p = [float(v) for v in position]
         if object_id in self.g:
             n = self.g.nodes[object_id]
             n.update(position=p, time=float(time))
             n["extra"].update(extra or {})
         else:
-            self.g.add_node(object_id, kind=OBJECT, label=label, position=p, extra=dict(extra or {}),
-                            status="new", time=float(time), seen_from=[])
+            self.g.add_node(
+                object_id,
+                kind=OBJECT,
+                label=label,
+                position=p,
+                extra=dict(extra or {}),
+                status="new",
+                time=float(time),
+                seen_from=[],
+            )
         if seen_from is not None:
             n = self.g.nodes[object_id]
             if seen_from not in n["seen_from"]:
@@ -96,8 +128,9 @@ class SituationalGraph:
 
     def add_frontier(self, x: float, y: float, size: int, width: float, source: str) -> str:
         nid = self._new_id(FRONTIER)
-        self.g.add_node(nid, kind=FRONTIER, position=[float(x), float(y)], size=int(size), width=float(width),
-                        source=source)
+        self.g.add_node(
+            nid, kind=FRONTIER, position=[float(x), float(y)], size=int(size), width=float(width), source=source
+        )
         self._index_add(nid)
         return nid
 
@@ -136,15 +169,33 @@ class SituationalGraph:
             radius *= 2
 
     # -- edges -----------------------------------------------------------------------
-    def add_behavior(self, u: str, v: str, behavior: str, cost: float, objects=(), valid: bool = True,
-                     rule: str | None = None, reward: float = 0.0) -> None:
+    def add_behavior(
+        self,
+        u: str,
+        v: str,
+        behavior: str,
+        cost: float,
+        objects=(),
+        valid: bool = True,
+        rule: str | None = None,
+        reward: float = 0.0,
+    ) -> None:
         """Add (or update) the edge `behavior` from u to v; one edge per behavior and pair."""
         if behavior not in BEHAVIORS:
             raise ValueError(f"unknown behavior {behavior!r}")
         if u not in self.g or v not in self.g:
             raise KeyError(f"both ends must be nodes: {u!r} -> {v!r}")
-        self.g.add_edge(u, v, key=behavior, behavior=behavior, objects=list(objects), cost=float(cost),
-                        valid=bool(valid), rule=rule, reward=float(reward))
+        self.g.add_edge(
+            u,
+            v,
+            key=behavior,
+            behavior=behavior,
+            objects=list(objects),
+            cost=float(cost),
+            valid=bool(valid),
+            rule=rule,
+            reward=float(reward),
+        )
 
     def edges(self, u: str | None = None, valid_only: bool = True) -> list[tuple[str, str, str, dict]]:
         it = self.g.out_edges(u, keys=True, data=True) if u is not None else self.g.edges(keys=True, data=True)
@@ -163,14 +214,18 @@ class SituationalGraph:
                 d["grid"] = d["grid"].to_dict()
             nodes.append({"id": nid, **d})
         edges = [{"source": a, "target": b, **d} for a, b, _, d in self.g.edges(keys=True, data=True)]
-        return {"format": "behavior-oriented-sgraph/1", "counters": dict(self._counters), "nodes": nodes,
-                "edges": edges}
+        return {
+            "format": "behavior-oriented-sgraph/1",
+            "counters": dict(self._counters),
+            "nodes": nodes,
+            "edges": edges,
+        }
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), sort_keys=True)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "SituationalGraph":
+    def from_dict(cls, d: dict) -> SituationalGraph:
         if d.get("format") != "behavior-oriented-sgraph/1":
             raise ValueError("not a behavior-oriented S-graph document")
         sg = cls()
@@ -188,9 +243,13 @@ class SituationalGraph:
         return sg
 
     @classmethod
-    def from_json(cls, text: str) -> "SituationalGraph":
+    def from_json(cls, text: str) -> SituationalGraph:
         return cls.from_dict(json.loads(text))
 
     def summary(self) -> dict:
-        return {"places": len(self.nodes(PLACE)), "objects": len(self.nodes(OBJECT)),
-                "frontiers": len(self.nodes(FRONTIER)), "edges": self.g.number_of_edges()}
+        return {
+            "places": len(self.nodes(PLACE)),
+            "objects": len(self.nodes(OBJECT)),
+            "frontiers": len(self.nodes(FRONTIER)),
+            "edges": self.g.number_of_edges(),
+        }

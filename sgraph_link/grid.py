@@ -6,8 +6,8 @@ from __future__ import annotations
 import base64
 from dataclasses import dataclass
 
-import numpy as np
 import cv2
+import numpy as np
 
 UNKNOWN, FREE, OCCUPIED = -1, 0, 100
 
@@ -23,7 +23,7 @@ class Grid:
     cells: np.ndarray  # int8, rows = y, cols = x; UNKNOWN, FREE or OCCUPIED
 
     @classmethod
-    def empty(cls, x0, y0, width_m, height_m, resolution=0.1) -> "Grid":
+    def empty(cls, x0, y0, width_m, height_m, resolution=0.1) -> Grid:
         shape = (int(round(height_m / resolution)), int(round(width_m / resolution)))
         return cls(float(x0), float(y0), float(resolution), np.full(shape, UNKNOWN, np.int8))
 
@@ -47,7 +47,7 @@ class Grid:
         r, c = self.index(x, y)
         return int(self.cells[r, c]) if self.inside(r, c) else UNKNOWN
 
-    def merge(self, other: "Grid") -> None:
+    def merge(self, other: Grid) -> None:
         """Write what `other` knows into this grid (same resolution); occupied wins over free."""
         if abs(other.resolution - self.resolution) > 1e-9:
             raise ValueError("grids must share a resolution to merge")
@@ -62,21 +62,29 @@ class Grid:
     def known_fraction(self, x, y, radius) -> float:
         r, c = self.index(x, y)
         k = int(np.ceil(radius / self.resolution))
-        patch = self.cells[max(0, r - k):r + k + 1, max(0, c - k):c + k + 1]
+        patch = self.cells[max(0, r - k) : r + k + 1, max(0, c - k) : c + k + 1]
         return 0.0 if patch.size == 0 else float(np.mean(patch != UNKNOWN))
 
     def to_dict(self) -> dict:
-        return {"x0": self.x0, "y0": self.y0, "resolution": self.resolution, "shape": list(self.shape),
-                "cells": base64.b64encode(np.ascontiguousarray(self.cells, np.int8).tobytes()).decode()}
+        return {
+            "x0": self.x0,
+            "y0": self.y0,
+            "resolution": self.resolution,
+            "shape": list(self.shape),
+            "cells": base64.b64encode(np.ascontiguousarray(self.cells, np.int8).tobytes()).decode(),
+        }
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Grid":
+    def from_dict(cls, d: dict) -> Grid:
         cells = np.frombuffer(base64.b64decode(d["cells"]), np.int8).reshape(d["shape"]).copy()
         return cls(float(d["x0"]), float(d["y0"]), float(d["resolution"]), cells)
 
     def __eq__(self, other) -> bool:
-        return (isinstance(other, Grid) and (self.x0, self.y0, self.resolution) == (other.x0, other.y0, other.resolution)
-                and np.array_equal(self.cells, other.cells))
+        return (
+            isinstance(other, Grid)
+            and (self.x0, self.y0, self.resolution) == (other.x0, other.y0, other.resolution)
+            and np.array_equal(self.cells, other.cells)
+        )
 
 
 @dataclass(frozen=True)
@@ -150,10 +158,20 @@ def plan_path(grid: Grid, start, goal, radius: float = 0.33, prefer: float = 0.9
         return None
     # Start and goal may sit a little too near something: let the robot leave and arrive.
     for r, c in ((sr, sc), (gr, gc)):
-        passable[max(0, r - 3):r + 4, max(0, c - 3):c + 4] |= clearance[max(0, r - 3):r + 4, max(0, c - 3):c + 4] > 0
+        passable[max(0, r - 3) : r + 4, max(0, c - 3) : c + 4] |= (
+            clearance[max(0, r - 3) : r + 4, max(0, c - 3) : c + 4] > 0
+        )
     penalty = 1.0 + 4.0 * np.clip((prefer - clearance) / prefer, 0.0, 1.0)
-    moves = [(-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0),
-             (-1, -1, 1.414), (-1, 1, 1.414), (1, -1, 1.414), (1, 1, 1.414)]
+    moves = [
+        (-1, 0, 1.0),
+        (1, 0, 1.0),
+        (0, -1, 1.0),
+        (0, 1, 1.0),
+        (-1, -1, 1.414),
+        (-1, 1, 1.414),
+        (1, -1, 1.414),
+        (1, 1, 1.414),
+    ]
     dist = np.full((h, w), np.inf)
     parent = -np.ones((h, w), np.int64)
     dist[sr, sc] = 0.0
@@ -209,7 +227,7 @@ def reachable(grid: Grid, start, radius: float = 0.3) -> np.ndarray:
     passable = clearance >= radius
     r, c = (int(v) for v in grid.index(*start))
     h, w = grid.shape
-    passable[max(0, r - 3):r + 4, max(0, c - 3):c + 4] |= ~blocked[max(0, r - 3):r + 4, max(0, c - 3):c + 4]
+    passable[max(0, r - 3) : r + 4, max(0, c - 3) : c + 4] |= ~blocked[max(0, r - 3) : r + 4, max(0, c - 3) : c + 4]
     _, labels = cv2.connectedComponents(passable.astype(np.uint8), connectivity=8)
     if not (0 <= r < h and 0 <= c < w) or labels[r, c] == 0:
         return np.zeros_like(passable)
@@ -219,4 +237,4 @@ def reachable(grid: Grid, start, radius: float = 0.3) -> np.ndarray:
 def near_mask(mask: np.ndarray, grid: Grid, x: float, y: float, radius: float) -> bool:
     r, c = (int(v) for v in grid.index(x, y))
     k = int(np.ceil(radius / grid.resolution))
-    return bool(mask[max(0, r - k):r + k + 1, max(0, c - k):c + k + 1].any())
+    return bool(mask[max(0, r - k) : r + k + 1, max(0, c - k) : c + k + 1].any())

@@ -11,7 +11,7 @@ from __future__ import annotations
 import itertools
 import logging
 import threading
-from typing import Callable
+from collections.abc import Callable
 
 from sgraph_link.authority import AUTONOMY, NOBODY, OPERATOR, Authority, AuthorityState, Transition
 from sgraph_link.timeline import Timeline
@@ -20,8 +20,11 @@ log = logging.getLogger(__name__)
 
 
 class Handover:
-    def __init__(self, timeline: Timeline | None = None, long_loss_after: float = 10.0,
-                 initial: AuthorityState | None = None):
+    """The authority state machine behind a lock, with the timeline, the loss clock and listeners."""
+
+    def __init__(
+        self, timeline: Timeline | None = None, long_loss_after: float = 10.0, initial: AuthorityState | None = None
+    ):
         self.timeline = timeline or Timeline()
         self.long_loss_after = long_loss_after
         self._state = initial or AuthorityState()
@@ -50,9 +53,17 @@ class Handover:
                 self._lost_since = None  # started on the next tick, on the caller's clock
             if t.after.link == "ok":
                 self._lost_since = None
-            self.timeline.add("authority", event=name, source=source, accepted=t.accepted, reason=t.reason,
-                              args={k: v for k, v in args.items()}, commander=t.after.commander,
-                              level=t.after.level, robot_time=self._clock)
+            self.timeline.add(
+                "authority",
+                event=name,
+                source=source,
+                accepted=t.accepted,
+                reason=t.reason,
+                args={k: v for k, v in args.items()},
+                commander=t.after.commander,
+                level=t.after.level,
+                robot_time=self._clock,
+            )
         if t.accepted:
             log.info("authority: %s (%s) -> %s, level %d", name, t.reason, t.after.commander, t.after.level)
             for fn in list(self._listeners):
@@ -63,8 +74,9 @@ class Handover:
         return t
 
     def request_teleop(self, reason: str, object_id: str | None, node: str | None) -> Transition:
-        return self.event("request_teleop", "autonomy", id=f"r{next(self._ids)}", reason=reason, object=object_id,
-                          node=node)
+        return self.event(
+            "request_teleop", "autonomy", id=f"r{next(self._ids)}", reason=reason, object=object_id, node=node
+        )
 
     def tick(self, now: float) -> None:
         """Advance the comms-loss clock (`now` on any steady clock, seconds)."""
@@ -80,5 +92,8 @@ class Handover:
 
     def snapshot(self) -> dict:
         s = self._state
-        return s.to_dict() | {"operator": s.commander == OPERATOR, "autonomy": s.commander == AUTONOMY,
-                              "holding": s.commander == NOBODY}
+        return s.to_dict() | {
+            "operator": s.commander == OPERATOR,
+            "autonomy": s.commander == AUTONOMY,
+            "holding": s.commander == NOBODY,
+        }

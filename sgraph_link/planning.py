@@ -20,6 +20,8 @@ MODES = ("fast", "thorough")
 
 @dataclass(frozen=True)
 class Job:
+    """A rewarded behavior to reach and perform, with its plan's cost."""
+
     target: str  # the node the job is about (frontier, object)
     behavior: str
     place: str  # where the behavior starts

@@ -14,16 +14,18 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from hardware.robot import PerceptionEvent
 from sgraph_link import affordances
 from sgraph_link.graph import FRONTIER, OBJECT, PLACE, SituationalGraph
 from sgraph_link.grid import Grid, frontiers, near_mask, reachable
-from sim.interface import PerceptionEvent
 
 NEW_PLACE_DISTANCE = 2.0
 
 
 @dataclass
 class RecorderSettings:
+    """When the graph gets a new place and how frontiers are sampled."""
+
     new_place_distance: float = NEW_PLACE_DISTANCE
     grid_capture_distance: float = 1.0  # a place keeps grids taken this close to it
     frontier_spacing: float = 1.5  # no two frontiers closer
@@ -41,6 +43,8 @@ class RecorderSettings:
 
 @dataclass
 class RecordResult:
+    """What one perception event changed in the graph."""
+
     place: str
     new_place: str | None = None
     new_objects: list = field(default_factory=list)
@@ -49,6 +53,8 @@ class RecordResult:
 
 
 class GraphRecorder:
+    """Turns perception events into places, objects, frontiers and the merged map."""
+
     def __init__(self, graph: SituationalGraph | None = None, rules=None, settings: RecorderSettings | None = None):
         self.graph = graph or SituationalGraph()
         self.rules = rules if rules is not None else affordances.load()
@@ -108,8 +114,10 @@ class GraphRecorder:
         half = max(local.shape) * local.resolution / 2 * math.sqrt(2)
         for f, _ in sg.near(lx, ly, half + s.frontier_known_radius, FRONTIER):
             fx, fy = sg.xy(f)
-            if sg.near(fx, fy, s.frontier_place_distance, PLACE) or \
-                    self.map.known_fraction(fx, fy, s.frontier_known_radius) >= s.frontier_known_fraction:
+            if (
+                sg.near(fx, fy, s.frontier_place_distance, PLACE)
+                or self.map.known_fraction(fx, fy, s.frontier_known_radius) >= s.frontier_known_fraction
+            ):
                 sg.remove(f)
                 result.pruned_frontiers.append(f)
         # Sample new ones from the global map around this grid (what is still unknown).
@@ -119,8 +127,9 @@ class GraphRecorder:
         for fr in frontiers(window, s.frontier_clearance, s.frontier_min_cells):
             if self.map.known_fraction(fr.x, fr.y, s.frontier_known_radius) >= s.frontier_known_fraction:
                 continue
-            if sg.near(fr.x, fr.y, s.frontier_spacing, FRONTIER) or \
-                    sg.near(fr.x, fr.y, s.frontier_place_distance, PLACE):
+            if sg.near(fr.x, fr.y, s.frontier_spacing, FRONTIER) or sg.near(
+                fr.x, fr.y, s.frontier_place_distance, PLACE
+            ):
                 continue
             if reach is None:  # only a frontier the robot can drive to through known free space
                 reach = reachable(window, (px, py), s.robot_radius)
@@ -133,7 +142,7 @@ class GraphRecorder:
         r0, c0 = self.map.index(local.x0 + 1e-6, local.y0 + 1e-6)
         h, w = local.shape
         r0, c0 = max(0, int(r0)), max(0, int(c0))
-        cells = self.map.cells[r0:r0 + h, c0:c0 + w].copy()
+        cells = self.map.cells[r0 : r0 + h, c0 : c0 + w].copy()
         x0, y0 = self.map.x0 + c0 * self.map.resolution, self.map.y0 + r0 * self.map.resolution
         return Grid(x0, y0, self.map.resolution, cells)
 

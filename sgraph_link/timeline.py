@@ -12,6 +12,8 @@ from pathlib import Path
 
 
 class Timeline:
+    """The mission timeline: JSON lines, each flushed and synced as it is written."""
+
     def __init__(self, path: Path | None = None):
         self.path = Path(path) if path else None
         self.entries: list[dict] = []

@@ -15,6 +15,8 @@ import numpy as np
 
 @dataclass(frozen=True)
 class BaseLimits:
+    """Spot-like limits of the base: speeds, accelerations, command expiry."""
+
     max_linear: float = 1.6  # m/s, Spot's top walking speed
     max_lateral: float = 0.8
     max_yaw_rate: float = 1.5  # rad/s
@@ -39,8 +41,11 @@ class BaseController:
         if not np.all(np.isfinite(cmd)):
             raise ValueError(f"base command must be finite, got {cmd.tolist()}")
         lim = self.limits
-        cmd = np.clip(cmd, [-lim.max_linear, -lim.max_lateral, -lim.max_yaw_rate],
-                      [lim.max_linear, lim.max_lateral, lim.max_yaw_rate])
+        cmd = np.clip(
+            cmd,
+            [-lim.max_linear, -lim.max_lateral, -lim.max_yaw_rate],
+            [lim.max_linear, lim.max_lateral, lim.max_yaw_rate],
+        )
         timeout = lim.default_timeout if timeout is None else float(timeout)
         with self._lock:
             self._command = cmd

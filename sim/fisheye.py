@@ -19,11 +19,13 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from sim.interface import LensModel
+from hardware.camera import LensModel
 
 
 @dataclass(frozen=True)
 class CubeFace:
+    """One 90-degree face of the cube the fisheye is made from, by its axes in the eye frame."""
+
     name: str
     rotation: np.ndarray  # columns: the face camera's x, y, z axes in the eye frame
 
@@ -139,7 +141,7 @@ def atlas_layout(fov_deg: float, face_size: int, eyes: int = 2) -> tuple[list[Fa
         for tall in (True, False):
             group = [hf for hf in halves if (hf[5] < n) == tall]
             for k in range(0, len(group), 2):
-                for slot, (face, x0, x1, y0, y1, w, h) in enumerate(group[k:k + 2]):
+                for slot, (face, x0, x1, y0, y1, w, h) in enumerate(group[k : k + 2]):
                     vx, vy = (slot * (n // 2), y) if tall else (0, y + slot * (n // 2))
                     windows.append(FaceWindow(eye, face, x0, x1, y0, y1, vx, vy, w, h))
                 y += n
@@ -189,5 +191,12 @@ class FisheyeRemapper:
         self.faces = faces_needed(lens.fov_deg)
 
     def remap(self, atlas: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        return cv2.remap(atlas, self._map1, self._map2, interpolation=cv2.INTER_LINEAR,
-                         borderMode=cv2.BORDER_CONSTANT, borderValue=0, dst=out)
+        return cv2.remap(
+            atlas,
+            self._map1,
+            self._map2,
+            interpolation=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=0,
+            dst=out,
+        )

@@ -52,8 +52,15 @@ def _rgba(*c):
 
 
 def _static_box(body, name, center, half, rgba):
-    body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, pos=list(center), size=list(half),
-                  rgba=_rgba(*rgba), contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
+    body.add_geom(
+        name=name,
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        pos=list(center),
+        size=list(half),
+        rgba=_rgba(*rgba),
+        contype=WORLD_CONTYPE,
+        conaffinity=WORLD_CONAFFINITY,
+    )
 
 
 def _wall(world, name, x0, y0, x1, y1):
@@ -67,15 +74,22 @@ def _door(spec, world, name, hinge, length_axis, width, open_angle, closed) -> f
     """A hinged door panel driven by a position actuator (target 0 = closed); returns its
     initial hinge target."""
     body = world.add_body(name=name, pos=[hinge[0], hinge[1], 0.0])
-    body.add_joint(name=f"{name}_hinge", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1],
-                   range=[-1.8, 1.8], damping=20.0)
+    body.add_joint(
+        name=f"{name}_hinge", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1], range=[-1.8, 1.8], damping=20.0
+    )
     ax = np.asarray(length_axis, float)
     center = ax * width / 2
     half = np.where(np.abs(ax) > 0.5, width / 2 - 0.02, 0.03)
-    body.add_geom(name=f"{name}_panel", type=mujoco.mjtGeom.mjGEOM_BOX,
-                  pos=[center[0], center[1], 1.0], size=[half[0], half[1], 0.98],
-                  rgba=_rgba(0.45, 0.30, 0.18), mass=25.0,
-                  contype=DOOR_CONTYPE, conaffinity=DOOR_CONAFFINITY)
+    body.add_geom(
+        name=f"{name}_panel",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        pos=[center[0], center[1], 1.0],
+        size=[half[0], half[1], 0.98],
+        rgba=_rgba(0.45, 0.30, 0.18),
+        mass=25.0,
+        contype=DOOR_CONTYPE,
+        conaffinity=DOOR_CONAFFINITY,
+    )
     act = spec.add_actuator(name=f"{name}_motor", target=f"{name}_hinge", trntype=mujoco.mjtTrn.mjTRN_JOINT)
     act.set_to_position(kp=800.0, kv=100.0)
     act.forcerange = [-400, 400]
@@ -90,8 +104,13 @@ def _table(world, name, center, size=(1.6, 0.8)):
     top = TABLE_HEIGHT
     _static_box(world, f"{name}_top", (x, y, top - 0.02), (hx, hy, 0.02), (0.55, 0.57, 0.60))
     for i, (sx, sy) in enumerate(((1, 1), (1, -1), (-1, 1), (-1, -1))):
-        _static_box(world, f"{name}_leg{i}", (x + sx * (hx - 0.04), y + sy * (hy - 0.04), (top - 0.04) / 2),
-                    (0.025, 0.025, (top - 0.04) / 2), (0.3, 0.3, 0.32))
+        _static_box(
+            world,
+            f"{name}_leg{i}",
+            (x + sx * (hx - 0.04), y + sy * (hy - 0.04), (top - 0.04) / 2),
+            (0.025, 0.025, (top - 0.04) / 2),
+            (0.3, 0.3, 0.32),
+        )
 
 
 def _shelf(world, name, center, size=(0.4, 1.8), height=1.8):
@@ -103,21 +122,40 @@ def _shelf(world, name, center, size=(0.4, 1.8), height=1.8):
 
 
 def _barrel(world, name, center):
-    world.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=[center[0], center[1], 0.45],
-                   size=[0.3, 0.45, 0], rgba=_rgba(0.15, 0.30, 0.65),
-                   contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
+    world.add_geom(
+        name=name,
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        pos=[center[0], center[1], 0.45],
+        size=[0.3, 0.45, 0],
+        rgba=_rgba(0.15, 0.30, 0.65),
+        contype=WORLD_CONTYPE,
+        conaffinity=WORLD_CONAFFINITY,
+    )
 
 
 def _bottle(world, name, pos):
     body = world.add_body(name=name, pos=[pos[0], pos[1], pos[2] + BOTTLE_HALF_HEIGHT])
     body.add_freejoint(name=f"{name}_free")
-    common = dict(contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY, condim=4,
-                  friction=[1.2, 0.02, 0.002], solref=[0.01, 1.0])
-    body.add_geom(name=f"{name}_glass", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                  size=[BOTTLE_RADIUS, BOTTLE_HALF_HEIGHT, 0], mass=BOTTLE_MASS,
-                  rgba=_rgba(0.95, 0.45, 0.05), **common)
-    body.add_geom(name=f"{name}_cap", type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=[0, 0, BOTTLE_HALF_HEIGHT + 0.015],
-                  size=[0.014, 0.015, 0], mass=0.01, rgba=_rgba(0.9, 0.9, 0.1), **common)
+    common = dict(
+        contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY, condim=4, friction=[1.2, 0.02, 0.002], solref=[0.01, 1.0]
+    )
+    body.add_geom(
+        name=f"{name}_glass",
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        size=[BOTTLE_RADIUS, BOTTLE_HALF_HEIGHT, 0],
+        mass=BOTTLE_MASS,
+        rgba=_rgba(0.95, 0.45, 0.05),
+        **common,
+    )
+    body.add_geom(
+        name=f"{name}_cap",
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        pos=[0, 0, BOTTLE_HALF_HEIGHT + 0.015],
+        size=[0.014, 0.015, 0],
+        mass=0.01,
+        rgba=_rgba(0.9, 0.9, 0.1),
+        **common,
+    )
 
 
 def _waste_box(world, name, center):
@@ -133,37 +171,85 @@ def _waste_box(world, name, center):
 
 
 def _person(world, name, center, yaw):
-    body = world.add_body(name=name, pos=[center[0], center[1], 0.0],
-                          quat=[np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)])
+    body = world.add_body(name=name, pos=[center[0], center[1], 0.0], quat=[np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)])
     skin, cloth = (0.85, 0.65, 0.5), (0.25, 0.25, 0.35)
     kw = dict(contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
     for side in (-1, 1):
-        body.add_geom(name=f"{name}_leg{side}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-                      fromto=[0, side * 0.1, 0.08, 0, side * 0.1, 0.85], size=[0.07, 0, 0], rgba=_rgba(*cloth), **kw)
-        body.add_geom(name=f"{name}_arm{side}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-                      fromto=[0, side * 0.24, 0.8, 0.05, side * 0.26, 1.38], size=[0.05, 0, 0], rgba=_rgba(*skin), **kw)
-    body.add_geom(name=f"{name}_torso", type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[0, 0, 0.95, 0, 0, 1.4],
-                  size=[0.17, 0, 0], rgba=_rgba(0.7, 0.1, 0.1), **kw)
-    body.add_geom(name=f"{name}_head", type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=[0, 0, 1.68], size=[0.12, 0, 0],
-                  rgba=_rgba(*skin), **kw)
+        body.add_geom(
+            name=f"{name}_leg{side}",
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            fromto=[0, side * 0.1, 0.08, 0, side * 0.1, 0.85],
+            size=[0.07, 0, 0],
+            rgba=_rgba(*cloth),
+            **kw,
+        )
+        body.add_geom(
+            name=f"{name}_arm{side}",
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            fromto=[0, side * 0.24, 0.8, 0.05, side * 0.26, 1.38],
+            size=[0.05, 0, 0],
+            rgba=_rgba(*skin),
+            **kw,
+        )
+    body.add_geom(
+        name=f"{name}_torso",
+        type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+        fromto=[0, 0, 0.95, 0, 0, 1.4],
+        size=[0.17, 0, 0],
+        rgba=_rgba(0.7, 0.1, 0.1),
+        **kw,
+    )
+    body.add_geom(
+        name=f"{name}_head",
+        type=mujoco.mjtGeom.mjGEOM_SPHERE,
+        pos=[0, 0, 1.68],
+        size=[0.12, 0, 0],
+        rgba=_rgba(*skin),
+        **kw,
+    )
 
 
 def add_lab(spec: mujoco.MjSpec) -> tuple[list[LabObject], dict[str, float]]:
     """Adds the lab to the spec; returns its labelled objects and the initial door targets."""
     world = spec.worldbody
-    tex = spec.add_texture(name="floor_tex", type=mujoco.mjtTexture.mjTEXTURE_2D,
-                           builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=256, height=256,
-                           rgb1=[0.62, 0.62, 0.60], rgb2=[0.52, 0.52, 0.50])
+    tex = spec.add_texture(
+        name="floor_tex",
+        type=mujoco.mjtTexture.mjTEXTURE_2D,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+        width=256,
+        height=256,
+        rgb1=[0.62, 0.62, 0.60],
+        rgb2=[0.52, 0.52, 0.50],
+    )
     mat = spec.add_material(name="floor_mat", texrepeat=[20, 15], texuniform=False)
     mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tex.name
     lx, ly = LAB_SIZE
-    world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, pos=[lx / 2, ly / 2, 0],
-                   size=[lx / 2 + 1, ly / 2 + 1, 2.0], material="floor_mat",
-                   contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
-    world.add_geom(name="ceiling", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[lx / 2, ly / 2, WALL_HEIGHT + 0.05],
-                   size=[lx / 2, ly / 2, 0.05], rgba=[0.9, 0.9, 0.88, 1], contype=0, conaffinity=0)
-    world.add_light(name="sun", pos=[lx / 2, ly / 2, 6], dir=[0.2, 0.1, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
-                    diffuse=[0.6, 0.6, 0.6], castshadow=False)
+    world.add_geom(
+        name="floor",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        pos=[lx / 2, ly / 2, 0],
+        size=[lx / 2 + 1, ly / 2 + 1, 2.0],
+        material="floor_mat",
+        contype=WORLD_CONTYPE,
+        conaffinity=WORLD_CONAFFINITY,
+    )
+    world.add_geom(
+        name="ceiling",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        pos=[lx / 2, ly / 2, WALL_HEIGHT + 0.05],
+        size=[lx / 2, ly / 2, 0.05],
+        rgba=[0.9, 0.9, 0.88, 1],
+        contype=0,
+        conaffinity=0,
+    )
+    world.add_light(
+        name="sun",
+        pos=[lx / 2, ly / 2, 6],
+        dir=[0.2, 0.1, -1],
+        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+        diffuse=[0.6, 0.6, 0.6],
+        castshadow=False,
+    )
     # One light besides the headlight: every extra light costs the CPU renderer per vertex.
 
     # Outer walls, the partition to the back room (door gap y 6.4..7.6) and the storage room.
@@ -178,10 +264,19 @@ def add_lab(spec: mujoco.MjSpec) -> tuple[list[LabObject], dict[str, float]]:
     _wall(world, "storage_wall_c", 4.0, 11, 4.0, ly)
 
     doors = {
-        "door_back": _door(spec, world, "door_back", (14.0, 7.6), (0, -1, 0), DOOR_WIDTH,
-                           DOOR_OPEN_ANGLE["door_back"], closed=False),
-        "door_storage": _door(spec, world, "door_storage", (2.0, 11.0), (1, 0, 0), DOOR_WIDTH,
-                              DOOR_OPEN_ANGLE["door_storage"], closed=True),
+        "door_back": _door(
+            spec, world, "door_back", (14.0, 7.6), (0, -1, 0), DOOR_WIDTH, DOOR_OPEN_ANGLE["door_back"], closed=False
+        ),
+        "door_storage": _door(
+            spec,
+            world,
+            "door_storage",
+            (2.0, 11.0),
+            (1, 0, 0),
+            DOOR_WIDTH,
+            DOOR_OPEN_ANGLE["door_storage"],
+            closed=True,
+        ),
     }
 
     _table(world, "table_1", (6.0, 4.0))

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from sim import description as desc
+from hardware import description as desc
 from sim.fisheye import CubeFace, atlas_layout, faces_needed
 from sim.lab import ROBOT_CONAFFINITY, ROBOT_CONTYPE, ROBOT_START, LabObject, add_lab
 
@@ -56,6 +56,8 @@ def face_camera_name(side: str, face: CubeFace) -> str:
 
 @dataclass
 class SimModel:
+    """The composed MuJoCo scene: model, camera rig and the lab's labelled objects."""
+
     model: mujoco.MjModel
     objects: list[LabObject]
     door_targets: dict[str, float]
@@ -137,8 +139,11 @@ def build_spec(rig: CameraRigConfig = CameraRigConfig(), with_lab: bool = True):
         return a
 
     # Base: a stiff pose servo plus velocity feed-forward, so tracking has no lag.
-    for joint, kp, kv, force in (("base_x", 60000.0, 3000.0, 3000.0), ("base_y", 60000.0, 3000.0, 3000.0),
-                                 ("base_yaw", 8000.0, 500.0, 800.0)):
+    for joint, kp, kv, force in (
+        ("base_x", 60000.0, 3000.0, 3000.0),
+        ("base_y", 60000.0, 3000.0, 3000.0),
+        ("base_yaw", 8000.0, 500.0, 800.0),
+    ):
         position_actuator(joint, kp, 0.0, force)
         v = spec.add_actuator(name=f"{joint}_vel", target=joint, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         v.set_to_velocity(kv=kv)
@@ -158,11 +163,19 @@ def build_spec(rig: CameraRigConfig = CameraRigConfig(), with_lab: bool = True):
         pos = rig.eye_position(side)
         body.add_site(name=f"eye_{side}", pos=pos.tolist(), quat=_mat2quat(eye_rot), size=[0.01, 0, 0], group=5)
         for face in faces_needed(rig.fov_deg):
-            body.add_camera(name=face_camera_name(side, face), pos=pos.tolist(),
-                            quat=_mat2quat(eye_rot @ face.rotation), fovy=90.0)
-    body.add_geom(name="camera_housing", type=mujoco.mjtGeom.mjGEOM_BOX,
-                  pos=(np.asarray(rig.mount) - [0.035, 0, 0]).tolist(), size=[0.025, 0.06, 0.02],
-                  rgba=SPOT_BLACK, contype=0, conaffinity=0, group=ROBOT_GEOM_GROUP)
+            body.add_camera(
+                name=face_camera_name(side, face), pos=pos.tolist(), quat=_mat2quat(eye_rot @ face.rotation), fovy=90.0
+            )
+    body.add_geom(
+        name="camera_housing",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        pos=(np.asarray(rig.mount) - [0.035, 0, 0]).tolist(),
+        size=[0.025, 0.06, 0.02],
+        rgba=SPOT_BLACK,
+        contype=0,
+        conaffinity=0,
+        group=ROBOT_GEOM_GROUP,
+    )
 
     objects, doors = ([], {})
     if with_lab:

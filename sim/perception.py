@@ -14,7 +14,7 @@ import math
 import mujoco
 import numpy as np
 
-from sim.interface import DetectedObject, LocalGrid, PerceptionEvent
+from hardware.robot import DetectedObject, LocalGrid, PerceptionEvent
 from sim.model import ROBOT_GEOM_GROUP
 
 #: Geom groups the rays see: everything but the robot.
@@ -22,8 +22,19 @@ RAY_GROUPS = np.array([0 if g == ROBOT_GEOM_GROUP else 1 for g in range(6)], np.
 
 
 class SimPerception:
-    def __init__(self, robot, detect_range: float = 5.0, fov_deg: float = 150.0, scan_range: float = 10.0,
-                 rays: int = 720, heights=(0.3, 0.65), resolution: float = 0.1, grid_size: float = 20.0):
+    """What a detector and a lidar would report in the sim, from ground truth and ray casts."""
+
+    def __init__(
+        self,
+        robot,
+        detect_range: float = 5.0,
+        fov_deg: float = 150.0,
+        scan_range: float = 10.0,
+        rays: int = 720,
+        heights=(0.3, 0.65),
+        resolution: float = 0.1,
+        grid_size: float = 20.0,
+    ):
         self.robot = robot
         self.detect_range = detect_range
         self.half_fov = math.radians(fov_deg) / 2
@@ -116,8 +127,7 @@ class SimPerception:
             origin = np.array([pose[0], pose[1], h])
             dist = np.zeros(nray)
             geomid = np.zeros(nray, np.int32)
-            mujoco.mj_multiRay(m, d, origin, self._dirs.ravel(), RAY_GROUPS, 1, -1, geomid, dist, nray,
-                               self.scan_range)
+            mujoco.mj_multiRay(m, d, origin, self._dirs.ravel(), RAY_GROUPS, 1, -1, geomid, dist, nray, self.scan_range)
             hit = (dist >= 0) & (dist <= self.scan_range)
             reach = np.where(hit, dist, self.scan_range)
             for k in range(nray):

@@ -1,8 +1,8 @@
-"""The simulated Spot with arm: the `Robot` the server drives, on MuJoCo in real time.
+"""The simulated Spot with arm: the `Robot` backend on MuJoCo in real time.
 
-Physics runs on its own thread at 500 Hz; the stereo camera on another at its frame
-rate. Every call is thread-safe: commands are latched under one lock and applied at
-the next physics step; state reads are copies.
+Physics runs on its own thread at 500 Hz (its stereo camera, `sim.camera`, renders
+this robot's state on another). Every call is thread-safe: commands are latched under
+one lock and applied at the next physics step; state reads are copies.
 """
 
 from __future__ import annotations
@@ -10,39 +10,54 @@ from __future__ import annotations
 import collections
 import logging
 import math
-import os
 import threading
 import time
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
-from sim import description as desc
+from core.realtime import RealTimeLoop
+from hardware import description as desc
+from hardware.robot import ArmTiming, Robot, RobotState
 from sim.base_controller import BaseController, BaseLimits
-from sim.interface import Robot, RobotState, StereoFrame
 from sim.lab import ROBOT_START, LabObject
 from sim.model import BASE_JOINTS, CameraRigConfig, SimModel, build, initial_state
-from sim.realtime import RealTimeLoop
 
 log = logging.getLogger(__name__)
 
-#: Scheduling niceness of the camera thread (higher is nicer).
-CAMERA_NICE = 5
 #: A base target this far from the measured pose means something blocks the base.
 BASE_STALL_DISTANCE = 0.15
 
 
+@dataclass(frozen=True)
+class SimRobotConfig:
+    """How `teleop serve --robot sim` starts the simulated Spot."""
+
+    base_pose: tuple = ROBOT_START  # x, y, yaw in the lab
+    arm: str = "ready"  # the named arm pose it starts in: ready or stow
+    with_lab: bool = True
+
+
 class SimRobot(Robot):
-    def __init__(self, rig: CameraRigConfig = CameraRigConfig(), eye_size: int = 960, camera_fps: float = 30.0,
-                 base_pose=ROBOT_START, arm_q=desc.ARM_STOW, limits: BaseLimits = BaseLimits(),
-                 with_lab: bool = True, keep_periods: int = 0):
+    """The MuJoCo Spot with arm in the mock drug lab, in real time."""
+
+    Config = SimRobotConfig
+
+    def __init__(
+        self,
+        rig: CameraRigConfig = CameraRigConfig(),
+        base_pose=ROBOT_START,
+        arm_q=desc.ARM_STOW,
+        limits: BaseLimits = BaseLimits(),
+        with_lab: bool = True,
+        keep_periods: int = 0,
+    ):
         self.sim: SimModel = build(rig, with_lab=with_lab)
         self.model = self.sim.model
         self.data = mujoco.MjData(self.model)
         initial_state(self.sim, self.data, base_pose=base_pose, arm_q=arm_q)
         self.lock = threading.RLock()
-        self.eye_size = eye_size
-        self.camera_fps = camera_fps
         self.base = BaseController(pose=base_pose, limits=limits)
         self._arm_target = np.array(arm_q, dtype=float)
         self._gripper_target = 0.0
@@ -58,31 +73,25 @@ class SimRobot(Robot):
         self._arm_range = m.jnt_range[[m.joint(j).id for j in desc.ARM_JOINTS]].copy()
         self.base_stalls = 0
         self._physics = RealTimeLoop(self._physics_tick, m.opt.timestep, "sim-physics", keep_periods=keep_periods)
-        self._camera: RealTimeLoop | None = None
-        self._renderer = None
-        self._latest: StereoFrame | None = None
-        self._frame_listeners = []
         self._perception = None
         # Latency bookkeeping: when each arm command reached the actuators, when the arm set off.
         self.arm_applied: collections.deque = collections.deque(maxlen=20000)  # (called, in the actuators) wall
         self.arm_onsets: collections.deque = collections.deque(maxlen=1000)  # wall times the arm began to move
         self._arm_still_since: float | None = None
         self._arm_moving = False
-        self.last_camera_timing: dict[str, float] = {}
+
+    @classmethod
+    def from_config(cls, config: SimRobotConfig) -> SimRobot:
+        arm = {"ready": desc.ARM_READY, "stow": desc.ARM_STOW}
+        if config.arm not in arm:
+            raise ValueError(f"arm pose must be one of {', '.join(arm)}, got {config.arm!r}")
+        return cls(base_pose=tuple(config.base_pose), arm_q=arm[config.arm], with_lab=config.with_lab)
 
     # -- lifecycle -------------------------------------------------------------------
-    def start(self, cameras: bool = True) -> None:
+    def start(self) -> None:
         self._physics.start()
-        if cameras and self._camera is None:
-            self._camera = RealTimeLoop(self._camera_tick, 1.0 / self.camera_fps, "sim-camera",
-                                        resync_after=1.0 / self.camera_fps, on_exit=self._close_renderer,
-                                        warn=False)  # a camera slower than its rate just delivers fewer frames
-            self._camera.start()
 
     def stop(self) -> None:
-        if self._camera is not None:
-            self._camera.stop()
-            self._camera = None
         self._physics.stop()
         self.base.stop()
 
@@ -135,10 +144,15 @@ class SimRobot(Robot):
         with self.lock:
             d = self.data
             pose = d.qpos[self._base_qadr].copy()
-            return RobotState(time=float(d.time), base_pose=pose, base_height=float(d.xpos[1][2]),
-                              base_velocity=self.base.velocity.copy(), arm_q=d.qpos[self._arm_qadr].copy(),
-                              arm_dq=d.qvel[self._arm_dofadr].copy(),
-                              gripper_opening=desc.gripper_opening(d.qpos[self._grip_qadr]))
+            return RobotState(
+                time=float(d.time),
+                base_pose=pose,
+                base_height=float(d.xpos[1][2]),
+                base_velocity=self.base.velocity.copy(),
+                arm_q=d.qpos[self._arm_qadr].copy(),
+                arm_dq=d.qvel[self._arm_dofadr].copy(),
+                gripper_opening=desc.gripper_opening(d.qpos[self._grip_qadr]),
+            )
 
     @property
     def objects(self) -> list[LabObject]:
@@ -157,9 +171,9 @@ class SimRobot(Robot):
             m = self.model
             j = m.body(body).jntadr[0]
             qa, da = m.jnt_qposadr[j], m.jnt_dofadr[j]
-            self.data.qpos[qa:qa + 3] = pos
-            self.data.qpos[qa + 3:qa + 7] = quat
-            self.data.qvel[da:da + 6] = 0
+            self.data.qpos[qa : qa + 3] = pos
+            self.data.qpos[qa + 3 : qa + 7] = quat
+            self.data.qvel[da : da + 6] = 0
             mujoco.mj_forward(m, self.data)
 
     # -- physics ---------------------------------------------------------------------
@@ -209,49 +223,5 @@ class SimRobot(Robot):
                 self._arm_moving = True
                 self.arm_onsets.append(now)
 
-    # -- cameras ---------------------------------------------------------------------
-    def latest_frame(self) -> StereoFrame | None:
-        return self._latest
-
-    def add_frame_listener(self, fn) -> None:
-        """fn(frame) is called on the camera thread for every new frame; keep it short."""
-        self._frame_listeners.append(fn)
-
-    def capture(self) -> StereoFrame:
-        """Render one stereo frame now, on the caller's thread (the camera thread's job
-        when started; tests and snapshots call it directly)."""
-        from sim.stereo_camera import StereoFisheyeRenderer
-
-        if self._renderer is None:
-            self._renderer = StereoFisheyeRenderer(self.sim, self.eye_size)
-        capture_time = time.time()
-        with self.lock:
-            self._renderer.load_state(self.data)
-        frame = self._renderer.render(capture_time)
-        self.last_camera_timing = dict(self._renderer.last_timing)
-        self._latest = frame
-        return frame
-
-    def _camera_tick(self) -> None:
-        if self._renderer is None:
-            # The renderer (and the rasteriser threads it starts, which inherit this) yields
-            # to physics and control when the CPU is full: a late frame beats a late step.
-            try:
-                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), CAMERA_NICE)
-            except (OSError, AttributeError):
-                pass
-        frame = self.capture()
-        for fn in list(self._frame_listeners):
-            try:
-                fn(frame)
-            except Exception:
-                log.exception("frame listener failed")
-
-    def _close_renderer(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-
-    def close(self) -> None:
-        self.stop()
-        self._close_renderer()
+    def arm_timing(self) -> ArmTiming:
+        return ArmTiming(list(self.arm_applied), list(self.arm_onsets))

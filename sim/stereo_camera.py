@@ -14,8 +14,8 @@ import time
 import mujoco
 import numpy as np
 
+from hardware.camera import StereoFrame
 from sim.fisheye import FisheyeRemapper, make_lens
-from sim.interface import StereoFrame
 from sim.model import SimModel, face_camera_name
 
 SIDES = ("left", "right")
@@ -32,8 +32,10 @@ class StereoFisheyeRenderer:
         self.remapper = FisheyeRemapper(self.lens, rig.face_size)
         h, w = self.remapper.atlas_shape
         if h > m.vis.global_.offheight or w > m.vis.global_.offwidth:
-            raise ValueError(f"the model's offscreen buffer ({m.vis.global_.offwidth}x{m.vis.global_.offheight}) "
-                             f"is smaller than the face atlas ({w}x{h})")
+            raise ValueError(
+                f"the model's offscreen buffer ({m.vis.global_.offwidth}x{m.vis.global_.offheight}) "
+                f"is smaller than the face atlas ({w}x{h})"
+            )
         self._gl = mujoco.GLContext(w, h)
         self._gl.make_current()
         self._con = mujoco.MjrContext(m, mujoco.mjtFontScale.mjFONTSCALE_100)
@@ -87,8 +89,15 @@ class StereoFisheyeRenderer:
         t2 = time.perf_counter()
         self.last_timing = {"render_ms": (t1 - t0) * 1e3, "remap_ms": (t2 - t1) * 1e3}
         self._frame_number += 1
-        return StereoFrame(image=image, frame_number=self._frame_number, capture_time=capture_time,
-                           sim_time=float(d.time), lens=self.lens, baseline=self.sim.rig.baseline)
+        return StereoFrame(
+            image=image,
+            frame_number=self._frame_number,
+            capture_time=capture_time,
+            sim_time=float(d.time),
+            lens=self.lens,
+            baseline=self.sim.rig.baseline,
+            timing=dict(self.last_timing),
+        )
 
     @property
     def atlas(self) -> np.ndarray:

@@ -26,12 +26,16 @@ THREE_DIR = CLIENT_DIR / "node_modules" / "three"
 
 
 class SessionRequest(BaseModel):
+    """A page asks for a session: its name, whether it wants control, its own id."""
+
     name: str = Field("operator", max_length=64)
     control: bool = True  # ask for control (granted only if nobody holds it)
     client: str | None = Field(None, max_length=64)  # the page's own id: a reconnect resumes its control
 
 
 class Answer(BaseModel):
+    """The page's SDP answer to the server's offer."""
+
     sdp: str = Field(..., max_length=100_000)
     type: str = "answer"
 
@@ -53,15 +57,17 @@ def create_app(config: ServerConfig, runtime: TeleopRuntime | None = None) -> Fa
         finally:
             await rt.stop()
 
-    app = FastAPI(title="Spot immersive teleoperation", lifespan=lifespan, docs_url="/api/docs",
-                  openapi_url="/api/openapi.json")
+    app = FastAPI(
+        title="Spot immersive teleoperation", lifespan=lifespan, docs_url="/api/docs", openapi_url="/api/openapi.json"
+    )
 
     def authorised(request: Request) -> TeleopRuntime:
         given = request.headers.get("authorization", "")
         token = given[7:] if given.lower().startswith("bearer ") else request.query_params.get("token", "")
         if not token or not secrets.compare_digest(token.encode(), config.token.encode()):
-            raise HTTPException(status_code=401, detail="a valid operator token is required",
-                                headers={"WWW-Authenticate": "Bearer"})
+            raise HTTPException(
+                status_code=401, detail="a valid operator token is required", headers={"WWW-Authenticate": "Bearer"}
+            )
         return holder["rt"]
 
     @app.get("/", include_in_schema=False)
@@ -92,11 +98,13 @@ def create_app(config: ServerConfig, runtime: TeleopRuntime | None = None) -> Fa
         session = rt.sessions.get(session_id)
         if session is None:
             raise HTTPException(404, "no such session (it may have timed out)")
+        if session.answered:
+            raise HTTPException(409, "this session has its answer already")
         try:
             await session.accept_answer(body.sdp, body.type)
-        except ValueError as e:
+        except Exception as e:  # whatever aiortc makes of a broken SDP, it is the client's error
             await session.close()
-            raise HTTPException(400, f"bad answer: {e}") from None
+            raise HTTPException(400, f"bad answer: {type(e).__name__}: {e}") from None
 
     @app.delete("/api/sessions/{session_id}", status_code=204)
     async def close_session(session_id: str, rt: TeleopRuntime = Depends(authorised)):

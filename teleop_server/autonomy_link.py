@@ -12,20 +12,29 @@ import logging
 import time
 from pathlib import Path
 
+from core.realtime import RealTimeLoop
 from sgraph_link.authority import NOBODY, OPERATOR
 from sgraph_link.handover import Handover
 from sgraph_link.timeline import Timeline
-from sim.realtime import RealTimeLoop
+from teleop_server.config import AUTONOMY_MODES
 
 log = logging.getLogger(__name__)
 
-AUTONOMY_MODES = ("none", "builtin", "external")
-
 
 class AutonomyLink:
-    def __init__(self, runtime, mode: str = "builtin", timeline_path: Path | None = None,
-                 long_loss_after: float = 10.0, start_level: int | None = None, explore_mode: str = "fast",
-                 rate_hz: float = 20.0, link_ok=None):
+    """The authority and the built-in autonomy, wired to the runtime's control loop and pages."""
+
+    def __init__(
+        self,
+        runtime,
+        mode: str = "builtin",
+        timeline_path: Path | None = None,
+        long_loss_after: float = 10.0,
+        start_level: int | None = None,
+        explore_mode: str = "fast",
+        rate_hz: float = 20.0,
+        link_ok=None,
+    ):
         if mode not in ("builtin", "external"):
             raise ValueError(f"autonomy must be one of {AUTONOMY_MODES}")
         self.runtime = runtime
@@ -86,8 +95,9 @@ class AutonomyLink:
             return
         h = self.handover
         if kind == "handover_answer":
-            t = h.event("accept" if body["answer"] == "accept" else "decline", f"operator {session.name}",
-                        id=body["request"])
+            t = h.event(
+                "accept" if body["answer"] == "accept" else "decline", f"operator {session.name}", id=body["request"]
+            )
         elif kind == "release_to_autonomy":
             t = h.event("release", f"operator {session.name}", level=int(body["level"]))
         elif kind == "select_job":
@@ -114,18 +124,25 @@ class AutonomyLink:
     def _on_transition(self, t, source) -> None:
         if t.event == "request_teleop":
             r = t.after.pending
-            self.runtime.broadcast({"type": "handover_request", "id": r.id, "reason": r.reason, "object": r.object,
-                                    "node": r.node})
+            self.runtime.broadcast(
+                {"type": "handover_request", "id": r.id, "reason": r.reason, "object": r.object, "node": r.node}
+            )
         self.runtime.broadcast({"type": "authority", "event": t.event, "reason": t.reason} | self.snapshot())
         if t.before.commander == OPERATOR and t.after.commander != OPERATOR:
             self.runtime.robot.stop_base()  # the operator's last base command must not run on
 
     def snapshot(self) -> dict:
         s = self.handover.state
-        out = {"commander": s.commander, "level": s.level, "estopped": s.estopped, "link": s.link,
-               "returning": s.returning,
-               "request": None if s.pending is None else {"id": s.pending.id, "reason": s.pending.reason,
-                                                          "object": s.pending.object}}
+        out = {
+            "commander": s.commander,
+            "level": s.level,
+            "estopped": s.estopped,
+            "link": s.link,
+            "returning": s.returning,
+            "request": None
+            if s.pending is None
+            else {"id": s.pending.id, "reason": s.pending.reason, "object": s.pending.object},
+        }
         if self.autonomy is not None:
             a = self.autonomy
             out["autonomy"] = a.status()

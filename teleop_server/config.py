@@ -5,16 +5,33 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from teleop_server.control_loop import ControlSettings
+from pedal.mapping import MappingConfig
 
 CODECS = ("h264", "vp8")
 PIPELINES = ("low-latency", "aiortc-default")
 PLAYOUT_DELAYS = ("zero", "browser")
+AUTONOMY_MODES = ("none", "builtin", "external")
+EXPLORE_MODES = ("fast", "thorough")
+START_LEVELS = (1, 2, 3)
 DEFAULT_STATE_DIR = Path.home() / ".config" / "teleop"
 
 
 @dataclass
+class ControlSettings:
+    """Rates and timeouts of the control loop, and the base devices' mapping."""
+
+    rate_hz: float = 500.0  # a new controller sample waits at most 2 ms for its tick
+    heartbeat_timeout: float = 0.3  # s without a heartbeat: base stops, arm holds
+    base_command_timeout: float = 0.3  # each base command expires by itself after this
+    max_sample_lateness: float = 0.2  # s later than the fastest sample seen: too old to use
+    realtime_priority: int | None = 20  # SCHED_FIFO priority of the loop's thread, where allowed
+    mapping: MappingConfig = field(default_factory=MappingConfig)
+
+
+@dataclass
 class VideoSettings:
+    """The stream: codec, rate, size, bitrates, pipeline and playout delay."""
+
     codec: str = "h264"  # preferred; the other stays offered as a fallback
     fps: float = 30.0
     eye_size: int = 960  # pixels per eye, square; the stream is 2 * eye_size wide
@@ -39,15 +56,21 @@ class VideoSettings:
 
 @dataclass
 class ServerConfig:
+    """Everything `teleop serve` is told."""
+
     host: str = "0.0.0.0"
     port: int = 8443
     token: str | None = None  # None: a fresh random token is printed at start
     http: bool = False  # plain HTTP: only for localhost (WebXR needs a secure context elsewhere)
-    robot: str = "sim"
+    robot: str = "sim"  # a robot backend in hardware.registry
+    robot_options: dict = field(default_factory=dict)  # that backend's Config fields
+    camera: str = "sim"  # a camera backend in hardware.registry
+    camera_options: dict = field(default_factory=dict)
     state_dir: Path = DEFAULT_STATE_DIR  # certificate, saved settings
     loopback_ice: bool = False  # offer 127.0.0.1 (same-machine clients in an isolated namespace)
-    pedal: str | None = None  # serial port or pty of the foot pedal
-    pedal_operator: str = "default"  # whose saved calibration to use
+    # Base input devices in priority order, each (registry name, options); the headset's
+    # thumbstick always comes after them. A pedal: ("pedal", {"port": PORT, "operator": NAME}).
+    inputs: list = field(default_factory=list)
     video: VideoSettings = field(default_factory=VideoSettings)
     control: ControlSettings = field(default_factory=ControlSettings)
     autonomy: str = "none"  # none, builtin (the S-graph autonomy here), external (an S-graph system via the API)

@@ -1,4 +1,4 @@
-"""The server's control loop: newest controller sample -> IK -> arm, pedal -> base.
+"""The server's control loop: newest controller sample -> IK -> arm, input devices -> base.
 
 It runs on its own thread at a fixed rate (500 Hz by default; the IK and smoothing
 run at the same rate). Inputs arrive from
@@ -21,36 +21,26 @@ import dataclasses
 import logging
 import threading
 import time
-from dataclasses import dataclass, field
-from typing import Callable
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
+from core.realtime import RealTimeLoop
+from core.stats import percentiles
+from hardware.input_device import ControllerSample, InputDevice
+from hardware.robot import Robot
 from ik.arm_teleop import ArmTeleop
 from ik.config import load as load_arm_config
-from ik.retarget import ControllerSample
-from pedal.mapping import Calibration, MappingConfig, sample_to_velocity, thumbstick_to_velocity
-from sim.interface import Robot
-from sim.realtime import RealTimeLoop, percentiles
+from teleop_server.config import ControlSettings
+from teleop_server.headset_input import HeadsetThumbstick
 from teleop_server.messages import PoseMessage, Rejections
 
 log = logging.getLogger(__name__)
 
 #: The arm follows this hand.
 ARM_HAND = "right"
-#: The thumbstick of this hand drives the base when there is no pedal.
-BASE_HAND = "left"
 GRIP_PRESSED = 0.5
-
-
-@dataclass
-class ControlSettings:
-    rate_hz: float = 500.0  # a new controller sample waits at most 2 ms for its tick
-    heartbeat_timeout: float = 0.3  # s without a heartbeat: base stops, arm holds
-    base_command_timeout: float = 0.3  # each base command expires by itself after this
-    max_sample_lateness: float = 0.2  # s later than the fastest sample seen: too old to use
-    realtime_priority: int | None = 20  # SCHED_FIFO priority of the loop's thread, where allowed
-    mapping: MappingConfig = field(default_factory=MappingConfig)
 
 
 class ClockMapper:
@@ -89,9 +79,20 @@ class ControlTimes:
 
 
 class ControlLoop:
-    def __init__(self, robot: Robot, arm: ArmTeleop | None = None, settings: ControlSettings | None = None,
-                 pedal=None, calibration: Calibration | None = None,
-                 commander: Callable[[], str] | None = None):
+    """The fixed-rate loop that turns the operator's newest input into robot commands.
+
+    `inputs` are the base devices in priority order (a pedal first); the headset's
+    thumbstick is always last. The first present device drives the base.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        arm: ArmTeleop | None = None,
+        settings: ControlSettings | None = None,
+        inputs: list[InputDevice] = (),
+        commander: Callable[[], str] | None = None,
+    ):
         self.robot = robot
         self.settings = settings or ControlSettings()
         state = robot.state()
@@ -99,14 +100,13 @@ class ControlLoop:
             config = dataclasses.replace(load_arm_config(), control_rate_hz=self.settings.rate_hz)
             arm = ArmTeleop(config, q0=state.arm_q, gripper0=state.gripper_opening)
         self.arm = arm
-        self.pedal = pedal
-        self.calibration = calibration or Calibration.default()
+        self.thumbstick = HeadsetThumbstick(self.settings.mapping, self.settings.heartbeat_timeout)
+        self.inputs: list[InputDevice] = [*inputs, self.thumbstick]
         self._commander = commander
         self._lock = threading.Lock()
         self._holder: str | None = None
         self._pose: PoseMessage | None = None
         self._pose_arrival = 0.0  # wall clock
-        self._pose_arrival_mono = 0.0
         self._pose_fresh = False
         self._last_t: float | None = None
         self._clock = ClockMapper()
@@ -123,11 +123,10 @@ class ControlLoop:
         self.events: list[dict] = []  # operator lost / back, for the authority and the HUD
         self.timings: collections.deque[ControlTimes] = collections.deque(maxlen=20000)
         self.tick_times: collections.deque[float] = collections.deque(maxlen=20000)
-        self.pedal_used: collections.deque = collections.deque(maxlen=20000)  # (seq, monotonic) first use
-        self._pedal_seq = None
         self.on_event: Callable[[dict], None] | None = None
-        self._loop = RealTimeLoop(self._tick, 1.0 / self.settings.rate_hz, "control",
-                                  realtime_priority=self.settings.realtime_priority)
+        self._loop = RealTimeLoop(
+            self._tick, 1.0 / self.settings.rate_hz, "control", realtime_priority=self.settings.realtime_priority
+        )
 
     # -- lifecycle -------------------------------------------------------------------
     def start(self) -> None:
@@ -158,6 +157,7 @@ class ControlLoop:
             self._holder = client_id
             self._pose = None
             self._pose_fresh = False
+            self.thumbstick.clear()
             self._last_t = None
             self._clock = ClockMapper()
             self._heartbeat = time.monotonic() if client_id else -float("inf")
@@ -188,8 +188,9 @@ class ControlLoop:
                 reason = "late" if lateness > self.settings.max_sample_lateness else None
             if reason is None:
                 self._pose, self._last_t = msg, msg.t
-                self._pose_arrival, self._pose_arrival_mono = arrival, arrival_mono
+                self._pose_arrival = arrival
                 self._pose_fresh = True
+                self.thumbstick.feed(msg, arrival_mono)
                 self._heartbeat = max(self._heartbeat, arrival_mono)
         if reason is not None:
             self.rejected.add(reason)
@@ -220,7 +221,7 @@ class ControlLoop:
             holder = self._holder
             msg, fresh = self._pose, self._pose_fresh
             self._pose_fresh = False
-            arrival, arrival_mono = self._pose_arrival, self._pose_arrival_mono
+            arrival = self._pose_arrival
             timeout = self.settings.heartbeat_timeout
             heard_until = now if self._heard_until is None else self._heard_until
             live = holder is not None and heard_until - self._heartbeat <= timeout
@@ -234,17 +235,22 @@ class ControlLoop:
         if live != self.live:
             self.live = live
             if holder is not None:
-                self._emit({"type": "operator_back" if live else "operator_lost", "client": holder,
-                            "time": time.time()})
+                self._emit(
+                    {"type": "operator_back" if live else "operator_lost", "client": holder, "time": time.time()}
+                )
         operating = live and not deaf and self.commander() == "operator"
         if not operating:
             self.arm.hold()
             fresh = False
         if fresh and ARM_HAND in msg.hands:
             h = msg.hands[ARM_HAND]
-            sample = ControllerSample(t=msg.t / 1e3 + clock_offset, position=h.pose.position,
-                                      orientation=h.pose.orientation, grip=h.grip >= GRIP_PRESSED,
-                                      trigger=h.trigger)
+            sample = ControllerSample(
+                t=msg.t / 1e3 + clock_offset,
+                position=h.pose.position,
+                orientation=h.pose.orientation,
+                grip=h.grip >= GRIP_PRESSED,
+                trigger=h.trigger,
+            )
             if (reason := self.arm.feed(sample)) is not None:
                 self.rejected.add(reason)
                 fresh = False
@@ -258,25 +264,25 @@ class ControlLoop:
         if fresh:
             self.timings.append(ControlTimes(msg.t / 1e3, arrival, time.time()))
         if operating:
-            vx, wz = self._base_command(msg, now - arrival_mono)
+            vx, wz = self._base_command(now)
             self.robot.command_base(vx, 0.0, wz, timeout=self.settings.base_command_timeout)
         elif self.base_source != "none":
             self.robot.stop_base()
             self.base_velocity, self.base_source = (0.0, 0.0), "none"
         self.tick_times.append(time.perf_counter() - t0)
 
-    def _base_command(self, msg: PoseMessage | None, pose_age: float) -> tuple[float, float]:
-        cfg = self.settings.mapping
-        if self.pedal is not None and self.pedal.connected.is_set():
-            sample, age = self.pedal.latest()
-            v, source = sample_to_velocity(sample, age, self.calibration, cfg), "pedal"
-            if sample is not None and sample.seq != self._pedal_seq:
-                self._pedal_seq = sample.seq
-                self.pedal_used.append((sample.seq, time.monotonic()))
-        elif msg is not None and BASE_HAND in msg.hands and pose_age <= self.settings.heartbeat_timeout:
-            v, source = thumbstick_to_velocity(*msg.hands[BASE_HAND].thumbstick, cfg), "thumbstick"
-        else:
-            v, source = (0.0, 0.0), "none"
+    def _base_command(self, now: float) -> tuple[float, float]:
+        """The first present device in priority order drives the base; none: zero."""
+        v, source = (0.0, 0.0), "none"
+        for device in self.inputs:
+            try:
+                reading = device.base_velocity(now)
+            except Exception:
+                log.exception("input device %s failed", device.name)
+                continue
+            if reading is not None:
+                v, source = (reading.v_x, reading.yaw_rate), reading.source
+                break
         self.base_velocity, self.base_source = v, source
         return v
 

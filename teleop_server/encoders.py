@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import fractions
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import av
 from aiortc.codecs.h264 import H264Encoder
@@ -22,13 +22,18 @@ OnEncoded = Callable[[object, float, float, int], None]  # (frame, start, end, b
 
 
 class LowLatencyH264Encoder(H264Encoder):
+    """aiortc's H.264 packetisation over libx264 ultrafast/zero-latency, timed per frame."""
+
     def __init__(self, fps: float = 30.0):
         super().__init__()
         self.fps = fps
 
     def _encode_frame(self, frame: av.VideoFrame, force_keyframe: bool):
-        if self.codec and (frame.width != self.codec.width or frame.height != self.codec.height
-                           or abs(self.target_bitrate - self.codec.bit_rate) / self.codec.bit_rate > 0.1):
+        if self.codec and (
+            frame.width != self.codec.width
+            or frame.height != self.codec.height
+            or abs(self.target_bitrate - self.codec.bit_rate) / self.codec.bit_rate > 0.1
+        ):
             self.buffer_data = b""
             self.buffer_pts = None
             self.codec = None
@@ -49,7 +54,7 @@ class LowLatencyH264Encoder(H264Encoder):
                 "profile": "baseline",
                 "sliced-threads": "1",
                 "x264-params": f"vbv-maxrate={self.target_bitrate // 1000}:"
-                               f"vbv-bufsize={max(1, self.target_bitrate // 1000 // rate * 2)}:keyint=600",
+                f"vbv-bufsize={max(1, self.target_bitrate // 1000 // rate * 2)}:keyint=600",
             }
             self.codec.profile = "Baseline"
         data = b"".join(bytes(p) for p in self.codec.encode(frame))

@@ -21,6 +21,8 @@ HIGH, LOW = 235, 16  # video-range luma for a white and a black cell
 
 @dataclass(frozen=True)
 class MarkerLayout:
+    """Where the frame marker's cells are in the side-by-side frame."""
+
     x: int  # left edge of the grid, pixels
     y: int  # top edge
     cell: int  # cell side, pixels
@@ -29,7 +31,7 @@ class MarkerLayout:
     number_bits: int = NUMBER_BITS
 
     @classmethod
-    def for_frame(cls, height: int, eye_width: int) -> "MarkerLayout":
+    def for_frame(cls, height: int, eye_width: int) -> MarkerLayout:
         cell = max(4, eye_width // 60)
         margin = cell // 2
         layout = cls(x=margin, y=height - margin - ROWS * cell, cell=cell)
@@ -63,7 +65,7 @@ def stamp(luma: np.ndarray, number: int, layout: MarkerLayout) -> None:
     for i, bit in enumerate(_bits(number)):
         r, k = divmod(i, layout.cols)
         y, x = layout.y + r * c, layout.x + k * c
-        luma[y:y + c, x:x + c] = HIGH if bit else LOW
+        luma[y : y + c, x : x + c] = HIGH if bit else LOW
 
 
 def read(luma: np.ndarray, layout: MarkerLayout) -> int | None:
@@ -74,7 +76,7 @@ def read(luma: np.ndarray, layout: MarkerLayout) -> int | None:
     for i in range(layout.cols * layout.rows):
         r, k = divmod(i, layout.cols)
         y, x = layout.y + r * c + c // 2, layout.x + k * c + c // 2
-        patch = luma[y - q:y + q, x - q:x + q]
+        patch = luma[y - q : y + q, x - q : x + q]
         if patch.size == 0:
             return None
         word = (word << 1) | int(patch.mean() > (HIGH + LOW) / 2)

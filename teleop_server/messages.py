@@ -18,10 +18,21 @@ MAX_POSE_BYTES = 4096
 MAX_CONTROL_BYTES = 16384
 MAX_POSITION = 50.0  # m from the XR origin
 HANDS = ("left", "right")
-CONTROL_TYPES = frozenset({
-    "heartbeat", "ping", "take_control", "release_control", "frames", "handover_answer",
-    "release_to_autonomy", "select_job", "estop", "reset", "hello",
-})
+CONTROL_TYPES = frozenset(
+    {
+        "heartbeat",
+        "ping",
+        "take_control",
+        "release_control",
+        "frames",
+        "handover_answer",
+        "release_to_autonomy",
+        "select_job",
+        "estop",
+        "reset",
+        "hello",
+    }
+)
 
 
 class MessageError(ValueError):
@@ -30,12 +41,16 @@ class MessageError(ValueError):
 
 @dataclass(frozen=True)
 class Pose:
+    """A position and a unit quaternion (x, y, z, w), WebXR frame."""
+
     position: tuple[float, float, float]
     orientation: tuple[float, float, float, float]
 
 
 @dataclass(frozen=True)
 class HandInput:
+    """One controller in a pose message: pose, grip, trigger, thumbstick, buttons."""
+
     pose: Pose
     grip: float  # 0..1
     trigger: float  # 0..1
@@ -54,6 +69,8 @@ class HandInput:
 
 @dataclass(frozen=True)
 class PoseMessage:
+    """One validated pose message from the page: client time, head and hands."""
+
     seq: int
     t: float  # client wall clock, ms since the epoch
     source: str  # "xr" (headset) or "desktop" (the fallback page)
@@ -63,6 +80,8 @@ class PoseMessage:
 
 @dataclass(frozen=True)
 class ControlMessage:
+    """One validated message on the reliable control channel: its type and body."""
+
     type: str
     body: dict
 
@@ -165,8 +184,10 @@ def parse_control(raw) -> ControlMessage:
             raise MessageError("frames.items must be a list of at most 256 reports")
         for it in items:
             if not isinstance(it, list) or len(it) not in (3, 6, 7):
-                raise MessageError("a frame report is [marker, presented_ms, decoded_ms] "
-                                   "(+ [received_ms, processing_ms, presentation_ms] (+ [rtp_timestamp]))")
+                raise MessageError(
+                    "a frame report is [marker, presented_ms, decoded_ms] "
+                    "(+ [received_ms, processing_ms, presentation_ms] (+ [rtp_timestamp]))"
+                )
             _number(it[0], "marker", 0, 2**20)
             _number(it[1], "presented", 0.0, 1e14)
             _number(it[2], "decoded", 0.0, 1e14)

@@ -8,20 +8,24 @@ operator or the autonomy commands the robot is sgraph_link's authority.
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 Notify = Callable[[dict], None]
 
 
 @dataclass
 class Client:
+    """A connected page as the arbiter knows it: id, name and how to tell it things."""
+
     id: str
     name: str
     notify: Notify  # sends an event to this client's page
 
 
 class ControlArbiter:
+    """One operator at a time among the connected clients; take-over is explicit."""
+
     def __init__(self):
         self._lock = threading.Lock()
         self._clients: dict[str, Client] = {}
@@ -55,14 +59,14 @@ class ControlArbiter:
             taker = self._clients[client_id].name
         if previous is not None:
             previous.notify({"type": "control_lost", "by": taker})
-        self._broadcast()
+        self.broadcast()
 
     def release(self, client_id: str) -> None:
         with self._lock:
             if self.holder != client_id:
                 return
             self._set(None, "released")
-        self._broadcast()
+        self.broadcast()
 
     def is_holder(self, client_id: str) -> bool:
         return self.holder == client_id
@@ -75,7 +79,8 @@ class ControlArbiter:
         self.holder = holder
         self.log.append({"holder": holder, "reason": reason})
 
-    def _broadcast(self) -> None:
+    def broadcast(self) -> None:
+        """Tell every client who holds control now (and whether it is them)."""
         with self._lock:
             clients = list(self._clients.values())
             holder = self._clients[self.holder].name if self.holder in self._clients else None

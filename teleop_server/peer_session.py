@@ -13,18 +13,17 @@ import collections
 import logging
 import secrets
 import time
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 from aiortc import RTCConfiguration, RTCPeerConnection, RTCRtpSender, RTCSessionDescription
 
-from sim.realtime import percentiles
+from core.stats import percentiles
 from teleop_server import frame_marker
+from teleop_server.config import ServerConfig
+from teleop_server.control_loop import ControlLoop
 from teleop_server.messages import MessageError, RateLimit, Rejections, dumps, parse_control, parse_pose
 from teleop_server.operators import Client
-from teleop_server.video_track import PlainAiortcTrack, StereoVideoTrack
-
-if TYPE_CHECKING:
-    from teleop_server.runtime import TeleopRuntime
+from teleop_server.video_track import FrameSource, PlainAiortcTrack, StereoVideoTrack
 
 log = logging.getLogger(__name__)
 
@@ -48,14 +47,40 @@ def codec_preferences(preferred: str):
     return media + [c for c in codecs if c.mimeType == "video/rtx"]
 
 
+class SessionHost(Protocol):
+    """What a session needs of the stack that hosts it (the runtime): so this module
+    never imports the runtime, which creates sessions."""
+
+    config: ServerConfig
+    control: ControlLoop
+    frames: FrameSource
+    low_latency: bool
+    loop: asyncio.AbstractEventLoop | None
+
+    def join(self, session: PeerSession) -> bool: ...
+
+    def leave(self, session: PeerSession) -> None: ...
+
+    def take_control(self, client_id: str) -> None: ...
+
+    def release_control(self, client_id: str) -> None: ...
+
+    def authority_message(self, session: PeerSession, kind: str, body: dict) -> None: ...
+
+    def telemetry(self, session: PeerSession | None = None) -> dict: ...
+
+
 class PeerSession:
-    def __init__(self, runtime: "TeleopRuntime", name: str, want_control: bool, client_key: str | None = None):
+    """One connected page: its peer connection, data channels, rate limits and reports."""
+
+    def __init__(self, runtime: SessionHost, name: str, want_control: bool, client_key: str | None = None):
         self.runtime = runtime
         self.id = secrets.token_hex(8)
         self.client_key = client_key
         self.last_seen = time.monotonic()
         self.name = name[:64] or "operator"
         self.want_control = want_control
+        self.answered = False  # one answer per offer: a second is refused
         self.created = time.time()
         self.rejected = Rejections()
         self.received = collections.Counter()
@@ -92,6 +117,7 @@ class PeerSession:
     async def accept_answer(self, sdp: str, kind: str = "answer") -> None:
         if kind != "answer":
             raise ValueError("expected an SDP answer")
+        self.answered = True
         await self.pc.setRemoteDescription(RTCSessionDescription(sdp=sdp, type="answer"))
 
     @property
@@ -109,9 +135,16 @@ class PeerSession:
 
     def _on_open(self) -> None:
         in_control = self._join()
-        self.send({"type": "welcome", "id": self.id, "in_control": in_control,
-                   "video": self.runtime.frames.describe(), "server_time": time.time() * 1e3,
-                   "heartbeat_timeout": self.runtime.config.control.heartbeat_timeout})
+        self.send(
+            {
+                "type": "welcome",
+                "id": self.id,
+                "in_control": in_control,
+                "video": self.runtime.frames.describe(),
+                "server_time": time.time() * 1e3,
+                "heartbeat_timeout": self.runtime.config.control.heartbeat_timeout,
+            }
+        )
         self._telemetry = asyncio.ensure_future(self._telemetry_loop())
 
     async def _on_state(self) -> None:
@@ -185,8 +218,10 @@ class PeerSession:
                 self.rejected.add("frame report: unknown frame")
                 continue
             extra = (item[3] / 1e3, item[4] / 1e3, item[5] / 1e3) if len(item) >= 6 else (None, None, None)
-            self.frame_latency.append((number, times.capture, times.converted, times.sent,
-                                       decoded_ms / 1e3, presented_ms / 1e3, times) + extra)
+            self.frame_latency.append(
+                (number, times.capture, times.converted, times.sent, decoded_ms / 1e3, presented_ms / 1e3, times)
+                + extra
+            )
 
     # -- outgoing --------------------------------------------------------------------
     def send(self, event: dict) -> None:
@@ -208,8 +243,11 @@ class PeerSession:
     def latency_summary(self) -> dict:
         rows = list(self.frame_latency)
         g2g = [(r[5] - r[1]) * 1e3 for r in rows]  # presented - capture
-        return {"frames": len(rows), "glass_to_glass_ms": percentiles(g2g),
-                "pose_one_way_ms": percentiles(list(self.pose_oneway))}
+        return {
+            "frames": len(rows),
+            "glass_to_glass_ms": percentiles(g2g),
+            "pose_one_way_ms": percentiles(list(self.pose_oneway)),
+        }
 
     async def _telemetry_loop(self) -> None:
         period = 1.0 / self.runtime.config.telemetry_hz
@@ -220,11 +258,14 @@ class PeerSession:
                 try:
                     recent = list(self.frame_latency)[-60:]
                     g2g = [(r[5] - r[1]) * 1e3 for r in recent]
-                    self.send(self.runtime.telemetry(self) | {
-                        "glass_to_glass_ms": percentiles(g2g, (50, 95)) if g2g else None,
-                        "rejected": self.rejected.total,
-                        "frames_sent": self.track.sent,
-                    })
+                    self.send(
+                        self.runtime.telemetry(self)
+                        | {
+                            "glass_to_glass_ms": percentiles(g2g, (50, 95)) if g2g else None,
+                            "rejected": self.rejected.total,
+                            "frames_sent": self.track.sent,
+                        }
+                    )
                 except Exception:  # one bad snapshot must not end the page's telemetry
                     failures += 1
                     if failures == 1 or failures % 100 == 0:

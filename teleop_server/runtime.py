@@ -7,18 +7,22 @@ started and stopped here, in order, so Ctrl-C leaves the robot stopped.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import logging
 import os
 import sys
 import time
 
-from sim.interface import Robot
+from hardware import registry
+from hardware.camera import StereoCamera
+from hardware.input_device import InputDevice
+from hardware.robot import Robot
+from teleop_server import webrtc_compat
 from teleop_server.config import ServerConfig
 from teleop_server.control_loop import ControlLoop
 from teleop_server.operators import ControlArbiter
 from teleop_server.peer_session import PeerSession
 from teleop_server.video_track import FrameSource
-from teleop_server import webrtc_compat
 
 log = logging.getLogger(__name__)
 
@@ -27,44 +31,65 @@ LISTEN_PERIOD = 0.02  # s between "still reading" marks for the control loop's w
 
 
 def make_robot(config: ServerConfig) -> Robot:
-    if config.robot != "sim":
-        raise ValueError(f"unknown robot backend {config.robot!r} (available: sim)")
-    from sim import description as desc
-    from sim.robot import SimRobot
+    """The configured robot backend (`--robot`), from the registry."""
+    return registry.create(registry.ROBOT, config.robot, config.robot_options)
 
-    return SimRobot(eye_size=config.video.eye_size, camera_fps=config.video.fps, arm_q=desc.ARM_READY)
+
+def make_camera(config: ServerConfig, robot: Robot) -> StereoCamera:
+    """The configured camera backend (`--camera`); the stream's eye size and rate are
+    what it is asked for, where it takes them."""
+    cls = registry.load(registry.CAMERA, config.camera)
+    fields = {f.name for f in dataclasses.fields(cls.Config)}
+    asked = {"eye_size": config.video.eye_size, "fps": config.video.fps}
+    options = {k: v for k, v in asked.items() if k in fields} | dict(config.camera_options)
+    return registry.create(registry.CAMERA, config.camera, options, robot=robot)
+
+
+def make_inputs(config: ServerConfig) -> list[InputDevice]:
+    """The configured base devices (`--pedal`, `--input`), in priority order."""
+    devices = []
+    for name, options in config.inputs:
+        cls = registry.load(registry.INPUT, name)
+        if any(f.name == "mapping" for f in dataclasses.fields(cls.Config)):
+            options = {"mapping": config.control.mapping} | dict(options)
+        devices.append(registry.create(registry.INPUT, name, options))
+    return devices
 
 
 class TeleopRuntime:
-    def __init__(self, config: ServerConfig, robot: Robot | None = None):
+    """The robot, its camera, the input devices, the control loop, the operator
+    arbitration, the authority and the pages' sessions, started and stopped in order."""
+
+    def __init__(
+        self,
+        config: ServerConfig,
+        robot: Robot | None = None,
+        camera: StereoCamera | None = None,
+        inputs: list[InputDevice] | None = None,
+    ):
         self.config = config
         webrtc_compat.apply(loopback=config.loopback_ice)
         v = config.video
         self.low_latency = v.pipeline == "low-latency"
         webrtc_compat.ask_for_zero_playout_delay(self.low_latency and v.playout_delay == "zero")
         if self.low_latency:  # the baseline keeps aiortc's own bitrates
-            webrtc_compat.set_video_bitrate("h264", webrtc_compat.BitrateLimits(v.bitrate_start, v.bitrate_min,
-                                                                                v.bitrate_max))
-            webrtc_compat.set_video_bitrate("vp8", webrtc_compat.BitrateLimits(
-                min(v.bitrate_start, 1_500_000), min(v.bitrate_min, 250_000), v.bitrate_max))
+            webrtc_compat.set_video_bitrate(
+                "h264", webrtc_compat.BitrateLimits(v.bitrate_start, v.bitrate_min, v.bitrate_max)
+            )
+            webrtc_compat.set_video_bitrate(
+                "vp8",
+                webrtc_compat.BitrateLimits(
+                    min(v.bitrate_start, 1_500_000), min(v.bitrate_min, 250_000), v.bitrate_max
+                ),
+            )
         self.robot = robot or make_robot(config)
-        self.frames = FrameSource(self.robot, rgb=not self.low_latency)
+        self.camera = camera or make_camera(config, self.robot)
+        self.frames = FrameSource(self.camera, rgb=not self.low_latency)
         from teleop_server import encoders
 
         encoders.install(self.low_latency, v.fps, self.frames.on_encoded)
-        self.pedal = None
-        if config.pedal:
-            from pedal.calibration import calibration_path
-            from pedal.mapping import Calibration
-            from pedal.reader import PedalReader
-
-            path = calibration_path(config.pedal_operator)
-            self.calibration = Calibration.load(path) if path.exists() else Calibration.default()
-            self.pedal = PedalReader(config.pedal)
-        else:
-            self.calibration = None
-        self.control = ControlLoop(self.robot, settings=config.control, pedal=self.pedal,
-                                   calibration=self.calibration)
+        self.inputs = make_inputs(config) if inputs is None else list(inputs)
+        self.control = ControlLoop(self.robot, settings=config.control, inputs=self.inputs)
         self.control.on_event = self._on_control_event
         self.arbiter = ControlArbiter()
         self.sessions: dict[str, PeerSession] = {}
@@ -75,9 +100,14 @@ class TeleopRuntime:
         if config.autonomy != "none":
             from teleop_server.autonomy_link import AutonomyLink
 
-            self.authority = AutonomyLink(self, config.autonomy, timeline_path=config.timeline,
-                                          long_loss_after=config.long_loss_after, start_level=config.start_level,
-                                          explore_mode=config.explore_mode)
+            self.authority = AutonomyLink(
+                self,
+                config.autonomy,
+                timeline_path=config.timeline,
+                long_loss_after=config.long_loss_after,
+                start_level=config.start_level,
+                explore_mode=config.explore_mode,
+            )
 
     # -- lifecycle -------------------------------------------------------------------
     def start(self) -> None:
@@ -86,14 +116,17 @@ class TeleopRuntime:
         sys.setswitchinterval(GIL_SWITCH_INTERVAL)
         self.loop = asyncio.get_running_loop()
         self.robot.start()
-        if self.pedal is not None:
-            self.pedal.start()
+        self.camera.start()
+        for device in self.inputs:
+            device.start()
         self.control.start()
         if self.authority is not None:
             self.authority.start()
         self.started = time.time()
-        self._tasks = [asyncio.ensure_future(self._reap_sessions()),
-                       asyncio.ensure_future(self._tell_control_we_listen())]
+        self._tasks = [
+            asyncio.ensure_future(self._reap_sessions()),
+            asyncio.ensure_future(self._tell_control_we_listen()),
+        ]
 
     async def _tell_control_we_listen(self) -> None:
         """Lets the control loop tell a silent operator from a server too busy to read."""
@@ -129,15 +162,16 @@ class TeleopRuntime:
         if self.authority is not None:
             self.authority.stop()
         self.control.stop()
-        if self.pedal is not None:
-            self.pedal.stop()
+        for device in self.inputs:
+            device.stop()
         self.robot.stop_base()
-        close = getattr(self.robot, "close", None)
-        (close or self.robot.stop)()
+        self.camera.stop()
+        self.robot.close()
 
     # -- sessions --------------------------------------------------------------------
-    async def open_session(self, name: str, want_control: bool, client_key: str | None = None
-                           ) -> tuple[PeerSession, dict]:
+    async def open_session(
+        self, name: str, want_control: bool, client_key: str | None = None
+    ) -> tuple[PeerSession, dict]:
         session = PeerSession(self, name, want_control, client_key)
         self.sessions[session.id] = session
         try:
@@ -149,8 +183,11 @@ class TeleopRuntime:
 
     def join(self, session: PeerSession) -> bool:
         # The same page reconnecting: its old session is dead; the new one takes its place.
-        for old in [s for s in self.sessions.values() if s is not session and session.client_key
-                    and s.client_key == session.client_key]:
+        for old in [
+            s
+            for s in self.sessions.values()
+            if s is not session and session.client_key and s.client_key == session.client_key
+        ]:
             was_holder = self.arbiter.is_holder(old.id)
             self.sessions.pop(old.id, None)
             self.arbiter.leave(old.id)
@@ -158,7 +195,7 @@ class TeleopRuntime:
             asyncio.ensure_future(old.close())
         got = self.arbiter.join(session.client, session.want_control)
         self.control.set_holder(self.arbiter.holder)
-        self.arbiter._broadcast()
+        self.arbiter.broadcast()
         if got and self.authority is not None:
             self.authority.operator_joined(session)
         return got
@@ -168,7 +205,7 @@ class TeleopRuntime:
         was_holder = self.arbiter.is_holder(session.id)
         self.arbiter.leave(session.id)
         self.control.set_holder(self.arbiter.holder)
-        self.arbiter._broadcast()
+        self.arbiter.broadcast()
         if was_holder and self.authority is not None:
             self.authority.operator_lost(f"operator {session.name} disconnected")
 
@@ -240,7 +277,8 @@ class TeleopRuntime:
             "base_source": c.base_source,
             "base_velocity": list(c.base_velocity),
             "robot": {"time": st.time, "base_pose": st.base_pose.tolist(), "gripper": st.gripper_opening},
-            "pedal": None if self.pedal is None else {"connected": self.pedal.connected.is_set()},
+            "pedal": next(({"connected": d.present()} for d in self.inputs if d.name == "pedal"), None),
+            "inputs": [{"name": d.name, "present": d.present()} for d in self.control.inputs],
             "authority": None if self.authority is None else self.authority.snapshot(),
         }
 
@@ -250,23 +288,55 @@ class TeleopRuntime:
         for sess in self.sessions.values():
             for row in list(sess.frame_latency):
                 number, _, _, _, decoded, presented, t, received, processing, presentation = row
-                frames.append([number, t.capture, t.rendered, t.converted, t.sent, t.encode_start, t.encode_end,
-                               t.encoded_bytes, t.render_ms, t.remap_ms, decoded, presented, received, processing,
-                               presentation])
-        robot = self.robot
+                frames.append(
+                    [
+                        number,
+                        t.capture,
+                        t.rendered,
+                        t.converted,
+                        t.sent,
+                        t.encode_start,
+                        t.encode_end,
+                        t.encoded_bytes,
+                        t.render_ms,
+                        t.remap_ms,
+                        decoded,
+                        presented,
+                        received,
+                        processing,
+                        presentation,
+                    ]
+                )
+        arm = self.robot.arm_timing()
         return {
             "pid": os.getpid(),
-            "frame_columns": ["number", "capture", "rendered", "converted", "sent", "encode_start", "encode_end",
-                              "bytes", "render_ms", "remap_ms", "decoded", "presented", "received", "processing",
-                              "presentation"],
+            "frame_columns": [
+                "number",
+                "capture",
+                "rendered",
+                "converted",
+                "sent",
+                "encode_start",
+                "encode_end",
+                "bytes",
+                "render_ms",
+                "remap_ms",
+                "decoded",
+                "presented",
+                "received",
+                "processing",
+                "presentation",
+            ],
             "frames": frames,
             "camera_frames": self.frames.frames,
-            "tracks": [{"sent": s.track.sent, "skipped": s.track.skipped,
-                        "reports_reattributed": s.track.rtp_index.corrected} for s in self.sessions.values()],
+            "tracks": [
+                {"sent": s.track.sent, "skipped": s.track.skipped, "reports_reattributed": s.track.rtp_index.corrected}
+                for s in self.sessions.values()
+            ],
             "control": [[c.created, c.arrived, c.applied] for c in list(self.control.timings)],
-            "arm_applied": [list(x) for x in list(getattr(robot, "arm_applied", []))],
-            "arm_onsets": list(getattr(robot, "arm_onsets", [])),
-            "pedal_used": [list(x) for x in list(self.control.pedal_used)],
+            "arm_applied": [list(x) for x in arm.applied],
+            "arm_onsets": list(arm.onsets),
+            "pedal_used": [list(x) for d in self.inputs for x in d.used()],
             "pose_one_way_ms": [v for sess in self.sessions.values() for v in list(sess.pose_oneway)],
             "control_tick_ms": [v * 1e3 for v in list(self.control.tick_times)],
         }
@@ -277,15 +347,21 @@ class TeleopRuntime:
         return t | {
             "uptime_s": time.time() - self.started,
             "clients": self.arbiter.clients(),
-            "video": self.frames.describe() | {"codec": self.config.video.codec, "fps": self.config.video.fps,
-                                               "frames": self.frames.frames},
-            "control": {"rate_hz": self.config.control.rate_hz, "ticks": c_stats(self.control),
-                        "rejected": dict(self.control.rejected), "network_stalls": self.control.stalls,
-                        "scheduling": self.control.scheduling}
+            "video": self.frames.describe()
+            | {"codec": self.config.video.codec, "fps": self.config.video.fps, "frames": self.frames.frames},
+            "control": {
+                "rate_hz": self.config.control.rate_hz,
+                "ticks": c_stats(self.control),
+                "rejected": dict(self.control.rejected),
+                "network_stalls": self.control.stalls,
+                "scheduling": self.control.scheduling,
+            }
             | self.control.latency_summary(),
-            "sessions": {s.id: {"name": s.name, "rejected": dict(s.rejected), "received": dict(s.received),
-                                "codec": s.codec} | s.latency_summary()
-                         for s in self.sessions.values()},
+            "sessions": {
+                s.id: {"name": s.name, "rejected": dict(s.rejected), "received": dict(s.received), "codec": s.codec}
+                | s.latency_summary()
+                for s in self.sessions.values()
+            },
         }
 
 

@@ -29,8 +29,9 @@ def _uvicorn_config(config: ServerConfig, log_level: str = "warning", app=None) 
     if not config.http:
         cert, key, _ = ensure_certificate(config.state_dir / "tls")
         kwargs = {"ssl_certfile": str(cert), "ssl_keyfile": str(key)}
-    return uvicorn.Config(app, host=config.host, port=config.port, log_level=log_level,
-                          timeout_graceful_shutdown=3, ws="none", **kwargs)
+    return uvicorn.Config(
+        app, host=config.host, port=config.port, log_level=log_level, timeout_graceful_shutdown=3, ws="none", **kwargs
+    )
 
 
 def banner(config: ServerConfig) -> str:
@@ -103,7 +104,7 @@ class ServerThread:
     def runtime(self):
         return self.app.state.runtime
 
-    def start(self) -> "ServerThread":
+    def start(self) -> ServerThread:
         self._thread.start()
         deadline = time.time() + self.startup_timeout
         while not self.server.started:

@@ -7,46 +7,137 @@ import logging
 from pathlib import Path
 
 
+def parse_options(text: str) -> tuple[str, dict]:
+    """ "NAME" or "NAME:key=value,key=value" -> (NAME, {key: value}); numbers become numbers."""
+    name, _, rest = text.partition(":")
+    options = {}
+    for item in filter(None, rest.split(",")):
+        key, eq, value = item.partition("=")
+        if not eq or not key:
+            raise argparse.ArgumentTypeError(f"expected key=value in {text!r}, got {item!r}")
+        for convert in (int, float):
+            try:
+                value = convert(value)
+                break
+            except ValueError:
+                pass
+        options[key.strip().replace("-", "_")] = value
+    return name.strip(), options
+
+
 def add_parser(sub) -> None:
-    from teleop_server.config import CODECS, DEFAULT_STATE_DIR, PLAYOUT_DELAYS, ServerConfig, VideoSettings
+    from hardware import registry
+    from teleop_server.config import (
+        AUTONOMY_MODES,
+        CODECS,
+        DEFAULT_STATE_DIR,
+        EXPLORE_MODES,
+        PIPELINES,
+        PLAYOUT_DELAYS,
+        START_LEVELS,
+        ServerConfig,
+        VideoSettings,
+    )
 
     d, v = ServerConfig(), VideoSettings()
-    p = sub.add_parser("serve", help="the teleop server on a robot, ready for a headset",
-                       description="Serve the headset page, stream stereo video over WebRTC and run the "
-                                   "control loop. HTTPS with a self-signed certificate unless --http.",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = sub.add_parser(
+        "serve",
+        help="the teleop server on a robot, ready for a headset",
+        description="Serve the headset page, stream stereo video over WebRTC and run the "
+        "control loop. HTTPS with a self-signed certificate unless --http.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
     p.add_argument("--host", default=d.host, help="address to listen on")
     p.add_argument("--port", type=int, default=d.port)
     p.add_argument("--token", default=None, help="operator token (default: a fresh random one, printed)")
-    p.add_argument("--robot", default=d.robot, choices=("sim",), help="robot backend")
-    p.add_argument("--http", action="store_true",
-                   help="plain HTTP, for use on this machine only (WebXR needs a secure context elsewhere)")
+    p.add_argument("--robot", default=d.robot, choices=registry.names(registry.ROBOT), help="robot backend")
+    p.add_argument(
+        "--robot-option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="an option of the robot backend's Config (repeatable)",
+    )
+    p.add_argument("--camera", default=d.camera, choices=registry.names(registry.CAMERA), help="camera backend")
+    p.add_argument(
+        "--camera-option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="an option of the camera backend's Config (repeatable)",
+    )
+    p.add_argument(
+        "--input",
+        action="append",
+        default=[],
+        type=parse_options,
+        metavar="NAME[:KEY=VALUE,...]",
+        help=f"a base input device ({', '.join(registry.names(registry.INPUT))}), in priority order "
+        "after --pedal; the headset's thumbstick comes last",
+    )
+    p.add_argument(
+        "--http",
+        action="store_true",
+        help="plain HTTP, for use on this machine only (WebXR needs a secure context elsewhere)",
+    )
     p.add_argument("--codec", default=v.codec, choices=CODECS, help="preferred video codec")
     p.add_argument("--fps", type=float, default=v.fps, help="video frame rate (camera and stream)")
     p.add_argument("--eye-size", type=int, default=v.eye_size, help="pixels per eye; the stream is twice as wide")
     p.add_argument("--bitrate", type=float, default=v.bitrate_start / 1e6, help="start bitrate, Mbit/s")
     p.add_argument("--max-bitrate", type=float, default=v.bitrate_max / 1e6, help="ceiling, Mbit/s")
-    p.add_argument("--pipeline", default="low-latency", choices=("low-latency", "aiortc-default"),
-                   help="video pipeline: ours, or plain aiortc (its pacing and encoder defaults) for comparison")
-    p.add_argument("--playout-delay", default=v.playout_delay, choices=PLAYOUT_DELAYS,
-                   help="zero: the headset shows each frame as soon as it is decoded (RTP playout-delay "
-                        "extension); browser: its jitter buffer decides")
+    p.add_argument(
+        "--pipeline",
+        default=v.pipeline,
+        choices=PIPELINES,
+        help="video pipeline: ours, or plain aiortc (its pacing and encoder defaults) for comparison",
+    )
+    p.add_argument(
+        "--playout-delay",
+        default=v.playout_delay,
+        choices=PLAYOUT_DELAYS,
+        help="zero: the headset shows each frame as soon as it is decoded (RTP playout-delay "
+        "extension); browser: its jitter buffer decides",
+    )
     p.add_argument("--pedal", default=None, metavar="PORT", help="serial port (or pty) of the foot pedal")
-    p.add_argument("--pedal-operator", default=d.pedal_operator, help="whose pedal calibration to load")
-    p.add_argument("--heartbeat-timeout", type=float, default=d.control.heartbeat_timeout,
-                   help="seconds without the page's heartbeat before the robot holds")
-    p.add_argument("--loopback-ice", action="store_true",
-                   help="offer 127.0.0.1 to WebRTC (a client on this machine with no other network)")
-    p.add_argument("--autonomy", default="builtin", choices=("none", "builtin", "external"),
-                   help="the S-graph autonomy beside the operator: built in, an external system through the "
-                        "API, or none (teleoperation only)")
-    p.add_argument("--start-level", type=int, choices=(1, 2, 3), default=None,
-                   help="start the autonomy at this level (default: the robot holds until the operator acts)")
-    p.add_argument("--explore", default="fast", choices=("fast", "thorough"), help="exploration mode")
-    p.add_argument("--long-loss", type=float, default=d.long_loss_after,
-                   help="seconds of lost operator link before the autonomy returns to the last good node")
-    p.add_argument("--timeline", type=Path, default=None,
-                   help="append the mission timeline here (JSON lines; default: STATE_DIR/timeline.jsonl)")
+    p.add_argument("--pedal-operator", default="default", help="whose pedal calibration to load")
+    p.add_argument(
+        "--heartbeat-timeout",
+        type=float,
+        default=d.control.heartbeat_timeout,
+        help="seconds without the page's heartbeat before the robot holds",
+    )
+    p.add_argument(
+        "--loopback-ice",
+        action="store_true",
+        help="offer 127.0.0.1 to WebRTC (a client on this machine with no other network)",
+    )
+    p.add_argument(
+        "--autonomy",
+        default="builtin",
+        choices=AUTONOMY_MODES,
+        help="the S-graph autonomy beside the operator: built in, an external system through the "
+        "API, or none (teleoperation only)",
+    )
+    p.add_argument(
+        "--start-level",
+        type=int,
+        choices=START_LEVELS,
+        default=None,
+        help="start the autonomy at this level (default: the robot holds until the operator acts)",
+    )
+    p.add_argument("--explore", default=EXPLORE_MODES[0], choices=EXPLORE_MODES, help="exploration mode")
+    p.add_argument(
+        "--long-loss",
+        type=float,
+        default=d.long_loss_after,
+        help="seconds of lost operator link before the autonomy returns to the last good node",
+    )
+    p.add_argument(
+        "--timeline",
+        type=Path,
+        default=None,
+        help="append the mission timeline here (JSON lines; default: STATE_DIR/timeline.jsonl)",
+    )
     p.add_argument("--state-dir", type=Path, default=DEFAULT_STATE_DIR, help="where the certificate is kept")
     p.set_defaults(func=_cmd_serve)
 
@@ -54,18 +145,38 @@ def add_parser(sub) -> None:
 def config_from_args(args):
     from teleop_server.config import ServerConfig, VideoSettings
 
-    cfg = ServerConfig(host=args.host, port=args.port, token=args.token, http=args.http, robot=args.robot,
-                       state_dir=args.state_dir, loopback_ice=args.loopback_ice, pedal=args.pedal,
-                       pedal_operator=args.pedal_operator,
-                       video=VideoSettings(codec=args.codec, fps=args.fps, eye_size=args.eye_size,
-                                           bitrate_start=int(args.bitrate * 1e6),
-                                           bitrate_max=int(max(args.max_bitrate, args.bitrate) * 1e6),
-                                           pipeline=args.pipeline, playout_delay=args.playout_delay))
+    inputs = ([("pedal", {"port": args.pedal, "operator": args.pedal_operator})] if args.pedal else []) + args.input
+    cfg = ServerConfig(
+        host=args.host,
+        port=args.port,
+        token=args.token,
+        http=args.http,
+        robot=args.robot,
+        robot_options=_options(args.robot_option),
+        camera=args.camera,
+        camera_options=_options(args.camera_option),
+        state_dir=args.state_dir,
+        loopback_ice=args.loopback_ice,
+        inputs=inputs,
+        video=VideoSettings(
+            codec=args.codec,
+            fps=args.fps,
+            eye_size=args.eye_size,
+            bitrate_start=int(args.bitrate * 1e6),
+            bitrate_max=int(max(args.max_bitrate, args.bitrate) * 1e6),
+            pipeline=args.pipeline,
+            playout_delay=args.playout_delay,
+        ),
+    )
     cfg.control.heartbeat_timeout = args.heartbeat_timeout
     cfg.autonomy, cfg.start_level, cfg.explore_mode = args.autonomy, args.start_level, args.explore
     cfg.long_loss_after = args.long_loss
     cfg.timeline = args.timeline or (args.state_dir / "timeline.jsonl" if args.autonomy != "none" else None)
     return cfg
+
+
+def _options(items: list[str]) -> dict:
+    return parse_options("backend:" + ",".join(items))[1]
 
 
 def _cmd_serve(args) -> int:

@@ -1,4 +1,4 @@
-"""The stereo video: the robot's newest side-by-side frame, stamped, into WebRTC.
+"""The stereo video: the camera's newest side-by-side frame, stamped, into WebRTC.
 
 One `FrameSource` per server converts each camera frame once (RGB -> I420, the frame
 marker written into the luma) on the camera's thread; every peer's `StereoVideoTrack`
@@ -20,7 +20,7 @@ import numpy as np
 from aiortc import MediaStreamTrack, VideoStreamTrack
 from av import VideoFrame
 
-from sim.interface import Robot, StereoFrame
+from hardware.camera import StereoCamera, StereoFrame
 from teleop_server import frame_marker
 
 CLOCK_RATE = 90000
@@ -29,6 +29,8 @@ TIME_BASE = fractions.Fraction(1, CLOCK_RATE)
 
 @dataclass(frozen=True)
 class ConvertedFrame:
+    """A camera frame converted once for every track: I420 with the marker in its luma."""
+
     number: int
     capture_time: float  # wall clock, s
     converted_time: float
@@ -38,6 +40,8 @@ class ConvertedFrame:
 
 @dataclass
 class FrameTimes:
+    """When one frame passed each stage, wall clock (s): for the latency figures."""
+
     capture: float  # the sim state was snapshotted (a real camera: exposure)
     rendered: float  # the stereo frame exists (after render and remap)
     converted: float  # I420 with the marker, ready for any track
@@ -50,42 +54,52 @@ class FrameTimes:
 
 
 class FrameSource:
-    def __init__(self, robot: Robot, keep: int = 2000, rgb: bool = False):
-        self.robot = robot
+    """The camera's frames, converted once on its thread, newest first for every track."""
+
+    def __init__(self, camera: StereoCamera, keep: int = 2000, rgb: bool = False):
+        self.camera = camera
         self.rgb = rgb  # also keep the stamped RGB frame (the plain-aiortc baseline track wants RGB)
         self._pending: dict[int, int] = {}  # id(VideoFrame) -> frame number, until encoded
         self._lock = threading.Lock()
         self._latest: ConvertedFrame | None = None
-        self._subscribers: list["StereoVideoTrack"] = []
+        self._subscribers: list[StereoVideoTrack] = []
         self.times: collections.OrderedDict[int, FrameTimes] = collections.OrderedDict()
         self._keep = keep
         self.layout: frame_marker.MarkerLayout | None = None
         self.lens = None
         self.size: tuple[int, int] | None = None  # width, height of the SBS frame
         self.frames = 0
-        robot.add_frame_listener(self._on_frame)
+        camera.add_listener(self._on_frame)
 
     def describe(self) -> dict:
         """What a client needs to draw the video: lens, frame size, marker layout."""
-        frame = self.robot.latest_frame()
+        frame = self.camera.latest()
         if self.lens is None and frame is not None:
             self._prepare(frame)
         if self.lens is None:
             return {}
-        return {"lens": self.lens.to_dict(), "width": self.size[0], "height": self.size[1],
-                "marker": self.layout.to_dict()}
+        left, right = self.lenses
+        return {
+            "lens": left.to_dict(),
+            "lens_right": right.to_dict(),
+            "baseline": self.baseline,
+            "width": self.size[0],
+            "height": self.size[1],
+            "marker": self.layout.to_dict(),
+        }
 
     def _prepare(self, frame: StereoFrame) -> None:
         h, w = frame.image.shape[:2]
         self.layout = frame_marker.MarkerLayout.for_frame(h, frame.lens.width)
         self.size = (w, h)
+        self.lenses, self.baseline = frame.lenses, frame.baseline
         self.lens = frame.lens  # last: describe() treats a lens as "ready"
 
     def _on_frame(self, frame: StereoFrame) -> None:
         if self.layout is None:
             self._prepare(frame)
         rendered = time.time()
-        timing = getattr(self.robot, "last_camera_timing", {}) or {}
+        timing = frame.timing
         i420 = cv2.cvtColor(frame.image, cv2.COLOR_RGB2YUV_I420)
         h = frame.image.shape[0]
         frame_marker.stamp(i420[:h], frame.frame_number, self.layout)
@@ -99,8 +113,12 @@ class FrameSource:
             self._latest = converted
             self.frames += 1
             self.times[frame.frame_number] = FrameTimes(
-                frame.capture_time, rendered, converted.converted_time,
-                render_ms=float(timing.get("render_ms", 0.0)), remap_ms=float(timing.get("remap_ms", 0.0)))
+                frame.capture_time,
+                rendered,
+                converted.converted_time,
+                render_ms=float(timing.get("render_ms", 0.0)),
+                remap_ms=float(timing.get("remap_ms", 0.0)),
+            )
             while len(self.times) > self._keep:
                 self.times.popitem(last=False)
             subscribers = list(self._subscribers)
@@ -132,11 +150,11 @@ class FrameSource:
         with self._lock:
             return self.times.get(number)
 
-    def subscribe(self, track: "StereoVideoTrack") -> None:
+    def subscribe(self, track: StereoVideoTrack) -> None:
         with self._lock:
             self._subscribers.append(track)
 
-    def unsubscribe(self, track: "StereoVideoTrack") -> None:
+    def unsubscribe(self, track: StereoVideoTrack) -> None:
         with self._lock:
             if track in self._subscribers:
                 self._subscribers.remove(track)

@@ -63,6 +63,8 @@ def offer_loopback_candidates() -> None:
 
 @dataclass(frozen=True)
 class BitrateLimits:
+    """Start, minimum and maximum bitrate of a video encoder, bits per second."""
+
     start: int  # bits/s before the receiver's first estimate (REMB)
     minimum: int
     maximum: int
@@ -109,16 +111,14 @@ def ask_for_zero_playout_delay(enabled: bool = True) -> None:
 
     def configure_with_playout_delay(self, parameters) -> None:
         configure(self, parameters)
-        self.playout_delay_id = next((e.id for e in parameters.headerExtensions if e.uri == PLAYOUT_DELAY_URI),
-                                     None)
+        self.playout_delay_id = next((e.id for e in parameters.headerExtensions if e.uri == PLAYOUT_DELAY_URI), None)
 
     def set_with_playout_delay(self, values) -> tuple[int, bytes]:
         profile, value = pack(self, values)
         ext_id = getattr(self, "playout_delay_id", None)
         if ext_id is None:
             return profile, value
-        return rtp.pack_header_extensions(rtp.unpack_header_extensions(profile, value)
-                                          + [(ext_id, ZERO_PLAYOUT_DELAY)])
+        return rtp.pack_header_extensions(rtp.unpack_header_extensions(profile, value) + [(ext_id, ZERO_PLAYOUT_DELAY)])
 
     rtp.HeaderExtensionsMap.configure = configure_with_playout_delay
     rtp.HeaderExtensionsMap.set = set_with_playout_delay

@@ -6,10 +6,23 @@ import time
 from teleop_server.config import ServerConfig, VideoSettings
 
 
-def local_config(eye_size: int = 480, **kw) -> ServerConfig:
+def local_config(eye_size: int = 480, codec: str = "h264", **kw) -> ServerConfig:
     """The server on this machine only: plain HTTP, a free port, loopback ICE."""
-    return ServerConfig(http=True, host="127.0.0.1", port=0, loopback_ice=True,
-                        video=VideoSettings(eye_size=eye_size, fps=30), **kw)
+    return ServerConfig(
+        http=True,
+        host="127.0.0.1",
+        port=0,
+        loopback_ice=True,
+        video=VideoSettings(eye_size=eye_size, fps=30, codec=codec),
+        **kw,
+    )
+
+
+def only_session(runtime):
+    """The one session a server has; a test that expects one and finds more fails here."""
+    sessions = list(runtime.sessions.values())
+    assert len(sessions) == 1, f"expected one session, found {[s.name for s in sessions]}"
+    return sessions[0]
 
 
 async def until(pred, timeout=10.0, period=0.02) -> bool:

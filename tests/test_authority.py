@@ -2,21 +2,25 @@
 
 import json
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from sgraph_link.authority import AUTONOMY, NOBODY, OPERATOR, Authority, AuthorityState
 from sgraph_link.timeline import Timeline
 
 request_ids = st.sampled_from(["r1", "r2", "r3"])
 events = st.one_of(
-    st.tuples(st.just("request_teleop"), st.fixed_dictionaries({"id": request_ids, "reason": st.just("bottle"),
-                                                                 "object": st.just("bottle_1")})),
+    st.tuples(
+        st.just("request_teleop"),
+        st.fixed_dictionaries({"id": request_ids, "reason": st.just("bottle"), "object": st.just("bottle_1")}),
+    ),
     st.tuples(st.just("accept"), st.fixed_dictionaries({"id": request_ids})),
     st.tuples(st.just("decline"), st.fixed_dictionaries({"id": request_ids})),
     st.tuples(st.just("take_over"), st.just({})),
     st.tuples(st.just("release"), st.fixed_dictionaries({"level": st.sampled_from([1, 2, 3])})),
-    st.tuples(st.sampled_from(["operator_lost", "operator_back", "long_loss", "arrived_home", "estop", "reset"]),
-              st.just({})),
+    st.tuples(
+        st.sampled_from(["operator_lost", "operator_back", "long_loss", "arrived_home", "estop", "reset"]), st.just({})
+    ),
     st.tuples(st.just("start_autonomy"), st.fixed_dictionaries({"level": st.sampled_from([1, 2, 3])})),
 )
 

@@ -14,7 +14,7 @@ from sim.robot import SimRobot
 
 @pytest.fixture
 def lab():
-    robot = SimRobot(eye_size=240)
+    robot = SimRobot()
     yield robot
     robot.close()
 
@@ -53,10 +53,10 @@ def test_explores_finds_the_hazards_and_asks_for_each(lab, tmp_path):
     releases = [i for i, e in enumerate(entries) if e.get("event") == "release" and e["accepted"]]
     assert len(releases) == 2
     for i in releases:
-        assert any(e["kind"] == "job" for e in entries[i + 1:])
+        assert any(e["kind"] == "job" for e in entries[i + 1 :])
     # Every place stays at least 2 m from every other (the 2 m rule, in the real lab).
     places = [g.xy(p) for p in g.nodes(PLACE)]
-    assert min(math.dist(a, b) for i, a in enumerate(places) for b in places[i + 1:]) > 2.0 - 1e-6
+    assert min(math.dist(a, b) for i, a in enumerate(places) for b in places[i + 1 :]) > 2.0 - 1e-6
     assert len((tmp_path / "timeline.jsonl").read_text().splitlines()) == len(entries)
 
 
@@ -81,8 +81,14 @@ def test_a_long_comms_loss_sends_it_back_to_the_last_good_node(lab):
     run_offline(lab, auto, 2.0)  # a short loss: the robot holds
     assert handover.commander == NOBODY
     assert abs(lab.state().base_pose[0] - x_lost) < 0.3
-    run_offline(lab, auto, 60.0, until=lambda: handover.state.returning is False and handover.commander == NOBODY
-                and handover.state.link == "long")
+    run_offline(
+        lab,
+        auto,
+        60.0,
+        until=lambda: (
+            handover.state.returning is False and handover.commander == NOBODY and handover.state.link == "long"
+        ),
+    )
     x, y, _ = lab.state().base_pose
     assert math.hypot(x - gx, y - gy) < 0.6, f"stopped at ({x:.2f}, {y:.2f}), last good node {good} at ({gx}, {gy})"
     events = [e["event"] for e in handover.timeline.entries if e["kind"] == "authority" and e["accepted"]]

@@ -1,16 +1,13 @@
 """The real headset page in headless Chromium, an emulated Quest 3 (IWER), real WebRTC
 to the server on the simulated Spot."""
 
-import time
-
 import numpy as np
 import pytest
+from helpers import local_config, only_session, wait_for
 
+from clients.browser_operator import BrowserOperator, available
 from teleop_server import webrtc_compat
-from teleop_server.browser_operator import BrowserOperator, available
 from teleop_server.serve import ServerThread
-
-from helpers import local_config, wait_for
 
 HAND0 = [0.2, 1.2, -0.4]
 
@@ -48,23 +45,24 @@ def test_headset_sees_the_stream_on_both_domes_and_moves_the_arm(server, browser
     assert (v["width"], v["height"]) == (960, 480)
     for eye in ("left", "right"):
         assert v[eye]["mean"] > 30 and v[eye]["std"] > 8, v
-    time.sleep(1.0)
-    s = browser.state()
-    assert s["stats"]["lastMarker"] > first, "the frame numbers read from the video must advance"
+    assert wait_for(lambda: browser.state()["stats"]["lastMarker"] > first, 10), (
+        "the frame numbers read from the video must advance"
+    )
     # The emulated eyes render the domes: the XR canvas shows the lab too.
     browser.screenshot(path=str(tmp_path / "eyes.png"), selector="#xr-canvas")
     import cv2
 
     img = cv2.imread(str(tmp_path / "eyes.png"), cv2.IMREAD_GRAYSCALE)
     h, w = img.shape
-    for half in (img[:, : w // 2], img[:, w // 2:]):
+    for half in (img[:, : w // 2], img[:, w // 2 :]):
         assert half.std() > 8 and half.mean() > 30
     # Grip, move the controller 12 cm right and 8 cm forward, hold, release.
     browser.controller(hand="right", position=HAND0, quaternion=[0, 0, 0, 1])
     browser.sleep(ms=500)
     start = robot.tool_position()
     browser.controller(hand="right", buttons={"squeeze": 1})
-    browser.sleep(ms=800)
+    assert wait_for(lambda: server.runtime.control.engaged, 10), "the grip never engaged the arm"
+    browser.sleep(ms=300)
     held = robot.tool_position()
     target = [HAND0[0] + 0.12, HAND0[1], HAND0[2] - 0.08]
     browser.move(hand="right", to=target, seconds=2.0)
@@ -79,7 +77,7 @@ def test_headset_sees_the_stream_on_both_domes_and_moves_the_arm(server, browser
     expected = start + np.array([0.08, -0.12, 0.0])  # robot faces +x: XR right = -y, XR forward = +x
     assert np.linalg.norm(end - expected) < 0.02, f"tool at {end}, expected {expected}"
     assert np.linalg.norm(after - end) < 0.005, "released: the arm stays where it was"
-    sess = next(iter(server.runtime.sessions.values()))
+    sess = only_session(server.runtime)
     # Chromium accepted the zero playout delay the server asks for.
     assert webrtc_compat.PLAYOUT_DELAY_URI in sess.pc.remoteDescription.sdp
     # Every message the page sent was valid; on a loaded CPU a few arrive too late to use.

@@ -9,8 +9,9 @@ import numpy as np
 
 
 def _teleop(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "teleop_server.cli", *args], capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "teleop_server.cli", *args], capture_output=True, text=True, timeout=timeout
+    )
 
 
 def test_help_lists_subcommands():
@@ -64,10 +65,27 @@ def test_serve_starts_over_https_with_its_own_certificate_and_stops_on_ctrl_c(tm
     from teleop_server.serve import free_port
 
     port = free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "teleop_server.cli", "serve", "--host", "127.0.0.1",
-                             "--port", str(port), "--token", "s3cret", "--eye-size", "240",
-                             "--state-dir", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "teleop_server.cli",
+            "serve",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(port),
+            "--token",
+            "s3cret",
+            "--eye-size",
+            "240",
+            "--state-dir",
+            str(tmp_path),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
         t0 = time.monotonic()
         banner = []

@@ -40,7 +40,7 @@ def test_remap_covers_the_whole_image_circle(fov, blocks):
     assert atlas_h == 2 * blocks * 64 and atlas_w == 64
     _, inside = pixel_directions(lens)
     for eye in (0, 1):
-        x, y = mx[:, eye * 200:(eye + 1) * 200][inside], my[:, eye * 200:(eye + 1) * 200][inside]
+        x, y = mx[:, eye * 200 : (eye + 1) * 200][inside], my[:, eye * 200 : (eye + 1) * 200][inside]
         mine = [w for w in windows if w.eye == eye]
         in_some = np.zeros(x.shape, bool)
         for w in mine:
@@ -49,7 +49,7 @@ def test_remap_covers_the_whole_image_circle(fov, blocks):
     # The windows never overlap.
     cover = np.zeros((atlas_h, atlas_w), int)
     for w in windows:
-        cover[w.vy:w.vy + w.vh, w.vx:w.vx + w.vw] += 1
+        cover[w.vy : w.vy + w.vh, w.vx : w.vx + w.vw] += 1
     assert cover.max() == 1
 
 
@@ -59,8 +59,15 @@ def _scene_with_markers(points):
     spec, objects, doors = build_spec(rig, with_lab=False)
     spec.add_material(name="marker", rgba=[1, 0, 0, 1], emission=1.0, specular=0.0, shininess=0.0)
     for i, p in enumerate(points):
-        spec.worldbody.add_geom(name=f"marker{i}", type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=list(p),
-                                size=[0.05, 0, 0], material="marker", contype=0, conaffinity=0)
+        spec.worldbody.add_geom(
+            name=f"marker{i}",
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            pos=list(p),
+            size=[0.05, 0, 0],
+            material="marker",
+            contype=0,
+            conaffinity=0,
+        )
     sim = SimModel(model=spec.compile(), objects=objects, door_targets=doors, rig=rig)
     data = mujoco.MjData(sim.model)
     initial_state(sim, data, base_pose=(0.0, 0.0, 0.0))
@@ -82,7 +89,9 @@ def _red_centroids(image):
     return out
 
 
-@pytest.mark.parametrize("theta_deg,phi_deg", [(0, 0), (30, 0), (60, -45), (80, -90), (85, -120), (45, 180), (70, 0), (88, 0)])
+@pytest.mark.parametrize(
+    "theta_deg,phi_deg", [(0, 0), (30, 0), (60, -45), (80, -90), (85, -120), (45, 180), (70, 0), (88, 0)]
+)
 def test_marker_lands_at_f_theta(theta_deg, phi_deg):
     """A sphere theta off the optical axis appears at radius f * theta, within a pixel."""
     rig = CameraRigConfig(face_size=400)

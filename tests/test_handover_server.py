@@ -6,20 +6,18 @@ import time
 
 import httpx
 import numpy as np
+from helpers import local_config, until
 
-from teleop_server.config import ServerConfig, VideoSettings
-from teleop_server.python_client import TeleopClient, hand
+from clients.python_client import TeleopClient, hand
+from teleop_server.config import ServerConfig
 from teleop_server.serve import ServerThread
-
-from helpers import until
 
 HEAD = {"p": [0.0, 1.6, 0.0], "q": [0.0, 0.0, 0.0, 1.0]}
 HAND0 = np.array([0.2, 1.2, -0.4])
 
 
 def cfg(tmp_path, **kw) -> ServerConfig:
-    return ServerConfig(http=True, host="127.0.0.1", port=0, loopback_ice=True, video=VideoSettings(eye_size=240),
-                        timeline=tmp_path / "timeline.jsonl", **kw)
+    return local_config(eye_size=240, timeline=tmp_path / "timeline.jsonl", **kw)
 
 
 def test_request_accept_teleoperate_release_take_over_and_e_stop(tmp_path):
@@ -37,7 +35,9 @@ def test_request_accept_teleoperate_release_take_over_and_e_stop(tmp_path):
             c.send_control({"type": "handover_answer", "request": req["id"], "answer": "accept"})
             assert await until(lambda: h.commander == "operator", 5)
             start = rt.robot.tool_position()
-            for p in [HAND0] * 10 + list(HAND0 + np.linspace(0, 1, 40)[:, None] * [0, 0.1, 0]) + [HAND0 + [0, .1, 0]] * 30:
+            for p in (
+                [HAND0] * 10 + list(HAND0 + np.linspace(0, 1, 40)[:, None] * [0, 0.1, 0]) + [HAND0 + [0, 0.1, 0]] * 30
+            ):
                 c.send_pose(right=hand(p, grip=1.0), head=HEAD)
                 await asyncio.sleep(1 / 60)
             out["lifted"] = rt.robot.tool_position()[2] - start[2]
@@ -48,8 +48,12 @@ def test_request_accept_teleoperate_release_take_over_and_e_stop(tmp_path):
             out["jobs"] = jobs
             target = jobs[0]["target"]
             c.send_control({"type": "select_job", "job": target})
-            assert await until(lambda: any(e["kind"] == "job" and e["target"] == target and e["level"] == 2
-                                           for e in h.timeline.entries), 5)
+            assert await until(
+                lambda: any(
+                    e["kind"] == "job" and e["target"] == target and e["level"] == 2 for e in h.timeline.entries
+                ),
+                5,
+            )
             await asyncio.sleep(1.0)
             out["moving_under_autonomy"] = float(np.abs(rt.robot.state().base_velocity).max())
             # Teleoperation first: one action takes the robot back, and the base stops.
@@ -61,7 +65,7 @@ def test_request_accept_teleoperate_release_take_over_and_e_stop(tmp_path):
             c.send_control({"type": "estop"})
             assert await until(lambda: h.state.estopped, 3)
             c.send_control({"type": "take_control"})
-            await asyncio.sleep(0.5)
+            assert await until(lambda: any("e-stopped" in e["message"] for e in c.events_of("error")), 3)
             out["commander_while_stopped"] = h.commander
             out["errors"] = [e["message"] for e in c.events_of("error")]
             c.send_control({"type": "reset"})
@@ -83,7 +87,9 @@ def test_request_accept_teleoperate_release_take_over_and_e_stop(tmp_path):
     assert out["after_take_over"] < 1e-3
     assert out["commander_while_stopped"] == "nobody" and any("e-stopped" in e for e in out["errors"])
     assert out["telemetry_authority"]["level"] == 4 or out["telemetry_authority"]["commander"] == "nobody"
-    assert {"p0"} <= {n["id"] for n in out["graph"]["nodes"]} and any(n["id"] == "bottle_1" for n in out["graph"]["nodes"])
+    assert {"p0"} <= {n["id"] for n in out["graph"]["nodes"]} and any(
+        n["id"] == "bottle_1" for n in out["graph"]["nodes"]
+    )
     events = [e["event"] for e in out["timeline"]["entries"] if e["kind"] == "authority" and e["accepted"]]
     for ev in ("start_autonomy", "request_teleop", "accept", "release", "take_over", "estop", "reset"):
         assert ev in events, events
@@ -103,25 +109,47 @@ def test_an_external_s_graph_system_drives_the_same_handover(tmp_path):
             await c.connect()
             out = {"after_join": h.commander}  # the robot was holding: the operator has it
             async with httpx.AsyncClient() as http:
-                r = await http.post(f"{base}/api/authority/events", headers=auth,
-                                    json={"event": "release", "source": "test", "args": {"level": 1}})
+                r = await http.post(
+                    f"{base}/api/authority/events",
+                    headers=auth,
+                    json={"event": "release", "source": "test", "args": {"level": 1}},
+                )
                 out["release_by_api"] = r.json()["accepted"]  # the API may act for the operator's station
-                r = await http.post(f"{base}/api/authority/events", headers=auth,
-                                    json={"event": "request_teleop", "args": {"reason": "container on the shelf",
-                                                                               "object": "jar_3", "node": "n7"}})
+                r = await http.post(
+                    f"{base}/api/authority/events",
+                    headers=auth,
+                    json={
+                        "event": "request_teleop",
+                        "args": {"reason": "container on the shelf", "object": "jar_3", "node": "n7"},
+                    },
+                )
                 out["request"] = r.json()
                 assert await until(lambda: c.events_of("handover_request"), 5)
                 req = c.events_of("handover_request")[0]
                 c.send_control({"type": "handover_answer", "request": req["id"], "answer": "decline"})
                 assert await until(lambda: h.state.pending is None, 5)
                 out["after_decline"] = h.commander
-                doc = {"format": "behavior-oriented-sgraph/1", "counters": {"place": 1, "frontier": 0},
-                       "nodes": [{"id": "n7", "kind": "place", "pose": [1, 2, 0], "grid": None, "objects": [],
-                                  "time": 0, "link_ok": True}], "edges": []}
+                doc = {
+                    "format": "behavior-oriented-sgraph/1",
+                    "counters": {"place": 1, "frontier": 0},
+                    "nodes": [
+                        {
+                            "id": "n7",
+                            "kind": "place",
+                            "pose": [1, 2, 0],
+                            "grid": None,
+                            "objects": [],
+                            "time": 0,
+                            "link_ok": True,
+                        }
+                    ],
+                    "edges": [],
+                }
                 out["put"] = (await http.put(f"{base}/api/sgraph", headers=auth, json=doc)).json()
                 out["get"] = (await http.get(f"{base}/api/sgraph", headers=auth)).json()
-                out["bad_event"] = (await http.post(f"{base}/api/authority/events", headers=auth,
-                                                    json={"event": "launch"})).status_code
+                out["bad_event"] = (
+                    await http.post(f"{base}/api/authority/events", headers=auth, json={"event": "launch"})
+                ).status_code
                 out["no_token"] = (await http.get(f"{base}/api/authority")).status_code
                 t0 = time.monotonic()
                 n = len(h.timeline.entries)

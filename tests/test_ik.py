@@ -7,13 +7,13 @@ import mujoco
 import numpy as np
 import pytest
 
+from hardware import description as desc
 from ik.arm_teleop import ArmTeleop
 from ik.bench import scripted_hand, xr_sample
 from ik.config import load
 from ik.retarget import ControllerSample
 from ik.rotations import XR_TO_ROBOT, exp_so3, log_so3, matrix_to_quat, quat_to_matrix
 from ik.solver import ArmIK
-from sim import description as desc
 from sim.model import build
 
 CFG = load()
@@ -22,8 +22,7 @@ DT = CFG.dt
 
 def _grid_targets(ik):
     """Tool poses from a grid over the arm's joint space: reachable by construction."""
-    grid = itertools.product([-1.0, 0.0, 1.0], [-1.6, -1.0, -0.5], [1.0, 1.6, 2.3], [0.0, 0.6],
-                             [-0.8, 0.5], [0.0, 1.0])
+    grid = itertools.product([-1.0, 0.0, 1.0], [-1.6, -1.0, -0.5], [1.0, 1.6, 2.3], [0.0, 0.6], [-0.8, 0.5], [0.0, 1.0])
     return [ik.tool_pose(np.array(q)) for q in grid]
 
 
@@ -140,19 +139,23 @@ def test_release_freezes_the_arm():
     assert np.allclose(arm.joints.velocity, 0.0)
 
 
-@pytest.mark.parametrize("bad", [
-    dict(position=(float("nan"), 0.0, 0.0)),
-    dict(orientation=(0.0, 0.0, 0.0, 0.0)),
-    dict(position=(1e6, 0.0, 0.0)),
-    dict(orientation=(0.0, float("inf"), 0.0, 1.0)),
-])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        dict(position=(float("nan"), 0.0, 0.0)),
+        dict(orientation=(0.0, 0.0, 0.0, 0.0)),
+        dict(position=(1e6, 0.0, 0.0)),
+        dict(orientation=(0.0, float("inf"), 0.0, 1.0)),
+    ],
+)
 def test_bad_samples_are_rejected_with_a_reason_and_the_arm_holds(bad):
     arm = ArmTeleop(q0=desc.ARM_READY)
     t, cmd = _run_still(arm, 0.0, np.zeros(3), np.eye(3), 50)
     q_before = cmd.q.copy()
     good = xr_sample(t + DT, np.zeros(3), np.eye(3))
-    sample = ControllerSample(good.t, bad.get("position", good.position), bad.get("orientation", good.orientation),
-                              grip=True)
+    sample = ControllerSample(
+        good.t, bad.get("position", good.position), bad.get("orientation", good.orientation), grip=True
+    )
     reason = arm.feed(sample)
     assert reason is not None
     cmd = arm.tick(t + DT)

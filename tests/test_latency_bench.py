@@ -11,8 +11,14 @@ def test_latency_bench_smoke(tmp_path):
     figures = latency_bench.run(quick=True, out_dir=tmp_path, clients=("python",), baseline=False, seconds=3.0)
     name = "python-ours-h264-1920x960@30"
     assert figures[f"{name}.g2g_ms_n"] > 10
-    for key in ("g2g_ms_p50", "g2g_ms_p95", "frame_ready_to_photon_ms_p50", "data_channel_one_way_ms_p95",
-                "pedal_to_base_ms_p50", "control_arrived_to_applied_ms_p99"):
+    for key in (
+        "g2g_ms_p50",
+        "g2g_ms_p95",
+        "frame_ready_to_photon_ms_p50",
+        "data_channel_one_way_ms_p95",
+        "pedal_to_base_ms_p50",
+        "control_arrived_to_applied_ms_p99",
+    ):
         v = figures[f"{name}.{key}"]
         assert math.isfinite(v) and 0 < v < 5000, (key, v)
     assert figures[f"{name}.g2g_ms_p50"] <= figures[f"{name}.g2g_ms_p95"]

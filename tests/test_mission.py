@@ -5,24 +5,35 @@ the pedal unplugged mid-drive and the operator's link dropped mid-carry."""
 
 import json
 
-from teleop_server.mission import MissionConfig, _safety_and_link_holds, run
+from rehearsals.mission import MissionConfig, _safety_and_link_holds, run
 
 
 def test_brief_link_holds_are_told_apart_from_safety_events():
     def ev(t, name):
         return {"time": t, "event": name, "source": "s"}
 
-    handovers = [ev(1, "operator_lost"), ev(1.5, "operator_back"),  # a late heartbeat
-                 ev(10, "operator_lost"), ev(14, "long_loss"), ev(30, "operator_back"),  # a real loss
-                 ev(40, "estop"), ev(50, "operator_lost")]  # and one never back
+    handovers = [
+        ev(1, "operator_lost"),
+        ev(1.5, "operator_back"),  # a late heartbeat
+        ev(10, "operator_lost"),
+        ev(14, "long_loss"),
+        ev(30, "operator_back"),  # a real loss
+        ev(40, "estop"),
+        ev(50, "operator_lost"),
+    ]  # and one never back
     safety, holds = _safety_and_link_holds(handovers, long_loss_after=4.0)
     assert [h["held_s"] for h in holds] == [0.5]
     assert [h["event"] for h in safety] == ["long_loss", "estop", "operator_lost"]
 
 
 def test_mission_handover_and_faults(tmp_path):
-    cfg = MissionConfig(out_dir=tmp_path, bottles=("bottle_1",), explore_after=False, time_limit=400,
-                        faults=("unplug-pedal", "drop-link"))
+    cfg = MissionConfig(
+        out_dir=tmp_path,
+        bottles=("bottle_1",),
+        explore_after=False,
+        time_limit=400,
+        faults=("unplug-pedal", "drop-link"),
+    )
     report = run(cfg)
     assert "error" not in report, report.get("error")
     # The autonomy found the bottle and asked; the operator accepted, worked and handed back.
@@ -78,14 +89,23 @@ def test_a_person_in_a_headset_answers_the_autonomy_over_https(tmp_path, capsys)
     import asyncio
     import threading
 
-    from teleop_server.python_client import TeleopClient
-    from teleop_server.serve import free_port
-
     from helpers import until
 
+    from clients.python_client import TeleopClient
+    from teleop_server.serve import free_port
+
     port, token = free_port(), "officer-1"
-    cfg = MissionConfig(out_dir=tmp_path / "mission", operator="person", host="127.0.0.1", port=port, token=token,
-                        state_dir=tmp_path, loopback_ice=True, eye_size=240, time_limit=75)
+    cfg = MissionConfig(
+        out_dir=tmp_path / "mission",
+        operator="person",
+        host="127.0.0.1",
+        port=port,
+        token=token,
+        state_dir=tmp_path,
+        loopback_ice=True,
+        eye_size=240,
+        time_limit=75,
+    )
     box = {}
     mission = threading.Thread(target=lambda: box.update(report=run(cfg)), daemon=True)
     mission.start()
@@ -98,9 +118,9 @@ def test_a_person_in_a_headset_answers_the_autonomy_over_https(tmp_path, capsys)
         assert await until(lambda: c.events_of("handover_request"), 55), "the autonomy never asked"
         req = c.events_of("handover_request")[0]
         c.send_control({"type": "handover_answer", "request": req["id"], "answer": "accept"})
-        await asyncio.sleep(2.0)
+        assert await until(lambda: any(e.get("event") == "accept" for e in c.events_of("authority")), 10)
         c.send_control({"type": "release_to_autonomy", "level": 1})
-        await asyncio.sleep(1.0)
+        assert await until(lambda: any(e.get("event") == "release" for e in c.events_of("authority")), 10)
         decoded = c.decoded
         await c.close()
         return req, decoded
@@ -117,7 +137,8 @@ def test_a_person_in_a_headset_answers_the_autonomy_over_https(tmp_path, capsys)
     assert report["time_per_level_s"]["level 1 (autonomy)"] > 3.0 and report["distance_driven_m"] > 1.0
     # The person closed the page: the robot held, and after the long loss went back to
     # the last good node and waited there.
-    after = events[events.index("release"):]
-    assert "operator_lost" in after and after.index("operator_lost") < after.index("long_loss") \
-        < after.index("arrived_home")
+    after = events[events.index("release") :]
+    assert "operator_lost" in after and after.index("operator_lost") < after.index("long_loss") < after.index(
+        "arrived_home"
+    )
     assert (tmp_path / "mission" / "report.html").exists() and (tmp_path / "mission" / "map.png").exists()

@@ -11,11 +11,17 @@ from hypothesis import strategies as st
 from pedal.calibration import calibrate
 from pedal.emulator import PROFILES, PedalEmulator, stance
 from pedal.mapping import Calibration, MappingConfig, sample_to_velocity, thumbstick_to_velocity
-from pedal.protocol import (SYNC, FrameParser, PedalHello, PedalSample, crc16, encode_hello, encode_sample)
+from pedal.protocol import SYNC, FrameParser, PedalHello, PedalSample, crc16, encode_hello, encode_sample
 from pedal.reader import PedalReader
 
-samples = st.builds(PedalSample, st.integers(0, 0xFFFF), st.integers(0, 0xFFFF), st.integers(0, 0xFFFF),
-                    st.integers(-32768, 32767), st.integers(0, 255))
+samples = st.builds(
+    PedalSample,
+    st.integers(0, 0xFFFF),
+    st.integers(0, 0xFFFF),
+    st.integers(0, 0xFFFF),
+    st.integers(-32768, 32767),
+    st.integers(0, 255),
+)
 
 
 def test_crc_is_ccitt_false():
@@ -40,8 +46,11 @@ def test_random_bytes_never_raise_and_never_yield_bad_frames(data):
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.lists(samples, min_size=1, max_size=20), st.lists(st.binary(max_size=30), min_size=1, max_size=20),
-       st.integers(1, 50))
+@given(
+    st.lists(samples, min_size=1, max_size=20),
+    st.lists(st.binary(max_size=30), min_size=1, max_size=20),
+    st.integers(1, 50),
+)
 def test_valid_frames_are_recovered_after_garbage_in_any_chunking(frames, garbage, chunk):
     stream = b""
     for i, f in enumerate(frames):
@@ -50,7 +59,7 @@ def test_valid_frames_are_recovered_after_garbage_in_any_chunking(frames, garbag
     p = FrameParser()
     got = []
     for k in range(0, len(stream), chunk):
-        got += p.feed(stream[k:k + chunk])
+        got += p.feed(stream[k : k + chunk])
     assert got == frames
 
 
@@ -169,8 +178,13 @@ def test_missing_device_is_a_clear_error_not_a_crash(tmp_path):
 def test_calibration_round_trip(tmp_path):
     """Calibrate on a scripted operator whose ranges differ from the defaults."""
     phase = {"now": "neutral"}
-    stances = {"neutral": (0.1, 0.05), "toes": (0.7, 0.05), "heels": (-0.6, 0.05), "left": (0.1, 0.6),
-               "right": (0.1, -0.5)}
+    stances = {
+        "neutral": (0.1, 0.05),
+        "toes": (0.7, 0.05),
+        "heels": (-0.6, 0.05),
+        "left": (0.1, 0.6),
+        "right": (0.1, -0.5),
+    }
     emu = PedalEmulator(lambda t: stance(*stances[phase["now"]]), rate_hz=100, link=tmp_path / "p").start()
     reader = PedalReader(emu.path).start()
     try:

@@ -4,7 +4,8 @@ import time
 
 import numpy as np
 
-from sim.realtime import RealTimeLoop
+from core.realtime import RealTimeLoop
+from sim.camera import SimStereoCamera
 from sim.robot import SimRobot
 
 
@@ -29,8 +30,9 @@ def test_a_loop_asks_for_real_time_priority_and_says_what_it_got():
     assert seen and all(p == (os.SCHED_FIFO if loop.scheduling == "fifo 5" else os.SCHED_OTHER) for p in seen)
     assert loop.scheduling in ("fifo 5", "normal")
     if loop.scheduling == "fifo 5":  # one that cannot keep its rate gives the priority back
-        slow = RealTimeLoop(lambda: (seen.append(os.sched_getscheduler(0)), time.sleep(0.15)), 0.01, "slow",
-                            realtime_priority=5)
+        slow = RealTimeLoop(
+            lambda: (seen.append(os.sched_getscheduler(0)), time.sleep(0.15)), 0.01, "slow", realtime_priority=5
+        )
         seen.clear()
         slow.start()
         time.sleep(0.5)
@@ -61,7 +63,7 @@ def test_a_tick_that_raises_does_not_stop_the_loop():
 
 def test_physics_thread_advances_sim_time_and_state_reads_are_safe():
     robot = SimRobot()
-    robot.start(cameras=False)
+    robot.start()
     try:
         t0 = robot.state().time
         robot.command_base(0.5, 0.0, 0.0, timeout=1.0)
@@ -80,15 +82,21 @@ def test_physics_thread_advances_sim_time_and_state_reads_are_safe():
 
 
 def test_camera_thread_delivers_numbered_frames():
-    robot = SimRobot(eye_size=240, camera_fps=15)
+    robot = SimRobot()
+    camera = SimStereoCamera(robot, eye_size=240, fps=15)
+    heard = []
+    camera.add_listener(lambda f: heard.append(f.frame_number))
     robot.start()
+    camera.start()
     try:
         deadline = time.time() + 20
-        while (robot.latest_frame() is None or robot.latest_frame().frame_number < 3) and time.time() < deadline:
+        while (camera.latest() is None or camera.latest().frame_number < 3) and time.time() < deadline:
             time.sleep(0.05)
-        f = robot.latest_frame()
+        f = camera.latest()
         assert f is not None and f.frame_number >= 3
         assert f.image.shape == (240, 480, 3)
         assert abs(f.capture_time - time.time()) < 10
+        assert heard and heard == sorted(heard)
     finally:
+        camera.stop()
         robot.close()

@@ -7,13 +7,11 @@ import time
 import httpx
 import numpy as np
 import pytest
-
-from sim.lab import ROBOT_START
-from teleop_server.config import ServerConfig, VideoSettings
-from teleop_server.python_client import TeleopClient, hand
-from teleop_server.serve import ServerThread
-
 from helpers import local_config, until
+
+from clients.python_client import TeleopClient, hand
+from sim.lab import ROBOT_START
+from teleop_server.serve import ServerThread
 
 HEAD = {"p": [0.0, 1.6, 0.0], "q": [0.0, 0.0, 0.0, 1.0]}
 HAND0 = np.array([0.2, 1.2, -0.4])
@@ -50,14 +48,17 @@ async def stream_hand(c: TeleopClient, path, grip=1.0, rate=60.0, left=None):
 
 # -- API and security -----------------------------------------------------------------
 
+
 def test_health_is_open_but_the_api_needs_the_token(server):
     base = server.url
     assert httpx.get(f"{base}/api/health").json() == {"ok": True}
     assert httpx.get(f"{base}/api/status").status_code == 401
     assert httpx.get(f"{base}/api/status", headers={"Authorization": "Bearer wrong"}).status_code == 401
     assert httpx.post(f"{base}/api/sessions", json={"name": "x"}).status_code == 401
-    assert httpx.post(f"{base}/api/sessions", json={"name": "x"},
-                      headers={"Authorization": "Bearer nope"}).status_code == 401
+    assert (
+        httpx.post(f"{base}/api/sessions", json={"name": "x"}, headers={"Authorization": "Bearer nope"}).status_code
+        == 401
+    )
     ok = httpx.get(f"{base}/api/status", headers={"Authorization": f"Bearer {server.config.token}"})
     assert ok.status_code == 200 and ok.json()["video"]["lens"]["fov_deg"] == 180.0
     assert httpx.get(f"{base}/api/status?token={server.config.token}").status_code == 200
@@ -74,17 +75,31 @@ def test_the_page_and_three_js_are_served(server):
 def test_a_bad_answer_is_refused_and_the_session_dropped(server):
     h = {"Authorization": f"Bearer {server.config.token}"}
     sid = httpx.post(f"{server.url}/api/sessions", json={"name": "bad"}, headers=h).json()["id"]
-    r = httpx.post(f"{server.url}/api/sessions/{sid}/answer", json={"sdp": "v=0 garbage", "type": "answer"},
-                   headers=h)
-    assert r.status_code in (400, 500)
+    r = httpx.post(f"{server.url}/api/sessions/{sid}/answer", json={"sdp": "v=0 garbage", "type": "answer"}, headers=h)
+    assert r.status_code == 400 and "bad answer" in r.json()["detail"]
     assert httpx.post(f"{server.url}/api/sessions/nope/answer", json={"sdp": "x"}, headers=h).status_code == 404
-    run(until(lambda: sid not in server.runtime.sessions, 5))
-    if sid in server.runtime.sessions:  # the failed peer may linger: close it explicitly
-        httpx.delete(f"{server.url}/api/sessions/{sid}", headers=h)
-    assert run(until(lambda: not server.runtime.sessions, 5))
+    assert sid not in server.runtime.sessions  # closed at once, not left to time out
+
+
+def test_a_second_answer_is_refused_and_the_session_lives_on(server):
+    async def body():
+        c = await connected(server)
+        async with httpx.AsyncClient() as http:
+            r = await http.post(
+                f"{server.url}/api/sessions/{c.session_id}/answer",
+                json={"sdp": c.pc.localDescription.sdp, "type": "answer"},
+                headers=c.headers,
+            )
+        alive = c.session_id in server.runtime.sessions
+        await close_all(server, c)
+        return r.status_code, alive
+
+    status, alive = run(body())
+    assert status == 409 and alive
 
 
 # -- video --------------------------------------------------------------------------------
+
 
 def test_stereo_video_arrives_decoded_with_frame_numbers(server):
     async def body():
@@ -92,7 +107,7 @@ def test_stereo_video_arrives_decoded_with_frame_numbers(server):
         assert await until(lambda: len(c.frames) >= 20, 30), f"only {len(c.frames)} frames decoded"
         markers = [m for m, _ in c.frames]
         luma = c.last_luma
-        sess = next(iter(server.runtime.sessions.values()))
+        sess = server.runtime.sessions[c.session_id]
         codec = sess.codec
         await close_all(server, c)
         return markers, luma, c.unreadable, c.decoded, codec
@@ -106,9 +121,9 @@ def test_stereo_video_arrives_decoded_with_frame_numbers(server):
     h, w = luma.shape
     assert (w, h) == (960, 480)
     for eye in (0, 1):  # each eye shows the lab: bright, textured, inside the lens circle
-        centre = luma[h // 4:3 * h // 4, eye * h + h // 4:eye * h + 3 * h // 4].astype(float)
+        centre = luma[h // 4 : 3 * h // 4, eye * h + h // 4 : eye * h + 3 * h // 4].astype(float)
         assert centre.mean() > 30 and centre.std() > 8
-    corner = luma[:20, h - 30:h - 10]  # top-right corner of the left eye: outside the lens
+    corner = luma[:20, h - 30 : h - 10]  # top-right corner of the left eye: outside the lens
     assert corner.mean() < 30
     # Both eyes see the same scene from 6.3 cm apart: similar but not identical.
     left, right = luma[:, :h].astype(float), luma[:, h:].astype(float)
@@ -116,13 +131,13 @@ def test_stereo_video_arrives_decoded_with_frame_numbers(server):
 
 
 def test_vp8_is_negotiated_when_preferred():
-    cfg = ServerConfig(http=True, host="127.0.0.1", port=0, loopback_ice=True,
-                       video=VideoSettings(eye_size=480, codec="vp8"))
+    cfg = local_config(codec="vp8")
     with ServerThread(cfg) as srv:
+
         async def body():
             c = await connected(srv)
             ok = await until(lambda: len(c.frames) >= 5, 30)
-            codec = next(iter(srv.runtime.sessions.values())).codec
+            codec = srv.runtime.sessions[c.session_id].codec
             await close_all(srv, c)
             return ok, codec
 
@@ -132,12 +147,13 @@ def test_vp8_is_negotiated_when_preferred():
 
 # -- control ------------------------------------------------------------------------------
 
+
 def test_controller_motion_with_grip_moves_the_tool_by_the_same_amount(server):
     robot = server.runtime.robot
 
     async def body():
         c = await connected(server)
-        await asyncio.sleep(0.3)
+        assert await until(lambda: server.runtime.arbiter.holder == c.session_id, 5)
         start = robot.tool_position()
         # Press the grip where the hand is: nothing moves.
         await stream_hand(c, [HAND0] * 20)
@@ -170,24 +186,50 @@ def test_garbage_on_the_data_channels_is_counted_and_ignored(server):
 
     async def body():
         c = await connected(server)
-        await asyncio.sleep(0.2)
+        assert await until(lambda: server.runtime.arbiter.holder == c.session_id, 5)
         bad_poses = [
-            "not json", b"\xff\xfe", "[]", json.dumps({"type": "pose"}),
-            json.dumps({"type": "pose", "seq": 1, "t": time.time() * 1e3,
-                        "hands": {"right": {"p": [float("nan"), 0, 0], "q": [0, 0, 0, 1]}}}).replace("NaN", "NaN"),
-            json.dumps({"type": "pose", "seq": 2, "t": time.time() * 1e3,
-                        "hands": {"right": {"p": [1e9, 0, 0], "q": [0, 0, 0, 1], "grip": 1}}}),
-            json.dumps({"type": "pose", "seq": 3, "t": time.time() * 1e3,
-                        "hands": {"right": {"p": [0, 1, 0], "q": [0, 0, 0, 0], "grip": 1}}}),
+            "not json",
+            b"\xff\xfe",
+            "[]",
+            json.dumps({"type": "pose"}),
+            json.dumps(
+                {
+                    "type": "pose",
+                    "seq": 1,
+                    "t": time.time() * 1e3,
+                    "hands": {"right": {"p": [float("nan"), 0, 0], "q": [0, 0, 0, 1]}},
+                }
+            ).replace("NaN", "NaN"),
+            json.dumps(
+                {
+                    "type": "pose",
+                    "seq": 2,
+                    "t": time.time() * 1e3,
+                    "hands": {"right": {"p": [1e9, 0, 0], "q": [0, 0, 0, 1], "grip": 1}},
+                }
+            ),
+            json.dumps(
+                {
+                    "type": "pose",
+                    "seq": 3,
+                    "t": time.time() * 1e3,
+                    "hands": {"right": {"p": [0, 1, 0], "q": [0, 0, 0, 0], "grip": 1}},
+                }
+            ),
             "x" * 10000,
         ]
         for raw in bad_poses:
             c.send_raw_pose(raw)
-        for raw in ["{}", "nonsense", json.dumps({"type": "launch_missiles"}),
-                    json.dumps({"type": "frames", "items": [["a", 1, 2]]}), "[" * 5000]:
+        for raw in [
+            "{}",
+            "nonsense",
+            json.dumps({"type": "launch_missiles"}),
+            json.dumps({"type": "frames", "items": [["a", 1, 2]]}),
+            "[" * 5000,
+        ]:
             c.send_control(raw)
-        await asyncio.sleep(0.5)
-        sess = next(iter(server.runtime.sessions.values()))
+        sess = server.runtime.sessions[c.session_id]
+        assert await until(lambda: sess.rejected.total >= 5, 5), dict(sess.rejected)
         rejected = sess.rejected.total
         # The link still works: a real grip-and-move still moves the arm.
         start = robot.tool_position()
@@ -232,7 +274,7 @@ def test_losing_the_heartbeat_stops_the_base_and_holds_the_arm(server):
 
     async def body():
         c = await connected(server)
-        await asyncio.sleep(0.2)
+        assert await until(lambda: rt.arbiter.holder == c.session_id, 5)
         forward = hand([-0.2, 1.2, -0.4], axes=(0, 0, 0, -1.0))  # left thumbstick pushed forward
         t_end = time.monotonic() + 1.0
         i = 0
@@ -269,8 +311,8 @@ def test_a_second_client_watches_and_commands_only_after_taking_over(server):
     async def body():
         first = await connected(server, name="first")
         second = await connected(server, name="second")
-        await asyncio.sleep(0.3)
         arb = server.runtime.arbiter
+        assert await until(lambda: len(arb.clients()) == 2, 5)
         holder_before = arb.holder
         start = robot.tool_position()
         await stream_hand(second, [HAND0] * 10)
@@ -290,8 +332,16 @@ def test_a_second_client_watches_and_commands_only_after_taking_over(server):
         first_refused = server.runtime.control.rejected["not in control"] - first_ignored
         lost_event = first.events_of("control_lost")
         await close_all(server, first, second)
-        return (holder_before == first.session_id, moved_by_watcher, refused, taken, told, moved_by_operator,
-                first_refused, lost_event)
+        return (
+            holder_before == first.session_id,
+            moved_by_watcher,
+            refused,
+            taken,
+            told,
+            moved_by_operator,
+            first_refused,
+            lost_event,
+        )
 
     first_held, watcher, refused, taken, told, operator, first_refused, lost = run(body())
     assert first_held
@@ -302,9 +352,9 @@ def test_a_second_client_watches_and_commands_only_after_taking_over(server):
 
 
 def test_a_reconnecting_page_resumes_control_and_a_silent_one_is_closed():
-    cfg = ServerConfig(http=True, host="127.0.0.1", port=0, loopback_ice=True, session_timeout=1.5,
-                       video=VideoSettings(eye_size=480))
+    cfg = local_config(session_timeout=1.5)
     with ServerThread(cfg) as srv:
+
         async def body():
             rt = srv.runtime
             first = await connected(srv, client_key="tab-1")
@@ -334,8 +384,7 @@ def test_the_foot_pedal_drives_the_base_and_unplugging_it_stops_the_base(tmp_pat
 
     link = tmp_path / "pedal"
     emu = PedalEmulator(PROFILES["forward"], rate_hz=100, link=link).start()
-    cfg = ServerConfig(http=True, host="127.0.0.1", port=0, loopback_ice=True, pedal=str(link),
-                       state_dir=tmp_path, video=VideoSettings(eye_size=240))
+    cfg = local_config(eye_size=240, inputs=[("pedal", {"port": str(link)})], state_dir=tmp_path)
     try:
         with ServerThread(cfg) as srv:
             rt = srv.runtime

@@ -9,15 +9,17 @@ import time
 import av
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from teleop_server import frame_marker, messages, webrtc_compat
 from teleop_server.certs import ensure_certificate
-from teleop_server.control_loop import ClockMapper, ControlLoop, ControlSettings
+from teleop_server.config import ControlSettings
+from teleop_server.control_loop import ClockMapper, ControlLoop
 from teleop_server.operators import Client, ControlArbiter
 
-
 # -- frame marker ---------------------------------------------------------------------
+
 
 def _encode_decode(frames_i420, codec: str, bitrate: int):
     """Through a real encoder and decoder, as over WebRTC."""
@@ -52,7 +54,7 @@ def test_marker_survives_a_starved_encoder(codec):
     outside = np.hypot(*np.meshgrid(np.arange(w) % 480 - 240, np.arange(h) - 240)) > 240
     frames = []
     for i, n in enumerate(numbers):
-        yuv = np.ascontiguousarray(texture[:, 3 * i:3 * i + w])
+        yuv = np.ascontiguousarray(texture[:, 3 * i : 3 * i + w])
         yuv[:h][outside] = 16
         frame_marker.stamp(yuv[:h], n, layout)
         frames.append(yuv)
@@ -71,8 +73,9 @@ def test_marker_sits_outside_the_lens_circle_and_rejects_noise():
             assert math.hypot(x - eye / 2, y - eye / 2) > eye / 2
     layout = frame_marker.MarkerLayout.for_frame(480, 480)
     rng = np.random.default_rng(0)
-    accepted = sum(frame_marker.read(rng.integers(0, 255, (480, 960), dtype=np.uint8), layout) is not None
-                   for _ in range(400))
+    accepted = sum(
+        frame_marker.read(rng.integers(0, 255, (480, 960), dtype=np.uint8), layout) is not None for _ in range(400)
+    )
     assert accepted < 60  # a 4-bit checksum lets about 1 in 16 random grids through
     assert frame_marker.read(np.zeros((480, 960), np.uint8), layout) is None  # black: no marker
 
@@ -103,11 +106,25 @@ def test_unwrap_recovers_the_full_number():
 
 # -- wire format ----------------------------------------------------------------------
 
+
 def _pose(**over):
-    msg = {"type": "pose", "seq": 1, "t": 1.7e12, "source": "xr",
-           "hands": {"right": {"p": [0.1, 1.2, -0.4], "q": [0, 0, 0, 1], "grip": 1, "trigger": 0.5,
-                               "buttons": [False, True], "axes": [0, 0, 0.2, -0.7]}},
-           "head": {"p": [0, 1.6, 0], "q": [0, 0, 0, 1]}}
+    msg = {
+        "type": "pose",
+        "seq": 1,
+        "t": 1.7e12,
+        "source": "xr",
+        "hands": {
+            "right": {
+                "p": [0.1, 1.2, -0.4],
+                "q": [0, 0, 0, 1],
+                "grip": 1,
+                "trigger": 0.5,
+                "buttons": [False, True],
+                "axes": [0, 0, 0.2, -0.7],
+            }
+        },
+        "head": {"p": [0, 1.6, 0], "q": [0, 0, 0, 1]},
+    }
     msg.update(over)
     return json.dumps(msg)
 
@@ -119,20 +136,23 @@ def test_a_valid_pose_parses():
     assert m.head.position == (0.0, 1.6, 0.0)
 
 
-@pytest.mark.parametrize("raw,reason", [
-    ("nope", "not JSON"),
-    ("[1]", "not an object"),
-    (_pose(type="other"), "not a pose message"),
-    (_pose(seq=-1), "seq"),
-    (_pose(t="soon"), "t is not a number"),
-    (_pose(hands={"right": {"p": [0, 0], "q": [0, 0, 0, 1]}}), "right.p must be 3 numbers"),
-    (_pose(hands={"right": {"p": [0, 0, 0], "q": [0, 0, 0, 0]}}), "unit quaternion"),
-    (_pose(hands={"right": {"p": [0, 0, 1e6], "q": [0, 0, 0, 1]}}), "out of range"),
-    (_pose(hands={"right": {"p": [0, 0, 0], "q": [0, 0, 0, 1], "grip": 2}}), "grip out of range"),
-    (_pose(hands={"tail": {}}), "hands must map"),
-    ('{"type": "pose", "seq": 1, "t": 1, "hands": {"right": {"p": [NaN, 0, 0], "q": [0,0,0,1]}}}', "not finite"),
-    ("x" * 5000, "too large"),
-])
+@pytest.mark.parametrize(
+    "raw,reason",
+    [
+        ("nope", "not JSON"),
+        ("[1]", "not an object"),
+        (_pose(type="other"), "not a pose message"),
+        (_pose(seq=-1), "seq"),
+        (_pose(t="soon"), "t is not a number"),
+        (_pose(hands={"right": {"p": [0, 0], "q": [0, 0, 0, 1]}}), "right.p must be 3 numbers"),
+        (_pose(hands={"right": {"p": [0, 0, 0], "q": [0, 0, 0, 0]}}), "unit quaternion"),
+        (_pose(hands={"right": {"p": [0, 0, 1e6], "q": [0, 0, 0, 1]}}), "out of range"),
+        (_pose(hands={"right": {"p": [0, 0, 0], "q": [0, 0, 0, 1], "grip": 2}}), "grip out of range"),
+        (_pose(hands={"tail": {}}), "hands must map"),
+        ('{"type": "pose", "seq": 1, "t": 1, "hands": {"right": {"p": [NaN, 0, 0], "q": [0,0,0,1]}}}', "not finite"),
+        ("x" * 5000, "too large"),
+    ],
+)
 def test_bad_poses_are_rejected_with_a_reason(raw, reason):
     with pytest.raises(messages.MessageError, match=reason):
         messages.parse_pose(raw)
@@ -140,10 +160,36 @@ def test_bad_poses_are_rejected_with_a_reason(raw, reason):
 
 json_values = st.recursive(
     st.none() | st.booleans() | st.floats(allow_nan=True) | st.integers() | st.text(max_size=8),
-    lambda inner: st.lists(inner, max_size=5) | st.dictionaries(
-        st.sampled_from(["type", "seq", "t", "hands", "head", "right", "left", "p", "q", "grip", "items",
-                         "answer", "request", "level", "job", "axes", "buttons"]), inner, max_size=6),
-    max_leaves=30)
+    lambda inner: (
+        st.lists(inner, max_size=5)
+        | st.dictionaries(
+            st.sampled_from(
+                [
+                    "type",
+                    "seq",
+                    "t",
+                    "hands",
+                    "head",
+                    "right",
+                    "left",
+                    "p",
+                    "q",
+                    "grip",
+                    "items",
+                    "answer",
+                    "request",
+                    "level",
+                    "job",
+                    "axes",
+                    "buttons",
+                ]
+            ),
+            inner,
+            max_size=6,
+        )
+    ),
+    max_leaves=30,
+)
 
 
 @settings(max_examples=400, deadline=None)
@@ -183,8 +229,9 @@ def test_json_safe_makes_strict_json():
 
 # -- DTLS -----------------------------------------------------------------------------
 
+
 def _client_hello_size() -> int:
-    from aiortc.rtcdtlstransport import RTCCertificate, SRTP_AES128_CM_SHA1_80
+    from aiortc.rtcdtlstransport import SRTP_AES128_CM_SHA1_80, RTCCertificate
     from OpenSSL import SSL
 
     cert = RTCCertificate.generateCertificate()
@@ -217,8 +264,9 @@ def test_video_packets_ask_for_zero_playout_delay_once_negotiated():
 
     def packet_extensions(negotiated):
         m = rtp.HeaderExtensionsMap()
-        m.configure(RTCRtpParameters(headerExtensions=[
-            RTCRtpHeaderExtensionParameters(id=i, uri=u) for i, u in negotiated]))
+        m.configure(
+            RTCRtpParameters(headerExtensions=[RTCRtpHeaderExtensionParameters(id=i, uri=u) for i, u in negotiated])
+        )
         pkt = rtp.RtpPacket(payload_type=102, sequence_number=7, timestamp=90000)
         pkt.extensions.mid = "0"
         pkt.payload = b"\x65" * 40
@@ -226,7 +274,7 @@ def test_video_packets_ask_for_zero_playout_delay_once_negotiated():
         parsed = rtp.RtpPacket.parse(raw, m)
         assert parsed.payload == pkt.payload and parsed.extensions.mid == "0"
         profile, words = int.from_bytes(raw[12:14], "big"), int.from_bytes(raw[14:16], "big")
-        return dict(rtp.unpack_header_extensions(profile, raw[16:16 + 4 * words]))
+        return dict(rtp.unpack_header_extensions(profile, raw[16 : 16 + 4 * words]))
 
     mid = (1, "urn:ietf:params:rtp-hdrext:sdes:mid")
     assert packet_extensions([mid, (6, webrtc_compat.PLAYOUT_DELAY_URI)])[6] == b"\x00\x00\x00"
@@ -244,6 +292,7 @@ def test_bitrate_limits_are_checked_and_applied():
 
 # -- certificate ----------------------------------------------------------------------
 
+
 def test_certificate_covers_the_addresses_and_is_reused(tmp_path):
     from cryptography import x509
 
@@ -260,6 +309,7 @@ def test_certificate_covers_the_addresses_and_is_reused(tmp_path):
 
 
 # -- client arbitration ---------------------------------------------------------------
+
 
 def test_one_operator_at_a_time_and_take_over_tells_the_previous():
     told = {"a": [], "b": [], "c": []}
@@ -302,7 +352,7 @@ def test_clock_mapper_keeps_spacing_and_measures_lateness():
 def test_a_server_too_busy_to_read_holds_the_robot_but_does_not_blame_the_operator():
     from sim.robot import SimRobot
 
-    loop = ControlLoop(SimRobot(eye_size=64), settings=ControlSettings(heartbeat_timeout=0.1))
+    loop = ControlLoop(SimRobot(), settings=ControlSettings(heartbeat_timeout=0.1))
     loop.set_holder("a")
 
     def listen_for(seconds, heartbeats=True):

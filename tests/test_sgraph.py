@@ -5,11 +5,11 @@ import json
 import numpy as np
 import pytest
 
+from hardware.robot import DetectedObject, LocalGrid, PerceptionEvent
 from sgraph_link import affordances, planning
 from sgraph_link.graph import FRONTIER, PLACE, SituationalGraph
 from sgraph_link.grid import FREE, OCCUPIED, UNKNOWN, Grid, frontiers, plan_path
 from sgraph_link.recording import GraphRecorder, RecorderSettings
-from sim.interface import DetectedObject, LocalGrid, PerceptionEvent
 
 RES = 0.1
 
@@ -17,7 +17,7 @@ RES = 0.1
 def world_map() -> Grid:
     """A 10 x 10 m room (x, y in -1..9) with one opening in its west wall at y 3..5."""
     g = Grid.empty(-3.0, -3.0, 14.0, 14.0, RES)
-    r, c = np.mgrid[0:g.shape[0], 0:g.shape[1]]
+    r, c = np.mgrid[0 : g.shape[0], 0 : g.shape[1]]
     x, y = g.centre(r, c)
     inside = (x > -1) & (x < 9) & (y > -1) & (y < 9)
     wall = (~inside) & (x > -1.2) & (x < 9.2) & (y > -1.2) & (y < 9.2)
@@ -31,7 +31,7 @@ def world_map() -> Grid:
 def event(world: Grid, x, y, objects=(), half=2.0, t=0.0) -> PerceptionEvent:
     """What a robot at (x, y) would perceive: the world within `half` metres, the rest unknown."""
     local = Grid.empty(x - half, y - half, 2 * half, 2 * half, RES)
-    r, c = np.mgrid[0:local.shape[0], 0:local.shape[1]]
+    r, c = np.mgrid[0 : local.shape[0], 0 : local.shape[1]]
     lx, ly = local.centre(r, c)
     wr, wc = world.index(lx, ly)
     ok = world.inside(wr, wc)
@@ -66,8 +66,7 @@ def test_fig3_example_from_events():
     fx, fy = sg.xy(fr[0])
     assert -1.3 < fx < -0.5 and 3.0 < fy < 5.0  # at the opening
     behaviors = {(u, v, k) for u, v, k, _ in sg.edges() if sg.node(v)["kind"] != PLACE}
-    assert behaviors == {("p1", fr[0], "goTo"), ("p2", "container_1", "requestTeleop"),
-                         ("p3", "door_1", "openDoor")}
+    assert behaviors == {("p1", fr[0], "goTo"), ("p2", "container_1", "requestTeleop"), ("p3", "door_1", "openDoor")}
     assert sg.node("p2")["objects"] == ["container_1"] and sg.node("p3")["objects"] == ["door_1"]
     assert sg.node("p1")["grid"].shape == (40, 40)
 
@@ -149,7 +148,9 @@ def test_job_selection_matches_the_hand_calculation():
 
 def test_a_new_rule_needs_no_code(tmp_path):
     rules = tmp_path / "rules.toml"
-    rules.write_text((affordances.DEFAULT_RULES.read_text()) + '''
+    rules.write_text(
+        (affordances.DEFAULT_RULES.read_text())
+        + """
 [[rule]]
 name = "h5"
 description = "a waste box: worth a look"
@@ -158,10 +159,12 @@ labels = ["waste_box"]
 behavior = "requestTeleop"
 cost = 1.0
 reward = 5.0
-''')
+"""
+    )
     w = world_map()
-    rec = GraphRecorder(rules=affordances.load(rules),
-                        settings=RecorderSettings(map_origin=(-3.0, -3.0), map_size=(14.0, 14.0)))
+    rec = GraphRecorder(
+        rules=affordances.load(rules), settings=RecorderSettings(map_origin=(-3.0, -3.0), map_size=(14.0, 14.0))
+    )
     rec.record(event(w, 4, 4, [DetectedObject("box", "waste_box", np.array([5.0, 4.0, 0.0]))]))
     e = rec.graph.g.edges["p0", "box", "requestTeleop"]
     assert e["rule"] == "h5" and e["reward"] == 5.0

@@ -7,7 +7,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from sim import description as desc
+from hardware import description as desc
 from sim.lab import BOTTLE_HALF_HEIGHT
 from sim.model import build
 from sim.robot import SimRobot

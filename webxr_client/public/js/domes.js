@@ -1,10 +1,18 @@
-// Two half-domes, one per eye, whose texture coordinates follow the equidistant lens
-// the server describes (r = f * theta), so each eye sees its camera exactly as the lens
-// saw the world. The left dome is on layer 1, the right on layer 2: three.js's XR
+// Two half-domes, one per eye, whose texture coordinates follow the lens the server
+// describes for that eye (r = f * d(theta); d(theta) = theta for the ideal equidistant
+// lens, Kannala-Brandt k1..k4 for a calibrated one), so each eye sees its camera
+// exactly as the lens saw the world. The left dome is on layer 1, the right on layer 2: three.js's XR
 // cameras render layer 1 to the left eye only and layer 2 to the right eye only.
 import * as THREE from 'three';
 
 const RADIUS = 20; // m; far enough that the HUD and controllers are always in front
+
+// d(theta) of the lens: theta + k1 theta^3 + k2 theta^5 + k3 theta^7 + k4 theta^9.
+export function distortedAngle(theta, lens) {
+  let d = theta;
+  (lens.distortion || []).forEach((k, i) => { d += k * theta ** (2 * i + 3); });
+  return d;
+}
 
 // Texture coordinates of direction n (viewer looks along -z) in one eye of the
 // side-by-side frame. Returns null outside the lens's field of view.
@@ -13,7 +21,7 @@ export function lensUV(n, lens, eye, frameWidth) {
   const half = (lens.fov_deg * Math.PI) / 360;
   if (theta > half + 1e-6) return null;
   const phi = Math.atan2(n.y, n.x);
-  const r = lens.focal * theta;
+  const r = lens.focal * distortedAngle(theta, lens);
   const ex = lens.cx + 0.5 + r * Math.cos(phi); // pixels in the eye image, x right
   const ey = lens.cy + 0.5 - r * Math.sin(phi); // pixels, y down
   const u = (eye * lens.width + ex) / frameWidth;

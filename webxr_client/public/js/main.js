@@ -41,7 +41,7 @@ let domes = [];
 
 function buildDomes(info) {
   for (const d of domes) { scene.remove(d); d.geometry.dispose(); }
-  domes = [0, 1].map((eye) => makeDome(texture, info.lens, eye, info.width));
+  domes = [0, 1].map((eye) => makeDome(texture, (eye && info.lens_right) || info.lens, eye, info.width));
   for (const d of domes) scene.add(d);
 }
 

@@ -19,6 +19,8 @@ DRIVER = Path(__file__).resolve().parent.parent / "webxr_client" / "driver" / "d
 
 
 class BrowserError(RuntimeError):
+    """The browser driver failed or answered with an error."""
+
     pass
 
 
@@ -35,13 +37,16 @@ def available() -> str | None:
 
 
 class BrowserOperator:
+    """The real page in headless Chromium with IWER's Quest 3, driven line by line over a pipe."""
+
     def __init__(self, log_path: Path | None = None):
         why = available()
         if why:
             raise BrowserError(why)
         self._log = open(log_path, "w") if log_path else subprocess.DEVNULL
-        self.proc = subprocess.Popen(["node", str(DRIVER)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                     stderr=self._log, text=True, bufsize=1)
+        self.proc = subprocess.Popen(
+            ["node", str(DRIVER)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._log, text=True, bufsize=1
+        )
         self._ids = itertools.count(1)
         self._lock = threading.Lock()
 

@@ -23,13 +23,29 @@ IDENTITY = (0.0, 0.0, 0.0, 1.0)
 
 
 def hand(position, orientation=IDENTITY, grip=0.0, trigger=0.0, axes=(0.0, 0.0, 0.0, 0.0)) -> dict:
-    return {"p": list(map(float, position)), "q": list(map(float, orientation)), "grip": grip,
-            "trigger": trigger, "buttons": [], "axes": list(axes)}
+    return {
+        "p": list(map(float, position)),
+        "q": list(map(float, orientation)),
+        "grip": grip,
+        "trigger": trigger,
+        "buttons": [],
+        "axes": list(axes),
+    }
 
 
 class TeleopClient:
-    def __init__(self, url: str, token: str, name: str = "python-client", control: bool = True,
-                 heartbeat_hz: float = 10.0, verify=False, client_key: str | None = None):
+    """A headless operator on aiortc that speaks the page's protocol (tests, benchmarks)."""
+
+    def __init__(
+        self,
+        url: str,
+        token: str,
+        name: str = "python-client",
+        control: bool = True,
+        heartbeat_hz: float = 10.0,
+        verify=False,
+        client_key: str | None = None,
+    ):
         self.url, self.token, self.name, self.control = url.rstrip("/"), token, name, control
         self.client_key = client_key
         self.heartbeat_period = 1.0 / heartbeat_hz
@@ -59,9 +75,11 @@ class TeleopClient:
         webrtc_compat.cap_dtls_at_1_2()
         webrtc_compat.release_video_frames_on_marker()
         async with httpx.AsyncClient(verify=self.verify, timeout=timeout) as http:
-            r = await http.post(f"{self.url}/api/sessions", json={"name": self.name, "control": self.control,
-                                                                 "client": self.client_key},
-                                headers=self.headers)
+            r = await http.post(
+                f"{self.url}/api/sessions",
+                json={"name": self.name, "control": self.control, "client": self.client_key},
+                headers=self.headers,
+            )
             r.raise_for_status()
             body = r.json()
             self.session_id, self.video = body["id"], body["video"]
@@ -70,8 +88,11 @@ class TeleopClient:
             self.pc.on("track", self._on_track)
             await self.pc.setRemoteDescription(RTCSessionDescription(**body["offer"]))
             await self.pc.setLocalDescription(await self.pc.createAnswer())
-            r = await http.post(f"{self.url}/api/sessions/{self.session_id}/answer",
-                                json={"sdp": self.pc.localDescription.sdp, "type": "answer"}, headers=self.headers)
+            r = await http.post(
+                f"{self.url}/api/sessions/{self.session_id}/answer",
+                json={"sdp": self.pc.localDescription.sdp, "type": "answer"},
+                headers=self.headers,
+            )
             r.raise_for_status()
         await asyncio.wait_for(self.welcome.wait(), timeout)
         self._tasks.append(asyncio.ensure_future(self._heartbeat_loop()))
@@ -102,7 +123,7 @@ class TeleopClient:
                 return
             now = time.time()
             img = frame.to_ndarray(format="yuv420p")
-            luma = img[:frame.height]
+            luma = img[: frame.height]
             self.last_luma = luma
             self.decoded += 1
             layout = self._layout()
@@ -138,8 +159,9 @@ class TeleopClient:
         if ch is not None and ch.readyState == "open":
             ch.send(raw)
 
-    def send_pose(self, right: dict | None = None, left: dict | None = None, head: dict | None = None,
-                  source: str = "xr") -> None:
+    def send_pose(
+        self, right: dict | None = None, left: dict | None = None, head: dict | None = None, source: str = "xr"
+    ) -> None:
         self._seq += 1
         hands = {k: v for k, v in (("right", right), ("left", left)) if v is not None}
         msg = {"type": "pose", "seq": self._seq, "t": time.time() * 1e3, "source": source, "hands": hands}

@@ -28,7 +28,7 @@ HAND_HOME = np.array([0.2, 1.1, -0.35])  # where the operator's right hand rests
 ROLL_90 = [0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4)]  # hand rolled 90 degrees: jaws sideways
 IDENTITY = [0.0, 0.0, 0.0, 1.0]
 JAW_OFFSET = 0.046  # m from the tool point toward the finger: the bottle's centre when going in (1.4 cm
-                   # clear of the fixed jaw; the closing finger presses it onto the jaw)
+# clear of the fixed jaw; the closing finger presses it onto the jaw)
 BOX_DROP_BOTTLE_HEIGHT = 0.58  # bottle centre over the waste box when letting go (its base 9 cm lower)
 GRASP_DEPTH = 0.025
 TUCKED_REACH = 0.55  # m ahead of the body centre: the gripper just past the body's front
@@ -78,6 +78,8 @@ class Feet:
 
 
 class ScriptedOperator:
+    """An operator made of buttons, controller poses and pedal frames; ground truth stands in for eyes."""
+
     def __init__(self, browser, runtime, feet: Feet, say=print):
         self.b = browser
         self.rt = runtime
@@ -88,8 +90,9 @@ class ScriptedOperator:
         self.watch: str | None = None  # a carried object to keep an eye on while driving
         self._dropped = False
         self.quat = list(IDENTITY)
-        self.b.controller(hand="right", position=self.hand.tolist(), quaternion=self.quat,
-                          buttons={"squeeze": 0, "trigger": 0})
+        self.b.controller(
+            hand="right", position=self.hand.tolist(), quaternion=self.quat, buttons={"squeeze": 0, "trigger": 0}
+        )
         self.b.controller(hand="left", position=[-0.2, 1.1, -0.35], quaternion=IDENTITY)
 
     # -- what the HUD shows ----------------------------------------------------------
@@ -148,8 +151,9 @@ class ScriptedOperator:
         x, y, yaw = self._pose()
         return np.array([x + ahead * math.cos(yaw), y + ahead * math.sin(yaw), z])
 
-    def move_tool(self, target_world, speed: float = 0.2, tol: float = 0.012, tries: int = 5,
-                  settle: float = 0.6) -> float:
+    def move_tool(
+        self, target_world, speed: float = 0.2, tol: float = 0.012, tries: int = 5, settle: float = 0.6
+    ) -> float:
         """Move the gripped tool point to a world position: hand moves, watch, correct."""
         err = math.inf
         for _ in range(tries):
@@ -166,8 +170,16 @@ class ScriptedOperator:
         return err
 
     # -- the base, through the pedal -------------------------------------------------
-    def drive_to(self, x: float, y: float, yaw: float | None = None, tol: float = 0.1, timeout: float = 60.0,
-                 speed: float = 0.45, turn: float = 0.7) -> None:
+    def drive_to(
+        self,
+        x: float,
+        y: float,
+        yaw: float | None = None,
+        tol: float = 0.1,
+        timeout: float = 60.0,
+        speed: float = 0.45,
+        turn: float = 0.7,
+    ) -> None:
         deadline = time.time() + timeout
         try:
             while time.time() < deadline:
@@ -187,8 +199,10 @@ class ScriptedOperator:
                     gap = np.linalg.norm(self.robot.tool_position() - self.robot.body_position(self.watch))
                     if gap > 0.1:
                         self._dropped = True
-                        self.say(f"operator: the bottle left the gripper at base ({px:.2f}, {py:.2f}, {pyaw:.2f}), "
-                                 f"v {v:.2f} w {w:.2f}, tool {np.round(self.robot.tool_position(), 2).tolist()}")
+                        self.say(
+                            f"operator: the bottle left the gripper at base ({px:.2f}, {py:.2f}, {pyaw:.2f}), "
+                            f"v {v:.2f} w {w:.2f}, tool {np.round(self.robot.tool_position(), 2).tolist()}"
+                        )
                 time.sleep(0.05)
             raise TimeoutError(f"could not drive to ({x:.2f}, {y:.2f})")
         finally:
@@ -222,7 +236,7 @@ class ScriptedOperator:
                 hx, hy, _ = m.geom_size[k]
                 r0, c0 = g.index(cx - hx, cy - hy)
                 r1, c1 = g.index(cx + hx, cy + hy)
-                g.cells[max(0, r0):r1 + 1, max(0, c0):c1 + 1] = OCCUPIED
+                g.cells[max(0, r0) : r1 + 1, max(0, c0) : c1 + 1] = OCCUPIED
         return g
 
     # -- the job ---------------------------------------------------------------------
@@ -238,8 +252,12 @@ class ScriptedOperator:
             cx, cy, _ = self.robot.data.geom_xpos[g]
             hx, hy, _ = m.geom_size[g]
             if abs(bx - cx) <= hx and abs(by - cy) <= hy:
-                for nx, ny, d in ((0, 1, cy + hy - by), (0, -1, by - (cy - hy)), (1, 0, cx + hx - bx),
-                                  (-1, 0, bx - (cx - hx))):
+                for nx, ny, d in (
+                    (0, 1, cy + hy - by),
+                    (0, -1, by - (cy - hy)),
+                    (1, 0, cx + hx - bx),
+                    (-1, 0, bx - (cx - hx)),
+                ):
                     if best is None or d < best[2]:
                         best = (nx, ny, d)
         nx, ny, d = best if best else (0, 1, 0.0)
@@ -274,25 +292,33 @@ class ScriptedOperator:
         # Up to the bottle's height first, well back from the table's edge; then in.
         back = float(np.dot(tool - grasp_at, toward))
         errors, shifts = [], []
-        for target, speed, tol in ((grasp_at + toward * min(back, -0.25) + [0, 0, 0.01], 0.2, 0.012),
-                                   (grasp_at - toward * 0.12 + [0, 0, 0.004], 0.15, 0.004),
-                                   (grasp_at + [0, 0, 0.004], 0.06, 0.006)):
+        for target, speed, tol in (
+            (grasp_at + toward * min(back, -0.25) + [0, 0, 0.01], 0.2, 0.012),
+            (grasp_at - toward * 0.12 + [0, 0, 0.004], 0.15, 0.004),
+            (grasp_at + [0, 0, 0.004], 0.06, 0.006),
+        ):
             errors.append(self.move_tool(target, speed=speed, tol=tol, tries=8, settle=1.0))
             shifts.append(np.linalg.norm(self.robot.body_position(bottle) - bottle_pos))
         self.say("operator: bottle shift after each move " + ", ".join(f"{1e3 * v:.0f}" for v in shifts) + " mm")
         moved = np.linalg.norm(self.robot.body_position(bottle) - bottle_pos)
-        self.say(f"operator: jaw {np.round(jaw, 2).tolist()}, axis {np.round(axes[:, 0], 2).tolist()}, "
-                 f"opening {self.robot.state().gripper_opening:.2f}")
-        self.say(f"operator: tool at the bottle (moves off by {', '.join(f'{1e3 * e:.0f}' for e in errors)} mm; "
-                 f"the bottle moved {1e3 * moved:.0f} mm; base at ({x:.2f}, {y:.2f}, {yaw:.2f}))")
+        self.say(
+            f"operator: jaw {np.round(jaw, 2).tolist()}, axis {np.round(axes[:, 0], 2).tolist()}, "
+            f"opening {self.robot.state().gripper_opening:.2f}"
+        )
+        self.say(
+            f"operator: tool at the bottle (moves off by {', '.join(f'{1e3 * e:.0f}' for e in errors)} mm; "
+            f"the bottle moved {1e3 * moved:.0f} mm; base at ({x:.2f}, {y:.2f}, {yaw:.2f}))"
+        )
         self.say(f"operator: closing the gripper on {bottle}")
         self.trigger(1.0)
         time.sleep(1.2)
         self.move_tool(self.robot.tool_position() + [0, 0, 0.18])  # lift
         self.move_tool(self.body_point(TUCKED_REACH, self.robot.tool_position()[2]))  # in close to carry
         gap = np.linalg.norm(self.robot.tool_position() - self.robot.body_position(bottle))
-        self.say(f"operator: lifted; the bottle {1e3 * gap:.0f} mm from the tool point, "
-                 f"gripper {self.robot.state().gripper_opening:.2f}")
+        self.say(
+            f"operator: lifted; the bottle {1e3 * gap:.0f} mm from the tool point, "
+            f"gripper {self.robot.state().gripper_opening:.2f}"
+        )
         self.grip(False)  # clutch out: the arm holds, the gripper stays closed
 
     def drop_in_box(self, box: str = "waste_box", approach=(1, 0), bottle: str | None = None) -> None:
@@ -314,8 +340,10 @@ class ScriptedOperator:
         drop = np.array([bx, by, BOX_DROP_BOTTLE_HEIGHT]) + off
         self.move_tool(drop + [0, 0, 0.12])
         self.move_tool(drop, tol=0.006, tries=8, settle=1.0)
-        self.say(f"operator: letting go over the box (tool at {np.round(self.robot.tool_position(), 2).tolist()}, "
-                 f"box at {np.round([bx, by], 2).tolist()})")
+        self.say(
+            f"operator: letting go over the box (tool at {np.round(self.robot.tool_position(), 2).tolist()}, "
+            f"box at {np.round([bx, by], 2).tolist()})"
+        )
         self.trigger(0.0)
         time.sleep(1.5)
         if bottle is not None:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from teleop_server.browser_operator import BrowserOperator
+from clients.browser_operator import BrowserOperator
 from teleop_server.config import ServerConfig, VideoSettings
 from teleop_server.serve import ServerThread
 

@@ -1,4 +1,4 @@
-"""The robot interface the server drives: the same calls for the MuJoCo Spot and a real one.
+"""The robot contract the server and the autonomy drive: the same calls for the MuJoCo Spot and a real one.
 
 It follows Spot's API where it matters: the base takes a body-frame velocity that
 expires by itself, the arm takes joint position targets.
@@ -13,48 +13,9 @@ import numpy as np
 
 
 @dataclass(frozen=True)
-class LensModel:
-    """An equidistant fisheye (r = f * theta) for one eye, in pixels of that eye's image."""
-
-    fov_deg: float
-    width: int
-    height: int
-    cx: float
-    cy: float
-    radius: float  # image radius that corresponds to fov/2
-
-    @property
-    def focal(self) -> float:
-        """f in r = f * theta (pixels per radian)."""
-        return self.radius / np.deg2rad(self.fov_deg / 2.0)
-
-    def to_dict(self) -> dict:
-        return {
-            "model": "equidistant",
-            "fov_deg": self.fov_deg,
-            "width": self.width,
-            "height": self.height,
-            "cx": self.cx,
-            "cy": self.cy,
-            "radius": self.radius,
-            "focal": self.focal,
-        }
-
-
-@dataclass(frozen=True)
-class StereoFrame:
-    """One side-by-side stereo capture (left | right), RGB uint8, H x 2W x 3."""
-
-    image: np.ndarray
-    frame_number: int
-    capture_time: float  # time.time() at capture, seconds
-    sim_time: float
-    lens: LensModel  # per eye; both eyes share the model
-    baseline: float
-
-
-@dataclass(frozen=True)
 class RobotState:
+    """A snapshot of the robot: clock, base pose and velocity, arm joints, gripper."""
+
     time: float  # robot clock (sim time), seconds
     base_pose: np.ndarray  # x, y, yaw in the world (odometry) frame
     base_height: float
@@ -66,6 +27,8 @@ class RobotState:
 
 @dataclass(frozen=True)
 class DetectedObject:
+    """An object a detector reported: id, label and where it is."""
+
     id: str
     label: str
     position: np.ndarray  # world frame
@@ -93,21 +56,37 @@ class PerceptionEvent:
     grid: LocalGrid
 
 
+@dataclass(frozen=True)
+class ArmTiming:
+    """When arm commands reached the actuators and when the arm set off (wall clock, s):
+    the start of motion-to-photon. Empty where a backend cannot tell."""
+
+    applied: list = field(default_factory=list)  # (called, in the actuators)
+    onsets: list = field(default_factory=list)  # times the arm began to move after resting
+
+
 class Robot(abc.ABC):
     """What the teleop server and the autonomy may ask of a robot."""
 
     @abc.abstractmethod
-    def start(self) -> None: ...
+    def start(self) -> None:
+        """Start the robot's own loops (physics, state streaming, leases)."""
 
     @abc.abstractmethod
-    def stop(self) -> None: ...
+    def stop(self) -> None:
+        """Stop its loops; the base stops."""
+
+    def close(self) -> None:
+        """Release everything the backend holds (renderers, leases, connections)."""
+        self.stop()
 
     @abc.abstractmethod
     def command_base(self, v_x: float, v_y: float, yaw_rate: float, timeout: float | None = None) -> None:
         """Body-frame velocity; after `timeout` seconds without a new command the base stops."""
 
     @abc.abstractmethod
-    def stop_base(self) -> None: ...
+    def stop_base(self) -> None:
+        """Stop the base now (it decelerates within its limits)."""
 
     @abc.abstractmethod
     def command_arm(self, q: np.ndarray) -> None:
@@ -118,11 +97,8 @@ class Robot(abc.ABC):
         """Gripper opening in [0, 1]: 0 closed, 1 fully open."""
 
     @abc.abstractmethod
-    def state(self) -> RobotState: ...
-
-    @abc.abstractmethod
-    def latest_frame(self) -> StereoFrame | None:
-        """The newest stereo frame (latest wins; never a queue)."""
+    def state(self) -> RobotState:
+        """The newest state, a copy (safe from any thread)."""
 
     @abc.abstractmethod
     def perceive(self) -> PerceptionEvent:
@@ -131,3 +107,7 @@ class Robot(abc.ABC):
     @abc.abstractmethod
     def open_door(self, door_id: str) -> None:
         """Open a door the robot stands at (Spot's door behaviour; scripted in sim)."""
+
+    def arm_timing(self) -> ArmTiming:
+        """Arm command and motion timings for the latency benchmark (none by default)."""
+        return ArmTiming()

@@ -36,6 +36,8 @@ OPERATORS = ("scripted", "person")
 
 @dataclass
 class MissionConfig:
+    """What a mission rehearsal runs: operator, faults, bottles, limits, where the report goes."""
+
     out_dir: Path = Path("results/mission")
     eye_size: int = 480
     faults: tuple = ()
@@ -63,6 +65,8 @@ class MissionConfig:
 
 @dataclass
 class MissionLog:
+    """What happened in a mission, for the report: narration, trail, grasps, link holds."""
+
     events: list = field(default_factory=list)
     faults: dict = field(default_factory=dict)
     trail: list = field(default_factory=list)
@@ -74,11 +78,11 @@ class MissionLog:
 
 
 def _setup_robot(cfg: MissionConfig):
-    from sim import description as desc
+    from hardware import description as desc
     from sim.lab import BOTTLE_HALF_HEIGHT, TABLE_HEIGHT
     from sim.robot import SimRobot
 
-    robot = SimRobot(eye_size=cfg.eye_size, camera_fps=30.0, arm_q=desc.ARM_READY)
+    robot = SimRobot(arm_q=desc.ARM_READY)
     robot.place_object("bottle_2", [BOTTLE_2_POSE[0], BOTTLE_2_POSE[1], TABLE_HEIGHT + BOTTLE_HALF_HEIGHT + 0.002])
     return robot
 
@@ -111,25 +115,36 @@ def _run_with_person(cfg: MissionConfig) -> dict:
     """The lab, the server over HTTPS and the autonomy at level 1; a person in a headset
     answers the autonomy's requests. Ends when every hazard is handled and the lab is
     explored, at the time limit, or with Ctrl-C; the report is written in every case."""
+    from rehearsals.scripted_operator import bottle_in_box
     from teleop_server.config import DEFAULT_STATE_DIR, ServerConfig, VideoSettings
     from teleop_server.runtime import TeleopRuntime
-    from teleop_server.scripted_operator import bottle_in_box
     from teleop_server.serve import ServerThread, banner
 
     out, timeline = _mission_folder(cfg)
     mlog = MissionLog()
-    scfg = ServerConfig(host=cfg.host, port=cfg.port, token=cfg.token, loopback_ice=cfg.loopback_ice,
-                        autonomy="builtin", start_level=1, pedal=cfg.pedal,
-                        timeline=timeline, long_loss_after=cfg.long_loss_after,
-                        state_dir=cfg.state_dir or DEFAULT_STATE_DIR, video=VideoSettings(eye_size=cfg.eye_size))
+    scfg = ServerConfig(
+        host=cfg.host,
+        port=cfg.port,
+        token=cfg.token,
+        loopback_ice=cfg.loopback_ice,
+        autonomy="builtin",
+        start_level=1,
+        inputs=[("pedal", {"port": cfg.pedal})] if cfg.pedal else [],
+        timeline=timeline,
+        long_loss_after=cfg.long_loss_after,
+        state_dir=cfg.state_dir or DEFAULT_STATE_DIR,
+        video=VideoSettings(eye_size=cfg.eye_size),
+    )
     robot = _setup_robot(cfg)
     runtime = TeleopRuntime(scfg, robot=robot)
     t0 = time.time()
     result = {}
     with ServerThread(scfg, runtime=runtime), _trail(robot, mlog):
         print(banner(scfg), flush=True)
-        mlog.say("the autonomy explores at level 1; its requests appear on the headset's HUD "
-                 "(A accepts, B declines or hands back, X hands back at level 2)")
+        mlog.say(
+            "the autonomy explores at level 1; its requests appear on the headset's HUD "
+            "(A accepts, B declines or hands back, X hands back at level 2)"
+        )
         try:
             result["ended"] = _supervise(cfg, runtime, robot, mlog, t0, bottle_in_box)
         except KeyboardInterrupt:
@@ -161,29 +176,45 @@ def _supervise(cfg, runtime, robot, mlog, t0, bottle_in_box) -> str:
                 in_box.add(bottle)
                 mlog.say(f"{bottle} is in the waste box")
         with auto.lock:
-            handled = all(o in auto.graph.g and auto.graph.node(o)["status"] not in ("new", "requested")
-                          for o in HAZARDS)
-        if in_box >= set(cfg.bottles) and handled and s.pending is None and s.commander == "autonomy" \
-                and auto.idle_reason == "nothing worth doing":
+            handled = all(
+                o in auto.graph.g and auto.graph.node(o)["status"] not in ("new", "requested") for o in HAZARDS
+            )
+        if (
+            in_box >= set(cfg.bottles)
+            and handled
+            and s.pending is None
+            and s.commander == "autonomy"
+            and auto.idle_reason == "nothing worth doing"
+        ):
             return "every hazard handled and the lab explored"
         time.sleep(0.25)
     return "time limit"
 
 
 def _run_scripted(cfg: MissionConfig) -> dict:
-    from teleop_server.browser_operator import BrowserOperator
+    from clients.browser_operator import BrowserOperator
+    from rehearsals.scripted_operator import Feet, ScriptedOperator, bottle_in_box
     from teleop_server.config import ServerConfig, VideoSettings
     from teleop_server.runtime import TeleopRuntime
-    from teleop_server.scripted_operator import Feet, ScriptedOperator, bottle_in_box
     from teleop_server.serve import ServerThread
 
     out, timeline = _mission_folder(cfg)
     work = Path(tempfile.mkdtemp(prefix="teleop-mission-"))
     mlog = MissionLog()
     feet = Feet(work / "pedal")
-    scfg = ServerConfig(http=True, host="127.0.0.1", port=0, loopback_ice=True, autonomy="builtin", start_level=1,
-                        pedal=str(work / "pedal"), timeline=timeline, long_loss_after=cfg.long_loss_after,
-                        state_dir=work, video=VideoSettings(eye_size=cfg.eye_size))
+    scfg = ServerConfig(
+        http=True,
+        host="127.0.0.1",
+        port=0,
+        loopback_ice=True,
+        autonomy="builtin",
+        start_level=1,
+        inputs=[("pedal", {"port": str(work / "pedal")})],
+        timeline=timeline,
+        long_loss_after=cfg.long_loss_after,
+        state_dir=work,
+        video=VideoSettings(eye_size=cfg.eye_size),
+    )
     scfg.control.heartbeat_timeout = cfg.heartbeat_timeout
     robot = _setup_robot(cfg)
     runtime = TeleopRuntime(scfg, robot=robot)
@@ -254,8 +285,10 @@ def _mission(cfg, op, h, auto, robot, mlog, t0, feet, b) -> None:
                 _intervention(cfg, op, h, teleop_first, mlog, feet, b, first=False)
                 done.add(teleop_first)
                 jobs = op.hud().get("jobs") or []
-                mlog.say("operator hands back at level 2, picking the next job (X): "
-                         + (f"{jobs[0]['behavior']} {jobs[0]['target']}" if jobs else "none offered"))
+                mlog.say(
+                    "operator hands back at level 2, picking the next job (X): "
+                    + (f"{jobs[0]['behavior']} {jobs[0]['target']}" if jobs else "none offered")
+                )
                 op.press("X", hand="left")
                 op.wait_for(lambda: h.commander == "autonomy" and h.state.level == 2, 10, "level 2")
                 continue
@@ -290,8 +323,11 @@ def _intervention(cfg, op, h, bottle, mlog, feet, b, first: bool) -> None:
         feet.unplug()
         pulled = time.time()
         stopped = op.wait_for(lambda: abs(robot.state().base_velocity[0]) < 1e-3, 5, "the base to stop", 0.02)
-        mlog.faults["unplug-pedal"] = {"moving_before_m_s": moving, "stopped": bool(stopped),
-                                       "stopped_after_s": time.time() - pulled}
+        mlog.faults["unplug-pedal"] = {
+            "moving_before_m_s": moving,
+            "stopped": bool(stopped),
+            "stopped_after_s": time.time() - pulled,
+        }
         mlog.say(f"base stopped {time.time() - pulled:.2f} s after the pedal went; plugging it back in")
         feet.stand()
         feet.plug()
@@ -308,9 +344,13 @@ def _intervention(cfg, op, h, bottle, mlog, feet, b, first: bool) -> None:
         home = h.state.commander == "nobody"
         still_held = np.linalg.norm(robot.body_position(bottle) - robot.tool_position()) < 0.1
         op.wait_for(lambda: h.commander == "operator", 30, "the operator to resume", 0.2)
-        mlog.faults["drop-link"] = {"noticed": bool(lost), "held_on_loss": held_on_loss, "returned_home": home,
-                                    "bottle_still_held": bool(still_held),
-                                    "moved_m": float(np.linalg.norm(robot.state().base_pose[:2] - x0[:2]))}
+        mlog.faults["drop-link"] = {
+            "noticed": bool(lost),
+            "held_on_loss": held_on_loss,
+            "returned_home": home,
+            "bottle_still_held": bool(still_held),
+            "moved_m": float(np.linalg.norm(robot.state().base_pose[:2] - x0[:2])),
+        }
         mlog.say("link back: the operator resumes")
     op.drop_in_box(approach=(1, 0) if bottle == "bottle_1" else (0, -1), bottle=bottle)
 
@@ -339,7 +379,7 @@ def _safety_and_link_holds(handovers: list, long_loss_after: float) -> tuple[lis
         if h["event"] in ("estop", "long_loss"):
             safety.append(h)
         elif h["event"] == "operator_lost":
-            back = next((b for b in handovers[i + 1:] if b["event"] in ("operator_back", "long_loss")), None)
+            back = next((b for b in handovers[i + 1 :] if b["event"] in ("operator_back", "long_loss")), None)
             if back is not None and back["event"] == "operator_back" and back["time"] - h["time"] < long_loss_after:
                 holds.append({"time": h["time"], "held_s": back["time"] - h["time"], "source": h["source"]})
             elif back is None:
@@ -356,17 +396,31 @@ def _report(cfg, runtime, mlog, status, robot, t0, timeline_path, bottle_in_box,
     t_end = t_over
     trail = np.array([(x, y) for x, y, _ in mlog.trail]) if mlog.trail else np.zeros((0, 2))
     distance = float(np.sum(np.linalg.norm(np.diff(trail, axis=0), axis=1))) if len(trail) > 1 else 0.0
-    handovers = [{"time": e["time"] - t0, "event": e["event"], "source": e["source"], "reason": e["reason"],
-                  "commander": e["commander"], "level": e["level"]}
-                 for e in entries if e.get("kind") == "authority" and e.get("accepted")]
+    handovers = [
+        {
+            "time": e["time"] - t0,
+            "event": e["event"],
+            "source": e["source"],
+            "reason": e["reason"],
+            "commander": e["commander"],
+            "level": e["level"],
+        }
+        for e in entries
+        if e.get("kind") == "authority" and e.get("accepted")
+    ]
     refused = [e for e in entries if e.get("kind") == "authority" and not e.get("accepted")]
-    hazards = {o: {"label": g.node(o)["label"], "status": g.node(o)["status"], "position": g.node(o)["position"]}
-               for o in g.nodes("object") if g.node(o)["label"] in ("bottle", "person", "chemical_container")}
+    hazards = {
+        o: {"label": g.node(o)["label"], "status": g.node(o)["status"], "position": g.node(o)["position"]}
+        for o in g.nodes("object")
+        if g.node(o)["label"] in ("bottle", "person", "chemical_container")
+    }
     safety, holds = _safety_and_link_holds(handovers, cfg.long_loss_after)
     sessions = list(status.get("sessions", {}).values())
-    latency = {"glass_to_glass_ms": sessions[0]["glass_to_glass_ms"] if sessions else None,
-               "pose_one_way_ms": sessions[0]["pose_one_way_ms"] if sessions else None,
-               "control": {k: status["control"][k] for k in ("arrival_to_command_ms", "tick_ms")}}
+    latency = {
+        "glass_to_glass_ms": sessions[0]["glass_to_glass_ms"] if sessions else None,
+        "pose_one_way_ms": sessions[0]["pose_one_way_ms"] if sessions else None,
+        "control": {k: status["control"][k] for k in ("arrival_to_command_ms", "tick_ms")},
+    }
     return {
         "mission": "drug-lab",
         "duration_s": t_end - t0,
@@ -379,8 +433,7 @@ def _report(cfg, runtime, mlog, status, robot, t0, timeline_path, bottle_in_box,
         "safety_events": safety,
         "link_holds": holds,
         "network_stalls": status["control"]["network_stalls"],
-        "commander_conflicts": 0 if all(h["commander"] in ("operator", "autonomy", "nobody") for h in handovers)
-        else 1,
+        "commander_conflicts": 0 if all(h["commander"] in ("operator", "autonomy", "nobody") for h in handovers) else 1,
         "distance_driven_m": distance,
         "time_per_level_s": _time_per_level(entries, t_end),
         "graph": g.summary(),
@@ -411,10 +464,15 @@ def _write_report(report: dict, auto, mlog, out: Path) -> None:
 
 def write_html(report: dict, out: Path) -> None:
     """The readable page: summary, hazards, bottles, time per level, faults, the map, the timeline."""
-    rows = "".join(f"<tr><td>{h['time']:.1f} s</td><td>{h['event']}</td><td>{h['reason']}</td>"
-                   f"<td>{h['commander']}</td><td>{h['level']}</td></tr>" for h in report["handovers"])
+    rows = "".join(
+        f"<tr><td>{h['time']:.1f} s</td><td>{h['event']}</td><td>{h['reason']}</td>"
+        f"<td>{h['commander']}</td><td>{h['level']}</td></tr>"
+        for h in report["handovers"]
+    )
     hz = "".join(f"<li><b>{k}</b> ({v['label']}): {v['status']}</li>" for k, v in report["hazards_found"].items())
-    box = "".join(f"<li>{k}: {'in the box' if v else 'not in the box'}</li>" for k, v in report["bottles_in_box"].items())
+    box = "".join(
+        f"<li>{k}: {'in the box' if v else 'not in the box'}</li>" for k, v in report["bottles_in_box"].items()
+    )
     lv = "".join(f"<li>{k}: {v:.0f} s</li>" for k, v in report["time_per_level_s"].items())
     faults = "".join(f"<li>{k}: {json.dumps(v)}</li>" for k, v in report["fault_results"].items()) or "<li>none</li>"
     g2g = (report["latency"]["glass_to_glass_ms"] or {}).get("p50")
@@ -423,10 +481,10 @@ def write_html(report: dict, out: Path) -> None:
 td,th{{border:1px solid #ccc;padding:3px 8px;text-align:left}} .cols{{display:flex;gap:32px}}
 img{{max-width:100%;border:1px solid #ccc}}</style></head><body>
 <h1>Mission report: the drug lab</h1>
-<p>{report['duration_s']:.0f} s, {report['distance_driven_m']:.1f} m driven, graph: {report['graph']['places']} places,
-{report['graph']['objects']} objects. Safety events: {len(report['safety_events'])}; brief link holds:
-{len(report.get('link_holds', []))}; commander conflicts:
-{report['commander_conflicts']}; faults injected: {', '.join(report['faults_injected']) or 'none'}.
+<p>{report["duration_s"]:.0f} s, {report["distance_driven_m"]:.1f} m driven, graph: {report["graph"]["places"]} places,
+{report["graph"]["objects"]} objects. Safety events: {len(report["safety_events"])}; brief link holds:
+{len(report.get("link_holds", []))}; commander conflicts:
+{report["commander_conflicts"]}; faults injected: {", ".join(report["faults_injected"]) or "none"}.
 Glass-to-glass p50: {g2g if g2g is None else round(g2g)} ms.</p>
 <div class="cols"><div><h2>Hazards found</h2><ul>{hz}</ul><h2>Bottles</h2><ul>{box}</ul></div>
 <div><h2>Time under each level</h2><ul>{lv}</ul><h2>Faults</h2><ul>{faults}</ul></div></div>

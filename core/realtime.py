@@ -8,13 +8,13 @@ import threading
 import time
 from dataclasses import dataclass
 
-import numpy as np
-
 log = logging.getLogger(__name__)
 
 
 @dataclass
 class LoopStats:
+    """How a real-time loop kept its rate: ticks, late ticks, resyncs, worst lateness."""
+
     ticks: int = 0
     late_ticks: int = 0  # ticks started more than one period after their deadline
     resyncs: int = 0  # times the loop fell so far behind that it skipped ahead
@@ -28,8 +28,17 @@ class RealTimeLoop:
     more than `resync_after` behind skips ahead (and says so) rather than racing.
     """
 
-    def __init__(self, tick, period: float, name: str, resync_after: float = 0.1, keep_periods: int = 0,
-                 on_exit=None, warn: bool = True, realtime_priority: int | None = None):
+    def __init__(
+        self,
+        tick,
+        period: float,
+        name: str,
+        resync_after: float = 0.1,
+        keep_periods: int = 0,
+        on_exit=None,
+        warn: bool = True,
+        realtime_priority: int | None = None,
+    ):
         self._tick = tick
         self.realtime_priority = realtime_priority
         self.scheduling = "normal"  # what the thread got: "fifo N" where the OS allows it
@@ -67,8 +76,7 @@ class RealTimeLoop:
         if self.realtime_priority is None:
             return
         try:
-            os.sched_setscheduler(threading.get_native_id(), os.SCHED_FIFO,
-                                  os.sched_param(self.realtime_priority))
+            os.sched_setscheduler(threading.get_native_id(), os.SCHED_FIFO, os.sched_param(self.realtime_priority))
             self.scheduling = f"fifo {self.realtime_priority}"
         except (OSError, AttributeError) as e:
             log.info("%s: no real-time priority (%s); running at normal priority", self.name, e)
@@ -118,10 +126,3 @@ class RealTimeLoop:
             n += 1
         if self._on_exit is not None:
             self._on_exit()
-
-
-def percentiles(values, ps=(50, 95, 99)) -> dict[str, float]:
-    arr = np.asarray(values, dtype=float)
-    if arr.size == 0:
-        return {f"p{p}": float("nan") for p in ps}
-    return {f"p{p}": float(np.percentile(arr, p)) for p in ps}

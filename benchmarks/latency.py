@@ -25,18 +25,27 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.realtime import percentiles
+from core.stats import percentiles
 
 HAND0 = np.array([0.2, 1.2, -0.4])
 STEP = np.array([0.0, 0.06, 0.0])  # a 6 cm step up: the arm moves in view
 STEP_PERIOD = 1.5  # s between steps
 POSE_RATE = 72.0  # Hz, a Quest's frame rate
-TARGETS = {"browser_g2g_p50": 35.0, "browser_g2g_p95": 50.0, "python_g2g_p50": 25.0, "camera_fps": 30.0,
-           "control_p99": 2.0, "oneway_p95": 10.0, "mtp_p50": 100.0}
+TARGETS = {
+    "browser_g2g_p50": 35.0,
+    "browser_g2g_p95": 50.0,
+    "python_g2g_p50": 25.0,
+    "camera_fps": 30.0,
+    "control_p99": 2.0,
+    "oneway_p95": 10.0,
+    "mtp_p50": 100.0,
+}
 
 
 @dataclass(frozen=True)
 class RunSpec:
+    """One latency run: client, pipeline, codec, size, rate, length."""
+
     client: str = "python"  # python or browser
     codec: str = "h264"
     eye_size: int = 960
@@ -54,6 +63,7 @@ class RunSpec:
 
 
 # -- processes -----------------------------------------------------------------------
+
 
 def _cpu_seconds(pid: int) -> float:
     try:
@@ -90,12 +100,35 @@ class Server:
         self.port = free_port()
         self.token = secrets.token_urlsafe(8)
         self.url = f"http://127.0.0.1:{self.port}"
-        cmd = [sys.executable, "-m", "teleop_server.cli", "serve", "--http", "--host", "127.0.0.1",
-               "--port", str(self.port), f"--token={self.token}",  # a token may begin with "-"
-               "--autonomy", "none", "--loopback-ice",
-               "--eye-size", str(spec.eye_size), "--fps", str(spec.fps), "--codec", spec.codec,
-               "--pipeline", spec.pipeline, "--playout-delay", spec.playout_delay, "--pedal", pedal_path,
-               "--state-dir", str(state_dir)]
+        cmd = [
+            sys.executable,
+            "-m",
+            "teleop_server.cli",
+            "serve",
+            "--http",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(self.port),
+            f"--token={self.token}",  # a token may begin with "-"
+            "--autonomy",
+            "none",
+            "--loopback-ice",
+            "--eye-size",
+            str(spec.eye_size),
+            "--fps",
+            str(spec.fps),
+            "--codec",
+            spec.codec,
+            "--pipeline",
+            spec.pipeline,
+            "--playout-delay",
+            spec.playout_delay,
+            "--pedal",
+            pedal_path,
+            "--state-dir",
+            str(state_dir),
+        ]
         self.log = open(state_dir / "server.log", "w")
         env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
         self.proc = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT, env=env)
@@ -129,12 +162,13 @@ class Server:
 
 # -- clients -------------------------------------------------------------------------
 
+
 def _hand_at(t: float, t0: float) -> np.ndarray:
     return HAND0 + (STEP if int((t - t0) / STEP_PERIOD) % 2 else 0.0)
 
 
 async def _python_client(server: Server, spec: RunSpec, progress) -> dict:
-    from teleop_server.python_client import TeleopClient, hand
+    from clients.python_client import TeleopClient, hand
 
     c = TeleopClient(server.url, server.token, name="bench")
     await c.connect()
@@ -165,7 +199,7 @@ async def _python_client(server: Server, spec: RunSpec, progress) -> dict:
 
 
 def _browser_client(server: Server, spec: RunSpec, progress, log_dir: Path) -> dict:
-    from teleop_server.browser_operator import BrowserOperator
+    from clients.browser_operator import BrowserOperator
 
     with BrowserOperator(log_path=log_dir / "browser.log") as b:
         # A small window: the emulated headset renders on the CPU (SwiftShader) and would
@@ -193,11 +227,18 @@ def _browser_client(server: Server, spec: RunSpec, progress, log_dir: Path) -> d
         cpu = sum(_cpu_seconds(p) - cpu0.get(p, 0.0) for p in pids)
         time.sleep(0.3)  # the last frame reports
         raw = server.get("/api/latency")
-    return {"steps": steps, "decoded": state["stats"]["framesDecoded"], "client_cpu_s": cpu,
-            "client_pids": pids, "xr_frames": state["xrFrames"], "raw": raw}
+    return {
+        "steps": steps,
+        "decoded": state["stats"]["framesDecoded"],
+        "client_cpu_s": cpu,
+        "client_pids": pids,
+        "xr_frames": state["xrFrames"],
+        "raw": raw,
+    }
 
 
 # -- analysis ------------------------------------------------------------------------
+
 
 def _ms(values) -> dict:
     v = [x for x in values if x is not None and np.isfinite(x)]
@@ -206,8 +247,7 @@ def _ms(values) -> dict:
     return out
 
 
-def analyse(spec: RunSpec, raw: dict, client: dict, steps_wall, emulator_sent: dict, cpu: dict,
-            seconds: float) -> dict:
+def analyse(spec: RunSpec, raw: dict, client: dict, steps_wall, emulator_sent: dict, cpu: dict, seconds: float) -> dict:
     cols = raw["frame_columns"]
     rows = [dict(zip(cols, r)) for r in raw["frames"]]
     ok = [r for r in rows if r["presented"] is not None]
@@ -225,16 +265,23 @@ def analyse(spec: RunSpec, raw: dict, client: dict, steps_wall, emulator_sent: d
     if spec.client == "browser":
         # Chromium's receiveTime is not on the page's clock, so network and jitter buffer
         # are one stage: encoded -> handed to the compositor, less the decode time.
-        stages["network_jitter_buffer"] = [(r["presentation"] - r["encode_end"] - (r["processing"] or 0.0)) * 1e3
-                                           if r["presentation"] and r["encode_end"] else None for r in ok]
+        stages["network_jitter_buffer"] = [
+            (r["presentation"] - r["encode_end"] - (r["processing"] or 0.0)) * 1e3
+            if r["presentation"] and r["encode_end"]
+            else None
+            for r in ok
+        ]
         stages["decode"] = [r["processing"] * 1e3 if r["processing"] is not None else None for r in ok]
         stages["present"] = d("presentation", "presented")
     else:
         stages["network_decode"] = d("encode_end", "presented")
-    out = {"spec": asdict(spec), "name": spec.name,
-           "glass_to_glass_ms": _ms(d("capture", "presented")),
-           "frame_ready_to_photon_ms": _ms(d("rendered", "presented")),
-           "stages_ms": {k: _ms(v) for k, v in stages.items()}}
+    out = {
+        "spec": asdict(spec),
+        "name": spec.name,
+        "glass_to_glass_ms": _ms(d("capture", "presented")),
+        "frame_ready_to_photon_ms": _ms(d("rendered", "presented")),
+        "stages_ms": {k: _ms(v) for k, v in stages.items()},
+    }
     # Control: created at the client -> arrived -> commanded -> applied at a physics step.
     applied = np.array(raw["arm_applied"]) if raw["arm_applied"] else np.zeros((0, 2))
     created_arrived, arrived_cmd, arrived_applied = [], [], []
@@ -245,8 +292,11 @@ def analyse(spec: RunSpec, raw: dict, client: dict, steps_wall, emulator_sent: d
             k = np.searchsorted(applied[:, 0], commanded, side="right") - 1
             if k >= 0 and commanded - applied[k, 0] < 0.005:
                 arrived_applied.append((applied[k, 1] - arrived) * 1e3)
-    out["control_ms"] = {"created_to_arrived": _ms(created_arrived), "arrived_to_commanded": _ms(arrived_cmd),
-                         "arrived_to_applied": _ms(arrived_applied)}
+    out["control_ms"] = {
+        "created_to_arrived": _ms(created_arrived),
+        "arrived_to_commanded": _ms(arrived_cmd),
+        "arrived_to_applied": _ms(arrived_applied),
+    }
     out["data_channel_one_way_ms"] = _ms(raw["pose_one_way_ms"])
     # Motion to photon: a controller step -> the first presented frame captured after the arm set off.
     onsets = sorted(raw["arm_onsets"])
@@ -267,12 +317,17 @@ def analyse(spec: RunSpec, raw: dict, client: dict, steps_wall, emulator_sent: d
     out["motion_to_photon_ms"] = _ms(mtp)
     # Its parts: the sample's way to the arm and the arm's jerk-limited start (joint speed
     # past 0.05 rad/s), waiting for the next camera frame, and that frame's glass-to-glass.
-    out["motion_to_photon_stages_ms"] = {"step_to_arm_moving": _ms(to_moving),
-                                         "arm_moving_to_next_capture": _ms(to_capture),
-                                         "capture_to_photon": _ms(to_photon)}
+    out["motion_to_photon_stages_ms"] = {
+        "step_to_arm_moving": _ms(to_moving),
+        "arm_moving_to_next_capture": _ms(to_capture),
+        "capture_to_photon": _ms(to_photon),
+    }
     # Pedal: frame written to the pty -> the control loop's first base command with it.
-    pedal = [(used - emulator_sent[seq]) * 1e3 for seq, used in raw["pedal_used"]
-             if seq in emulator_sent and 0 <= used - emulator_sent[seq] < 1.0]
+    pedal = [
+        (used - emulator_sent[seq]) * 1e3
+        for seq, used in raw["pedal_used"]
+        if seq in emulator_sent and 0 <= used - emulator_sent[seq] < 1.0
+    ]
     out["pedal_to_base_command_ms"] = _ms(pedal)
     presented_numbers = {r["number"] for r in ok}
     out["delivered_fps"] = len(presented_numbers) / seconds
@@ -324,8 +379,10 @@ def run_one(spec: RunSpec, out_dir: Path, progress_bar=None) -> dict:
 
 # -- the benchmark -------------------------------------------------------------------
 
-def plan(quick: bool, matrix: bool, clients, baseline: bool, seconds: float | None,
-         playout_compare: bool = False) -> list[RunSpec]:
+
+def plan(
+    quick: bool, matrix: bool, clients, baseline: bool, seconds: float | None, playout_compare: bool = False
+) -> list[RunSpec]:
     secs = seconds or (5.0 if quick else 20.0)
     specs = []
     if matrix:
@@ -342,8 +399,15 @@ def plan(quick: bool, matrix: bool, clients, baseline: bool, seconds: float | No
     return specs
 
 
-def run(quick: bool = False, out_dir: Path | None = None, matrix: bool = False, clients=("python", "browser"),
-        baseline: bool = True, seconds: float | None = None, playout_compare: bool = False) -> dict:
+def run(
+    quick: bool = False,
+    out_dir: Path | None = None,
+    matrix: bool = False,
+    clients=("python", "browser"),
+    baseline: bool = True,
+    seconds: float | None = None,
+    playout_compare: bool = False,
+) -> dict:
     from tqdm import tqdm
 
     out_dir = Path(out_dir or "results/latency")
@@ -379,36 +443,55 @@ def _fmt(p: dict) -> str:
 
 
 def report(results: list[dict]) -> str:
-    lines = ["| run | glass-to-glass p50 / p95 / p99 ms | frame ready -> photon p50 | motion-to-photon p50 | "
-             "sample -> actuator p99 | data channel p95 | pedal -> base p50 | fps camera / delivered | CPU % |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines = [
+        "| run | glass-to-glass p50 / p95 / p99 ms | frame ready -> photon p50 | motion-to-photon p50 | "
+        "sample -> actuator p99 | data channel p95 | pedal -> base p50 | fps camera / delivered | CPU % |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
     for r in results:
         cpu = ", ".join(f"{k} {v:.0f}" for k, v in r["cpu_percent"].items())
-        lines.append(f"| {r['name']} | {_fmt(r['glass_to_glass_ms'])} | {r['frame_ready_to_photon_ms']['p50']:.1f} | "
-                     f"{r['motion_to_photon_ms']['p50']:.0f} | {r['control_ms']['arrived_to_applied']['p99']:.2f} | "
-                     f"{r['data_channel_one_way_ms']['p95']:.1f} | {r['pedal_to_base_command_ms']['p50']:.2f} | "
-                     f"{r['camera_fps']:.1f} / {r['delivered_fps']:.1f} | {cpu} |")
-    lines += ["", "Motion-to-photon, its parts (p50 ms): controller step -> arm moving -> next camera frame "
-                  "-> photon", ""]
+        lines.append(
+            f"| {r['name']} | {_fmt(r['glass_to_glass_ms'])} | {r['frame_ready_to_photon_ms']['p50']:.1f} | "
+            f"{r['motion_to_photon_ms']['p50']:.0f} | {r['control_ms']['arrived_to_applied']['p99']:.2f} | "
+            f"{r['data_channel_one_way_ms']['p95']:.1f} | {r['pedal_to_base_command_ms']['p50']:.2f} | "
+            f"{r['camera_fps']:.1f} / {r['delivered_fps']:.1f} | {cpu} |"
+        )
+    lines += [
+        "",
+        "Motion-to-photon, its parts (p50 ms): controller step -> arm moving -> next camera frame -> photon",
+        "",
+    ]
     lines += ["| run | step -> arm moving | -> next capture | -> photon |", "| --- | --- | --- | --- |"]
     for r in results:
         m = r.get("motion_to_photon_stages_ms", {})
-        cells = [f"{m[k]['p50']:.0f}" if m.get(k, {}).get("n") else "-"
-                 for k in ("step_to_arm_moving", "arm_moving_to_next_capture", "capture_to_photon")]
+        cells = [
+            f"{m[k]['p50']:.0f}" if m.get(k, {}).get("n") else "-"
+            for k in ("step_to_arm_moving", "arm_moving_to_next_capture", "capture_to_photon")
+        ]
         lines.append(f"| {r['name']} | " + " | ".join(cells) + " |")
     lines += ["", "Stages (p50 ms):", ""]
     names = sorted({k for r in results for k in r["stages_ms"]}, key=lambda k: STAGE_ORDER.index(k))
     lines.append("| run | " + " | ".join(names) + " |")
     lines.append("| --- |" + " --- |" * len(names))
     for r in results:
-        vals = [f"{r['stages_ms'][k]['p50']:.1f}" if k in r["stages_ms"] and r["stages_ms"][k]["n"] else "-"
-                for k in names]
+        vals = [
+            f"{r['stages_ms'][k]['p50']:.1f}" if k in r["stages_ms"] and r["stages_ms"][k]["n"] else "-" for k in names
+        ]
         lines.append(f"| {r['name']} | " + " | ".join(vals) + " |")
     return "\n".join(lines) + "\n"
 
 
-STAGE_ORDER = ["render", "remap", "convert", "queue", "encode", "network_decode", "network_jitter_buffer",
-               "decode", "present"]
+STAGE_ORDER = [
+    "render",
+    "remap",
+    "convert",
+    "queue",
+    "encode",
+    "network_decode",
+    "network_jitter_buffer",
+    "decode",
+    "present",
+]
 
 
 def _plots(results: list[dict], out_dir: Path) -> None:
@@ -423,8 +506,11 @@ def _plots(results: list[dict], out_dir: Path) -> None:
     for r in results:
         doc = json.loads((raw_dir / f"{r['name']}.json").read_text())["raw"]
         cols = doc["frame_columns"]
-        g = [(x[cols.index("presented")] - x[cols.index("capture")]) * 1e3 for x in doc["frames"]
-             if x[cols.index("presented")] is not None]
+        g = [
+            (x[cols.index("presented")] - x[cols.index("capture")]) * 1e3
+            for x in doc["frames"]
+            if x[cols.index("presented")] is not None
+        ]
         if g:
             data.append(g)
             labels.append(r["name"].replace("-h264", "\nh264"))
@@ -442,8 +528,13 @@ def _plots(results: list[dict], out_dir: Path) -> None:
     bottoms = np.zeros(len(results))
     colours = plt.get_cmap("tab10")
     for i, stage in enumerate(STAGE_ORDER):
-        vals = np.array([r["stages_ms"].get(stage, {}).get("p50", np.nan) if r["stages_ms"].get(stage, {}).get("n")
-                         else 0.0 for r in results], float)
+        vals = np.array(
+            [
+                r["stages_ms"].get(stage, {}).get("p50", np.nan) if r["stages_ms"].get(stage, {}).get("n") else 0.0
+                for r in results
+            ],
+            float,
+        )
         vals = np.nan_to_num(vals)
         if not vals.any():
             continue

@@ -1,0 +1,72 @@
+"""`teleop bench NAME`: every benchmark by name, each printing p50/p95/p99 figures."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+BENCHMARKS = {
+    "sim": ("physics rate and jitter, stereo camera frame time (render + remap)", "sim.bench"),
+    "ik": ("IK and ruckig time per tick, tracking error, peak joint motion against the limits", "ik.bench"),
+    "pedal": ("pedal frame -> body velocity latency through a pty, parser throughput", "pedal.bench"),
+    "sgraph": ("S-graph update and planning + job selection time against graph size", "sgraph_link.bench"),
+    "latency": (
+        "glass-to-glass and its stages, control, motion-to-photon, pedal, data channel; "
+        "Python and browser clients, beside plain aiortc",
+        "benchmarks.latency",
+    ),
+}
+
+
+def _cmd_bench(args) -> int:
+    import importlib
+
+    if args.name not in BENCHMARKS:
+        print(f"unknown benchmark {args.name!r}; choose from {', '.join(BENCHMARKS)}", file=sys.stderr)
+        return 2
+    module = importlib.import_module(BENCHMARKS[args.name][1])
+    out_dir = Path(args.out) if args.out else None
+    extra = {}
+    if args.name == "latency":
+        extra = {
+            "matrix": args.matrix,
+            "clients": tuple(args.clients.split(",")),
+            "baseline": not args.no_baseline,
+            "seconds": args.seconds,
+            "playout_compare": args.playout_compare,
+        }
+    results = module.run(quick=args.quick, out_dir=out_dir, **extra)
+    width = max(len(k) for k in results)
+    print(f"\nteleop bench {args.name}{' (quick)' if args.quick else ''}")
+    for k, v in results.items():
+        print(f"  {k:<{width}}  {v:10.3f}" if isinstance(v, float) else f"  {k:<{width}}  {v:>10}")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
+        print(f"figures written to {args.json}")
+    if out_dir:
+        print(f"plots in {out_dir}/")
+    return 0
+
+
+def add_parser(sub) -> None:
+    names = "; ".join(f"{k}: {v[0]}" for k, v in BENCHMARKS.items())
+    bench = sub.add_parser(
+        "bench", help="benchmarks that print p50/p95/p99 figures", description=f"Benchmarks. {names}."
+    )
+    bench.add_argument("name", choices=sorted(BENCHMARKS), help="which benchmark")
+    bench.add_argument("--quick", action="store_true", help="a short run")
+    bench.add_argument("--json", metavar="PATH", help="write the figures as a flat JSON object")
+    bench.add_argument("--out", metavar="DIR", help="folder for plots (PNG)")
+    lat = bench.add_argument_group("latency only")
+    lat.add_argument("--matrix", action="store_true", help="also compare codecs, sizes and rates (Python client)")
+    lat.add_argument("--clients", default="python,browser", help="python, browser or both")
+    lat.add_argument("--no-baseline", action="store_true", help="skip the plain-aiortc comparison runs")
+    lat.add_argument("--seconds", type=float, default=None, help="length of each run")
+    lat.add_argument(
+        "--playout-compare",
+        action="store_true",
+        help="also run ours in the browser without the zero playout-delay extension",
+    )
+    bench.set_defaults(func=_cmd_bench)

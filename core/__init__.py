@@ -1,0 +1,1 @@
+"""Shared plumbing below every part: the fixed-rate real-time loop and percentile figures."""

@@ -1,0 +1,85 @@
+"""`teleop mission` and `teleop screenshots`: the rehearsed field experiment and the docs' pictures."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def _cmd_mission(args) -> int:
+    import logging
+
+    from rehearsals import mission
+
+    logging.basicConfig(level=logging.WARNING)
+    if args.operator == "person" and args.fault:
+        print("teleop mission: faults are injected by the scripted operator; a person makes their own")
+        return 2
+    cfg = mission.MissionConfig(
+        out_dir=Path(args.out),
+        eye_size=args.eye_size,
+        faults=tuple(args.fault or ()),
+        bottles=tuple(args.bottles.split(",")),
+        explore_after=not args.no_explore,
+        time_limit=args.time_limit,
+        operator=args.operator,
+        host=args.host,
+        port=args.port,
+        pedal=args.pedal,
+    )
+    report = mission.run(cfg)
+    print(
+        f"\nbottles in the box: {report['bottles_in_box']}; hazards found: {sorted(report['hazards_found'])}; "
+        f"{len(report['handovers'])} handovers; {report['distance_driven_m']:.1f} m driven"
+    )
+    print(f"report: {Path(args.out) / 'report.html'} and report.json")
+    return 0 if not report.get("error") else 1
+
+
+def _cmd_screenshots(args) -> int:
+    from rehearsals import screenshots
+
+    for path in screenshots.run(Path(args.out), eye_size=args.eye_size):
+        print(f"wrote {path}")
+    return 0
+
+
+def add_mission_parser(sub) -> None:
+    mis = sub.add_parser(
+        "mission",
+        help="the paper's field experiment rehearsed in the sim, end to end",
+        description="Start the lab with three hazards, the server, the autonomy at level 1 and an "
+        "operator: the scripted one in the real page (headless Chromium, emulated "
+        "Quest 3), or a person in a headset (--operator person: the server listens "
+        "over HTTPS and prints the address); write a report.",
+    )
+    mis.add_argument("scenario", choices=("drug-lab",))
+    mis.add_argument(
+        "--operator", choices=("scripted", "person"), default="scripted", help="who answers the autonomy's requests"
+    )
+    mis.add_argument("--host", default="0.0.0.0", help="with --operator person: address to listen on")
+    mis.add_argument("--port", type=int, default=8443, help="with --operator person: port")
+    mis.add_argument(
+        "--pedal",
+        default=None,
+        metavar="PORT",
+        help="with --operator person: the foot pedal's serial port (else the left thumbstick)",
+    )
+    mis.add_argument("--out", default="results/mission", help="report folder")
+    mis.add_argument(
+        "--fault",
+        action="append",
+        choices=("drop-link", "unplug-pedal"),
+        help="inject a fault during the first carry (repeatable)",
+    )
+    mis.add_argument("--bottles", default="bottle_1,bottle_2", help="the bottles the operator brings to the box")
+    mis.add_argument("--no-explore", action="store_true", help="end once the bottles are handled")
+    mis.add_argument("--eye-size", type=int, default=480)
+    mis.add_argument("--time-limit", type=float, default=900.0)
+    mis.set_defaults(func=_cmd_mission)
+
+
+def add_screenshots_parser(sub) -> None:
+    shots = sub.add_parser("screenshots", help="the docs' screenshots: desktop fallback and the headset's eyes")
+    shots.add_argument("--out", default="docs/img", help="output folder")
+    shots.add_argument("--eye-size", type=int, default=960)
+    shots.set_defaults(func=_cmd_screenshots)

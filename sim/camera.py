@@ -1,0 +1,100 @@
+"""The simulated stereo fisheye pair: the `StereoCamera` backend that renders the sim
+robot's state with MuJoCo on its own thread, at a lower priority than physics."""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from dataclasses import dataclass
+
+from core.realtime import RealTimeLoop
+from hardware.camera import StereoCamera, StereoFrame
+
+#: Scheduling niceness of the camera thread (higher is nicer).
+CAMERA_NICE = 5
+
+
+@dataclass(frozen=True)
+class SimCameraConfig:
+    """How `teleop serve --camera sim` renders the eyes."""
+
+    eye_size: int = 960  # pixels per eye, square
+    fps: float = 30.0
+
+    def __post_init__(self):
+        if not 32 <= self.eye_size <= 4096 or self.eye_size % 2:
+            raise ValueError("eye_size must be an even number of pixels within 32..4096")
+        if not 1 <= self.fps <= 120:
+            raise ValueError("fps must be within 1..120")
+
+
+class SimStereoCamera(StereoCamera):
+    """Renders the sim robot's camera rig: both eyes into one side-by-side frame."""
+
+    Config = SimCameraConfig
+
+    def __init__(self, robot, eye_size: int = 960, fps: float = 30.0):
+        super().__init__()
+        self.robot = robot
+        self.eye_size = eye_size
+        self.fps = fps
+        self._renderer = None
+        self._latest: StereoFrame | None = None
+        self._loop: RealTimeLoop | None = None
+
+    @classmethod
+    def from_config(cls, config: SimCameraConfig, robot=None) -> SimStereoCamera:
+        if robot is None or not hasattr(robot, "sim"):
+            raise ValueError("the sim camera renders the simulated robot: use it with --robot sim")
+        return cls(robot, eye_size=config.eye_size, fps=config.fps)
+
+    def start(self) -> None:
+        if self._loop is None:
+            self._loop = RealTimeLoop(
+                self._tick,
+                1.0 / self.fps,
+                "sim-camera",
+                resync_after=1.0 / self.fps,
+                on_exit=self._close_renderer,
+                warn=False,
+            )  # a camera slower than its rate just delivers fewer frames
+            self._loop.start()
+
+    def stop(self) -> None:
+        if self._loop is not None:
+            self._loop.stop()
+            self._loop = None
+        self._close_renderer()
+
+    def latest(self) -> StereoFrame | None:
+        return self._latest
+
+    def capture(self) -> StereoFrame:
+        """Render one stereo frame now, on the caller's thread (the camera thread's job
+        when started; tests and snapshots call it directly)."""
+        from sim.stereo_camera import StereoFisheyeRenderer
+
+        if self._renderer is None:
+            self._renderer = StereoFisheyeRenderer(self.robot.sim, self.eye_size)
+        capture_time = time.time()
+        with self.robot.lock:
+            self._renderer.load_state(self.robot.data)
+        frame = self._renderer.render(capture_time)
+        self._latest = frame
+        return frame
+
+    def _tick(self) -> None:
+        if self._renderer is None:
+            # The renderer (and the rasteriser threads it starts, which inherit this) yields
+            # to physics and control when the CPU is full: a late frame beats a late step.
+            try:
+                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), CAMERA_NICE)
+            except (OSError, AttributeError):
+                pass
+        self._publish(self.capture())
+
+    def _close_renderer(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

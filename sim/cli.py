@@ -1,0 +1,102 @@
+"""`teleop sim run` and `teleop sim snapshot`: the simulated robot on its own."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+
+def _cmd_sim_run(args) -> int:
+    from hardware import description as desc
+    from sim.camera import SimStereoCamera
+    from sim.robot import SimRobot
+
+    robot = SimRobot(arm_q=desc.ARM_READY)
+    camera = SimStereoCamera(robot, eye_size=args.eye_size, fps=args.fps)
+    robot.start()
+    if not args.no_cameras:
+        camera.start()
+    print(
+        f"simulated Spot running in the drug lab: physics {1 / robot.model.opt.timestep:.0f} Hz, "
+        f"stereo {2 * args.eye_size}x{args.eye_size} @ {args.fps:g} fps target. Ctrl-C stops.",
+        flush=True,
+    )
+    t0 = time.time()
+    last_frames = 0
+    try:
+        while args.seconds is None or time.time() - t0 < args.seconds:
+            time.sleep(1.0)
+            s = robot.state()
+            f = camera.latest()
+            n = f.frame_number if f else 0
+            st = robot.physics_stats
+            print(
+                f"t={s.time:7.2f}s  base=({s.base_pose[0]:.2f}, {s.base_pose[1]:.2f}, {s.base_pose[2]:.2f})  "
+                f"camera {n - last_frames} fps  physics late ticks {st.late_ticks}, resyncs {st.resyncs}",
+                flush=True,
+            )
+            last_frames = n
+    except KeyboardInterrupt:
+        pass
+    finally:
+        camera.stop()
+        robot.close()
+    return 0
+
+
+def _cmd_sim_snapshot(args) -> int:
+    import cv2
+
+    from hardware import description as desc
+    from sim.camera import SimStereoCamera
+    from sim.lab import ROBOT_START
+    from sim.robot import SimRobot
+
+    pose = tuple(args.pose) if args.pose else ROBOT_START
+    arm = desc.ARM_READY if args.arm == "ready" else desc.ARM_STOW
+    robot = SimRobot(arm_q=arm, base_pose=pose)
+    camera = SimStereoCamera(robot, eye_size=args.eye_size)
+    robot.run_for(0.5)
+    frame = camera.capture()
+    camera.stop()
+    robot.close()
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(out), cv2.cvtColor(frame.image, cv2.COLOR_RGB2BGR))
+    print(
+        f"wrote {out} ({frame.image.shape[1]}x{frame.image.shape[0]}, left | right, "
+        f"equidistant fisheye {frame.lens.fov_deg:g} deg)"
+    )
+    return 0
+
+
+def add_parser(sub) -> None:
+    sim = sub.add_parser(
+        "sim",
+        help="the simulated Spot with arm in the mock drug lab (MuJoCo)",
+        description="Run the simulated robot in real time, or render a stereo snapshot.",
+    )
+    sim_sub = sim.add_subparsers(dest="sim_command", required=True, metavar="ACTION")
+    run = sim_sub.add_parser("run", help="run physics (500 Hz) and the stereo fisheye cameras in real time")
+    run.add_argument("--seconds", type=float, default=None, help="stop after this long (default: until Ctrl-C)")
+    run.add_argument("--eye-size", type=int, default=960, help="pixels per eye (square), default 960")
+    run.add_argument("--fps", type=float, default=30.0, help="camera frame rate target")
+    run.add_argument("--no-cameras", action="store_true", help="physics only")
+    run.set_defaults(func=_cmd_sim_run)
+    snap = sim_sub.add_parser("snapshot", help="render one side-by-side stereo fisheye frame to a PNG")
+    snap.add_argument("out", help="output PNG path")
+    snap.add_argument("--eye-size", type=int, default=960)
+    snap.add_argument(
+        "--pose",
+        type=float,
+        nargs=3,
+        metavar=("X", "Y", "YAW"),
+        help="base pose in the lab (m, m, rad); default: the start by the west wall",
+    )
+    snap.add_argument(
+        "--arm",
+        choices=("stow", "ready"),
+        default="stow",
+        help="arm pose: stowed (out of view, default) or ready (gripper in front)",
+    )
+    snap.set_defaults(func=_cmd_sim_snapshot)

@@ -1,0 +1,132 @@
+"""The house rules: the import layers hold (and the check catches a break), no import
+cycles, a docstring on every public class, and `teleop --help` stays light."""
+
+import ast
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import networkx as nx
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGES = (
+    "core",
+    "hardware",
+    "sim",
+    "ik",
+    "pedal",
+    "sgraph_link",
+    "teleop_server",
+    "clients",
+    "rehearsals",
+    "benchmarks",
+)
+LINT_IMPORTS = Path(sys.executable).with_name("lint-imports")
+
+
+def _lint_imports(root: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [str(LINT_IMPORTS), "--config", str(root / "pyproject.toml"), "--no-cache"],
+        cwd=root,
+        env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin"},
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+def _copy_tree(dest: Path) -> None:
+    shutil.copy(ROOT / "pyproject.toml", dest / "pyproject.toml")
+    for pkg in PACKAGES:
+        shutil.copytree(ROOT / pkg, dest / pkg, ignore=shutil.ignore_patterns("__pycache__", "assets", "*.png"))
+
+
+def test_the_import_layers_hold():
+    out = _lint_imports(ROOT)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "1 kept, 0 broken" in out.stdout
+
+
+@pytest.mark.parametrize(
+    "lower, higher",
+    [
+        ("core/stats.py", "teleop_server.config"),
+        ("hardware/robot.py", "sim.lab"),
+        ("sim/lab.py", "teleop_server.messages"),
+        ("teleop_server/app.py", "rehearsals.mission"),
+    ],
+)
+def test_an_upward_import_breaks_the_contract(tmp_path, lower, higher):
+    _copy_tree(tmp_path)
+    module = tmp_path / lower
+    module.write_text(module.read_text() + f"\nimport {higher}  # noqa\n")
+    out = _lint_imports(tmp_path)
+    assert out.returncode != 0
+    assert f"{lower[:-3].replace('/', '.')} -> {higher}" in out.stdout
+
+
+def _module_graph() -> nx.DiGraph:
+    """Module -> module imports at run time (type-checking imports left out), from the source."""
+    modules = {}
+    for pkg in PACKAGES:
+        for path in (ROOT / pkg).rglob("*.py"):
+            name = ".".join(path.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__")
+            modules[name] = path
+    g = nx.DiGraph()
+    for name, path in modules.items():
+        g.add_node(name)
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                targets = [f"{node.module}.{a.name}" for a in node.names] + [node.module]
+            elif isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            else:
+                continue
+            for t in targets:
+                if t in modules and t != name and not modules[name].name == "__init__.py":
+                    g.add_edge(name, t)
+                    break
+    return g
+
+
+def test_no_module_imports_itself_through_others():
+    cycles = list(nx.simple_cycles(_module_graph()))
+    assert cycles == []
+
+
+def test_the_cycle_check_finds_a_cycle():
+    g = _module_graph()
+    g.add_edge("teleop_server.config", "teleop_server.runtime")
+    assert list(nx.simple_cycles(g))
+
+
+def _public_classes_without_docstring() -> list[str]:
+    missing = []
+    for pkg in PACKAGES:
+        for path in (ROOT / pkg).rglob("*.py"):
+            for node in ast.parse(path.read_text()).body:
+                if isinstance(node, ast.ClassDef) and not node.name.startswith("_") and not ast.get_docstring(node):
+                    missing.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name}")
+    return missing
+
+
+def test_every_public_class_says_why_it_exists():
+    assert _public_classes_without_docstring() == []
+
+
+HEAVY = ("mujoco", "placo", "pinocchio", "ruckig", "aiortc", "av", "cv2", "fastapi", "matplotlib", "networkx")
+
+
+def test_teleop_help_loads_no_solver_simulator_or_webrtc():
+    code = (
+        "import sys, contextlib, io\n"
+        "from teleop_server.cli import build_parser\n"
+        "with contextlib.redirect_stdout(io.StringIO()):\n"
+        "    try:\n        build_parser().parse_args(['--help'])\n    except SystemExit:\n        pass\n"
+        f"print(sorted({{m.split('.')[0] for m in sys.modules}} & set({HEAVY!r})))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"
