@@ -4,7 +4,7 @@ asserts that figures exist and make sense, not how fast anything is)."""
 import json
 import math
 
-from sim import latency_bench
+from benchmarks import latency as latency_bench
 
 
 def test_latency_bench_smoke(tmp_path):
