@@ -8,6 +8,8 @@ import threading
 import time
 from dataclasses import dataclass
 
+from core.ratelog import RateLimitedLog
+
 log = logging.getLogger(__name__)
 
 
@@ -48,6 +50,8 @@ class RealTimeLoop:
         self.name = name
         self.resync_after = resync_after
         self.stats = LoopStats()
+        self.last_tick: float | None = None  # time.monotonic() of the last tick, for watchdogs
+        self._failures = RateLimitedLog(log)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._keep = keep_periods
@@ -121,7 +125,8 @@ class RealTimeLoop:
             try:
                 self._tick()
             except Exception:  # a tick that raises must not kill the robot's clock
-                log.exception("%s tick failed", self.name)
+                self._failures.exception(self.name, "%s tick failed", self.name)
+            self.last_tick = time.monotonic()
             self.stats.ticks += 1
             n += 1
         if self._on_exit is not None:

@@ -108,6 +108,11 @@ class Robot(abc.ABC):
     def open_door(self, door_id: str) -> None:
         """Open a door the robot stands at (Spot's door behaviour; scripted in sim)."""
 
+    def fault(self) -> str | None:
+        """What is wrong with the robot's own loops or link now (None: nothing), for the
+        server's watchdog: a backend whose loop has stopped says so here."""
+        return None
+
     def arm_timing(self) -> ArmTiming:
         """Arm command and motion timings for the latency benchmark (none by default)."""
         return ArmTiming()

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.ratelog import RateLimitedLog
 from hardware import description as desc
 from ik.config import ArmConfig, load
 from ik.retarget import ClutchRetargeter, ControllerSample, validate_sample
@@ -20,6 +21,9 @@ from ik.smoothing import JerkLimitedFilter
 from ik.solver import ArmIK
 
 log = logging.getLogger(__name__)
+rate_log = RateLimitedLog(log)
+#: The trigger "takes" the gripper when its opening comes this close to the gripper's.
+GRIPPER_PICKUP = 0.05
 
 
 @dataclass(frozen=True)
@@ -59,13 +63,25 @@ class ArmTeleop:
         self.retarget = ClutchRetargeter(cfg.retarget, cfg.workspace)
         self.sample_timeout = sample_timeout
         self.max_hand_speed = float(cfg.retarget["max_hand_speed"])
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()  # the newest sample, between feed() and tick()
+        self._state = threading.RLock()  # the clutch and the filters, between tick() and hold()
         self._pending: ControllerSample | None = None
         self._last: ControllerSample | None = None
         self._gripper_target = float(gripper0)
+        # Motion needs a fresh, deliberate input: after a start or any hold the grip must be
+        # released before a press engages, and the trigger must come to the gripper's
+        # opening before the gripper follows it.
+        self.needs_release = True
+        self.gripper_follows = False
+        self._last_desired: float | None = None
         self._target: np.ndarray | None = None
         self.rejected: dict[str, int] = {}
         self.ik.set_q(q0)
+
+    @property
+    def gripper_target(self) -> float:
+        """The opening the gripper is commanded to (0 closed .. 1 open)."""
+        return self._gripper_target
 
     # -- input -----------------------------------------------------------------------
     def feed(self, sample: ControllerSample) -> str | None:
@@ -89,12 +105,13 @@ class ArmTeleop:
     # -- control loop ----------------------------------------------------------------
     def tick(self, now: float | None = None) -> ArmCommand:
         """One control tick; `now` on the samples' clock, for the staleness check."""
-        try:
-            return self._tick(now)
-        except Exception:  # never let the arm's loop die: hold instead
-            log.exception("arm tick failed; holding")
-            self.hold()
-            return ArmCommand(self.joints.coast(), float(self.gripper.coast()[0]), False, None)
+        with self._state:
+            try:
+                return self._tick(now)
+            except Exception:  # never let the arm's loop die: hold instead
+                rate_log.exception("tick", "arm tick failed; holding")
+                self.hold()
+                return ArmCommand(self.joints.coast(), float(self.gripper.coast()[0]), False, None)
 
     def _tick(self, now) -> ArmCommand:
         with self._lock:
@@ -103,7 +120,9 @@ class ArmTeleop:
                 self._last = sample
             current = self._last
         timed_out = current is None or (now is not None and now - current.t > self.sample_timeout)
-        if timed_out or not current.grip:
+        if not timed_out and not current.grip:
+            self.needs_release = False
+        if timed_out or not current.grip or self.needs_release:
             if self.retarget.engaged:
                 self._release()
             q = self.joints.coast()
@@ -119,9 +138,20 @@ class ArmTeleop:
                 # The IK keeps converging toward the latest target between samples.
                 q = self.joints.update(self.ik.step(self._target))
         if current is not None and not timed_out:
-            self._gripper_target = 1.0 - float(np.clip(current.trigger, 0.0, 1.0))
+            self._follow_trigger(1.0 - float(np.clip(current.trigger, 0.0, 1.0)))
         grip = float(self.gripper.update([self._gripper_target])[0])
         return ArmCommand(q, grip, self.retarget.engaged, self.retarget.last_clamp if self.retarget.engaged else None)
+
+    def _follow_trigger(self, desired: float) -> None:
+        """The gripper keeps its opening until the trigger comes to it (or crosses it);
+        from then on it follows the trigger."""
+        if not self.gripper_follows:
+            target, last = self._gripper_target, self._last_desired
+            crossed = last is not None and (last - target) * (desired - target) <= 0
+            self.gripper_follows = abs(desired - target) <= GRIPPER_PICKUP or crossed
+            self._last_desired = desired
+        if self.gripper_follows:
+            self._gripper_target = desired
 
     def _engage(self, s: ControllerSample) -> None:
         q = self.joints.position
@@ -138,16 +168,37 @@ class ArmTeleop:
         with self._lock:
             self._pending = None
             self._last = None
-        if self.retarget.engaged:
-            self.retarget.release()
-        self._target = None
-        self.joints.stop()
+        with self._state:
+            self.needs_release = True
+            self.gripper_follows = False
+            self._last_desired = None
+            if self.retarget.engaged:
+                self.retarget.release()
+            self._target = None
+            self.joints.stop()
+
+    def pause(self) -> None:
+        """Brake and let go of the clutch without asking for a new press: while the video
+        is stale. A grip still held re-engages where the hand is then, so the hand's
+        motion while blind is dropped, never caught up; the gripper keeps its opening
+        until the trigger comes to it again."""
+        with self._lock:
+            self._pending = None
+            self._last = None
+        with self._state:
+            self.gripper_follows = False
+            self._last_desired = None
+            if self.retarget.engaged:
+                self.retarget.release()
+            self._target = None
+            self.joints.stop()
 
     def reset(self, q, gripper: float | None = None) -> None:
         """Take the robot's measured state as the start, at rest (after a handover)."""
-        self.hold()
-        self.joints.reset(q)
-        self.ik.set_q(q)
-        if gripper is not None:
-            self.gripper.reset([gripper])
-            self._gripper_target = float(gripper)
+        with self._state:
+            self.hold()
+            self.joints.reset(q)
+            self.ik.set_q(q)
+            if gripper is not None:
+                self.gripper.reset([gripper])
+                self._gripper_target = float(gripper)

@@ -69,7 +69,7 @@ def run(quick: bool = False, out_dir: Path | None = None) -> dict:
     for k in tqdm(range(n), desc="scripted hand", unit="tick", mininterval=0.5):
         t = k * dt
         p, r = scripted_hand(t)
-        arm.feed(xr_sample(t, p, r))
+        arm.feed(xr_sample(t, p, r, grip=k > 0))  # the grip is pressed after a first sample without it
         cmd = arm.tick(t)
         if arm._target is not None:
             tool = fk.tool_pose(cmd.q)

@@ -6,6 +6,7 @@ the extremes of each phase become the operator's ranges, saved per operator.
 
 from __future__ import annotations
 
+import re
 import time
 from pathlib import Path
 
@@ -24,9 +25,15 @@ PHASES = (
 DEFAULT_DIR = Path.home() / ".config" / "teleop" / "pedal"
 
 
+OPERATOR_NAME = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+
+
 def calibration_path(operator: str, directory: Path = DEFAULT_DIR) -> Path:
-    safe = "".join(c for c in operator if c.isalnum() or c in "-_") or "operator"
-    return Path(directory) / f"{safe}.json"
+    """The operator's file. A name with other characters is refused, never trimmed: two
+    names that differ only in dropped characters would share (and overwrite) one file."""
+    if not OPERATOR_NAME.match(operator):
+        raise ValueError(f"operator name {operator!r}: use 1-64 letters, digits, '-' or '_'")
+    return Path(directory) / f"{operator}.json"
 
 
 def record(reader, seconds: float, settle: float = 0.3) -> list:

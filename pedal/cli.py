@@ -26,7 +26,13 @@ def add_parser(sub) -> None:
         action="store_true",
         help="drive it from the keyboard: w/s lean toes/heels, a/d turn, space neutral, x step off, q quit",
     )
-    em.add_argument("--link", default="/tmp/teleop-pedal", help="stable symlink to the pty (default /tmp/teleop-pedal)")
+    from pedal.emulator import default_link
+
+    em.add_argument(
+        "--link",
+        default=str(default_link()),
+        help="stable symlink to the pty (default: in the user's own runtime folder, not world-writable /tmp)",
+    )
     em.add_argument("--rate", type=float, default=100.0, help="frames per second")
     em.add_argument("--seconds", type=float, default=None, help="stop after this long")
     em.set_defaults(func=_emulate)

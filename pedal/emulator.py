@@ -54,6 +54,15 @@ PROFILES = {
 }
 
 
+def default_link() -> Path:
+    """Where the emulator's stable symlink goes by default: a folder only this user can
+    write ($XDG_RUNTIME_DIR, else ~/.cache/teleop), so nobody else can plant a link there."""
+    base = os.environ.get("XDG_RUNTIME_DIR")
+    folder = Path(base) if base and Path(base).is_dir() else Path.home() / ".cache" / "teleop"
+    folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+    return folder / "teleop-pedal"
+
+
 class PedalEmulator:
     """A foot pedal on a pseudo-terminal, for tests and for driving without the hardware."""
 

@@ -40,6 +40,22 @@ class Calibration:
     rotation_left: float  # fully turned left (positive raw)
     rotation_right: float
 
+    def __post_init__(self):
+        values = {k: v for k, v in asdict(self).items() if k != "operator"}
+        bad = [
+            k
+            for k, v in values.items()
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)
+        ]
+        if bad:
+            raise ValueError(f"pedal calibration for {self.operator!r}: {', '.join(bad)} must be finite numbers")
+        if not self.balance_heels < self.balance_neutral < self.balance_toes:
+            raise ValueError(f"pedal calibration for {self.operator!r}: heels < neutral < toes does not hold")
+        if not (-1.0 <= self.balance_heels and self.balance_toes <= 1.0):
+            raise ValueError(f"pedal calibration for {self.operator!r}: a balance lies outside -1..1")
+        if not self.rotation_right < self.rotation_neutral < self.rotation_left:
+            raise ValueError(f"pedal calibration for {self.operator!r}: right < neutral < left does not hold")
+
     def save(self, path: Path) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(asdict(self), indent=2) + "\n")

@@ -31,6 +31,7 @@ HAZARDS = ("bottle_1", "bottle_2", "person_1")
 # The second bottle stands on the south side of table 1, across from the first.
 BOTTLE_2_POSE = (6.3, 3.75)
 FAULTS = ("drop-link", "unplug-pedal")
+GRASP_ATTEMPTS = 3  # a missed grasp is tried again, at most this often in all
 OPERATORS = ("scripted", "person")
 
 
@@ -47,6 +48,9 @@ class MissionConfig:
     # The emulated headset renders on the same two CPU cores as the server; its heartbeats
     # come late often enough that the headset default (0.3 s) would hold the robot at random.
     heartbeat_timeout: float = 0.8
+    # The sim renders on the CPU beside the whole stack and the browser: its frames come
+    # late more often than a real camera's, so the frame-age hold waits longer than 0.3 s.
+    max_frame_age: float = 1.0
     explore_after: bool = True  # let the autonomy finish exploring (and find the person) at the end
     # "scripted": the scripted operator in headless Chromium; "person": a person in a headset
     # answers the requests on the HUD (the server listens on host:port over HTTPS).
@@ -70,6 +74,7 @@ class MissionLog:
     events: list = field(default_factory=list)
     faults: dict = field(default_factory=dict)
     trail: list = field(default_factory=list)
+    grasp_attempts: dict = field(default_factory=dict)  # bottle -> grasps tried
 
     def say(self, text: str) -> None:
         self.events.append({"time": time.time(), "text": text})
@@ -216,6 +221,7 @@ def _run_scripted(cfg: MissionConfig) -> dict:
         video=VideoSettings(eye_size=cfg.eye_size),
     )
     scfg.control.heartbeat_timeout = cfg.heartbeat_timeout
+    scfg.control.max_frame_age = cfg.max_frame_age
     robot = _setup_robot(cfg)
     runtime = TeleopRuntime(scfg, robot=robot)
     t0 = time.time()
@@ -312,9 +318,18 @@ def _mission(cfg, op, h, auto, robot, mlog, t0, feet, b) -> None:
 
 def _intervention(cfg, op, h, bottle, mlog, feet, b, first: bool) -> None:
     robot = op.robot
-    op.pick_up(bottle)
-    held = np.linalg.norm(robot.body_position(bottle) - robot.tool_position()) < 0.1
-    mlog.say(f"{bottle} {'in the gripper' if held else 'NOT in the gripper'}")
+    held = False
+    for attempt in range(1, GRASP_ATTEMPTS + 1):
+        # A person sees a miss (the bottle knocked aside, the jaws closed on nothing) and
+        # tries again from where the bottle is now.
+        mlog.grasp_attempts[bottle] = attempt
+        op.pick_up(bottle)
+        held = np.linalg.norm(robot.body_position(bottle) - robot.tool_position()) < 0.1
+        mlog.say(f"{bottle} {'in the gripper' if held else 'NOT in the gripper'} (attempt {attempt})")
+        if held:
+            break
+        if attempt < GRASP_ATTEMPTS:
+            op.let_go_and_back_off(bottle)
     if first and "unplug-pedal" in cfg.faults:
         mlog.say("fault: the pedal is unplugged mid-drive")
         feet.lean_for(0.35, 0.0)
@@ -425,6 +440,7 @@ def _report(cfg, runtime, mlog, status, robot, t0, timeline_path, bottle_in_box,
         "mission": "drug-lab",
         "duration_s": t_end - t0,
         "faults_injected": list(cfg.faults),
+        "grasp_attempts": dict(mlog.grasp_attempts),
         "fault_results": mlog.faults,
         "hazards_found": hazards,
         "bottles_in_box": {b: bool(bottle_in_box(robot, b)) for b in ("bottle_1", "bottle_2")},
@@ -470,8 +486,11 @@ def write_html(report: dict, out: Path) -> None:
         for h in report["handovers"]
     )
     hz = "".join(f"<li><b>{k}</b> ({v['label']}): {v['status']}</li>" for k, v in report["hazards_found"].items())
+    tries = report.get("grasp_attempts", {})
     box = "".join(
-        f"<li>{k}: {'in the box' if v else 'not in the box'}</li>" for k, v in report["bottles_in_box"].items()
+        f"<li>{k}: {'in the box' if v else 'not in the box'}"
+        f"{f' ({tries[k]} grasp attempts)' if tries.get(k, 1) > 1 else ''}</li>"
+        for k, v in report["bottles_in_box"].items()
     )
     lv = "".join(f"<li>{k}: {v:.0f} s</li>" for k, v in report["time_per_level_s"].items())
     faults = "".join(f"<li>{k}: {json.dumps(v)}</li>" for k, v in report["fault_results"].items()) or "<li>none</li>"

@@ -88,6 +88,7 @@ class ScriptedOperator:
         self.say = say
         self.hand = HAND_HOME.copy()
         self.watch: str | None = None  # a carried object to keep an eye on while driving
+        self.gripping = False
         self._dropped = False
         self.quat = list(IDENTITY)
         self.b.controller(
@@ -119,10 +120,22 @@ class ScriptedOperator:
         time.sleep(0.2)
 
     def grip(self, on: bool) -> None:
+        """Clutch in or out. In is always a fresh press (released, then pressed): after any
+        hold the arm follows only such a press, as the HUD's "grip again" says."""
+        if on:
+            self.b.controller(hand="right", buttons={"squeeze": 0})
+            time.sleep(0.3)
         self.b.controller(hand="right", buttons={"squeeze": 1 if on else 0})
+        self.gripping = on
         time.sleep(0.4)
 
     def trigger(self, value: float) -> None:
+        """Set the trigger. After a hold the gripper waits for the trigger to come to its
+        opening (the HUD says so): bring it there first, then to `value`."""
+        arm = self.rt.control.arm
+        if not arm.gripper_follows:
+            self.b.controller(hand="right", buttons={"trigger": float(np.clip(1.0 - arm.gripper_target, 0, 1))})
+            self.wait_for(lambda: arm.gripper_follows, 5, "the gripper to take the trigger", period=0.05)
         self.b.controller(hand="right", buttons={"trigger": value})
 
     # -- the arm, through the clutch -------------------------------------------------
@@ -157,6 +170,9 @@ class ScriptedOperator:
         """Move the gripped tool point to a world position: hand moves, watch, correct."""
         err = math.inf
         for _ in range(tries):
+            if self.gripping and self.rt.control.arm.needs_release:
+                self.say("operator: the HUD says grip again")
+                self.grip(True)
             x, y, yaw = self._pose()
             delta = np.asarray(target_world, float) - self.robot.tool_position()
             err = float(np.linalg.norm(delta))
@@ -166,8 +182,18 @@ class ScriptedOperator:
             body = np.array([c * delta[0] + s * delta[1], -s * delta[0] + c * delta[1], delta[2]])
             hand_delta = XR_TO_ROBOT.T @ body  # robot axes -> WebXR axes
             self.move_hand(self.hand + hand_delta, err / speed)
-            time.sleep(settle)
+            self.wait_until_still(settle)
         return err
+
+    def wait_until_still(self, settle: float, limit: float = 6.0) -> None:
+        """Watch the arm come to rest before judging where it is, as a person would. On a
+        loaded machine physics falls behind the wall clock, and a correction judged after
+        a fixed wait would add to a move still under way and overshoot into the bottle."""
+        time.sleep(settle)
+        deadline, still = time.time() + limit, 0
+        while time.time() < deadline and still < 3:
+            still = still + 1 if float(np.abs(self.robot.state().arm_dq).max()) < 0.02 else 0
+            time.sleep(0.05)
 
     # -- the base, through the pedal -------------------------------------------------
     def drive_to(
@@ -194,6 +220,10 @@ class ScriptedOperator:
                     v, w = 0.0, float(np.clip(1.6 * _wrap(yaw - pyaw), -turn, turn))
                 else:
                     return
+                if self.rt.control.base_waiting:  # after a hold: the HUD asks for neutral first
+                    self.feet.stand()
+                    time.sleep(0.2)
+                    continue
                 self.feet.lean_for(v, w)
                 if self.watch is not None and not self._dropped:
                     gap = np.linalg.norm(self.robot.tool_position() - self.robot.body_position(self.watch))
@@ -320,6 +350,15 @@ class ScriptedOperator:
             f"gripper {self.robot.state().gripper_opening:.2f}"
         )
         self.grip(False)  # clutch out: the arm holds, the gripper stays closed
+
+    def let_go_and_back_off(self, bottle: str) -> None:
+        """A grasp that missed: open, lift clear and tuck in, ready to try again."""
+        self.grip(True)
+        self.trigger(0.0)
+        time.sleep(0.8)
+        self.move_tool(self.robot.tool_position() + [0, 0, 0.15])
+        self.move_tool(self.body_point(TUCKED_REACH, self.robot.tool_position()[2]))
+        self.grip(False)
 
     def drop_in_box(self, box: str = "waste_box", approach=(1, 0), bottle: str | None = None) -> None:
         bx, by, _ = self.robot.body_position(box)

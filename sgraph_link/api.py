@@ -1,6 +1,10 @@
-"""The JSON API through which an external S-graph system (or any supervisor) reads the
-graph and drives the same handover as the built-in autonomy. Documented in
-docs/sgraph-api.md; every call needs the operator token.
+"""The JSON API through which an external S-graph system reads and writes the graph
+and drives the same handover as the built-in autonomy. Documented in docs/sgraph-api.md.
+
+The external system has its own credential and an autonomy's rights only: it may ask
+for the operator, start when the robot is released to nobody, and report arrival; it
+can never answer for the operator, take over, reset an e-stop or declare the operator
+lost. The server stamps the source of every entry it writes.
 """
 
 from __future__ import annotations
@@ -9,55 +13,80 @@ import asyncio
 import time
 
 from fastapi import APIRouter, Depends, HTTPException
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field
 
 from sgraph_link.authority import EVENTS
 from sgraph_link.graph import SituationalGraph
+
+#: What an autonomy may send: everything else is the operator's or the server's.
+EXTERNAL_EVENTS = ("request_teleop", "start_autonomy", "arrived_home")
+EXTERNAL_SOURCE = "external S-graph"
+MAX_TIMELINE_PAGE = 500
 
 
 class AuthorityEvent(BaseModel):
     """An authority event from an external S-graph system, as the API takes it."""
 
-    event: str = Field(..., description=f"one of {', '.join(EVENTS)}")
-    source: str = Field("external", max_length=64)
+    model_config = ConfigDict(extra="forbid")  # no "source": the server stamps it
+
+    event: str = Field(..., description=f"one of {', '.join(EXTERNAL_EVENTS)}")
     args: dict = Field(default_factory=dict)
 
 
-def make_router(runtime_dependency) -> APIRouter:
+def make_router(reader_dependency, sgraph_dependency) -> APIRouter:
+    """`reader_dependency`: any credential that may read (operator, supervisor, S-graph);
+    `sgraph_dependency`: the external system's own credential, for what it may write."""
     router = APIRouter(prefix="/api", tags=["sgraph"])
 
-    def link(rt=Depends(runtime_dependency)):
+    def _link(rt):
         if rt.authority is None:
             raise HTTPException(409, "this server runs without autonomy (start it with --autonomy builtin|external)")
         return rt.authority
+
+    def link(rt=Depends(reader_dependency)):
+        return _link(rt)
+
+    def writer(rt=Depends(sgraph_dependency)):
+        return _link(rt)
 
     @router.get("/authority")
     async def authority(a=Depends(link)):
         return a.snapshot()
 
     @router.post("/authority/events")
-    async def authority_event(ev: AuthorityEvent, a=Depends(link)):
-        if ev.event not in EVENTS:
-            raise HTTPException(422, f"unknown event {ev.event!r}; one of {', '.join(EVENTS)}")
+    async def authority_event(ev: AuthorityEvent, a=Depends(writer)):
+        if ev.event not in EXTERNAL_EVENTS:
+            known = ev.event in EVENTS
+            raise HTTPException(
+                403 if known else 422,
+                f"{ev.event!r} is not an autonomy's to send; it may send {', '.join(EXTERNAL_EVENTS)}"
+                if known
+                else f"unknown event {ev.event!r}; one of {', '.join(EXTERNAL_EVENTS)}",
+            )
         try:
             if ev.event == "request_teleop":
                 t = a.handover.request_teleop(
-                    str(ev.args.get("reason", "")), ev.args.get("object"), ev.args.get("node")
+                    str(ev.args.get("reason", ""))[:200], ev.args.get("object"), ev.args.get("node"), EXTERNAL_SOURCE
                 )
+            elif ev.event == "start_autonomy":
+                t = a.handover.event("start_autonomy", EXTERNAL_SOURCE, level=ev.args.get("level", 1), released=True)
             else:
-                t = a.handover.event(ev.event, ev.source, **ev.args)
+                t = a.handover.event(ev.event, EXTERNAL_SOURCE)
         except (TypeError, ValueError) as e:
             raise HTTPException(422, str(e)) from None
         return {"accepted": t.accepted, "reason": t.reason, "state": t.after.to_dict()}
 
     @router.get("/timeline")
-    async def timeline(since: int = 0, wait: float = 0.0, a=Depends(link)):
-        """Entries from index `since`; with `wait`, up to that many seconds for a new one."""
-        entries = a.handover.timeline.entries
+    async def timeline(since: int = 0, wait: float = 0.0, limit: int = MAX_TIMELINE_PAGE, a=Depends(link)):
+        """Up to `limit` entries from index `since` (pages of at most 500; `next` is where the
+        next page starts); with `wait`, up to that many seconds for a new one."""
+        tl = a.handover.timeline
+        limit = min(max(limit, 1), MAX_TIMELINE_PAGE)
         deadline = time.monotonic() + min(max(wait, 0.0), 30.0)
-        while len(entries) <= since and time.monotonic() < deadline:
+        while tl.count <= since and time.monotonic() < deadline:
             await asyncio.sleep(0.05)
-        return {"next": len(entries), "entries": entries[since:]}
+        first, entries = tl.page(since, limit)
+        return {"first": first, "next": first + len(entries), "entries": entries}
 
     @router.get("/sgraph")
     async def get_graph(a=Depends(link)):
@@ -68,7 +97,7 @@ def make_router(runtime_dependency) -> APIRouter:
         return a.external_graph.to_dict()
 
     @router.put("/sgraph")
-    async def put_graph(doc: dict, a=Depends(link)):
+    async def put_graph(doc: dict, a=Depends(writer)):
         if a.autonomy is not None:
             raise HTTPException(409, "the built-in autonomy owns the graph here")
         try:

@@ -82,11 +82,15 @@ class Authority:
 
     # Each returns (new state or None if refused, reason).
     @staticmethod
-    def _start_autonomy(s, level: int = 1, **_):
+    def _start_autonomy(s, level: int = 1, released: bool = False, **_):
         if s.estopped:
             return None, "e-stopped: reset first"
         if s.commander == OPERATOR:
             return None, "the operator is in command: only the operator releases"
+        if s.link != "ok":
+            return None, "the operator's link is down: the robot holds until it returns"
+        if released and (s.commander != NOBODY or s.pending is not None):
+            return None, "an external autonomy starts only when the robot is released to nobody"
         return replace(s, commander=AUTONOMY, level=_autonomy_level(level)), f"autonomy starts at level {level}"
 
     @staticmethod

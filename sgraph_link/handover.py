@@ -73,9 +73,11 @@ class Handover:
                     log.exception("authority listener failed")
         return t
 
-    def request_teleop(self, reason: str, object_id: str | None, node: str | None) -> Transition:
+    def request_teleop(
+        self, reason: str, object_id: str | None, node: str | None, source: str = "autonomy"
+    ) -> Transition:
         return self.event(
-            "request_teleop", "autonomy", id=f"r{next(self._ids)}", reason=reason, object=object_id, node=node
+            "request_teleop", source, id=f"r{next(self._ids)}", reason=reason, object=object_id, node=node
         )
 
     def tick(self, now: float) -> None:

@@ -4,35 +4,76 @@ crash loses nothing."""
 
 from __future__ import annotations
 
+import collections
 import json
 import os
 import threading
 import time
 from pathlib import Path
 
+KEEP_IN_MEMORY = 10_000  # newest entries served by the API; the file keeps them all
+MAX_FILE_BYTES = 16 * 1024 * 1024  # then the file rotates to .1, .2, .3
+ROTATED_FILES = 3
+
 
 class Timeline:
-    """The mission timeline: JSON lines, each flushed and synced as it is written."""
+    """The mission timeline: JSON lines, each flushed and synced as it is written.
 
-    def __init__(self, path: Path | None = None):
+    Memory is bounded (the newest KEEP_IN_MEMORY entries, numbered from the first ever
+    written) and so is the disk (rotation by size)."""
+
+    def __init__(self, path: Path | None = None, keep: int = KEEP_IN_MEMORY, max_bytes: int = MAX_FILE_BYTES):
         self.path = Path(path) if path else None
-        self.entries: list[dict] = []
+        self.max_bytes = max_bytes
+        self._entries: collections.deque[dict] = collections.deque(maxlen=keep)
+        self._count = 0  # entries ever added; the oldest kept is number count - len
         self._lock = threading.Lock()
         self._file = None
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._file = open(self.path, "a", encoding="utf-8")
 
+    @property
+    def entries(self) -> list[dict]:
+        """The entries kept in memory, oldest first (a copy)."""
+        with self._lock:
+            return list(self._entries)
+
+    @property
+    def count(self) -> int:
+        return self._count
+
+    def page(self, since: int, limit: int) -> tuple[int, list[dict]]:
+        """(number of the first entry returned, up to `limit` entries from number `since`)."""
+        with self._lock:
+            first_kept = self._count - len(self._entries)
+            start = max(since, first_kept)
+            offset = start - first_kept
+            return start, [self._entries[i] for i in range(offset, min(len(self._entries), offset + limit))]
+
     def add(self, kind: str, **fields) -> dict:
         entry = {"time": time.time(), "kind": kind, **fields}
         line = json.dumps(entry, default=_plain, sort_keys=True)
         with self._lock:
-            self.entries.append(json.loads(line))
+            self._entries.append(json.loads(line))
+            self._count += 1
             if self._file is not None:
                 self._file.write(line + "\n")
                 self._file.flush()
                 os.fsync(self._file.fileno())
+                if self._file.tell() > self.max_bytes:
+                    self._rotate()
         return entry
+
+    def _rotate(self) -> None:
+        """path -> path.1 -> path.2 ...; the oldest beyond ROTATED_FILES goes."""
+        self._file.close()
+        for i in range(ROTATED_FILES - 1, 0, -1):
+            older = self.path.with_name(f"{self.path.name}.{i}")
+            if older.exists():
+                older.replace(self.path.with_name(f"{self.path.name}.{i + 1}"))
+        self.path.replace(self.path.with_name(f"{self.path.name}.1"))
+        self._file = open(self.path, "a", encoding="utf-8")
 
     @staticmethod
     def load(path: Path) -> list[dict]:

@@ -26,6 +26,8 @@ from sim.model import BASE_JOINTS, CameraRigConfig, SimModel, build, initial_sta
 
 log = logging.getLogger(__name__)
 
+#: Seconds without a physics step after which the robot reports a fault.
+PHYSICS_SILENCE = 2.0
 #: A base target this far from the measured pose means something blocks the base.
 BASE_STALL_DISTANCE = 0.15
 
@@ -222,6 +224,14 @@ class SimRobot(Robot):
             if speed > 0.05 and not self._arm_moving:
                 self._arm_moving = True
                 self.arm_onsets.append(now)
+
+    def fault(self) -> str | None:
+        last = self._physics.last_tick
+        if not self._physics.running:
+            return "the physics loop is not running"
+        if last is not None and time.monotonic() - last > PHYSICS_SILENCE:
+            return f"no physics step for {time.monotonic() - last:.1f} s"
+        return None
 
     def arm_timing(self) -> ArmTiming:
         return ArmTiming(list(self.arm_applied), list(self.arm_onsets))

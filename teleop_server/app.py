@@ -1,36 +1,51 @@
-"""The web server: the headset page, signaling, and a JSON API, all behind one token.
+"""The web server: the headset page, signaling, and a JSON API, behind credentials.
 
-Static files (the page, three.js) need no token, so a headset can load the page from
-a bookmark; everything that reaches the robot does. The token is given as
-`Authorization: Bearer <token>` (or `?token=` on the URL the server prints).
+Static files (the page, three.js) need no credential, so a headset can load the page
+from a bookmark; everything that reaches the robot does. Three credentials, each with
+its own rights: the operator token (the pages, the API), the supervisor token (also
+resets any page's e-stop) and the external S-graph system's token (an autonomy's
+rights only, `sgraph_link.api`). A credential is given as `Authorization: Bearer
+<token>`, or by the `teleop_token` cookie that opening the printed `/?token=` URL sets
+once (HttpOnly, SameSite=Strict); the API never reads it from a query string, and the
+access log never shows one.
 """
 
 from __future__ import annotations
 
+import asyncio
+import base64
 import contextlib
+import hashlib
+import logging
+import re
 import secrets
 from pathlib import Path
 
 from fastapi import Depends, FastAPI, HTTPException, Request
-from fastapi.responses import JSONResponse, RedirectResponse
+from fastapi.responses import JSONResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, Field
 
 from teleop_server.config import ServerConfig
-from teleop_server.messages import json_safe
-from teleop_server.runtime import TeleopRuntime
+from teleop_server.estop import ResetRefused
+from teleop_server.messages import RateLimit, dumps_in_pieces, json_safe
+from teleop_server.runtime import SessionLimit, TeleopRuntime
 
 CLIENT_DIR = Path(__file__).resolve().parent.parent / "webxr_client"
 PAGE_DIR = CLIENT_DIR / "public"
 THREE_DIR = CLIENT_DIR / "node_modules" / "three"
+TOKEN_COOKIE = "teleop_token"
+OPERATOR, SUPERVISOR, SGRAPH = "operator", "supervisor", "sgraph"
+API_RATE, API_BURST = 40.0, 80.0  # requests a second per client address, on /api
+NAME_PATTERN = r"^[A-Za-z0-9 ._-]{1,64}$"  # what a page may call itself: no newlines, no markup
 
 
 class SessionRequest(BaseModel):
     """A page asks for a session: its name, whether it wants control, its own id."""
 
-    name: str = Field("operator", max_length=64)
+    name: str = Field("operator", pattern=NAME_PATTERN)
     control: bool = True  # ask for control (granted only if nobody holds it)
-    client: str | None = Field(None, max_length=64)  # the page's own id: a reconnect resumes its control
+    client: str | None = Field(None, pattern=r"^[A-Za-z0-9_-]{1,64}$")  # the page's own id: a reconnect resumes
 
 
 class Answer(BaseModel):
@@ -40,10 +55,59 @@ class Answer(BaseModel):
     type: str = "answer"
 
 
+class ResetRequest(BaseModel):
+    """An e-stop reset through the API: deliberate, so it carries the confirmation."""
+
+    confirm: str = Field(..., max_length=16, description='"reset"')
+
+
+class RedactTokens(logging.Filter):
+    """Access-log records keep their query strings without any token in them."""
+
+    PATTERN = re.compile(r"(token=)[^&\s\"']+")
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.args:
+            record.args = tuple(self.PATTERN.sub(r"\1***", a) if isinstance(a, str) else a for a in record.args)
+        if isinstance(record.msg, str):
+            record.msg = self.PATTERN.sub(r"\1***", record.msg)
+        return True
+
+
+def inline_script_hashes(html: str) -> list[str]:
+    """CSP hashes of the page's inline scripts (its import map), so no other inline script runs."""
+    return [
+        "'sha256-" + base64.b64encode(hashlib.sha256(body.encode()).digest()).decode() + "'"
+        for body in re.findall(r"<script[^>]*>(.*?)</script>", html, flags=re.S)
+        if body.strip()
+    ]
+
+
+def security_headers(config: ServerConfig) -> dict[str, str]:
+    scripts = " ".join(["'self'", *inline_script_hashes((PAGE_DIR / "index.html").read_text())])
+    csp = (
+        f"default-src 'self'; script-src {scripts}; style-src 'self' 'unsafe-inline'; img-src 'self' data: blob:; "
+        "media-src 'self' blob:; connect-src 'self'; object-src 'none'; base-uri 'none'; frame-ancestors 'none'"
+    )
+    headers = {
+        "Content-Security-Policy": csp,
+        "X-Frame-Options": "DENY",
+        "Referrer-Policy": "no-referrer",
+        "X-Content-Type-Options": "nosniff",
+    }
+    if not config.http:
+        headers["Strict-Transport-Security"] = "max-age=31536000"
+    return headers
+
+
 def create_app(config: ServerConfig, runtime: TeleopRuntime | None = None) -> FastAPI:
     if not config.token:
         raise ValueError("the server needs an operator token")
+    config.supervisor_token = config.supervisor_token or secrets.token_urlsafe(16)
+    config.sgraph_token = config.sgraph_token or secrets.token_urlsafe(16)
+    credentials = {OPERATOR: config.token, SUPERVISOR: config.supervisor_token, SGRAPH: config.sgraph_token}
     holder: dict = {}
+    logging.getLogger("uvicorn.access").addFilter(RedactTokens())
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI):
@@ -57,44 +121,96 @@ def create_app(config: ServerConfig, runtime: TeleopRuntime | None = None) -> Fa
         finally:
             await rt.stop()
 
+    # No Swagger UI: it loads its scripts from a CDN, on the robot's origin.
     app = FastAPI(
-        title="Spot immersive teleoperation", lifespan=lifespan, docs_url="/api/docs", openapi_url="/api/openapi.json"
+        title="Spot immersive teleoperation",
+        lifespan=lifespan,
+        docs_url=None,
+        redoc_url=None,
+        openapi_url="/api/openapi.json",
     )
+    headers = security_headers(config)
+    buckets: dict[str, RateLimit] = {}
 
-    def authorised(request: Request) -> TeleopRuntime:
+    @app.middleware("http")
+    async def guard(request: Request, call_next):
+        if request.url.path.startswith("/api/"):
+            peer = request.client.host if request.client else "?"
+            bucket = buckets.get(peer)
+            if bucket is None:
+                if len(buckets) > 1024:  # bounded: forget the quietest
+                    buckets.clear()
+                bucket = buckets[peer] = RateLimit(API_RATE, API_BURST)
+            if not bucket.allow():
+                return JSONResponse({"detail": "too many requests"}, status_code=429, headers={"Retry-After": "1"})
+        response = await call_next(request)
+        response.headers.update(headers)
+        return response
+
+    def credential_of(request: Request) -> str | None:
         given = request.headers.get("authorization", "")
-        token = given[7:] if given.lower().startswith("bearer ") else request.query_params.get("token", "")
-        if not token or not secrets.compare_digest(token.encode(), config.token.encode()):
-            raise HTTPException(
-                status_code=401, detail="a valid operator token is required", headers={"WWW-Authenticate": "Bearer"}
-            )
-        return holder["rt"]
+        token = given[7:] if given.lower().startswith("bearer ") else request.cookies.get(TOKEN_COOKIE, "")
+        if not token:
+            return None
+        for name, secret in credentials.items():
+            if secrets.compare_digest(token.encode(), secret.encode()):
+                return name
+        return None
+
+    def allow(*names: str):
+        def dependency(request: Request) -> TeleopRuntime:
+            who = credential_of(request)
+            if who is None:
+                raise HTTPException(401, "a valid token is required", headers={"WWW-Authenticate": "Bearer"})
+            if who not in names:
+                raise HTTPException(403, f"the {who} credential may not do this")
+            request.state.credential = who
+            return holder["rt"]
+
+        return dependency
+
+    operator = allow(OPERATOR, SUPERVISOR)
+    reader = allow(OPERATOR, SUPERVISOR, SGRAPH)
 
     @app.get("/", include_in_schema=False)
     async def index(request: Request):
-        query = f"?{request.url.query}" if request.url.query else ""
-        return RedirectResponse(f"/client/index.html{query}")
+        """The printed URL: its token becomes a cookie, and the address bar loses it."""
+        response = RedirectResponse("/client/index.html")
+        token = request.query_params.get("token")
+        if token and any(secrets.compare_digest(token.encode(), s.encode()) for s in credentials.values()):
+            response.set_cookie(TOKEN_COOKIE, token, httponly=True, samesite="strict", secure=not config.http, path="/")
+        return response
 
     @app.get("/api/health")
     async def health():
+        rt = holder.get("rt")
+        faults = rt.faults if rt is not None else {"server": "starting"}
+        if faults:
+            return JSONResponse({"ok": False, "faults": faults}, status_code=503)
         return {"ok": True}
 
     @app.get("/api/status")
-    async def status(rt: TeleopRuntime = Depends(authorised)):
+    async def status(rt: TeleopRuntime = Depends(reader)):
         return JSONResponse(json_safe(rt.status()))
 
     @app.get("/api/latency")
-    async def latency(rt: TeleopRuntime = Depends(authorised)):
-        """Raw timings of frames, control and pedal, for the latency benchmark."""
-        return JSONResponse(json_safe(rt.latency_records()))
+    async def latency(rt: TeleopRuntime = Depends(operator)):
+        """Raw timings of frames, control and pedal, for the latency benchmark. Gathered and
+        serialised off the event loop, in pieces: full buffers encoded at once held the
+        interpreter long enough to hold the robot."""
+        body = await asyncio.to_thread(lambda: dumps_in_pieces(rt.latency_records()))
+        return Response(body, media_type="application/json")
 
     @app.post("/api/sessions")
-    async def open_session(req: SessionRequest, rt: TeleopRuntime = Depends(authorised)):
-        session, offer = await rt.open_session(req.name, req.control, req.client)
-        return {"id": session.id, "offer": offer, "video": rt.frames.describe()}
+    async def open_session(req: SessionRequest, rt: TeleopRuntime = Depends(operator)):
+        try:
+            session, offer = await rt.open_session(req.name, req.control, req.client)
+        except SessionLimit as e:
+            raise HTTPException(429, str(e), headers={"Retry-After": "2"}) from None
+        return {"id": session.id, "name": session.name, "offer": offer, "video": rt.frames.describe()}
 
     @app.post("/api/sessions/{session_id}/answer", status_code=204)
-    async def answer(session_id: str, body: Answer, rt: TeleopRuntime = Depends(authorised)):
+    async def answer(session_id: str, body: Answer, rt: TeleopRuntime = Depends(operator)):
         session = rt.sessions.get(session_id)
         if session is None:
             raise HTTPException(404, "no such session (it may have timed out)")
@@ -107,20 +223,31 @@ def create_app(config: ServerConfig, runtime: TeleopRuntime | None = None) -> Fa
             raise HTTPException(400, f"bad answer: {type(e).__name__}: {e}") from None
 
     @app.delete("/api/sessions/{session_id}", status_code=204)
-    async def close_session(session_id: str, rt: TeleopRuntime = Depends(authorised)):
+    async def close_session(session_id: str, rt: TeleopRuntime = Depends(operator)):
         session = rt.sessions.get(session_id)
         if session is None:
             raise HTTPException(404, "no such session")
         await session.close()
 
     @app.post("/api/stop", status_code=204)
-    async def stop_robot(rt: TeleopRuntime = Depends(authorised)):
-        """Stop the base and hold the arm now, whoever commands."""
-        rt.stop_robot()
+    async def stop_robot(request: Request, rt: TeleopRuntime = Depends(reader)):
+        """E-STOP: the base stops and the arm holds now, whoever commands; latched until this
+        credential (or the supervisor) resets it. Any credential may stop."""
+        rt.stop_robot(request.state.credential)
+
+    @app.post("/api/reset", status_code=204)
+    async def reset_stop(req: ResetRequest, request: Request, rt: TeleopRuntime = Depends(reader)):
+        """Reset this credential's e-stop (the supervisor's resets every stop). Motion does
+        not resume by itself."""
+        who = request.state.credential
+        try:
+            rt.reset_estop(f"api:{who}", f"API ({who})", req.confirm, supervisor=who == SUPERVISOR)
+        except ResetRefused as e:
+            raise HTTPException(403, str(e)) from None
 
     from sgraph_link.api import make_router
 
-    app.include_router(make_router(authorised))
+    app.include_router(make_router(reader, allow(SGRAPH)))
 
     if THREE_DIR.exists():
         app.mount("/vendor/three", StaticFiles(directory=THREE_DIR), name="three")

@@ -20,6 +20,8 @@ from teleop_server.config import AUTONOMY_MODES
 
 log = logging.getLogger(__name__)
 
+SNAPSHOT_TTL = 0.25  # s
+
 
 class AutonomyLink:
     """The authority and the built-in autonomy, wired to the runtime's control loop and pages."""
@@ -49,6 +51,7 @@ class AutonomyLink:
             self.autonomy = Autonomy(runtime.robot, self.handover, mode=explore_mode, link_ok=link_ok)
             self._thread = RealTimeLoop(self._tick, 1.0 / rate_hz, "autonomy", resync_after=0.5, warn=False)
         self.start_level = start_level
+        self._snapshot: tuple[float, dict] | None = None
         self.handover.listen(self._on_transition)
         runtime.control.set_commander(lambda: self.handover.commander)
 
@@ -105,15 +108,13 @@ class AutonomyLink:
                 raise ValueError("job selection needs the built-in autonomy")
             self.autonomy.select_job(body["job"])
             return
-        elif kind == "estop":
-            t = h.event("estop", f"operator {session.name}", reason=f"e-stop by {session.name}")
-            rt.robot.stop_base()
-        elif kind == "reset":
-            t = h.event("reset", f"operator {session.name}")
         else:
             raise ValueError(f"unknown authority message {kind}")
         if not t.accepted:
             session.send({"type": "error", "message": f"{kind}: {t.reason}"})
+
+    def operator_commands(self) -> bool:
+        return self.handover.commander == OPERATOR
 
     def take_over(self, session) -> None:
         t = self.handover.event("take_over", f"operator {session.name}")
@@ -122,6 +123,7 @@ class AutonomyLink:
 
     # -- to the pages ----------------------------------------------------------------
     def _on_transition(self, t, source) -> None:
+        self._snapshot = None
         if t.event == "request_teleop":
             r = t.after.pending
             self.runtime.broadcast(
@@ -132,6 +134,17 @@ class AutonomyLink:
             self.runtime.robot.stop_base()  # the operator's last base command must not run on
 
     def snapshot(self) -> dict:
+        """The authority and the autonomy's intent for the HUD and the API; cached for
+        SNAPSHOT_TTL so that many pages' telemetry never re-plans jobs for each."""
+        cached = self._snapshot
+        now = time.monotonic()
+        if cached is not None and now - cached[0] < SNAPSHOT_TTL:
+            return cached[1]
+        snap = self._make_snapshot()
+        self._snapshot = (now, snap)
+        return snap
+
+    def _make_snapshot(self) -> dict:
         s = self.handover.state
         out = {
             "commander": s.commander,

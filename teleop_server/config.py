@@ -24,6 +24,7 @@ class ControlSettings:
     heartbeat_timeout: float = 0.3  # s without a heartbeat: base stops, arm holds
     base_command_timeout: float = 0.3  # each base command expires by itself after this
     max_sample_lateness: float = 0.2  # s later than the fastest sample seen: too old to use
+    max_frame_age: float = 0.3  # s: a newer camera frame than this or the robot holds (no moving blind)
     realtime_priority: int | None = 20  # SCHED_FIFO priority of the loop's thread, where allowed
     mapping: MappingConfig = field(default_factory=MappingConfig)
 
@@ -80,3 +81,10 @@ class ServerConfig:
     timeline: Path | None = None  # the mission timeline file (JSON lines), appended
     telemetry_hz: float = 5.0
     session_timeout: float = 15.0  # s of silence after which a client's session is closed
+    pending_timeout: float = 10.0  # s a session may take to connect after its offer
+    max_sessions: int = 8  # pages at once; more get 429
+    max_pending_sessions: int = 4  # of those, still connecting
+    # A supervisor may reset any page's e-stop; an external S-graph system has its own
+    # credential with an autonomy's rights only. None: a fresh random one at start.
+    supervisor_token: str | None = None
+    sgraph_token: str | None = None

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.ratelog import RateLimitedLog
 from core.realtime import RealTimeLoop
 from core.stats import percentiles
 from hardware.input_device import ControllerSample, InputDevice
@@ -37,10 +38,13 @@ from teleop_server.headset_input import HeadsetThumbstick
 from teleop_server.messages import PoseMessage, Rejections
 
 log = logging.getLogger(__name__)
+rate_log = RateLimitedLog(log)
 
 #: The arm follows this hand.
 ARM_HAND = "right"
 GRIP_PRESSED = 0.5
+#: A base command below this (m/s, rad/s) counts as the device at neutral.
+NEUTRAL = 1e-3
 
 
 class ClockMapper:
@@ -92,6 +96,7 @@ class ControlLoop:
         settings: ControlSettings | None = None,
         inputs: list[InputDevice] = (),
         commander: Callable[[], str] | None = None,
+        frame_age: Callable[[], float] | None = None,
     ):
         self.robot = robot
         self.settings = settings or ControlSettings()
@@ -103,6 +108,7 @@ class ControlLoop:
         self.thumbstick = HeadsetThumbstick(self.settings.mapping, self.settings.heartbeat_timeout)
         self.inputs: list[InputDevice] = [*inputs, self.thumbstick]
         self._commander = commander
+        self._frame_age = frame_age  # s since the newest camera frame was captured
         self._lock = threading.Lock()
         self._holder: str | None = None
         self._pose: PoseMessage | None = None
@@ -114,13 +120,19 @@ class ControlLoop:
         self._heard_until: float | None = None  # input sent before this has been read
         self._listened_at: float | None = None
         self.deaf = False
+        self.estopped = False  # a stop is latched (teleop_server.estop): nothing moves
+        self.video_stale = False
+        self.hold_reason = "nobody in command"  # why the operator's input is not moving the robot now
+        self.base_waiting: str | None = None  # a base device seen away from neutral since the last hold
+        self._base_armed: str | None = None  # the device seen at neutral since the last hold
+        self.last_tick = time.monotonic()  # the loop's heartbeat, for the runtime's watchdog
         self.stalls = 0  # times the network thread went quiet for longer than the timeout
         self.live = False
         self.engaged = False
         self.base_velocity = (0.0, 0.0)
         self.base_source = "none"
         self.rejected = Rejections()
-        self.events: list[dict] = []  # operator lost / back, for the authority and the HUD
+        self.events: collections.deque[dict] = collections.deque(maxlen=1000)  # for the authority and the HUD
         self.timings: collections.deque[ControlTimes] = collections.deque(maxlen=20000)
         self.tick_times: collections.deque[float] = collections.deque(maxlen=20000)
         self.on_event: Callable[[dict], None] | None = None
@@ -160,8 +172,17 @@ class ControlLoop:
             self.thumbstick.clear()
             self._last_t = None
             self._clock = ClockMapper()
-            self._heartbeat = time.monotonic() if client_id else -float("inf")
+            # A new holder is live only from its first heartbeat or pose, never before.
+            self._heartbeat = -float("inf")
         self.arm.hold()
+
+    def estop(self, engaged: bool) -> None:
+        """Latch or clear the e-stop (any thread). Latching stops the base and brakes the
+        arm now, and the next tick holds both; clearing resumes nothing by itself."""
+        self.estopped = engaged
+        if engaged:
+            self.robot.stop_base()
+            self.arm.hold()
 
     def heartbeat(self, client_id: str) -> None:
         with self._lock:
@@ -238,10 +259,18 @@ class ControlLoop:
                 self._emit(
                     {"type": "operator_back" if live else "operator_lost", "client": holder, "time": time.time()}
                 )
-        operating = live and not deaf and self.commander() == "operator"
+        blind = self._check_video(now)
+        operating = live and not deaf and not self.estopped and not blind and self.commander() == "operator"
         if not operating:
-            self.arm.hold()
+            self.hold_reason = self._why_holding(holder, live, deaf)
+            # Stale video pauses (the hand's motion meanwhile is dropped); anything else holds
+            # until the grip is released and pressed again.
+            paused = blind and live and not deaf and not self.estopped and self.commander() == "operator"
+            self.arm.pause() if paused else self.arm.hold()
+            self._base_armed = None
             fresh = False
+        else:
+            self.hold_reason = None
         if fresh and ARM_HAND in msg.hands:
             h = msg.hands[ARM_HAND]
             sample = ControllerSample(
@@ -260,7 +289,7 @@ class ControlLoop:
             self.robot.command_arm(cmd.q)
             self.robot.command_gripper(cmd.gripper)
         except Exception:
-            log.exception("arm command refused")
+            rate_log.exception("arm", "arm command refused")
         if fresh:
             self.timings.append(ControlTimes(msg.t / 1e3, arrival, time.time()))
         if operating:
@@ -269,7 +298,36 @@ class ControlLoop:
         elif self.base_source != "none":
             self.robot.stop_base()
             self.base_velocity, self.base_source = (0.0, 0.0), "none"
+        self.last_tick = now
         self.tick_times.append(time.perf_counter() - t0)
+
+    def _check_video(self, now: float) -> bool:
+        """True while the newest camera frame is too old to steer by: the operator would move blind."""
+        if self._frame_age is None:
+            return False
+        try:
+            age = self._frame_age()
+        except Exception:
+            age = float("inf")
+        stale = age > self.settings.max_frame_age
+        if stale != self.video_stale:
+            self.video_stale = stale
+            log.warning("video %s (newest frame %.0f ms old)", "stale: holding" if stale else "back", age * 1e3)
+            self._emit({"type": "video_stale" if stale else "video_back", "age_ms": age * 1e3, "time": time.time()})
+        return stale
+
+    def _why_holding(self, holder, live: bool, deaf: bool) -> str:
+        if self.estopped:
+            return "e-stop"
+        if holder is None:
+            return "no operator"
+        if deaf:
+            return "server busy"
+        if not live:
+            return "operator link lost"
+        if self.video_stale:
+            return "video stale"
+        return f"{self.commander()} in command"
 
     def _base_command(self, now: float) -> tuple[float, float]:
         """The first present device in priority order drives the base; none: zero."""
@@ -278,11 +336,21 @@ class ControlLoop:
             try:
                 reading = device.base_velocity(now)
             except Exception:
-                log.exception("input device %s failed", device.name)
+                rate_log.exception(device.name, "input device %s failed", device.name)
                 continue
             if reading is not None:
                 v, source = (reading.v_x, reading.yaw_rate), reading.source
                 break
+        # After any hold or a change of device, the base moves only once the device has
+        # been seen at neutral: a held lean or stick never drives off by itself.
+        if source != self._base_armed:
+            if source != "none" and abs(v[0]) < NEUTRAL and abs(v[1]) < NEUTRAL:
+                self._base_armed = source
+            else:
+                self.base_waiting = None if source == "none" else source
+                v = (0.0, 0.0)
+        if source == self._base_armed:
+            self.base_waiting = None
         self.base_velocity, self.base_source = v, source
         return v
 

@@ -99,7 +99,9 @@ def _decode(raw, limit: int) -> dict:
     if len(raw) > limit:
         raise MessageError("too large")
     try:
-        msg = json.loads(raw, parse_constant=lambda c: float("nan"))
+        msg = json.loads(raw, parse_constant=lambda c: float("nan"), object_pairs_hook=_unique_keys)
+    except MessageError:
+        raise
     except (ValueError, RecursionError):
         raise MessageError("not JSON") from None
     if not isinstance(msg, dict):
@@ -107,10 +109,21 @@ def _decode(raw, limit: int) -> dict:
     return msg
 
 
+def _unique_keys(pairs: list) -> dict:
+    """A JSON object whose keys are all different: a repeated key is ambiguous, not "last wins"."""
+    out = dict(pairs)
+    if len(out) != len(pairs):
+        raise MessageError("a key is repeated")
+    return out
+
+
 def _number(x, what: str, lo: float = -math.inf, hi: float = math.inf) -> float:
     if isinstance(x, bool) or not isinstance(x, (int, float)):
         raise MessageError(f"{what} is not a number")
-    x = float(x)
+    try:
+        x = float(x)
+    except OverflowError:  # an integer beyond any float
+        raise MessageError(f"{what} out of range") from None
     if not math.isfinite(x):
         raise MessageError(f"{what} is not finite")
     if not lo <= x <= hi:
@@ -204,6 +217,16 @@ def parse_control(raw) -> ControlMessage:
             raise MessageError("answer must be accept or decline")
         if not isinstance(msg.get("request"), str) or len(msg["request"]) > 64:
             raise MessageError("request must be an id")
+    elif kind == "ping":
+        ping_id = msg.get("id")
+        if ping_id is not None and not (
+            (isinstance(ping_id, int) and not isinstance(ping_id, bool) and 0 <= ping_id < 2**53)
+            or (isinstance(ping_id, str) and len(ping_id) <= 64)
+        ):
+            raise MessageError("ping id must be a small number or a short string")
+    elif kind == "reset":
+        if not isinstance(msg.get("confirm"), str) or len(msg["confirm"]) > 16:
+            raise MessageError('reset needs its confirmation ("confirm": "reset")')
     elif kind == "select_job":
         if not isinstance(msg.get("job"), str) or len(msg["job"]) > 128:
             raise MessageError("job must be an id")
@@ -225,6 +248,25 @@ def json_safe(x):
 
 def dumps(x) -> str:
     return json.dumps(json_safe(x), allow_nan=False)
+
+
+def dumps_in_pieces(x: dict, piece: int = 256) -> str:
+    """Strict JSON of a large dict of lists, encoded a few hundred items at a time.
+
+    One json.dumps of a large document holds the GIL from start to end (the C encoder
+    never lets go), starving the control loop and the event loop beside it; many short
+    calls let the interpreter switch threads between them."""
+    parts = []
+    for key, value in x.items():
+        if isinstance(value, (list, tuple)) and len(value) > piece:
+            items = [
+                json.dumps(json_safe(list(value[i : i + piece])), allow_nan=False)[1:-1]
+                for i in range(0, len(value), piece)
+            ]
+            parts.append(f"{json.dumps(str(key))}: [{', '.join(i for i in items if i)}]")
+        else:
+            parts.append(f"{json.dumps(str(key))}: {dumps(value)}")
+    return "{" + ", ".join(parts) + "}"
 
 
 class RateLimit:

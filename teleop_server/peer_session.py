@@ -81,6 +81,9 @@ class PeerSession:
         self.name = name[:64] or "operator"
         self.want_control = want_control
         self.answered = False  # one answer per offer: a second is refused
+        self.opened = time.monotonic()
+        # Who pressed a stop, for its reset: the page's own id survives its reconnects.
+        self.endpoint = f"page:{client_key or self.id}"
         self.created = time.time()
         self.rejected = Rejections()
         self.received = collections.Counter()
@@ -128,6 +131,11 @@ class PeerSession:
         return None
 
     # -- channel events --------------------------------------------------------------
+    @property
+    def connected(self) -> bool:
+        """Its data channels have opened and it has joined."""
+        return self._in_control is not None
+
     def _join(self) -> bool:
         if self._in_control is None:
             self._in_control = self.runtime.join(self)
@@ -183,6 +191,8 @@ class PeerSession:
         self.received[msg.type] += 1
         try:
             self._handle(msg.type, msg.body)
+        except (PermissionError, ValueError, KeyError) as e:  # refused: say why, nothing more
+            self.send({"type": "error", "message": f"{msg.type}: {e}"})
         except Exception as e:  # a valid message the server cannot act on: say so, keep going
             log.exception("control message %s failed", msg.type)
             self.send({"type": "error", "message": f"{msg.type}: {e}"})

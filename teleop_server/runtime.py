@@ -20,6 +20,7 @@ from hardware.robot import Robot
 from teleop_server import webrtc_compat
 from teleop_server.config import ServerConfig
 from teleop_server.control_loop import ControlLoop
+from teleop_server.estop import EStopLatch, ResetRefused
 from teleop_server.operators import ControlArbiter
 from teleop_server.peer_session import PeerSession
 from teleop_server.video_track import FrameSource
@@ -28,6 +29,15 @@ log = logging.getLogger(__name__)
 
 GIL_SWITCH_INTERVAL = 0.0005  # s
 LISTEN_PERIOD = 0.02  # s between "still reading" marks for the control loop's watchdog
+WATCH_PERIOD = 0.1  # s between the loop watchdog's checks
+# Long enough that a loaded machine's late ticks are not called dead; the heartbeat and
+# frame-age rules hold the robot much sooner.
+LOOP_SILENCE = 2.0  # s without a control tick: the control loop has stopped
+CAMERA_SILENCE = 2.0  # s without a camera frame: the camera has stopped
+
+
+class SessionLimit(Exception):
+    """Too many sessions (or too many not yet connected): the caller answers 429."""
 
 
 def make_robot(config: ServerConfig) -> Robot:
@@ -89,7 +99,9 @@ class TeleopRuntime:
 
         encoders.install(self.low_latency, v.fps, self.frames.on_encoded)
         self.inputs = make_inputs(config) if inputs is None else list(inputs)
-        self.control = ControlLoop(self.robot, settings=config.control, inputs=self.inputs)
+        self.estops = EStopLatch()
+        self.faults: dict[str, str] = {}  # loop -> what the watchdog saw; health says 503 while any
+        self.control = ControlLoop(self.robot, settings=config.control, inputs=self.inputs, frame_age=self.frames.age)
         self.control.on_event = self._on_control_event
         self.arbiter = ControlArbiter()
         self.sessions: dict[str, PeerSession] = {}
@@ -126,6 +138,7 @@ class TeleopRuntime:
         self._tasks = [
             asyncio.ensure_future(self._reap_sessions()),
             asyncio.ensure_future(self._tell_control_we_listen()),
+            asyncio.ensure_future(self._watch_loops()),
         ]
 
     async def _tell_control_we_listen(self) -> None:
@@ -133,6 +146,38 @@ class TeleopRuntime:
         while True:
             self.control.listening()
             await asyncio.sleep(LISTEN_PERIOD)
+
+    def check_loops(self) -> dict[str, str]:
+        """What is wrong with the control loop, the robot's own loops and the camera, now."""
+        now = time.monotonic()
+        faults = {}
+        if now - self.control.last_tick > LOOP_SILENCE:
+            faults["control"] = f"no control tick for {now - self.control.last_tick:.1f} s"
+        robot_fault = self.robot.fault()
+        if robot_fault:
+            faults["robot"] = robot_fault
+        if self.frames.age() > CAMERA_SILENCE:
+            faults["camera"] = f"no camera frame for {self.frames.age():.1f} s"
+        return faults
+
+    async def _watch_loops(self) -> None:
+        """A watchdog per loop: a loop that stops stops the base, tells the pages, and
+        makes /api/health answer 503 until it runs again. It starts with the first frame."""
+        while not self.frames.describe():
+            await asyncio.sleep(WATCH_PERIOD)
+        while True:
+            await asyncio.sleep(WATCH_PERIOD)
+            faults = self.check_loops()
+            if faults != self.faults:
+                for name, why in faults.items():
+                    if name not in self.faults:
+                        log.error("watchdog: %s: %s; the base stops", name, why)
+                for name in set(self.faults) - set(faults):
+                    log.warning("watchdog: %s runs again", name)
+                self.faults = faults
+                self.broadcast({"type": "faults", "faults": faults})
+            if faults:
+                self.robot.stop_base()
 
     async def _reap_sessions(self) -> None:
         """Close sessions that went silent (a page killed without a goodbye) or never connected."""
@@ -144,6 +189,9 @@ class TeleopRuntime:
             for s in list(self.sessions.values()):
                 if now - s.last_seen > self.config.session_timeout:
                     log.info("session %s (%s) silent for %.0f s: closing", s.id, s.name, now - s.last_seen)
+                    await s.close()
+                elif not s.connected and now - s.opened > self.config.pending_timeout:
+                    log.info("session %s (%s) never connected: closing", s.id, s.name)
                     await s.close()
 
     async def wait_for_camera(self, timeout: float = 30.0) -> None:
@@ -172,7 +220,12 @@ class TeleopRuntime:
     async def open_session(
         self, name: str, want_control: bool, client_key: str | None = None
     ) -> tuple[PeerSession, dict]:
-        session = PeerSession(self, name, want_control, client_key)
+        sessions = list(self.sessions.values())
+        if len(sessions) >= self.config.max_sessions:
+            raise SessionLimit(f"this server takes at most {self.config.max_sessions} sessions")
+        if sum(not s.connected for s in sessions) >= self.config.max_pending_sessions:
+            raise SessionLimit("too many sessions are still connecting; try again in a few seconds")
+        session = PeerSession(self, self.unique_name(name), want_control, client_key)
         self.sessions[session.id] = session
         try:
             offer = await session.offer()
@@ -209,8 +262,23 @@ class TeleopRuntime:
         if was_holder and self.authority is not None:
             self.authority.operator_lost(f"operator {session.name} disconnected")
 
+    def unique_name(self, name: str) -> str:
+        """A name no other session has (a suffix if needed), so the HUD and logs tell pages apart."""
+        taken = {s.name for s in self.sessions.values()}
+        if name not in taken:
+            return name
+        n = 2
+        while f"{name}-{n}" in taken:
+            n += 1
+        return f"{name}-{n}"
+
     def take_control(self, client_id: str) -> None:
-        """One action: this client becomes the operator, and the operator takes over the robot."""
+        """One action: this client becomes the operator, and the operator takes over the robot.
+        Refused while an e-stop is latched; a no-op for the operator already in command."""
+        if self.estops.engaged:
+            raise PermissionError("e-stopped: reset first")
+        if self.arbiter.is_holder(client_id) and (self.authority is None or self.authority.operator_commands()):
+            return
         self.arbiter.take(client_id)
         self.control.set_holder(self.arbiter.holder)
         if self.authority is not None:
@@ -220,17 +288,46 @@ class TeleopRuntime:
         self.arbiter.release(client_id)
         self.control.set_holder(self.arbiter.holder)
 
-    def stop_robot(self) -> None:
-        """Whoever commands: nobody does now; the base stops and the arm holds."""
-        if self.authority is not None:
-            self.authority.handover.event("estop", "api", reason="stop requested through the API")
-        if self.arbiter.holder is not None:
-            self.arbiter.release(self.arbiter.holder)
-        self.control.set_holder(None)
+    # -- the e-stop ------------------------------------------------------------------
+    def estop(self, endpoint: str, by: str, reason: str) -> None:
+        """Latch a stop for this endpoint, whatever the autonomy: the base stops and the
+        arm brakes now, and nothing commands until the stops are reset."""
+        new = self.estops.press(endpoint, by, reason)
+        self.control.estop(True)
         self.robot.stop_base()
+        if new:
+            log.warning("E-STOP by %s: %s", by, reason)
+            if self.authority is not None:
+                self.authority.handover.event("estop", by, reason=reason)
+            self.broadcast({"type": "estop"} | self.estops.snapshot())
+
+    def reset_estop(self, endpoint: str, by: str, confirm, supervisor: bool = False) -> None:
+        """Clear this endpoint's stop (a supervisor's clears all). Motion does not resume
+        by itself: the arm needs a fresh grip and the base its input seen at neutral."""
+        self.estops.reset(endpoint, confirm, supervisor)
+        if not self.estops.engaged:
+            log.warning("e-stop reset by %s", by)
+            self.control.estop(False)
+            if self.authority is not None:
+                self.authority.handover.event("reset", by)
+        self.broadcast({"type": "estop"} | self.estops.snapshot())
+
+    def stop_robot(self, credential: str = "operator") -> None:
+        """`/api/stop`: the API's own stop, latched for that credential."""
+        self.estop(f"api:{credential}", f"API ({credential})", "stop requested through the API")
 
     def authority_message(self, session: PeerSession, kind: str, body: dict) -> None:
-        """Handover answers, releases to autonomy, e-stop: for the authority, if one runs."""
+        """E-stop and reset for any page; handover answers and releases for the authority."""
+        endpoint = session.endpoint
+        if kind == "estop":
+            self.estop(endpoint, f"page {session.name}", f"e-stop by {session.name}")
+            return
+        if kind == "reset":
+            try:
+                self.reset_estop(endpoint, f"page {session.name}", body.get("confirm"))
+            except ResetRefused as e:
+                session.send({"type": "error", "message": f"reset: {e}"})
+            return
         if self.authority is None:
             session.send({"type": "error", "message": f"{kind}: no autonomy is running on this server"})
             return
@@ -273,7 +370,14 @@ class TeleopRuntime:
             "holder": self.sessions[holder].name if holder in self.sessions else None,
             "you": session is not None and holder == session.id,
             "operator_live": c.live,
+            "estop": self.estops.snapshot(),
+            "hold": c.hold_reason,
+            "frame_age_ms": self.frames.age() * 1e3,
+            "faults": self.faults,
             "arm_engaged": c.engaged,
+            "grip_again": c.arm.needs_release,
+            "gripper_follows": c.arm.gripper_follows,
+            "base_waiting_for_neutral": c.base_waiting,
             "base_source": c.base_source,
             "base_velocity": list(c.base_velocity),
             "robot": {"time": st.time, "base_pose": st.base_pose.tolist(), "gripper": st.gripper_opening},

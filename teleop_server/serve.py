@@ -23,12 +23,16 @@ from teleop_server.config import ServerConfig
 log = logging.getLogger(__name__)
 
 
+TLS_CIPHERS = "ECDHE+AESGCM:ECDHE+CHACHA20"
+
+
 def _uvicorn_config(config: ServerConfig, log_level: str = "warning", app=None) -> uvicorn.Config:
     app = app if app is not None else create_app(config)
     kwargs = {}
     if not config.http:
         cert, key, _ = ensure_certificate(config.state_dir / "tls")
-        kwargs = {"ssl_certfile": str(cert), "ssl_keyfile": str(key)}
+        # AEAD suites with forward secrecy only: TLS 1.2 clients get no CBC-SHA1.
+        kwargs = {"ssl_certfile": str(cert), "ssl_keyfile": str(key), "ssl_ciphers": TLS_CIPHERS}
     return uvicorn.Config(
         app, host=config.host, port=config.port, log_level=log_level, timeout_graceful_shutdown=3, ws="none", **kwargs
     )
@@ -41,6 +45,10 @@ def banner(config: ServerConfig) -> str:
         hosts = [config.host]
     lines = ["Spot teleop server is up.", "Open on the headset (Quest browser) and press Enter VR:"]
     lines += [f"  {scheme}://{h}:{config.port}/?token={config.token}" for h in hosts]
+    lines += [
+        f"Supervisor token (resets any e-stop, from the API): {config.supervisor_token}",
+        f"External S-graph system's token (an autonomy's rights only): {config.sgraph_token}",
+    ]
     if not config.http:
         _, _, fp = ensure_certificate(config.state_dir / "tls")
         lines += [

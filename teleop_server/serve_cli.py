@@ -47,7 +47,9 @@ def add_parser(sub) -> None:
         "control loop. HTTPS with a self-signed certificate unless --http.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("--host", default=d.host, help="address to listen on")
+    p.add_argument(
+        "--host", default=None, help=f"address to listen on (default: {d.host}; with --http, 127.0.0.1 only)"
+    )
     p.add_argument("--port", type=int, default=d.port)
     p.add_argument("--token", default=None, help="operator token (default: a fresh random one, printed)")
     p.add_argument("--robot", default=d.robot, choices=registry.names(registry.ROBOT), help="robot backend")
@@ -147,7 +149,7 @@ def config_from_args(args):
 
     inputs = ([("pedal", {"port": args.pedal, "operator": args.pedal_operator})] if args.pedal else []) + args.input
     cfg = ServerConfig(
-        host=args.host,
+        host=_listen_address(args),
         port=args.port,
         token=args.token,
         http=args.http,
@@ -173,6 +175,20 @@ def config_from_args(args):
     cfg.long_loss_after = args.long_loss
     cfg.timeline = args.timeline or (args.state_dir / "timeline.jsonl" if args.autonomy != "none" else None)
     return cfg
+
+
+def _listen_address(args) -> str:
+    """Plain HTTP listens on this machine only, unless an address is given (with a warning)."""
+    from teleop_server.config import ServerConfig
+
+    if args.host is None:
+        return "127.0.0.1" if args.http else ServerConfig().host
+    if args.http and args.host not in ("127.0.0.1", "localhost", "::1"):
+        logging.getLogger("teleop").warning(
+            "plain HTTP on %s: the token and the video cross the network unencrypted; use HTTPS off this machine",
+            args.host,
+        )
+    return args.host
 
 
 def _options(items: list[str]) -> dict:

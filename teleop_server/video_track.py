@@ -128,6 +128,11 @@ class FrameSource:
     def latest(self) -> ConvertedFrame | None:
         return self._latest
 
+    def age(self) -> float:
+        """Seconds since the newest frame was captured (inf before the first)."""
+        latest = self._latest
+        return float("inf") if latest is None else max(0.0, time.time() - latest.capture_time)
+
     def mark_sent(self, number: int, when: float, video_frame=None) -> None:
         with self._lock:
             t = self.times.get(number)

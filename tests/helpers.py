@@ -3,11 +3,17 @@
 import asyncio
 import time
 
-from teleop_server.config import ServerConfig, VideoSettings
+from teleop_server.config import ControlSettings, ServerConfig, VideoSettings
 
 
 def local_config(eye_size: int = 480, codec: str = "h264", **kw) -> ServerConfig:
-    """The server on this machine only: plain HTTP, a free port, loopback ICE."""
+    """The server on this machine only: plain HTTP, a free port, loopback ICE.
+
+    The sim camera renders on the CPU beside the suite and the clients share its two
+    cores, so frames and heartbeats come late more often than on a robot with a headset:
+    here the frame-age hold waits 1 s and the heartbeat 0.8 s (0.3 s each by default, as
+    the mission rehearsal also relaxes them). The tests of those holds set their own."""
+    kw.setdefault("control", ControlSettings(max_frame_age=1.0, heartbeat_timeout=0.8))
     return ServerConfig(
         http=True,
         host="127.0.0.1",

@@ -147,13 +147,14 @@ class ToyStickConfig:
 
 
 class ToyStick(InputDevice):
-    """A device that always asks for the same forward speed."""
+    """A device at neutral for its first half second of use, then asking for one forward speed."""
 
     name = "toy-stick"
     Config = ToyStickConfig
 
     def __init__(self, config):
         self.speed = config.speed
+        self.first_use = None
 
     @classmethod
     def from_config(cls, config):
@@ -163,7 +164,8 @@ class ToyStick(InputDevice):
         return True
 
     def base_velocity(self, now):
-        return BaseReading(self.speed, 0.0, 0.0, self.name)
+        self.first_use = self.first_use or now
+        return BaseReading(self.speed if now - self.first_use > 0.5 else 0.0, 0.0, 0.0, self.name)
 
 
 @pytest.fixture

@@ -35,10 +35,11 @@ def test_request_accept_teleoperate_release_take_over_and_e_stop(tmp_path):
             c.send_control({"type": "handover_answer", "request": req["id"], "answer": "accept"})
             assert await until(lambda: h.commander == "operator", 5)
             start = rt.robot.tool_position()
-            for p in (
+            path = (
                 [HAND0] * 10 + list(HAND0 + np.linspace(0, 1, 40)[:, None] * [0, 0.1, 0]) + [HAND0 + [0, 0.1, 0]] * 30
-            ):
-                c.send_pose(right=hand(p, grip=1.0), head=HEAD)
+            )
+            for k, p in enumerate(path):
+                c.send_pose(right=hand(p, grip=1.0 if k >= 5 else 0.0), head=HEAD)  # released, then pressed
                 await asyncio.sleep(1 / 60)
             out["lifted"] = rt.robot.tool_position()[2] - start[2]
             # Release at level 2, choosing the next job.
@@ -68,7 +69,7 @@ def test_request_accept_teleoperate_release_take_over_and_e_stop(tmp_path):
             assert await until(lambda: any("e-stopped" in e["message"] for e in c.events_of("error")), 3)
             out["commander_while_stopped"] = h.commander
             out["errors"] = [e["message"] for e in c.events_of("error")]
-            c.send_control({"type": "reset"})
+            c.send_control({"type": "reset", "confirm": "reset"})
             assert await until(lambda: not h.state.estopped, 3)
             out["telemetry_authority"] = c.events_of("telemetry")[-1]["authority"]
             # The graph and the timeline through the API.
@@ -101,20 +102,16 @@ def test_an_external_s_graph_system_drives_the_same_handover(tmp_path):
     with ServerThread(cfg(tmp_path, autonomy="external")) as srv:
         rt = srv.runtime
         h = rt.authority.handover
-        auth = {"Authorization": f"Bearer {srv.config.token}"}
+        auth = {"Authorization": f"Bearer {srv.config.sgraph_token}"}  # the external system's own credential
         base = srv.url
 
         async def body():
             c = TeleopClient(base, srv.config.token, name="officer")
             await c.connect()
             out = {"after_join": h.commander}  # the robot was holding: the operator has it
+            c.send_control({"type": "release_to_autonomy", "level": 1})  # the operator releases, from the page
+            out["released"] = await until(lambda: h.commander == "autonomy", 5)
             async with httpx.AsyncClient() as http:
-                r = await http.post(
-                    f"{base}/api/authority/events",
-                    headers=auth,
-                    json={"event": "release", "source": "test", "args": {"level": 1}},
-                )
-                out["release_by_api"] = r.json()["accepted"]  # the API may act for the operator's station
                 r = await http.post(
                     f"{base}/api/authority/events",
                     headers=auth,
@@ -152,7 +149,7 @@ def test_an_external_s_graph_system_drives_the_same_handover(tmp_path):
                 ).status_code
                 out["no_token"] = (await http.get(f"{base}/api/authority")).status_code
                 t0 = time.monotonic()
-                n = len(h.timeline.entries)
+                n = h.timeline.count
                 waited = (await http.get(f"{base}/api/timeline?since={n}&wait=0.5", headers=auth)).json()
                 out["long_poll"] = (waited["entries"], time.monotonic() - t0)
             await c.close()
@@ -160,7 +157,7 @@ def test_an_external_s_graph_system_drives_the_same_handover(tmp_path):
 
         out = asyncio.run(body())
     assert out["after_join"] == "operator"
-    assert out["release_by_api"]
+    assert out["released"]
     assert out["request"]["accepted"] and out["request"]["state"]["pending"]["object"] == "jar_3"
     assert out["after_decline"] == "autonomy"
     assert out["put"]["places"] == 1 and out["get"]["nodes"][0]["id"] == "n7"

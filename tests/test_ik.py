@@ -71,7 +71,7 @@ def test_60s_trajectory_respects_velocity_acceleration_and_jerk_limits():
     for k in range(n):
         t = k * DT
         p, r = scripted_hand(t)
-        arm.feed(xr_sample(t, p, r))
+        arm.feed(xr_sample(t, p, r, grip=k > 0))  # a press needs the grip seen released first
         cmd = arm.tick(t)
         qs.append(cmd.q)
         vs.append(arm.joints.velocity)
@@ -90,9 +90,11 @@ def test_60s_trajectory_respects_velocity_acceleration_and_jerk_limits():
 
 
 def _run_still(arm, t, p, r, ticks, grip=True):
-    for _ in range(ticks):
+    for k in range(ticks):
         t += DT
-        arm.feed(xr_sample(t, p, r, grip=grip))
+        # A fresh arm engages on a press after the grip was seen released, so the first
+        # sample of a fresh arm is a released one.
+        arm.feed(xr_sample(t, p, r, grip=grip and not (k == 0 and arm.needs_release)))
         cmd = arm.tick(t)
     return t, cmd
 
@@ -175,7 +177,7 @@ def test_samples_stop_coming_means_hold():
     t = 0.0
     for k in range(50):
         t += DT
-        arm.feed(xr_sample(t, np.array([0.0, 0.003 * k, 0.0]), np.eye(3)))
+        arm.feed(xr_sample(t, np.array([0.0, 0.003 * k, 0.0]), np.eye(3), grip=k > 0))
         arm.tick(t)
     for _ in range(400):  # the link goes quiet for 1.6 s
         t += DT
@@ -194,7 +196,7 @@ def test_unreachable_target_is_clamped_to_the_workspace_with_a_reason():
     clamps = set()
     for k in range(1500):
         t += DT
-        arm2.feed(xr_sample(t, np.array([min(0.002 * k, 1.5), 0.0, 0.0]), np.eye(3)))
+        arm2.feed(xr_sample(t, np.array([min(0.002 * k, 1.5), 0.0, 0.0]), np.eye(3), grip=k > 0))
         cmd = arm2.tick(t)
         clamps.add(cmd.clamp)
     assert "beyond reach" in clamps
@@ -206,9 +208,42 @@ def test_trigger_closes_the_gripper_smoothly():
     arm = ArmTeleop(q0=desc.ARM_READY, gripper0=1.0)
     t = 0.0
     openings = []
-    for _ in range(200):
+    for k in range(200):
         t += DT
-        arm.feed(xr_sample(t, np.zeros(3), np.eye(3), grip=False, trigger=1.0))
+        # Released at first (the open gripper's own opening: the trigger takes it), then pressed.
+        arm.feed(xr_sample(t, np.zeros(3), np.eye(3), grip=False, trigger=1.0 if k else 0.0))
         openings.append(arm.tick(t).gripper)
     assert openings[-1] == pytest.approx(0.0, abs=1e-6)
     assert np.max(np.abs(np.diff(openings))) <= CFG.gripper["max_velocity"] * DT + 1e-9
+
+
+def test_a_grip_held_through_a_hold_does_not_move_the_arm_until_pressed_again():
+    arm = ArmTeleop(q0=desc.ARM_READY)
+    t, _ = _run_still(arm, 0.0, np.zeros(3), np.eye(3), 5)  # released, then pressed: engaged
+    t, cmd = _run_still(arm, t, np.zeros(3), np.eye(3), 5)
+    assert cmd.engaged
+    arm.hold()  # a hand-over, an e-stop reset, a reconnect
+    q_held = arm.joints.position.copy()
+    for k in range(100):  # the grip still held, the hand moving 10 cm
+        t += DT
+        arm.feed(xr_sample(t, np.array([0.0, 0.001 * k, 0.0]), np.eye(3), grip=True))
+        cmd = arm.tick(t)
+    assert not cmd.engaged and arm.needs_release
+    assert np.max(np.abs(cmd.q - q_held)) < 0.02  # only the brake's last few mm
+    t, cmd = _run_still(arm, t, np.array([0.0, 0.1, 0.0]), np.eye(3), 3, grip=False)
+    t, cmd = _run_still(arm, t, np.array([0.0, 0.1, 0.0]), np.eye(3), 3, grip=True)
+    assert cmd.engaged  # released and pressed again: the arm follows from here
+
+
+def test_the_gripper_keeps_its_opening_until_the_trigger_comes_to_it():
+    arm = ArmTeleop(q0=desc.ARM_READY, gripper0=0.0)  # closed on a bottle
+    t, openings = 0.0, []
+    for trigger in [0.0] * 150 + list(np.linspace(0.0, 1.0, 50)) + list(np.linspace(1.0, 0.6, 100)) + [0.6] * 200:
+        t += DT
+        arm.feed(xr_sample(t, np.zeros(3), np.eye(3), grip=False, trigger=float(trigger)))
+        openings.append(arm.tick(t).gripper)
+    # The released trigger (desired: open) did not drop the bottle; once the trigger rose to
+    # the gripper's closed opening the gripper followed it back to 0.4 open.
+    assert max(openings[:200]) < 0.05
+    assert arm.gripper_follows
+    assert openings[-1] == pytest.approx(0.4, abs=0.02)

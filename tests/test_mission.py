@@ -91,7 +91,7 @@ def test_a_person_in_a_headset_answers_the_autonomy_over_https(tmp_path, capsys)
 
     from helpers import until
 
-    from clients.python_client import TeleopClient
+    from clients.python_client import TeleopClient, hand
     from teleop_server.serve import free_port
 
     port, token = free_port(), "officer-1"
@@ -119,6 +119,9 @@ def test_a_person_in_a_headset_answers_the_autonomy_over_https(tmp_path, capsys)
         req = c.events_of("handover_request")[0]
         c.send_control({"type": "handover_answer", "request": req["id"], "answer": "accept"})
         assert await until(lambda: any(e.get("event") == "accept" for e in c.events_of("authority")), 10)
+        for _ in range(90):  # the officer looks around for a second and a half, hands still
+            c.send_pose(right=hand([0.2, 1.2, -0.4]), head={"p": [0, 1.6, 0], "q": [0, 0, 0, 1]})
+            await asyncio.sleep(1 / 60)
         c.send_control({"type": "release_to_autonomy", "level": 1})
         assert await until(lambda: any(e.get("event") == "release" for e in c.events_of("authority")), 10)
         decoded = c.decoded

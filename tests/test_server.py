@@ -11,6 +11,7 @@ from helpers import local_config, until
 
 from clients.python_client import TeleopClient, hand
 from sim.lab import ROBOT_START
+from teleop_server.config import ControlSettings
 from teleop_server.serve import ServerThread
 
 HEAD = {"p": [0.0, 1.6, 0.0], "q": [0.0, 0.0, 0.0, 1.0]}
@@ -61,7 +62,7 @@ def test_health_is_open_but_the_api_needs_the_token(server):
     )
     ok = httpx.get(f"{base}/api/status", headers={"Authorization": f"Bearer {server.config.token}"})
     assert ok.status_code == 200 and ok.json()["video"]["lens"]["fov_deg"] == 180.0
-    assert httpx.get(f"{base}/api/status?token={server.config.token}").status_code == 200
+    assert httpx.get(f"{base}/api/status?token={server.config.token}").status_code == 401  # never from a URL
     assert not server.runtime.sessions  # a refused request opened nothing
 
 
@@ -155,6 +156,7 @@ def test_controller_motion_with_grip_moves_the_tool_by_the_same_amount(server):
         c = await connected(server)
         assert await until(lambda: server.runtime.arbiter.holder == c.session_id, 5)
         start = robot.tool_position()
+        await stream_hand(c, [HAND0] * 5, grip=0.0)  # the grip is seen released first
         # Press the grip where the hand is: nothing moves.
         await stream_hand(c, [HAND0] * 20)
         held = robot.tool_position()
@@ -233,6 +235,7 @@ def test_garbage_on_the_data_channels_is_counted_and_ignored(server):
         rejected = sess.rejected.total
         # The link still works: a real grip-and-move still moves the arm.
         start = robot.tool_position()
+        await stream_hand(c, [HAND0] * 5, grip=0.0)
         await stream_hand(c, [HAND0] * 10)
         await stream_hand(c, HAND0 + np.linspace(0, 1, 40)[:, None] * np.array([0.0, 0.08, 0.0]))
         await stream_hand(c, [HAND0 + [0, 0.08, 0]] * 40)
@@ -269,13 +272,20 @@ def test_telemetry_goes_on_after_a_snapshot_fails(server, monkeypatch):
     assert run(body()) >= 3  # the page still hears after the failures
 
 
-def test_losing_the_heartbeat_stops_the_base_and_holds_the_arm(server):
+def test_losing_the_heartbeat_stops_the_base_and_holds_the_arm():
+    with ServerThread(local_config(control=ControlSettings(max_frame_age=1.0))) as server:  # the 0.3 s heartbeat
+        _losing_the_heartbeat(server)
+
+
+def _losing_the_heartbeat(server):
     rt = server.runtime
 
     async def body():
         c = await connected(server)
         assert await until(lambda: rt.arbiter.holder == c.session_id, 5)
         forward = hand([-0.2, 1.2, -0.4], axes=(0, 0, 0, -1.0))  # left thumbstick pushed forward
+        # Grip released and stick at neutral first: motion needs a fresh, deliberate input.
+        await stream_hand(c, [HAND0] * 15, grip=0.0, left=hand([-0.2, 1.2, -0.4]))
         t_end = time.monotonic() + 1.0
         i = 0
         while time.monotonic() < t_end:
@@ -323,6 +333,7 @@ def test_a_second_client_watches_and_commands_only_after_taking_over(server):
         taken = await until(lambda: arb.holder == second.session_id, 3)
         told = await until(lambda: first.events_of("control_lost"), 3)
         start2 = robot.tool_position()
+        await stream_hand(second, [HAND0] * 5, grip=0.0)
         await stream_hand(second, [HAND0] * 10)
         await stream_hand(second, HAND0 + np.linspace(0, 1, 40)[:, None] * np.array([0.1, 0, 0]))
         await stream_hand(second, [HAND0 + [0.1, 0, 0]] * 30)
@@ -380,10 +391,11 @@ def test_a_reconnecting_page_resumes_control_and_a_silent_one_is_closed():
 
 
 def test_the_foot_pedal_drives_the_base_and_unplugging_it_stops_the_base(tmp_path):
-    from pedal.emulator import PROFILES, PedalEmulator
+    from pedal.emulator import PedalEmulator, stance
 
     link = tmp_path / "pedal"
-    emu = PedalEmulator(PROFILES["forward"], rate_hz=100, link=link).start()
+    lean = [0.0]  # standing at neutral until the operator is in control (the base moves only after that)
+    emu = PedalEmulator(lambda t: stance(lean[0], 0.0), rate_hz=100, link=link).start()
     cfg = local_config(eye_size=240, inputs=[("pedal", {"port": str(link)})], state_dir=tmp_path)
     try:
         with ServerThread(cfg) as srv:
@@ -391,6 +403,10 @@ def test_the_foot_pedal_drives_the_base_and_unplugging_it_stops_the_base(tmp_pat
 
             async def body():
                 c = await connected(srv)
+                for _ in range(15):
+                    c.send_pose(right=hand(HAND0), left=hand([-0.2, 1.2, -0.4]), head=HEAD)
+                    await asyncio.sleep(1 / 60)
+                lean[0] = 1.0  # on the toes
                 x0 = rt.robot.state().base_pose[0]
                 # The pedal drives even though the left thumbstick says nothing.
                 for _ in range(90):

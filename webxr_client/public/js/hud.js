@@ -5,6 +5,12 @@ import * as THREE from 'three';
 
 const $ = (id) => document.getElementById(id);
 
+// How old the newest camera frame is: the operator must know when the picture froze.
+export function frameAgeText(ms) {
+  if (ms == null || !Number.isFinite(ms)) return 'none';
+  return ms < 1000 ? `${ms.toFixed(0)} ms` : `${(ms / 1000).toFixed(1)} s`;
+}
+
 export class Hud {
   constructor() {
     this.state = { mode: '-', holder: '-', you: false, link: 'connecting', rtt: null, fps: 0,
@@ -23,9 +29,11 @@ export class Hud {
     Object.assign(this.state, patch);
     this._dirty = true;
     const s = this.state;
-    $('hud-mode').textContent = s.mode;
+    $('hud-mode').textContent = s.estop && s.estop.engaged ? `E-STOP (${s.estop.stops.map((x) => x.by).join(', ')})`
+      : s.mode;
     $('hud-holder').textContent = s.you ? `you (${s.holder})` : (s.holder || 'nobody');
-    $('hud-link').textContent = `${s.link}${s.rtt != null ? `, rtt ${s.rtt.toFixed(0)} ms` : ''}, ${s.fps.toFixed(0)} fps`;
+    $('hud-link').textContent = `${s.link}${s.rtt != null ? `, rtt ${s.rtt.toFixed(0)} ms` : ''}, ${s.fps.toFixed(0)} fps`
+      + `${s.frameAge != null ? `, frame ${frameAgeText(s.frameAge)} old` : ''}`;
     $('hud-latency').textContent = s.latency ? `glass-to-glass ${s.latency.p50.toFixed(0)} ms (p95 ${s.latency.p95.toFixed(0)})` : '-';
     $('hud-arm').textContent = s.arm;
     $('hud-base').textContent = s.base;
@@ -47,7 +55,8 @@ export class Hud {
     g.font = '40px sans-serif';
     const lines = [
       `${s.mode}   control: ${s.you ? 'you' : (s.holder || 'nobody')}`,
-      `link ${s.link}  ${s.rtt != null ? `rtt ${s.rtt.toFixed(0)} ms` : ''}  ${s.fps.toFixed(0)} fps`,
+      `link ${s.link}  ${s.rtt != null ? `rtt ${s.rtt.toFixed(0)} ms` : ''}  ${s.fps.toFixed(0)} fps`
+        + `${s.frameAge != null ? `  frame ${frameAgeText(s.frameAge)}` : ''}`,
       `latency ${s.latency ? `${s.latency.p50.toFixed(0)} ms` : '-'}   arm ${s.arm}`,
     ];
     lines.forEach((l, i) => g.fillText(l, 24, 64 + i * 60));

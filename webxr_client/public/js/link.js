@@ -43,8 +43,12 @@ export class Link extends EventTarget {
     sessionStorage.setItem('teleop-client', this.clientId);
   }
 
+  // The token as a header when the page was given one; otherwise the cookie that the
+  // printed URL set goes with every same-origin request by itself.
   headers() {
-    return { 'Content-Type': 'application/json', Authorization: `Bearer ${this.token}` };
+    const h = { 'Content-Type': 'application/json' };
+    if (this.token) h.Authorization = `Bearer ${this.token}`;
+    return h;
   }
 
   _set(state, detail) {
@@ -76,7 +80,7 @@ export class Link extends EventTarget {
     const res = await fetch('/api/sessions', { method: 'POST', headers: this.headers(),
       body: JSON.stringify({ name: this.name, control: this.wantControl, client: this.clientId }) });
     if (res.status === 401) {
-      const e = new Error('the operator token was refused'); e.fatal = true; throw e;
+      const e = new Error('no valid operator token: open the URL the server printed'); e.fatal = true; throw e;
     }
     if (!res.ok) throw new Error(`signaling failed: HTTP ${res.status}`);
     const body = await res.json();

@@ -10,8 +10,14 @@ import { ButtonEdges, DesktopController, PoseSender, readXRFrame } from './input
 import { Link } from './link.js';
 
 const params = new URLSearchParams(location.search);
+// The token leaves the address bar (and so the history) at once; the API then takes it
+// from a header (or from the cookie that the printed URL set).
 const token = params.get('token') || sessionStorage.getItem('teleop-token') || '';
-if (params.get('token')) sessionStorage.setItem('teleop-token', token);
+if (params.get('token')) {
+  sessionStorage.setItem('teleop-token', token);
+  params.delete('token');
+  history.replaceState(null, '', `${location.pathname}${params.size ? `?${params}` : ''}${location.hash}`);
+}
 const name = params.get('name') || 'operator';
 
 const video = document.getElementById('video');
@@ -58,8 +64,10 @@ link.addEventListener('message', (e) => {
       mode: a ? `${a.commander}${a.commander === 'autonomy' ? ` L${a.level}` : ''}${a.estopped ? ' (E-STOP)' : ''}`
         : m.mode,
       holder: m.holder, you: m.you, latency: m.glass_to_glass_ms,
-      arm: m.arm_engaged ? 'following the controller' : 'holding',
-      base: `${m.base_source} ${m.base_velocity.map((v) => v.toFixed(2)).join(' / ')}`,
+      arm: armState(m),
+      base: m.base_waiting_for_neutral ? `${m.base_waiting_for_neutral}: back to neutral to drive`
+        : `${m.base_source} ${m.base_velocity.map((v) => v.toFixed(2)).join(' / ')}`,
+      frameAge: m.frame_age_ms, hold: m.hold, estop: m.estop,
       request: a && a.request ? a.request : null,
       autonomy: a && a.autonomy ? (a.autonomy.job ? `${a.autonomy.job.behavior} ${a.autonomy.job.target}`
         : a.autonomy.idle) : '-',
@@ -77,6 +85,13 @@ link.addEventListener('message', (e) => {
     hud.update({ notice: 'link to the robot lost: the robot holds' });
   } else if (m.type === 'operator_back') {
     hud.update({ notice: 'link back: grip again to move the arm' });
+  } else if (m.type === 'estop') {
+    hud.update({ estop: m, notice: m.engaged ? `E-STOP by ${m.stops.map((x) => x.by).join(', ')}` : 'e-stop reset' });
+  } else if (m.type === 'video_stale') {
+    hud.update({ notice: `video ${m.age_ms.toFixed(0)} ms old: the robot holds` });
+  } else if (m.type === 'faults') {
+    const f = Object.entries(m.faults).map(([k, v]) => `${k}: ${v}`).join('; ');
+    hud.update({ notice: f ? `FAULT ${f}` : 'all loops running' });
   } else if (m.type === 'error') {
     hud.update({ notice: m.message });
   }
@@ -87,13 +102,26 @@ link.addEventListener('state', (e) => hud.update({ link: e.detail.state,
   notice: e.detail.state === 'error' ? e.detail.detail : hud.state.notice }));
 setInterval(() => hud.update({ rtt: link.rtt, fps: link.stats.fps }), 500);
 
+function armState(m) {
+  if (m.arm_engaged) return 'following the controller';
+  if (m.hold) return `holding (${m.hold})`;
+  if (m.you && m.grip_again) return 'holding: release the grip, then grip again';
+  if (m.you && !m.gripper_follows) return 'gripper waits: bring the trigger to its opening';
+  return 'holding';
+}
+
 // --- actions (keys, buttons, controller buttons) ---------------------------------
 function act(action) {
   const req = hud.state.request;
   if (action === 'take') link.sendControl({ type: 'take_control' });
   else if (action === 'release') link.sendControl({ type: 'release_control' });
   else if (action === 'stop') link.sendControl({ type: 'estop' });
-  else if (action === 'reset') link.sendControl({ type: 'reset' });
+  else if (action === 'reset') {
+    // Deliberate: a reset is confirmed, and it resumes nothing by itself.
+    if (window.confirm('Reset your E-STOP? The robot stays still until you grip again and drive.')) {
+      link.sendControl({ type: 'reset', confirm: 'reset' });
+    }
+  }
   else if (action.startsWith('level')) link.sendControl({ type: 'release_to_autonomy', level: Number(action.slice(5)) });
   else if ((action === 'accept' || action === 'decline') && req) {
     link.sendControl({ type: 'handover_answer', request: req.id, answer: action });
@@ -109,6 +137,7 @@ document.getElementById('release-control').onclick = () => act('release');
 document.getElementById('accept').onclick = () => act('accept');
 for (const n of [1, 2, 3]) document.getElementById(`release-${n}`).onclick = () => act(`level${n}`);
 document.getElementById('estop').onclick = () => act('stop');
+document.getElementById('reset-estop').onclick = () => act('reset');
 const jobSelect = document.getElementById('job-select');
 jobSelect.onchange = () => {
   if (jobSelect.value) link.sendControl({ type: 'select_job', job: jobSelect.value });
@@ -215,5 +244,4 @@ window.teleop = {
 
 window.addEventListener('pagehide', () => link.close());
 
-if (!token) hud.update({ notice: 'no operator token: open the URL the server printed' });
-else link.start();
+link.start();
