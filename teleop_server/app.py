@@ -20,6 +20,7 @@ import logging
 import re
 import secrets
 from pathlib import Path
+from urllib.parse import urlencode
 
 from fastapi import Depends, FastAPI, HTTPException, Request
 from fastapi.responses import JSONResponse, RedirectResponse, Response
@@ -174,8 +175,10 @@ def create_app(config: ServerConfig, runtime: TeleopRuntime | None = None) -> Fa
 
     @app.get("/", include_in_schema=False)
     async def index(request: Request):
-        """The printed URL: its token becomes a cookie, and the address bar loses it."""
-        response = RedirectResponse("/client/index.html")
+        """The printed URL: its token becomes a cookie, and the address bar loses it (the
+        page's other parameters, such as name or watch, go on)."""
+        rest = urlencode([(k, v) for k, v in request.query_params.multi_items() if k != "token"])
+        response = RedirectResponse(f"/client/index.html{'?' + rest if rest else ''}")
         token = request.query_params.get("token")
         if token and any(secrets.compare_digest(token.encode(), s.encode()) for s in credentials.values()):
             response.set_cookie(TOKEN_COOKIE, token, httponly=True, samesite="strict", secure=not config.http, path="/")

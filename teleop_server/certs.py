@@ -11,7 +11,6 @@ from __future__ import annotations
 import datetime
 import ipaddress
 import json
-import os
 import socket
 from pathlib import Path
 
@@ -20,6 +19,8 @@ from cryptography import x509
 from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import NameOID
+
+from core.private_files import write_private
 
 VALID_DAYS = 825  # the longest validity Apple/Android browsers accept for a leaf
 
@@ -74,16 +75,6 @@ def ensure_certificate(directory: Path, addresses: list[str] | None = None) -> t
     cert_path.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
     names_path.write_text(json.dumps(names))
     return cert_path, key_path, fingerprint(cert)
-
-
-def write_private(path: Path, data: bytes) -> None:
-    """Write a secret readable by its owner only from the first byte (no window under the umask)."""
-    tmp = path.with_name(path.name + ".new")
-    tmp.unlink(missing_ok=True)
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    with os.fdopen(fd, "wb") as f:
-        f.write(data)
-    os.replace(tmp, path)
 
 
 def fingerprint(cert: x509.Certificate) -> str:

@@ -7,6 +7,7 @@ operator or the autonomy commands the robot is sgraph_link's authority.
 
 from __future__ import annotations
 
+import collections
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -30,7 +31,7 @@ class ControlArbiter:
         self._lock = threading.Lock()
         self._clients: dict[str, Client] = {}
         self.holder: str | None = None
-        self.log: list[dict] = []  # every change of holder, for telemetry and tests
+        self.log: collections.deque[dict] = collections.deque(maxlen=1000)  # recent changes of holder
 
     def join(self, client: Client, want_control: bool) -> bool:
         """Register a client; it gets control only if nobody holds it and it asked."""

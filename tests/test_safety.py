@@ -477,8 +477,9 @@ def test_the_token_is_never_taken_from_a_query_string_and_never_logged(capfd):
         token, url = srv.config.token, srv.url
         logging.getLogger("uvicorn.access").setLevel(logging.INFO)
         assert httpx.get(f"{url}/api/status?token={token}").status_code == 401
-        r = httpx.get(f"{url}/?token={token}")
+        r = httpx.get(f"{url}/?token={token}&name=officer")
         assert r.status_code in (302, 307) and token not in r.headers["location"]
+        assert r.headers["location"] == "/client/index.html?name=officer"
         cookie = r.cookies.get("teleop_token")
         assert cookie == token and "httponly" in r.headers["set-cookie"].lower()
         assert "samesite=strict" in r.headers["set-cookie"].lower()
