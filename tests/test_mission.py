@@ -69,6 +69,9 @@ def test_the_whole_mission(tmp_path):
     report = run(MissionConfig(out_dir=tmp_path, time_limit=480))  # about 300 s when it goes well
     assert "error" not in report, report.get("error")
     assert report["bottles_in_box"] == {"bottle_1": True, "bottle_2": True}
+    # Each grasp was checked; a miss is tried again, at most three times, and counted.
+    assert set(report["grasp_attempts"]) == {"bottle_1", "bottle_2"}
+    assert all(1 <= n <= 3 for n in report["grasp_attempts"].values()), report["grasp_attempts"]
     assert {"bottle_1", "bottle_2", "person_1"} <= set(report["hazards_found"])
     assert report["hazards_found"]["person_1"]["status"] == "declined"
     events = [h["event"] for h in report["handovers"]]

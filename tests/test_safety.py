@@ -276,6 +276,21 @@ def test_a_holder_asking_again_for_control_costs_nothing(tmp_path):
         assert run(body()) == []  # no take-over ran again: no fsync, no job planning
 
 
+def test_many_pages_telemetry_plans_jobs_once_per_snapshot_period(tmp_path):
+    cfg = local_config(eye_size=240, autonomy="builtin", timeline=tmp_path / "t.jsonl")
+    with ServerThread(cfg) as srv:
+        rt = srv.runtime
+        auto = rt.authority.autonomy
+        calls = []
+        offered = auto.offered_jobs
+        auto.offered_jobs = lambda: calls.append(1) or offered()
+        for _ in range(20):  # twenty pages' telemetry at once
+            rt.telemetry()
+        assert len(calls) <= 1
+        # The event and holder logs are bounded too.
+        assert rt.control.events.maxlen and rt.arbiter.log.maxlen
+
+
 def test_the_timeline_is_bounded_in_memory_and_on_disk_and_served_in_pages(tmp_path):
     from sgraph_link.timeline import Timeline
 
@@ -502,21 +517,35 @@ def test_plain_http_listens_on_this_machine_only_unless_told():
     assert parse("--http", "--host", "0.0.0.0").host == "0.0.0.0"
 
 
-def test_the_tls_key_is_private_from_its_first_byte_and_tls_1_2_gets_no_cbc(tmp_path):
+def test_the_tls_key_is_private_from_its_first_byte_and_tls_1_2_gets_no_cbc(tmp_path, monkeypatch):
     import os
     import socket
     import ssl
 
-    from teleop_server.certs import ensure_certificate
+    from core import private_files
+    from teleop_server.serve import TLS_CIPHERS, _uvicorn_config
 
-    old = os.umask(0o022)
+    # The key is owner-only before it gets its name (and so before any other process
+    # could open it), whatever the umask.
+    modes = []
+    real_replace = os.replace
+    monkeypatch.setattr(
+        private_files.os, "replace", lambda a, b: (modes.append(os.stat(a).st_mode & 0o777), real_replace(a, b))
+    )
+    old = os.umask(0)
     try:
-        _, key, _ = ensure_certificate(tmp_path / "tls")
+        private_files.write_private(tmp_path / "key.pem", b"secret")
     finally:
         os.umask(old)
-    assert key.stat().st_mode & 0o777 == 0o600
+    assert modes == [0o600] and (tmp_path / "key.pem").stat().st_mode & 0o777 == 0o600
+    # The server offers TLS 1.2 clients AEAD suites with forward secrecy only.
     cfg = local_config(eye_size=240, state_dir=tmp_path)
     cfg.http = False
+    assert _uvicorn_config(cfg, app=object()).ssl_ciphers == TLS_CIPHERS
+    offered = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
+    offered.set_ciphers(TLS_CIPHERS)
+    tls12 = [c["name"] for c in offered.get_ciphers() if c["protocol"] == "TLSv1.2"]
+    assert tls12 and all(("GCM" in n or "CHACHA20" in n) and n.startswith("ECDHE") for n in tls12), tls12
     with ServerThread(cfg) as srv:
         weak = ssl.SSLContext(ssl.PROTOCOL_TLS_CLIENT)
         weak.check_hostname, weak.verify_mode = False, ssl.CERT_NONE
