@@ -14,11 +14,22 @@ from typing import Any
 
 ROBOT, CAMERA, INPUT = "robot", "camera", "input"
 
+# One line per backend.
+# fmt: off
 _BACKENDS: dict[str, dict[str, Any]] = {
-    ROBOT: {"sim": "sim.robot:SimRobot"},
-    CAMERA: {"sim": "sim.camera:SimStereoCamera"},
-    INPUT: {"pedal": "pedal.device:PedalDevice"},
+    ROBOT: {
+        "sim": "sim.robot:SimRobot",
+        "spot": "spot.robot:SpotRobot",
+    },
+    CAMERA: {
+        "sim": "sim.camera:SimStereoCamera",
+        "test-pattern": "cameras.test_pattern:TestPatternCamera",
+    },
+    INPUT: {
+        "pedal": "pedal.device:PedalDevice",
+    },
 }
+# fmt: on
 
 
 def names(kind: str) -> list[str]:

@@ -108,6 +108,14 @@ class Robot(abc.ABC):
     def open_door(self, door_id: str) -> None:
         """Open a door the robot stands at (Spot's door behaviour; scripted in sim)."""
 
+    def set_power(self, on: bool) -> None:
+        """Power on and stand (True), or sit and power off (False): an explicit operator
+        action, never implicit at start. A robot that is always ready ignores it."""
+
+    def estop(self, engaged: bool) -> None:
+        """The server's e-stop latched (True) or reset (False), for a robot with an e-stop
+        of its own to follow; the server has stopped the base and braked the arm already."""
+
     def fault(self) -> str | None:
         """What is wrong with the robot's own loops or link now (None: nothing), for the
         server's watchdog: a backend whose loop has stopped says so here."""

@@ -70,6 +70,30 @@ def _cmd_sim_snapshot(args) -> int:
     return 0
 
 
+def _cmd_spot_api(args) -> int:
+    import os
+
+    from sim.spot_api import SpotApiServer
+
+    server = SpotApiServer(
+        port=args.port,
+        tls_folder=Path(args.tls) if args.tls else None,
+        username=os.environ.get("SPOT_USERNAME", "user"),
+        password=os.environ.get("SPOT_PASSWORD", "password"),
+        host=args.host,
+    ).start()
+    print(f"simulated Spot API on {args.host}:{server.port}, CA {server.ca}", flush=True)
+    t0 = time.time()
+    try:
+        while args.seconds is None or time.time() - t0 < args.seconds:
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.stop()
+    return 0
+
+
 def add_parser(sub) -> None:
     sim = sub.add_parser(
         "sim",
@@ -100,3 +124,16 @@ def add_parser(sub) -> None:
         help="arm pose: stowed (out of view, default) or ready (gripper in front)",
     )
     snap.set_defaults(func=_cmd_sim_snapshot)
+    api = sim_sub.add_parser(
+        "spot-api",
+        help="the simulated Spot in its own process, serving the Spot API (gRPC over TLS) to the Spot SDK",
+        description="The MuJoCo Spot behind the Spot API: auth, directory, robot id, time sync, lease, E-Stop, "
+        "power, robot state and robot command, over TLS with a CA this command makes. Credentials from "
+        "SPOT_USERNAME / SPOT_PASSWORD (default user / password). Connect with teleop serve --robot spot "
+        "--robot-option hostname=127.0.0.1 --robot-option port=PORT --robot-option ca=CA.",
+    )
+    api.add_argument("--port", type=int, default=0, help="TCP port (default: a free one, printed)")
+    api.add_argument("--host", default="127.0.0.1", help="address to listen on")
+    api.add_argument("--tls", default=None, help="folder for the CA and the server certificate")
+    api.add_argument("--seconds", type=float, default=None, help="stop after this long (default: until Ctrl-C)")
+    api.set_defaults(func=_cmd_spot_api)

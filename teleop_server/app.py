@@ -62,6 +62,12 @@ class ResetRequest(BaseModel):
     confirm: str = Field(..., max_length=16, description='"reset"')
 
 
+class PowerRequest(BaseModel):
+    """Power on and stand (true), or sit and power off (false)."""
+
+    on: bool
+
+
 class RedactTokens(logging.Filter):
     """Access-log records keep their query strings without any token in them."""
 
@@ -247,6 +253,16 @@ def create_app(config: ServerConfig, runtime: TeleopRuntime | None = None) -> Fa
             rt.reset_estop(f"api:{who}", f"API ({who})", req.confirm, supervisor=who == SUPERVISOR)
         except ResetRefused as e:
             raise HTTPException(403, str(e)) from None
+
+    @app.post("/api/robot/power", status_code=204)
+    async def power(req: PowerRequest, request: Request, rt: TeleopRuntime = Depends(operator)):
+        """Power on and stand, or sit and power off: never implicit at start (a real Spot)."""
+        try:
+            await rt.set_power(req.on, f"API ({request.state.credential})")
+        except PermissionError as e:
+            raise HTTPException(409, str(e)) from None
+        except Exception as e:  # the robot refused: say why
+            raise HTTPException(502, f"the robot refused: {type(e).__name__}: {e}") from None
 
     from sgraph_link.api import make_router
 

@@ -121,6 +121,7 @@ class ControlLoop:
         self._listened_at: float | None = None
         self.deaf = False
         self.estopped = False  # a stop is latched (teleop_server.estop): nothing moves
+        self.faulted = False  # the runtime's watchdog saw a loop, the robot or the camera fail
         self.video_stale = False
         self.hold_reason = "nobody in command"  # why the operator's input is not moving the robot now
         self.base_waiting: str | None = None  # a base device seen away from neutral since the last hold
@@ -260,12 +261,26 @@ class ControlLoop:
                     {"type": "operator_back" if live else "operator_lost", "client": holder, "time": time.time()}
                 )
         blind = self._check_video(now)
-        operating = live and not deaf and not self.estopped and not blind and self.commander() == "operator"
+        operating = (
+            live
+            and not deaf
+            and not self.estopped
+            and not self.faulted
+            and not blind
+            and self.commander() == "operator"
+        )
         if not operating:
             self.hold_reason = self._why_holding(holder, live, deaf)
             # Stale video pauses (the hand's motion meanwhile is dropped); anything else holds
             # until the grip is released and pressed again.
-            paused = blind and live and not deaf and not self.estopped and self.commander() == "operator"
+            paused = (
+                blind
+                and live
+                and not deaf
+                and not self.estopped
+                and not self.faulted
+                and self.commander() == "operator"
+            )
             self.arm.pause() if paused else self.arm.hold()
             self._base_armed = None
             fresh = False
@@ -327,6 +342,8 @@ class ControlLoop:
             return "operator link lost"
         if self.video_stale:
             return "video stale"
+        if self.faulted:
+            return "fault"
         return f"{self.commander()} in command"
 
     def _base_command(self, now: float) -> tuple[float, float]:

@@ -30,6 +30,7 @@ CONTROL_TYPES = frozenset(
         "select_job",
         "estop",
         "reset",
+        "power",
         "hello",
     }
 )
@@ -227,6 +228,9 @@ def parse_control(raw) -> ControlMessage:
     elif kind == "reset":
         if not isinstance(msg.get("confirm"), str) or len(msg["confirm"]) > 16:
             raise MessageError('reset needs its confirmation ("confirm": "reset")')
+    elif kind == "power":
+        if not isinstance(msg.get("on"), bool):
+            raise MessageError('power needs "on": true or false')
     elif kind == "select_job":
         if not isinstance(msg.get("job"), str) or len(msg["job"]) > 128:
             raise MessageError("job must be an id")

@@ -176,6 +176,8 @@ class TeleopRuntime:
                     log.warning("watchdog: %s runs again", name)
                 self.faults = faults
                 self.broadcast({"type": "faults", "faults": faults})
+            # A fault holds the operator's input too: once it clears, the arm needs a fresh grip.
+            self.control.faulted = bool(faults)
             if faults:
                 self.robot.stop_base()
 
@@ -296,6 +298,7 @@ class TeleopRuntime:
         self.control.estop(True)
         self.robot.stop_base()
         if new:
+            self._off_loop(self.robot.estop, True)  # a robot's own e-stop (Spot's: settle, then cut)
             log.warning("E-STOP by %s: %s", by, reason)
             if self.authority is not None:
                 self.authority.handover.event("estop", by, reason=reason)
@@ -308,9 +311,28 @@ class TeleopRuntime:
         if not self.estops.engaged:
             log.warning("e-stop reset by %s", by)
             self.control.estop(False)
+            self._off_loop(self.robot.estop, False)
             if self.authority is not None:
                 self.authority.handover.event("reset", by)
         self.broadcast({"type": "estop"} | self.estops.snapshot())
+
+    def _off_loop(self, fn, *args):
+        """Run a call that may wait on the robot's network on a worker thread, so the event
+        loop never waits on it; its failure is logged."""
+        loop = self.loop
+        if loop is None or not loop.is_running():
+            return fn(*args)
+        future = loop.run_in_executor(None, fn, *args)
+        future.add_done_callback(lambda f: f.exception() and log.error("%s failed: %s", fn.__name__, f.exception()))
+        return future
+
+    async def set_power(self, on: bool, by: str) -> None:
+        """Power on and stand, or sit and power off: an explicit action of the operator."""
+        if on and self.estops.engaged:
+            raise PermissionError("e-stopped: reset first")
+        log.warning("power %s, asked by %s", "on and stand" if on else "off (sitting first)", by)
+        await asyncio.get_running_loop().run_in_executor(None, self.robot.set_power, on)
+        self.broadcast({"type": "power", "on": on, "by": by})
 
     def stop_robot(self, credential: str = "operator") -> None:
         """`/api/stop`: the API's own stop, latched for that credential."""
@@ -319,6 +341,14 @@ class TeleopRuntime:
     def authority_message(self, session: PeerSession, kind: str, body: dict) -> None:
         """E-stop and reset for any page; handover answers and releases for the authority."""
         endpoint = session.endpoint
+        if kind == "power":
+            if not self.arbiter.is_holder(session.id):
+                raise PermissionError("take control first: only the operator powers the robot")
+            task = asyncio.ensure_future(self.set_power(bool(body["on"]), f"page {session.name}"))
+            task.add_done_callback(
+                lambda t: t.exception() and session.send({"type": "error", "message": f"power: {t.exception()}"})
+            )
+            return
         if kind == "estop":
             self.estop(endpoint, f"page {session.name}", f"e-stop by {session.name}")
             return

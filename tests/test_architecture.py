@@ -15,6 +15,8 @@ PACKAGES = (
     "core",
     "hardware",
     "sim",
+    "spot",
+    "cameras",
     "ik",
     "pedal",
     "sgraph_link",
@@ -116,7 +118,20 @@ def test_every_public_class_says_why_it_exists():
     assert _public_classes_without_docstring() == []
 
 
-HEAVY = ("mujoco", "placo", "pinocchio", "ruckig", "aiortc", "av", "cv2", "fastapi", "matplotlib", "networkx")
+HEAVY = (
+    "mujoco",
+    "placo",
+    "pinocchio",
+    "ruckig",
+    "aiortc",
+    "av",
+    "cv2",
+    "fastapi",
+    "matplotlib",
+    "networkx",
+    "bosdyn",
+    "grpc",
+)
 
 
 def test_teleop_help_loads_no_solver_simulator_or_webrtc():

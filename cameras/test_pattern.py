@@ -1,0 +1,70 @@
+"""A stereo test pattern behind the camera contract: for a robot whose cameras are not
+connected (a Spot on the bench, the Spot API simulator), so the server, the page, the
+control loop and the e-stop run while the video shows a moving pattern, never a lie
+about what the robot sees."""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from hardware.camera import LensModel, StereoCamera, StereoFrame
+
+
+@dataclass(frozen=True)
+class TestPatternConfig:
+    """`--camera test-pattern`: the eye size and rate of the pattern."""
+
+    eye_size: int = 480
+    fps: float = 15.0
+
+
+class TestPatternCamera(StereoCamera):
+    """Grey eyes with a bar that sweeps round the image circle: plainly not a camera."""
+
+    __test__ = False  # not a pytest class, whatever its name
+    Config = TestPatternConfig
+
+    def __init__(self, config: TestPatternConfig):
+        super().__init__()
+        self.config = config
+        n = config.eye_size
+        self.lens = LensModel(180.0, n, n, (n - 1) / 2, (n - 1) / 2, n / 2)
+        v, u = np.mgrid[0:n, 0:n]
+        self._angle = np.arctan2(v - n / 2, u - n / 2)
+        self._inside = np.hypot(v - n / 2, u - n / 2) < n / 2
+        self._latest: StereoFrame | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    @classmethod
+    def from_config(cls, config: TestPatternConfig, robot=None) -> TestPatternCamera:
+        return cls(config)
+
+    def start(self) -> None:
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="test-pattern", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2)
+            self._thread = None
+
+    def latest(self) -> StereoFrame | None:
+        return self._latest
+
+    def _run(self) -> None:
+        number = 0
+        while not self._stop.wait(1.0 / self.config.fps):
+            number += 1
+            eye = np.where(self._inside, 70, 0).astype(np.uint8)
+            sweep = np.abs(np.angle(np.exp(1j * (self._angle - number * 0.1)))) < 0.15
+            eye[sweep & self._inside] = 200
+            image = np.repeat(np.concatenate([eye, eye], axis=1)[..., None], 3, axis=2)
+            self._latest = StereoFrame(image, number, time.time(), time.monotonic(), self.lens, 0.063)
+            self._publish(self._latest)

@@ -1,0 +1,1 @@
+"""The real Spot with arm as a robot backend, through the unmodified Spot SDK."""

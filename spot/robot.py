@@ -1,0 +1,348 @@
+"""The real Spot with arm as a robot backend, through the unmodified Spot SDK.
+
+The control loop calls this backend at 500 Hz and must never wait on the network: the
+commands only replace the newest wish, and one I/O thread sends them at rates the
+robot takes (the base as a velocity with an end time, so the robot stops by itself
+when commands stop; the arm as a short joint trajectory; the gripper on change),
+while a state thread keeps the newest robot state. Every SDK error becomes a fault
+the server shows the operator, and a hold, never a crash.
+"""
+
+from __future__ import annotations
+
+import getpass
+import logging
+import os
+import sys
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from core.ratelog import RateLimitedLog
+from hardware import description as desc
+from hardware.robot import LocalGrid, PerceptionEvent, Robot, RobotState
+
+log = logging.getLogger(__name__)
+rate_log = RateLimitedLog(log)
+
+ARM_JOINTS = ("arm0.sh0", "arm0.sh1", "arm0.el0", "arm0.el1", "arm0.wr0", "arm0.wr1")
+GRIPPER_JOINT = "arm0.f1x"
+GRIPPER_OPEN_RAD = 1.5708
+USERNAME_VAR, PASSWORD_VAR = "SPOT_USERNAME", "SPOT_PASSWORD"
+RECONNECT_AFTER = 1.0  # s of failing state reads: the connection is gone
+RECONNECT_EVERY = 2.0  # s between reconnection attempts
+
+
+@dataclass(frozen=True)
+class SpotConfig:
+    """`teleop serve --robot spot --robot-option hostname=...`; credentials come from
+    SPOT_USERNAME / SPOT_PASSWORD or a prompt, never from here."""
+
+    hostname: str = ""
+    port: int = 0  # 0: the robot's standard secure port
+    ca: str = ""  # a CA to trust besides Boston Dynamics' own (the sim's, say)
+    client_name: str = "teleop"
+    estop_timeout: float = 5.0  # s without a check-in: the robot settles, then cuts power
+    command_rate_hz: float = 25.0  # base and arm commands sent to the robot
+    state_rate_hz: float = 50.0
+    arm_lookahead: float = 0.12  # s: each arm trajectory reaches the newest target in this time
+
+
+def credentials() -> tuple[str, str]:
+    """From the environment, else asked for on the terminal; never logged."""
+    user, password = os.environ.get(USERNAME_VAR), os.environ.get(PASSWORD_VAR)
+    if user and password:
+        return user, password
+    if not sys.stdin.isatty():
+        raise ValueError(f"set {USERNAME_VAR} and {PASSWORD_VAR} for the Spot (no terminal to ask on)")
+    return input("Spot username: "), getpass.getpass("Spot password: ")
+
+
+class SpotRobot(Robot):
+    """A Spot with arm over the Spot API: lease, E-Stop endpoint, time sync, commands, state."""
+
+    Config = SpotConfig
+
+    def __init__(self, config: SpotConfig, username: str, password: str):
+        if not config.hostname:
+            raise ValueError("the Spot backend needs the robot's address: --robot-option hostname=HOST")
+        self.config = config
+        self._username, self._password = username, password
+        self._lock = threading.Lock()
+        self._base: tuple[float, float, float, float] | None = None  # v_x, v_y, yaw rate, until (robot clock)
+        self._base_stop = False
+        self._arm_q: np.ndarray | None = None
+        self._arm_sent: np.ndarray | None = None
+        self._gripper: float | None = None
+        self._gripper_sent: float | None = None
+        self._state = RobotState(
+            0.0, np.zeros(3), desc.STANDING_HEIGHT, np.zeros(3), desc.ARM_STOW.copy(), np.zeros(6), 0.0
+        )
+        self._fault: str | None = "not connected"
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self.powered = False
+        self.robot = self.lease_keepalive = self.estop_keepalive = None
+
+    @classmethod
+    def from_config(cls, config: SpotConfig) -> SpotRobot:
+        user, password = credentials()
+        return cls(config, user, password)
+
+    # -- lifecycle -------------------------------------------------------------------
+    def start(self) -> None:
+        """Connect: authenticate, time sync, register the E-Stop endpoint, take the lease.
+        Powering on and standing wait for the operator (`set_power(True)`)."""
+        self._connect()
+        self._stop.clear()
+        self._threads = [
+            threading.Thread(target=self._send_loop, name="spot-commands", daemon=True),
+            threading.Thread(target=self._state_loop, name="spot-state", daemon=True),
+        ]
+        for t in self._threads:
+            t.start()
+
+    def _connect(self) -> None:
+        import bosdyn.client
+        from bosdyn.client.estop import EstopClient, EstopEndpoint, EstopKeepAlive
+        from bosdyn.client.lease import LeaseClient, LeaseKeepAlive
+
+        cfg = self.config
+        sdk = bosdyn.client.create_standard_sdk(cfg.client_name, cert_resource_glob=cfg.ca or None)
+        robot = sdk.create_robot(cfg.hostname)
+        if cfg.port:
+            robot.update_secure_channel_port(cfg.port)
+        robot.authenticate(self._username, self._password)
+        robot.time_sync.wait_for_sync(timeout_sec=10)
+        endpoint = EstopEndpoint(
+            robot.ensure_client(EstopClient.default_service_name), cfg.client_name, cfg.estop_timeout
+        )
+        endpoint.force_simple_setup()
+        endpoint.allow()  # released now, not on the keepalive's first round: power may follow at once
+        self.estop_keepalive = EstopKeepAlive(endpoint)
+        self.lease_client = robot.ensure_client(LeaseClient.default_service_name)
+        self.lease_client.take()
+        self.lease_keepalive = LeaseKeepAlive(
+            self.lease_client, must_acquire=False, return_at_exit=True, on_failure_callback=self._lease_failed
+        )
+        self.robot = robot
+        self._arm_sent = self._gripper_sent = None
+        self._fault = None
+        log.info(
+            "connected to Spot at %s: lease taken, E-Stop endpoint registered (%.0f s)", cfg.hostname, cfg.estop_timeout
+        )
+
+    def _drop_connection(self, why: str) -> None:
+        """The robot's API is gone: forget the session (its lease and E-Stop died with it)."""
+        self.powered = False  # a robot that comes back is powered on again only by the operator
+        self._fault = f"connection lost: {why}"
+        for keepalive in (self.lease_keepalive, self.estop_keepalive):
+            if keepalive is not None:
+                try:
+                    keepalive.shutdown()
+                except Exception:
+                    pass
+        self.lease_keepalive = self.estop_keepalive = None
+        log.error("Spot: %s; reconnecting", self._fault)
+
+    def stop(self) -> None:
+        """Sit and power off if powered, stop sending, return the lease, leave the E-Stop."""
+        self.stop_base()
+        if self.robot is not None and self.powered:
+            try:
+                self.set_power(False)
+            except Exception as e:
+                log.warning("could not sit and power off: %s", e)
+        self._stop.set()
+        for t in self._threads:
+            t.join(timeout=2)
+        self._threads = []
+        if self.lease_keepalive is not None:
+            self.lease_keepalive.shutdown()  # returns the lease
+            self.lease_keepalive = None
+        if self.estop_keepalive is not None:
+            self.estop_keepalive.shutdown()
+            self.estop_keepalive = None
+
+    def _lease_failed(self, err) -> None:
+        self._fault = f"the lease was lost ({type(err).__name__}): another client may have taken the robot"
+        rate_log.warning("lease", "%s", self._fault)
+
+    # -- the operator's explicit actions -----------------------------------------------
+    def set_power(self, on: bool) -> None:
+        """Power on and stand, or sit and power off: only on the operator's request."""
+        from bosdyn.client.robot_command import RobotCommandBuilder, RobotCommandClient, blocking_stand
+
+        command = self.robot.ensure_client(RobotCommandClient.default_service_name)
+        if on:
+            self.robot.power_on(timeout_sec=20)
+            blocking_stand(command, timeout_sec=10)
+            self._arm_sent = None
+            self.powered = True
+        else:
+            self.powered = False
+            command.robot_command(RobotCommandBuilder.synchro_sit_command())
+            self.robot.power_off(cut_immediately=False, timeout_sec=20)
+
+    def estop(self, engaged: bool) -> None:
+        """The project's e-stop on the robot's own: settle, then cut power; allow on reset."""
+        if self.estop_keepalive is None:
+            return
+        try:
+            if engaged:
+                self.estop_keepalive.settle_then_cut()
+                self.powered = False
+            else:
+                self.estop_keepalive.allow()
+        except Exception as e:
+            self._fault = f"E-Stop: {e}"
+            log.error("E-Stop endpoint: %s", e)
+
+    # -- commands (the control loop's thread; never blocks) ----------------------------
+    def command_base(self, v_x: float, v_y: float, yaw_rate: float, timeout: float | None = None) -> None:
+        v = (float(v_x), float(v_y), float(yaw_rate))
+        if not all(np.isfinite(v)):
+            raise ValueError(f"base velocity must be finite, got {v}")
+        with self._lock:
+            self._base = (*v, time.time() + (0.6 if timeout is None else timeout))
+            self._base_stop = False
+
+    def stop_base(self) -> None:
+        with self._lock:
+            self._base, self._base_stop = None, True
+
+    def command_arm(self, q) -> None:
+        q = np.asarray(q, dtype=float)
+        if q.shape != (6,) or not np.all(np.isfinite(q)):
+            raise ValueError(f"arm target must be 6 finite joint angles, got {q!r}")
+        with self._lock:
+            self._arm_q = q.copy()
+
+    def command_gripper(self, opening: float) -> None:
+        opening = float(opening)
+        if not np.isfinite(opening):
+            raise ValueError(f"gripper opening must be finite, got {opening}")
+        with self._lock:
+            self._gripper = float(np.clip(opening, 0.0, 1.0))
+
+    def state(self) -> RobotState:
+        return self._state
+
+    def fault(self) -> str | None:
+        return self._fault
+
+    def perceive(self) -> PerceptionEvent:
+        """Perception on the real robot comes from the external S-graph system (its API);
+        the built-in autonomy sees nothing here."""
+        s = self._state
+        return PerceptionEvent(
+            s.time,
+            s.base_pose.copy(),
+            [],
+            LocalGrid(float(s.base_pose[0]), float(s.base_pose[1]), 0.1, np.full((1, 1), -1, np.int8)),
+        )
+
+    def open_door(self, door_id: str) -> None:
+        raise ValueError(
+            "opening doors on the real Spot goes through its door service, which this backend "
+            "does not drive yet: open it by teleoperation"
+        )
+
+    # -- the I/O threads ---------------------------------------------------------------
+    def _send_loop(self) -> None:
+        from bosdyn.client.robot_command import RobotCommandBuilder, RobotCommandClient
+
+        period = 1.0 / self.config.command_rate_hz
+        limits = _arm_limits()
+        while not self._stop.wait(period):
+            with self._lock:
+                base, base_stop, arm, grip = self._base, self._base_stop, self._arm_q, self._gripper
+                self._base_stop = False
+            if not self.powered or self.robot is None:
+                continue
+            try:
+                client = self.robot.ensure_client(RobotCommandClient.default_service_name)
+                now = time.time()
+                if base is not None and base[3] > now:
+                    cmd = RobotCommandBuilder.synchro_velocity_command(base[0], base[1], base[2])
+                    client.robot_command(cmd, end_time_secs=min(base[3], now + 1.0))
+                elif base_stop:
+                    client.robot_command(
+                        RobotCommandBuilder.synchro_velocity_command(0.0, 0.0, 0.0), end_time_secs=now + 0.3
+                    )
+                if arm is not None and (self._arm_sent is None or np.abs(arm - self._arm_sent).max() > 1e-4):
+                    cmd = RobotCommandBuilder.arm_joint_move_helper(
+                        joint_positions=[arm.tolist()],
+                        times=[self.config.arm_lookahead],
+                        max_vel=limits[0],
+                        max_acc=limits[1],
+                    )
+                    client.robot_command(cmd)
+                    self._arm_sent = arm
+                if grip is not None and grip != self._gripper_sent:
+                    client.robot_command(RobotCommandBuilder.claw_gripper_open_fraction_command(grip))
+                    self._gripper_sent = grip
+                if self._fault and self._fault.startswith("command"):
+                    self._fault = None
+            except Exception as e:  # a refused or lost command: hold, and say why
+                self._fault = f"command refused: {type(e).__name__}: {e}"
+                self._arm_sent = None
+                rate_log.warning("command", "Spot command failed: %s", e)
+
+    def _state_loop(self) -> None:
+        """The newest state at its rate; a robot silent for RECONNECT_AFTER is reconnected
+        to, every RECONNECT_EVERY, until it answers."""
+        from bosdyn.client.robot_state import RobotStateClient
+
+        period = 1.0 / self.config.state_rate_hz
+        failing_since = None
+        while not self._stop.wait(period):
+            if self.lease_keepalive is None:  # lost: try again
+                try:
+                    self._connect()
+                    failing_since = None
+                except Exception as e:
+                    self._fault = f"connection lost: reconnecting ({type(e).__name__})"
+                    self._stop.wait(RECONNECT_EVERY)
+                continue
+            try:
+                client = self.robot.ensure_client(RobotStateClient.default_service_name)
+                self._state = _state_from_proto(client.get_robot_state(timeout=1.0), self._state)
+                failing_since = None
+                if self._fault and self._fault.startswith("state"):
+                    self._fault = None
+            except Exception as e:
+                self._fault = f"state: {type(e).__name__}: {e}"
+                rate_log.warning("state", "Spot state failed: %s", e)
+                failing_since = failing_since or time.monotonic()
+                if time.monotonic() - failing_since > RECONNECT_AFTER:
+                    self._drop_connection(type(e).__name__)
+
+
+def _arm_limits() -> tuple[float, float]:
+    """The arm's joint speed and acceleration limits, the smallest of ik/limits.toml's."""
+    from ik.config import load
+
+    cfg = load()
+    return float(np.min(cfg.max_velocity)), float(np.min(cfg.max_acceleration))
+
+
+def _state_from_proto(proto, previous: RobotState) -> RobotState:
+    ks = proto.kinematic_state
+    joints = {j.name: j for j in ks.joint_states}
+    q = np.array([joints[n].position.value if n in joints else previous.arm_q[i] for i, n in enumerate(ARM_JOINTS)])
+    dq = np.array([joints[n].velocity.value if n in joints else 0.0 for n in ARM_JOINTS])
+    body = ks.transforms_snapshot.child_to_parent_edge_map.get("body")
+    pose, height = previous.base_pose, previous.base_height
+    if body is not None and body.parent_frame_name == "odom":
+        t, r = body.parent_tform_child.position, body.parent_tform_child.rotation
+        yaw = float(np.arctan2(2 * (r.w * r.z + r.x * r.y), 1 - 2 * (r.y * r.y + r.z * r.z)))
+        pose, height = np.array([t.x, t.y, yaw]), float(t.z)
+    v = ks.velocity_of_body_in_odom
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    body_v = np.array([c * v.linear.x + s * v.linear.y, -s * v.linear.x + c * v.linear.y, v.angular.z])
+    opening = proto.manipulator_state.gripper_open_percentage / 100.0
+    stamp = ks.acquisition_timestamp.seconds + ks.acquisition_timestamp.nanos * 1e-9
+    return RobotState(stamp, pose, height, body_v, q, dq, float(np.clip(opening, 0.0, 1.0)))

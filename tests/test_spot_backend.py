@@ -1,0 +1,236 @@
+"""The Spot backend with the unmodified Spot SDK against `teleop sim spot-api`: the
+MuJoCo Spot in its own process, serving the Spot API over TLS as a robot does."""
+
+import os
+import re
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from helpers import wait_for
+
+from spot.robot import SpotConfig, SpotRobot
+
+
+def start_spot_api(tls, port: int = 0):
+    """`teleop sim spot-api` as its own process: (port, ca path, process)."""
+    env = os.environ | {"SPOT_USERNAME": "officer", "SPOT_PASSWORD": "s3cret", "MUJOCO_GL": "egl"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "teleop_server.cli", "sim", "spot-api", "--tls", str(tls), "--port", str(port)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=env,
+    )
+    line = ""
+    deadline = time.time() + 60
+    while time.time() < deadline and "Spot API on" not in line:
+        line = proc.stdout.readline()
+        if not line and proc.poll() is not None:
+            break
+    m = re.search(r"on 127[.]0[.]0[.]1:([0-9]+), CA ([^ ]+)", line.strip())
+    assert m, f"teleop sim spot-api did not start: {line!r}"
+    return int(m.group(1)), m.group(2), proc
+
+
+@pytest.fixture
+def spot_api(tmp_path):
+    port, ca, proc = start_spot_api(tmp_path / "tls")
+    yield port, ca, proc
+    if proc.poll() is None:
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
+def connect(port, ca, **kw) -> SpotRobot:
+    robot = SpotRobot(SpotConfig(hostname="127.0.0.1", port=port, ca=ca, **kw), "officer", "s3cret")
+    robot.start()
+    return robot
+
+
+def test_the_backend_drives_the_sim_through_the_unmodified_sdk(spot_api):
+    port, ca, _ = spot_api
+    robot = connect(port, ca)
+    try:
+        assert robot.fault() is None
+        assert wait_for(lambda: robot.state().time > 0, 5)
+        robot.command_base(0.5, 0.0, 0.0, timeout=0.6)
+        time.sleep(0.5)
+        assert robot.state().base_velocity[0] == pytest.approx(0.0, abs=1e-3)  # motors off: nothing moves
+        robot.set_power(True)  # the operator's explicit action: power on and stand
+        x0 = robot.state().base_pose[0]
+        end = time.time() + 1.5
+        while time.time() < end:  # the control loop keeps commanding
+            robot.command_base(0.5, 0.0, 0.0, timeout=0.3)
+            time.sleep(0.02)
+        moved = robot.state().base_pose[0] - x0
+        assert moved > 0.3, f"the base moved {moved:.2f} m"
+        # Commands stop: the robot stops by itself at the last command's end time.
+        assert wait_for(lambda: abs(robot.state().base_velocity[0]) < 0.02, 3)
+        q = np.array([0.3, -1.1, 2.1, 0.1, -0.9, 0.2])
+        robot.command_arm(q)
+        assert wait_for(lambda: np.abs(robot.state().arm_q - q).max() < 0.02, 5), robot.state().arm_q
+        robot.command_gripper(0.7)
+        assert wait_for(lambda: abs(robot.state().gripper_opening - 0.7) < 0.05, 5)
+        with pytest.raises(ValueError):
+            robot.command_arm([np.nan] * 6)
+    finally:
+        robot.stop()
+    # Stopped: it sat, powered off and gave the lease back, so another client can take it.
+    other = connect(port, ca, client_name="second")
+    try:
+        assert other.fault() is None
+    finally:
+        other.stop()
+
+
+def test_an_estop_endpoint_that_stops_checking_in_cuts_motion(spot_api):
+    port, ca, _ = spot_api
+    robot = connect(port, ca, estop_timeout=1.5)
+    try:
+        robot.set_power(True)
+        robot.estop_keepalive.shutdown()  # the check-ins stop (a hung or killed server)
+        stopped_at = time.time()
+        cut = False
+        while time.time() - stopped_at < 5:
+            robot.command_base(0.5, 0.0, 0.0, timeout=0.3)
+            time.sleep(0.05)
+            if robot.fault() and "NotPoweredOn" in robot.fault():
+                cut = True
+                break
+        took = time.time() - stopped_at
+        assert cut, robot.fault()
+        assert 1.0 < took < 1.5 + 4.0 + 1.0  # settle at the timeout, power cut after the cut-power time
+        assert wait_for(lambda: abs(robot.state().base_velocity[0]) < 0.02, 3)
+    finally:
+        robot.estop_keepalive = None
+        robot.stop()
+
+
+def test_a_lease_taken_by_another_client_holds_the_robot_and_says_so(spot_api):
+    import bosdyn.client
+    from bosdyn.client.lease import LeaseClient
+
+    port, ca, _ = spot_api
+    robot = connect(port, ca)
+    try:
+        robot.set_power(True)
+        sdk = bosdyn.client.create_standard_sdk("intruder", cert_resource_glob=ca)
+        other = sdk.create_robot("127.0.0.1")
+        other.update_secure_channel_port(port)
+        other.authenticate("officer", "s3cret")
+        other.ensure_client(LeaseClient.default_service_name).take()
+        for _ in range(20):
+            robot.command_base(0.5, 0.0, 0.0, timeout=0.3)
+            time.sleep(0.05)
+        assert wait_for(lambda: robot.fault() is not None and "lease" in robot.fault().lower(), 5), robot.fault()
+        assert abs(robot.state().base_velocity[0]) < 0.05
+    finally:
+        robot.powered = False  # the lease is gone: nothing to sit down with
+        robot.stop()
+
+
+def test_the_spot_api_dying_holds_the_robot_and_it_reconnects_unpowered(spot_api, tmp_path):
+    port, ca, proc = spot_api
+    robot = connect(port, ca)
+    restarted = None
+    try:
+        robot.set_power(True)
+        proc.kill()  # the robot's API goes away
+        proc.wait(timeout=10)
+        assert wait_for(lambda: robot.fault() is not None, 5)
+        # Nothing is sent now, and a robot that comes back waits for the operator to power it.
+        assert wait_for(lambda: not robot.powered and "connection lost" in (robot.fault() or ""), 5)
+        _, _, restarted = start_spot_api(tmp_path / "tls", port)
+        assert wait_for(lambda: robot.fault() is None, 20), robot.fault()
+        assert not robot.powered
+        robot.set_power(True)
+        x0 = robot.state().base_pose[0]
+        end = time.time() + 1.0
+        while time.time() < end:
+            robot.command_base(0.5, 0.0, 0.0, timeout=0.3)
+            time.sleep(0.02)
+        assert wait_for(lambda: robot.state().base_pose[0] - x0 > 0.1, 3)
+    finally:
+        robot.stop()
+        if restarted is not None:
+            restarted.terminate()
+            restarted.wait(timeout=10)
+
+
+def test_credentials_come_from_the_environment_never_the_command_line(monkeypatch):
+    from spot.robot import credentials
+
+    monkeypatch.setenv("SPOT_USERNAME", "officer")
+    monkeypatch.setenv("SPOT_PASSWORD", "s3cret")
+    assert credentials() == ("officer", "s3cret")
+    monkeypatch.delenv("SPOT_PASSWORD")
+    monkeypatch.setattr(sys.stdin, "isatty", lambda: False)
+    with pytest.raises(ValueError, match="SPOT_PASSWORD"):
+        credentials()
+    with pytest.raises(ValueError, match="hostname"):
+        SpotRobot(SpotConfig(), "u", "p")
+
+
+def test_the_server_drives_the_spot_api_sim_from_a_page_and_its_stop_reaches_the_robot(spot_api, monkeypatch):
+    import asyncio
+
+    import httpx
+    from helpers import local_config, until
+
+    from clients.python_client import TeleopClient, hand
+    from teleop_server.serve import ServerThread
+
+    port, ca, _ = spot_api
+    monkeypatch.setenv("SPOT_USERNAME", "officer")
+    monkeypatch.setenv("SPOT_PASSWORD", "s3cret")
+    cfg = local_config(
+        eye_size=240,
+        robot="spot",
+        robot_options={"hostname": "127.0.0.1", "port": port, "ca": ca, "estop_timeout": 3.0},
+        camera="test-pattern",
+    )
+    head = {"p": [0.0, 1.6, 0.0], "q": [0.0, 0.0, 0.0, 1.0]}
+    hand0 = np.array([0.2, 1.2, -0.4])
+    with ServerThread(cfg) as srv:
+        rt = srv.runtime
+
+        async def drive(c, seconds, stick, grip=0.0, move=(0, 0, 0)):
+            end, k = time.monotonic() + seconds, 0
+            while time.monotonic() < end:
+                c.send_pose(
+                    right=hand(hand0 + np.asarray(move) * min(1.0, k / 60), grip=grip),
+                    left=hand([-0.2, 1.2, -0.4], axes=stick),
+                    head=head,
+                )
+                k += 1
+                await asyncio.sleep(1 / 60)
+
+        async def body():
+            c = TeleopClient(srv.url, cfg.token)
+            await c.connect()
+            out = {"frames": await until(lambda: len(c.frames) >= 5, 20)}
+            async with httpx.AsyncClient(timeout=30) as http:
+                r = await http.post(
+                    f"{srv.url}/api/robot/power", json={"on": True}, headers={"Authorization": f"Bearer {cfg.token}"}
+                )
+            out["power"] = r.status_code
+            await drive(c, 0.4, (0, 0, 0, 0.0))  # neutral and released first
+            x0, q0 = rt.robot.state().base_pose[0], rt.robot.state().arm_q.copy()
+            await drive(c, 1.5, (0, 0, 0, -1.0))  # the thumbstick forward
+            out["moved"] = rt.robot.state().base_pose[0] - x0
+            await drive(c, 0.3, (0, 0, 0, 0.0))
+            await drive(c, 2.0, (0, 0, 0, 0.0), grip=1.0, move=(0, 0.1, 0))  # grip, hand 10 cm up
+            out["arm"] = float(np.abs(rt.robot.state().arm_q - q0).max())
+            c.send_control({"type": "estop"})
+            out["stopped"] = await until(lambda: rt.robot.powered is False, 5)
+            await c.close()
+            return out
+
+        out = asyncio.run(body())
+    assert out["frames"] and out["power"] == 204
+    assert out["moved"] > 0.2, out
+    assert out["arm"] > 0.05, out
+    assert out["stopped"]  # the page's STOP reached the robot's own E-Stop (settle, then cut)
