@@ -29,17 +29,15 @@ class RateLimitedLog:
 
     def exception(self, key: str, msg: str, *args) -> bool:
         """Log with the traceback when due; returns whether it was written."""
-        held = self._due(key)
-        if held is None:
-            return False
-        suffix = f" ({held} more like it since the last report)" if held else ""
-        self.logger.exception(msg + suffix, *args)
-        return True
+        return self._log(logging.ERROR, key, msg, args, exc_info=True)
 
     def warning(self, key: str, msg: str, *args) -> bool:
+        return self._log(logging.WARNING, key, msg, args)
+
+    def _log(self, level: int, key: str, msg: str, args: tuple, exc_info: bool = False) -> bool:
         held = self._due(key)
         if held is None:
             return False
         suffix = f" ({held} more like it since the last report)" if held else ""
-        self.logger.warning(msg + suffix, *args)
+        self.logger.log(level, msg + suffix, *args, exc_info=exc_info)
         return True

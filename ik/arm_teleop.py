@@ -164,28 +164,24 @@ class ArmTeleop:
         self.joints.stop()  # freeze where the arm is, braking within the jerk limit
 
     def hold(self) -> None:
-        """Disengage and bring the arm to rest where it is (operator lost, authority change)."""
-        with self._lock:
-            self._pending = None
-            self._last = None
-        with self._state:
-            self.needs_release = True
-            self.gripper_follows = False
-            self._last_desired = None
-            if self.retarget.engaged:
-                self.retarget.release()
-            self._target = None
-            self.joints.stop()
+        """Disengage and bring the arm to rest where it is (operator lost, authority change);
+        from here a press engages only after the grip was seen released."""
+        self._let_go(needs_release=True)
 
     def pause(self) -> None:
         """Brake and let go of the clutch without asking for a new press: while the video
         is stale. A grip still held re-engages where the hand is then, so the hand's
-        motion while blind is dropped, never caught up; the gripper keeps its opening
-        until the trigger comes to it again."""
+        motion while blind is dropped, never caught up."""
+        self._let_go(needs_release=False)
+
+    def _let_go(self, needs_release: bool) -> None:
+        """Forget the newest sample, release the clutch, brake; the gripper keeps its
+        opening until the trigger comes to it again."""
         with self._lock:
             self._pending = None
             self._last = None
         with self._state:
+            self.needs_release = self.needs_release or needs_release
             self.gripper_follows = False
             self._last_desired = None
             if self.retarget.engaged:

@@ -176,8 +176,9 @@ class TeleopRuntime:
                     log.warning("watchdog: %s runs again", name)
                 self.faults = faults
                 self.broadcast({"type": "faults", "faults": faults})
-            # A fault holds the operator's input too: once it clears, the arm needs a fresh grip.
-            self.control.faulted = bool(faults)
+            # A robot or control fault holds the operator's input too (once it clears the arm
+            # needs a fresh grip); a stopped camera already holds it through the frame age.
+            self.control.faulted = bool(set(faults) - {"camera"})
             if faults:
                 self.robot.stop_base()
 

@@ -87,6 +87,8 @@ link.addEventListener('message', (e) => {
     hud.update({ notice: 'link back: grip again to move the arm' });
   } else if (m.type === 'estop') {
     hud.update({ estop: m, notice: m.engaged ? `E-STOP by ${m.stops.map((x) => x.by).join(', ')}` : 'e-stop reset' });
+  } else if (m.type === 'power') {
+    hud.update({ notice: m.on ? `robot powered and standing (${m.by})` : `robot sitting, power off (${m.by})` });
   } else if (m.type === 'video_stale') {
     hud.update({ notice: `video ${m.age_ms.toFixed(0)} ms old: the robot holds` });
   } else if (m.type === 'faults') {
@@ -138,6 +140,11 @@ document.getElementById('accept').onclick = () => act('accept');
 for (const n of [1, 2, 3]) document.getElementById(`release-${n}`).onclick = () => act(`level${n}`);
 document.getElementById('estop').onclick = () => act('stop');
 document.getElementById('reset-estop').onclick = () => act('reset');
+// Powering a real robot is deliberate too; a simulated one is always standing.
+document.getElementById('power-on').onclick = () => {
+  if (window.confirm('Power on the robot and stand it up?')) link.sendControl({ type: 'power', on: true });
+};
+document.getElementById('power-off').onclick = () => link.sendControl({ type: 'power', on: false });
 const jobSelect = document.getElementById('job-select');
 jobSelect.onchange = () => {
   if (jobSelect.value) link.sendControl({ type: 'select_job', job: jobSelect.value });
