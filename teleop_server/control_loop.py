@@ -261,28 +261,20 @@ class ControlLoop:
                     {"type": "operator_back" if live else "operator_lost", "client": holder, "time": time.time()}
                 )
         blind = self._check_video(now)
-        operating = (
-            live
-            and not deaf
-            and not self.estopped
-            and not self.faulted
-            and not blind
-            and self.commander() == "operator"
-        )
+        # The operator may command; stale video or a server too busy to read only pauses them.
+        commanding = live and not self.estopped and not self.faulted and self.commander() == "operator"
+        operating = commanding and not deaf and not blind
         if not operating:
             self.hold_reason = self._why_holding(holder, live, deaf)
-            # Stale video pauses (the hand's motion meanwhile is dropped); anything else holds
-            # until the grip is released and pressed again.
-            paused = (
-                blind
-                and live
-                and not deaf
-                and not self.estopped
-                and not self.faulted
-                and self.commander() == "operator"
-            )
-            self.arm.pause() if paused else self.arm.hold()
-            self._base_armed = None
+            if commanding:
+                # A pause: the base stops and the arm brakes; what the hand did meanwhile is
+                # dropped, and the same held grip and base input go on once it clears.
+                self.arm.pause()
+            else:
+                # A hold: only a grip released and pressed again, and a base input seen at
+                # neutral, move the robot after it.
+                self.arm.hold()
+                self._base_armed = None
             fresh = False
         else:
             self.hold_reason = None
