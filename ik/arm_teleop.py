@@ -166,24 +166,26 @@ class ArmTeleop:
     def hold(self) -> None:
         """Disengage and bring the arm to rest where it is (operator lost, authority change);
         from here a press engages only after the grip was seen released."""
-        self._let_go(needs_release=True)
+        self._let_go(hold=True)
 
     def pause(self) -> None:
         """Brake and let go of the clutch without asking for a new press: while the video
-        is stale. A grip still held re-engages where the hand is then, so the hand's
-        motion while blind is dropped, never caught up."""
-        self._let_go(needs_release=False)
+        is stale or the server too busy to read. A grip still held re-engages where the
+        hand is then, so the hand's motion meanwhile is dropped, never caught up; the
+        gripper goes on following the trigger."""
+        self._let_go(hold=False)
 
-    def _let_go(self, needs_release: bool) -> None:
-        """Forget the newest sample, release the clutch, brake; the gripper keeps its
-        opening until the trigger comes to it again."""
+    def _let_go(self, hold: bool) -> None:
+        """Forget the newest sample, release the clutch, brake. After a hold a press must
+        follow a release, and the gripper keeps its opening until the trigger comes to it."""
         with self._lock:
             self._pending = None
             self._last = None
         with self._state:
-            self.needs_release = self.needs_release or needs_release
-            self.gripper_follows = False
-            self._last_desired = None
+            if hold:
+                self.needs_release = True
+                self.gripper_follows = False
+                self._last_desired = None
             if self.retarget.engaged:
                 self.retarget.release()
             self._target = None

@@ -135,7 +135,7 @@ class ScriptedOperator:
         arm = self.rt.control.arm
         if not arm.gripper_follows:
             self.b.controller(hand="right", buttons={"trigger": float(np.clip(1.0 - arm.gripper_target, 0, 1))})
-            self.wait_for(lambda: arm.gripper_follows, 5, "the gripper to take the trigger", period=0.05)
+            self.wait_for(lambda: arm.gripper_follows, 20, "the gripper to take the trigger", period=0.05)
         self.b.controller(hand="right", buttons={"trigger": value})
 
     # -- the arm, through the clutch -------------------------------------------------

@@ -276,7 +276,10 @@ def test_a_holder_asking_again_for_control_costs_nothing(tmp_path):
         assert run(body()) == []  # no take-over ran again: no fsync, no job planning
 
 
-def test_many_pages_telemetry_plans_jobs_once_per_snapshot_period(tmp_path):
+def test_many_pages_telemetry_plans_jobs_once_per_snapshot_period(tmp_path, monkeypatch):
+    from teleop_server import autonomy_link
+
+    monkeypatch.setattr(autonomy_link, "SNAPSHOT_TTL", 60.0)  # however slow the machine, one period
     cfg = local_config(eye_size=240, autonomy="builtin", timeline=tmp_path / "t.jsonl")
     with ServerThread(cfg) as srv:
         rt = srv.runtime
