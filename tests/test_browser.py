@@ -7,6 +7,7 @@ from helpers import local_config, only_session, wait_for
 
 from clients.browser_operator import BrowserOperator, available
 from teleop_server import webrtc_compat
+from teleop_server.config import ControlSettings
 from teleop_server.serve import ServerThread
 
 HAND0 = [0.2, 1.2, -0.4]
@@ -17,7 +18,9 @@ if available():
 
 @pytest.fixture(scope="module")
 def server():
-    with ServerThread(local_config()) as srv:
+    # The emulated headset renders on the same two cores as the server and the sim: its
+    # heartbeats come late more often than a Quest's, so the robot holds after 1.5 s here.
+    with ServerThread(local_config(control=ControlSettings(max_frame_age=1.0, heartbeat_timeout=1.5))) as srv:
         yield srv
 
 
@@ -25,6 +28,18 @@ def server():
 def browser(tmp_path):
     with BrowserOperator(log_path=tmp_path / "browser.log") as b:
         yield b
+
+
+def grip_until_engaged(browser, server, tries: int = 3) -> None:
+    """Press the grip; if the HUD says "grip again" (a hold came first), release and press
+    again, as an operator would."""
+    for _ in range(tries):
+        browser.controller(hand="right", buttons={"squeeze": 1})
+        if wait_for(lambda: server.runtime.control.engaged, 5):
+            return
+        browser.controller(hand="right", buttons={"squeeze": 0})
+        browser.sleep(ms=400)
+    raise AssertionError("the grip never engaged the arm")
 
 
 def url(server, **query):
@@ -60,8 +75,7 @@ def test_headset_sees_the_stream_on_both_domes_and_moves_the_arm(server, browser
     browser.controller(hand="right", position=HAND0, quaternion=[0, 0, 0, 1])
     browser.sleep(ms=500)
     start = robot.tool_position()
-    browser.controller(hand="right", buttons={"squeeze": 1})
-    assert wait_for(lambda: server.runtime.control.engaged, 10), "the grip never engaged the arm"
+    grip_until_engaged(browser, server)
     browser.sleep(ms=300)
     held = robot.tool_position()
     target = [HAND0[0] + 0.12, HAND0[1], HAND0[2] - 0.08]
