@@ -26,6 +26,10 @@ from sim.model import BASE_JOINTS, CameraRigConfig, SimModel, build, initial_sta
 
 log = logging.getLogger(__name__)
 
+#: The arm's own joint speed limits (rad/s, a little above the teleop's), as Spot's arm
+#: controller has: when physics falls behind the wall clock, a target that ran ahead is
+#: followed at these speeds in sim time, never jumped to (a jump knocks a bottle away).
+ARM_SERVO_MAX_VELOCITY = np.array([1.8, 1.8, 2.4, 3.0, 3.0, 3.6])
 #: Seconds without a physics step after which the robot reports a fault.
 PHYSICS_SILENCE = 2.0
 #: A base target this far from the measured pose means something blocks the base.
@@ -114,7 +118,7 @@ class SimRobot(Robot):
             raise ValueError(f"arm target must be 6 finite joint angles, got {q!r}")
         with self.lock:
             self._arm_target = np.clip(q, self._arm_range[:, 0], self._arm_range[:, 1])
-            self.data.ctrl[self._arm_act] = self._arm_target  # the actuators have it now
+            self.data.ctrl[self._arm_act] = self._arm_step()  # the actuators have it now
             self.arm_applied.append((time.time(), time.time()))
 
     def command_gripper(self, opening) -> None:
@@ -205,10 +209,17 @@ class SimRobot(Robot):
             c, s = math.cos(yaw), math.sin(yaw)
             d.ctrl[self._base_pos_act] = target
             d.ctrl[self._base_vel_act] = (c * vx - s * vy, s * vx + c * vy, wz)
-            d.ctrl[self._arm_act] = self._arm_target
+            d.ctrl[self._arm_act] = self._arm_step()
             d.ctrl[self._grip_act] = self._gripper_target
             mujoco.mj_step(m, d)
             self._watch_arm_motion(d.qvel[self._arm_dofadr])
+
+    def _arm_step(self) -> np.ndarray:
+        """The arm servos' set-point one physics step nearer the target, within the arm's
+        own speed limits (the caller holds the lock)."""
+        now = self.data.ctrl[self._arm_act]
+        limit = ARM_SERVO_MAX_VELOCITY * self.model.opt.timestep
+        return now + np.clip(self._arm_target - now, -limit, limit)
 
     def _watch_arm_motion(self, dq) -> None:
         """Record when the arm sets off after resting 0.2 s (motion-to-photon's start)."""

@@ -166,6 +166,7 @@ def test_grasped_bottle_can_be_lifted():
     robot.command_gripper(1.0)
     robot.command_arm(q)
     robot.data.qpos[robot._arm_qadr] = q  # start in the grasp pose: this test is about holding
+    robot.data.ctrl[robot._arm_act] = q  # and the servos' set-point with it
     robot.run_for(1.0)
     tool = robot.tool_position()
     # Bottle between the jaws: offset from the tool point toward the finger by its radius.
