@@ -231,7 +231,7 @@ def test_garbage_on_the_data_channels_is_counted_and_ignored(server):
         ]:
             c.send_control(raw)
         sess = server.runtime.sessions[c.session_id]
-        assert await until(lambda: sess.rejected.total >= 5, 5), dict(sess.rejected)
+        assert await until(lambda: sess.rejected.total >= 12, 5), dict(sess.rejected)
         rejected = sess.rejected.total
         # The link still works: a real grip-and-move still moves the arm.
         start = robot.tool_position()
