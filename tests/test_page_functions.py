@@ -58,10 +58,8 @@ def test_the_shared_lens_vectors_match_opencvs_fisheye_projection():
     assert checked >= 10
 
 
-@pytest.mark.skipif(
-    shutil.which("node") is None, reason="Node is installed by make setup; without it the page is untested"
-)
 def test_the_page_functions_agree_with_the_vectors():
+    assert shutil.which("node"), "Node is needed to test the page (make setup installs it)"
     out = subprocess.run(
         ["node", "--test", "webxr_client/test/"], cwd=ROOT, capture_output=True, text=True, timeout=120
     )
