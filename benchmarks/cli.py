@@ -35,6 +35,7 @@ def _cmd_bench(args) -> int:
             "baseline": not args.no_baseline,
             "seconds": args.seconds,
             "playout_compare": args.playout_compare,
+            "robots": ("sim", "spot") if args.robot == "spot" else ("sim",),
         }
     results = module.run(quick=args.quick, out_dir=out_dir, **extra)
     width = max(len(k) for k in results)
@@ -63,6 +64,12 @@ def add_parser(sub) -> None:
     lat.add_argument("--matrix", action="store_true", help="also compare codecs, sizes and rates (Python client)")
     lat.add_argument("--clients", default="python,browser", help="python, browser or both")
     lat.add_argument("--no-baseline", action="store_true", help="skip the plain-aiortc comparison runs")
+    lat.add_argument(
+        "--robot",
+        choices=("sim", "spot"),
+        default="sim",
+        help="spot: also run through the Spot backend against `teleop sim spot-api` in its own process",
+    )
     lat.add_argument("--seconds", type=float, default=None, help="length of each run")
     lat.add_argument(
         "--playout-compare",

@@ -14,6 +14,7 @@ from __future__ import annotations
 import asyncio
 import json
 import os
+import re
 import secrets
 import signal
 import subprocess
@@ -53,13 +54,18 @@ class RunSpec:
     pipeline: str = "low-latency"  # or aiortc-default
     seconds: float = 20.0
     playout_delay: str = "zero"  # or "browser" (ours without the playout-delay extension)
+    # "sim": the MuJoCo Spot inside the server; "spot": the server's Spot backend over the
+    # Spot API to `teleop sim spot-api` in its own process (the test pattern as the camera,
+    # since the sim's renderer does not cross processes).
+    robot: str = "sim"
 
     @property
     def name(self) -> str:
         ours = "ours" if self.pipeline == "low-latency" else "plain-aiortc"
         if self.pipeline == "low-latency" and self.playout_delay != "zero":
             ours += "-browser-playout"
-        return f"{self.client}-{ours}-{self.codec}-{2 * self.eye_size}x{self.eye_size}@{self.fps:g}"
+        where = "" if self.robot == "sim" else "-spot-api"
+        return f"{self.client}-{ours}-{self.codec}-{2 * self.eye_size}x{self.eye_size}@{self.fps:g}{where}"
 
 
 # -- processes -----------------------------------------------------------------------
@@ -91,12 +97,53 @@ def _descendants(pid: int) -> list[int]:
     return out
 
 
+class SpotApiProcess:
+    """`teleop sim spot-api` in its own process, as a robot is; on stop it writes when arm
+    trajectories arrived and when the sim arm set off."""
+
+    def __init__(self, state_dir: Path):
+        self.timing_path = state_dir / "spot-api-timing.json"
+        env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"), **SPOT_CREDENTIALS)
+        cmd = [sys.executable, "-m", "teleop_server.cli", "sim", "spot-api", "--tls", str(state_dir / "spot-tls")]
+        cmd += ["--timing-out", str(self.timing_path)]
+        self.log = open(state_dir / "spot-api.log", "w+")
+        self.proc = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT, env=env)
+        deadline = time.time() + 60
+        while True:
+            self.log.seek(0)
+            m = re.search(r"Spot API on 127[.]0[.]0[.]1:([0-9]+), CA ([^ ]+)\n", self.log.read())
+            if m:
+                self.port, self.ca = int(m.group(1)), m.group(2)
+                break
+            if self.proc.poll() is not None or time.time() > deadline:
+                raise RuntimeError(f"teleop sim spot-api did not start; see {state_dir / 'spot-api.log'}")
+            time.sleep(0.2)
+
+    def stop(self) -> dict:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+        self.log.close()
+        try:
+            return json.loads(self.timing_path.read_text())
+        except (OSError, ValueError):
+            return {"arm_received": [], "arm_onsets": []}
+
+
+SPOT_CREDENTIALS = {"SPOT_USERNAME": "bench", "SPOT_PASSWORD": "bench-password"}
+
+
 class Server:
-    """`teleop serve` on the sim in its own process."""
+    """`teleop serve` in its own process: on the sim, or on the Spot backend against
+    `teleop sim spot-api` (started first)."""
 
     def __init__(self, spec: RunSpec, pedal_path: str, state_dir: Path):
         from teleop_server.serve import free_port
 
+        self.spot_api = SpotApiProcess(state_dir) if spec.robot == "spot" else None
         self.port = free_port()
         self.token = secrets.token_urlsafe(8)
         self.url = f"http://127.0.0.1:{self.port}"
@@ -129,8 +176,12 @@ class Server:
             "--state-dir",
             str(state_dir),
         ]
-        self.log = open(state_dir / "server.log", "w")
         env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+        if self.spot_api is not None:
+            cmd += ["--robot", "spot", "--camera", "test-pattern", "--robot-option", "hostname=127.0.0.1"]
+            cmd += ["--robot-option", f"port={self.spot_api.port}", "--robot-option", f"ca={self.spot_api.ca}"]
+            env.update(SPOT_CREDENTIALS)
+        self.log = open(state_dir / "server.log", "w")
         self.proc = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT, env=env)
         import httpx
 
@@ -142,15 +193,27 @@ class Server:
             except httpx.HTTPError:
                 pass
             if self.proc.poll() is not None or time.time() > deadline:
+                self.stop()
                 raise RuntimeError(f"the server did not start; see {state_dir / 'server.log'}")
             time.sleep(0.2)
+        if self.spot_api is not None:  # a real Spot is powered on deliberately: here, by the benchmark
+            r = httpx.post(
+                f"{self.url}/api/robot/power",
+                json={"on": True},
+                headers={"Authorization": f"Bearer {self.token}"},
+                timeout=30,
+            )
+            if r.status_code != 204:
+                self.stop()
+                raise RuntimeError(f"powering the Spot API sim failed: {r.status_code} {r.text}")
 
     def get(self, path: str) -> dict:
         import httpx
 
         return httpx.get(f"{self.url}{path}", headers={"Authorization": f"Bearer {self.token}"}, timeout=30).json()
 
-    def stop(self) -> None:
+    def stop(self) -> dict:
+        """Stop the server (and the Spot API sim); the sim's arm timing, if there was one."""
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGINT)
             try:
@@ -158,6 +221,7 @@ class Server:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
         self.log.close()
+        return self.spot_api.stop() if self.spot_api is not None else {}
 
 
 # -- clients -------------------------------------------------------------------------
@@ -187,7 +251,9 @@ async def _python_client(server: Server, spec: RunSpec, progress) -> dict:
         if now >= t0 and phase != last_phase:
             steps.append(now)
             last_phase = phase
-        c.send_pose(right=hand(_hand_at(now, t0) if now >= t0 else HAND0, grip=1.0), head=head)
+        # The grip released first, then pressed: the arm engages only on a fresh press.
+        grip = 1.0 if now >= t0 - 0.5 else 0.0
+        c.send_pose(right=hand(_hand_at(now, t0) if now >= t0 else HAND0, grip=grip), head=head)
         progress(now - t0)
         next_t += period
         await asyncio.sleep(max(0.0, next_t - time.time()))
@@ -208,7 +274,10 @@ def _browser_client(server: Server, spec: RunSpec, progress, log_dir: Path) -> d
         b.open(url=f"{server.url}/?token={server.token}&clock=shared", xr=True, width=640, height=360)
         b.wait_video(frames=10, timeout=60000)
         b.enter_vr(timeout=60000)
-        b.controller(hand="right", position=HAND0.tolist(), quaternion=[0, 0, 0, 1], buttons={"squeeze": 1})
+        # The grip released first, then pressed: the arm engages only on a fresh press.
+        b.controller(hand="right", position=HAND0.tolist(), quaternion=[0, 0, 0, 1], buttons={"squeeze": 0})
+        time.sleep(0.5)
+        b.controller(hand="right", buttons={"squeeze": 1})
         pids = [b.proc.pid] + _descendants(b.proc.pid)
         cpu0 = {p: _cpu_seconds(p) for p in pids}
         steps, t0 = [], time.time() + 1.0
@@ -297,6 +366,16 @@ def analyse(spec: RunSpec, raw: dict, client: dict, steps_wall, emulator_sent: d
         "arrived_to_commanded": _ms(arrived_cmd),
         "arrived_to_applied": _ms(arrived_applied),
     }
+    if spec.robot == "spot":
+        # Over the Spot API "applied" is the robot accepting the trajectory (the RPC's
+        # answer); the sim also says when each one arrived.
+        received = np.array(sorted(raw.get("spot_api_arm_received", [])))
+        to_received = []
+        for asked, accepted in applied:
+            k = int(np.searchsorted(received, asked))
+            if k < len(received) and received[k] <= accepted:
+                to_received.append((received[k] - asked) * 1e3)
+        out["control_ms"]["commanded_to_spot_api_received"] = _ms(to_received)
     out["data_channel_one_way_ms"] = _ms(raw["pose_one_way_ms"])
     # Motion to photon: a controller step -> the first presented frame captured after the arm set off.
     onsets = sorted(raw["arm_onsets"])
@@ -307,11 +386,11 @@ def analyse(spec: RunSpec, raw: dict, client: dict, steps_wall, emulator_sent: d
         later = [o for o in onsets if ts < o < ts + 1.0]
         if not later:
             continue
+        to_moving.append((later[0] - ts) * 1e3)
         k = int(np.searchsorted(caps, later[0]))
-        if k < len(by_capture):
+        if k < len(by_capture) and spec.robot == "sim":  # the test pattern does not show the arm
             frame = by_capture[k]
             mtp.append((frame["presented"] - ts) * 1e3)
-            to_moving.append((later[0] - ts) * 1e3)
             to_capture.append((frame["capture"] - later[0]) * 1e3)
             to_photon.append((frame["presented"] - frame["capture"]) * 1e3)
     out["motion_to_photon_ms"] = _ms(mtp)
@@ -369,8 +448,11 @@ def run_one(spec: RunSpec, out_dir: Path, progress_bar=None) -> dict:
             cpu["client (node + chromium)"] = 100 * client["client_cpu_s"] / wall
         sent = dict(emu.sent_at)
     finally:
-        server.stop()
+        robot_timing = server.stop()
         emu.close()
+    if spec.robot == "spot":  # the arm moves in the Spot API's process: its own record
+        raw["arm_onsets"] = robot_timing.get("arm_onsets", [])
+        raw["spot_api_arm_received"] = robot_timing.get("arm_received", [])
     result = analyse(spec, raw, client, client["steps"], sent, cpu, wall)
     (out_dir / "raw").mkdir(parents=True, exist_ok=True)
     (out_dir / "raw" / f"{spec.name}.json").write_text(json.dumps({"raw": raw, "client": client}, default=float))
@@ -381,7 +463,13 @@ def run_one(spec: RunSpec, out_dir: Path, progress_bar=None) -> dict:
 
 
 def plan(
-    quick: bool, matrix: bool, clients, baseline: bool, seconds: float | None, playout_compare: bool = False
+    quick: bool,
+    matrix: bool,
+    clients,
+    baseline: bool,
+    seconds: float | None,
+    playout_compare: bool = False,
+    robots=("sim",),
 ) -> list[RunSpec]:
     secs = seconds or (5.0 if quick else 20.0)
     specs = []
@@ -396,6 +484,9 @@ def plan(
             specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs, playout_delay="browser"))
         if baseline:
             specs.append(RunSpec(client, "h264", 960, 30.0, "aiortc-default", secs))
+        for robot in robots:
+            if robot != "sim":
+                specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs, robot=robot))
     return specs
 
 
@@ -407,13 +498,14 @@ def run(
     baseline: bool = True,
     seconds: float | None = None,
     playout_compare: bool = False,
+    robots=("sim",),
 ) -> dict:
     from tqdm import tqdm
 
     out_dir = Path(out_dir or "results/latency")
     out_dir.mkdir(parents=True, exist_ok=True)
     results = []
-    for spec in plan(quick, matrix, clients, baseline, seconds, playout_compare):
+    for spec in plan(quick, matrix, clients, baseline, seconds, playout_compare, robots):
         with tqdm(total=int(spec.seconds), desc=spec.name, unit="s", mininterval=1.0) as bar:
             results.append(run_one(spec, out_dir, bar))
     (out_dir / "latency.json").write_text(json.dumps(results, indent=1, default=float) + "\n")
@@ -432,6 +524,11 @@ def flatten(results: list[dict]) -> dict:
         flat[f"{n}.control_arrived_to_applied_ms_p99"] = r["control_ms"]["arrived_to_applied"]["p99"]
         flat[f"{n}.data_channel_one_way_ms_p95"] = r["data_channel_one_way_ms"]["p95"]
         flat[f"{n}.motion_to_photon_ms_p50"] = r["motion_to_photon_ms"]["p50"]
+        for k in ("p50", "p95", "p99"):
+            flat[f"{n}.step_to_arm_moving_ms_{k}"] = r["motion_to_photon_stages_ms"]["step_to_arm_moving"][k]
+        if "commanded_to_spot_api_received" in r["control_ms"]:
+            received = r["control_ms"]["commanded_to_spot_api_received"]
+            flat[f"{n}.commanded_to_spot_api_received_ms_p50"] = received["p50"]
         flat[f"{n}.pedal_to_base_ms_p50"] = r["pedal_to_base_command_ms"]["p50"]
         flat[f"{n}.delivered_fps"] = r["delivered_fps"]
         flat[f"{n}.camera_fps"] = r["camera_fps"]
@@ -469,6 +566,22 @@ def report(results: list[dict]) -> str:
             for k in ("step_to_arm_moving", "arm_moving_to_next_capture", "capture_to_photon")
         ]
         lines.append(f"| {r['name']} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "The arm's way (p50 / p95 / p99 ms): controller step -> the arm setting off in the sim; sample "
+        "arrived -> applied (in-process: in the actuators; over the Spot API: the robot accepted the "
+        "trajectory); commanded -> the Spot API received it",
+        "",
+        "| run | step -> arm moving | arrived -> applied | commanded -> Spot API received | control tick |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for r in results:
+        c = r["control_ms"]
+        spot = _fmt(c["commanded_to_spot_api_received"]) if "commanded_to_spot_api_received" in c else "-"
+        lines.append(
+            f"| {r['name']} | {_fmt(r['motion_to_photon_stages_ms']['step_to_arm_moving'])} | "
+            f"{_fmt(c['arrived_to_applied'])} | {spot} | {_fmt(r['control_tick_ms'])} |"
+        )
     lines += ["", "Stages (p50 ms):", ""]
     names = sorted({k for r in results for k in r["stages_ms"]}, key=lambda k: STAGE_ORDER.index(k))
     lines.append("| run | " + " | ".join(names) + " |")

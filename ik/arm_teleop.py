@@ -79,6 +79,12 @@ class ArmTeleop:
         self.ik.set_q(q0)
 
     @property
+    def newest_sample(self) -> ControllerSample | None:
+        """The newest accepted controller sample (its `t` on the server's clock)."""
+        with self._lock:
+            return self._pending or self._last
+
+    @property
     def gripper_target(self) -> float:
         """The opening the gripper is commanded to (0 closed .. 1 open)."""
         return self._gripper_target
@@ -190,6 +196,20 @@ class ArmTeleop:
                 self.retarget.release()
             self._target = None
             self.joints.stop()
+
+    def follow_measured(self, q, tol: float = 0.05) -> bool:
+        """While the clutch is out: if the arm is not where the smoother holds it (a robot
+        that started elsewhere, a reconnect, someone else moved it), take where it is as
+        the start, at rest, so that neither holding nor the next engage drives it back."""
+        q = np.asarray(q, dtype=float)
+        with self._state:
+            if self.retarget.engaged or q.shape != (6,) or not np.all(np.isfinite(q)):
+                return False
+            if np.abs(q - self.joints.position).max() <= tol:
+                return False
+            self.joints.reset(q)
+            self.ik.set_q(q)
+            return True
 
     def reset(self, q, gripper: float | None = None) -> None:
         """Take the robot's measured state as the start, at rest (after a handover)."""

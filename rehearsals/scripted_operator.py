@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ik.rotations import XR_TO_ROBOT
+from ik.rotations import XR_TO_ROBOT, exp_so3, matrix_to_quat, quat_to_matrix, rot_z
 from pedal.emulator import PedalEmulator, stance
 from pedal.mapping import MappingConfig
 from sgraph_link.grid import plan_path
@@ -31,6 +31,7 @@ JAW_OFFSET = 0.046  # m from the tool point toward the finger: the bottle's cent
 # clear of the fixed jaw; the closing finger presses it onto the jaw)
 BOX_DROP_BOTTLE_HEIGHT = 0.58  # bottle centre over the waste box when letting go (its base 9 cm lower)
 GRASP_DEPTH = 0.025
+KNOCKED_ASIDE = 0.03  # m the bottle may move on the way in before the grasp is given up
 TUCKED_REACH = 0.55  # m ahead of the body centre: the gripper just past the body's front
 
 
@@ -87,6 +88,7 @@ class ScriptedOperator:
         self.feet = feet
         self.say = say
         self.hand = HAND_HOME.copy()
+        self._moved_at = time.monotonic()
         self.watch: str | None = None  # a carried object to keep an eye on while driving
         self.gripping = False
         self._dropped = False
@@ -119,15 +121,28 @@ class ScriptedOperator:
         self.b.controller(hand=hand, buttons={name: 0})
         time.sleep(0.2)
 
-    def grip(self, on: bool) -> None:
+    def grip(self, on: bool, tries: int = 3) -> None:
         """Clutch in or out. In is always a fresh press (released, then pressed): after any
-        hold the arm follows only such a press, as the HUD's "grip again" says."""
-        if on:
+        hold the arm follows only such a press, as the HUD's "grip again" says. A person
+        moves the hand once the HUD shows the arm engaged; on a loaded machine the page's
+        frames come late, and a hand moving before then would be lost to the clutch."""
+        self.gripping = on
+        if not on:
+            self.b.controller(hand="right", buttons={"squeeze": 0})
+            time.sleep(0.4)
+            return
+        control = self.rt.control
+        for _ in range(tries):
             self.b.controller(hand="right", buttons={"squeeze": 0})
             time.sleep(0.3)
-        self.b.controller(hand="right", buttons={"squeeze": 1 if on else 0})
-        self.gripping = on
-        time.sleep(0.4)
+            self.b.controller(hand="right", buttons={"squeeze": 1})
+            deadline = time.time() + 5.0
+            while time.time() < deadline and not control.engaged:
+                time.sleep(0.05)
+            if control.engaged:
+                time.sleep(0.2)
+                return
+        self.say(f"operator: the arm did not engage ({control.hold_reason or 'no reason shown'})")
 
     def trigger(self, value: float) -> None:
         """Set the trigger. After a hold the gripper waits for the trigger to come to its
@@ -146,18 +161,50 @@ class ScriptedOperator:
     def move_hand(self, to, seconds: float) -> None:
         self.b.move(hand="right", to=[float(v) for v in to], seconds=max(0.3, seconds), rate=20)
         self.hand = np.asarray(to, float)
+        self._moved_at = time.monotonic()
 
     def roll(self, quat, seconds: float = 1.5, steps: int = 10) -> None:
-        """Turn the hand to `quat` smoothly, as a wrist would."""
+        """Turn the hand to `quat` smoothly, as a wrist would, holding still while the HUD
+        shows a pause (what the hand does then is dropped)."""
+        if self.gripping and self.rt.control.arm.needs_release:
+            self.grip(True)
         q0, q1 = np.asarray(self.quat, float), np.asarray(quat, float)
         if np.dot(q0, q1) < 0:
             q1 = -q1
+        control = self.rt.control
         for k in range(1, steps + 1):
+            deadline = time.time() + 10.0
+            while control.hold_reason is not None and time.time() < deadline:
+                time.sleep(0.05)
             q = q0 + (q1 - q0) * k / steps
             self.b.controller(hand="right", quaternion=(q / np.linalg.norm(q)).tolist())
             time.sleep(seconds / steps)
         self.quat = list(quat)
         time.sleep(0.5)
+
+    def square_the_jaws(self, tol_deg: float = 8.0) -> None:
+        """Look at the jaws and turn the hand by what is missing to have them sideways (a
+        late grip or a pause may have dropped part of the roll), as a person would."""
+        before = None
+        for _ in range(3):
+            self.wait_until_still(0.3)
+            yaw = self._pose()[2]
+            axes = rot_z(-yaw) @ self.robot.data.body("arm_tool").xmat.reshape(3, 3)
+            along, jaw = axes[:, 0], axes[:, 2]
+            # The turn about the gripper's own axis that brings the jaw level, the short way.
+            phi = math.atan2(-jaw[2], np.cross(along, jaw)[2])
+            if abs(phi) > math.pi / 2:
+                phi -= math.copysign(math.pi, phi)
+            if abs(phi) < math.radians(tol_deg):
+                return
+            self.say(f"operator: the jaws are {math.degrees(phi):.0f} deg off sideways; turning the hand")
+            if before is not None and abs(phi - before) < math.radians(3):
+                self.say("operator: the arm did not turn with the hand; gripping again")
+                self.grip(True)
+            before = phi
+            turn = exp_so3(along / np.linalg.norm(along) * phi)  # in the body's axes
+            hand = XR_TO_ROBOT.T @ turn @ XR_TO_ROBOT @ quat_to_matrix(self.quat)
+            self.roll(matrix_to_quat(hand).tolist(), 1.0, steps=6)
 
     def body_point(self, ahead: float, z: float) -> np.ndarray:
         """The world point `ahead` metres in front of the body centre, at height z."""
@@ -187,12 +234,28 @@ class ScriptedOperator:
 
     def wait_until_still(self, settle: float, limit: float = 6.0) -> None:
         """Watch the arm come to rest before judging where it is, as a person would. On a
-        loaded machine physics falls behind the wall clock, and a correction judged after
-        a fixed wait would add to a move still under way and overshoot into the bottle."""
+        loaded machine physics falls behind the wall clock and the page's frames come late:
+        a correction judged while the server still reads poses from before the hand stopped,
+        or while the HUD shows a pause, would add to a move still under way and overshoot
+        into the bottle."""
         time.sleep(settle)
+        control = self.rt.control
         deadline, still = time.time() + limit, 0
+
+        def caught_up() -> bool:
+            newest = control.arm.newest_sample
+            return newest is not None and newest.t > self._moved_at + 0.05 and control.hold_reason is None
+
+        while time.time() < deadline and not caught_up():
+            time.sleep(0.05)
         while time.time() < deadline and still < 3:
             still = still + 1 if float(np.abs(self.robot.state().arm_dq).max()) < 0.02 else 0
+            time.sleep(0.05)
+
+    def wait_physics(self, seconds: float, limit: float = 20.0) -> None:
+        """Wait until the robot has lived `seconds` (its own clock), at most `limit` s."""
+        start, deadline = self.robot.state().time, time.time() + limit
+        while self.robot.state().time - start < seconds and time.time() < deadline:
             time.sleep(0.05)
 
     # -- the base, through the pedal -------------------------------------------------
@@ -301,6 +364,7 @@ class ScriptedOperator:
         self.grip(True)  # clutch in: the arm follows the hand
         self.trigger(0.0)
         self.roll(ROLL_90)
+        self.square_the_jaws()
         self.move_tool(self.body_point(TUCKED_REACH, self.robot.body_position(bottle)[2] + 0.06))
         self.grip(False)  # clutch out: the arm holds while the base moves
         self.say(f"operator: driving to {bottle} with the pedal")
@@ -339,9 +403,13 @@ class ScriptedOperator:
             f"operator: tool at the bottle (moves off by {', '.join(f'{1e3 * e:.0f}' for e in errors)} mm; "
             f"the bottle moved {1e3 * moved:.0f} mm; base at ({x:.2f}, {y:.2f}, {yaw:.2f}))"
         )
+        if moved > KNOCKED_ASIDE:
+            # Closing now would grip nothing: a person backs off and tries again from where it is.
+            self.say(f"operator: the bottle was knocked {1e3 * moved:.0f} mm aside on the way in; backing off")
+            return
         self.say(f"operator: closing the gripper on {bottle}")
         self.trigger(1.0)
-        time.sleep(1.2)
+        self.wait_physics(1.2)  # the jaws close in physics time, which lags the wall clock under load
         self.move_tool(self.robot.tool_position() + [0, 0, 0.18])  # lift
         self.move_tool(self.body_point(TUCKED_REACH, self.robot.tool_position()[2]))  # in close to carry
         gap = np.linalg.norm(self.robot.tool_position() - self.robot.body_position(bottle))
@@ -355,7 +423,7 @@ class ScriptedOperator:
         """A grasp that missed: open, lift clear and tuck in, ready to try again."""
         self.grip(True)
         self.trigger(0.0)
-        time.sleep(0.8)
+        self.wait_physics(0.8)
         self.move_tool(self.robot.tool_position() + [0, 0, 0.15])
         self.move_tool(self.body_point(TUCKED_REACH, self.robot.tool_position()[2]))
         self.grip(False)
@@ -384,7 +452,7 @@ class ScriptedOperator:
             f"box at {np.round([bx, by], 2).tolist()})"
         )
         self.trigger(0.0)
-        time.sleep(1.5)
+        self.wait_physics(1.5)
         if bottle is not None:
             self.say(f"operator: {bottle} now at {np.round(self.robot.body_position(bottle), 2).tolist()}")
         self.move_tool(self.robot.tool_position() + [0, 0, 0.12])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
@@ -90,6 +91,8 @@ def _cmd_spot_api(args) -> int:
     except KeyboardInterrupt:
         pass
     finally:
+        if args.timing_out:
+            Path(args.timing_out).write_text(json.dumps(server.timing()))
         server.stop()
     return 0
 
@@ -136,4 +139,7 @@ def add_parser(sub) -> None:
     api.add_argument("--host", default="127.0.0.1", help="address to listen on")
     api.add_argument("--tls", default=None, help="folder for the CA and the server certificate")
     api.add_argument("--seconds", type=float, default=None, help="stop after this long (default: until Ctrl-C)")
+    api.add_argument(
+        "--timing-out", default=None, metavar="PATH", help="on exit, write arm command and motion times (JSON)"
+    )
     api.set_defaults(func=_cmd_spot_api)

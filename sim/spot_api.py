@@ -11,6 +11,7 @@ its cut-power timeout), a lease not retained goes stale, motors must be on to mo
 
 from __future__ import annotations
 
+import collections
 import datetime
 import ipaddress
 import logging
@@ -145,6 +146,7 @@ class SpotApiSim:
         self.command_ids = 0
         self.commands: dict[int, str] = {}  # id -> kind, for feedback
         self.trajectory: list[tuple[float, np.ndarray]] = []  # (robot time, arm q)
+        self.arm_received: collections.deque = collections.deque(maxlen=20000)  # wall times, for the benchmark
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._supervise, name="spot-api-supervisor", daemon=True)
 
@@ -342,6 +344,7 @@ class SpotApiSim:
                     return rc.RobotCommandResponse.STATUS_INVALID_REQUEST, "joint positions must be finite"
                 points.append((ref + _seconds(p.time_since_reference), q))
             now = time.time()
+            self.arm_received.append(now)
             start = (now, self.robot.state().arm_q)
             self.trajectory = [start] + [pt for pt in points if pt[0] > now] or [points[-1]]
         elif kind == "stop_request":
@@ -793,6 +796,11 @@ class SpotApiServer:
         self.sim.start()
         self.server.start()
         return self
+
+    def timing(self) -> dict:
+        """When arm trajectories arrived and when the sim arm set off (wall clock), for
+        `teleop bench latency --robot spot`."""
+        return {"arm_received": list(self.sim.arm_received), "arm_onsets": list(self.robot.arm_onsets)}
 
     def stop(self) -> None:
         self.server.stop(grace=0.5).wait()

@@ -10,6 +10,7 @@ the server shows the operator, and a hold, never a crash.
 
 from __future__ import annotations
 
+import collections
 import getpass
 import logging
 import os
@@ -22,7 +23,7 @@ import numpy as np
 
 from core.ratelog import RateLimitedLog
 from hardware import description as desc
-from hardware.robot import LocalGrid, PerceptionEvent, Robot, RobotState
+from hardware.robot import ArmTiming, LocalGrid, PerceptionEvent, Robot, RobotState
 
 log = logging.getLogger(__name__)
 rate_log = RateLimitedLog(log)
@@ -74,7 +75,12 @@ class SpotRobot(Robot):
         self._base: tuple[float, float, float, float] | None = None  # v_x, v_y, yaw rate, until (robot clock)
         self._base_stop = False
         self._arm_q: np.ndarray | None = None
+        self._arm_q_at = 0.0  # when the control loop asked for it (wall clock)
         self._arm_sent: np.ndarray | None = None
+        self.arm_applied: collections.deque = collections.deque(maxlen=20000)  # (asked, the robot took it)
+        # No arm or gripper command goes out before the robot's own state is known: the
+        # placeholder state above must never become a target.
+        self._state_known = False
         self._gripper: float | None = None
         self._gripper_sent: float | None = None
         self._state = RobotState(
@@ -96,6 +102,7 @@ class SpotRobot(Robot):
         """Connect: authenticate, time sync, register the E-Stop endpoint, take the lease.
         Powering on and standing wait for the operator (`set_power(True)`)."""
         self._connect()
+        self._read_state()  # the real arm, before the control loop holds it anywhere
         self._stop.clear()
         self._threads = [
             threading.Thread(target=self._send_loop, name="spot-commands", daemon=True),
@@ -137,6 +144,9 @@ class SpotRobot(Robot):
     def _drop_connection(self, why: str) -> None:
         """The robot's API is gone: forget the session (its lease and E-Stop died with it)."""
         self.powered = False  # a robot that comes back is powered on again only by the operator
+        with self._lock:  # nor does it get the wishes from before: the control loop says anew
+            self._arm_q = self._gripper = None
+            self._state_known = False
         self._fault = f"connection lost: {why}"
         for keepalive in (self.lease_keepalive, self.estop_keepalive):
             if keepalive is not None:
@@ -218,7 +228,7 @@ class SpotRobot(Robot):
         if q.shape != (6,) or not np.all(np.isfinite(q)):
             raise ValueError(f"arm target must be 6 finite joint angles, got {q!r}")
         with self._lock:
-            self._arm_q = q.copy()
+            self._arm_q, self._arm_q_at = q.copy(), time.time()
 
     def command_gripper(self, opening: float) -> None:
         opening = float(opening)
@@ -232,6 +242,11 @@ class SpotRobot(Robot):
 
     def fault(self) -> str | None:
         return self._fault
+
+    def arm_timing(self) -> ArmTiming:
+        """When the control loop asked for each arm target and when the robot accepted the
+        trajectory; the arm's motion is seen on the robot's side (the sim's own record)."""
+        return ArmTiming(list(self.arm_applied), [])
 
     def perceive(self) -> PerceptionEvent:
         """Perception on the real robot comes from the external S-graph system (its API);
@@ -259,9 +274,12 @@ class SpotRobot(Robot):
         while not self._stop.wait(period):
             with self._lock:
                 base, base_stop, arm, grip = self._base, self._base_stop, self._arm_q, self._gripper
+                arm_at = self._arm_q_at
                 self._base_stop = False
             if not self.powered or self.robot is None:
                 continue
+            if not self._state_known:
+                arm = grip = None
             try:
                 client = self.robot.ensure_client(RobotCommandClient.default_service_name)
                 now = time.time()
@@ -281,6 +299,7 @@ class SpotRobot(Robot):
                     )
                     client.robot_command(cmd)
                     self._arm_sent = arm
+                    self.arm_applied.append((arm_at, time.time()))
                 if grip is not None and grip != self._gripper_sent:
                     client.robot_command(RobotCommandBuilder.claw_gripper_open_fraction_command(grip))
                     self._gripper_sent = grip
@@ -291,10 +310,16 @@ class SpotRobot(Robot):
                 self._arm_sent = None
                 rate_log.warning("command", "Spot command failed: %s", e)
 
+    def _read_state(self) -> None:
+        from bosdyn.client.robot_state import RobotStateClient
+
+        client = self.robot.ensure_client(RobotStateClient.default_service_name)
+        self._state = _state_from_proto(client.get_robot_state(timeout=1.0), self._state)
+        self._state_known = True
+
     def _state_loop(self) -> None:
         """The newest state at its rate; a robot silent for RECONNECT_AFTER is reconnected
         to, every RECONNECT_EVERY, until it answers."""
-        from bosdyn.client.robot_state import RobotStateClient
 
         period = 1.0 / self.config.state_rate_hz
         failing_since = None
@@ -308,8 +333,7 @@ class SpotRobot(Robot):
                     self._stop.wait(RECONNECT_EVERY)
                 continue
             try:
-                client = self.robot.ensure_client(RobotStateClient.default_service_name)
-                self._state = _state_from_proto(client.get_robot_state(timeout=1.0), self._state)
+                self._read_state()
                 failing_since = None
                 if self._fault and self._fault.startswith("state"):
                     self._fault = None

@@ -19,6 +19,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -45,6 +46,7 @@ ARM_HAND = "right"
 GRIP_PRESSED = 0.5
 #: A base command below this (m/s, rad/s) counts as the device at neutral.
 NEUTRAL = 1e-3
+MEASURED_ARM_EVERY = 0.1  # s between comparisons of the held arm with the robot's measured one
 
 
 class ClockMapper:
@@ -130,6 +132,7 @@ class ControlLoop:
         self.stalls = 0  # times the network thread went quiet for longer than the timeout
         self.live = False
         self.engaged = False
+        self._measured_at = -math.inf  # when the clutch-out arm was last compared with the robot's
         self.base_velocity = (0.0, 0.0)
         self.base_source = "none"
         self.rejected = Rejections()
@@ -290,6 +293,10 @@ class ControlLoop:
             if (reason := self.arm.feed(sample)) is not None:
                 self.rejected.add(reason)
                 fresh = False
+        if not self.engaged and now - self._measured_at >= MEASURED_ARM_EVERY:
+            self._measured_at = now
+            if self.arm.follow_measured(self.robot.state().arm_q):
+                rate_log.warning("arm-resync", "the arm is not where it was held: holding it where it is")
         cmd = self.arm.tick(now)
         self.engaged = cmd.engaged
         try:

@@ -247,3 +247,19 @@ def test_the_gripper_keeps_its_opening_until_the_trigger_comes_to_it():
     assert max(openings[:200]) < 0.05
     assert arm.gripper_follows
     assert openings[-1] == pytest.approx(0.4, abs=0.02)
+
+
+def test_a_clutch_out_arm_holds_where_the_robot_measures_it_never_where_it_was():
+    """A robot backend that starts elsewhere (a real Spot's arm wherever it was left) or
+    an arm moved by someone else: the held arm takes the measured joints, and engaging
+    there never drives it back to the old hold."""
+    arm = ArmTeleop(q0=desc.ARM_STOW)
+    t, cmd = _run_still(arm, 0.0, [0.2, 1.1, -0.35], np.eye(3), 20, grip=False)
+    assert np.abs(cmd.q - desc.ARM_STOW).max() < 1e-6
+    assert arm.follow_measured(desc.ARM_READY)
+    assert not arm.follow_measured(desc.ARM_READY + 0.01)  # within the servo's own error: no change
+    t, cmd = _run_still(arm, t, [0.2, 1.1, -0.35], np.eye(3), 5, grip=False)
+    assert np.abs(cmd.q - desc.ARM_READY).max() < 1e-6
+    t, cmd = _run_still(arm, t, [0.2, 1.1, -0.35], np.eye(3), 200, grip=True)
+    assert cmd.engaged and np.abs(cmd.q - desc.ARM_READY).max() < 1e-4
+    assert not arm.follow_measured(desc.ARM_STOW)  # engaged: the operator commands, not the sensor

@@ -22,6 +22,7 @@ def test_latency_bench_smoke(tmp_path):
         v = figures[f"{name}.{key}"]
         assert math.isfinite(v) and 0 < v < 5000, (key, v)
     assert figures[f"{name}.g2g_ms_p50"] <= figures[f"{name}.g2g_ms_p95"]
+    assert math.isfinite(figures[f"{name}.step_to_arm_moving_ms_p50"]), "the arm must follow the steps"
     assert figures[f"{name}.frame_ready_to_photon_ms_p50"] < figures[f"{name}.g2g_ms_p50"]
     assert figures[f"{name}.delivered_fps"] > 1
     result = json.loads((tmp_path / "latency.json").read_text())[0]
@@ -32,3 +33,19 @@ def test_latency_bench_smoke(tmp_path):
     for png in ("latency_distribution.png", "latency_stages.png"):
         assert (tmp_path / png).stat().st_size > 5000
     assert "glass-to-glass" in (tmp_path / "latency.md").read_text()
+
+
+def test_latency_bench_through_the_spot_api_beside_the_in_process_sim(tmp_path):
+    """`teleop bench latency --robot spot`: the same controller steps through the Spot
+    backend to `teleop sim spot-api` in its own process, beside the in-process sim, in one run."""
+    figures = latency_bench.run(
+        quick=True, out_dir=tmp_path, clients=("python",), baseline=False, seconds=4.0, robots=("sim", "spot")
+    )
+    sim, spot = "python-ours-h264-1920x960@30", "python-ours-h264-1920x960@30-spot-api"
+    for name in (sim, spot):
+        moving = figures[f"{name}.step_to_arm_moving_ms_p50"]
+        assert math.isfinite(moving) and 0 < moving < 2000, (name, moving)  # the arm followed each step
+    received = figures[f"{spot}.commanded_to_spot_api_received_ms_p50"]
+    assert math.isfinite(received) and 0 < received < 1000, received
+    assert math.isnan(figures[f"{spot}.motion_to_photon_ms_p50"])  # the test pattern does not show the arm
+    assert "Spot API received" in (tmp_path / "latency.md").read_text()

@@ -234,3 +234,72 @@ def test_the_server_drives_the_spot_api_sim_from_a_page_and_its_stop_reaches_the
     assert out["moved"] > 0.2, out
     assert out["arm"] > 0.05, out
     assert out["stopped"]  # the page's STOP reached the robot's own E-Stop (settle, then cut)
+
+
+def test_the_headset_page_powers_drives_and_moves_the_arm_through_the_spot_api(spot_api, monkeypatch, tmp_path):
+    """The real page in headless Chromium (emulated Quest 3) on a server with `--robot spot`:
+    the operator powers the robot from the page (confirmed), drives the base with the
+    thumbstick and moves the arm through the clutch, all over the Spot API; a STOP from the
+    headset reaches the robot's own E-Stop."""
+    from helpers import local_config
+
+    from clients.browser_operator import BrowserOperator, available
+    from teleop_server.config import ControlSettings
+    from teleop_server.serve import ServerThread
+
+    if available():
+        raise RuntimeError(f"this test needs Chromium and the page's npm packages: {available()}")
+    port, ca, _ = spot_api
+    monkeypatch.setenv("SPOT_USERNAME", "officer")
+    monkeypatch.setenv("SPOT_PASSWORD", "s3cret")
+    cfg = local_config(
+        eye_size=240,
+        robot="spot",
+        robot_options={"hostname": "127.0.0.1", "port": port, "ca": ca, "estop_timeout": 3.0},
+        camera="test-pattern",
+        control=ControlSettings(max_frame_age=1.0, heartbeat_timeout=1.5),
+    )
+    hand0 = [0.2, 1.2, -0.4]
+    with ServerThread(cfg) as srv, BrowserOperator(log_path=tmp_path / "browser.log") as b:
+        rt = srv.runtime
+        b.open(url=f"{srv.url}/?token={cfg.token}")
+        b.wait_video(frames=10)
+        assert not rt.robot.powered  # never implicit at start
+        # The operator powers the robot on the page, confirming, before putting the headset on.
+        asked = b.click_and_confirm(selector="#power-on")["asked"]
+        assert "Power on" in asked
+        assert wait_for(lambda: rt.robot.powered, 20), rt.robot.fault()
+        assert b.enter_vr()["inXR"]
+        # The thumbstick, seen at neutral first, then forward.
+        b.controller(hand="left", axes=[0.0, 0.0])
+        b.sleep(ms=500)
+        x0 = rt.robot.state().base_pose[0]
+        b.controller(hand="left", axes=[0.0, -1.0])
+        b.sleep(ms=1500)
+        b.controller(hand="left", axes=[0.0, 0.0])
+        moved = rt.robot.state().base_pose[0] - x0
+        assert moved > 0.15, f"the base moved {moved:.2f} m through the Spot API"
+        assert wait_for(lambda: abs(rt.robot.state().base_velocity[0]) < 0.02, 5), "stick at neutral: it stops"
+        # The clutch: a fresh grip, the hand 10 cm up; the Spot API's arm follows.
+        b.controller(hand="right", position=hand0, quaternion=[0, 0, 0, 1])
+        b.sleep(ms=400)
+        q0 = rt.robot.state().arm_q.copy()
+        for _ in range(3):  # "grip again" after a hold on a loaded machine, as a person would
+            b.controller(hand="right", buttons={"squeeze": 1})
+            if wait_for(lambda: rt.control.engaged, 5):
+                break
+            b.controller(hand="right", buttons={"squeeze": 0})
+            b.sleep(ms=400)
+        assert rt.control.engaged, rt.control.hold_reason
+        b.move(hand="right", to=[hand0[0], hand0[1] + 0.1, hand0[2]], seconds=1.5)
+        assert wait_for(lambda: np.abs(rt.robot.state().arm_q - q0).max() > 0.05, 5), rt.robot.state().arm_q
+        b.controller(hand="right", buttons={"squeeze": 0})
+        # STOP from the headset (both thumbsticks pressed in): the server latches it and the
+        # robot's own E-Stop cuts power.
+        b.controller(hand="left", buttons={"thumbstick": 1})
+        b.controller(hand="right", buttons={"thumbstick": 1})
+        b.sleep(ms=500)
+        b.controller(hand="left", buttons={"thumbstick": 0})
+        b.controller(hand="right", buttons={"thumbstick": 0})
+        assert wait_for(lambda: rt.estops.engaged, 5)
+        assert wait_for(lambda: rt.robot.powered is False, 10), rt.robot.fault()

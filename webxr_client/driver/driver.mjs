@@ -112,6 +112,13 @@ const commands = {
 
   async click({ selector }) { await page.click(selector); return {}; },
 
+  // Click a button that asks to confirm, and confirm, as a person deliberately would.
+  async click_and_confirm({ selector }) {
+    const asked = new Promise((resolve) => page.once('dialog', async (d) => { await d.accept(); resolve(d.message()); }));
+    await page.click(selector);
+    return { asked: await asked };
+  },
+
   async sleep({ ms }) { await sleep(ms); return {}; },
 
   async screenshot({ path, selector }) {

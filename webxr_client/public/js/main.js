@@ -179,6 +179,8 @@ function onXRFrame(time, frame) {
     const { hands, head } = readXRFrame(frame, ref, session);
     if (Object.keys(hands).length) sender.send(hands, head, 'xr');
     const r = hands.right, l = hands.left;
+    // STOP from the headset: both thumbsticks pressed in at once (hard to do by chance).
+    if (edges.pressed('STOP', !!(r && r.buttons[3]) && !!(l && l.buttons[3]))) act('stop');
     if (r) {
       if (edges.pressed('A', !!r.buttons[4])) act(hud.state.request ? 'accept' : 'take');
       if (edges.pressed('B', !!r.buttons[5])) act(hud.state.request ? 'decline' : 'level1');
