@@ -11,6 +11,10 @@ BENCHMARKS = {
     "ik": ("IK and ruckig time per tick, tracking error, peak joint motion against the limits", "ik.bench"),
     "pedal": ("pedal frame -> body velocity latency through a pty, parser throughput", "pedal.bench"),
     "sgraph": ("S-graph update and planning + job selection time against graph size", "sgraph_link.bench"),
+    "camera": (
+        "real stereo cameras: capture -> frame ready per stage at 2x1280x720 and 2x1920x1080 (file source)",
+        "cameras.bench",
+    ),
     "latency": (
         "glass-to-glass and its stages, control, motion-to-photon, pedal, data channel; "
         "Python and browser clients, beside plain aiortc",

@@ -227,6 +227,16 @@ class Server:
 # -- clients -------------------------------------------------------------------------
 
 
+def _regrip_window(now: float, t0: float) -> bool:
+    """The grip released (then pressed again) before the start and shortly before each
+    step, as an operator re-grips: the arm engages only on a fresh press, so a hold in
+    between (a late heartbeat on a loaded machine) costs one step, not the run."""
+    if now < t0 - 0.5:
+        return True
+    to_next = STEP_PERIOD - ((now - t0) % STEP_PERIOD) if now >= t0 else t0 + STEP_PERIOD - now
+    return 0.2 < to_next <= 0.35
+
+
 def _hand_at(t: float, t0: float) -> np.ndarray:
     return HAND0 + (STEP if int((t - t0) / STEP_PERIOD) % 2 else 0.0)
 
@@ -251,8 +261,7 @@ async def _python_client(server: Server, spec: RunSpec, progress) -> dict:
         if now >= t0 and phase != last_phase:
             steps.append(now)
             last_phase = phase
-        # The grip released first, then pressed: the arm engages only on a fresh press.
-        grip = 1.0 if now >= t0 - 0.5 else 0.0
+        grip = 0.0 if _regrip_window(now, t0) else 1.0
         c.send_pose(right=hand(_hand_at(now, t0) if now >= t0 else HAND0, grip=grip), head=head)
         progress(now - t0)
         next_t += period
@@ -274,17 +283,19 @@ def _browser_client(server: Server, spec: RunSpec, progress, log_dir: Path) -> d
         b.open(url=f"{server.url}/?token={server.token}&clock=shared", xr=True, width=640, height=360)
         b.wait_video(frames=10, timeout=60000)
         b.enter_vr(timeout=60000)
-        # The grip released first, then pressed: the arm engages only on a fresh press.
         b.controller(hand="right", position=HAND0.tolist(), quaternion=[0, 0, 0, 1], buttons={"squeeze": 0})
-        time.sleep(0.5)
-        b.controller(hand="right", buttons={"squeeze": 1})
         pids = [b.proc.pid] + _descendants(b.proc.pid)
         cpu0 = {p: _cpu_seconds(p) for p in pids}
         steps, t0 = [], time.time() + 1.0
         end = t0 + spec.seconds
         phase_done = 0
+        squeeze = 0
         while time.time() < end:
             now = time.time()
+            want = 0 if _regrip_window(now, t0) else 1
+            if want != squeeze:
+                b.controller(hand="right", buttons={"squeeze": want})
+                squeeze = want
             phase = int((now - t0) / STEP_PERIOD) if now >= t0 else 0
             if phase != phase_done:
                 b.controller(hand="right", position=_hand_at(now, t0).tolist())

@@ -40,6 +40,12 @@ class LensModel:
         if not all(np.isfinite(values)) or self.radius <= 0 or not 0 < self.fov_deg <= 360:
             raise ValueError(f"lens parameters must be finite and positive: {self}")
 
+    @classmethod
+    def ideal(cls, eye_size: int, fov_deg: float = 180.0) -> LensModel:
+        """The ideal equidistant lens the domes draw; its image circle fills the square eye."""
+        c = (eye_size - 1) / 2.0
+        return cls(fov_deg=fov_deg, width=eye_size, height=eye_size, cx=c, cy=c, radius=eye_size / 2.0)
+
     @property
     def model(self) -> str:
         return "kannala-brandt" if self.distortion else "equidistant"

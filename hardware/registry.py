@@ -24,6 +24,9 @@ _BACKENDS: dict[str, dict[str, Any]] = {
     CAMERA: {
         "sim": "sim.camera:SimStereoCamera",
         "test-pattern": "cameras.test_pattern:TestPatternCamera",
+        "v4l2": "cameras.usb_stereo:V4L2PairCamera",
+        "sbs": "cameras.usb_stereo:SideBySideCamera",
+        "file": "cameras.usb_stereo:FileStereoCamera",
     },
     INPUT: {
         "pedal": "pedal.device:PedalDevice",

@@ -52,8 +52,7 @@ FACES = (
 
 def make_lens(eye_size: int, fov_deg: float = 180.0) -> LensModel:
     """The image circle fills the square eye image."""
-    c = (eye_size - 1) / 2.0
-    return LensModel(fov_deg=fov_deg, width=eye_size, height=eye_size, cx=c, cy=c, radius=eye_size / 2.0)
+    return LensModel.ideal(eye_size, fov_deg)
 
 
 def pixel_directions(lens: LensModel) -> tuple[np.ndarray, np.ndarray]:

@@ -60,7 +60,21 @@ def add_parser(sub) -> None:
         metavar="KEY=VALUE",
         help="an option of the robot backend's Config (repeatable)",
     )
-    p.add_argument("--camera", default=d.camera, choices=registry.names(registry.CAMERA), help="camera backend")
+    p.add_argument(
+        "--camera",
+        default=d.camera,
+        type=_camera_arg,
+        metavar="NAME[:SOURCE]",
+        help=f"camera backend ({', '.join(registry.names(registry.CAMERA))}); real cameras name their "
+        "source: v4l2:/dev/video0,/dev/video2 (two UVC devices, left first), sbs:/dev/video0 (one "
+        "side-by-side device), file:PATH (a side-by-side recording)",
+    )
+    p.add_argument(
+        "--camera-calibration",
+        default=None,
+        metavar="FILE",
+        help="the pair's calibration (`teleop camera calibrate`): the eyes resampled to the ideal, rectified lens",
+    )
     p.add_argument(
         "--camera-option",
         action="append",
@@ -155,8 +169,8 @@ def config_from_args(args):
         http=args.http,
         robot=args.robot,
         robot_options=_options(args.robot_option),
-        camera=args.camera,
-        camera_options=_options(args.camera_option),
+        camera=args.camera[0],
+        camera_options=_camera_options(args),
         state_dir=args.state_dir,
         loopback_ice=args.loopback_ice,
         inputs=inputs,
@@ -189,6 +203,26 @@ def _listen_address(args) -> str:
             args.host,
         )
     return args.host
+
+
+def _camera_arg(value: str) -> tuple[str, str]:
+    from hardware import registry
+
+    name, _, source = value.partition(":")
+    if name not in registry.names(registry.CAMERA):
+        raise argparse.ArgumentTypeError(
+            f"unknown camera {name!r} (choose from {', '.join(registry.names(registry.CAMERA))})"
+        )
+    return name, source
+
+
+def _camera_options(args) -> dict:
+    options = _options(args.camera_option)
+    if args.camera[1]:
+        options["source"] = args.camera[1]
+    if args.camera_calibration:
+        options["calibration"] = args.camera_calibration
+    return options
 
 
 def _options(items: list[str]) -> dict:

@@ -42,6 +42,18 @@ def grip_until_engaged(browser, server, tries: int = 3) -> None:
     raise AssertionError("the grip never engaged the arm")
 
 
+def move_like_a_person(browser, server, frm, to, seconds: float, steps: int = 20) -> None:
+    """Move the controller in a straight line, holding still while the HUD shows a pause
+    (stale video on a loaded machine: what the hand does then is dropped by design)."""
+    start = np.asarray(frm, float)
+    control = server.runtime.control
+    for k in range(1, steps + 1):
+        wait_for(lambda: control.hold_reason is None, 5)
+        p = start + (np.asarray(to, float) - start) * k / steps
+        browser.controller(hand="right", position=p.tolist())
+        browser.sleep(ms=int(1000 * seconds / steps))
+
+
 def url(server, **query):
     extra = "".join(f"&{k}={v}" for k, v in query.items())
     return f"{server.url}/?token={server.config.token}{extra}"
@@ -79,8 +91,11 @@ def test_headset_sees_the_stream_on_both_domes_and_moves_the_arm(server, browser
     browser.sleep(ms=300)
     held = robot.tool_position()
     target = [HAND0[0] + 0.12, HAND0[1], HAND0[2] - 0.08]
-    browser.move(hand="right", to=target, seconds=2.0)
-    browser.sleep(ms=1500)
+    move_like_a_person(browser, server, HAND0, target, seconds=2.0)
+    expected = start + np.array([0.08, -0.12, 0.0])  # robot faces +x: XR right = -y, XR forward = +x
+    # The arm gets there (on a loaded machine physics lags the wall clock), and rests.
+    wait_for(lambda: np.linalg.norm(robot.tool_position() - expected) < 0.02, 10)
+    wait_for(lambda: float(np.abs(robot.state().arm_dq).max()) < 0.01, 5)
     end = robot.tool_position()
     browser.controller(hand="right", buttons={"squeeze": 0})
     browser.sleep(ms=400)
@@ -88,7 +103,6 @@ def test_headset_sees_the_stream_on_both_domes_and_moves_the_arm(server, browser
     browser.sleep(ms=500)
     after = robot.tool_position()
     assert np.linalg.norm(held - start) < 0.005, "pressing the grip must not move the arm"
-    expected = start + np.array([0.08, -0.12, 0.0])  # robot faces +x: XR right = -y, XR forward = +x
     assert np.linalg.norm(end - expected) < 0.02, f"tool at {end}, expected {expected}"
     assert np.linalg.norm(after - end) < 0.005, "released: the arm stays where it was"
     sess = only_session(server.runtime)

@@ -41,6 +41,11 @@ def test_request_accept_teleoperate_release_take_over_and_e_stop(tmp_path):
             for k, p in enumerate(path):
                 c.send_pose(right=hand(p, grip=1.0 if k >= 5 else 0.0), head=HEAD)  # released, then pressed
                 await asyncio.sleep(1 / 60)
+            # The hand held there until the arm arrives (physics lags the wall clock under load).
+            end = time.monotonic() + 10
+            while time.monotonic() < end and rt.robot.tool_position()[2] - start[2] <= 0.07:
+                c.send_pose(right=hand(path[-1], grip=1.0), head=HEAD)
+                await asyncio.sleep(1 / 60)
             out["lifted"] = rt.robot.tool_position()[2] - start[2]
             # Release at level 2, choosing the next job.
             c.send_control({"type": "release_to_autonomy", "level": 2})

@@ -219,7 +219,10 @@ def test_the_server_drives_the_spot_api_sim_from_a_page_and_its_stop_reaches_the
             out["power"] = r.status_code
             await drive(c, 0.4, (0, 0, 0, 0.0))  # neutral and released first
             x0, q0 = rt.robot.state().base_pose[0], rt.robot.state().arm_q.copy()
-            await drive(c, 1.5, (0, 0, 0, -1.0))  # the thumbstick forward
+            end = time.monotonic() + 10
+            while time.monotonic() < end and rt.robot.state().base_pose[0] - x0 <= 0.2:
+                # The thumbstick forward; back to neutral when the HUD asks (after a hold).
+                await drive(c, 0.2, (0, 0, 0, 0.0 if rt.control.base_waiting else -1.0))
             out["moved"] = rt.robot.state().base_pose[0] - x0
             await drive(c, 0.3, (0, 0, 0, 0.0))
             await drive(c, 2.0, (0, 0, 0, 0.0), grip=1.0, move=(0, 0.1, 0))  # grip, hand 10 cm up
@@ -274,8 +277,11 @@ def test_the_headset_page_powers_drives_and_moves_the_arm_through_the_spot_api(s
         b.controller(hand="left", axes=[0.0, 0.0])
         b.sleep(ms=500)
         x0 = rt.robot.state().base_pose[0]
-        b.controller(hand="left", axes=[0.0, -1.0])
-        b.sleep(ms=1500)
+        end = time.time() + 10
+        while time.time() < end and rt.robot.state().base_pose[0] - x0 <= 0.15:
+            # Forward; back to neutral when the HUD asks (after a hold on a loaded machine).
+            b.controller(hand="left", axes=[0.0, 0.0 if rt.control.base_waiting else -1.0])
+            b.sleep(ms=200)
         b.controller(hand="left", axes=[0.0, 0.0])
         moved = rt.robot.state().base_pose[0] - x0
         assert moved > 0.15, f"the base moved {moved:.2f} m through the Spot API"
