@@ -144,3 +144,38 @@ def test_the_page_reconnects_by_itself_after_the_link_drops(server, browser):
     before = browser.state()["stats"]["markersRead"]
     assert wait_for(lambda: browser.state()["stats"]["markersRead"] > before + 5, 20), "no video after reconnect"
     assert wait_for(lambda: len(server.runtime.sessions) == 1, 20), "the dropped session must be cleaned up"
+
+
+def test_comfort_settings_change_in_vr_drive_nothing_and_persist_for_the_operator(server, browser):
+    """Left grip held: the left thumbstick trims the domes' yaw and radius, Y moves the
+    eyes apart, a stick press sets where near things meet; the base does not move while
+    adjusting; released, the settings are kept for this operator's name and come back
+    with the page."""
+    robot = server.runtime.robot
+    browser.open(url=url(server, name="ana"))
+    browser.wait_video(frames=5)
+    browser.enter_vr()
+    before = browser.eval(expr="window.teleop.comfort")["value"]
+    x0 = robot.state().base_pose[0]
+    browser.controller(hand="left", buttons={"squeeze": 1})
+    browser.sleep(ms=300)
+    browser.controller(hand="left", axes=[1.0, -1.0])  # right and forward: yaw trim, dome farther
+    browser.sleep(ms=1200)
+    browser.controller(hand="left", axes=[0.0, 0.0])
+    for button in ("y-button", "thumbstick"):
+        browser.controller(hand="left", buttons={button: 1})
+        browser.sleep(ms=300)
+        browser.controller(hand="left", buttons={button: 0})
+        browser.sleep(ms=300)
+    adjusted = browser.eval(expr="window.teleop.comfort")["value"]
+    assert abs(robot.state().base_pose[0] - x0) < 0.01, "adjusting the comfort settings must not drive the base"
+    browser.controller(hand="left", buttons={"squeeze": 0})
+    browser.sleep(ms=500)
+    assert adjusted["yaw_trim_deg"] > before["yaw_trim_deg"] + 2, adjusted
+    assert adjusted["radius_m"] > before["radius_m"] * 1.3, adjusted
+    assert adjusted["ipd_offset_mm"] == before["ipd_offset_mm"] + 1 and adjusted["convergence_m"] == 0.5, adjusted
+    domes = browser.eval(expr="window.teleop.domes")["value"]
+    assert domes[0]["yaw"] < domes[1]["yaw"] and domes[0]["scale"] > 1.3, domes  # turned inward, farther
+    assert "meet at 0.5 m" in browser.eval(expr="document.getElementById('hud-comfort').textContent")["value"]
+    browser.reload()
+    assert browser.eval(expr="window.teleop.comfort")["value"] == adjusted, "kept for ana"

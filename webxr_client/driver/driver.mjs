@@ -112,6 +112,13 @@ const commands = {
 
   async click({ selector }) { await page.click(selector); return {}; },
 
+  // Load the page again in the same browser (its storage kept), as a person would.
+  async reload({ timeout = 20000 }) {
+    await page.reload();
+    await page.waitForFunction(() => window.teleop !== undefined, null, { timeout });
+    return {};
+  },
+
   // Click a button that asks to confirm, and confirm, as a person deliberately would.
   async click_and_confirm({ selector }) {
     const asked = new Promise((resolve) => page.once('dialog', async (d) => { await d.accept(); resolve(d.message()); }));

@@ -34,3 +34,29 @@ test('lens texture coordinates follow the lens the server describes', () => {
     }
   }
 });
+
+test('comfort settings are clamped, adjusted by the stick, kept per operator and place the domes', async () => {
+  const { COMFORT_DEFAULTS, adjustComfort, clampComfort, domePose, loadComfort, saveComfort } = await import(
+    '../public/js/comfort.js');
+  assert.deepEqual(clampComfort(null), COMFORT_DEFAULTS);
+  const wild = clampComfort({ radius_m: 1e9, ipd_offset_mm: Number.NaN, yaw_trim_deg: -99, convergence_m: 'x' });
+  assert.deepEqual(wild, { ...COMFORT_DEFAULTS, radius_m: 50, yaw_trim_deg: -20 });
+  // One second of the stick fully right and forward: 10 degrees of yaw, the dome twice as far.
+  let s = { ...COMFORT_DEFAULTS };
+  for (let i = 0; i < 100; i++) s = adjustComfort(s, [1, -0.5], 0.01);
+  assert.ok(Math.abs(s.yaw_trim_deg - 10) < 1e-6 && Math.abs(s.radius_m - 40) < 1e-6, JSON.stringify(s));
+  assert.deepEqual(adjustComfort(s, [0.1, -0.1], 1), s, 'inside the dead zone nothing changes');
+  const store = new Map();
+  const storage = { getItem: (k) => store.get(k) ?? null, setItem: (k, v) => store.set(k, v) };
+  saveComfort(storage, 'ana', s);
+  assert.deepEqual(loadComfort(storage, 'ana'), s);
+  assert.deepEqual(loadComfort(storage, 'ben'), COMFORT_DEFAULTS, 'kept per operator');
+  store.set('teleop.comfort.ana', '{not json');
+  assert.deepEqual(loadComfort(storage, 'ana'), COMFORT_DEFAULTS, 'a broken store is the defaults');
+  const near = { ...COMFORT_DEFAULTS, ipd_offset_mm: 4, convergence_m: 1, yaw_trim_deg: 5 };
+  const [left, right] = [domePose(0, near, 20), domePose(1, near, 20)];
+  assert.ok(left.offset < 0 && right.offset > 0 && Math.abs(right.offset - 0.002) < 1e-9);
+  assert.ok(left.yaw < right.yaw, 'converging: each eye turned inward');
+  assert.ok(Math.abs((left.yaw + right.yaw) / 2 - (5 * Math.PI) / 180) < 1e-9, 'the trim turns both');
+  assert.equal(domePose(0, COMFORT_DEFAULTS, 20).scale, 1);
+});

@@ -5,7 +5,7 @@
 // cameras render layer 1 to the left eye only and layer 2 to the right eye only.
 import * as THREE from 'three';
 
-const RADIUS = 20; // m; far enough that the HUD and controllers are always in front
+export const RADIUS = 20; // m as built (comfort settings scale it); far enough that the HUD and controllers are in front
 
 // d(theta) of the lens: theta + k1 theta^3 + k2 theta^5 + k3 theta^7 + k4 theta^9.
 export function distortedAngle(theta, lens) {

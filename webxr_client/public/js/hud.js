@@ -38,6 +38,7 @@ export class Hud {
     $('hud-arm').textContent = s.arm;
     $('hud-base').textContent = s.base;
     $('hud-autonomy').textContent = s.autonomy || '-';
+    $('hud-comfort').textContent = s.comfort || '-';
     $('hud-notice').textContent = s.notice || '';
     const req = $('hud-request');
     req.hidden = !s.request;
@@ -60,7 +61,11 @@ export class Hud {
       `latency ${s.latency ? `${s.latency.p50.toFixed(0)} ms` : '-'}   arm ${s.arm}`,
     ];
     lines.forEach((l, i) => g.fillText(l, 24, 64 + i * 60));
-    if (s.request) {
+    if (s.adjusting) {
+      g.fillStyle = '#9f9';
+      g.fillText(s.comfort, 24, 260);
+      g.fillText('stick: yaw / distance   X Y: eyes   press: meet', 24, 320);
+    } else if (s.request) {
       g.fillStyle = '#fb3';
       g.fillText(`Request: ${s.request.reason}`, 24, 260);
       g.fillText('A accept   B decline', 24, 320);

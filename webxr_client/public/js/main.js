@@ -4,7 +4,8 @@
 // Without a headset: the desktop fallback shows the stereo video and maps keys and the
 // mouse onto the same messages.
 import * as THREE from 'three';
-import { makeDome } from './domes.js';
+import { adjustComfort, clampComfort, comfortText, domePose, loadComfort, saveComfort } from './comfort.js';
+import { RADIUS as DOME_RADIUS, makeDome } from './domes.js';
 import { Hud } from './hud.js';
 import { ButtonEdges, DesktopController, PoseSender, readXRFrame } from './input.js';
 import { Link } from './link.js';
@@ -27,6 +28,11 @@ const link = new Link({ token, name, video, wantControl: params.get('watch') ===
 const sender = new PoseSender(link);
 const desktop = new DesktopController();
 const edges = new ButtonEdges();
+// The domes' comfort settings, kept in this browser for this operator's name.
+let comfort = loadComfort(localStorage, name);
+let comfortChanged = false;
+const CONVERGENCE_STEPS = [0, 0.5, 1, 2, 5];
+hud.update({ comfort: comfortText(comfort) });
 
 // --- rendering -------------------------------------------------------------------
 const canvas = document.getElementById('xr-canvas');
@@ -171,25 +177,73 @@ setInterval(() => {
 // --- the headset -----------------------------------------------------------------
 let xrFrames = 0;
 let jobIndex = 0;
+let lastXRTime = null;
+const headQ = new THREE.Quaternion(), headRight = new THREE.Vector3();
+
+// Left grip held: the left thumbstick and X / Y change the comfort settings and drive
+// nothing (the base sees a neutral stick). Returns whether the operator is adjusting.
+function adjustComfortFrom(hands, dt) {
+  const l = hands.left;
+  const adjusting = !!(l && l.buttons[1]);
+  // Edges are followed always, so a button held when the grip lets go does nothing.
+  const less = edges.pressed('comfort-eyes-', !!(l && l.buttons[4]));
+  const more = edges.pressed('comfort-eyes+', !!(l && l.buttons[5]));
+  const meet = edges.pressed('comfort-meet', !!(l && l.buttons[3]));
+  if (!adjusting) {
+    if (comfortChanged) { saveComfort(localStorage, name, comfort); comfortChanged = false; }
+    return false;
+  }
+  const before = JSON.stringify(comfort);
+  comfort = adjustComfort(comfort, [l.axes[2] || 0, l.axes[3] || 0], dt);
+  const eyes = comfort.ipd_offset_mm + (more ? 1 : 0) - (less ? 1 : 0);
+  const k = CONVERGENCE_STEPS.indexOf(comfort.convergence_m);
+  const conv = meet ? CONVERGENCE_STEPS[(k + 1) % CONVERGENCE_STEPS.length] : comfort.convergence_m;
+  comfort = clampComfort({ ...comfort, ipd_offset_mm: eyes, convergence_m: conv });
+  if (JSON.stringify(comfort) !== before) comfortChanged = true;
+  hands.left = { ...l, axes: l.axes.map(() => 0), buttons: l.buttons.map(() => false) };
+  return true;
+}
+
+function placeDomes(head) {
+  headQ.set(head.q[0], head.q[1], head.q[2], head.q[3]);
+  headRight.set(1, 0, 0).applyQuaternion(headQ);
+  headRight.y = 0;
+  if (headRight.lengthSq() < 1e-6) headRight.set(1, 0, 0);
+  headRight.normalize();
+  domes.forEach((d, eye) => {
+    const pose = domePose(eye, comfort, DOME_RADIUS);
+    d.position.set(head.p[0] + headRight.x * pose.offset, head.p[1], head.p[2] + headRight.z * pose.offset);
+    d.rotation.set(0, pose.yaw, 0);
+    d.scale.setScalar(pose.scale);
+  });
+}
+
 function onXRFrame(time, frame) {
   xrFrames += 1;
   const session = renderer.xr.getSession();
   const ref = renderer.xr.getReferenceSpace();
+  const dt = lastXRTime == null ? 0 : Math.min(0.1, (time - lastXRTime) / 1000);
+  lastXRTime = time;
   if (frame && session && ref) {
     const { hands, head } = readXRFrame(frame, ref, session);
-    if (Object.keys(hands).length) sender.send(hands, head, 'xr');
-    const r = hands.right, l = hands.left;
-    // STOP from the headset: both thumbsticks pressed in at once (hard to do by chance).
+    const r = hands.right, l = hands.left; // as the controllers are, before comfort takes the left
+    // STOP from the headset: both thumbsticks pressed in at once (hard to do by chance), always.
     if (edges.pressed('STOP', !!(r && r.buttons[3]) && !!(l && l.buttons[3]))) act('stop');
+    const nextJob = edges.pressed('Y', !!(l && l.buttons[5]));
+    const pickJob = edges.pressed('X', !!(l && l.buttons[4]));
+    const adjusting = adjustComfortFrom(hands, dt);
+    if (adjusting || hud.state.adjusting) hud.update({ adjusting, comfort: comfortText(comfort) });
+    if (Object.keys(hands).length) sender.send(hands, head, 'xr');
     if (r) {
       if (edges.pressed('A', !!r.buttons[4])) act(hud.state.request ? 'accept' : 'take');
       if (edges.pressed('B', !!r.buttons[5])) act(hud.state.request ? 'decline' : 'level1');
     }
     if (l) {
-      // X: hand back at level 2 with the highlighted job; Y: highlight the next job.
+      // X: hand back at level 2 with the highlighted job; Y: highlight the next job (not
+      // while the left grip adjusts the comfort settings, where X and Y move the domes).
       const jobs = (lastTelemetry && lastTelemetry.authority && lastTelemetry.authority.jobs) || [];
-      if (edges.pressed('Y', !!l.buttons[5]) && jobs.length) jobIndex = (jobIndex + 1) % jobs.length;
-      if (edges.pressed('X', !!l.buttons[4]) && jobs.length) {
+      if (!adjusting && nextJob && jobs.length) jobIndex = (jobIndex + 1) % jobs.length;
+      if (!adjusting && pickJob && jobs.length) {
         const job = jobs[Math.min(jobIndex, jobs.length - 1)];
         act('level2');
         link.sendControl({ type: 'select_job', job: job.target });
@@ -197,7 +251,7 @@ function onXRFrame(time, frame) {
       }
       hud.update({ job: jobs.length ? jobs[Math.min(jobIndex, jobs.length - 1)] : null });
     }
-    if (head) for (const d of domes) d.position.set(head.p[0], head.p[1], head.p[2]);
+    if (head) placeDomes(head);
   }
   hud.drawPanel();
   renderer.render(scene, camera);
@@ -234,6 +288,10 @@ window.teleop = {
   get xrFrames() { return xrFrames; },
   get inXR() { return !!xrSession; },
   get telemetry() { return lastTelemetry; },
+  get comfort() { return { ...comfort }; },
+  get domes() {
+    return domes.map((d) => ({ position: d.position.toArray(), yaw: d.rotation.y, scale: d.scale.x }));
+  },
   // Mean and spread of the decoded video, per eye, on a coarse grid: proof of content.
   videoStats() {
     if (!video.videoWidth) return null;
