@@ -124,7 +124,7 @@ class _Reader:
                 self._stop.wait(max(0.0, next_t - time.monotonic()))
             t0 = time.perf_counter()
             grabbed = cap.grab()
-            t = time.time()  # the exposure as near as the driver lets us see it
+            t = time.time() if self.is_file else _driver_time(cap)
             t1 = time.perf_counter()
             ok, img = cap.retrieve() if grabbed else (False, None)
             grab_ms, retrieve_ms = (t1 - t0) * 1e3, (time.perf_counter() - t1) * 1e3
@@ -151,6 +151,17 @@ class _Reader:
         if self.problem != why:
             log.error("camera %s: %s; trying again every %.0f s", self.source, why, REOPEN_EVERY)
         self.problem = why
+
+
+def _driver_time(cap) -> float:
+    """The frame's capture time on the wall clock: V4L2 stamps each buffer on the
+    monotonic clock when the frame was captured, and OpenCV hands it on as the position
+    (ms); a stamp that is not a recent monotonic time means the driver gives none, and
+    the time of the grab stands in."""
+    now_wall, now_mono = time.time(), time.monotonic()
+    stamp = cap.get(cv2.CAP_PROP_POS_MSEC) / 1e3
+    age = now_mono - stamp
+    return now_wall - age if 0.0 <= age < 1.0 else now_wall
 
 
 class OpenCVStereoCamera(StereoCamera):
