@@ -81,6 +81,7 @@ class SpotRobot(Robot):
         # No arm or gripper command goes out before the robot's own state is known: the
         # placeholder state above must never become a target.
         self._state_known = False
+        self.expired_commands = 0  # base commands the robot refused as arriving after their end time
         self._gripper: float | None = None
         self._gripper_sent: float | None = None
         self._state = RobotState(
@@ -267,7 +268,7 @@ class SpotRobot(Robot):
 
     # -- the I/O threads ---------------------------------------------------------------
     def _send_loop(self) -> None:
-        from bosdyn.client.robot_command import RobotCommandBuilder, RobotCommandClient
+        from bosdyn.client.robot_command import ExpiredError, RobotCommandBuilder, RobotCommandClient
 
         period = 1.0 / self.config.command_rate_hz
         limits = _arm_limits()
@@ -283,13 +284,19 @@ class SpotRobot(Robot):
             try:
                 client = self.robot.ensure_client(RobotCommandClient.default_service_name)
                 now = time.time()
-                if base is not None and base[3] > now:
-                    cmd = RobotCommandBuilder.synchro_velocity_command(base[0], base[1], base[2])
-                    client.robot_command(cmd, end_time_secs=min(base[3], now + 1.0))
-                elif base_stop:
-                    client.robot_command(
-                        RobotCommandBuilder.synchro_velocity_command(0.0, 0.0, 0.0), end_time_secs=now + 0.3
-                    )
+                try:
+                    if base is not None and base[3] > now:
+                        cmd = RobotCommandBuilder.synchro_velocity_command(base[0], base[1], base[2])
+                        client.robot_command(cmd, end_time_secs=min(base[3], now + 1.0))
+                    elif base_stop:
+                        client.robot_command(
+                            RobotCommandBuilder.synchro_velocity_command(0.0, 0.0, 0.0), end_time_secs=now + 0.3
+                        )
+                except ExpiredError:
+                    # A velocity command that reached the robot after its end time (a slow link,
+                    # a busy machine): the robot refused it and stands; the next one is fresh.
+                    self.expired_commands += 1
+                    rate_log.warning("expired", "a base command reached the robot after its end time; it stands")
                 if arm is not None and (self._arm_sent is None or np.abs(arm - self._arm_sent).max() > 1e-4):
                     cmd = RobotCommandBuilder.arm_joint_move_helper(
                         joint_positions=[arm.tolist()],

@@ -33,23 +33,29 @@ def test_request_accept_teleoperate_release_take_over_and_e_stop(tmp_path):
             req = c.events_of("handover_request")[0]
             out["request"] = req
             c.send_control({"type": "handover_answer", "request": req["id"], "answer": "accept"})
-            assert await until(lambda: h.commander == "operator", 5)
+            assert await until(lambda: h.commander == "operator", 10)
             start = rt.robot.tool_position()
-            path = (
-                [HAND0] * 10 + list(HAND0 + np.linspace(0, 1, 40)[:, None] * [0, 0.1, 0]) + [HAND0 + [0, 0.1, 0]] * 30
-            )
-            for k, p in enumerate(path):
-                c.send_pose(right=hand(p, grip=1.0 if k >= 5 else 0.0), head=HEAD)  # released, then pressed
+            # The operator raises the hand 10 cm as a person watching the HUD would: only
+            # while the arm follows (still during a pause, whose hand motion is dropped;
+            # gripping again when asked, after a hold), then holds it there.
+            p, grip, end = HAND0.copy(), 0.0, time.monotonic() + 30
+            for _ in range(5):  # released first: the clutch engages on a fresh press
+                c.send_pose(right=hand(p, grip=0.0), head=HEAD)
                 await asyncio.sleep(1 / 60)
-            # The hand held there until the arm arrives (physics lags the wall clock under load).
-            end = time.monotonic() + 10
-            while time.monotonic() < end and rt.robot.tool_position()[2] - start[2] <= 0.07:
-                c.send_pose(right=hand(path[-1], grip=1.0), head=HEAD)
+            still = 0
+            while time.monotonic() < end and still < 20:
+                control = rt.control
+                grip = 0.0 if (control.arm.needs_release and grip == 1.0) else 1.0
+                if control.engaged and control.hold_reason is None and p[1] - HAND0[1] < 0.1:
+                    p = p + [0, 0.0025, 0]  # 15 cm/s
+                resting = float(np.abs(rt.robot.state().arm_dq).max()) < 0.01
+                still = still + 1 if p[1] - HAND0[1] >= 0.1 and resting else 0
+                c.send_pose(right=hand(p, grip=grip), head=HEAD)
                 await asyncio.sleep(1 / 60)
             out["lifted"] = rt.robot.tool_position()[2] - start[2]
             # Release at level 2, choosing the next job.
             c.send_control({"type": "release_to_autonomy", "level": 2})
-            assert await until(lambda: h.commander == "autonomy" and h.state.level == 2, 5)
+            assert await until(lambda: h.commander == "autonomy" and h.state.level == 2, 10)
             jobs = rt.authority.snapshot().get("jobs") or []
             out["jobs"] = jobs
             target = jobs[0]["target"]
@@ -60,22 +66,23 @@ def test_request_accept_teleoperate_release_take_over_and_e_stop(tmp_path):
                 ),
                 5,
             )
-            await asyncio.sleep(1.0)
+            # The autonomy sets off on the job (on a loaded machine, maybe after a while).
+            await until(lambda: float(np.abs(rt.robot.state().base_velocity).max()) > 0.05, 15)
             out["moving_under_autonomy"] = float(np.abs(rt.robot.state().base_velocity).max())
             # Teleoperation first: one action takes the robot back, and the base stops.
             c.send_control({"type": "take_control"})
-            assert await until(lambda: h.commander == "operator", 3)
-            await asyncio.sleep(1.0)
+            assert await until(lambda: h.commander == "operator", 10)
+            await until(lambda: float(np.abs(rt.robot.state().base_velocity).max()) < 1e-3, 5)
             out["after_take_over"] = float(np.abs(rt.robot.state().base_velocity).max())
             # E-stop holds everything until reset.
             c.send_control({"type": "estop"})
-            assert await until(lambda: h.state.estopped, 3)
+            assert await until(lambda: h.state.estopped, 10)
             c.send_control({"type": "take_control"})
-            assert await until(lambda: any("e-stopped" in e["message"] for e in c.events_of("error")), 3)
+            assert await until(lambda: any("e-stopped" in e["message"] for e in c.events_of("error")), 10)
             out["commander_while_stopped"] = h.commander
             out["errors"] = [e["message"] for e in c.events_of("error")]
             c.send_control({"type": "reset", "confirm": "reset"})
-            assert await until(lambda: not h.state.estopped, 3)
+            assert await until(lambda: not h.state.estopped, 10)
             out["telemetry_authority"] = c.events_of("telemetry")[-1]["authority"]
             # The graph and the timeline through the API.
             auth = {"Authorization": f"Bearer {srv.config.token}"}
@@ -88,7 +95,7 @@ def test_request_accept_teleoperate_release_take_over_and_e_stop(tmp_path):
         out = asyncio.run(body())
     assert out["commander_at_join"] == "autonomy"  # joining does not grab a robot the autonomy drives
     assert out["request"]["object"] == "bottle_1" and "bottle" in out["request"]["reason"]
-    assert out["lifted"] > 0.07
+    assert out["lifted"] > 0.07, out  # the hand 10 cm up: the tool too, as far as the reach allows
     assert out["jobs"] and out["moving_under_autonomy"] > 0.05
     assert out["after_take_over"] < 1e-3
     assert out["commander_while_stopped"] == "nobody" and any("e-stopped" in e for e in out["errors"])

@@ -21,6 +21,8 @@ def raw_eye(k: int, right: bool) -> np.ndarray:
     w, h = RAW
     img = np.full((h, w, 3), 20, np.uint8)
     cv2.circle(img, (w // 2, h // 2), h // 2 - 2, (60, 160, 60) if right else (60, 60, 160), -1)
+    for y in range(h // 2 - 150, h // 2 + 150, 40):  # texture in every channel, wherever the bar is
+        img[y : y + 20, w // 2 - 150 : w // 2 + 150] += np.uint8(60)
     x = 40 + (k * 9) % (w - 80)
     cv2.rectangle(img, (x, 40), (x + 20, h - 40), (250, 250, 250), -1)
     return img
