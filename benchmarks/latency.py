@@ -175,6 +175,13 @@ class Server:
             pedal_path,
             "--state-dir",
             str(state_dir),
+            # The sim renders on the same two cores as the server and the client: its frames
+            # and the client's heartbeats come late more often than a robot's and a headset's,
+            # and a hold would drop the very steps measured (the tests relax these alike).
+            "--max-frame-age",
+            "1.0",
+            "--heartbeat-timeout",
+            "0.8",
         ]
         env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
         if self.spot_api is not None:

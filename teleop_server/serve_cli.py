@@ -123,6 +123,12 @@ def add_parser(sub) -> None:
         help="seconds without the page's heartbeat before the robot holds",
     )
     p.add_argument(
+        "--max-frame-age",
+        type=float,
+        default=d.control.max_frame_age,
+        help="seconds: an operator whose newest video frame is older is paused (the robot brakes and holds)",
+    )
+    p.add_argument(
         "--loopback-ice",
         action="store_true",
         help="offer 127.0.0.1 to WebRTC (a client on this machine with no other network)",
@@ -185,6 +191,7 @@ def config_from_args(args):
         ),
     )
     cfg.control.heartbeat_timeout = args.heartbeat_timeout
+    cfg.control.max_frame_age = args.max_frame_age
     cfg.autonomy, cfg.start_level, cfg.explore_mode = args.autonomy, args.start_level, args.explore
     cfg.long_loss_after = args.long_loss
     cfg.timeline = args.timeline or (args.state_dir / "timeline.jsonl" if args.autonomy != "none" else None)

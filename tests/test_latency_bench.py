@@ -8,7 +8,7 @@ from benchmarks import latency as latency_bench
 
 
 def test_latency_bench_smoke(tmp_path):
-    figures = latency_bench.run(quick=True, out_dir=tmp_path, clients=("python",), baseline=False, seconds=3.0)
+    figures = latency_bench.run(quick=True, out_dir=tmp_path, clients=("python",), baseline=False, seconds=5.0)
     name = "python-ours-h264-1920x960@30"
     assert figures[f"{name}.g2g_ms_n"] > 10
     for key in (
