@@ -175,13 +175,16 @@ class Server:
             pedal_path,
             "--state-dir",
             str(state_dir),
-            # The sim renders on the same two cores as the server and the client: its frames
-            # and the client's heartbeats come late more often than a robot's and a headset's,
-            # and a hold would drop the very steps measured (the tests relax these alike).
+            # The sim renders on the same two cores as the server and the client: its frames,
+            # the client's heartbeats and poses come late more often than a robot's and a
+            # headset's, and a hold would drop the very steps measured (the tests relax these
+            # alike).
             "--max-frame-age",
             "1.0",
             "--heartbeat-timeout",
             "0.8",
+            "--arm-sample-timeout",
+            "1.0",
         ]
         env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
         if self.spot_api is not None:

@@ -25,6 +25,9 @@ class ControlSettings:
     base_command_timeout: float = 0.3  # each base command expires by itself after this
     max_sample_lateness: float = 0.2  # s later than the fastest sample seen: too old to use
     max_frame_age: float = 0.3  # s: a newer camera frame than this or the robot holds (no moving blind)
+    # s without a controller sample: the clutch lets go, and re-engages where the hand is
+    # then (tracking lost: what the hand did meanwhile is dropped, never caught up).
+    arm_sample_timeout: float = 0.3
     realtime_priority: int | None = 20  # SCHED_FIFO priority of the loop's thread, where allowed
     mapping: MappingConfig = field(default_factory=MappingConfig)
 

@@ -105,7 +105,9 @@ class ControlLoop:
         state = robot.state()
         if arm is None:
             config = dataclasses.replace(load_arm_config(), control_rate_hz=self.settings.rate_hz)
-            arm = ArmTeleop(config, q0=state.arm_q, gripper0=state.gripper_opening)
+            arm = ArmTeleop(
+                config, q0=state.arm_q, gripper0=state.gripper_opening, sample_timeout=self.settings.arm_sample_timeout
+            )
         self.arm = arm
         self.thumbstick = HeadsetThumbstick(self.settings.mapping, self.settings.heartbeat_timeout)
         self.inputs: list[InputDevice] = [*inputs, self.thumbstick]

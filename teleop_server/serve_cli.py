@@ -129,6 +129,12 @@ def add_parser(sub) -> None:
         help="seconds: an operator whose newest video frame is older is paused (the robot brakes and holds)",
     )
     p.add_argument(
+        "--arm-sample-timeout",
+        type=float,
+        default=d.control.arm_sample_timeout,
+        help="seconds without a controller sample before the clutch lets go (re-engaging where the hand is)",
+    )
+    p.add_argument(
         "--loopback-ice",
         action="store_true",
         help="offer 127.0.0.1 to WebRTC (a client on this machine with no other network)",
@@ -192,6 +198,7 @@ def config_from_args(args):
     )
     cfg.control.heartbeat_timeout = args.heartbeat_timeout
     cfg.control.max_frame_age = args.max_frame_age
+    cfg.control.arm_sample_timeout = args.arm_sample_timeout
     cfg.autonomy, cfg.start_level, cfg.explore_mode = args.autonomy, args.start_level, args.explore
     cfg.long_loss_after = args.long_loss
     cfg.timeline = args.timeline or (args.state_dir / "timeline.jsonl" if args.autonomy != "none" else None)

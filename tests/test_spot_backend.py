@@ -244,10 +244,9 @@ def test_the_headset_page_powers_drives_and_moves_the_arm_through_the_spot_api(s
     the operator powers the robot from the page (confirmed), drives the base with the
     thumbstick and moves the arm through the clutch, all over the Spot API; a STOP from the
     headset reaches the robot's own E-Stop."""
-    from helpers import local_config
+    from helpers import local_config, relaxed_control
 
     from clients.browser_operator import BrowserOperator, available
-    from teleop_server.config import ControlSettings
     from teleop_server.serve import ServerThread
 
     if available():
@@ -260,7 +259,7 @@ def test_the_headset_page_powers_drives_and_moves_the_arm_through_the_spot_api(s
         robot="spot",
         robot_options={"hostname": "127.0.0.1", "port": port, "ca": ca, "estop_timeout": 3.0},
         camera="test-pattern",
-        control=ControlSettings(max_frame_age=1.0, heartbeat_timeout=1.5),
+        control=relaxed_control(heartbeat_timeout=1.5),
     )
     hand0 = [0.2, 1.2, -0.4]
     with ServerThread(cfg) as srv, BrowserOperator(log_path=tmp_path / "browser.log") as b:
