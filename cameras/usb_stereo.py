@@ -12,6 +12,7 @@ older than its limit), and opened again every second until it answers.
 
 from __future__ import annotations
 
+import abc
 import collections
 import logging
 import threading
@@ -190,8 +191,9 @@ class OpenCVStereoCamera(StereoCamera):
     def from_config(cls, config: UsbStereoConfig, robot=None) -> OpenCVStereoCamera:
         return cls(config)
 
+    @abc.abstractmethod
     def sources(self) -> list[str]:
-        raise NotImplementedError
+        """The devices or files this camera reads, in eye order."""
 
     @property
     def problem(self) -> str | None:
