@@ -16,7 +16,6 @@ import json
 import os
 import re
 import secrets
-import signal
 import subprocess
 import sys
 import tempfile
@@ -121,7 +120,7 @@ class SpotApiProcess:
 
     def stop(self) -> dict:
         if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
+            self.proc.terminate()  # SIGTERM: SIGINT is ignored in a background job's children
             try:
                 self.proc.wait(timeout=20)
             except subprocess.TimeoutExpired:
@@ -225,7 +224,7 @@ class Server:
     def stop(self) -> dict:
         """Stop the server (and the Spot API sim); the sim's arm timing, if there was one."""
         if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
+            self.proc.terminate()  # uvicorn stops as gracefully on SIGTERM as on Ctrl-C
             try:
                 self.proc.wait(timeout=20)
             except subprocess.TimeoutExpired:

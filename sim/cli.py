@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import signal
+import threading
 import time
 from pathlib import Path
 
@@ -83,16 +85,21 @@ def _cmd_spot_api(args) -> int:
         password=os.environ.get("SPOT_PASSWORD", "password"),
         host=args.host,
     ).start()
+    # Ctrl-C or SIGTERM stop it, also when started where SIGINT is ignored (a background
+    # job); a second signal while stopping changes nothing.
+    stopping = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stopping.set())
     print(f"simulated Spot API on {args.host}:{server.port}, CA {server.ca}", flush=True)
     t0 = time.time()
     try:
-        while args.seconds is None or time.time() - t0 < args.seconds:
-            time.sleep(0.2)
-    except KeyboardInterrupt:
-        pass
+        while not stopping.wait(0.2) and (args.seconds is None or time.time() - t0 < args.seconds):
+            pass
     finally:
         if args.timing_out:
-            Path(args.timing_out).write_text(json.dumps(server.timing()))
+            tmp = Path(args.timing_out).with_suffix(".part")
+            tmp.write_text(json.dumps(server.timing()))
+            tmp.replace(args.timing_out)  # whole or not at all
         server.stop()
     return 0
 
