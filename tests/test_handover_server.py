@@ -83,6 +83,10 @@ def test_request_accept_teleoperate_release_take_over_and_e_stop(tmp_path):
             out["errors"] = [e["message"] for e in c.events_of("error")]
             c.send_control({"type": "reset", "confirm": "reset"})
             assert await until(lambda: not h.state.estopped, 10)
+            # The telemetry (5 Hz, late on a loaded machine) comes to say so.
+            await until(
+                lambda: (a := c.events_of("telemetry")[-1]["authority"])["level"] == 4 or a["commander"] == "nobody", 10
+            )
             out["telemetry_authority"] = c.events_of("telemetry")[-1]["authority"]
             # The graph and the timeline through the API.
             auth = {"Authorization": f"Bearer {srv.config.token}"}

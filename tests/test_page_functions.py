@@ -3,6 +3,7 @@
 coordinates, the latter checked against OpenCV's own fisheye projection."""
 
 import json
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -64,4 +65,5 @@ def test_the_page_functions_agree_with_the_vectors():
         ["node", "--test", "webxr_client/test/"], cwd=ROOT, capture_output=True, text=True, timeout=120
     )
     assert out.returncode == 0, out.stdout + out.stderr
-    assert "# fail 0" in out.stdout and "# pass 2" in out.stdout
+    passed = re.search(r"^# pass (\d+)$", out.stdout, re.M)
+    assert "# fail 0" in out.stdout and passed and int(passed.group(1)) >= 3, out.stdout  # none skipped
