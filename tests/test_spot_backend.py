@@ -44,6 +44,22 @@ def spot_api(tmp_path):
         proc.wait(timeout=10)
 
 
+def spot_server_config(spot_api, monkeypatch, **kw):
+    """The local server on the Spot backend against the fixture's Spot API, the test pattern as camera."""
+    from helpers import local_config
+
+    port, ca, _ = spot_api
+    monkeypatch.setenv("SPOT_USERNAME", "officer")
+    monkeypatch.setenv("SPOT_PASSWORD", "s3cret")
+    return local_config(
+        eye_size=240,
+        robot="spot",
+        robot_options={"hostname": "127.0.0.1", "port": port, "ca": ca, "estop_timeout": 3.0},
+        camera="test-pattern",
+        **kw,
+    )
+
+
 def connect(port, ca, **kw) -> SpotRobot:
     robot = SpotRobot(SpotConfig(hostname="127.0.0.1", port=port, ca=ca, **kw), "officer", "s3cret")
     robot.start()
@@ -178,20 +194,12 @@ def test_the_server_drives_the_spot_api_sim_from_a_page_and_its_stop_reaches_the
     import asyncio
 
     import httpx
-    from helpers import local_config, until
+    from helpers import until
 
     from clients.python_client import TeleopClient, hand
     from teleop_server.serve import ServerThread
 
-    port, ca, _ = spot_api
-    monkeypatch.setenv("SPOT_USERNAME", "officer")
-    monkeypatch.setenv("SPOT_PASSWORD", "s3cret")
-    cfg = local_config(
-        eye_size=240,
-        robot="spot",
-        robot_options={"hostname": "127.0.0.1", "port": port, "ca": ca, "estop_timeout": 3.0},
-        camera="test-pattern",
-    )
+    cfg = spot_server_config(spot_api, monkeypatch)
     head = {"p": [0.0, 1.6, 0.0], "q": [0.0, 0.0, 0.0, 1.0]}
     hand0 = np.array([0.2, 1.2, -0.4])
     with ServerThread(cfg) as srv:
@@ -244,23 +252,14 @@ def test_the_headset_page_powers_drives_and_moves_the_arm_through_the_spot_api(s
     the operator powers the robot from the page (confirmed), drives the base with the
     thumbstick and moves the arm through the clutch, all over the Spot API; a STOP from the
     headset reaches the robot's own E-Stop."""
-    from helpers import local_config, relaxed_control
+    from helpers import relaxed_control
 
     from clients.browser_operator import BrowserOperator, available
     from teleop_server.serve import ServerThread
 
     if available():
         raise RuntimeError(f"this test needs Chromium and the page's npm packages: {available()}")
-    port, ca, _ = spot_api
-    monkeypatch.setenv("SPOT_USERNAME", "officer")
-    monkeypatch.setenv("SPOT_PASSWORD", "s3cret")
-    cfg = local_config(
-        eye_size=240,
-        robot="spot",
-        robot_options={"hostname": "127.0.0.1", "port": port, "ca": ca, "estop_timeout": 3.0},
-        camera="test-pattern",
-        control=relaxed_control(heartbeat_timeout=1.5),
-    )
+    cfg = spot_server_config(spot_api, monkeypatch, control=relaxed_control(heartbeat_timeout=1.5))
     hand0 = [0.2, 1.2, -0.4]
     with ServerThread(cfg) as srv, BrowserOperator(log_path=tmp_path / "browser.log") as b:
         rt = srv.runtime
