@@ -335,13 +335,21 @@ def _intervention(cfg, op, h, bottle, mlog, feet, b, first: bool) -> None:
         feet.lean_for(0.35, 0.0)
         time.sleep(1.5)
         moving = float(robot.state().base_velocity[0])
+        control = op.rt.control
         feet.unplug()
-        pulled = time.time()
+        pulled, pulled_sim = time.time(), robot.state().time
+        # Two clocks: the server's answer (zero commanded) in wall time, and the robot's
+        # stop in simulated time too, which a machine too busy to keep physics in real
+        # time stretches in wall time only.
+        zeroed = op.wait_for(lambda: control.base_velocity == (0.0, 0.0), 5, "zero velocity commanded", 0.01)
+        zeroed_after = time.time() - pulled
         stopped = op.wait_for(lambda: abs(robot.state().base_velocity[0]) < 1e-3, 5, "the base to stop", 0.02)
         mlog.faults["unplug-pedal"] = {
             "moving_before_m_s": moving,
+            "zero_commanded_after_s": zeroed_after if zeroed else None,
             "stopped": bool(stopped),
             "stopped_after_s": time.time() - pulled,
+            "stopped_after_sim_s": robot.state().time - pulled_sim,
         }
         mlog.say(f"base stopped {time.time() - pulled:.2f} s after the pedal went; plugging it back in")
         feet.stand()

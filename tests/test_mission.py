@@ -42,9 +42,13 @@ def test_mission_handover_and_faults(tmp_path):
     for ev in ("start_autonomy", "request_teleop", "accept", "release"):
         assert ev in events, events
     assert events.index("request_teleop") < events.index("accept") < events.index("release")
-    # Pedal unplugged mid-drive: the base stopped, promptly.
+    # Pedal unplugged mid-drive: zero commanded within the pedal's timeout (0.2 s) and a
+    # late tick or two, and the base stopped promptly in the robot's own time (physics that
+    # a busy machine cannot run in real time stretches the wall-clock stop, not this one).
     unplug = report["fault_results"]["unplug-pedal"]
-    assert unplug["stopped"] and unplug["stopped_after_s"] < 1.0
+    assert unplug["moving_before_m_s"] > 0.1, unplug
+    assert unplug["zero_commanded_after_s"] is not None and unplug["zero_commanded_after_s"] < 1.0, unplug
+    assert unplug["stopped"] and unplug["stopped_after_sim_s"] < 1.0, unplug
     # Link dropped mid-carry: held at once, the long loss sent the robot to the last good
     # node, and the operator resumed on reconnect.
     drop = report["fault_results"]["drop-link"]

@@ -300,18 +300,21 @@ def _losing_the_heartbeat(server):
         noticed = time.monotonic() - silent
         await asyncio.sleep(0.8)
         v_after = rt.robot.state().base_velocity.copy()
-        dq_after = np.abs(rt.robot.state().arm_dq).max()
+        # Held: the arm stays where it braked (a following arm drifts 3 cm/s with the hand).
+        q_braked = rt.robot.state().arm_q.copy()
+        await asyncio.sleep(0.5)
+        drift = np.abs(rt.robot.state().arm_q - q_braked).max()
         lost = [e for e in rt.control.events if e["type"] == "operator_lost"]
         c.silent = False
         back = await until(lambda: rt.control.live, 3.0)
         await close_all(server, c)
-        return driving, noticed, v_after, dq_after, lost, back
+        return driving, noticed, v_after, drift, lost, back
 
-    driving, noticed, v_after, dq_after, lost, back = run(body())
+    driving, noticed, v_after, drift, lost, back = run(body())
     assert driving[0] == "thumbstick" and driving[1] > 0.3
     assert noticed < 0.3 + 0.25, f"took {noticed:.3f} s to notice the lost operator"
     assert np.allclose(v_after, 0.0, atol=1e-6), "the base must stop"
-    assert dq_after < 0.01, "the arm must be at rest"
+    assert drift < 0.003, f"the arm must hold where it braked (moved {drift:.4f} rad in 0.5 s)"
     assert lost and back
 
 

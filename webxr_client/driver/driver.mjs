@@ -44,6 +44,9 @@ const commands = {
     page = context.pages()[0] || (await context.newPage());
     page.on('console', (m) => { if (m.type() === 'error') process.stderr.write(`[page] ${m.text()}\n`); });
     page.on('pageerror', (e) => process.stderr.write(`[page error] ${e.message}\n`));
+    // A page or browser that goes away says so in the log, with when.
+    page.on('crash', () => process.stderr.write(`[page crashed] ${new Date().toISOString()}\n`));
+    context.on('close', () => process.stderr.write(`[browser closed] ${new Date().toISOString()}\n`));
     if (xr) {
       await page.addInitScript({ path: IWER_PATH });
       await page.addInitScript(installHeadset);
