@@ -14,7 +14,6 @@ from __future__ import annotations
 import asyncio
 import json
 import os
-import re
 import secrets
 import subprocess
 import sys
@@ -26,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from core.stats import percentiles
+from sim.spot_api_process import SpotApiProcess
 
 HAND0 = np.array([0.2, 1.2, -0.4])
 STEP = np.array([0.0, 0.06, 0.0])  # a 6 cm step up: the arm moves in view
@@ -96,42 +96,6 @@ def _descendants(pid: int) -> list[int]:
     return out
 
 
-class SpotApiProcess:
-    """`teleop sim spot-api` in its own process, as a robot is; on stop it writes when arm
-    trajectories arrived and when the sim arm set off."""
-
-    def __init__(self, state_dir: Path):
-        self.timing_path = state_dir / "spot-api-timing.json"
-        env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"), **SPOT_CREDENTIALS)
-        cmd = [sys.executable, "-m", "teleop_server.cli", "sim", "spot-api", "--tls", str(state_dir / "spot-tls")]
-        cmd += ["--timing-out", str(self.timing_path)]
-        self.log = open(state_dir / "spot-api.log", "w+")
-        self.proc = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT, env=env)
-        deadline = time.time() + 60
-        while True:
-            self.log.seek(0)
-            m = re.search(r"Spot API on 127[.]0[.]0[.]1:([0-9]+), CA ([^ ]+)\n", self.log.read())
-            if m:
-                self.port, self.ca = int(m.group(1)), m.group(2)
-                break
-            if self.proc.poll() is not None or time.time() > deadline:
-                raise RuntimeError(f"teleop sim spot-api did not start; see {state_dir / 'spot-api.log'}")
-            time.sleep(0.2)
-
-    def stop(self) -> dict:
-        if self.proc.poll() is None:
-            self.proc.terminate()  # SIGTERM: SIGINT is ignored in a background job's children
-            try:
-                self.proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-        self.log.close()
-        try:
-            return json.loads(self.timing_path.read_text())
-        except (OSError, ValueError):
-            return {"arm_received": [], "arm_onsets": []}
-
-
 SPOT_CREDENTIALS = {"SPOT_USERNAME": "bench", "SPOT_PASSWORD": "bench-password"}
 
 
@@ -142,7 +106,7 @@ class Server:
     def __init__(self, spec: RunSpec, pedal_path: str, state_dir: Path):
         from teleop_server.serve import free_port
 
-        self.spot_api = SpotApiProcess(state_dir) if spec.robot == "spot" else None
+        self.spot_api = SpotApiProcess(state_dir, SPOT_CREDENTIALS) if spec.robot == "spot" else None
         self.port = free_port()
         self.token = secrets.token_urlsafe(8)
         self.url = f"http://127.0.0.1:{self.port}"

@@ -105,8 +105,15 @@ class Robot(abc.ABC):
         """Objects in view and the local occupancy grid, now (the autonomy calls it at its rate)."""
 
     @abc.abstractmethod
-    def open_door(self, door_id: str) -> None:
-        """Open a door the robot stands at (Spot's door behaviour; scripted in sim)."""
+    def open_door(self, door_id: str, position=None) -> None:
+        """Start opening a door the robot stands at (Spot's door behaviour; scripted in
+        sim). `position`: where the S-graph has the door's opening (world x, y, z), for a
+        robot that must be shown it; `door_progress` tells how it goes."""
+
+    def door_progress(self, door_id: str) -> str:
+        """Since the last `open_door`: "opening", "open", or "failed: why". A robot whose
+        doors open in a known time says "open" at once and the behaviour waits that time."""
+        return "open"
 
     def set_power(self, on: bool) -> None:
         """Power on and stand (True), or sit and power off (False): an explicit operator

@@ -25,6 +25,8 @@ def _cmd_mission(args) -> int:
         host=args.host,
         port=args.port,
         pedal=args.pedal,
+        robot=args.robot,
+        record=args.record,
     )
     report = mission.run(cfg)
     print(
@@ -64,7 +66,15 @@ def add_mission_parser(sub) -> None:
         metavar="PORT",
         help="with --operator person: the foot pedal's serial port (else the left thumbstick)",
     )
+    mis.add_argument(
+        "--robot",
+        choices=("sim", "spot"),
+        default="sim",
+        help="sim: the MuJoCo Spot in the server's process; spot: the same sim in its own process behind "
+        "the Spot API, the server on the Spot backend (scripted operator only)",
+    )
     mis.add_argument("--out", default="results/mission", help="report folder")
+    mis.add_argument("--record", action="store_true", help="also record the run (MCAP, manifest) in OUT/record")
     mis.add_argument(
         "--fault",
         action="append",

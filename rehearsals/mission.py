@@ -40,6 +40,10 @@ class MissionConfig:
     """What a mission rehearsal runs: operator, faults, bottles, limits, where the report goes."""
 
     out_dir: Path = Path("results/mission")
+    # "sim": the MuJoCo Spot in the server's process; "spot": the same sim in its own
+    # process behind the Spot API, the server on the Spot backend (as with a real robot).
+    robot: str = "sim"
+    record: bool = False  # also record the run (MCAP and manifest) in out_dir/record
     eye_size: int = 480
     faults: tuple = ()
     bottles: tuple = ("bottle_1", "bottle_2")  # which bottles the operator brings to the box
@@ -82,19 +86,48 @@ class MissionLog:
         print(text, flush=True)
 
 
+def _placed() -> dict:
+    """Where the mission moves objects from the lab's defaults."""
+    from sim.lab import BOTTLE_HALF_HEIGHT, TABLE_HEIGHT
+
+    return {"bottle_2": [BOTTLE_2_POSE[0], BOTTLE_2_POSE[1], TABLE_HEIGHT + BOTTLE_HALF_HEIGHT + 0.002]}
+
+
 def _setup_robot(cfg: MissionConfig):
     from hardware import description as desc
-    from sim.lab import BOTTLE_HALF_HEIGHT, TABLE_HEIGHT
     from sim.robot import SimRobot
 
     robot = SimRobot(arm_q=desc.ARM_READY)
-    robot.place_object("bottle_2", [BOTTLE_2_POSE[0], BOTTLE_2_POSE[1], TABLE_HEIGHT + BOTTLE_HALF_HEIGHT + 0.002])
+    for name, position in _placed().items():
+        robot.place_object(name, position)
     return robot
+
+
+@contextlib.contextmanager
+def _robot_and_lab(cfg: MissionConfig, work: Path):
+    """The robot the server drives and the lab's ground truth: the sim in this process, or
+    (`robot="spot"`) the sim behind its Spot API in its own and the Spot backend here."""
+    if cfg.robot == "spot":
+        from rehearsals.spot_link import spot_in_its_own_process
+
+        with spot_in_its_own_process(work, _placed()) as (robot, lab):
+            yield robot, lab
+    else:
+        from sim.lab_view import LocalLabView
+
+        robot = _setup_robot(cfg)
+        yield robot, LocalLabView(robot)
 
 
 def run(cfg: MissionConfig) -> dict:
     """The mission with the configured operator; returns the report (also written to out_dir)."""
-    return _run_with_person(cfg) if cfg.operator == "person" else _run_scripted(cfg)
+    if cfg.robot not in ("sim", "spot"):
+        raise ValueError(f"robot must be sim or spot, not {cfg.robot!r}")
+    if cfg.operator == "person":
+        if cfg.robot != "sim":
+            raise ValueError("a person rehearses on the sim; for a Spot run teleop serve --robot spot")
+        return _run_with_person(cfg)
+    return _run_scripted(cfg)
 
 
 @contextlib.contextmanager
@@ -207,51 +240,77 @@ def _run_scripted(cfg: MissionConfig) -> dict:
     work = Path(tempfile.mkdtemp(prefix="teleop-mission-"))
     mlog = MissionLog()
     feet = Feet(work / "pedal")
+    spot = cfg.robot == "spot"
     scfg = ServerConfig(
         http=True,
         host="127.0.0.1",
         port=0,
         loopback_ice=True,
         autonomy="builtin",
-        start_level=1,
+        # A Spot waits for the operator to power it on and release it to the autonomy.
+        start_level=None if spot else 1,
         inputs=[("pedal", {"port": str(work / "pedal")})],
         timeline=timeline,
         long_loss_after=cfg.long_loss_after,
         state_dir=work,
         video=VideoSettings(eye_size=cfg.eye_size),
+        # Through the Spot API the sim renders nothing for the server: the page sees the
+        # test pattern (a real Spot's fisheye pair is the `v4l2` camera).
+        camera="test-pattern" if spot else "sim",
+        record=out / "record" if cfg.record else None,
     )
     scfg.control.heartbeat_timeout = cfg.heartbeat_timeout
     scfg.control.max_frame_age = cfg.max_frame_age
-    robot = _setup_robot(cfg)
-    runtime = TeleopRuntime(scfg, robot=robot)
-    t0 = time.time()
+    if spot:
+        scfg.control.arm_sample_timeout = 1.0  # three processes and a browser on two cores
     result = {}
-    with ServerThread(scfg, runtime=runtime) as srv, _trail(robot, mlog):
-        h = runtime.authority.handover
-        auto = runtime.authority.autonomy
-        with BrowserOperator(log_path=out / "browser.log") as b:
-            b.open(url=f"{srv.url}/?token={srv.config.token}&name=officer", xr=True, width=640, height=360)
-            b.wait_video(frames=5, timeout=90000)
-            b.enter_vr(timeout=90000)
-            op = ScriptedOperator(b, runtime, feet, say=mlog.say)
-            mlog.say("operator in the headset; the autonomy explores at level 1")
-            try:
-                _mission(cfg, op, h, auto, robot, mlog, t0, feet, b)
-            except Exception as e:
-                mlog.say(f"mission stopped: {type(e).__name__}: {e}")
-                result["error"] = f"{type(e).__name__}: {e}"
-            mlog.say("mission over")
-            t_over = time.time()  # what follows (the page closing) is not part of the mission
-            status = runtime.status()
-            try:
-                b.screenshot(path=str(out / "headset_view.png"), selector="#xr-canvas")
-            except Exception:
-                pass
-        report = _report(cfg, runtime, mlog, status, robot, t0, timeline, bottle_in_box, t_over)
+    with _robot_and_lab(cfg, work) as (robot, lab):
+        runtime = TeleopRuntime(scfg, robot=robot)
+        t0 = time.time()
+        with ServerThread(scfg, runtime=runtime) as srv, _trail(lab, mlog):
+            h = runtime.authority.handover
+            auto = runtime.authority.autonomy
+            with BrowserOperator(log_path=out / "browser.log") as b:
+                b.open(url=f"{srv.url}/?token={srv.config.token}&name=officer", xr=True, width=640, height=360)
+                b.wait_video(frames=5, timeout=90000)
+                if spot:
+                    _power_on(b, runtime, h, mlog)
+                b.enter_vr(timeout=90000)
+                op = ScriptedOperator(b, runtime, feet, lab=lab, say=mlog.say)
+                if spot:
+                    op.press("A")  # in command, then released to the autonomy at level 1
+                    op.wait_for(lambda: h.commander == "operator", 10, "command")
+                    op.press("B")
+                    op.wait_for(lambda: h.commander == "autonomy", 10, "the autonomy at level 1")
+                mlog.say("operator in the headset; the autonomy explores at level 1")
+                try:
+                    _mission(cfg, op, h, auto, lab, mlog, t0, feet, b)
+                except Exception as e:
+                    mlog.say(f"mission stopped: {type(e).__name__}: {e}")
+                    result["error"] = f"{type(e).__name__}: {e}"
+                mlog.say("mission over")
+                t_over = time.time()  # what follows (the page closing) is not part of the mission
+                status = runtime.status()
+                try:
+                    b.screenshot(path=str(out / "headset_view.png"), selector="#xr-canvas")
+                except Exception:
+                    pass
+            report = _report(cfg, runtime, mlog, status, lab, t0, timeline, bottle_in_box, t_over)
     feet.close()
     report.update(result)
     _write_report(report, auto, mlog, out)
     return report
+
+
+def _power_on(b, runtime, h, mlog) -> None:
+    """What an operator does first on a real Spot: power it on from the page (confirmed)."""
+    mlog.say("operator powers the Spot on from the page (confirmed)")
+    b.click_and_confirm(selector="#power-on")
+    deadline = time.time() + 30
+    while not runtime.robot.powered and time.time() < deadline:
+        time.sleep(0.2)
+    if not runtime.robot.powered:
+        raise RuntimeError(f"the Spot did not power on: {runtime.robot.fault()}")
 
 
 def _mission(cfg, op, h, auto, robot, mlog, t0, feet, b) -> None:
@@ -317,7 +376,7 @@ def _mission(cfg, op, h, auto, robot, mlog, t0, feet, b) -> None:
 
 
 def _intervention(cfg, op, h, bottle, mlog, feet, b, first: bool) -> None:
-    robot = op.robot
+    robot = op.lab
     held = False
     for attempt in range(1, GRASP_ATTEMPTS + 1):
         # A person sees a miss (the bottle knocked aside, the jaws closed on nothing) and
@@ -446,6 +505,7 @@ def _report(cfg, runtime, mlog, status, robot, t0, timeline_path, bottle_in_box,
     }
     return {
         "mission": "drug-lab",
+        "robot": cfg.robot,
         "duration_s": t_end - t0,
         "faults_injected": list(cfg.faults),
         "grasp_attempts": dict(mlog.grasp_attempts),
@@ -463,7 +523,18 @@ def _report(cfg, runtime, mlog, status, robot, t0, timeline_path, bottle_in_box,
         "graph": g.summary(),
         "dropped_samples": dict(status["control"]["rejected"]),
         "latency": latency,
+        "spot_api": _spot_api_figures(runtime.robot) if cfg.robot == "spot" else None,
         "narrative": mlog.events,
+    }
+
+
+def _spot_api_figures(robot) -> dict:
+    """What went through the Spot API: arm trajectories the robot took, base commands it
+    refused as late, and its fault at the end (None: none)."""
+    return {
+        "arm_trajectories_taken": len(robot.arm_applied),
+        "expired_base_commands": robot.expired_commands,
+        "fault": robot.fault(),
     }
 
 

@@ -81,10 +81,14 @@ class Feet:
 class ScriptedOperator:
     """An operator made of buttons, controller poses and pedal frames; ground truth stands in for eyes."""
 
-    def __init__(self, browser, runtime, feet: Feet, say=print):
+    def __init__(self, browser, runtime, feet: Feet, lab=None, say=print):
+        from sim.lab_view import LocalLabView
+
         self.b = browser
         self.rt = runtime
-        self.robot = runtime.robot  # the operator's eyes (ground truth): observation only
+        # The operator's eyes (ground truth, observation only): the sim in this process,
+        # or the one behind the Spot API in its own.
+        self.lab = lab or LocalLabView(runtime.robot)
         self.feet = feet
         self.say = say
         self.hand = HAND_HOME.copy()
@@ -155,7 +159,7 @@ class ScriptedOperator:
 
     # -- the arm, through the clutch -------------------------------------------------
     def _pose(self):
-        x, y, yaw = self.robot.state().base_pose
+        x, y, yaw = self.lab.state().base_pose
         return float(x), float(y), float(yaw)
 
     def move_hand(self, to, seconds: float) -> None:
@@ -189,7 +193,7 @@ class ScriptedOperator:
         for _ in range(3):
             self.wait_until_still(0.3)
             yaw = self._pose()[2]
-            axes = rot_z(-yaw) @ self.robot.data.body("arm_tool").xmat.reshape(3, 3)
+            axes = rot_z(-yaw) @ self.lab.body_axes("arm_tool")
             along, jaw = axes[:, 0], axes[:, 2]
             # The turn about the gripper's own axis that brings the jaw level, the short way.
             phi = math.atan2(-jaw[2], np.cross(along, jaw)[2])
@@ -221,7 +225,7 @@ class ScriptedOperator:
                 self.say("operator: the HUD says grip again")
                 self.grip(True)
             x, y, yaw = self._pose()
-            delta = np.asarray(target_world, float) - self.robot.tool_position()
+            delta = np.asarray(target_world, float) - self.lab.tool_position()
             err = float(np.linalg.norm(delta))
             if err < tol:
                 break
@@ -249,13 +253,13 @@ class ScriptedOperator:
         while time.time() < deadline and not caught_up():
             time.sleep(0.05)
         while time.time() < deadline and still < 3:
-            still = still + 1 if float(np.abs(self.robot.state().arm_dq).max()) < 0.02 else 0
+            still = still + 1 if float(np.abs(self.lab.state().arm_dq).max()) < 0.02 else 0
             time.sleep(0.05)
 
     def wait_physics(self, seconds: float, limit: float = 20.0) -> None:
         """Wait until the robot has lived `seconds` (its own clock), at most `limit` s."""
-        start, deadline = self.robot.state().time, time.time() + limit
-        while self.robot.state().time - start < seconds and time.time() < deadline:
+        start, deadline = self.lab.state().time, time.time() + limit
+        while self.lab.state().time - start < seconds and time.time() < deadline:
             time.sleep(0.05)
 
     # -- the base, through the pedal -------------------------------------------------
@@ -289,12 +293,12 @@ class ScriptedOperator:
                     continue
                 self.feet.lean_for(v, w)
                 if self.watch is not None and not self._dropped:
-                    gap = np.linalg.norm(self.robot.tool_position() - self.robot.body_position(self.watch))
+                    gap = np.linalg.norm(self.lab.tool_position() - self.lab.body_position(self.watch))
                     if gap > 0.1:
                         self._dropped = True
                         self.say(
                             f"operator: the bottle left the gripper at base ({px:.2f}, {py:.2f}, {pyaw:.2f}), "
-                            f"v {v:.2f} w {w:.2f}, tool {np.round(self.robot.tool_position(), 2).tolist()}"
+                            f"v {v:.2f} w {w:.2f}, tool {np.round(self.lab.tool_position(), 2).tolist()}"
                         )
                 time.sleep(0.05)
             raise TimeoutError(f"could not drive to ({x:.2f}, {y:.2f})")
@@ -322,28 +326,18 @@ class ScriptedOperator:
         from sgraph_link.grid import OCCUPIED, Grid
 
         g = Grid(grid.x0, grid.y0, grid.resolution, grid.cells.copy())
-        m = self.robot.model
-        for k in range(m.ngeom):
-            if m.geom(k).name.endswith("_top"):
-                cx, cy, _ = self.robot.data.geom_xpos[k]
-                hx, hy, _ = m.geom_size[k]
-                r0, c0 = g.index(cx - hx, cy - hy)
-                r1, c1 = g.index(cx + hx, cy + hy)
-                g.cells[max(0, r0) : r1 + 1, max(0, c0) : c1 + 1] = OCCUPIED
+        for cx, cy, hx, hy in self.lab.table_tops():
+            r0, c0 = g.index(cx - hx, cy - hy)
+            r1, c1 = g.index(cx + hx, cy + hy)
+            g.cells[max(0, r0) : r1 + 1, max(0, c0) : c1 + 1] = OCCUPIED
         return g
 
     # -- the job ---------------------------------------------------------------------
     def grasp_pose(self, bottle: str) -> tuple[float, float, float]:
         """Stand square to the table edge nearest the bottle, close enough to reach it."""
-        bx, by, _ = self.robot.body_position(bottle)
-        m = self.robot.model
+        bx, by, _ = self.lab.body_position(bottle)
         best = None
-        for g in range(m.ngeom):
-            name = m.geom(g).name
-            if not name.endswith("_top"):
-                continue
-            cx, cy, _ = self.robot.data.geom_xpos[g]
-            hx, hy, _ = m.geom_size[g]
+        for cx, cy, hx, hy in self.lab.table_tops():
             if abs(bx - cx) <= hx and abs(by - cy) <= hy:
                 for nx, ny, d in (
                     (0, 1, cy + hy - by),
@@ -365,16 +359,16 @@ class ScriptedOperator:
         self.trigger(0.0)
         self.roll(ROLL_90)
         self.square_the_jaws()
-        self.move_tool(self.body_point(TUCKED_REACH, self.robot.body_position(bottle)[2] + 0.06))
+        self.move_tool(self.body_point(TUCKED_REACH, self.lab.body_position(bottle)[2] + 0.06))
         self.grip(False)  # clutch out: the arm holds while the base moves
         self.say(f"operator: driving to {bottle} with the pedal")
-        start = self.robot.body_position(bottle)
+        start = self.lab.body_position(bottle)
         self.drive_path(gx, gy, gyaw)
         self.grip(True)
-        bottle_pos = self.robot.body_position(bottle)
+        bottle_pos = self.lab.body_position(bottle)
         if np.linalg.norm(bottle_pos - start) > 0.01:
             self.say(f"operator: the bottle moved {1e3 * np.linalg.norm(bottle_pos - start):.0f} mm on the way in")
-        axes = self.robot.data.body("arm_tool").xmat.reshape(3, 3).copy()
+        axes = self.lab.body_axes("arm_tool")
         jaw = axes[:, 2]  # the finger's side: a gripped bottle sits this way from the tool point
         x, y, yaw = self._pose()
         toward = axes[:, 0] * [1, 1, 0]  # in along the gripper's own axis, level
@@ -382,7 +376,7 @@ class ScriptedOperator:
         # Deep in the jaw (the tool point 2.5 cm past the bottle's centre), so the closing
         # finger cannot squeeze it out of the tip.
         grasp_at = bottle_pos - jaw * JAW_OFFSET + toward * GRASP_DEPTH
-        tool = self.robot.tool_position()
+        tool = self.lab.tool_position()
         # Up to the bottle's height first, well back from the table's edge; then in.
         back = float(np.dot(tool - grasp_at, toward))
         errors, shifts = [], []
@@ -392,12 +386,12 @@ class ScriptedOperator:
             (grasp_at + [0, 0, 0.004], 0.06, 0.006),
         ):
             errors.append(self.move_tool(target, speed=speed, tol=tol, tries=8, settle=1.0))
-            shifts.append(np.linalg.norm(self.robot.body_position(bottle) - bottle_pos))
+            shifts.append(np.linalg.norm(self.lab.body_position(bottle) - bottle_pos))
         self.say("operator: bottle shift after each move " + ", ".join(f"{1e3 * v:.0f}" for v in shifts) + " mm")
-        moved = np.linalg.norm(self.robot.body_position(bottle) - bottle_pos)
+        moved = np.linalg.norm(self.lab.body_position(bottle) - bottle_pos)
         self.say(
             f"operator: jaw {np.round(jaw, 2).tolist()}, axis {np.round(axes[:, 0], 2).tolist()}, "
-            f"opening {self.robot.state().gripper_opening:.2f}"
+            f"opening {self.lab.state().gripper_opening:.2f}"
         )
         self.say(
             f"operator: tool at the bottle (moves off by {', '.join(f'{1e3 * e:.0f}' for e in errors)} mm; "
@@ -410,12 +404,12 @@ class ScriptedOperator:
         self.say(f"operator: closing the gripper on {bottle}")
         self.trigger(1.0)
         self.wait_physics(1.2)  # the jaws close in physics time, which lags the wall clock under load
-        self.move_tool(self.robot.tool_position() + [0, 0, 0.18])  # lift
-        self.move_tool(self.body_point(TUCKED_REACH, self.robot.tool_position()[2]))  # in close to carry
-        gap = np.linalg.norm(self.robot.tool_position() - self.robot.body_position(bottle))
+        self.move_tool(self.lab.tool_position() + [0, 0, 0.18])  # lift
+        self.move_tool(self.body_point(TUCKED_REACH, self.lab.tool_position()[2]))  # in close to carry
+        gap = np.linalg.norm(self.lab.tool_position() - self.lab.body_position(bottle))
         self.say(
             f"operator: lifted; the bottle {1e3 * gap:.0f} mm from the tool point, "
-            f"gripper {self.robot.state().gripper_opening:.2f}"
+            f"gripper {self.lab.state().gripper_opening:.2f}"
         )
         self.grip(False)  # clutch out: the arm holds, the gripper stays closed
 
@@ -424,23 +418,23 @@ class ScriptedOperator:
         self.grip(True)
         self.trigger(0.0)
         self.wait_physics(0.8)
-        self.move_tool(self.robot.tool_position() + [0, 0, 0.15])
-        self.move_tool(self.body_point(TUCKED_REACH, self.robot.tool_position()[2]))
+        self.move_tool(self.lab.tool_position() + [0, 0, 0.15])
+        self.move_tool(self.body_point(TUCKED_REACH, self.lab.tool_position()[2]))
         self.grip(False)
 
     def drop_in_box(self, box: str = "waste_box", approach=(1, 0), bottle: str | None = None) -> None:
-        bx, by, _ = self.robot.body_position(box)
+        bx, by, _ = self.lab.body_position(box)
         ax, ay = approach
         self.say("operator: carrying it to the waste box")
         self.watch, self._dropped = bottle, False
         self.drive_path(bx + ax * 0.85, by + ay * 0.85, math.atan2(-ay, -ax), gentle=True)
         self.watch = None
         if bottle is not None:
-            gap = np.linalg.norm(self.robot.tool_position() - self.robot.body_position(bottle))
+            gap = np.linalg.norm(self.lab.tool_position() - self.lab.body_position(bottle))
             self.say(f"operator: at the box, the bottle {1e3 * gap:.0f} mm from the tool point")
         self.grip(True)
         # Aim the bottle, not the tool point, at the box: it hangs off the jaw.
-        off = np.zeros(3) if bottle is None else self.robot.tool_position() - self.robot.body_position(bottle)
+        off = np.zeros(3) if bottle is None else self.lab.tool_position() - self.lab.body_position(bottle)
         if np.linalg.norm(off) > 0.1:
             self.say("operator: the bottle is no longer in the gripper")
             off = np.array([0.0, 0.0, 0.08])
@@ -448,14 +442,14 @@ class ScriptedOperator:
         self.move_tool(drop + [0, 0, 0.12])
         self.move_tool(drop, tol=0.006, tries=8, settle=1.0)
         self.say(
-            f"operator: letting go over the box (tool at {np.round(self.robot.tool_position(), 2).tolist()}, "
+            f"operator: letting go over the box (tool at {np.round(self.lab.tool_position(), 2).tolist()}, "
             f"box at {np.round([bx, by], 2).tolist()})"
         )
         self.trigger(0.0)
         self.wait_physics(1.5)
         if bottle is not None:
-            self.say(f"operator: {bottle} now at {np.round(self.robot.body_position(bottle), 2).tolist()}")
-        self.move_tool(self.robot.tool_position() + [0, 0, 0.12])
+            self.say(f"operator: {bottle} now at {np.round(self.lab.body_position(bottle), 2).tolist()}")
+        self.move_tool(self.lab.tool_position() + [0, 0, 0.12])
         self.roll(IDENTITY, 0.8)
         self.grip(False)
         self.move_hand(HAND_HOME, 1.0)

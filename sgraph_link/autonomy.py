@@ -200,7 +200,7 @@ class Autonomy:
         steps.append(drive)
         if node["kind"] == OBJECT:
             if job.behavior == "openDoor":
-                steps.append(OpenDoor(self.robot, job.target))
+                steps.append(OpenDoor(self.robot, job.target, position=node.get("position")))
             elif job.behavior == "requestTeleop":
                 label = node["label"]
                 steps.append(

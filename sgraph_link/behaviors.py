@@ -95,20 +95,36 @@ class GoTo:
 
 
 class OpenDoor:
-    """Opens a door the robot stands at and waits until it has swung open."""
+    """Opens a door the robot stands at and waits until it has swung open: the robot's
+    word for it (Spot's door feedback), and at least `duration` for the panel to swing."""
 
     name = "openDoor"
 
-    def __init__(self, robot, door_id: str, duration: float = 2.5):
-        self.robot, self.door_id, self.duration = robot, door_id, duration
+    def __init__(self, robot, door_id: str, position=None, duration: float = 2.5, timeout: float = 60.0):
+        self.robot, self.door_id, self.position = robot, door_id, position
+        self.duration, self.timeout = duration, timeout
         self._t0 = None
+        self.failure = ""
 
     def tick(self, now: float) -> str:
         if self._t0 is None:
             self._t0 = now
             self.robot.stop_base()
-            self.robot.open_door(self.door_id)
-        return DONE if now - self._t0 >= self.duration else RUNNING
+            try:
+                self.robot.open_door(self.door_id, self.position)
+            except ValueError as e:
+                self.failure = f"cannot open {self.door_id}: {e}"
+                return FAILED
+        progress = self.robot.door_progress(self.door_id)
+        if progress.startswith("failed"):
+            self.failure = f"{self.door_id}: {progress}"
+            return FAILED
+        if progress == "open" and now - self._t0 >= self.duration:
+            return DONE
+        if now - self._t0 > self.timeout:
+            self.failure = f"{self.door_id} still not open after {self.timeout:.0f} s"
+            return FAILED
+        return RUNNING
 
     def cancel(self) -> None:
         pass

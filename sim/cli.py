@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import argparse
 import json
+import math
 import signal
 import threading
 import time
@@ -73,6 +75,16 @@ def _cmd_sim_snapshot(args) -> int:
     return 0
 
 
+def _pose(text: str) -> tuple[float, float, float]:
+    try:
+        x, y, yaw = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a pose is X,Y,YAW (three numbers), not {text!r}") from None
+    if not all(math.isfinite(v) for v in (x, y, yaw)):
+        raise argparse.ArgumentTypeError(f"a pose must be finite, not {text!r}")
+    return x, y, yaw
+
+
 def _cmd_spot_api(args) -> int:
     import os
 
@@ -84,6 +96,8 @@ def _cmd_spot_api(args) -> int:
         username=os.environ.get("SPOT_USERNAME", "user"),
         password=os.environ.get("SPOT_PASSWORD", "password"),
         host=args.host,
+        lab_view=Path(args.lab_view) if args.lab_view else None,
+        start_pose=args.start_pose,
     ).start()
     # Ctrl-C or SIGTERM stop it, also when started where SIGINT is ignored (a background
     # job); a second signal while stopping changes nothing.
@@ -148,5 +162,19 @@ def add_parser(sub) -> None:
     api.add_argument("--seconds", type=float, default=None, help="stop after this long (default: until Ctrl-C)")
     api.add_argument(
         "--timing-out", default=None, metavar="PATH", help="on exit, write arm command and motion times (JSON)"
+    )
+    api.add_argument(
+        "--start-pose",
+        type=_pose,
+        default=None,
+        metavar="X,Y,YAW",
+        help="where the robot stands in the lab at start (m, m, rad; default the lab's entrance)",
+    )
+    api.add_argument(
+        "--lab-view",
+        default=None,
+        metavar="SOCKET",
+        help="also answer a rehearsal's questions about the lab's ground truth on this Unix socket "
+        "(its folder should be private)",
     )
     api.set_defaults(func=_cmd_spot_api)

@@ -135,10 +135,24 @@ class SimRobot(Robot):
             self._perception = SimPerception(self)
         return self._perception.perceive()
 
-    def open_door(self, door_id: str) -> None:
+    def open_door(self, door_id: str, position=None) -> None:
         from sim.lab import DOOR_OPEN_ANGLE
 
         self.set_door(door_id, DOOR_OPEN_ANGLE[door_id])
+
+    def door_centre(self, door_id: str) -> np.ndarray:
+        """The middle of a door's opening (its panel's closed place), where perception sees it."""
+        m = self.model
+        body = m.body(door_id).id
+        panel = next(g for g in range(m.ngeom) if m.geom_bodyid[g] == body)
+        with self.lock:
+            hinge = self.data.xpos[body].copy()
+        return np.array([hinge[0] + m.geom_pos[panel][0], hinge[1] + m.geom_pos[panel][1], 1.0])
+
+    def door_angle(self, door_id: str) -> float:
+        """A door's hinge angle now (0: closed)."""
+        with self.lock:
+            return float(self.data.qpos[self.model.jnt_qposadr[self.model.joint(f"{door_id}_hinge").id]])
 
     def set_door(self, name: str, angle: float) -> None:
         """Drive a lab door's hinge to `angle` (0 = closed)."""

@@ -41,10 +41,14 @@ SERVICES = {  # name -> type, as the Directory lists them
     "power": "bosdyn.api.PowerService",
     "robot-state": "bosdyn.api.RobotStateService",
     "robot-command": "bosdyn.api.RobotCommandService",
+    "door": "bosdyn.api.spot.DoorService",
 }
 ARM_JOINTS_SPOT = ("arm0.sh0", "arm0.sh1", "arm0.el0", "arm0.el1", "arm0.wr0", "arm0.wr1")
 GRIPPER_JOINT_SPOT = "arm0.f1x"
 GRIPPER_OPEN_RAD = 1.5708  # arm0.f1x when fully open (negative)
+DOOR_REACH = 2.5  # m: a door further from the body than this is not one the robot stands at
+DOOR_STALL_AFTER = 3.0  # s of a panel not moving, short of open: the door behaviour has stalled
+DOOR_RAY_MISS = 1.0  # m: a search ray that ends further than this from any door finds none
 LEASE_STALE_AFTER = 5.0  # s without a retain: another client may take over, commands stop
 SUPERVISE_HZ = 100.0
 
@@ -147,6 +151,8 @@ class SpotApiSim:
         self.commands: dict[int, str] = {}  # id -> kind, for feedback
         self.trajectory: list[tuple[float, np.ndarray]] = []  # (robot time, arm q)
         self.arm_received: collections.deque = collections.deque(maxlen=20000)  # wall times, for the benchmark
+        self.door_commands: dict[int, str] = {}  # door command id -> door
+        self.door_motion: dict[int, tuple[float, float]] = {}  # id -> (angle, when it last moved)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._supervise, name="spot-api-supervisor", daemon=True)
 
@@ -293,6 +299,62 @@ class SpotApiSim:
             if len(self.commands) > 1000:
                 self.commands.pop(next(iter(self.commands)))
             return rc.RobotCommandResponse.STATUS_OK, "", cid
+
+    def open_door(self, door_command) -> tuple[int, str, int]:
+        """An OpenDoor request (its lease already checked): (status, message, command id).
+        The sim takes the auto-grasp form: the search ray, in the odom frame (the sim's
+        world), ends at the door's opening; the robot must stand at it."""
+        from bosdyn.api.spot import door_pb2
+
+        from sim.lab import DOOR_OPEN_ANGLE
+
+        r = door_pb2.OpenDoorCommandResponse
+        with self.lock:
+            if not self.motors_on or self.estopped():
+                return r.STATUS_ROBOT_COMMAND_ERROR, "motors are off", 0
+            if door_command.WhichOneof("command") != "auto_grasp_command":
+                return r.STATUS_ROBOT_COMMAND_ERROR, "this robot takes the auto-grasp door command only", 0
+            grasp = door_command.auto_grasp_command
+            if grasp.frame_name not in ("odom", "vision"):
+                return r.STATUS_ROBOT_COMMAND_ERROR, f"unknown frame {grasp.frame_name!r}", 0
+            end = np.array([grasp.search_ray_end_in_frame.x, grasp.search_ray_end_in_frame.y])
+            body = self.robot.state().base_pose[:2]
+            best, miss = None, DOOR_RAY_MISS
+            for door in DOOR_OPEN_ANGLE:
+                centre = self.robot.door_centre(door)[:2]
+                if np.linalg.norm(centre - end) < miss and np.linalg.norm(centre - body) < DOOR_REACH:
+                    best, miss = door, float(np.linalg.norm(centre - end))
+            if best is None:
+                return r.STATUS_DOOR_PLANE_NOT_DETECTED, "no door where the search ray ends, within reach", 0
+            self.robot.stop_base()
+            self.robot.open_door(best)
+            self.command_ids += 1
+            self.door_commands[self.command_ids] = best
+            log.info("opening %s (door command %d)", best, self.command_ids)
+            return r.STATUS_OK, "", self.command_ids
+
+    def door_feedback(self, command_id: int) -> int:
+        """DoorCommand.Feedback status: completed once the panel has swung most of the way."""
+        from bosdyn.api.spot import door_pb2
+
+        from sim.lab import DOOR_OPEN_ANGLE
+
+        f = door_pb2.DoorCommand.Feedback
+        door = self.door_commands.get(command_id)
+        if door is None:
+            return f.STATUS_UNKNOWN
+        if self.estopped() or not self.motors_on:
+            return f.STATUS_STALLED
+        angle, now = self.robot.door_angle(door), time.time()
+        if abs(angle) > 0.8 * abs(DOOR_OPEN_ANGLE[door]):
+            return f.STATUS_COMPLETED
+        last, moved_at = self.door_motion.get(command_id, (angle, now))
+        if abs(angle - last) > 0.01:
+            last, moved_at = angle, now
+        self.door_motion[command_id] = (last, moved_at)
+        # A panel that has stopped short (something in its way: the robot itself, if it
+        # stands in the swing) is a stalled door behaviour, as on the robot.
+        return f.STATUS_STALLED if now - moved_at > DOOR_STALL_AFTER else f.STATUS_IN_PROGRESS
 
     def _mobility(self, m) -> tuple[int, str]:
         from bosdyn.api import robot_command_pb2 as rc
@@ -753,6 +815,28 @@ def build_server(sim: SpotApiSim, port: int, tls_folder: Path, host: str = "127.
             )
             return _respond(out, request)
 
+    from bosdyn.api import basic_command_pb2
+    from bosdyn.api.spot import door_pb2, door_service_pb2_grpc
+
+    class Door(door_service_pb2_grpc.DoorServiceServicer):
+        def OpenDoor(self, request, context):
+            _authorised(sim, context)
+            out = door_pb2.OpenDoorCommandResponse()
+            with sim.lock:
+                if not lease_result(out, request.lease):
+                    out.status = door_pb2.OpenDoorCommandResponse.STATUS_UNKNOWN
+                    return _respond(out, request)
+                out.status, out.message, out.door_command_id = sim.open_door(request.door_command)
+            return _respond(out, request)
+
+        def OpenDoorFeedback(self, request, context):
+            _authorised(sim, context)
+            out = door_pb2.OpenDoorFeedbackResponse()
+            with sim.lock:
+                out.feedback.status = sim.door_feedback(request.door_command_id)
+            out.status = basic_command_pb2.RobotCommandFeedbackStatus.STATUS_PROCESSING
+            return _respond(out, request)
+
     ca, cert, key = make_tls(tls_folder)
     server = grpc.server(futures.ThreadPoolExecutor(max_workers=16))
     for servicer, add in (
@@ -765,6 +849,7 @@ def build_server(sim: SpotApiSim, port: int, tls_folder: Path, host: str = "127.
         (Power(), power_service_pb2_grpc.add_PowerServiceServicer_to_server),
         (RobotState(), robot_state_service_pb2_grpc.add_RobotStateServiceServicer_to_server),
         (RobotCommand(), robot_command_service_pb2_grpc.add_RobotCommandServiceServicer_to_server),
+        (Door(), door_service_pb2_grpc.add_DoorServiceServicer_to_server),
     ):
         add(servicer, server)
     creds = grpc.ssl_server_credentials([(key.read_bytes(), cert.read_bytes())])
@@ -782,19 +867,29 @@ class SpotApiServer:
         username: str = "user",
         password: str = "password",
         host: str = "127.0.0.1",
+        lab_view: Path | None = None,
+        start_pose: tuple[float, float, float] | None = None,
     ):
         from hardware import description as desc
+        from sim.lab import ROBOT_START
         from sim.robot import SimRobot
 
-        self.robot = SimRobot(arm_q=desc.ARM_READY)
+        self.robot = SimRobot(base_pose=start_pose or ROBOT_START, arm_q=desc.ARM_READY)
         self.sim = SpotApiSim(self.robot, username, password)
         self.tls_folder = Path(tls_folder) if tls_folder else Path.home() / ".config" / "teleop" / "spot-api-tls"
         self.server, self.port, self.ca = build_server(self.sim, port, self.tls_folder, host)
+        self.lab_view = None
+        if lab_view is not None:
+            from sim.lab_view import LabViewServer
+
+            self.lab_view = LabViewServer(self.robot, lab_view)
 
     def start(self) -> SpotApiServer:
         self.robot.start()
         self.sim.start()
         self.server.start()
+        if self.lab_view is not None:
+            self.lab_view.start()
         return self
 
     def timing(self) -> dict:
@@ -803,6 +898,8 @@ class SpotApiServer:
         return {"arm_received": list(self.sim.arm_received), "arm_onsets": list(self.robot.arm_onsets)}
 
     def stop(self) -> None:
+        if self.lab_view is not None:
+            self.lab_view.close()
         self.server.stop(grace=0.5).wait()
         self.sim.stop()
         self.robot.close()

@@ -34,6 +34,7 @@ GRIPPER_OPEN_RAD = 1.5708
 USERNAME_VAR, PASSWORD_VAR = "SPOT_USERNAME", "SPOT_PASSWORD"
 RECONNECT_AFTER = 1.0  # s of failing state reads: the connection is gone
 RECONNECT_EVERY = 2.0  # s between reconnection attempts
+DOOR_TIMEOUT = 45.0  # s for the door behaviour to report the door open
 
 
 @dataclass(frozen=True)
@@ -82,6 +83,7 @@ class SpotRobot(Robot):
         # placeholder state above must never become a target.
         self._state_known = False
         self.expired_commands = 0  # base commands the robot refused as arriving after their end time
+        self._doors: dict[str, str] = {}  # door -> "opening", "open" or "failed: why"
         self._gripper: float | None = None
         self._gripper_sent: float | None = None
         self._state = RobotState(
@@ -260,11 +262,71 @@ class SpotRobot(Robot):
             LocalGrid(float(s.base_pose[0]), float(s.base_pose[1]), 0.1, np.full((1, 1), -1, np.int8)),
         )
 
-    def open_door(self, door_id: str) -> None:
-        raise ValueError(
-            "opening doors on the real Spot goes through its door service, which this backend "
-            "does not drive yet: open it by teleoperation"
-        )
+    def open_door(self, door_id: str, position=None) -> None:
+        """Spot's door behaviour (the door service): the search ray runs from the body to
+        where the S-graph has the door's opening, in the odom frame; the robot grasps the
+        handle, opens the door and reports through the door feedback."""
+        if position is None:
+            raise ValueError("the Spot's door behaviour needs where the door is (the S-graph's door node)")
+        if not self.powered or self.robot is None:
+            raise ValueError("power the robot on first")
+        with self._lock:
+            self._doors[door_id] = "opening"
+        threading.Thread(
+            target=self._open_door, args=(door_id, [float(v) for v in position]), name="spot-door", daemon=True
+        ).start()
+
+    def door_progress(self, door_id: str) -> str:
+        with self._lock:
+            return self._doors.get(door_id, "failed: never asked to open")
+
+    def _open_door(self, door_id: str, position: list[float]) -> None:
+        from bosdyn.api.spot import door_pb2
+        from bosdyn.client.door import DoorClient
+
+        def done(progress: str) -> None:
+            with self._lock:
+                self._doors[door_id] = progress
+            log.info("door %s: %s", door_id, progress)
+
+        try:
+            client = self.robot.ensure_client(DoorClient.default_service_name)
+            x, y, _ = self._state.base_pose
+            request = door_pb2.OpenDoorCommandRequest()
+            grasp = request.door_command.auto_grasp_command
+            grasp.frame_name = "odom"
+            grasp.search_ray_start_in_frame.x, grasp.search_ray_start_in_frame.y = float(x), float(y)
+            grasp.search_ray_start_in_frame.z = float(position[2])
+            end = grasp.search_ray_end_in_frame
+            end.x, end.y, end.z = position[0], position[1], position[2]
+            grasp.hinge_side = door_pb2.DoorCommand.HINGE_SIDE_UNKNOWN
+            grasp.swing_direction = door_pb2.DoorCommand.SWING_DIRECTION_UNKNOWN
+            response = client.open_door(request)
+        except Exception as e:  # the lease refused, or the link
+            done(f"failed: {type(e).__name__}: {e}")
+            return
+        if response.status != door_pb2.OpenDoorCommandResponse.STATUS_OK:  # no door where shown, motors off
+            status = door_pb2.OpenDoorCommandResponse.Status.Name(response.status)
+            done(f"failed: the robot says {status}" + (f" ({response.message})" if response.message else ""))
+            return
+        feedback = door_pb2.DoorCommand.Feedback
+        deadline = time.time() + DOOR_TIMEOUT
+        while time.time() < deadline and not self._stop.is_set():
+            try:
+                status = client.open_door_feedback(
+                    door_pb2.OpenDoorFeedbackRequest(door_command_id=response.door_command_id)
+                ).feedback.status
+            except Exception as e:
+                done(f"failed: {type(e).__name__}: {e}")
+                return
+            if status == feedback.STATUS_COMPLETED:
+                done("open")
+                return
+            if status in (feedback.STATUS_STALLED, feedback.STATUS_NOT_DETECTED):
+                done(f"failed: the robot says {feedback.Status.Name(status)}")
+                return
+            time.sleep(0.2)
+        done(f"failed: not open after {DOOR_TIMEOUT:.0f} s")
 
     # -- the I/O threads ---------------------------------------------------------------
     def _send_loop(self) -> None:

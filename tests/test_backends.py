@@ -89,7 +89,7 @@ class ToyRobot(Robot):
     def perceive(self):
         return PerceptionEvent(time.monotonic(), self.pose.copy(), [], LocalGrid(0, 0, 0.1, np.zeros((2, 2), np.int8)))
 
-    def open_door(self, door_id):
+    def open_door(self, door_id, position=None):
         raise ValueError("the toy robot has no doors")
 
 

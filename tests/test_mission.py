@@ -152,3 +152,24 @@ def test_a_person_in_a_headset_answers_the_autonomy_over_https(tmp_path, capsys)
         "arrived_home"
     )
     assert (tmp_path / "mission" / "report.html").exists() and (tmp_path / "mission" / "map.png").exists()
+
+
+def test_the_mission_through_the_spot_api(tmp_path):
+    """As with a real robot: the sim in its own process behind the Spot API, the server on
+    the Spot backend (the unmodified SDK). The operator powers the Spot on from the page
+    and releases it to the autonomy; the autonomy drives there through the Spot API, finds
+    bottle_1 and asks; the page's arm and the pedal bring it to the box."""
+    report = run(
+        MissionConfig(out_dir=tmp_path, robot="spot", bottles=("bottle_1",), explore_after=False, time_limit=420)
+    )
+    assert "error" not in report, report.get("error")
+    assert report["robot"] == "spot"
+    events = [h["event"] for h in report["handovers"]]
+    # Nothing commanded the robot before the operator took it and released it to the autonomy.
+    assert events[0] == "take_over" and events.index("release") < events.index("request_teleop"), events
+    assert events.index("request_teleop") < events.index("accept") < len(events) - 1 - events[::-1].index("release")
+    assert report["bottles_in_box"]["bottle_1"]
+    assert report["distance_driven_m"] > 1.0
+    spot = report["spot_api"]
+    assert spot["arm_trajectories_taken"] > 50 and spot["fault"] is None, spot
+    assert "powers the Spot on" in " ".join(e["text"] for e in report["narrative"])

@@ -103,6 +103,36 @@ def test_a_door_once_open_loses_its_open_door_edge():
     assert ("p3", "door_1", "openDoor") not in {(u, v, k) for u, v, k, _ in rec.graph.edges()}
 
 
+class DoorRobot:
+    """Only what the openDoor behaviour touches: a door that opens, or the robot's refusal."""
+
+    def __init__(self, progress):
+        self.progress, self.asked = progress, []
+
+    def stop_base(self):
+        pass
+
+    def open_door(self, door_id, position=None):
+        self.asked.append((door_id, position))
+
+    def door_progress(self, door_id):
+        return self.progress.pop(0) if len(self.progress) > 1 else self.progress[0]
+
+
+def test_the_open_door_behaviour_waits_for_the_robot_and_fails_with_its_reason():
+    from sgraph_link.behaviors import DONE, FAILED, RUNNING, OpenDoor
+
+    robot = DoorRobot(["opening", "opening", "open"])
+    b = OpenDoor(robot, "door_1", position=(1.0, 2.0, 1.0), duration=0.5)
+    assert [b.tick(t) for t in (0.0, 0.6, 0.7, 0.8)] == [RUNNING, RUNNING, DONE, DONE]
+    assert robot.asked == [("door_1", (1.0, 2.0, 1.0))]  # shown where the door is, asked once
+    stalled = OpenDoor(DoorRobot(["opening", "failed: the robot says STATUS_STALLED"]), "door_1", duration=0.5)
+    assert [stalled.tick(t) for t in (0.0, 0.1)] == [RUNNING, FAILED]
+    assert "STATUS_STALLED" in stalled.failure
+    slow = OpenDoor(DoorRobot(["opening"]), "door_1", duration=0.5, timeout=5.0)
+    assert slow.tick(0.0) == RUNNING and slow.tick(6.0) == FAILED and "not open" in slow.failure
+
+
 def hand_built() -> SituationalGraph:
     """A(0,0) B(3,0) C(3,4) D(0,4); a hazard H at B, frontiers F1 (narrow, near C) and F2 (wide, at D)."""
     sg = SituationalGraph()

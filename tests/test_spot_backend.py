@@ -5,7 +5,9 @@ import os
 import re
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -307,3 +309,42 @@ def test_the_headset_page_powers_drives_and_moves_the_arm_through_the_spot_api(s
         b.controller(hand="right", buttons={"thumbstick": 0})
         assert wait_for(lambda: rt.estops.engaged, 5)
         assert wait_for(lambda: rt.robot.powered is False, 10), rt.robot.fault()
+
+
+def test_the_door_behaviour_opens_a_door_through_the_spot_api(tmp_path):
+    """The S-graph's openDoor on a Spot: the door service, shown the door's opening, opens
+    the door the robot stands at and says so; a door out of reach or a robot unpowered is
+    refused with the robot's reason."""
+    import math
+
+    from sim.lab_view import RemoteLabView
+    from sim.spot_api_process import SpotApiProcess
+
+    creds = {"SPOT_USERNAME": "officer", "SPOT_PASSWORD": "s3cret"}
+    work = Path(tempfile.mkdtemp(prefix="teleop-door-"))
+    api = SpotApiProcess(work, creds, lab_view=work / "lab.sock", start_pose=(2.6, 9.2, math.pi / 2))
+    robot = None
+    try:
+        lab = RemoteLabView(work / "lab.sock")
+        storage_door = (2.6, 11.0, 1.0)  # the middle of its opening, 1.8 m ahead, clear of its swing
+        robot = connect(api.port, api.ca)
+        with pytest.raises(ValueError, match="power"):
+            robot.open_door("door_storage", storage_door)
+        robot.set_power(True)
+        with pytest.raises(ValueError, match="where the door is"):
+            robot.open_door("door_storage")
+        # The back-room door is 11 m away: the robot finds no door within reach.
+        robot.open_door("door_back", (14.0, 7.0, 1.0))
+        assert wait_for(lambda: robot.door_progress("door_back") != "opening", 10)
+        assert "DOOR_PLANE_NOT_DETECTED" in robot.door_progress("door_back")
+        closed = lab.body_axes("door_storage")
+        robot.open_door("door_storage", storage_door)
+        assert robot.door_progress("door_storage") in ("opening", "open")
+        assert wait_for(lambda: robot.door_progress("door_storage") == "open", 20), robot.door_progress("door_storage")
+        opened = lab.body_axes("door_storage")
+        swung = math.degrees(math.acos(float(np.clip((np.trace(closed.T @ opened) - 1) / 2, -1, 1))))
+        assert swung > 60, f"the panel swung {swung:.0f} degrees"
+    finally:
+        if robot is not None:
+            robot.close()
+        api.stop()

@@ -1,0 +1,51 @@
+"""The lab view: the ground truth a rehearsal reads from the sim in its own process
+(`teleop sim spot-api --lab-view`), over a Unix socket that admits only its key's holder."""
+
+import os
+import stat
+import tempfile
+import time
+from multiprocessing import AuthenticationError
+from multiprocessing.connection import Client
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sim.lab_view import RemoteLabView, key_path
+from sim.spot_api_process import SpotApiProcess
+
+
+def test_the_lab_view_answers_from_the_sim_process_and_refuses_what_it_does_not_know():
+    work = Path(tempfile.mkdtemp(prefix="teleop-lab-view-"))  # private (0700), as the mission's
+    api = SpotApiProcess(work, {"SPOT_USERNAME": "officer", "SPOT_PASSWORD": "pw"}, lab_view=work / "lab.sock")
+    try:
+        assert stat.S_IMODE(os.stat(key_path(work / "lab.sock")).st_mode) == 0o600
+        lab = RemoteLabView(work / "lab.sock")
+        t0 = lab.state().time
+        deadline = time.time() + 10
+        while lab.state().time - t0 < 0.2 and time.time() < deadline:
+            time.sleep(0.05)
+        assert lab.state().time - t0 >= 0.2, "the sim runs in its own process"
+        # Placing an object moves it in that process; the view reads it back.
+        start = lab.body_position("bottle_1")
+        lab.place_object("bottle_1", start + [0.0, 0.05, 0.002])
+        assert np.linalg.norm(lab.body_position("bottle_1")[:2] - (start[:2] + [0.0, 0.05])) < 0.01
+        axes = lab.body_axes("arm_tool")
+        assert np.allclose(axes.T @ axes, np.eye(3), atol=1e-6)
+        assert any(hx > 0.2 and hy > 0.2 for _, _, hx, hy in lab.table_tops())
+        seen = lab.perceive()
+        assert seen.grid.cells.size > 100 and np.allclose(seen.pose, lab.state().base_pose, atol=0.05)
+        # Anything but the listed questions is refused with a clear error; the view goes on.
+        with pytest.raises(RuntimeError, match="does not answer 'command_base'"):
+            lab._ask("command_base", 1.0, 0.0, 0.0)
+        with pytest.raises(RuntimeError, match="KeyError|ValueError"):
+            lab.body_position("no_such_body")
+        assert lab.tool_position().shape == (3,)
+        lab.close()
+        # A caller without the key is turned away.
+        with pytest.raises(AuthenticationError):
+            Client(str(work / "lab.sock"), family="AF_UNIX", authkey=b"not the key")
+        assert RemoteLabView(work / "lab.sock").state().time > t0, "still answering the keyholder"
+    finally:
+        api.stop()
