@@ -134,6 +134,7 @@ class ControlLoop:
         self.stalls = 0  # times the network thread went quiet for longer than the timeout
         self.live = False
         self.engaged = False
+        self.arm_command = None
         self._measured_at = -math.inf  # when the clutch-out arm was last compared with the robot's
         self.base_velocity = (0.0, 0.0)
         self.base_source = "none"
@@ -301,6 +302,7 @@ class ControlLoop:
                 rate_log.warning("arm-resync", "the arm is not where it was held: holding it where it is")
         cmd = self.arm.tick(now)
         self.engaged = cmd.engaged
+        self.arm_command = cmd  # what the robot was last asked (the record samples it)
         try:
             self.robot.command_arm(cmd.q)
             self.robot.command_gripper(cmd.gripper)

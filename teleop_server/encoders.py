@@ -6,7 +6,8 @@ milliseconds a frame. The low-latency encoder keeps aiortc's packetisation and r
 control and changes what costs time: preset ultrafast, zero-latency tuning, level
 4.0, two slice threads, and a VBV buffer of about one frame so no frame balloons.
 Every encoder here reports each frame's encode start and end (the latency benchmark's
-"encode" stage).
+"encode" stage); the low-latency one also hands each access unit, as streamed, to the
+run's record, and makes a keyframe when the record asks for one.
 """
 
 from __future__ import annotations
@@ -19,14 +20,22 @@ import av
 from aiortc.codecs.h264 import H264Encoder
 
 OnEncoded = Callable[[object, float, float, int], None]  # (frame, start, end, bytes)
+OnAccessUnit = Callable[[int, object, bytes], None]  # (encoder id, frame, Annex B access unit)
 
 
 class LowLatencyH264Encoder(H264Encoder):
     """aiortc's H.264 packetisation over libx264 ultrafast/zero-latency, timed per frame."""
 
-    def __init__(self, fps: float = 30.0):
+    def __init__(
+        self,
+        fps: float = 30.0,
+        on_access_unit: OnAccessUnit | None = None,
+        keyframe_wanted: Callable[[], bool] | None = None,
+    ):
         super().__init__()
         self.fps = fps
+        self.on_access_unit = on_access_unit
+        self.keyframe_wanted = keyframe_wanted
 
     def _encode_frame(self, frame: av.VideoFrame, force_keyframe: bool):
         if self.codec and (
@@ -37,6 +46,8 @@ class LowLatencyH264Encoder(H264Encoder):
             self.buffer_data = b""
             self.buffer_pts = None
             self.codec = None
+        if self.keyframe_wanted is not None and self.keyframe_wanted():
+            force_keyframe = True
         frame.pict_type = av.video.frame.PictureType.I if force_keyframe else av.video.frame.PictureType.NONE
         if self.codec is None:
             rate = int(round(self.fps))
@@ -58,6 +69,11 @@ class LowLatencyH264Encoder(H264Encoder):
             }
             self.codec.profile = "Baseline"
         data = b"".join(bytes(p) for p in self.codec.encode(frame))
+        if data and self.on_access_unit is not None:
+            try:
+                self.on_access_unit(id(self), frame, data)
+            except Exception:
+                pass  # the record's trouble is never the stream's
         if data:
             yield from self._split_bitstream(data)
 
@@ -92,7 +108,13 @@ class TimedEncoder:
             setattr(self.inner, name, value)
 
 
-def install(low_latency: bool, fps: float, on_encoded: OnEncoded) -> None:
+def install(
+    low_latency: bool,
+    fps: float,
+    on_encoded: OnEncoded,
+    on_access_unit: OnAccessUnit | None = None,
+    keyframe_wanted: Callable[[], bool] | None = None,
+) -> None:
     """Make aiortc's senders use these encoders (the factory lives in one place)."""
     import aiortc.codecs as codecs
     import aiortc.rtcrtpsender as sender
@@ -102,7 +124,7 @@ def install(low_latency: bool, fps: float, on_encoded: OnEncoded) -> None:
 
     def get_encoder(codec):
         if low_latency and codec.mimeType.lower() == "video/h264":
-            inner = LowLatencyH264Encoder(fps)
+            inner = LowLatencyH264Encoder(fps, on_access_unit, keyframe_wanted)
         else:
             inner = original(codec)
         return TimedEncoder(inner, on_encoded) if codec.mimeType.lower().startswith("video/") else inner

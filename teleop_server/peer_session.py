@@ -174,6 +174,9 @@ class PeerSession:
             return
         self.received["pose"] += 1
         self.pose_oneway.append(arrival * 1e3 - msg.t)
+        record = getattr(self.runtime, "record", None)
+        if record is not None:
+            record.pose(self, msg)
         reason = self.runtime.control.submit(self.id, msg)
         if reason is not None:
             self.rejected.add(f"pose: {reason}")

@@ -97,7 +97,20 @@ class TeleopRuntime:
         self.frames = FrameSource(self.camera, rgb=not self.low_latency)
         from teleop_server import encoders
 
-        encoders.install(self.low_latency, v.fps, self.frames.on_encoded)
+        self.record = None
+        if config.record is not None:
+            if not (self.low_latency and v.codec == "h264"):
+                raise ValueError("--record keeps the streamed H.264 itself: it needs --codec h264 (low-latency)")
+            from teleop_server.mission_record import MissionRecord
+
+            self.record = MissionRecord(self, config.record)
+        encoders.install(
+            self.low_latency,
+            v.fps,
+            self.frames.on_encoded,
+            on_access_unit=self._recorded_access_unit if self.record else None,
+            keyframe_wanted=self.record.keyframe_wanted if self.record else None,
+        )
         self.inputs = make_inputs(config) if inputs is None else list(inputs)
         self.estops = EStopLatch()
         self.faults: dict[str, str] = {}  # loop -> what the watchdog saw; health says 503 while any
@@ -134,6 +147,8 @@ class TeleopRuntime:
         self.control.start()
         if self.authority is not None:
             self.authority.start()
+        if self.record is not None:
+            self.record.start()
         self.started = time.time()
         self._tasks = [
             asyncio.ensure_future(self._reap_sessions()),
@@ -218,6 +233,11 @@ class TeleopRuntime:
         self.robot.stop_base()
         self.camera.stop()
         self.robot.close()
+        if self.record is not None:
+            self.record.close()
+
+    def _recorded_access_unit(self, encoder_id: int, video_frame, data: bytes) -> None:
+        self.record.access_unit(encoder_id, self.frames.capture_time_of(video_frame), data)
 
     # -- sessions --------------------------------------------------------------------
     async def open_session(
@@ -405,6 +425,7 @@ class TeleopRuntime:
             "hold": c.hold_reason,
             "frame_age_ms": self.frames.age() * 1e3,
             "faults": self.faults,
+            "recording": None if self.record is None else self.record.recorder.status(),
             "arm_engaged": c.engaged,
             "grip_again": c.arm.needs_release,
             "gripper_follows": c.arm.gripper_follows,

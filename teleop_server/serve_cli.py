@@ -167,6 +167,14 @@ def add_parser(sub) -> None:
         help="append the mission timeline here (JSON lines; default: STATE_DIR/timeline.jsonl)",
     )
     p.add_argument("--state-dir", type=Path, default=DEFAULT_STATE_DIR, help="where the certificate is kept")
+    p.add_argument(
+        "--record",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="record the run (video as streamed, robot, operator, authority, S-graph, log) as MCAP files "
+        "with a hash-chained manifest, in a new folder under DIR; check it with teleop record verify",
+    )
     p.set_defaults(func=_cmd_serve)
 
 
@@ -184,6 +192,7 @@ def config_from_args(args):
         camera=args.camera[0],
         camera_options=_camera_options(args),
         state_dir=args.state_dir,
+        record=args.record,
         loopback_ice=args.loopback_ice,
         inputs=inputs,
         video=VideoSettings(

@@ -151,6 +151,13 @@ class FrameSource:
             if t is not None and t.encode_end is None:
                 t.encode_start, t.encode_end, t.encoded_bytes = start, end, nbytes
 
+    def capture_time_of(self, video_frame) -> float | None:
+        """When the camera captured the frame an encoder is encoding (None: unknown)."""
+        with self._lock:
+            number = self._pending.get(id(video_frame))
+            t = self.times.get(number) if number is not None else None
+            return None if t is None else t.capture
+
     def frame_times(self, number: int) -> FrameTimes | None:
         with self._lock:
             return self.times.get(number)

@@ -1,0 +1,41 @@
+"""`teleop record verify DIR`: is every file of a record there, unaltered, in order?"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def _cmd_verify(args) -> int:
+    from recording.manifest import MANIFEST, verify
+
+    folders = (
+        [args.folder]
+        if (args.folder / MANIFEST).exists()
+        else sorted(p.parent for p in args.folder.glob(f"*/{MANIFEST}"))
+    )
+    if not folders:
+        print(f"no {MANIFEST} in {args.folder} or its folders")
+        return 2
+    bad = 0
+    for folder in folders:
+        problems = verify(folder)
+        if problems:
+            bad += 1
+            print(f"{folder}: ALTERED OR INCOMPLETE")
+            for p in problems:
+                print(f"  {p}")
+        else:
+            print(f"{folder}: intact")
+    return 1 if bad else 0
+
+
+def add_parser(sub) -> None:
+    rec = sub.add_parser("record", help="the mission record: check its tamper evidence")
+    rec_sub = rec.add_subparsers(dest="record_command", required=True, metavar="ACTION")
+    v = rec_sub.add_parser(
+        "verify",
+        help="check a record's files against its manifest (hashes, chain, nothing missing or added)",
+        description="Exit 0 when intact; 1 naming each file altered, missing or added; 2 when there is no record.",
+    )
+    v.add_argument("folder", type=Path, help="a record folder (with manifest.json) or a folder of them")
+    v.set_defaults(func=_cmd_verify)

@@ -1,0 +1,291 @@
+"""What the server records of a run (`teleop serve --record DIR`): taps into a
+`recording.session.SessionRecorder`.
+
+- the stereo video as the H.264 access units the first streaming encoder sent
+  (`/video/stereo`, with each eye's lens as `/camera/{left,right}/calibration`);
+- the robot's state, its body in the world (`/tf`), and what the control loop last asked
+  of it (arm targets, gripper, base velocity and its source: the pedal or a stick), at
+  20 Hz from a thread of its own;
+- the operator's head and controllers as they arrive (`/operator/head`,
+  `/operator/{left,right}`, with grip, trigger, sticks and buttons on `/operator/input`);
+- every authority transition, the autonomy's requests and answers among them
+  (`/authority`), the S-graph's summary each second (`/sgraph`), the server's log (`/log`).
+
+Nothing here runs on the control or video paths but a queue put.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import platform
+import threading
+import time
+from importlib import metadata
+from pathlib import Path
+
+from recording.session import RecordingSettings, SessionRecorder
+
+log = logging.getLogger(__name__)
+
+SAMPLE_HZ = 20.0
+
+
+def _ns(t: float) -> int:
+    return int(t * 1e9)
+
+
+def annexb_has_idr(data: bytes) -> bool:
+    """Whether an Annex B access unit holds an IDR slice (NAL type 5): a keyframe."""
+    i = data.find(b"\x00\x00\x01")
+    while 0 <= i < len(data) - 3:
+        if data[i + 3] & 0x1F == 5:
+            return True
+        i = data.find(b"\x00\x00\x01", i + 3)
+    return False
+
+
+class _LogToRecord(logging.Handler):
+    def __init__(self, recorder: SessionRecorder):
+        super().__init__(level=logging.INFO)
+        self.recorder = recorder
+
+    def emit(self, record: logging.LogRecord) -> None:
+        from foxglove.messages import Log, LogLevel, Timestamp
+
+        level = {
+            logging.DEBUG: LogLevel.Debug,
+            logging.INFO: LogLevel.Info,
+            logging.WARNING: LogLevel.Warning,
+            logging.ERROR: LogLevel.Error,
+            logging.CRITICAL: LogLevel.Fatal,
+        }.get(record.levelno, LogLevel.Unknown)
+        t = _ns(record.created)
+        try:
+            message = record.getMessage()
+        except Exception:
+            message = str(record.msg)
+        self.recorder.log(
+            t,
+            Log(
+                timestamp=Timestamp(sec=t // 10**9, nsec=t % 10**9),
+                level=level,
+                message=message,
+                name=record.name,
+                file=record.filename,
+                line=record.lineno,
+            ),
+        )
+
+
+class MissionRecord:
+    """The run's record: started with the server, closed with it."""
+
+    def __init__(self, runtime, root: Path, settings: RecordingSettings | None = None):
+        self.rt = runtime
+        cfg = runtime.config
+        folder = Path(root) / time.strftime("%Y%m%d-%H%M%S", time.gmtime())
+        try:
+            version = metadata.version("spot-immersive-teleop")
+        except metadata.PackageNotFoundError:
+            version = "unknown"
+        self.operators: list[str] = []
+        self.recorder = SessionRecorder(
+            folder,
+            {
+                "server": platform.node(),
+                "software": f"teleop {version}",
+                "robot": cfg.robot,
+                "camera": cfg.camera,
+                "autonomy": cfg.autonomy,
+            },
+            settings,
+            on_error=self._failed,
+        )
+        self._video_encoder: int | None = None
+        self._video_seen = 0.0
+        self._calibrated = False
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._sample, name="record-sampler", daemon=True)
+        self._log = _LogToRecord(self.recorder)
+
+    @property
+    def folder(self) -> Path:
+        return self.recorder.folder
+
+    def start(self) -> None:
+        logging.getLogger().addHandler(self._log)
+        if self.rt.authority is not None:
+            self.rt.authority.handover.listen(self._authority)
+        self._thread.start()
+        log.info("recording to %s", self.folder)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+        logging.getLogger().removeHandler(self._log)
+        self.recorder.close(operators=self.operators)
+
+    def _failed(self, message: str) -> None:
+        loop = self.rt.loop
+        if loop is not None and not loop.is_closed():
+            loop.call_soon_threadsafe(self.rt.broadcast, {"type": "error", "message": message})
+
+    # -- taps (called on other threads) ----------------------------------------------
+    def keyframe_wanted(self) -> bool:
+        """Asked by the encoder before each frame: the recorder wants a file to start."""
+        wanted = self.recorder.keyframe_wanted
+        if wanted.is_set():
+            wanted.clear()
+            return True
+        return False
+
+    def access_unit(self, encoder_id: int, capture_time: float | None, data: bytes) -> None:
+        """An encoded frame, as streamed. One encoder's stream is recorded; when it stops
+        (its viewer left) the next encoder's is, from its next keyframe."""
+        now = time.monotonic()
+        if self._video_encoder != encoder_id:
+            if self._video_encoder is not None and now - self._video_seen < 2.0:
+                return
+            self._video_encoder = encoder_id
+            self.recorder.keyframe_wanted.set()
+        self._video_seen = now
+        self._calibrate()
+        t = capture_time if capture_time is not None else time.time()
+        self.recorder.video("/video/stereo", _ns(t), data, annexb_has_idr(data))
+
+    def pose(self, session, msg) -> None:
+        from foxglove.messages import Pose, PoseInFrame, Quaternion, Timestamp, Vector3
+
+        t = _ns(time.time())
+        stamp = Timestamp(sec=t // 10**9, nsec=t % 10**9)
+
+        def frame(p):
+            (x, y, z), (qx, qy, qz, qw) = p.position, p.orientation
+            return PoseInFrame(
+                timestamp=stamp,
+                frame_id="xr_local",
+                pose=Pose(position=Vector3(x=x, y=y, z=z), orientation=Quaternion(x=qx, y=qy, z=qz, w=qw)),
+            )
+
+        if msg.head is not None:
+            self.recorder.pose("/operator/head", t, frame(msg.head))
+        inputs = {}
+        for side, h in msg.hands.items():
+            self.recorder.pose(f"/operator/{side}", t, frame(h.pose))
+            inputs[side] = {"grip": h.grip, "trigger": h.trigger, "axes": list(h.axes), "buttons": list(h.buttons)}
+        self.recorder.json(
+            "/operator/input", t, {"session": session.name, "seq": msg.seq, "source": msg.source, "hands": inputs}
+        )
+
+    def _authority(self, transition, source: str) -> None:
+        s = transition.after
+        if transition.accepted and s.commander == "operator" and self.rt.arbiter.holder:
+            holder = self.rt.sessions.get(self.rt.arbiter.holder)
+            if holder is not None and holder.name not in self.operators:
+                self.operators.append(holder.name)
+        self.recorder.json(
+            "/authority",
+            _ns(time.time()),
+            {
+                "event": transition.event,
+                "source": source,
+                "accepted": transition.accepted,
+                "reason": transition.reason,
+                "commander": s.commander,
+                "level": s.level,
+                "pending": None if s.pending is None else {"id": s.pending.id, "reason": s.pending.reason},
+                "estopped": s.estopped,
+                "link": s.link,
+            },
+        )
+
+    def _calibrate(self) -> None:
+        if self._calibrated:
+            return
+        lenses = getattr(self.rt.frames, "lenses", None)
+        if not lenses:
+            return
+        from foxglove.messages import CameraCalibration, Timestamp
+
+        t = _ns(time.time())
+        for side, lens in zip(("left", "right"), lenses):
+            f = lens.radius / math.radians(lens.fov_deg / 2)  # equidistant: r = f theta
+            k = [f, 0.0, lens.cx, 0.0, f, lens.cy, 0.0, 0.0, 1.0]
+            self.recorder.calibration(
+                f"/camera/{side}/calibration",
+                t,
+                CameraCalibration(
+                    timestamp=Timestamp(sec=t // 10**9, nsec=t % 10**9),
+                    frame_id=f"{side}_eye",
+                    width=lens.width,
+                    height=lens.height,
+                    distortion_model="kannala_brandt",
+                    D=list(lens.distortion) or [0.0, 0.0, 0.0, 0.0],
+                    K=k,
+                    R=[1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0],
+                    P=[f, 0.0, lens.cx, 0.0, 0.0, f, lens.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+                ),
+            )
+        self._calibrated = True
+
+    # -- the sampler thread ----------------------------------------------------------
+    def _sample(self) -> None:
+        from foxglove.messages import FrameTransform, Quaternion, Timestamp, Vector3
+
+        period, last_graph = 1.0 / SAMPLE_HZ, 0.0
+        while not self._stop.wait(period):
+            try:
+                now = time.time()
+                t = _ns(now)
+                st = self.rt.robot.state()
+                c = self.rt.control
+                cmd = c.arm_command
+                self.recorder.json(
+                    "/robot/state",
+                    t,
+                    {
+                        "robot_time": st.time,
+                        "base_pose": st.base_pose.tolist(),
+                        "base_velocity": st.base_velocity.tolist(),
+                        "arm_q": st.arm_q.tolist(),
+                        "arm_dq": st.arm_dq.tolist(),
+                        "gripper": st.gripper_opening,
+                        "fault": self.rt.robot.fault(),
+                    },
+                )
+                self.recorder.json(
+                    "/robot/command",
+                    t,
+                    {
+                        "commander": c.commander(),
+                        "engaged": c.engaged,
+                        "hold": c.hold_reason,
+                        "arm_q": None if cmd is None else [float(v) for v in cmd.q],
+                        "gripper": None if cmd is None else float(cmd.gripper),
+                        "base_velocity": list(c.base_velocity),
+                        "base_source": c.base_source,
+                        "estopped": self.rt.estops.engaged,
+                    },
+                )
+                x, y, yaw = (float(v) for v in st.base_pose)
+                self.recorder.transform(
+                    "/tf",
+                    t,
+                    FrameTransform(
+                        timestamp=Timestamp(sec=t // 10**9, nsec=t % 10**9),
+                        parent_frame_id="world",
+                        child_frame_id="body",
+                        translation=Vector3(x=x, y=y, z=float(st.base_height)),
+                        rotation=Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)),
+                    ),
+                )
+                if self.rt.authority is not None and now - last_graph >= 1.0:
+                    last_graph = now
+                    auto = self.rt.authority.autonomy
+                    if auto is not None:
+                        with auto.lock:
+                            summary = auto.graph.summary()
+                        self.recorder.json("/sgraph", t, summary)
+            except Exception:
+                log.exception("recording: a sample failed")

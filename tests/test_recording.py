@@ -1,0 +1,178 @@
+"""The mission record: a session through the real server, written with the Foxglove SDK,
+read back with the reference MCAP reader, checked by its manifest; and a disk that
+fills up (a real 160 KiB tmpfs) stops the recording, not the robot or the video."""
+
+import asyncio
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import av
+import numpy as np
+from helpers import local_config, until
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+
+from clients.python_client import TeleopClient, hand
+from recording.manifest import verify
+from recording.session import RecordingSettings
+from teleop_server import frame_marker
+from teleop_server.serve import ServerThread
+
+HEAD = {"p": [0.0, 1.6, 0.0], "q": [0.0, 0.0, 0.0, 1.0]}
+HAND0 = np.array([0.2, 1.2, -0.4])
+
+EXPECTED_SCHEMAS = {
+    "/video/stereo": "foxglove.CompressedVideo",
+    "/camera/left/calibration": "foxglove.CameraCalibration",
+    "/camera/right/calibration": "foxglove.CameraCalibration",
+    "/tf": "foxglove.FrameTransform",
+    "/operator/head": "foxglove.PoseInFrame",
+    "/operator/right": "foxglove.PoseInFrame",
+    "/operator/input": "teleop.operator.input",
+    "/robot/state": "teleop.robot.state",
+    "/robot/command": "teleop.robot.command",
+    "/authority": "teleop.authority",
+    "/sgraph": "teleop.sgraph",
+    "/log": "foxglove.Log",
+}
+
+
+async def _operate(server, seconds: float) -> TeleopClient:
+    c = TeleopClient(server.url, server.config.token, name="officer")
+    await c.connect()
+    await asyncio.wait_for(c.first_frame.wait(), 20)
+    rt = server.runtime
+    assert await until(lambda: rt.arbiter.holder == c.session_id, 5)
+    n = int(seconds * 60)
+    for i in range(n):
+        grip = 0.0 if i < 20 else 1.0  # released first, then a fresh grip
+        c.send_pose(right=hand(HAND0 + [0.0, 0.05 * i / n, 0.0], grip=grip), head=HEAD)
+        await asyncio.sleep(1 / 60)
+    return c
+
+
+def _nal_types(data: bytes) -> set:
+    return {data[i + 3] & 0x1F for i in range(len(data) - 3) if data[i : i + 3] == b"\x00\x00\x01"}
+
+
+def _messages(path: Path):
+    """(topic, schema name, log time, decoded message) of one file, in file order."""
+    factory = DecoderFactory()
+    with open(path, "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            if channel.message_encoding == "json":
+                decoded = json.loads(message.data)
+            else:
+                decoded = factory.decoder_for(channel.message_encoding, schema)(message.data)
+            yield channel.topic, schema.name, message.log_time, decoded
+
+
+def test_a_session_through_the_server_is_recorded_and_its_manifest_catches_tampering(tmp_path):
+    cfg = local_config(record=tmp_path / "record", autonomy="builtin", start_level=None)
+    with ServerThread(cfg) as server:
+        # Small files, so that it rotates.
+        server.runtime.record.recorder.settings = RecordingSettings(max_bytes=80_000, chunk_bytes=32_000)
+
+        async def body():
+            c = await _operate(server, 4.0)
+            await c.close()
+            return {marker for marker, _ in c.frames}
+
+        streamed = asyncio.run(body())
+        folder = server.runtime.record.folder
+    files = sorted(folder.glob("*.mcap"))
+    assert len(files) >= 2, "rotated by size"
+    schemas, first_video, commands, operators = {}, None, [], set()
+    for path in files:
+        last, topics = 0, []
+        for topic, schema, t, msg in _messages(path):
+            schemas[topic] = schema
+            topics.append(topic)
+            assert t >= last, f"{path.name}: the log time went back on {topic}"
+            last = t
+            if topic == "/video/stereo":
+                if first_video is None:
+                    first_video = msg
+                if topics.count("/video/stereo") == 1:  # the file's first frame: an IDR slice (NAL 5)
+                    assert _nal_types(msg.data) & {5}, (path.name, _nal_types(msg.data))
+            if topic == "/robot/command":
+                commands.append(msg)
+            if topic == "/operator/input":
+                operators.add(msg["session"])
+        # Each file has the lens at its top and opens its video at a keyframe: it plays alone.
+        assert topics.index("/camera/left/calibration") < topics.index("/video/stereo"), path.name
+    for topic, name in EXPECTED_SCHEMAS.items():
+        assert schemas.get(topic) == name, (topic, schemas.get(topic))
+    # The first access unit is a keyframe (SPS/PPS with it) that decodes alone to a
+    # picture the client was streamed: its frame-number marker reads back.
+    assert first_video.format == "h264" and first_video.data.startswith(b"\x00\x00\x00\x01\x67")
+    codec = av.CodecContext.create("h264", "r")
+    pictures = list(codec.decode(av.Packet(first_video.data))) + list(codec.decode(None))
+    assert pictures, "the first recorded frame must decode by itself"
+    picture = pictures[0]
+    luma = picture.to_ndarray(format="yuv420p")[: picture.height]
+    layout = frame_marker.MarkerLayout.for_frame(picture.height, picture.width // 2)
+    marker = frame_marker.read(luma, layout)
+    assert marker is not None and min(streamed) - 30 <= marker <= max(streamed), (marker, min(streamed))
+    # The operator and what the robot was asked: the grip engaged the clutch.
+    assert operators == {"officer"}
+    assert any(cmd["engaged"] for cmd in commands) and all(cmd["commander"] for cmd in commands)
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert manifest["session"]["operators"] == ["officer"] and manifest["session"]["robot"] == "sim"
+    # The manifest: intact; then one byte changed, a file removed, a file added.
+    assert verify(folder) == []
+    cli = [sys.executable, "-m", "teleop_server.cli", "record", "verify", str(folder)]
+    assert subprocess.run(cli, capture_output=True, text=True).returncode == 0
+    data = bytearray(files[1].read_bytes())
+    data[len(data) // 2] ^= 0x01
+    files[1].write_bytes(bytes(data))
+    problems = verify(folder)
+    assert problems == [f"{files[1].name}: altered (its SHA-256 differs from the manifest's)"], problems
+    files[0].unlink()
+    (folder / "extra.mcap").write_bytes(b"\x89MCAP0\r\n")
+    problems = verify(folder)
+    assert f"{files[0].name}: missing" in problems and "extra.mcap: not in the manifest (added afterwards)" in problems
+    out = subprocess.run(cli, capture_output=True, text=True)
+    assert out.returncode == 1 and files[0].name in out.stdout and files[1].name in out.stdout
+
+
+def test_a_full_disk_stops_the_recording_with_a_message_and_nothing_else(tmp_path):
+    mount = Path(tempfile.mkdtemp(prefix="teleop-full-disk-"))
+    done = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=160k", "tmpfs", str(mount)], capture_output=True, text=True
+    )
+    if done.returncode != 0:
+        raise RuntimeError(f"this test mounts a 160 KiB tmpfs (as root): {done.stderr.strip()}")
+    try:
+        cfg = local_config(record=mount)
+        with ServerThread(cfg) as server:
+            rt = server.runtime
+
+            async def body():
+                c = await _operate(server, 1.0)
+                # The disk fills: the recording stops and says so on every page ...
+                assert await until(lambda: rt.record.recorder.error is not None, 30), rt.record.recorder.status()
+                assert await until(
+                    lambda: any("recording stopped" in e.get("message", "") for e in c.events_of("error")), 5
+                )
+                # ... and the stream and the arm go on.
+                frames = len(c.frames)
+                q0 = rt.robot.state().arm_q.copy()
+                for i in range(120):
+                    c.send_pose(right=hand(HAND0 + [0.0, 0.0, -0.08 * i / 120], grip=1.0), head=HEAD)
+                    await asyncio.sleep(1 / 60)
+                moved = float(np.abs(rt.robot.state().arm_q - q0).max())
+                more = len(c.frames) - frames
+                await c.close()
+                return moved, more
+
+            moved, more = asyncio.run(body())
+            error = rt.record.recorder.error
+        assert "No space left on device" in error or "Errno 28" in error, error
+        assert more > 10, "the video goes on"
+        assert moved > 0.01, "the arm still follows the operator"
+    finally:
+        subprocess.run(["umount", "-l", str(mount)], check=False)
