@@ -40,6 +40,7 @@ def _cmd_bench(args) -> int:
             "seconds": args.seconds,
             "playout_compare": args.playout_compare,
             "robots": ("sim", "spot") if args.robot == "spot" else ("sim",),
+            "record": args.record,
         }
     results = module.run(quick=args.quick, out_dir=out_dir, **extra)
     width = max(len(k) for k in results)
@@ -75,6 +76,9 @@ def add_parser(sub) -> None:
         help="spot: also run through the Spot backend against `teleop sim spot-api` in its own process",
     )
     lat.add_argument("--seconds", type=float, default=None, help="length of each run")
+    lat.add_argument(
+        "--record", action="store_true", help="also each run with the server recording it (what recording costs)"
+    )
     lat.add_argument(
         "--playout-compare",
         action="store_true",

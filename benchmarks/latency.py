@@ -57,6 +57,7 @@ class RunSpec:
     # Spot API to `teleop sim spot-api` in its own process (the test pattern as the camera,
     # since the sim's renderer does not cross processes).
     robot: str = "sim"
+    record: bool = False  # the server also records the run (`--record`): what recording costs
 
     @property
     def name(self) -> str:
@@ -64,6 +65,7 @@ class RunSpec:
         if self.pipeline == "low-latency" and self.playout_delay != "zero":
             ours += "-browser-playout"
         where = "" if self.robot == "sim" else "-spot-api"
+        where += "-recording" if self.record else ""
         return f"{self.client}-{ours}-{self.codec}-{2 * self.eye_size}x{self.eye_size}@{self.fps:g}{where}"
 
 
@@ -150,6 +152,9 @@ class Server:
             "1.0",
         ]
         env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+        self.record_dir = state_dir / "record" if spec.record else None
+        if self.record_dir is not None:
+            cmd += ["--record", str(self.record_dir)]
         if self.spot_api is not None:
             cmd += ["--robot", "spot", "--camera", "test-pattern", "--robot-option", "hostname=127.0.0.1"]
             cmd += ["--robot-option", f"port={self.spot_api.port}", "--robot-option", f"ca={self.spot_api.ca}"]
@@ -438,6 +443,9 @@ def run_one(spec: RunSpec, out_dir: Path, progress_bar=None) -> dict:
         raw["arm_onsets"] = robot_timing.get("arm_onsets", [])
         raw["spot_api_arm_received"] = robot_timing.get("arm_received", [])
     result = analyse(spec, raw, client, client["steps"], sent, cpu, wall)
+    if server.record_dir is not None:
+        written = sum(p.stat().st_size for p in server.record_dir.glob("*/*.mcap"))
+        result["record_bytes_per_min"] = 60.0 * written / wall
     (out_dir / "raw").mkdir(parents=True, exist_ok=True)
     (out_dir / "raw" / f"{spec.name}.json").write_text(json.dumps({"raw": raw, "client": client}, default=float))
     return result
@@ -454,6 +462,7 @@ def plan(
     seconds: float | None,
     playout_compare: bool = False,
     robots=("sim",),
+    record: bool = False,
 ) -> list[RunSpec]:
     secs = seconds or (5.0 if quick else 20.0)
     specs = []
@@ -464,6 +473,8 @@ def plan(
                     specs.append(RunSpec("python", codec, eye, fps, "low-latency", secs))
     for client in clients:
         specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs))
+        if record:  # the same run with the recording on, next to it
+            specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs, record=True))
         if playout_compare and client == "browser":
             specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs, playout_delay="browser"))
         if baseline:
@@ -483,13 +494,14 @@ def run(
     seconds: float | None = None,
     playout_compare: bool = False,
     robots=("sim",),
+    record: bool = False,
 ) -> dict:
     from tqdm import tqdm
 
     out_dir = Path(out_dir or "results/latency")
     out_dir.mkdir(parents=True, exist_ok=True)
     results = []
-    for spec in plan(quick, matrix, clients, baseline, seconds, playout_compare, robots):
+    for spec in plan(quick, matrix, clients, baseline, seconds, playout_compare, robots, record):
         with tqdm(total=int(spec.seconds), desc=spec.name, unit="s", mininterval=1.0) as bar:
             results.append(run_one(spec, out_dir, bar))
     (out_dir / "latency.json").write_text(json.dumps(results, indent=1, default=float) + "\n")
@@ -515,6 +527,8 @@ def flatten(results: list[dict]) -> dict:
             flat[f"{n}.commanded_to_spot_api_received_ms_p50"] = received["p50"]
         flat[f"{n}.pedal_to_base_ms_p50"] = r["pedal_to_base_command_ms"]["p50"]
         flat[f"{n}.delivered_fps"] = r["delivered_fps"]
+        if "record_bytes_per_min" in r:
+            flat[f"{n}.record_bytes_per_min"] = r["record_bytes_per_min"]
         flat[f"{n}.camera_fps"] = r["camera_fps"]
     return flat
 
@@ -566,6 +580,10 @@ def report(results: list[dict]) -> str:
             f"| {r['name']} | {_fmt(r['motion_to_photon_stages_ms']['step_to_arm_moving'])} | "
             f"{_fmt(c['arrived_to_applied'])} | {spot} | {_fmt(r['control_tick_ms'])} |"
         )
+    recorded = [r for r in results if "record_bytes_per_min" in r]
+    if recorded:
+        lines += ["", "The record (`--record`): bytes written per minute", "", "| run | MB / min |", "| --- | --- |"]
+        lines += [f"| {r['name']} | {r['record_bytes_per_min'] / 1e6:.1f} |" for r in recorded]
     lines += ["", "Stages (p50 ms):", ""]
     names = sorted({k for r in results for k in r["stages_ms"]}, key=lambda k: STAGE_ORDER.index(k))
     lines.append("| run | " + " | ".join(names) + " |")
