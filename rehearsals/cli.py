@@ -93,3 +93,29 @@ def add_screenshots_parser(sub) -> None:
     shots.add_argument("--out", default="docs/img", help="output folder")
     shots.add_argument("--eye-size", type=int, default=960)
     shots.set_defaults(func=_cmd_screenshots)
+
+
+def _cmd_replay(args) -> int:
+    from rehearsals.replay import replay
+
+    report = replay(args.record, args.out, export=args.export)
+    print(
+        f"{len(report['handovers'])} handovers, {report['distance_driven_m']:.1f} m driven, "
+        f"hazards: {sorted(report['hazards_found'])}; report: {args.out / 'report.html'}"
+    )
+    if args.export:
+        print(f"{args.export} eye: {args.out / (args.export + '_eye.mp4')} ({report['exported_frames']} frames)")
+    return 0
+
+
+def add_replay_parser(sub) -> None:
+    rep = sub.add_parser(
+        "replay",
+        help="the mission report rebuilt from a recording (teleop serve --record)",
+        description="Rebuild report.html and report.json from a record folder or one MCAP file; "
+        "--export writes one eye's video as MP4.",
+    )
+    rep.add_argument("record", type=Path, help="a record folder (MCAP files and manifest.json) or one MCAP file")
+    rep.add_argument("--out", type=Path, default=Path("results/replay"), help="report folder")
+    rep.add_argument("--export", choices=("left", "right"), default=None, help="also one eye's video as MP4")
+    rep.set_defaults(func=_cmd_replay)

@@ -197,6 +197,7 @@ class MissionRecord:
                 "pending": None if s.pending is None else {"id": s.pending.id, "reason": s.pending.reason},
                 "estopped": s.estopped,
                 "link": s.link,
+                "returning": s.returning,
             },
         )
 
@@ -285,7 +286,18 @@ class MissionRecord:
                     auto = self.rt.authority.autonomy
                     if auto is not None:
                         with auto.lock:
-                            summary = auto.graph.summary()
+                            g = auto.graph
+                            summary = g.summary() | {
+                                "hazards": {
+                                    o: {
+                                        "label": g.node(o)["label"],
+                                        "status": g.node(o)["status"],
+                                        "position": [float(v) for v in g.node(o)["position"]],
+                                    }
+                                    for o in g.nodes("object")
+                                    if g.node(o)["label"] in ("bottle", "person", "chemical_container")
+                                }
+                            }
                         self.recorder.json("/sgraph", t, summary)
             except Exception:
                 log.exception("recording: a sample failed")

@@ -145,10 +145,10 @@ class TeleopRuntime:
         for device in self.inputs:
             device.start()
         self.control.start()
+        if self.record is not None:  # first: the autonomy's start is on the record
+            self.record.start()
         if self.authority is not None:
             self.authority.start()
-        if self.record is not None:
-            self.record.start()
         self.started = time.time()
         self._tasks = [
             asyncio.ensure_future(self._reap_sessions()),

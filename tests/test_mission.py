@@ -33,6 +33,7 @@ def test_mission_handover_and_faults(tmp_path):
         explore_after=False,
         time_limit=400,
         faults=("unplug-pedal", "drop-link"),
+        record=True,
     )
     report = run(cfg)
     assert "error" not in report, report.get("error")
@@ -65,6 +66,21 @@ def test_mission_handover_and_faults(tmp_path):
     assert "Timeline of authority" in (tmp_path / "report.html").read_text()
     assert (tmp_path / "map.png").stat().st_size > 20000
     assert len((tmp_path / "timeline.jsonl").read_text().splitlines()) >= len(report["handovers"])
+    # The same figures again from the mission's record alone (teleop replay).
+    from recording.manifest import verify
+    from rehearsals.replay import replay
+
+    (record,) = (tmp_path / "record").iterdir()
+    assert verify(record) == []
+    again = replay(record, tmp_path / "replay")
+    replayed = [h["event"] for h in again["handovers"]]
+    assert replayed[: len(events)] == events, (replayed, events)  # then the page closing
+    assert {k: v["status"] for k, v in again["hazards_found"].items()} == {
+        k: v["status"] for k, v in report["hazards_found"].items()
+    }
+    assert abs(again["distance_driven_m"] - report["distance_driven_m"]) < 0.1 * report["distance_driven_m"] + 0.2
+    level4 = "level 4 (operator)"
+    assert abs(again["time_per_level_s"][level4] - report["time_per_level_s"][level4]) < 3.0
 
 
 def test_the_whole_mission(tmp_path):

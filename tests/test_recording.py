@@ -122,6 +122,17 @@ def test_a_session_through_the_server_is_recorded_and_its_manifest_catches_tampe
     assert any(cmd["engaged"] for cmd in commands) and all(cmd["commander"] for cmd in commands)
     manifest = json.loads((folder / "manifest.json").read_text())
     assert manifest["session"]["operators"] == ["officer"] and manifest["session"]["robot"] == "sim"
+    # The report rebuilt from the record alone, and the left eye as MP4.
+    from rehearsals.replay import replay
+
+    rebuilt = replay(folder, tmp_path / "replay", export="left")
+    assert [h["event"] for h in rebuilt["handovers"]][:1] == ["take_over"], rebuilt["handovers"]
+    assert rebuilt["session"]["operators"] == ["officer"]
+    assert "Timeline of authority" in (tmp_path / "replay" / "report.html").read_text()
+    with av.open(str(tmp_path / "replay" / "left_eye.mp4")) as mp4:
+        exported = [f for f in mp4.decode(video=0)]
+    assert len(exported) == rebuilt["exported_frames"] > 20
+    assert (exported[0].width, exported[0].height) == (picture.width // 2, picture.height)
     # The manifest: intact; then one byte changed, a file removed, a file added.
     assert verify(folder) == []
     cli = [sys.executable, "-m", "teleop_server.cli", "record", "verify", str(folder)]
