@@ -88,6 +88,52 @@ class _Item:
     keyframe: bool = False
 
 
+def _channel(channels: dict, context, item: _Item):
+    """The topic's channel in a Foxglove context: a Foxglove schema for what has one, a
+    named JSON schema for the rest."""
+    ch = channels.get(item.topic)
+    if ch is None:
+        import foxglove
+        from foxglove import channels as fc
+
+        kinds = {
+            "video": fc.CompressedVideoChannel,
+            "calibration": fc.CameraCalibrationChannel,
+            "pose": fc.PoseInFrameChannel,
+            "transform": fc.FrameTransformChannel,
+            "log": fc.LogChannel,
+        }
+        if item.kind in kinds:
+            ch = kinds[item.kind](item.topic, context=context)
+        else:
+            name = "teleop" + item.topic.replace("/", ".")
+            schema = foxglove.Schema(
+                name=name, encoding="jsonschema", data=json.dumps({"type": "object", "title": name}).encode()
+            )
+            ch = foxglove.Channel(item.topic, schema=schema, message_encoding="json", context=context)
+        channels[item.topic] = ch
+    return ch
+
+
+class LiveView:
+    """The Foxglove WebSocket server on this machine (`--foxglove PORT`): a supervisor's
+    Foxglove app sees the session as it is recorded."""
+
+    def __init__(self, port: int, host: str = "127.0.0.1"):
+        import foxglove
+
+        self.context = foxglove.Context()
+        self.server = foxglove.start_server(name="teleop", host=host, port=port, context=self.context)
+        self.port = self.server.port
+        self.channels: dict[str, object] = {}
+
+    def write(self, item: _Item) -> None:
+        _channel(self.channels, self.context, item).log(item.payload, log_time=item.time_ns)
+
+    def close(self) -> None:
+        self.server.stop()
+
+
 class _File:
     """One open MCAP file: its Foxglove context, writer and channels."""
 
@@ -106,34 +152,8 @@ class _File:
         self.last_ns: int | None = None
         self.messages = 0
 
-    def channel(self, item: _Item):
-        ch = self.channels.get(item.topic)
-        if ch is None:
-            import foxglove
-            from foxglove import channels
-
-            ctx = self.context
-            if item.kind == "video":
-                ch = channels.CompressedVideoChannel(item.topic, context=ctx)
-            elif item.kind == "calibration":
-                ch = channels.CameraCalibrationChannel(item.topic, context=ctx)
-            elif item.kind == "pose":
-                ch = channels.PoseInFrameChannel(item.topic, context=ctx)
-            elif item.kind == "transform":
-                ch = channels.FrameTransformChannel(item.topic, context=ctx)
-            elif item.kind == "log":
-                ch = channels.LogChannel(item.topic, context=ctx)
-            else:
-                name = "teleop" + item.topic.replace("/", ".")
-                schema = foxglove.Schema(
-                    name=name, encoding="jsonschema", data=json.dumps({"type": "object", "title": name}).encode()
-                )
-                ch = foxglove.Channel(item.topic, schema=schema, message_encoding="json", context=ctx)
-            self.channels[item.topic] = ch
-        return ch
-
     def write(self, item: _Item) -> None:
-        self.channel(item).log(item.payload, log_time=item.time_ns)
+        _channel(self.channels, self.context, item).log(item.payload, log_time=item.time_ns)
         self.first_ns = item.time_ns if self.first_ns is None else self.first_ns
         self.last_ns = item.time_ns
         self.messages += 1
@@ -150,11 +170,19 @@ class _File:
 class SessionRecorder:
     """The session's record in `folder`: numbered MCAP files and their manifest."""
 
-    def __init__(self, folder: Path, session: dict, settings: RecordingSettings | None = None, on_error=None):
+    def __init__(
+        self,
+        folder: Path,
+        session: dict,
+        settings: RecordingSettings | None = None,
+        on_error=None,
+        live: LiveView | None = None,
+    ):
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True, mode=0o700)
         self.settings = settings or RecordingSettings()
         self.on_error = on_error
+        self.live = live
         self.stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
         self.manifest = Manifest(self.folder, {"started": time.time(), **session})
         self.error: str | None = None
@@ -219,6 +247,8 @@ class SessionRecorder:
         """Write what is queued, close the file, and add `session` fields to the manifest."""
         self._q.put(None)
         self._thread.join(timeout=30)
+        if self.live is not None:
+            self.live.close()
         if session and self.error is None:
             self.manifest.update_session(ended=time.time(), **session)
 
@@ -256,6 +286,12 @@ class SessionRecorder:
         self._last_ns = item.time_ns
         self._file.write(item)
         self.written += 1
+        if self.live is not None:
+            try:
+                self.live.write(item)
+            except Exception:
+                log.exception("the live view failed; it stops, the recording goes on")
+                self.live = None
 
     def _rotation_due(self) -> bool:
         f, s = self._file, self.settings

@@ -24,7 +24,7 @@ import time
 from importlib import metadata
 from pathlib import Path
 
-from recording.session import RecordingSettings, SessionRecorder
+from recording.session import LiveView, RecordingSettings, SessionRecorder
 
 log = logging.getLogger(__name__)
 
@@ -90,6 +90,9 @@ class MissionRecord:
         except metadata.PackageNotFoundError:
             version = "unknown"
         self.operators: list[str] = []
+        self.live = LiveView(cfg.foxglove_port) if cfg.foxglove_port is not None else None
+        if self.live is not None:
+            log.warning("the live Foxglove view: ws://127.0.0.1:%d (this machine only)", self.live.port)
         self.recorder = SessionRecorder(
             folder,
             {
@@ -101,6 +104,7 @@ class MissionRecord:
             },
             settings,
             on_error=self._failed,
+            live=self.live,
         )
         self._video_encoder: int | None = None
         self._video_seen = 0.0

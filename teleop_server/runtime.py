@@ -98,6 +98,8 @@ class TeleopRuntime:
         from teleop_server import encoders
 
         self.record = None
+        if config.foxglove_port is not None and config.record is None:
+            raise ValueError("--foxglove shows the recording live: it needs --record DIR")
         if config.record is not None:
             if not (self.low_latency and v.codec == "h264"):
                 raise ValueError("--record keeps the streamed H.264 itself: it needs --codec h264 (low-latency)")

@@ -175,6 +175,13 @@ def add_parser(sub) -> None:
         help="record the run (video as streamed, robot, operator, authority, S-graph, log) as MCAP files "
         "with a hash-chained manifest, in a new folder under DIR; check it with teleop record verify",
     )
+    p.add_argument(
+        "--foxglove",
+        type=int,
+        default=None,
+        metavar="PORT",
+        help="with --record: also serve the recording live to the Foxglove app (WebSocket on 127.0.0.1:PORT)",
+    )
     p.set_defaults(func=_cmd_serve)
 
 
@@ -193,6 +200,7 @@ def config_from_args(args):
         camera_options=_camera_options(args),
         state_dir=args.state_dir,
         record=args.record,
+        foxglove_port=args.foxglove,
         loopback_ice=args.loopback_ice,
         inputs=inputs,
         video=VideoSettings(

@@ -187,3 +187,68 @@ def test_a_full_disk_stops_the_recording_with_a_message_and_nothing_else(tmp_pat
         assert moved > 0.01, "the arm still follows the operator"
     finally:
         subprocess.run(["umount", "-l", str(mount)], check=False)
+
+
+def _websocket_texts(port: int, seconds: float) -> list[dict]:
+    """The JSON (text) frames a Foxglove WebSocket server sends a new client in `seconds`:
+    a plain RFC 6455 handshake with the `foxglove.sdk.v1` subprotocol, frames read raw."""
+    import base64
+    import os
+    import socket
+    import time
+
+    sock = socket.create_connection(("127.0.0.1", port), timeout=5)
+    key = base64.b64encode(os.urandom(16)).decode()
+    sock.sendall(
+        (
+            f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+            f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\nSec-WebSocket-Protocol: foxglove.sdk.v1\r\n\r\n"
+        ).encode()
+    )
+    data, deadline = b"", time.time() + seconds
+    sock.settimeout(0.2)
+    while time.time() < deadline:
+        try:
+            chunk = sock.recv(65536)
+        except TimeoutError:
+            continue
+        if not chunk:
+            break
+        data += chunk
+    sock.close()
+    head, _, frames = data.partition(b"\r\n\r\n")
+    assert b" 101 " in head.split(b"\r\n")[0], head
+    texts, i = [], 0
+    while i + 2 <= len(frames):
+        opcode, n = frames[i] & 0x0F, frames[i + 1] & 0x7F
+        i += 2
+        if n == 126:
+            n, i = int.from_bytes(frames[i : i + 2], "big"), i + 2
+        elif n == 127:
+            n, i = int.from_bytes(frames[i : i + 8], "big"), i + 8
+        if i + n > len(frames):
+            break
+        if opcode == 1:
+            texts.append(json.loads(frames[i : i + n]))
+        i += n
+    return texts
+
+
+def test_the_live_view_serves_the_recording_to_the_foxglove_app_on_this_machine(tmp_path):
+    from teleop_server.serve import free_port
+
+    port = free_port()
+    cfg = local_config(record=tmp_path / "record", foxglove_port=port)
+    with ServerThread(cfg) as server:
+
+        async def body():
+            c = await _operate(server, 1.0)
+            texts = await asyncio.get_running_loop().run_in_executor(None, _websocket_texts, port, 2.0)
+            await c.close()
+            return texts
+
+        texts = asyncio.run(body())
+    assert texts[0]["op"] == "serverInfo"
+    advertised = {ch["topic"]: ch["schemaName"] for t in texts if t["op"] == "advertise" for ch in t["channels"]}
+    for topic in ("/video/stereo", "/robot/state", "/operator/right", "/tf"):
+        assert advertised.get(topic) == EXPECTED_SCHEMAS[topic], (topic, advertised)
