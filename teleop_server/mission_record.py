@@ -9,7 +9,10 @@
 - the operator's head and controllers as they arrive (`/operator/head`,
   `/operator/{left,right}`, with grip, trigger, sticks and buttons on `/operator/input`);
 - every authority transition, the autonomy's requests and answers among them
-  (`/authority`), the S-graph's summary each second (`/sgraph`), the server's log (`/log`).
+  (`/authority`), the S-graph's summary and hazards each second (`/sgraph`) and the
+  whole graph (without the places' local grids) when it has grown, at most every 10 s
+  (`/sgraph/graph`), the server's log
+  (`/log`).
 
 Nothing here runs on the control or video paths but a queue put.
 """
@@ -238,7 +241,7 @@ class MissionRecord:
     def _sample(self) -> None:
         from foxglove.messages import FrameTransform, Quaternion, Timestamp, Vector3
 
-        period, last_graph = 1.0 / SAMPLE_HZ, 0.0
+        period, last_graph, last_full, last_edges = 1.0 / SAMPLE_HZ, 0.0, 0.0, -1
         while not self._stop.wait(period):
             try:
                 now = time.time()
@@ -303,5 +306,13 @@ class MissionRecord:
                                 }
                             }
                         self.recorder.json("/sgraph", t, summary)
+                        # The whole graph (lossless) when it has grown, at most every 10 s.
+                        if summary["edges"] != last_edges and now - last_full >= 10.0:
+                            with auto.lock:
+                                full = auto.graph.to_dict()
+                            for node in full["nodes"]:  # the places' local grids are the map's, not the graph's
+                                node.pop("grid", None)
+                            self.recorder.json("/sgraph/graph", t, full)
+                            last_full, last_edges = now, summary["edges"]
             except Exception:
                 log.exception("recording: a sample failed")
