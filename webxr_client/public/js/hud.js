@@ -11,6 +11,12 @@ export function frameAgeText(ms) {
   return ms < 1000 ? `${ms.toFixed(0)} ms` : `${(ms / 1000).toFixed(1)} s`;
 }
 
+// Whether the run is being recorded, and a recording that stopped (a full disk).
+export function recordingText(r) {
+  if (!r) return '';
+  return r.error ? '  REC STOPPED' : '  REC';
+}
+
 export class Hud {
   constructor() {
     this.state = { mode: '-', holder: '-', you: false, link: 'connecting', rtt: null, fps: 0,
@@ -33,7 +39,7 @@ export class Hud {
       : s.mode;
     $('hud-holder').textContent = s.you ? `you (${s.holder})` : (s.holder || 'nobody');
     $('hud-link').textContent = `${s.link}${s.rtt != null ? `, rtt ${s.rtt.toFixed(0)} ms` : ''}, ${s.fps.toFixed(0)} fps`
-      + `${s.frameAge != null ? `, frame ${frameAgeText(s.frameAge)} old` : ''}`;
+      + `${s.frameAge != null ? `, frame ${frameAgeText(s.frameAge)} old` : ''}${recordingText(s.recording)}`;
     $('hud-latency').textContent = s.latency ? `glass-to-glass ${s.latency.p50.toFixed(0)} ms (p95 ${s.latency.p95.toFixed(0)})` : '-';
     $('hud-arm').textContent = s.arm;
     $('hud-base').textContent = s.base;
@@ -57,7 +63,7 @@ export class Hud {
     const lines = [
       `${s.mode}   control: ${s.you ? 'you' : (s.holder || 'nobody')}`,
       `link ${s.link}  ${s.rtt != null ? `rtt ${s.rtt.toFixed(0)} ms` : ''}  ${s.fps.toFixed(0)} fps`
-        + `${s.frameAge != null ? `  frame ${frameAgeText(s.frameAge)}` : ''}`,
+        + `${s.frameAge != null ? `  frame ${frameAgeText(s.frameAge)}` : ''}${recordingText(s.recording)}`,
       `latency ${s.latency ? `${s.latency.p50.toFixed(0)} ms` : '-'}   arm ${s.arm}`,
     ];
     lines.forEach((l, i) => g.fillText(l, 24, 64 + i * 60));
