@@ -418,15 +418,21 @@ def test_the_foot_pedal_drives_the_base_and_unplugging_it_stops_the_base(tmp_pat
                 source, v = rt.control.base_source, rt.robot.state().base_velocity[0]
                 walked = rt.robot.state().base_pose[0] - x0
                 emu.close()  # pull the pedal's cable mid-drive
-                pulled = time.monotonic()
+                pulled, pulled_sim = time.monotonic(), rt.robot.state().time
+                zeroed = await until(lambda: rt.control.base_velocity == (0.0, 0.0), 3.0, period=0.005)
+                zeroed_after = time.monotonic() - pulled
                 stopped = await until(lambda: abs(rt.robot.state().base_velocity[0]) < 1e-3, 3.0, period=0.005)
-                took = time.monotonic() - pulled
+                took_sim = rt.robot.state().time - pulled_sim
                 await close_all(srv, c)
-                return source, v, walked, stopped, took
+                return source, v, walked, zeroed and zeroed_after, stopped, took_sim
 
-            source, v, walked, stopped, took = run(body())
+            source, v, walked, zeroed_after, stopped, took_sim = run(body())
     finally:
         emu.close()
     assert source == "pedal" and v > 0.5 and walked > 0.3
-    # Pedal timeout (0.2 s), then the base decelerates at its limit from ~1 m/s.
-    assert stopped and took < 0.2 + 1.0 / 1.5 + 0.3, f"stopped after {took:.2f} s"
+    # The server commands zero once the pedal's frames are 0.2 s old (a late tick or two on
+    # a busy machine) ...
+    assert zeroed_after and zeroed_after < 0.2 + 0.6, f"zero velocity commanded after {zeroed_after} s"
+    # ... and the base decelerates at its limit from ~1 m/s, in the robot's own time (a
+    # machine too busy for real-time physics stretches only the wall-clock stop).
+    assert stopped and took_sim < 0.2 + 1.0 / 1.5 + 0.3, f"stopped after {took_sim:.2f} s of robot time"
