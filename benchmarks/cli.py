@@ -15,6 +15,10 @@ BENCHMARKS = {
         "real stereo cameras: capture -> frame ready per stage at 2x1280x720 and 2x1920x1080 (file source)",
         "cameras.bench",
     ),
+    "record": (
+        "the mission record: a caller's hand-over p50/p95/p99, a 500 Hz loop's lateness beside it, CPU, bytes/min",
+        "benchmarks.record",
+    ),
     "latency": (
         "glass-to-glass and its stages, control, motion-to-photon, pedal, data channel; "
         "Python and browser clients, beside plain aiortc",

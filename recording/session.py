@@ -37,6 +37,7 @@ class RecordingSettings:
     # Messages reach the disk a chunk at a time (zstd-compressed): at most this much
     # (uncompressed) is lost if the server dies, and sizes are counted as chunks land.
     chunk_bytes: int = 256 * 1024
+    compression: str = "zstd"  # or "none"
     queue_size: int = 4000  # messages waiting; more are dropped and counted
     keyframe_wait: float = 5.0  # s a due rotation waits for a keyframe before closing anyway
 
@@ -137,14 +138,17 @@ class LiveView:
 class _File:
     """One open MCAP file: its Foxglove context, writer and channels."""
 
-    def __init__(self, path: Path, chunk_bytes: int):
+    def __init__(self, path: Path, chunk_bytes: int, compression: str = "zstd"):
         import foxglove
         from foxglove.mcap import MCAPWriteOptions
 
         self.path = path
         self.raw = _CountingFile(path)
         self.context = foxglove.Context()
-        options = MCAPWriteOptions(chunk_size=chunk_bytes)
+        if compression == "zstd":
+            options = MCAPWriteOptions(chunk_size=chunk_bytes)
+        else:
+            options = MCAPWriteOptions(chunk_size=chunk_bytes, compression=None)
         self.writer = foxglove.open_mcap(self.raw, context=self.context, writer_options=options)
         self.channels: dict[str, object] = {}
         self.opened = time.monotonic()
@@ -202,10 +206,13 @@ class SessionRecorder:
 
     # -- what callers hand over (any thread; never blocks, never raises) -------------
     def video(self, topic: str, time_ns: int, data: bytes, keyframe: bool, frame_id: str = "stereo") -> None:
-        from foxglove.messages import CompressedVideo
+        """An access unit; the message around it is made on the writer's thread."""
+        self._put(_Item("video", topic, time_ns, (frame_id, data), keyframe))
 
-        msg = CompressedVideo(timestamp=_stamp(time_ns), frame_id=frame_id, data=bytes(data), format="h264")
-        self._put(_Item("video", topic, time_ns, msg, keyframe))
+    def later(self, time_ns: int, make) -> None:
+        """`make()` on the writer's thread returns [(kind, topic, payload), ...] to write at
+        `time_ns`: a caller on a hot path hands over its raw data and nothing more."""
+        self._put(_Item("later", "", time_ns, make))
 
     def calibration(self, topic: str, time_ns: int, message) -> None:
         """A `foxglove.messages.CameraCalibration`; repeated at the top of every file."""
@@ -261,7 +268,8 @@ class SessionRecorder:
             if self.error is not None:
                 continue
             try:
-                self._write(item)
+                for one in self._expand(item):
+                    self._write(one)
             except Exception as e:
                 self._fail(e)
         if self.error is None:
@@ -269,6 +277,18 @@ class SessionRecorder:
                 self._close_file()
             except Exception as e:
                 self._fail(e)
+
+    @staticmethod
+    def _expand(item: _Item) -> list[_Item]:
+        if item.kind == "later":
+            return [_Item(kind, topic, item.time_ns, payload) for kind, topic, payload in item.payload()]
+        if item.kind == "video" and isinstance(item.payload, tuple):
+            from foxglove.messages import CompressedVideo
+
+            frame_id, data = item.payload
+            msg = CompressedVideo(timestamp=_stamp(item.time_ns), frame_id=frame_id, data=bytes(data), format="h264")
+            return [dataclasses.replace(item, payload=msg)]
+        return [item]
 
     def _write(self, item: _Item) -> None:
         video = item.kind == "video"
@@ -302,7 +322,9 @@ class SessionRecorder:
         return due
 
     def _open_file(self, time_ns: int) -> None:
-        self._file = _File(self.folder / f"{self.stamp}-{self.files:03d}.mcap", self.settings.chunk_bytes)
+        self._file = _File(
+            self.folder / f"{self.stamp}-{self.files:03d}.mcap", self.settings.chunk_bytes, self.settings.compression
+        )
         self._due_since = None
         for sticky in list(self._sticky.values()):  # what each file needs to be read alone
             self._file.write(dataclasses.replace(sticky, time_ns=max(time_ns, self._last_ns)))

@@ -81,6 +81,28 @@ class _LogToRecord(logging.Handler):
         )
 
 
+def _operator_messages(t: int, session: str, msg) -> list:
+    from foxglove.messages import Pose, PoseInFrame, Quaternion, Timestamp, Vector3
+
+    stamp = Timestamp(sec=t // 10**9, nsec=t % 10**9)
+
+    def frame(p):
+        (x, y, z), (qx, qy, qz, qw) = p.position, p.orientation
+        return PoseInFrame(
+            timestamp=stamp,
+            frame_id="xr_local",
+            pose=Pose(position=Vector3(x=x, y=y, z=z), orientation=Quaternion(x=qx, y=qy, z=qz, w=qw)),
+        )
+
+    out = [("pose", "/operator/head", frame(msg.head))] if msg.head is not None else []
+    inputs = {}
+    for side, h in msg.hands.items():
+        out.append(("pose", f"/operator/{side}", frame(h.pose)))
+        inputs[side] = {"grip": h.grip, "trigger": h.trigger, "axes": list(h.axes), "buttons": list(h.buttons)}
+    out.append(("json", "/operator/input", {"session": session, "seq": msg.seq, "source": msg.source, "hands": inputs}))
+    return out
+
+
 class MissionRecord:
     """The run's record: started with the server, closed with it."""
 
@@ -162,28 +184,10 @@ class MissionRecord:
         self.recorder.video("/video/stereo", _ns(t), data, annexb_has_idr(data))
 
     def pose(self, session, msg) -> None:
-        from foxglove.messages import Pose, PoseInFrame, Quaternion, Timestamp, Vector3
-
+        """A pose message as it arrived (the messages are made on the writer's thread)."""
         t = _ns(time.time())
-        stamp = Timestamp(sec=t // 10**9, nsec=t % 10**9)
-
-        def frame(p):
-            (x, y, z), (qx, qy, qz, qw) = p.position, p.orientation
-            return PoseInFrame(
-                timestamp=stamp,
-                frame_id="xr_local",
-                pose=Pose(position=Vector3(x=x, y=y, z=z), orientation=Quaternion(x=qx, y=qy, z=qz, w=qw)),
-            )
-
-        if msg.head is not None:
-            self.recorder.pose("/operator/head", t, frame(msg.head))
-        inputs = {}
-        for side, h in msg.hands.items():
-            self.recorder.pose(f"/operator/{side}", t, frame(h.pose))
-            inputs[side] = {"grip": h.grip, "trigger": h.trigger, "axes": list(h.axes), "buttons": list(h.buttons)}
-        self.recorder.json(
-            "/operator/input", t, {"session": session.name, "seq": msg.seq, "source": msg.source, "hands": inputs}
-        )
+        name = session.name
+        self.recorder.later(t, lambda: _operator_messages(t, name, msg))
 
     def _authority(self, transition, source: str) -> None:
         s = transition.after

@@ -174,12 +174,12 @@ class PeerSession:
             return
         self.received["pose"] += 1
         self.pose_oneway.append(arrival * 1e3 - msg.t)
-        record = getattr(self.runtime, "record", None)
-        if record is not None:
-            record.pose(self, msg)
         reason = self.runtime.control.submit(self.id, msg)
         if reason is not None:
             self.rejected.add(f"pose: {reason}")
+        record = getattr(self.runtime, "record", None)
+        if record is not None:  # after the control loop has it
+            record.pose(self, msg)
 
     def _on_control(self, raw) -> None:
         self.last_seen = time.monotonic()
