@@ -415,16 +415,18 @@ def _intervention(cfg, op, h, bottle, mlog, feet, b, first: bool) -> None:
         feet.plug()
         time.sleep(1.0)
     if first and "drop-link" in cfg.faults:
-        hold_ms = int((cfg.long_loss_after + 5.0) * 1000)
-        mlog.say(f"fault: the operator's link drops mid-carry for {hold_ms / 1000:.0f} s")
+        # The link stays down past the long-loss time until the robot is back at the last
+        # good node (a busy machine drives it there slower), at most a minute.
+        mlog.say("fault: the operator's link drops mid-carry until the robot is back at the last good node")
         x0 = robot.state().base_pose.copy()
-        b.drop_link(hold_ms=hold_ms)
+        b.drop_link(hold_ms=60_000)
         lost = op.wait_for(lambda: h.state.link != "ok", 5, "the server to notice", 0.05)
         held_on_loss = h.commander == "nobody"
         op.wait_for(lambda: h.state.link == "long", cfg.long_loss_after + 5, "the long-loss return", 0.1)
-        op.wait_for(lambda: not h.state.returning, 60, "the return to the last good node", 0.2)
+        op.wait_for(lambda: not h.state.returning, 55, "the return to the last good node", 0.2)
         home = h.state.commander == "nobody"
         still_held = np.linalg.norm(robot.body_position(bottle) - robot.tool_position()) < 0.1
+        b.restore_link()
         op.wait_for(lambda: h.commander == "operator", 30, "the operator to resume", 0.2)
         mlog.faults["drop-link"] = {
             "noticed": bool(lost),

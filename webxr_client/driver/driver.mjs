@@ -151,6 +151,8 @@ const commands = {
 
   async drop_link({ hold_ms = 0 }) { await page.evaluate((ms) => window.teleop.link.drop(ms), hold_ms); return {}; },
 
+  async restore_link() { await page.evaluate(() => window.teleop.link.comeBack()); return {}; },
+
   async close() {
     if (page) {
       try { await page.evaluate(() => window.teleop && window.teleop.link.close()); await sleep(200); } catch (e) { /* gone */ }

@@ -70,7 +70,8 @@ export class Link extends EventTarget {
       this._teardown();
       if (this._closing) return;
       this._set('reconnecting', `in ${this._backoff} ms`);
-      await new Promise((r) => setTimeout(r, this._backoff));
+      await new Promise((r) => { this._wake = r; setTimeout(r, this._backoff); });
+      this._wake = null;
       this._backoff = Math.min(5000, this._backoff * 2);
     }
   }
@@ -245,6 +246,11 @@ export class Link extends EventTarget {
   drop(holdMs = 0) {
     this._backoff = Math.max(this._backoff, holdMs);
     if (this._drop) this._drop('dropped by the page');
+  }
+
+  // End a simulated loss early (tests): reconnect now rather than when the hold is over.
+  comeBack() {
+    if (this._wake) this._wake();
   }
 
   // Leave cleanly: tell the server at once, so control is free for the next operator.
