@@ -4,6 +4,7 @@ fills up (a real 160 KiB tmpfs) stops the recording, not the robot or the video.
 
 import asyncio
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -152,11 +153,11 @@ def test_a_session_through_the_server_is_recorded_and_its_manifest_catches_tampe
 
 def test_a_full_disk_stops_the_recording_with_a_message_and_nothing_else(tmp_path):
     mount = Path(tempfile.mkdtemp(prefix="teleop-full-disk-"))
-    done = subprocess.run(
-        ["mount", "-t", "tmpfs", "-o", "size=160k", "tmpfs", str(mount)], capture_output=True, text=True
-    )
+    root = [] if os.geteuid() == 0 else ["sudo", "-n"]
+    mounting = [*root, "mount", "-t", "tmpfs", "-o", "size=160k", "tmpfs", str(mount)]
+    done = subprocess.run(mounting, capture_output=True, text=True)
     if done.returncode != 0:
-        raise RuntimeError(f"this test mounts a 160 KiB tmpfs (as root): {done.stderr.strip()}")
+        raise RuntimeError(f"this test mounts a 160 KiB tmpfs (root, or sudo without a password): {done.stderr}")
     try:
         cfg = local_config(record=mount)
         with ServerThread(cfg) as server:
@@ -186,7 +187,7 @@ def test_a_full_disk_stops_the_recording_with_a_message_and_nothing_else(tmp_pat
         assert more > 10, "the video goes on"
         assert moved > 0.01, "the arm still follows the operator"
     finally:
-        subprocess.run(["umount", "-l", str(mount)], check=False)
+        subprocess.run([*root, "umount", "-l", str(mount)], check=False)
 
 
 def _websocket_texts(port: int, seconds: float) -> list[dict]:
