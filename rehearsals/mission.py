@@ -276,7 +276,15 @@ def _run_scripted(cfg: MissionConfig) -> dict:
                 if spot:
                     _power_on(b, runtime, h, mlog)
                 b.enter_vr(timeout=90000)
-                op = ScriptedOperator(b, runtime, feet, lab=lab, say=mlog.say)
+                op = ScriptedOperator(
+                    b,
+                    runtime,
+                    feet,
+                    lab=lab,
+                    say=mlog.say,
+                    power_on=(lambda: _power_on_again(srv, runtime)) if spot else None,
+                    deadline=t0 + cfg.time_limit,
+                )
                 if spot:
                     op.press("A")  # in command, then released to the autonomy at level 1
                     op.wait_for(lambda: h.commander == "operator", 10, "command")
@@ -311,6 +319,20 @@ def _power_on(b, runtime, h, mlog) -> None:
         time.sleep(0.2)
     if not runtime.robot.powered:
         raise RuntimeError(f"the Spot did not power on: {runtime.robot.fault()}")
+
+
+def _power_on_again(srv, runtime) -> None:
+    """In the headset the page's buttons are out of reach: the operator's API does it."""
+    import httpx
+
+    r = httpx.post(
+        f"{srv.url}/api/robot/power",
+        json={"on": True},
+        headers={"Authorization": f"Bearer {srv.config.token}"},
+        timeout=40,
+    )
+    if r.status_code != 204:
+        raise RuntimeError(f"powering the Spot on again failed: {r.status_code} {r.text}")
 
 
 def _mission(cfg, op, h, auto, robot, mlog, t0, feet, b) -> None:

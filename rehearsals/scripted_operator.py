@@ -81,7 +81,7 @@ class Feet:
 class ScriptedOperator:
     """An operator made of buttons, controller poses and pedal frames; ground truth stands in for eyes."""
 
-    def __init__(self, browser, runtime, feet: Feet, lab=None, say=print):
+    def __init__(self, browser, runtime, feet: Feet, lab=None, say=print, power_on=None, deadline: float = math.inf):
         from sim.lab_view import LocalLabView
 
         self.b = browser
@@ -91,6 +91,8 @@ class ScriptedOperator:
         self.lab = lab or LocalLabView(runtime.robot)
         self.feet = feet
         self.say = say
+        self.power_on = power_on  # how this operator powers a robot that cut its power (None: cannot)
+        self.deadline = deadline  # wall clock: the mission's time limit
         self.hand = HAND_HOME.copy()
         self._moved_at = time.monotonic()
         self.watch: str | None = None  # a carried object to keep an eye on while driving
@@ -107,7 +109,12 @@ class ScriptedOperator:
         t = self.b.state().get("telemetry") or {}
         return t.get("authority") or {}
 
+    def _in_time(self) -> None:
+        if time.time() > self.deadline:
+            raise TimeoutError("the mission ran out of time")
+
     def wait_for(self, pred, timeout: float, what: str, period: float = 0.3):
+        self._in_time()
         deadline = time.time() + timeout
         while time.time() < deadline:
             v = pred()
@@ -137,6 +144,11 @@ class ScriptedOperator:
             return
         control = self.rt.control
         for _ in range(tries):
+            self._in_time()
+            fault = self.rt.robot.fault() or ""
+            if "motor power" in fault and self.power_on is not None:
+                self.say(f"operator: the HUD says {fault}; powering it on again")
+                self.power_on()
             self.b.controller(hand="right", buttons={"squeeze": 0})
             time.sleep(0.3)
             self.b.controller(hand="right", buttons={"squeeze": 1})

@@ -194,6 +194,8 @@ class SpotRobot(Robot):
             blocking_stand(command, timeout_sec=10)
             self._arm_sent = None
             self.powered = True
+            if self._fault and "motor power" in self._fault:
+                self._fault = None
         else:
             self.powered = False
             command.robot_command(RobotCommandBuilder.synchro_sit_command())
@@ -380,11 +382,19 @@ class SpotRobot(Robot):
                 rate_log.warning("command", "Spot command failed: %s", e)
 
     def _read_state(self) -> None:
+        from bosdyn.api import robot_state_pb2
         from bosdyn.client.robot_state import RobotStateClient
 
         client = self.robot.ensure_client(RobotStateClient.default_service_name)
-        self._state = _state_from_proto(client.get_robot_state(timeout=1.0), self._state)
+        proto = client.get_robot_state(timeout=1.0)
+        self._state = _state_from_proto(proto, self._state)
         self._state_known = True
+        if self.powered and proto.power_state.motor_power_state == robot_state_pb2.PowerState.STATE_OFF:
+            # Cut by the robot itself (its E-Stop after missed check-ins, its comms-loss
+            # behaviour, a hardware stop): nothing moves until the operator powers it again.
+            self.powered = False
+            self._fault = "the robot cut its motor power: power it on again (Power on & stand)"
+            log.error("Spot: motor power is off though the server had powered it")
 
     def _state_loop(self) -> None:
         """The newest state at its rate; a robot silent for RECONNECT_AFTER is reconnected

@@ -115,13 +115,15 @@ def test_an_estop_endpoint_that_stops_checking_in_cuts_motion(spot_api):
         while time.time() - stopped_at < 5:
             robot.command_base(0.5, 0.0, 0.0, timeout=0.3)
             time.sleep(0.05)
-            if robot.fault() and "NotPoweredOn" in robot.fault():
+            if robot.fault() and ("NotPoweredOn" in robot.fault() or "motor power" in robot.fault()):
                 cut = True
                 break
         took = time.time() - stopped_at
         assert cut, robot.fault()
         assert 1.0 < took < 1.5 + 4.0 + 1.0  # settle at the timeout, power cut after the cut-power time
         assert wait_for(lambda: abs(robot.state().base_velocity[0]) < 0.02, 3)
+        # The backend sees the robot's own cut: unpowered, and the HUD says what to do.
+        assert wait_for(lambda: not robot.powered and "power it on again" in (robot.fault() or ""), 8), robot.fault()
     finally:
         robot.estop_keepalive = None
         robot.stop()
