@@ -150,6 +150,8 @@ class Server:
             "0.8",
             "--arm-sample-timeout",
             "1.0",
+            "--max-sample-lateness",
+            "1.0",
         ]
         env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
         self.record_dir = state_dir / "record" if spec.record else None

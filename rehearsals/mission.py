@@ -261,6 +261,9 @@ def _run_scripted(cfg: MissionConfig) -> dict:
     )
     scfg.control.heartbeat_timeout = cfg.heartbeat_timeout
     scfg.control.max_frame_age = cfg.max_frame_age
+    # The page's poses on a loaded 2-core machine come up to a second late (pose one-way
+    # p99 near 1 s through the Spot API): later than that is dropped.
+    scfg.control.max_sample_lateness = 1.0
     if spot:
         scfg.control.arm_sample_timeout = 1.0  # three processes and a browser on two cores
     result = {}

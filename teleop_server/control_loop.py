@@ -46,6 +46,8 @@ ARM_HAND = "right"
 GRIP_PRESSED = 0.5
 #: A base command below this (m/s, rad/s) counts as the device at neutral.
 NEUTRAL = 1e-3
+LATE_SAMPLES = "hand samples arrive too late to steer by (slow link or busy machine)"
+LATE_REASON_FOR = 1.0  # s: a late drop this recent, and no usable sample since, is said
 MEASURED_ARM_EVERY = 0.1  # s between comparisons of the held arm with the robot's measured one
 
 
@@ -117,6 +119,8 @@ class ControlLoop:
         self._holder: str | None = None
         self._pose: PoseMessage | None = None
         self._pose_arrival = 0.0  # wall clock
+        self._pose_arrival_mono = -math.inf
+        self._late_at = -math.inf  # when the holder's last sample was dropped as late
         self._pose_fresh = False
         self._last_t: float | None = None
         self._clock = ClockMapper()
@@ -214,9 +218,11 @@ class ControlLoop:
             else:
                 _, lateness = self._clock.map(msg.t / 1e3, arrival_mono)
                 reason = "late" if lateness > self.settings.max_sample_lateness else None
+                if reason is not None:
+                    self._late_at = arrival_mono
             if reason is None:
                 self._pose, self._last_t = msg, msg.t
-                self._pose_arrival = arrival
+                self._pose_arrival, self._pose_arrival_mono = arrival, arrival_mono
                 self._pose_fresh = True
                 self.thumbstick.feed(msg, arrival_mono)
                 self._heartbeat = max(self._heartbeat, arrival_mono)
@@ -255,6 +261,12 @@ class ControlLoop:
             live = holder is not None and heard_until - self._heartbeat <= timeout
             deaf = self._listened_at is not None and now - self._listened_at > timeout
             clock_offset = self._clock.offset
+            # The holder's samples come, but too late to steer by (a slow link or a busy
+            # machine): say so rather than leave the arm unmoving with no reason shown.
+            starved = (
+                now - self._late_at < LATE_REASON_FOR
+                and now - self._pose_arrival_mono > self.settings.arm_sample_timeout
+            )
         if deaf != self.deaf:
             self.deaf = deaf
             if deaf:
@@ -283,7 +295,7 @@ class ControlLoop:
                 self._base_armed = None
             fresh = False
         else:
-            self.hold_reason = None
+            self.hold_reason = LATE_SAMPLES if starved else None
         if fresh and ARM_HAND in msg.hands:
             h = msg.hands[ARM_HAND]
             sample = ControllerSample(

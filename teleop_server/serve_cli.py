@@ -135,6 +135,12 @@ def add_parser(sub) -> None:
         help="seconds without a controller sample before the clutch lets go (re-engaging where the hand is)",
     )
     p.add_argument(
+        "--max-sample-lateness",
+        type=float,
+        default=d.control.max_sample_lateness,
+        help="seconds: a controller sample this much later than the fastest recent one is dropped as too old",
+    )
+    p.add_argument(
         "--loopback-ice",
         action="store_true",
         help="offer 127.0.0.1 to WebRTC (a client on this machine with no other network)",
@@ -216,6 +222,7 @@ def config_from_args(args):
     cfg.control.heartbeat_timeout = args.heartbeat_timeout
     cfg.control.max_frame_age = args.max_frame_age
     cfg.control.arm_sample_timeout = args.arm_sample_timeout
+    cfg.control.max_sample_lateness = args.max_sample_lateness
     cfg.autonomy, cfg.start_level, cfg.explore_mode = args.autonomy, args.start_level, args.explore
     cfg.long_loss_after = args.long_loss
     cfg.timeline = args.timeline or (args.state_dir / "timeline.jsonl" if args.autonomy != "none" else None)

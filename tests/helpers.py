@@ -8,7 +8,9 @@ from teleop_server.config import ControlSettings, ServerConfig, VideoSettings
 
 def relaxed_control(**kw) -> ControlSettings:
     """The control loop's holds for a loaded 2-core machine (see `local_config`)."""
-    return ControlSettings(**({"max_frame_age": 1.0, "heartbeat_timeout": 0.8, "arm_sample_timeout": 1.0} | kw))
+    return ControlSettings(
+        **({"max_frame_age": 1.0, "heartbeat_timeout": 0.8, "arm_sample_timeout": 1.0, "max_sample_lateness": 1.0} | kw)
+    )
 
 
 def local_config(eye_size: int = 480, codec: str = "h264", **kw) -> ServerConfig:
@@ -17,8 +19,8 @@ def local_config(eye_size: int = 480, codec: str = "h264", **kw) -> ServerConfig
     The sim camera renders on the CPU beside the suite and the clients share its two
     cores, so frames, heartbeats and the emulated headset's poses come late more often
     than on a robot with a headset: here the frame-age hold waits 1 s, the heartbeat
-    0.8 s and the clutch 1 s for a controller sample (0.3 s each by default; the mission
-    rehearsal relaxes them too). The tests of those holds set their own."""
+    0.8 s, the clutch 1 s for a controller sample and a sample may come 1 s late (0.3 s
+    each and 0.2 s by default; the mission rehearsal relaxes them too). The tests of those holds set their own."""
     kw.setdefault("control", relaxed_control())
     return ServerConfig(
         http=True,

@@ -377,3 +377,33 @@ def test_a_server_too_busy_to_read_holds_the_robot_but_does_not_blame_the_operat
     assert not loop.live and [e["type"] for e in loop.events] == ["operator_lost"]
     listen_for(0.05)
     assert loop.live and [e["type"] for e in loop.events] == ["operator_lost", "operator_back"]
+
+
+def test_samples_dropped_as_late_are_given_as_the_reason_the_arm_does_not_move():
+    """A holder whose samples all come later than the lateness bound: the arm cannot
+    engage, and the HUD's reason says why instead of showing nothing."""
+    from sim.robot import SimRobot
+    from teleop_server.control_loop import LATE_SAMPLES
+
+    loop = ControlLoop(SimRobot(), settings=ControlSettings(heartbeat_timeout=5.0, arm_sample_timeout=0.1))
+    loop.set_holder("a")
+
+    def offer(seq: int, delay_ms: float) -> str | None:
+        # a sample that took `delay_ms` to arrive
+        return loop.submit("a", messages.parse_pose(_pose(seq=seq, t=time.time() * 1e3 - delay_ms)))
+
+    loop.listening()
+    assert offer(1, 0.0) is None  # the fastest delivery sets the clock
+    loop._tick()
+    time.sleep(0.7)
+    for seq in range(2, 12):
+        loop.listening()
+        assert offer(seq, 600.0) == "late"
+        loop._tick()
+        time.sleep(0.01)
+    assert loop.live and not loop.engaged
+    assert loop.hold_reason == LATE_SAMPLES
+    assert offer(20, 10.0) is None  # on time again: nothing to explain
+    loop.listening()
+    loop._tick()
+    assert loop.hold_reason is None
