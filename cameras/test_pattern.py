@@ -20,6 +20,10 @@ class TestPatternConfig:
 
     eye_size: int = 480
     fps: float = 15.0
+    # Grain that changes every frame, as a real scene's detail and sensor noise do: the
+    # encoder then needs the bits a camera's picture needs (a plain pattern costs almost
+    # none), which is what a test of bitrate adaptation must see.
+    grain: int = 0  # amplitude, grey levels; 0: none
 
 
 class TestPatternCamera(StereoCamera):
@@ -37,6 +41,7 @@ class TestPatternCamera(StereoCamera):
         self._angle = np.arctan2(v - n / 2, u - n / 2)
         self._inside = np.hypot(v - n / 2, u - n / 2) < n / 2
         self._latest: StereoFrame | None = None
+        self._rng = np.random.default_rng(7)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -65,6 +70,10 @@ class TestPatternCamera(StereoCamera):
             eye = np.where(self._inside, 70, 0).astype(np.uint8)
             sweep = np.abs(np.angle(np.exp(1j * (self._angle - number * 0.1)))) < 0.15
             eye[sweep & self._inside] = 200
-            image = np.repeat(np.concatenate([eye, eye], axis=1)[..., None], 3, axis=2)
+            pair = np.concatenate([eye, eye], axis=1)
+            if self.config.grain:
+                grain = self._rng.integers(0, self.config.grain, pair.shape, dtype=np.uint8)
+                pair = np.where(pair > 0, pair + grain, pair).astype(np.uint8)
+            image = np.repeat(pair[..., None], 3, axis=2)
             self._latest = StereoFrame(image, number, time.time(), time.monotonic(), self.lens, 0.063)
             self._publish(self._latest)

@@ -13,11 +13,12 @@ import collections
 import json
 import time
 
+import cv2
 import httpx
-from aiortc import RTCConfiguration, RTCPeerConnection, RTCSessionDescription
+from aiortc import RTCPeerConnection, RTCSessionDescription
 from aiortc.mediastreams import MediaStreamError
 
-from teleop_server import frame_marker, webrtc_compat
+from teleop_server import frame_marker, ice, webrtc_compat
 
 IDENTITY = (0.0, 0.0, 0.0, 1.0)
 
@@ -45,8 +46,13 @@ class TeleopClient:
         heartbeat_hz: float = 10.0,
         verify=False,
         client_key: str | None = None,
+        ice_override: dict | None = None,
     ):
         self.url, self.token, self.name, self.control = url.rstrip("/"), token, name, control
+        # What the server says to use, unless this client reaches the TURN server by
+        # another way (a test network's impaired link): a page-style configuration.
+        self.ice: dict | None = None
+        self.ice_override = ice_override
         self.client_key = client_key
         self.heartbeat_period = 1.0 / heartbeat_hz
         self.verify = verify
@@ -83,7 +89,8 @@ class TeleopClient:
             r.raise_for_status()
             body = r.json()
             self.session_id, self.video = body["id"], body["video"]
-            self.pc = RTCPeerConnection(RTCConfiguration(iceServers=[]))
+            self.ice = body.get("ice")
+            self.pc = RTCPeerConnection(ice.client_configuration(self.ice_override or self.ice))
             self.pc.on("datachannel", self._on_channel)
             self.pc.on("track", self._on_track)
             await self.pc.setRemoteDescription(RTCSessionDescription(**body["offer"]))
@@ -127,6 +134,9 @@ class TeleopClient:
             self.last_luma = luma
             self.decoded += 1
             layout = self._layout()
+            full = (self.video or {}).get("width"), (self.video or {}).get("height")
+            if layout and full[0] and frame.width != full[0]:  # the link's ladder sent it smaller
+                luma = cv2.resize(luma, (int(full[0]), int(full[1])), interpolation=cv2.INTER_NEAREST)
             marker = frame_marker.read(luma, layout) if layout else None
             if marker is None:
                 self.unreadable += 1

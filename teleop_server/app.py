@@ -27,6 +27,7 @@ from fastapi.responses import JSONResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, Field
 
+from teleop_server import ice
 from teleop_server.config import ServerConfig
 from teleop_server.estop import ResetRefused
 from teleop_server.messages import RateLimit, dumps_in_pieces, json_safe
@@ -216,7 +217,14 @@ def create_app(config: ServerConfig, runtime: TeleopRuntime | None = None) -> Fa
             session, offer = await rt.open_session(req.name, req.control, req.client)
         except SessionLimit as e:
             raise HTTPException(429, str(e), headers={"Retry-After": "2"}) from None
-        return {"id": session.id, "name": session.name, "offer": offer, "video": rt.frames.describe()}
+        return {
+            "id": session.id,
+            "name": session.name,
+            "offer": offer,
+            "video": rt.frames.describe(),
+            # short-lived TURN credentials where the server has coturn's secret
+            "ice": ice.browser_configuration(rt.config.ice, session.name),
+        }
 
     @app.post("/api/sessions/{session_id}/answer", status_code=204)
     async def answer(session_id: str, body: Answer, rt: TeleopRuntime = Depends(operator)):

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from pedal.mapping import MappingConfig
+from teleop_server.ice import IceSettings
 
 CODECS = ("h264", "vp8")
 PIPELINES = ("low-latency", "aiortc-default")
@@ -72,6 +73,7 @@ class ServerConfig:
     camera_options: dict = field(default_factory=dict)
     state_dir: Path = DEFAULT_STATE_DIR  # certificate, saved settings
     loopback_ice: bool = False  # offer 127.0.0.1 (same-machine clients in an isolated namespace)
+    ice: IceSettings = field(default_factory=IceSettings)  # STUN/TURN servers, relay-only (a robot on 4G)
     # Base input devices in priority order, each (registry name, options); the headset's
     # thumbstick always comes after them. A pedal: ("pedal", {"port": PORT, "operator": NAME}).
     inputs: list = field(default_factory=list)

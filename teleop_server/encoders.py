@@ -17,14 +17,27 @@ import time
 from collections.abc import Callable
 
 import av
+from aiortc.codecs import h264
 from aiortc.codecs.h264 import H264Encoder
 
 OnEncoded = Callable[[object, float, float, int], None]  # (frame, start, end, bytes)
 OnAccessUnit = Callable[[int, object, bytes], None]  # (encoder id, frame, Annex B access unit)
 
 
+#: A new bitrate reopens libx264 (a keyframe): at most this often, unless it falls fast.
+REOPEN_EVERY = 1.0  # s
+FAST_FALL = 0.7  # a target below this share of the current one reopens at once
+#: Keyframes asked for by the receiver (PLI, after a loss) come at most this often: a
+#: lossy link asking for one per lost frame would otherwise get nothing but keyframes.
+MIN_KEYFRAME_INTERVAL = 0.5  # s
+
+
 class LowLatencyH264Encoder(H264Encoder):
-    """aiortc's H.264 packetisation over libx264 ultrafast/zero-latency, timed per frame."""
+    """aiortc's H.264 packetisation over libx264 ultrafast/zero-latency, timed per frame.
+
+    With a `rate` controller (teleop_server.link_adaptation) its target bitrate is the
+    controller's: the receiver's REMB, which aiortc writes to `target_bitrate`, goes to
+    the controller as one input beside the loss reports."""
 
     def __init__(
         self,
@@ -36,20 +49,55 @@ class LowLatencyH264Encoder(H264Encoder):
         self.fps = fps
         self.on_access_unit = on_access_unit
         self.keyframe_wanted = keyframe_wanted
+        self.rate = None  # a RateController once the session attaches one
+        self._bitrate = int(h264.DEFAULT_BITRATE)
+        self._opened_at = -float("inf")
+        self._keyframe_at = -float("inf")
+        self._keyframe_owed = False
+        self.keyframes = 0
+        self.reopened = 0
+
+    @property
+    def target_bitrate(self) -> int:
+        return self.rate.target if self.rate is not None else self._bitrate
+
+    @target_bitrate.setter
+    def target_bitrate(self, bitrate: int) -> None:
+        if self.rate is not None:
+            self.rate.on_estimate(bitrate)
+        else:
+            self._bitrate = max(h264.MIN_BITRATE, min(int(bitrate), h264.MAX_BITRATE))
+
+    def _needs_reopen(self, frame: av.VideoFrame, now: float) -> bool:
+        if frame.width != self.codec.width or frame.height != self.codec.height:
+            return True
+        if int(round(self.fps)) != self.codec.framerate:  # the ladder changed the frame rate
+            return True
+        current = self.codec.bit_rate
+        change = abs(self.target_bitrate - current) / current
+        if self.target_bitrate < current * FAST_FALL:
+            return True
+        return change > 0.1 and now - self._opened_at >= REOPEN_EVERY
 
     def _encode_frame(self, frame: av.VideoFrame, force_keyframe: bool):
-        if self.codec and (
-            frame.width != self.codec.width
-            or frame.height != self.codec.height
-            or abs(self.target_bitrate - self.codec.bit_rate) / self.codec.bit_rate > 0.1
-        ):
+        now = time.monotonic()
+        if self.codec and self._needs_reopen(frame, now):
             self.buffer_data = b""
             self.buffer_pts = None
             self.codec = None
+            self.reopened += 1
         if self.keyframe_wanted is not None and self.keyframe_wanted():
             force_keyframe = True
+        if force_keyframe or self._keyframe_owed:
+            # A receiver's request within the interval is owed, not dropped: it comes due.
+            self._keyframe_owed = now - self._keyframe_at < MIN_KEYFRAME_INTERVAL
+            force_keyframe = not self._keyframe_owed
+        if force_keyframe or self.codec is None:
+            self._keyframe_at = now
+            self.keyframes += 1
         frame.pict_type = av.video.frame.PictureType.I if force_keyframe else av.video.frame.PictureType.NONE
         if self.codec is None:
+            self._opened_at = now
             rate = int(round(self.fps))
             self.codec = av.CodecContext.create("libx264", "w")
             self.codec.width, self.codec.height = frame.width, frame.height

@@ -15,12 +15,13 @@ import secrets
 import time
 from typing import Protocol
 
-from aiortc import RTCConfiguration, RTCPeerConnection, RTCRtpSender, RTCSessionDescription
+from aiortc import RTCPeerConnection, RTCRtpSender, RTCSessionDescription
 
 from core.stats import percentiles
-from teleop_server import frame_marker
+from teleop_server import frame_marker, ice, webrtc_compat
 from teleop_server.config import ServerConfig
 from teleop_server.control_loop import ControlLoop
+from teleop_server.link_adaptation import QualityLadder, RateController, link_quality
 from teleop_server.messages import MessageError, RateLimit, Rejections, dumps, parse_control, parse_pose
 from teleop_server.operators import Client
 from teleop_server.video_track import FrameSource, PlainAiortcTrack, StereoVideoTrack
@@ -92,13 +93,21 @@ class PeerSession:
         self._pose_limit = RateLimit(POSE_RATE, POSE_BURST)
         self._control_limit = RateLimit(CONTROL_RATE, CONTROL_BURST)
         self.closed = asyncio.Event()
-        self.pc = RTCPeerConnection(RTCConfiguration(iceServers=[]))
+        self.pc = RTCPeerConnection(ice.aiortc_configuration(runtime.config.ice))
         if runtime.low_latency:
             self.track = StereoVideoTrack(runtime.frames, runtime.config.video.fps)
         else:
             self.track = PlainAiortcTrack(runtime.frames)
         transceiver = self.pc.addTransceiver(self.track, direction="sendonly")
         transceiver.setCodecPreferences(codec_preferences(runtime.config.video.codec))
+        self.sender = transceiver.sender
+        video = runtime.config.video
+        # The low-latency pipeline follows the link (bitrate, then frame rate and size);
+        # the plain-aiortc baseline keeps aiortc's own REMB-only behaviour.
+        self.rate = RateController(video.bitrate_start, video.bitrate_min, video.bitrate_max)
+        self.ladder: QualityLadder | None = None
+        self.link: dict = {}
+        self._adapt: asyncio.Task | None = None
         # Control first: its channel opens first, and the session joins before any pose can
         # arrive. Whichever opens first joins the session all the same.
         self.control_channel = self.pc.createDataChannel("control")
@@ -154,6 +163,7 @@ class PeerSession:
             }
         )
         self._telemetry = asyncio.ensure_future(self._telemetry_loop())
+        self._adapt = asyncio.ensure_future(self._adapt_loop())
 
     async def _on_state(self) -> None:
         state = self.pc.connectionState
@@ -277,6 +287,7 @@ class PeerSession:
                             "glass_to_glass_ms": percentiles(g2g, (50, 95)) if g2g else None,
                             "rejected": self.rejected.total,
                             "frames_sent": self.track.sent,
+                            "link": self.link or None,
                         }
                     )
                 except Exception:  # one bad snapshot must not end the page's telemetry
@@ -286,12 +297,81 @@ class PeerSession:
         except asyncio.CancelledError:
             pass
 
+    async def _adapt_loop(self, period: float = 0.25) -> None:
+        """Feed the receiver's reports to the rate controller, and the ladder's choice to
+        the track and its encoder; keep the figures the HUD shows."""
+        from aiortc.stats import RTCOutboundRtpStreamStats, RTCRemoteInboundRtpStreamStats
+
+        last_report, last_sent, last_nacks = None, None, None
+        adaptive = isinstance(self.track, StereoVideoTrack)
+        try:
+            while not self.closed.is_set():
+                await asyncio.sleep(period)
+                encoder = webrtc_compat.sender_encoder(self.sender)
+                if adaptive and encoder is not None and getattr(encoder, "rate", False) is None:
+                    encoder.rate = self.rate  # from now on its target is the controller's
+                try:
+                    stats = await self.sender.getStats()
+                except Exception:
+                    continue
+                now = time.monotonic()
+                for s in stats.values():
+                    if isinstance(s, RTCRemoteInboundRtpStreamStats) and s.timestamp != last_report:
+                        last_report = s.timestamp
+                        rtt = None if s.roundTripTime is None else s.roundTripTime * 1e3
+                        self.rate.on_report(s.fractionLost / 256.0, rtt, s.packetsLost, now)
+                    elif isinstance(s, RTCOutboundRtpStreamStats):
+                        nacked = getattr(self.sender, "nacked", 0)
+                        if last_nacks is not None and s.packetsSent > last_nacks[1]:
+                            asked = nacked - last_nacks[0]
+                            self.rate.on_nacks(asked / (s.packetsSent - last_nacks[1]), now)
+                        last_nacks = (nacked, s.packetsSent)
+                        if last_sent is not None and now > last_sent[0]:
+                            sent_bps = (s.bytesSent - last_sent[1]) * 8 / (now - last_sent[0])
+                            self.link["sent_kbps"] = (
+                                0.8 * self.link.get("sent_kbps", sent_bps / 1e3) + 0.2 * sent_bps / 1e3
+                            )
+                        last_sent = (now, s.bytesSent)
+                if encoder is None:
+                    continue  # no frame encoded yet
+                controlled = getattr(encoder, "rate", None) is self.rate
+                target = self.rate.target if controlled else int(getattr(encoder, "target_bitrate", 0))
+                if adaptive:
+                    size = self.runtime.frames.size
+                    if self.ladder is None and size is not None:
+                        self.ladder = QualityLadder(self.track.max_fps, size[0] * size[1])
+                    if self.ladder is not None:
+                        rung = self.ladder.update(target, now)
+                        self.track.set_quality(rung.fps, rung.scale)
+                        if controlled:
+                            encoder.fps = min(rung.fps, self.track.max_fps)
+                report = self.rate.report
+                self.link.update(
+                    {
+                        "target_kbps": round(target / 1e3),
+                        "estimate_kbps": round(self.rate.estimate / 1e3),
+                        "loss": round(report.fraction_lost, 3),
+                        "rtt_ms": None if report.rtt_ms is None else round(report.rtt_ms, 1),
+                        "fps": self.ladder.rung.fps if self.ladder else self.runtime.config.video.fps,
+                        "scale": self.ladder.rung.scale if self.ladder else 1.0,
+                        "quality": link_quality(
+                            report.fraction_lost, report.rtt_ms, target, self.runtime.config.video.bitrate_min
+                        ),
+                        "keyframes": getattr(encoder, "keyframes", None),
+                        "adaptive": controlled,
+                    }
+                )
+        except asyncio.CancelledError:
+            pass
+
     async def close(self) -> None:
         if self.closed.is_set():
             return
         self.closed.set()
         if self._telemetry is not None:
             self._telemetry.cancel()
+        if self._adapt is not None:
+            self._adapt.cancel()
         self.track.stop()
         self.runtime.leave(self)
         await self.pc.close()

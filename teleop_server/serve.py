@@ -60,6 +60,7 @@ def banner(config: ServerConfig) -> str:
         ]
     else:
         lines.append("Plain HTTP: WebXR works only on this machine (localhost).")
+    lines.append(config.ice.describe())
     lines.append("Ctrl-C stops the robot and the server.")
     return "\n".join(lines)
 

@@ -141,6 +141,34 @@ def add_parser(sub) -> None:
         help="seconds: a controller sample this much later than the fastest recent one is dropped as too old",
     )
     p.add_argument(
+        "--ice-config",
+        type=Path,
+        metavar="FILE",
+        help="STUN/TURN servers and credentials (TOML, owner-only: stun, turn, username, credential or "
+        "secret, ttl, relay_only, page_turn); flags below override it",
+    )
+    p.add_argument("--stun", action="append", metavar="URL", help="a STUN server (stun:host:port); repeatable")
+    p.add_argument(
+        "--turn",
+        action="append",
+        metavar="URL",
+        help="a TURN server (turn:host:port?transport=udp|tcp, turns:host:port); repeatable. Its credential "
+        "comes from TELEOP_TURN_CREDENTIAL, or coturn's shared secret from TELEOP_TURN_SECRET (short-lived "
+        "credentials per page), or the --ice-config file",
+    )
+    p.add_argument("--turn-user", metavar="NAME", help="the TURN username (with a fixed credential)")
+    p.add_argument(
+        "--page-turn",
+        action="append",
+        metavar="URL",
+        help="the TURN server's address as pages reach it, where it differs from the robot's; repeatable",
+    )
+    p.add_argument(
+        "--relay-only",
+        action="store_true",
+        help="both ends use the TURN relay only (never a direct address): a robot behind carrier NAT",
+    )
+    p.add_argument(
         "--loopback-ice",
         action="store_true",
         help="offer 127.0.0.1 to WebRTC (a client on this machine with no other network)",
@@ -192,6 +220,7 @@ def add_parser(sub) -> None:
 
 
 def config_from_args(args):
+    from teleop_server import ice
     from teleop_server.config import ServerConfig, VideoSettings
 
     inputs = ([("pedal", {"port": args.pedal, "operator": args.pedal_operator})] if args.pedal else []) + args.input
@@ -223,6 +252,17 @@ def config_from_args(args):
     cfg.control.max_frame_age = args.max_frame_age
     cfg.control.arm_sample_timeout = args.arm_sample_timeout
     cfg.control.max_sample_lateness = args.max_sample_lateness
+    try:
+        cfg.ice = ice.settings_from(
+            args.ice_config,
+            stun=args.stun,
+            turn=args.turn,
+            username=args.turn_user,
+            page_turn=args.page_turn,
+            relay_only=args.relay_only,
+        )
+    except ice.IceConfigError as e:
+        raise SystemExit(f"teleop serve: {e}") from None
     cfg.autonomy, cfg.start_level, cfg.explore_mode = args.autonomy, args.start_level, args.explore
     cfg.long_loss_after = args.long_loss
     cfg.timeline = args.timeline or (args.state_dir / "timeline.jsonl" if args.autonomy != "none" else None)

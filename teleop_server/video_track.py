@@ -227,7 +227,9 @@ class StereoVideoTrack(MediaStreamTrack):
     def __init__(self, source: FrameSource, max_fps: float = 30.0):
         super().__init__()
         self.source = source
+        self.max_fps = max_fps
         self.min_interval = 1.0 / max_fps
+        self.scale = 1.0  # of the full frame's width and height (the link adaptation's ladder)
         self._loop = asyncio.get_running_loop()
         self._event = asyncio.Event()
         self._last_number = -1
@@ -271,7 +273,7 @@ class StereoVideoTrack(MediaStreamTrack):
             self._t0 = frame.capture_time
         pts = max(self._last_pts + 1, int(round((frame.capture_time - self._t0) * CLOCK_RATE)))
         self._last_pts = pts
-        out = VideoFrame.from_ndarray(frame.i420, format="yuv420p")
+        out = VideoFrame.from_ndarray(scaled_i420(frame.i420, self.scale), format="yuv420p")
         out.pts = pts
         out.time_base = TIME_BASE
         self.rtp_index.sent(frame.number, pts)
@@ -280,9 +282,29 @@ class StereoVideoTrack(MediaStreamTrack):
         self.sent += 1
         return out
 
+    def set_quality(self, fps: float, scale: float) -> None:
+        """Send at most `fps` frames a second, each `scale` of the full size."""
+        self.min_interval = 1.0 / max(1.0, min(fps, self.max_fps))
+        self.scale = float(scale)
+
     def stop(self) -> None:
         self.source.unsubscribe(self)
         super().stop()
+
+
+def scaled_i420(i420: np.ndarray, scale: float) -> np.ndarray:
+    """An I420 picture (H * 3 / 2 rows of W) at `scale` of its size, kept even, planes
+    resized one by one; the marker scales with it (readers scale their layout back)."""
+    if scale >= 1.0:
+        return i420
+    h, w = i420.shape[0] * 2 // 3, i420.shape[1]
+    nw, nh = max(16, int(w * scale) // 4 * 4), max(16, int(h * scale) // 4 * 4)
+    y = cv2.resize(i420[:h], (nw, nh), interpolation=cv2.INTER_AREA)
+    u = i420[h : h + h // 4].reshape(h // 2, w // 2)
+    v = i420[h + h // 4 :].reshape(h // 2, w // 2)
+    u2 = cv2.resize(u, (nw // 2, nh // 2), interpolation=cv2.INTER_AREA).reshape(-1, nw)
+    v2 = cv2.resize(v, (nw // 2, nh // 2), interpolation=cv2.INTER_AREA).reshape(-1, nw)
+    return np.vstack([y, u2, v2])
 
 
 class PlainAiortcTrack(VideoStreamTrack):

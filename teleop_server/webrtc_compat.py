@@ -11,6 +11,9 @@
   instead of holding it in its jitter buffer (the page's `jitterBufferTarget = 0`
   only lowers the minimum).
 - Marker-bit frame release (receiving side): see `release_video_frames_on_marker`.
+- A sender's encoder: aiortc keeps it private; the link adaptation needs it.
+- NACKs counted per sender: the receiver asks for a lost packet at once, a receiver
+  report comes about once a second; the link adaptation reacts to the first.
 """
 
 from __future__ import annotations
@@ -84,6 +87,7 @@ def set_video_bitrate(codec: str, limits: BitrateLimits) -> None:
 
 def apply(loopback: bool = False) -> None:
     cap_dtls_at_1_2()
+    count_nacks()
     if loopback:
         offer_loopback_candidates()
 
@@ -158,3 +162,28 @@ def release_video_frames_on_marker() -> None:
 
     receiver.JitterBuffer = jitter_buffer
     _applied["marker"] = True
+
+
+def sender_encoder(sender):
+    """The encoder an RTCRtpSender made for its negotiated codec (None before its first
+    frame). aiortc keeps it in a private attribute."""
+    encoder = getattr(sender, "_RTCRtpSender__encoder", None)
+    return getattr(encoder, "inner", encoder)  # through the timing wrapper
+
+
+def count_nacks() -> None:
+    """Count the packets each RTCRtpSender was asked to resend (`sender.nacked`)."""
+    if _applied.get("nacks"):
+        return
+    from aiortc.rtcrtpsender import RTCRtpSender
+    from aiortc.rtp import RTCP_RTPFB_NACK, RtcpRtpfbPacket
+
+    original = RTCRtpSender._handle_rtcp_packet
+
+    async def _handle_rtcp_packet(self, packet):
+        if isinstance(packet, RtcpRtpfbPacket) and packet.fmt == RTCP_RTPFB_NACK:
+            self.nacked = getattr(self, "nacked", 0) + len(packet.lost)
+        return await original(self, packet)
+
+    RTCRtpSender._handle_rtcp_packet = _handle_rtcp_packet
+    _applied["nacks"] = True

@@ -17,6 +17,20 @@ export function recordingText(r) {
   return r.error ? '  REC STOPPED' : '  REC';
 }
 
+// How the link to the robot is doing, from the server's encoder (its bitrate, the loss
+// and round trip the page's reports gave it, what the ladder sends) and the page's own
+// receipt: "LINK POOR" once either says so.
+export function linkText(l, page) {
+  if (!l) return '';
+  const loss = Math.max(l.loss || 0, (page && page.loss) || 0);
+  const poor = l.quality === 'poor' || loss > 0.05;
+  const parts = [`${((l.target_kbps || 0) / 1000).toFixed(1)} Mb/s`, `loss ${(loss * 100).toFixed(1)} %`];
+  if (l.rtt_ms != null) parts.push(`rtt ${l.rtt_ms.toFixed(0)} ms`);
+  if (l.scale != null && l.scale < 1) parts.push(`${l.fps} fps at ${(l.scale * 100).toFixed(0)} % size`);
+  else if (l.fps != null) parts.push(`${l.fps} fps`);
+  return `${poor ? 'LINK POOR' : `link ${l.quality || 'good'}`}: ${parts.join(', ')}`;
+}
+
 export class Hud {
   constructor() {
     this.state = { mode: '-', holder: '-', you: false, link: 'connecting', rtt: null, fps: 0,
@@ -41,6 +55,7 @@ export class Hud {
     $('hud-link').textContent = `${s.link}${s.rtt != null ? `, rtt ${s.rtt.toFixed(0)} ms` : ''}, ${s.fps.toFixed(0)} fps`
       + `${s.frameAge != null ? `, frame ${frameAgeText(s.frameAge)} old` : ''}${recordingText(s.recording)}`;
     $('hud-latency').textContent = s.latency ? `glass-to-glass ${s.latency.p50.toFixed(0)} ms (p95 ${s.latency.p95.toFixed(0)})` : '-';
+    $('hud-quality').textContent = linkText(s.linkQuality, s.pageLink) || '-';
     $('hud-arm').textContent = s.arm;
     $('hud-base').textContent = s.base;
     $('hud-autonomy').textContent = s.autonomy || '-';
@@ -59,28 +74,33 @@ export class Hud {
     g.fillStyle = 'rgba(0,0,0,0.6)';
     g.fillRect(0, 0, 1024, 384);
     g.fillStyle = '#eee';
-    g.font = '40px sans-serif';
+    g.font = '36px sans-serif';
     const lines = [
       `${s.mode}   control: ${s.you ? 'you' : (s.holder || 'nobody')}`,
       `link ${s.link}  ${s.rtt != null ? `rtt ${s.rtt.toFixed(0)} ms` : ''}  ${s.fps.toFixed(0)} fps`
         + `${s.frameAge != null ? `  frame ${frameAgeText(s.frameAge)}` : ''}${recordingText(s.recording)}`,
       `latency ${s.latency ? `${s.latency.p50.toFixed(0)} ms` : '-'}   arm ${s.arm}`,
     ];
-    lines.forEach((l, i) => g.fillText(l, 24, 64 + i * 60));
+    const quality = linkText(s.linkQuality, s.pageLink);
+    if (quality) lines.push(quality);
+    lines.forEach((l, i) => {
+      g.fillStyle = l.startsWith('LINK POOR') ? '#f66' : '#eee';
+      g.fillText(l, 24, 56 + i * 52);
+    });
     if (s.adjusting) {
       g.fillStyle = '#9f9';
-      g.fillText(s.comfort, 24, 260);
-      g.fillText('stick: yaw / distance   X Y: eyes   press: meet', 24, 320);
+      g.fillText(s.comfort, 24, 280);
+      g.fillText('stick: yaw / distance   X Y: eyes   press: meet', 24, 336);
     } else if (s.request) {
       g.fillStyle = '#fb3';
-      g.fillText(`Request: ${s.request.reason}`, 24, 260);
-      g.fillText('A accept   B decline', 24, 320);
+      g.fillText(`Request: ${s.request.reason}`, 24, 280);
+      g.fillText('A accept   B decline', 24, 336);
     } else if (s.job && s.mode.startsWith('operator')) {
       g.fillStyle = '#9cf';
-      g.fillText(`X: L2 -> ${s.job.behavior} ${s.job.target}   Y: next   B: L1`, 24, 290);
+      g.fillText(`X: L2 -> ${s.job.behavior} ${s.job.target}   Y: next   B: L1`, 24, 300);
     } else if (s.notice) {
       g.fillStyle = '#fb3';
-      g.fillText(s.notice, 24, 290);
+      g.fillText(s.notice, 24, 300);
     }
     this.texture.needsUpdate = true;
   }

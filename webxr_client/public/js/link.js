@@ -87,7 +87,8 @@ export class Link extends EventTarget {
     const body = await res.json();
     this.sessionId = body.id;
     this._setVideoInfo(body.video);
-    const pc = new RTCPeerConnection({ iceServers: [] });
+    // The server says how to reach it: no ICE servers on a LAN; STUN/TURN, maybe relay-only, on 4G.
+    const pc = new RTCPeerConnection(body.ice || { iceServers: [] });
     this.pc = pc;
     this._dropped = new Promise((resolve) => { this._drop = resolve; });
     pc.ontrack = (ev) => this._onTrack(ev);
@@ -109,6 +110,32 @@ export class Link extends EventTarget {
     this.stats.connects += 1;
   }
 
+  // The page's own view of the video it receives: loss since the last look, jitter,
+  // and which candidate pair carries it (a TURN relay on a 4G link).
+  async _receiptStats() {
+    const pc = this.pc;
+    if (!pc) return;
+    let report;
+    try { report = await pc.getStats(); } catch (e) { return; }
+    const prev = this._receipt || {};
+    const out = {};
+    report.forEach((s) => {
+      if (s.type === 'inbound-rtp' && s.kind === 'video') {
+        const lost = s.packetsLost - (prev.lost || 0), got = s.packetsReceived - (prev.received || 0);
+        out.loss = lost + got > 0 ? Math.max(0, lost) / (lost + got) : 0;
+        out.jitter_ms = (s.jitter || 0) * 1e3;
+        out.lost = s.packetsLost; out.received = s.packetsReceived;
+      } else if (s.type === 'candidate-pair' && s.nominated && s.state === 'succeeded') {
+        out.pair = s.id;
+        if (s.currentRoundTripTime != null) out.rtt_ms = s.currentRoundTripTime * 1e3;
+        const local = report.get(s.localCandidateId);
+        if (local) out.candidate = local.candidateType;
+      }
+    });
+    this._receipt = out;
+    this.stats.inbound = out;
+  }
+
   _gathered(pc, timeoutMs) {
     if (pc.iceGatheringState === 'complete') return Promise.resolve();
     return new Promise((resolve) => {
@@ -124,7 +151,7 @@ export class Link extends EventTarget {
   _setVideoInfo(info) {
     if (info && info.marker) {
       this.videoInfo = info;
-      this.marker = new MarkerReader(info.marker);
+      this.marker = new MarkerReader(info.marker, info.width);
       this.dispatchEvent(new CustomEvent('video-info', { detail: info }));
     }
   }
@@ -188,6 +215,7 @@ export class Link extends EventTarget {
         this.sendControl({ type: 'hello', t: nowMs() });
         this._timers.push(setInterval(() => this.sendControl({ type: 'heartbeat', t: nowMs() }), HEARTBEAT_MS));
         this._timers.push(setInterval(() => this.ping(), PING_MS));
+        this._timers.push(setInterval(() => this._receiptStats(), 1000));
         this.ping();
       };
       if (ch.readyState === 'open') start(); else ch.onopen = start;
@@ -235,6 +263,7 @@ export class Link extends EventTarget {
 
   _teardown() {
     for (const t of this._timers) clearInterval(t);
+    this._receipt = null;
     this._timers = [];
     if (this.pc) { try { this.pc.close(); } catch (e) { /* closed */ } }
     this.pc = null; this.pose = null; this.control = null;

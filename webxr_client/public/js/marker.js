@@ -9,8 +9,11 @@ export function checksum(n) {
 }
 
 export class MarkerReader {
-  constructor(layout) {
+  // frameWidth: the full frame's width; a smaller picture (the link's ladder) is read
+  // with the layout scaled to it.
+  constructor(layout, frameWidth = null) {
     this.layout = layout;
+    this.frameWidth = frameWidth;
     const w = layout.cols * layout.cell, h = layout.rows * layout.cell;
     this.canvas = new OffscreenCanvas(w, h);
     this.ctx = this.canvas.getContext('2d', { willReadFrequently: true });
@@ -20,7 +23,8 @@ export class MarkerReader {
   read(video) {
     const L = this.layout, c = L.cell;
     const w = L.cols * c, h = L.rows * c;
-    this.ctx.drawImage(video, L.x, L.y, w, h, 0, 0, w, h);
+    const s = this.frameWidth && video.videoWidth ? video.videoWidth / this.frameWidth : 1;
+    this.ctx.drawImage(video, L.x * s, L.y * s, w * s, h * s, 0, 0, w, h);
     const px = this.ctx.getImageData(0, 0, w, h).data;
     let word = 0;
     for (let i = 0; i < L.cols * L.rows; i++) {

@@ -1,0 +1,1 @@
+"""The test network: a real TURN server and an impaired link in front of it, on loopback."""

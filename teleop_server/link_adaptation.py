@@ -1,0 +1,141 @@
+"""The video follows the link: bitrate from the receiver's reports, then rate and size.
+
+aiortc acts on REMB only (the receiver's delay-based estimate) and has no loss-based
+control, so a link that drops packets without first queueing them (a cellular link's
+radio losses, a shaper that drops at its tail) is never answered. Here the encoder's
+target is the lower of the receiver's estimate and a loss-based rate driven by the
+RTCP receiver reports, as in Google congestion control: above 10 % loss the rate falls
+by half the loss, below 2 % it grows by 8 % a report, in between it holds.
+
+The ladder then chooses what to spend the bits on: fewer frames a second first, then a
+smaller picture, before the encoder is starved into blocks. Going down is immediate;
+going up waits until the rate has stayed above the next rung's threshold with margin
+for a while, so the picture does not flap.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Rung:
+    """One step of the ladder: at or above `min_bps`, send `fps` frames of `scale`."""
+
+    min_bps: float
+    fps: float
+    scale: float  # of the full stereo frame's width and height
+
+
+#: Thresholds are bits per second of the full 2 x 960 x 960 stream; other sizes scale them
+#: by their pixel count.
+LADDER = (Rung(2.0e6, 30, 1.0), Rung(1.3e6, 20, 1.0), Rung(0.9e6, 15, 0.75), Rung(0.0, 10, 0.5))
+FULL_PIXELS = 2 * 960 * 960
+UP_MARGIN = 1.25  # the rate must exceed the next rung's threshold by this much ...
+UP_HOLD = 2.0  # ... for this many seconds before the picture steps up
+NACK_CUT_EVERY = 0.5  # s between cuts on NACKed loss
+
+
+@dataclass
+class LinkReport:
+    """What the receiver last said about the stream."""
+
+    fraction_lost: float = 0.0
+    rtt_ms: float | None = None
+    packets_lost: int = 0
+    at: float = 0.0  # monotonic time of the report
+
+
+class RateController:
+    """The encoder's target bitrate: min(receiver estimate, loss-based rate), in bounds."""
+
+    def __init__(self, start: int, minimum: int, maximum: int):
+        self.minimum, self.maximum = int(minimum), int(maximum)
+        self.estimate = int(start)  # the receiver's (REMB), or the start until it speaks
+        self.loss_based = float(start)
+        self.report = LinkReport()
+        self.changes = 0
+        self._nack_cut_at = -float("inf")
+
+    @property
+    def target(self) -> int:
+        return int(max(self.minimum, min(self.estimate, self.loss_based, self.maximum)))
+
+    def on_estimate(self, bps: float) -> None:
+        """The receiver's delay-based estimate (aiortc sets it from REMB)."""
+        before = self.target
+        self.estimate = int(max(self.minimum, min(bps, self.maximum)))
+        self.changes += self.target != before
+
+    def on_report(self, fraction_lost: float, rtt_ms: float | None, packets_lost: int = 0, now: float | None = None):
+        """One RTCP receiver report for the stream."""
+        before = self.target
+        loss = min(max(float(fraction_lost), 0.0), 1.0)
+        if loss > 0.10:
+            self.loss_based = max(self.minimum, self.loss_based * (1.0 - 0.5 * loss))
+        elif loss < 0.02:
+            # Grow from what is being sent, never far beyond what the receiver can take.
+            self.loss_based = min(self.maximum, max(self.loss_based, self.minimum) * 1.08, self.estimate * 1.5)
+        self.report = LinkReport(loss, rtt_ms, packets_lost, time.monotonic() if now is None else now)
+        self.changes += self.target != before
+
+    def on_nacks(self, fraction_lost: float, now: float | None = None) -> None:
+        """Loss seen from the receiver's NACKs over the last moment (sooner than its
+        reports): only ever lowers the rate, at most twice a second."""
+        now = time.monotonic() if now is None else now
+        if fraction_lost > 0.10 and now - self._nack_cut_at >= NACK_CUT_EVERY:
+            before = self.target
+            self.loss_based = max(
+                self.minimum, min(self.loss_based, self.target) * (1.0 - 0.5 * min(fraction_lost, 1.0))
+            )
+            self._nack_cut_at = now
+            self.changes += self.target != before
+
+
+class QualityLadder:
+    """Frame rate and picture size for a bitrate, with hysteresis upward."""
+
+    def __init__(self, full_fps: float, pixels: int, ladder: tuple[Rung, ...] = LADDER):
+        factor = pixels / FULL_PIXELS
+        self.rungs = [
+            Rung(r.min_bps * factor, min(r.fps, full_fps), r.scale) for r in sorted(ladder, key=lambda r: -r.min_bps)
+        ]
+        self.index = 0  # the best rung: the start bitrate is trusted until told otherwise
+        self._above_since: float | None = None
+        self.steps = 0
+
+    @property
+    def rung(self) -> Rung:
+        return self.rungs[self.index]
+
+    def update(self, bps: float, now: float | None = None) -> Rung:
+        now = time.monotonic() if now is None else now
+        best = next(i for i, r in enumerate(self.rungs) if bps >= r.min_bps)
+        if best > self.index:  # worse: at once
+            self.index, self._above_since = best, None
+            self.steps += 1
+        elif best < self.index:
+            up = self.rungs[self.index - 1]
+            if bps >= up.min_bps * UP_MARGIN:
+                if self._above_since is None:
+                    self._above_since = now
+                elif now - self._above_since >= UP_HOLD:
+                    self.index -= 1
+                    self._above_since = None
+                    self.steps += 1
+            else:
+                self._above_since = None
+        else:
+            self._above_since = None
+        return self.rung
+
+
+def link_quality(loss: float, rtt_ms: float | None, bps: float, minimum: float) -> str:
+    """ "good", "fair" or "poor", as the HUD shows it."""
+    rtt = rtt_ms or 0.0
+    if loss > 0.05 or rtt > 300 or bps <= minimum * 1.05:
+        return "poor"
+    if loss > 0.01 or rtt > 120:
+        return "fair"
+    return "good"

@@ -1,0 +1,296 @@
+"""The robot on a remote link: relay-only through a real TURN server (coturn on
+127.0.0.1), its uplink through an impaired link (delay, jitter, loss, a rate cap,
+outages). Everything stays on loopback."""
+
+import asyncio
+import contextlib
+import time
+
+import numpy as np
+import pytest
+from aiortc import RTCPeerConnection
+from helpers import local_config, only_session, relaxed_control, until, wait_for
+
+from clients.browser_operator import BrowserOperator, available
+from clients.python_client import TeleopClient, hand
+from netlab.impaired_link import ImpairedLink
+from netlab.profiles import profile
+from netlab.turn_server import TurnServer
+from teleop_server import ice, webrtc_compat
+from teleop_server.config import VideoSettings
+from teleop_server.serve import ServerThread
+
+SECRET = "a-shared-secret-for-the-test-turn-server"
+HEAD = {"p": [0.0, 1.6, 0.0], "q": [0.0, 0.0, 0.0, 1.0]}
+HAND0 = np.array([0.2, 1.2, -0.4])
+
+
+@pytest.fixture(scope="module")
+def turn():
+    with TurnServer(secret=SECRET) as server:
+        yield server
+
+
+def relay_settings(robot_turn: str, page_turn: str, secret: str = SECRET) -> ice.IceSettings:
+    return ice.IceSettings(turn=(robot_turn,), secret=secret, relay_only=True, page_turn=(page_turn,))
+
+
+@contextlib.contextmanager
+def robot_on_a_link(turn: TurnServer, link, video: VideoSettings | None = None, **config):
+    """The server as a robot whose uplink is `link`: it reaches TURN through the impaired
+    relay; the operator reaches TURN directly."""
+    with ImpairedLink(("127.0.0.1", turn.port), link, seed=3) as wan:
+        settings = relay_settings(f"turn:127.0.0.1:{wan.port}?transport=udp", turn.url)
+        cfg = local_config(ice=settings, **config)
+        if video is not None:
+            cfg.video = video
+        with ServerThread(cfg) as srv:
+            yield srv, wan
+
+
+def candidate_types(sdp: str) -> set[str]:
+    return {line.split(" typ ")[1].split()[0] for line in sdp.splitlines() if "a=candidate:" in line}
+
+
+async def stream_hand(c: TeleopClient, seconds: float, start=HAND0, step=(0.0, 0.0, 0.0), grip=1.0, rate=60.0):
+    n = int(seconds * rate)
+    for k in range(n):
+        c.send_pose(right=hand(start + np.asarray(step) * k / max(1, n - 1), grip=grip), head=HEAD)
+        await asyncio.sleep(1.0 / rate)
+
+
+def gaps(frames, since: float) -> list[float]:
+    t = [when for _, when in frames if when >= since]
+    return list(np.diff(t)) if len(t) > 1 else []
+
+
+# -- credentials ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("secret, opens", [(SECRET, True), ("not-the-secret", False)])
+def test_short_lived_credentials_from_the_shared_secret_are_what_coturn_accepts(turn, secret, opens):
+    """Two peers relay-only through coturn with credentials derived from a secret: the
+    right secret relays a data channel; a wrong one gets no relay at all."""
+    webrtc_compat.cap_dtls_at_1_2()
+
+    async def main():
+        settings = relay_settings(turn.url, turn.url, secret)
+        a = RTCPeerConnection(ice.aiortc_configuration(settings, "robot"))
+        b = RTCPeerConnection(ice.client_configuration(ice.browser_configuration(settings, "page")))
+        channel = a.createDataChannel("x")
+        opened = asyncio.Event()
+        channel.on("open", opened.set)
+        try:
+            await a.setLocalDescription(await a.createOffer())
+            types = candidate_types(a.localDescription.sdp)
+            await b.setRemoteDescription(a.localDescription)
+            await b.setLocalDescription(await b.createAnswer())
+            await a.setRemoteDescription(b.localDescription)
+            with contextlib.suppress(asyncio.TimeoutError):
+                await asyncio.wait_for(opened.wait(), 10 if opens else 3)
+            return types, opened.is_set()
+        finally:
+            await a.close()
+            await b.close()
+
+    types, did_open = asyncio.run(main())
+    assert did_open == opens
+    assert types == ({"relay"} if opens else set())  # relay-only: never a host address
+
+
+def test_ice_settings_refuse_what_cannot_work(tmp_path):
+    with pytest.raises(ice.IceConfigError, match="needs a username"):
+        ice.IceSettings(turn=("turn:example.org:3478",))
+    with pytest.raises(ice.IceConfigError, match="relay-only needs a TURN"):
+        ice.IceSettings(relay_only=True)
+    with pytest.raises(ice.IceConfigError, match="not an ICE server URL"):
+        ice.IceSettings(stun=("example.org:3478",))
+    path = tmp_path / "ice.toml"
+    path.write_text('turn = "turn:example.org:3478"\nusername = "robot"\ncredential = "pw"\nrelay_only = true\n')
+    path.chmod(0o644)
+    with pytest.raises(ice.IceConfigError, match="owner only"):
+        ice.settings_from(path, env={})
+    path.chmod(0o600)
+    s = ice.settings_from(path, env={}, stun=["stun:example.org:3478"])
+    assert s.relay_only and s.turn == ("turn:example.org:3478",) and s.stun == ("stun:example.org:3478",)
+    assert "pw" not in s.describe() and "relay only" in s.describe()
+    from_env = ice.settings_from(None, env={"TELEOP_TURN_SECRET": "x"}, turn=["turn:h:1"])
+    user, password = from_env.credentials("page", now=1000.0)
+    assert (
+        user == f"{1000 + ice.DEFAULT_TTL}:page"
+        and password == ice.turn_rest_credentials("x", "page", ice.DEFAULT_TTL, 1000.0)[1]
+    )
+
+
+# -- the stream and the controls over each link ---------------------------------------------
+
+
+@pytest.mark.parametrize("link", ["lan", "good-4g", "poor-4g"])
+def test_video_and_control_work_relay_only_through_turn_on_each_link(turn, link):
+    """The Python client relay-only through coturn, the robot's uplink impaired: video
+    arrives, the arm follows a fresh grip, and nothing is held that should not be."""
+    p = profile(link)
+
+    async def main(srv, wan):
+        c = TeleopClient(srv.url, srv.config.token)
+        await c.connect(timeout=30)
+        try:
+            session = next(iter(srv.runtime.sessions.values()))
+            assert candidate_types(session.pc.localDescription.sdp) == {"relay"}
+            assert candidate_types(c.pc.localDescription.sdp) == {"relay"}
+            assert await until(lambda: len(c.frames) >= 10, 20), f"{len(c.frames)} frames"
+            rt = srv.runtime
+            tool0 = rt.robot.tool_position().copy()
+            await stream_hand(c, 0.5, grip=0.0)  # released first: a fresh press follows
+            t0 = time.time()
+            await stream_hand(c, 3.0, step=(0.0, 0.08, 0.0))  # 8 cm up, slowly
+            await stream_hand(c, 1.0, start=HAND0 + (0.0, 0.08, 0.0))
+            moved = rt.robot.tool_position() - tool0
+            lost = [e for e in rt.control.events if e["type"] == "operator_lost" and e["time"] > t0]
+            frames_per_s = len([f for f in c.frames if f[1] >= t0]) / (time.time() - t0)
+            return moved, lost, frames_per_s, dict(session.link)
+        finally:
+            await c.close()
+
+    with robot_on_a_link(turn, link) as (srv, wan):
+        moved, lost, fps, link_figures = asyncio.run(main(srv, wan))
+        summary = wan.summary()
+    assert moved[2] > 0.04, f"the tool rose {moved[2] * 100:.1f} cm for 8 cm of hand"
+    assert lost == [], f"false holds on {link}: {lost}"
+    assert fps > 5, f"{fps:.1f} frames a second on {link}"
+    assert summary["up"]["delivered"] > 100 and summary["down"]["delivered"] > 100  # it did cross the link
+    if p.up.loss:
+        assert summary["up"]["lost"] > 0  # and the link did drop some
+    if link != "lan":
+        rtt = link_figures["rtt_ms"]
+        assert rtt is not None and rtt > 0.8 * (p.up.delay_ms + p.down.delay_ms), link_figures
+
+
+def test_in_an_outage_the_robot_holds_and_moves_again_only_on_a_fresh_grip(turn):
+    timeout = 0.5
+    control = relaxed_control(heartbeat_timeout=timeout)
+
+    async def main(srv, wan):
+        rt = srv.runtime
+        c = TeleopClient(srv.url, srv.config.token)
+        await c.connect(timeout=30)
+        try:
+            await stream_hand(c, 0.5, grip=0.0)
+            await stream_hand(c, 1.0)
+            assert rt.control.engaged and rt.control.live
+            outage_at = time.time()
+            wan.outage(2.0)
+            await stream_hand(c, 2.0)  # the hand keeps gripping through the outage
+            lost = [e for e in rt.control.events if e["type"] == "operator_lost" and e["time"] >= outage_at]
+            held_during = not rt.control.engaged
+            tool_at_hold = rt.robot.tool_position().copy()
+            # Back: the same held grip moves nothing ...
+            await stream_hand(c, 1.5, step=(0.0, 0.05, 0.0))
+            back = rt.control.live
+            stayed = np.linalg.norm(rt.robot.tool_position() - tool_at_hold)
+            engaged_on_old_grip = rt.control.engaged
+            # ... a fresh grip does.
+            await stream_hand(c, 0.4, start=HAND0 + (0, 0.05, 0), grip=0.0)
+            await stream_hand(c, 1.0, start=HAND0 + (0, 0.05, 0))
+            return lost, held_during, back, stayed, engaged_on_old_grip, rt.control.engaged, outage_at
+        finally:
+            await c.close()
+
+    with robot_on_a_link(turn, "good-4g", control=control) as (srv, wan):
+        lost, held, back, stayed, old_grip, fresh_grip, outage_at = asyncio.run(main(srv, wan))
+    assert lost, "the outage was not noticed"
+    # Within the outage: the heartbeat timeout, plus the scheduling slack of a loaded
+    # 2-core machine (its control and network threads run up to a few hundred ms late).
+    noticed = lost[0]["time"] - outage_at
+    assert noticed < timeout + 1.0, f"the hold came {noticed * 1e3:.0f} ms into the outage"
+    assert held, "the arm still followed during the outage"
+    assert back and not old_grip and stayed < 0.01
+    assert fresh_grip
+
+
+def test_a_bandwidth_drop_brings_the_encoder_under_the_cap_without_a_long_freeze(turn):
+    """The robot's uplink falls from 8 Mbit/s to 2 while the encoder sends a grainy
+    picture at up to 4 Mbit/s: within 3 s its target is under the cap, and no gap
+    between decoded frames exceeds 500 ms. A busy machine encodes fewer frames and its
+    receiver's estimate runs lower, so the cap is at most half of what is being sent:
+    it always bites (the link's queue overflows)."""
+    # 15 frames a second: what this machine renders beside the suite, and what the
+    # encoder's rate control budgets each frame for.
+    video = VideoSettings(eye_size=480, fps=15, bitrate_start=4_000_000, bitrate_min=300_000, bitrate_max=4_000_000)
+    camera = {"eye_size": 480, "fps": 15, "grain": 64}
+
+    async def main(srv, wan):
+        c = TeleopClient(srv.url, srv.config.token)
+        await c.connect(timeout=30)
+        try:
+            session = next(iter(srv.runtime.sessions.values()))
+            assert await until(lambda: (session.link or {}).get("adaptive"), 10)
+            await asyncio.sleep(3.0)
+            before = dict(session.link)
+            steady = gaps(c.frames, time.time() - 2.5)
+            cap = min(2e6, 0.5 * before["sent_kbps"] * 1e3)
+            drop_at = time.time()
+            wan.set_link(profile("lan").capped(cap))
+            under_at = None
+            while time.time() - drop_at < 6.0:
+                if under_at is None and session.rate.target <= cap:
+                    under_at = time.time()
+                await asyncio.sleep(0.05)
+            after = gaps(c.frames, drop_at)
+            return before, cap, under_at, drop_at, steady, after, dict(session.link), wan.summary()
+        finally:
+            await c.close()
+
+    # A clean link but for its cap, so what moves the encoder is the cap alone.
+    eight = profile("lan").capped(8e6)
+    with robot_on_a_link(turn, eight, video=video, camera="test-pattern", camera_options=camera) as (srv, wan):
+        before, cap, under_at, drop_at, steady, frame_gaps, after, summary = asyncio.run(main(srv, wan))
+    assert before["sent_kbps"] > 500, f"too little was sent to test a cap: {before}"
+    assert under_at is not None and under_at - drop_at < 3.0, (cap, before, after)
+    # The drop adds no freeze longer than 500 ms to what the machine's own load causes
+    # (the longest gap between frames in the steady seconds before it).
+    assert steady and frame_gaps
+    longest, usual = max(frame_gaps), max(steady)
+    assert longest < usual + 0.5, f"longest freeze {longest * 1e3:.0f} ms after the drop, {usual * 1e3:.0f} ms before"
+    assert summary["up"]["overflowed"] > 0  # the cap did bite
+
+
+def test_the_headset_page_connects_relay_only_through_turn_and_shows_the_link(turn, tmp_path):
+    """Chromium with the page, told by the server to use TURN only: its candidates are
+    relays, the video plays over the poor link, and the HUD shows what the link does."""
+    assert available() is None, available()
+    with robot_on_a_link(turn, "poor-4g") as (srv, wan), BrowserOperator(log_path=tmp_path / "browser.log") as b:
+        b.open(url=f"{srv.url}/?token={srv.config.token}")
+        s = b.wait_video(frames=15)
+        assert s["link"] == "connected"
+        session = only_session(srv.runtime)
+        assert candidate_types(session.pc.localDescription.sdp) == {"relay"}
+        assert candidate_types(session.pc.remoteDescription.sdp) == {"relay"}  # the page's own
+        assert wait_for(lambda: (b.state()["stats"].get("inbound") or {}).get("candidate") == "relay", 10)
+        quality = lambda: b.eval(expr="document.getElementById('hud-quality').textContent")["value"]  # noqa: E731
+        assert wait_for(lambda: "Mb/s" in quality() and "rtt" in quality(), 15), quality()
+        assert wan.summary()["up"]["delivered"] > 200
+
+
+def test_teleop_serve_takes_turn_from_flags_and_the_environment_and_says_so(monkeypatch):
+    import argparse
+
+    from teleop_server import serve_cli
+    from teleop_server.serve import banner
+
+    parser = argparse.ArgumentParser()
+    serve_cli.add_parser(parser.add_subparsers(dest="cmd"))
+    argv = ["serve", "--http", "--turn", "turn:turn.example.org:3478?transport=udp", "--relay-only"]
+    monkeypatch.delenv("TELEOP_TURN_CREDENTIAL", raising=False)
+    monkeypatch.delenv("TELEOP_TURN_SECRET", raising=False)
+    with pytest.raises(SystemExit, match="needs a username and credential"):
+        serve_cli.config_from_args(parser.parse_args(argv))
+    monkeypatch.setenv("TELEOP_TURN_SECRET", "from-the-environment")
+    cfg = serve_cli.config_from_args(parser.parse_args(argv))
+    assert cfg.ice.relay_only and cfg.ice.secret == "from-the-environment"
+    cfg.token, cfg.supervisor_token, cfg.sgraph_token = "t", "s", "g"
+    text = banner(cfg)
+    assert "TURN turn:turn.example.org:3478?transport=udp (shared secret); relay only" in text
+    assert "from-the-environment" not in text
+    page = ice.browser_configuration(cfg.ice, "officer")
+    assert page["iceTransportPolicy"] == "relay" and page["iceServers"][0]["username"].endswith(":officer")
