@@ -6,6 +6,8 @@ import json
 import sys
 from pathlib import Path
 
+from netlab.profiles import PROFILES
+
 BENCHMARKS = {
     "sim": ("physics rate and jitter, stereo camera frame time (render + remap)", "sim.bench"),
     "ik": ("IK and ruckig time per tick, tracking error, peak joint motion against the limits", "ik.bench"),
@@ -45,6 +47,7 @@ def _cmd_bench(args) -> int:
             "playout_compare": args.playout_compare,
             "robots": ("sim", "spot") if args.robot == "spot" else ("sim",),
             "record": args.record,
+            "networks": tuple(args.network or ()),
         }
     results = module.run(quick=args.quick, out_dir=out_dir, **extra)
     width = max(len(k) for k in results)
@@ -82,6 +85,14 @@ def add_parser(sub) -> None:
     lat.add_argument("--seconds", type=float, default=None, help="length of each run")
     lat.add_argument(
         "--record", action="store_true", help="also each run with the server recording it (what recording costs)"
+    )
+    lat.add_argument(
+        "--network",
+        action="append",
+        metavar="PROFILE",
+        choices=tuple(PROFILES),
+        help="also run through the test network (coturn, relay-only, the robot's uplink impaired) with this "
+        "link profile, ours beside plain aiortc; repeatable (--matrix runs good-4g, poor-4g and outage)",
     )
     lat.add_argument(
         "--playout-compare",

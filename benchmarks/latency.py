@@ -58,6 +58,9 @@ class RunSpec:
     # since the sim's renderer does not cross processes).
     robot: str = "sim"
     record: bool = False  # the server also records the run (`--record`): what recording costs
+    # A link profile (netlab.profiles): the robot relay-only through coturn, its uplink
+    # through the impaired link; None: straight over loopback.
+    network: str | None = None
 
     @property
     def name(self) -> str:
@@ -66,6 +69,7 @@ class RunSpec:
             ours += "-browser-playout"
         where = "" if self.robot == "sim" else "-spot-api"
         where += "-recording" if self.record else ""
+        where += f"-net-{self.network}" if self.network else ""
         return f"{self.client}-{ours}-{self.codec}-{2 * self.eye_size}x{self.eye_size}@{self.fps:g}{where}"
 
 
@@ -105,7 +109,7 @@ class Server:
     """`teleop serve` in its own process: on the sim, or on the Spot backend against
     `teleop sim spot-api` (started first)."""
 
-    def __init__(self, spec: RunSpec, pedal_path: str, state_dir: Path):
+    def __init__(self, spec: RunSpec, pedal_path: str, state_dir: Path, network=None):
         from teleop_server.serve import free_port
 
         self.spot_api = SpotApiProcess(state_dir, SPOT_CREDENTIALS) if spec.robot == "spot" else None
@@ -157,6 +161,9 @@ class Server:
         self.record_dir = state_dir / "record" if spec.record else None
         if self.record_dir is not None:
             cmd += ["--record", str(self.record_dir)]
+        if network is not None:  # relay-only: the robot through the impaired link, pages straight to TURN
+            cmd += ["--relay-only", "--turn", network.robot_turn, "--page-turn", network.turn.url]
+            env["TELEOP_TURN_SECRET"] = network.turn.secret
         if self.spot_api is not None:
             cmd += ["--robot", "spot", "--camera", "test-pattern", "--robot-option", "hostname=127.0.0.1"]
             cmd += ["--robot-option", f"port={self.spot_api.port}", "--robot-option", f"ca={self.spot_api.ca}"]
@@ -202,6 +209,35 @@ class Server:
                 self.proc.kill()
         self.log.close()
         return self.spot_api.stop() if self.spot_api is not None else {}
+
+
+class TestNetwork:
+    """coturn on loopback and the impaired link in front of it, for one run."""
+
+    __test__ = False
+
+    def __init__(self, profile_name: str):
+        from netlab.impaired_link import ImpairedLink
+        from netlab.profiles import profile
+        from netlab.turn_server import TurnServer
+
+        self.profile = profile(profile_name)
+        self.turn = TurnServer(secret=secrets.token_urlsafe(16)).start()
+        self.link = ImpairedLink(("127.0.0.1", self.turn.port), self.profile, seed=11).start()
+        self.robot_turn = f"turn:127.0.0.1:{self.link.port}?transport=udp"
+        self.outage_at: float | None = None
+
+    def during(self, elapsed: float, seconds: float) -> None:
+        """The profile's outage, once, in the middle of the run."""
+        if self.profile.outage_s and self.outage_at is None and elapsed >= seconds / 2 - self.profile.outage_s / 2:
+            self.outage_at = time.time()
+            self.link.outage(self.profile.outage_s)
+
+    def stop(self) -> dict:
+        summary = self.link.summary()
+        self.link.stop()
+        self.turn.stop()
+        return summary
 
 
 # -- clients -------------------------------------------------------------------------
@@ -409,18 +445,58 @@ def analyse(spec: RunSpec, raw: dict, client: dict, steps_wall, emulator_sent: d
     return out
 
 
+FREEZE_S = 0.2  # a gap between shown frames this long is a freeze
+
+
+def _network_figures(raw: dict, network: TestNetwork, link: dict, start: float, wall: float) -> dict:
+    """Freezes, false holds and what the link did, for a run over the test network."""
+    cols = raw["frame_columns"]
+    shown = sorted(r[cols.index("presented")] for r in raw["frames"] if r[cols.index("presented")] is not None)
+    gaps = np.diff(shown) if len(shown) > 1 else np.zeros(0)
+    freezes = gaps[gaps > FREEZE_S]
+    outage = None
+    if network.outage_at is not None:
+        outage = (network.outage_at, network.outage_at + network.profile.outage_s)
+    lost = [t for t, kind in raw.get("link_events", []) if kind == "operator_lost" and t >= start]
+    # A hold during an outage (or within a second after it, the link's backlog) is real;
+    # any other is false: the heartbeat rule stopped the robot on jitter or a loss burst.
+    real = [t for t in lost if outage and outage[0] <= t <= outage[1] + 1.0]
+    links = [x for x in raw.get("links", []) if x]
+    return {
+        "profile": network.profile.name,
+        "summary": network.profile.summary,
+        "freezes": int(len(freezes)),
+        "longest_freeze_ms": float(gaps.max() * 1e3) if len(gaps) else None,
+        "false_holds": len(lost) - len(real),
+        "outage_holds": len(real),
+        "hold_after_outage_ms": (real[0] - outage[0]) * 1e3 if real and outage else None,
+        "link": link,
+        "adaptation": links[-1] if links else None,
+        "frame_gaps_s": [[t, float(g)] for t, g in zip(shown[1:], gaps)],
+        "outage": outage,
+    }
+
+
 def run_one(spec: RunSpec, out_dir: Path, progress_bar=None) -> dict:
     from pedal.emulator import PROFILES, PedalEmulator
 
     work = Path(tempfile.mkdtemp(prefix="teleop-latency-"))
     emu = PedalEmulator(PROFILES["sweep"], rate_hz=100.0, link=work / "pedal").start()
-    server = Server(spec, str(work / "pedal"), work)
+    network = TestNetwork(spec.network) if spec.network else None
+    try:
+        server = Server(spec, str(work / "pedal"), work, network)
+    except Exception:
+        if network is not None:
+            network.stop()
+        raise
     try:
         cpu0 = {"server": _cpu_seconds(server.proc.pid), "client": _cpu_seconds(os.getpid())}
         frames0 = server.get("/api/status")["video"]["frames"]
         t_start = time.time()
 
         def progress(elapsed):
+            if network is not None:
+                network.during(elapsed, spec.seconds)
             whole = int(min(spec.seconds, max(0.0, elapsed)))
             if progress_bar is not None and whole != progress_bar.n:
                 progress_bar.update(whole - progress_bar.n)
@@ -441,10 +517,13 @@ def run_one(spec: RunSpec, out_dir: Path, progress_bar=None) -> dict:
     finally:
         robot_timing = server.stop()
         emu.close()
+        link_summary = network.stop() if network is not None else None
     if spec.robot == "spot":  # the arm moves in the Spot API's process: its own record
         raw["arm_onsets"] = robot_timing.get("arm_onsets", [])
         raw["spot_api_arm_received"] = robot_timing.get("arm_received", [])
     result = analyse(spec, raw, client, client["steps"], sent, cpu, wall)
+    if network is not None:
+        result["network"] = _network_figures(raw, network, link_summary, t_start, wall)
     if server.record_dir is not None:
         written = sum(p.stat().st_size for p in server.record_dir.glob("*/*.mcap"))
         result["record_bytes_per_min"] = 60.0 * written / wall
@@ -465,6 +544,7 @@ def plan(
     playout_compare: bool = False,
     robots=("sim",),
     record: bool = False,
+    networks=(),
 ) -> list[RunSpec]:
     secs = seconds or (5.0 if quick else 20.0)
     specs = []
@@ -473,6 +553,12 @@ def plan(
             for eye in (480, 960):
                 for fps in (30.0, 60.0):
                     specs.append(RunSpec("python", codec, eye, fps, "low-latency", secs))
+        networks = tuple(networks) or ("good-4g", "poor-4g", "outage")
+    for network in networks:  # ours and plain aiortc through the same link, one after the other
+        for client in clients:
+            specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs, network=network))
+            if baseline:
+                specs.append(RunSpec(client, "h264", 960, 30.0, "aiortc-default", secs, network=network))
     for client in clients:
         specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs))
         if record:  # the same run with the recording on, next to it
@@ -497,18 +583,24 @@ def run(
     playout_compare: bool = False,
     robots=("sim",),
     record: bool = False,
+    networks=(),
+    only_networks: bool = False,
 ) -> dict:
     from tqdm import tqdm
 
     out_dir = Path(out_dir or "results/latency")
     out_dir.mkdir(parents=True, exist_ok=True)
     results = []
-    for spec in plan(quick, matrix, clients, baseline, seconds, playout_compare, robots, record):
+    specs = plan(quick, matrix, clients, baseline, seconds, playout_compare, robots, record, networks)
+    if only_networks:
+        specs = [s for s in specs if s.network]
+    for spec in specs:
         with tqdm(total=int(spec.seconds), desc=spec.name, unit="s", mininterval=1.0) as bar:
             results.append(run_one(spec, out_dir, bar))
     (out_dir / "latency.json").write_text(json.dumps(results, indent=1, default=float) + "\n")
     (out_dir / "latency.md").write_text(report(results))
     _plots(results, out_dir)
+    _network_plots(results, out_dir)
     return flatten(results)
 
 
@@ -532,6 +624,13 @@ def flatten(results: list[dict]) -> dict:
         if "record_bytes_per_min" in r:
             flat[f"{n}.record_bytes_per_min"] = r["record_bytes_per_min"]
         flat[f"{n}.camera_fps"] = r["camera_fps"]
+        if "network" in r:
+            net = r["network"]
+            flat[f"{n}.freezes"] = net["freezes"]
+            flat[f"{n}.longest_freeze_ms"] = net["longest_freeze_ms"] or 0.0
+            flat[f"{n}.false_holds"] = net["false_holds"]
+            if net["hold_after_outage_ms"] is not None:
+                flat[f"{n}.hold_after_outage_ms"] = net["hold_after_outage_ms"]
     return flat
 
 
@@ -582,6 +681,29 @@ def report(results: list[dict]) -> str:
             f"| {r['name']} | {_fmt(r['motion_to_photon_stages_ms']['step_to_arm_moving'])} | "
             f"{_fmt(c['arrived_to_applied'])} | {spot} | {_fmt(r['control_tick_ms'])} |"
         )
+    networked = [r for r in results if "network" in r]
+    if networked:
+        lines += [
+            "",
+            "Over the test network (relay-only through coturn, the robot's uplink impaired; a freeze is a gap "
+            f"of more than {FREEZE_S * 1e3:.0f} ms between shown frames)",
+            "",
+            "| run | link | g2g p50 / p95 ms | fps delivered | freezes (longest ms) | false holds | "
+            "outage -> hold ms | sample -> actuator p99 | data channel p95 | sent kbit/s | adapted to |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        ]
+        for r in networked:
+            net, g = r["network"], r["glass_to_glass_ms"]
+            a = net.get("adaptation") or {}
+            adapted = f"{a.get('target_kbps', '-')} kbit/s, {a.get('fps', '-')} fps x{a.get('scale', 1)}" if a else "-"
+            hold = f"{net['hold_after_outage_ms']:.0f}" if net["hold_after_outage_ms"] is not None else "-"
+            longest = f"{net['longest_freeze_ms']:.0f}" if net["longest_freeze_ms"] is not None else "-"
+            lines.append(
+                f"| {r['name']} | {net['summary']} | {g['p50']:.0f} / {g['p95']:.0f} | {r['delivered_fps']:.1f} | "
+                f"{net['freezes']} ({longest}) | {net['false_holds']} | {hold} | "
+                f"{r['control_ms']['arrived_to_applied']['p99']:.2f} | {r['data_channel_one_way_ms']['p95']:.0f} | "
+                f"{r['encoded_kbit_per_s']:.0f} | {adapted} |"
+            )
     recorded = [r for r in results if "record_bytes_per_min" in r]
     if recorded:
         lines += ["", "The record (`--record`): bytes written per minute", "", "| run | MB / min |", "| --- | --- |"]
@@ -609,6 +731,54 @@ STAGE_ORDER = [
     "decode",
     "present",
 ]
+
+
+def _network_plots(results: list[dict], out_dir: Path) -> None:
+    """One picture per link profile: glass-to-glass over the run and the gaps between
+    shown frames, ours beside plain aiortc, the outage shaded."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    by_profile: dict[str, list[dict]] = {}
+    for r in results:
+        if "network" in r:
+            by_profile.setdefault(r["network"]["profile"], []).append(r)
+    for name, runs in by_profile.items():
+        fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6), dpi=110, sharex=True)
+        for r in runs:
+            doc = json.loads((out_dir / "raw" / f"{r['name']}.json").read_text())["raw"]
+            cols = doc["frame_columns"]
+            rows = sorted(
+                (x[cols.index("presented")], (x[cols.index("presented")] - x[cols.index("capture")]) * 1e3)
+                for x in doc["frames"]
+                if x[cols.index("presented")] is not None
+            )
+            if not rows:
+                continue
+            t0 = rows[0][0]
+            label = "ours" if r["spec"]["pipeline"] == "low-latency" else "plain aiortc"
+            label += f" ({r['spec']['client']})"
+            top.plot([t - t0 for t, _ in rows], [g for _, g in rows], ".", ms=2, label=label)
+            gaps = r["network"]["frame_gaps_s"]
+            bottom.plot([t - t0 for t, _ in gaps], [g * 1e3 for _, g in gaps], ".", ms=3, label=label)
+            outage = r["network"]["outage"]
+            if outage:
+                for ax in (top, bottom):
+                    ax.axvspan(outage[0] - t0, outage[1] - t0, color="red", alpha=0.08)
+        top.set_ylabel("glass-to-glass (ms)")
+        top.set_yscale("log")
+        top.set_title(f"Over the test network: {name} ({runs[0]['network']['summary']})")
+        top.legend(fontsize=7)
+        bottom.axhline(FREEZE_S * 1e3, color="grey", lw=0.6, ls="--")
+        bottom.set_ylabel("gap between shown frames (ms)")
+        bottom.set_xlabel("s into the run")
+        for ax in (top, bottom):
+            ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(out_dir / f"network_{name}.png")
+        plt.close(fig)
 
 
 def _plots(results: list[dict], out_dir: Path) -> None:

@@ -122,7 +122,7 @@ class QualityLadder:
                     self._above_since = now
                 elif now - self._above_since >= UP_HOLD:
                     self.index -= 1
-                    self._above_since = None
+                    self._above_since = now  # the next rung's wait starts now
                     self.steps += 1
             else:
                 self._above_since = None

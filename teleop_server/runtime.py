@@ -497,6 +497,13 @@ class TeleopRuntime:
             "pedal_used": [list(x) for d in self.inputs for x in d.used()],
             "pose_one_way_ms": [v for sess in self.sessions.values() for v in list(sess.pose_oneway)],
             "control_tick_ms": [v * 1e3 for v in list(self.control.tick_times)],
+            # When the operator was called lost and back (a bad link's false holds, an outage's real one)
+            "link_events": [
+                [e["time"], e["type"]]
+                for e in list(self.control.events)
+                if e["type"] in ("operator_lost", "operator_back")
+            ],
+            "links": [s.link for s in self.sessions.values()],
         }
 
     def status(self) -> dict:

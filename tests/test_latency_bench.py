@@ -49,3 +49,22 @@ def test_latency_bench_through_the_spot_api_beside_the_in_process_sim(tmp_path):
     assert math.isfinite(received) and 0 < received < 1000, received
     assert math.isnan(figures[f"{spot}.motion_to_photon_ms_p50"])  # the test pattern does not show the arm
     assert "Spot API received" in (tmp_path / "latency.md").read_text()
+
+
+def test_latency_bench_over_the_test_network_beside_plain_aiortc(tmp_path):
+    """`teleop bench latency --network outage`: ours and plain aiortc relay-only through
+    coturn, the robot's uplink through the impaired link with a 2 s outage mid-run: the
+    outage is seen as a hold, and freezes, false holds and a plot come out."""
+    figures = latency_bench.run(
+        quick=True, out_dir=tmp_path, clients=("python",), seconds=8.0, networks=("outage",), only_networks=True
+    )
+    for name in ("python-ours-h264-1920x960@30-net-outage", "python-plain-aiortc-h264-1920x960@30-net-outage"):
+        assert figures[f"{name}.g2g_ms_n"] > 5, name
+        assert figures[f"{name}.freezes"] >= 1  # the outage froze the picture
+        assert figures[f"{name}.longest_freeze_ms"] > 1500  # for about its two seconds
+        assert 0 < figures[f"{name}.hold_after_outage_ms"] < 2000  # and held the robot within it
+        assert figures[f"{name}.false_holds"] >= 0
+    results = json.loads((tmp_path / "latency.json").read_text())
+    assert results[0]["network"]["link"]["up"]["lost"] > 0  # the outage dropped the robot's packets
+    assert (tmp_path / "network_outage.png").stat().st_size > 5000
+    assert "Over the test network" in (tmp_path / "latency.md").read_text()
