@@ -58,3 +58,8 @@ class InputDevice(abc.ABC):
         """(sample number, monotonic time) when each new sample was first used: for the
         latency benchmark. Empty where the device does not number its samples."""
         return []
+
+    def raw_reading(self) -> dict | None:
+        """The device's newest raw input as it reported it (for the mission record), or
+        None where it has none of its own."""
+        return None

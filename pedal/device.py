@@ -64,3 +64,21 @@ class PedalDevice(InputDevice):
 
     def used(self) -> list[tuple[int, float]]:
         return list(self._used)
+
+    def raw_reading(self) -> dict | None:
+        """Toe and heel load, foot rotation and switches as the pedal sent them, with the
+        frame's age: what the operator's foot did, before calibration and mapping."""
+        sample, age = self.reader.latest()
+        if sample is None:
+            return None
+        return {
+            "seq": sample.seq,
+            "toe": sample.toe,
+            "heel": sample.heel,
+            "rotation": sample.rotation,
+            "flags": sample.flags,
+            "present": sample.present,
+            "enabled": sample.enabled,
+            "age_s": age,
+            "connected": self.present(),
+        }

@@ -109,6 +109,7 @@ class MissionRecord:
     def __init__(self, runtime, root: Path, settings: RecordingSettings | None = None):
         self.rt = runtime
         cfg = runtime.config
+        self._raw_seq: dict[str, object] = {}  # each input device's last recorded sample
         folder = Path(root) / time.strftime("%Y%m%d-%H%M%S", time.gmtime())
         try:
             version = metadata.version("spot-immersive-teleop")
@@ -280,6 +281,11 @@ class MissionRecord:
                         "estopped": self.rt.estops.engaged,
                     },
                 )
+                for device in self.rt.control.inputs:
+                    raw = device.raw_reading()
+                    if raw is not None and raw.get("seq") != self._raw_seq.get(device.name):
+                        self._raw_seq[device.name] = raw.get("seq")
+                        self.recorder.json(f"/input/{device.name}", t, raw)
                 x, y, yaw = (float(v) for v in st.base_pose)
                 self.recorder.transform(
                     "/tf",

@@ -3,6 +3,7 @@ read back with the reference MCAP reader, checked by its manifest; and a disk th
 fills up (a real 160 KiB tmpfs) stops the recording, not the robot or the video."""
 
 import asyncio
+import contextlib
 import json
 import os
 import subprocess
@@ -72,8 +73,16 @@ def _messages(path: Path):
 
 
 def test_a_session_through_the_server_is_recorded_and_its_manifest_catches_tampering(tmp_path):
-    cfg = local_config(record=tmp_path / "record", autonomy="builtin", start_level=None)
-    with ServerThread(cfg) as server:
+    from pedal.emulator import PROFILES, PedalEmulator
+
+    emulator = PedalEmulator(PROFILES["sweep"], rate_hz=100.0, link=tmp_path / "pedal").start()
+    cfg = local_config(
+        record=tmp_path / "record",
+        autonomy="builtin",
+        start_level=None,
+        inputs=[("pedal", {"port": str(tmp_path / "pedal")})],
+    )
+    with contextlib.closing(emulator), ServerThread(cfg) as server:
         # Small files, so that it rotates.
         server.runtime.record.recorder.settings = RecordingSettings(max_bytes=80_000, chunk_bytes=32_000)
 
@@ -86,7 +95,7 @@ def test_a_session_through_the_server_is_recorded_and_its_manifest_catches_tampe
         folder = server.runtime.record.folder
     files = sorted(folder.glob("*.mcap"))
     assert len(files) >= 2, "rotated by size"
-    schemas, first_video, commands, operators = {}, None, [], set()
+    schemas, first_video, commands, operators, pedal = {}, None, [], set(), []
     for path in files:
         last, topics = 0, []
         for topic, schema, t, msg in _messages(path):
@@ -103,10 +112,15 @@ def test_a_session_through_the_server_is_recorded_and_its_manifest_catches_tampe
                 commands.append(msg)
             if topic == "/operator/input":
                 operators.add(msg["session"])
+            if topic == "/input/pedal":
+                pedal.append(msg)
         # Each file has the lens at its top and opens its video at a keyframe: it plays alone.
         assert topics.index("/camera/left/calibration") < topics.index("/video/stereo"), path.name
     for topic, name in EXPECTED_SCHEMAS.items():
         assert schemas.get(topic) == name, (topic, schemas.get(topic))
+    # The foot as the pedal sent it (raw toe, heel, rotation), each new frame once.
+    assert len(pedal) > 20 and len({m["seq"] for m in pedal}) == len(pedal)
+    assert len({m["toe"] for m in pedal}) > 5 and len({m["heel"] for m in pedal}) > 1, pedal[:3]
     # The first access unit is a keyframe (SPS/PPS with it) that decodes alone to a
     # picture the client was streamed: its frame-number marker reads back.
     assert first_video.format == "h264" and first_video.data.startswith(b"\x00\x00\x00\x01\x67")
