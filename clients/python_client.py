@@ -145,7 +145,7 @@ class TeleopClient:
             self._reports.append([marker, now * 1e3, now * 1e3])
             self.first_frame.set()
             if len(self._reports) >= 5 and not self.silent:
-                self.send_control({"type": "frames", "items": self._reports})
+                self.send_unreliable({"type": "frames", "items": self._reports})
                 self._reports = []
 
     def _layout(self) -> frame_marker.MarkerLayout | None:
@@ -156,13 +156,22 @@ class TeleopClient:
         while True:
             await asyncio.sleep(self.heartbeat_period)
             if not self.silent:
-                self.send_control({"type": "heartbeat", "t": time.time() * 1e3})
+                self.send_unreliable({"type": "heartbeat", "t": time.time() * 1e3})
 
     # -- sending ---------------------------------------------------------------------
     def send_control(self, msg: dict | str) -> None:
         ch = self.channels.get("control")
         if ch is not None and ch.readyState == "open":
             ch.send(msg if isinstance(msg, str) else json.dumps(msg))
+
+    def send_unreliable(self, msg: dict) -> None:
+        """Heartbeats and frame reports, as the page sends them: on the pose channel (the
+        next one replaces a lost one), the control channel before that one is open."""
+        ch = self.channels.get("pose")
+        if ch is not None and ch.readyState == "open":
+            ch.send(json.dumps(msg))
+        else:
+            self.send_control(msg)
 
     def send_raw_pose(self, raw) -> None:
         ch = self.channels.get("pose")

@@ -15,6 +15,10 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 MAX_POSE_BYTES = 4096
+NOT_A_POSE = "not a pose message"
+#: What the pose channel carries besides poses: frequent messages the next one replaces
+#: (heartbeats, frame reports). Commands only ever come on the reliable channel.
+UNRELIABLE_TYPES = frozenset({"heartbeat", "frames"})
 MAX_CONTROL_BYTES = 16384
 MAX_POSITION = 50.0  # m from the XR origin
 HANDS = ("left", "right")
@@ -170,7 +174,7 @@ def _hand(x, what: str) -> HandInput:
 def parse_pose(raw) -> PoseMessage:
     msg = _decode(raw, MAX_POSE_BYTES)
     if msg.get("type") != "pose":
-        raise MessageError("not a pose message")
+        raise MessageError(NOT_A_POSE)
     seq = msg.get("seq")
     if isinstance(seq, bool) or not isinstance(seq, int) or not 0 <= seq < 2**53:
         raise MessageError("seq must be a non-negative integer")

@@ -22,7 +22,16 @@ from teleop_server import frame_marker, ice, webrtc_compat
 from teleop_server.config import ServerConfig
 from teleop_server.control_loop import ControlLoop
 from teleop_server.link_adaptation import QualityLadder, RateController, link_quality
-from teleop_server.messages import MessageError, RateLimit, Rejections, dumps, parse_control, parse_pose
+from teleop_server.messages import (
+    NOT_A_POSE,
+    UNRELIABLE_TYPES,
+    MessageError,
+    RateLimit,
+    Rejections,
+    dumps,
+    parse_control,
+    parse_pose,
+)
 from teleop_server.operators import Client
 from teleop_server.video_track import FrameSource, PlainAiortcTrack, StereoVideoTrack
 
@@ -180,7 +189,10 @@ class PeerSession:
         try:
             msg = parse_pose(raw)
         except MessageError as e:
-            self.rejected.add(f"pose: {e}")
+            if str(e) == NOT_A_POSE:  # a heartbeat or frame report, sent unreliably too
+                self._on_unreliable(raw)
+            else:
+                self.rejected.add(f"pose: {e}")
             return
         self.received["pose"] += 1
         self.pose_oneway.append(arrival * 1e3 - msg.t)
@@ -190,6 +202,18 @@ class PeerSession:
         record = getattr(self.runtime, "record", None)
         if record is not None:  # after the control loop has it
             record.pose(self, msg)
+
+    def _on_unreliable(self, raw) -> None:
+        try:
+            msg = parse_control(raw)
+        except MessageError as e:
+            self.rejected.add(f"pose: {e}")
+            return
+        if msg.type not in UNRELIABLE_TYPES:  # a command must come reliably
+            self.rejected.add(f"pose: {msg.type} belongs on the control channel")
+            return
+        self.received[msg.type] += 1
+        self._handle(msg.type, msg.body)
 
     def _on_control(self, raw) -> None:
         self.last_seen = time.monotonic()

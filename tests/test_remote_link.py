@@ -257,7 +257,8 @@ def test_a_bandwidth_drop_brings_the_encoder_under_the_cap_without_a_long_freeze
 
 def test_the_headset_page_connects_relay_only_through_turn_and_shows_the_link(turn, tmp_path):
     """Chromium with the page, told by the server to use TURN only: its candidates are
-    relays, the video plays over the poor link, and the HUD shows what the link does."""
+    relays, the video plays over the poor link, the HUD shows what the link does, and
+    the emulated headset's grip moves the arm through it."""
     assert available() is None, available()
     with robot_on_a_link(turn, "poor-4g") as (srv, wan), BrowserOperator(log_path=tmp_path / "browser.log") as b:
         b.open(url=f"{srv.url}/?token={srv.config.token}")
@@ -270,6 +271,21 @@ def test_the_headset_page_connects_relay_only_through_turn_and_shows_the_link(tu
         quality = lambda: b.eval(expr="document.getElementById('hud-quality').textContent")["value"]  # noqa: E731
         assert wait_for(lambda: "Mb/s" in quality() and "rtt" in quality(), 15), quality()
         assert wan.summary()["up"]["delivered"] > 200
+        # The arm, in the headset, over the same link: a fresh grip and a 10 cm move up.
+        b.enter_vr()
+        robot, control = srv.runtime.robot, srv.runtime.control
+        b.controller(hand="right", position=HAND0.tolist(), quaternion=[0, 0, 0, 1], buttons={"squeeze": 0})
+        b.sleep(ms=500)
+        start = robot.tool_position()
+        for _ in range(3):
+            b.controller(hand="right", buttons={"squeeze": 1})
+            if wait_for(lambda: control.engaged, 5):
+                break
+            b.controller(hand="right", buttons={"squeeze": 0})
+            b.sleep(ms=400)
+        assert control.engaged, control.hold_reason
+        b.move(hand="right", to=(HAND0 + [0.0, 0.10, 0.0]).tolist(), seconds=2.0)
+        assert wait_for(lambda: robot.tool_position()[2] - start[2] > 0.05, 10), robot.tool_position() - start
 
 
 def test_teleop_serve_takes_turn_from_flags_and_the_environment_and_says_so(monkeypatch):
@@ -294,3 +310,46 @@ def test_teleop_serve_takes_turn_from_flags_and_the_environment_and_says_so(monk
     assert "from-the-environment" not in text
     page = ice.browser_configuration(cfg.ice, "officer")
     assert page["iceTransportPolicy"] == "relay" and page["iceServers"][0]["username"].endswith(":officer")
+
+
+def test_the_reliable_control_channel_does_not_hold_up_the_poses_on_a_lossy_link(turn):
+    """On poor 4G (3 % loss) a lost message on the reliable channel waits for its
+    retransmission and holds the association's window meanwhile. So heartbeats and
+    frame reports, frequent and replaced by the next, go unreliably beside the poses;
+    the reliable channel carries pings and commands only, and the poses arrive on time
+    while it does. A command sent on the unreliable channel is refused."""
+
+    async def main(srv):
+        c = TeleopClient(srv.url, srv.config.token)
+        await c.connect(timeout=30)
+        try:
+            session = next(iter(srv.runtime.sessions.values()))
+            await stream_hand(c, 1.0, grip=0.0)
+            session.pose_oneway.clear()
+            t0 = time.time()
+            for k in range(int(8 * 60)):  # 8 s: poses at 60 Hz; pings and a command twice a second
+                c.send_pose(right=hand(HAND0, grip=0.0), head=HEAD)
+                if k % 30 == 0:
+                    c.send_control({"type": "ping", "id": k, "t": time.time() * 1e3})
+                    c.send_control({"type": "hello", "t": time.time() * 1e3})
+                await asyncio.sleep(1 / 60)
+            lost = [e for e in srv.runtime.control.events if e["type"] == "operator_lost" and e["time"] > t0]
+            c.send_unreliable({"type": "estop"})  # a command on the wrong channel
+            await asyncio.sleep(1.0)
+            return list(session.pose_oneway), dict(session.received), lost, dict(session.rejected)
+        finally:
+            await c.close()
+
+    with robot_on_a_link(turn, "poor-4g") as (srv, wan):
+        oneway, received, lost, rejected = asyncio.run(main(srv))
+        summary = wan.summary()
+        estopped = srv.runtime.estops.engaged
+    assert summary["down"]["lost"] > 0  # the link did lose some of what the client sent
+    assert received["heartbeat"] > 50 and received["hello"] >= 10 and len(oneway) > 400
+    # One way is 75 ms and up to 30 ms of jitter on this link; poses held behind the
+    # reliable channel's retransmissions wait seconds (seen: 4 kB commands at 30 Hz on
+    # this link held them 3 s at the median). A loaded machine adds a few hundred ms.
+    p95 = float(np.percentile(oneway, 95))
+    assert p95 < 1000, f"pose one-way p95 {p95:.0f} ms"
+    assert lost == []
+    assert not estopped and any("belongs on the control channel" in k for k in rejected), rejected

@@ -202,7 +202,7 @@ export class Link extends EventTarget {
   }
 
   flushReports() {
-    if (this.reports.length) { this.sendControl({ type: 'frames', items: this.reports }); this.reports = []; }
+    if (this.reports.length) { this.sendUnreliable({ type: 'frames', items: this.reports }); this.reports = []; }
   }
 
   _onChannel(ch) {
@@ -213,7 +213,7 @@ export class Link extends EventTarget {
       ch.onclose = () => this._drop && this._drop('control channel closed');
       const start = () => {
         this.sendControl({ type: 'hello', t: nowMs() });
-        this._timers.push(setInterval(() => this.sendControl({ type: 'heartbeat', t: nowMs() }), HEARTBEAT_MS));
+        this._timers.push(setInterval(() => this.sendUnreliable({ type: 'heartbeat', t: nowMs() }), HEARTBEAT_MS));
         this._timers.push(setInterval(() => this.ping(), PING_MS));
         this._timers.push(setInterval(() => this._receiptStats(), 1000));
         this.ping();
@@ -250,6 +250,18 @@ export class Link extends EventTarget {
       return true;
     }
     return false;
+  }
+
+  // Heartbeats and frame reports: frequent, and the next one replaces a lost one. On the
+  // unreliable channel they never wait for a retransmission, and they add nothing to
+  // the reliable channel, whose lost messages, on a lossy link, hold the whole
+  // association's window (and with it the poses) until they are resent.
+  sendUnreliable(msg) {
+    if (this.pose && this.pose.readyState === 'open' && this.pose.bufferedAmount < 16384) {
+      this.pose.send(JSON.stringify(msg));
+      return true;
+    }
+    return this.sendControl(msg);
   }
 
   sendPose(msg) {
