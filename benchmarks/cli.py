@@ -48,6 +48,7 @@ def _cmd_bench(args) -> int:
             "robots": ("sim", "spot") if args.robot == "spot" else ("sim",),
             "record": args.record,
             "networks": tuple(args.network or ()),
+            "only_networks": args.network_only,
         }
     results = module.run(quick=args.quick, out_dir=out_dir, **extra)
     width = max(len(k) for k in results)
@@ -94,6 +95,7 @@ def add_parser(sub) -> None:
         help="also run through the test network (coturn, relay-only, the robot's uplink impaired) with this "
         "link profile, ours beside plain aiortc; repeatable (--matrix runs good-4g, poor-4g and outage)",
     )
+    lat.add_argument("--network-only", action="store_true", help="with --network: only the runs over the test network")
     lat.add_argument(
         "--playout-compare",
         action="store_true",

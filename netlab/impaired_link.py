@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from netlab.profiles import Direction, LinkProfile, profile
 
 MAX_DATAGRAM = 65535
+JITTER_SLOT = 0.02  # s a jitter draw lasts
 
 
 @dataclass
@@ -40,6 +41,8 @@ class _Shaper:
         self.free_at = 0.0  # when the capped link has sent its backlog
         self.last_departure = 0.0
         self.delivered: collections.deque = collections.deque(maxlen=200_000)  # (time, bytes)
+        self._jitter = 0.0  # ms, redrawn each JITTER_SLOT
+        self._jitter_at = -1.0
 
     def departure(self, d: Direction, now: float, size: int, outage: bool) -> float | None:
         self.counters.packets += 1
@@ -54,7 +57,11 @@ class _Shaper:
                 return None
             sent = start + size * 8 / d.rate_bps
             self.free_at = sent
-        extra = abs(self.rng.gauss(0.0, d.jitter_ms)) if d.jitter_ms > 0 else 0.0
+        if d.jitter_ms > 0 and now - self._jitter_at >= JITTER_SLOT:
+            # One draw per slot, shared by the packets sent in it: a radio schedules a
+            # burst together, so a frame's packets are not spread apart one by one.
+            self._jitter, self._jitter_at = abs(self.rng.gauss(0.0, d.jitter_ms)), now
+        extra = self._jitter if d.jitter_ms > 0 else 0.0
         at = max(sent + (d.delay_ms + extra) / 1e3, self.last_departure)
         self.last_departure = at
         return at

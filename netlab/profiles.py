@@ -2,8 +2,9 @@
 
 Each direction of the link has its own delay, jitter, loss and rate. "up" is the
 robot's uplink (its video), "down" what reaches the robot (poses, control). The round
-trip is split evenly between the directions. Jitter is drawn per packet but never
-reorders packets (a cellular link's queue delivers in order); a rate cap queues packets
+trip is split evenly between the directions. Jitter is drawn every 20 ms and shared
+by the packets of that moment, and never reorders packets (a cellular link schedules
+a burst together and delivers in order); a rate cap queues packets
 behind each other up to `queue_ms` of backlog and drops the rest at the tail, as a
 token-bucket shaper would; 250 ms of backlog, as a cellular modem buffers.
 """
