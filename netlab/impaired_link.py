@@ -30,6 +30,7 @@ class DirectionCounters:
     lost: int = 0  # random loss and outages
     overflowed: int = 0  # dropped at the tail of a full queue (the rate cap)
     bytes_delivered: int = 0
+    max_backlog_ms: float = 0.0  # the longest a packet waited in the cap's queue since the last change
 
 
 class _Shaper:
@@ -52,6 +53,7 @@ class _Shaper:
         sent = now
         if d.rate_bps:
             start = max(now, self.free_at)
+            self.counters.max_backlog_ms = max(self.counters.max_backlog_ms, (start - now) * 1e3)
             if start - now > d.queue_ms / 1e3:
                 self.counters.overflowed += 1
                 return None
@@ -94,6 +96,7 @@ class ImpairedLink:
     def set_link(self, link: LinkProfile | str) -> None:
         """Change the condition now (e.g. a bandwidth drop)."""
         self.link = profile(link) if isinstance(link, str) else link
+        self.up.max_backlog_ms = self.down.max_backlog_ms = 0.0
         self.events.append((time.time(), f"link {self.link.name}"))
 
     def outage(self, seconds: float) -> None:
@@ -200,6 +203,7 @@ class ImpairedLink:
                 "lost": c.lost,
                 "overflowed": c.overflowed,
                 "bytes_delivered": c.bytes_delivered,
+                "max_backlog_ms": c.max_backlog_ms,
             }
 
         return {"profile": self.link.name, "up": one(self.up), "down": one(self.down), "events": self.events}

@@ -80,15 +80,19 @@ class RateController:
         self.report = LinkReport(loss, rtt_ms, packets_lost, time.monotonic() if now is None else now)
         self.changes += self.target != before
 
-    def on_nacks(self, fraction_lost: float, now: float | None = None) -> None:
+    def on_nacks(self, fraction_lost: float, now: float | None = None, sent_bps: float | None = None) -> None:
         """Loss seen from the receiver's NACKs over the last moment (sooner than its
-        reports): only ever lowers the rate, at most twice a second."""
+        reports): only ever lowers the rate, at most twice a second, and never leaves it
+        above what got through (`sent_bps` less the loss): a link that drops a quarter
+        of the packets carries three quarters of the rate."""
         now = time.monotonic() if now is None else now
         if fraction_lost > 0.10 and now - self._nack_cut_at >= NACK_CUT_EVERY:
             before = self.target
-            self.loss_based = max(
-                self.minimum, min(self.loss_based, self.target) * (1.0 - 0.5 * min(fraction_lost, 1.0))
-            )
+            loss = min(fraction_lost, 1.0)
+            cut = min(self.loss_based, self.target) * (1.0 - 0.5 * loss)
+            if sent_bps:
+                cut = min(cut, sent_bps * (1.0 - loss))
+            self.loss_based = max(self.minimum, cut)
             self._nack_cut_at = now
             self.changes += self.target != before
 

@@ -345,17 +345,18 @@ class PeerSession:
                         rtt = None if s.roundTripTime is None else s.roundTripTime * 1e3
                         self.rate.on_report(s.fractionLost / 256.0, rtt, s.packetsLost, now)
                     elif isinstance(s, RTCOutboundRtpStreamStats):
-                        nacked = getattr(self.sender, "nacked", 0)
-                        if last_nacks is not None and s.packetsSent > last_nacks[1]:
-                            asked = nacked - last_nacks[0]
-                            self.rate.on_nacks(asked / (s.packetsSent - last_nacks[1]), now)
-                        last_nacks = (nacked, s.packetsSent)
+                        sent_bps = None
                         if last_sent is not None and now > last_sent[0]:
                             sent_bps = (s.bytesSent - last_sent[1]) * 8 / (now - last_sent[0])
                             self.link["sent_kbps"] = (
                                 0.8 * self.link.get("sent_kbps", sent_bps / 1e3) + 0.2 * sent_bps / 1e3
                             )
                         last_sent = (now, s.bytesSent)
+                        nacked = getattr(self.sender, "nacked", 0)
+                        if last_nacks is not None and s.packetsSent > last_nacks[1]:
+                            asked = nacked - last_nacks[0]
+                            self.rate.on_nacks(asked / (s.packetsSent - last_nacks[1]), now, sent_bps)
+                        last_nacks = (nacked, s.packetsSent)
                 if encoder is None:
                     continue  # no frame encoded yet
                 controlled = getattr(encoder, "rate", None) is self.rate
