@@ -274,7 +274,9 @@ def _run_scripted(cfg: MissionConfig) -> dict:
             h = runtime.authority.handover
             auto = runtime.authority.autonomy
             with BrowserOperator(log_path=out / "browser.log") as b:
-                b.open(url=f"{srv.url}/?token={srv.config.token}&name=officer", xr=True, width=640, height=360)
+                # Small, for the CPU the emulated headset renders with; tall enough that
+                # the page's HUD and its buttons (Power on among them) fit.
+                b.open(url=f"{srv.url}/?token={srv.config.token}&name=officer", xr=True, width=640, height=440)
                 b.wait_video(frames=5, timeout=90000)
                 if spot:
                     _power_on(b, runtime, h, mlog)
