@@ -452,6 +452,8 @@ def _network_figures(raw: dict, network: TestNetwork, link: dict, start: float, 
     """Freezes, false holds and what the link did, for a run over the test network."""
     cols = raw["frame_columns"]
     shown = sorted(r[cols.index("presented")] for r in raw["frames"] if r[cols.index("presented")] is not None)
+    if shown and start + wall > shown[-1]:
+        shown.append(start + wall)  # a picture frozen until the run's end is a freeze too
     gaps = np.diff(shown) if len(shown) > 1 else np.zeros(0)
     freezes = gaps[gaps > FREEZE_S]
     outage = None
