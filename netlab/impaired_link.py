@@ -19,7 +19,6 @@ from dataclasses import dataclass
 
 from netlab.profiles import Direction, LinkProfile, profile
 
-MAX_DATAGRAM = 65535
 JITTER_SLOT = 0.02  # s a jitter draw lasts
 
 
