@@ -36,6 +36,7 @@ bench: setup
 	$(TELEOP) bench ik --out results/ik --json results/ik/figures.json
 	$(TELEOP) bench pedal --out results/pedal --json results/pedal/figures.json
 	$(TELEOP) bench sgraph --out results/sgraph --json results/sgraph/figures.json
+	$(TELEOP) bench console --out results/console --json results/console/figures.json
 	$(TELEOP) bench latency --out results/latency --json results/latency/figures.json
 
 clean:

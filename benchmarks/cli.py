@@ -21,6 +21,10 @@ BENCHMARKS = {
         "the mission record: a caller's hand-over p50/p95/p99, a 500 Hz loop's lateness beside it, CPU, bytes/min",
         "benchmarks.record",
     ),
+    "console": (
+        "the operator console: graph change -> screen p50/p95/p99 and its frame rate, up to 1,000 places",
+        "benchmarks.console",
+    ),
     "latency": (
         "glass-to-glass and its stages, control, motion-to-photon, pedal, data channel; "
         "Python and browser clients, beside plain aiortc",

@@ -27,6 +27,7 @@ def _cmd_mission(args) -> int:
         pedal=args.pedal,
         robot=args.robot,
         record=args.record,
+        console=args.console,
     )
     report = mission.run(cfg)
     print(
@@ -75,6 +76,11 @@ def add_mission_parser(sub) -> None:
     )
     mis.add_argument("--out", default="results/mission", help="report folder")
     mis.add_argument("--record", action="store_true", help="also record the run (MCAP, manifest) in OUT/record")
+    mis.add_argument(
+        "--console",
+        action="store_true",
+        help="a supervisor watches on the operator console (a second browser): its screenshots in OUT",
+    )
     mis.add_argument(
         "--fault",
         action="append",

@@ -44,6 +44,7 @@ class MissionConfig:
     # process behind the Spot API, the server on the Spot backend (as with a real robot).
     robot: str = "sim"
     record: bool = False  # also record the run (MCAP and manifest) in out_dir/record
+    console: bool = False  # a supervisor's console in a second browser, screenshot at each request and the end
     eye_size: int = 480
     faults: tuple = ()
     bottles: tuple = ("bottle_1", "bottle_2")  # which bottles the operator brings to the box
@@ -273,7 +274,7 @@ def _run_scripted(cfg: MissionConfig) -> dict:
         with ServerThread(scfg, runtime=runtime) as srv, _trail(lab, mlog):
             h = runtime.authority.handover
             auto = runtime.authority.autonomy
-            with BrowserOperator(log_path=out / "browser.log") as b:
+            with BrowserOperator(log_path=out / "browser.log") as b, _supervisor(cfg, srv, out) as shoot:
                 # Small, for the CPU the emulated headset renders with; tall enough that
                 # the page's HUD and its buttons (Power on among them) fit.
                 b.open(url=f"{srv.url}/?token={srv.config.token}&name=officer", xr=True, width=640, height=440)
@@ -297,12 +298,13 @@ def _run_scripted(cfg: MissionConfig) -> dict:
                     op.wait_for(lambda: h.commander == "autonomy", 10, "the autonomy at level 1")
                 mlog.say("operator in the headset; the autonomy explores at level 1")
                 try:
-                    _mission(cfg, op, h, auto, lab, mlog, t0, feet, b)
+                    _mission(cfg, op, h, auto, lab, mlog, t0, feet, b, shoot)
                 except Exception as e:
                     mlog.say(f"mission stopped: {type(e).__name__}: {e}")
                     result["error"] = f"{type(e).__name__}: {e}"
                 mlog.say("mission over")
                 t_over = time.time()  # what follows (the page closing) is not part of the mission
+                shoot("console_end")
                 status = runtime.status()
                 try:
                     b.screenshot(path=str(out / "headset_view.png"), selector="#xr-canvas")
@@ -313,6 +315,35 @@ def _run_scripted(cfg: MissionConfig) -> dict:
     report.update(result)
     _write_report(report, auto, mlog, out)
     return report
+
+
+@contextlib.contextmanager
+def _supervisor(cfg: MissionConfig, srv, out: Path):
+    """With `console`: the supervision console in its own browser, and a function that
+    screenshots it (a no-op without)."""
+    if not cfg.console:
+        yield lambda name: None
+        return
+    from clients.browser_operator import BrowserOperator
+
+    with BrowserOperator(log_path=out / "console.log") as c:
+        c.open(
+            url=f"{srv.url}/console?token={srv.config.supervisor_token}&name=supervisor",
+            xr=False,
+            page_only=True,
+            width=1400,
+            height=900,
+        )
+        c.wait_for(expr="window.teleopConsole && window.teleopConsole.stats.fulls > 0", ms=60000, timeout=70)
+
+        def shoot(name: str) -> None:
+            try:
+                c.sleep(ms=600)  # the next pushed update drawn
+                c.screenshot(path=str(out / f"{name}.png"))
+            except Exception as e:  # a picture is never worth the mission
+                log.warning("console screenshot %s failed: %s", name, e)
+
+        yield shoot
 
 
 def _power_on(b, runtime, h, mlog) -> None:
@@ -340,7 +371,7 @@ def _power_on_again(srv, runtime) -> None:
         raise RuntimeError(f"powering the Spot on again failed: {r.status_code} {r.text}")
 
 
-def _mission(cfg, op, h, auto, robot, mlog, t0, feet, b) -> None:
+def _mission(cfg, op, h, auto, robot, mlog, t0, feet, b, shoot=lambda name: None) -> None:
     done: set = set()
     teleop_first = cfg.bottles[-1] if len(cfg.bottles) > 1 else None
     while time.time() - t0 < cfg.time_limit:
@@ -356,6 +387,7 @@ def _mission(cfg, op, h, auto, robot, mlog, t0, feet, b) -> None:
                 op.press("B")
                 op.wait_for(lambda: h.state.pending is None, 10, "the decline")
                 continue
+            shoot(f"console_request_{obj}")
             mlog.say(f"request: {req['reason']} -> accept")
             op.press("A")
             op.wait_for(lambda: h.commander == "operator", 10, "command after accepting")

@@ -327,9 +327,72 @@ class Autonomy:
         here = self.recorder.current
         jobs = planning.jobs(self.graph, here, self.mode) if here else []
         return [
-            {"target": j.target, "behavior": j.behavior, "value": round(j.value, 1)}
+            {
+                "target": j.target,
+                "behavior": j.behavior,
+                "value": round(j.value, 1),
+                "reward": round(j.reward, 1),
+                "cost": round(j.cost, 1),
+            }
             for j in sorted(jobs, key=lambda j: -j.value)[:limit]
         ]
+
+    @_locked
+    def behaviors_here(self) -> list[dict]:
+        """What the operator can pick at level 3: the behaviors from the current place."""
+        here = self.recorder.current
+        if here is None:
+            return []
+        return [
+            {"target": v, "behavior": k, "cost": round(d["cost"], 1)}
+            for _, v, k, d in self.graph.edges(here)
+            if not (k == "goTo" and self.graph.node(v)["kind"] == PLACE and v == here)
+        ]
+
+    @_locked
+    def intent(self) -> dict:
+        """What the autonomy is doing and why, for a supervisor: the job with its reward and
+        cost, the plan's behavior edges and the path it drives, and the mission's progress."""
+        job, here = self.job, self.recorder.current
+        out: dict = {
+            "job": None,
+            "plan": [],
+            "path": [],
+            "idle": self.idle_reason,
+            "here": here,
+            "last_good_place": self.last_good_place,
+        }
+        if job is not None:
+            out["job"] = {
+                "target": job.target,
+                "behavior": job.behavior,
+                "place": job.place,
+                "reward": round(job.reward, 2),
+                "cost": round(job.cost, 2),
+                "value": round(job.value, 2),
+            }
+            if here is not None and job.place in self.graph.g and here in self.graph.g:
+                try:
+                    steps = planning.plan(self.graph, here, job.place) if here != job.place else []
+                except Exception:  # no plan through the graph (a return over the map alone)
+                    steps = []
+                out["plan"] = [[u, v, k] for u, v, k in steps] + (
+                    [[job.place, job.target, job.behavior]] if job.target != job.place else []
+                )
+            for step in self.executor.steps if self.executor is not None else []:
+                if isinstance(step, GoTo):
+                    out["path"] = [[round(x, 2), round(y, 2)] for x, y in step.waypoints[step.i :]]
+                    break
+        asking = {label for r in self.recorder.rules if r.behavior == "requestTeleop" for label in r.labels}
+        hazards = [o for o in (self.graph.node(n) for n in self.graph.nodes(OBJECT)) if o["label"] in asking]
+        out["progress"] = {
+            "frontiers_left": len(self.graph.nodes(FRONTIER)),
+            "places": len(self.graph.nodes(PLACE)),
+            "hazards_found": len(hazards),
+            "hazards_handled": sum(o["status"] in ("handled", "declined") for o in hazards),
+            "distance_m": round(self.distance, 1),
+        }
+        return out
 
     @_locked
     def graph_document(self) -> dict:

@@ -16,6 +16,7 @@ import asyncio
 import base64
 import contextlib
 import hashlib
+import json
 import logging
 import re
 import secrets
@@ -23,7 +24,7 @@ from pathlib import Path
 from urllib.parse import urlencode
 
 from fastapi import Depends, FastAPI, HTTPException, Request
-from fastapi.responses import JSONResponse, RedirectResponse, Response
+from fastapi.responses import JSONResponse, RedirectResponse, Response, StreamingResponse
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, Field
 
@@ -37,7 +38,7 @@ CLIENT_DIR = Path(__file__).resolve().parent.parent / "webxr_client"
 PAGE_DIR = CLIENT_DIR / "public"
 THREE_DIR = CLIENT_DIR / "node_modules" / "three"
 TOKEN_COOKIE = "teleop_token"
-OPERATOR, SUPERVISOR, SGRAPH = "operator", "supervisor", "sgraph"
+OPERATOR, SUPERVISOR, SGRAPH, OBSERVER = "operator", "supervisor", "sgraph", "observer"
 API_RATE, API_BURST = 40.0, 80.0  # requests a second per client address, on /api
 NAME_PATTERN = r"^[A-Za-z0-9 ._-]{1,64}$"  # what a page may call itself: no newlines, no markup
 
@@ -61,6 +62,22 @@ class ResetRequest(BaseModel):
     """An e-stop reset through the API: deliberate, so it carries the confirmation."""
 
     confirm: str = Field(..., max_length=16, description='"reset"')
+
+
+class ConsoleCommand(BaseModel):
+    """A command from the console: its kind and arguments, the console's own id and name."""
+
+    type: str = Field(..., max_length=32)
+    console: str = Field(..., pattern=r"^[A-Za-z0-9_-]{1,64}$")
+    name: str = Field("console", pattern=NAME_PATTERN)
+    level: int | None = None
+    job: str | None = Field(None, max_length=64)
+    node: str | None = Field(None, max_length=64)
+    target: str | None = Field(None, max_length=64)
+    behavior: str | None = Field(None, max_length=32)
+    request: str | None = Field(None, max_length=64)
+    answer: str | None = Field(None, max_length=16)
+    confirm: str | None = Field(None, max_length=16)
 
 
 class PowerRequest(BaseModel):
@@ -113,7 +130,13 @@ def create_app(config: ServerConfig, runtime: TeleopRuntime | None = None) -> Fa
         raise ValueError("the server needs an operator token")
     config.supervisor_token = config.supervisor_token or secrets.token_urlsafe(16)
     config.sgraph_token = config.sgraph_token or secrets.token_urlsafe(16)
-    credentials = {OPERATOR: config.token, SUPERVISOR: config.supervisor_token, SGRAPH: config.sgraph_token}
+    config.observer_token = config.observer_token or secrets.token_urlsafe(16)
+    credentials = {
+        OPERATOR: config.token,
+        SUPERVISOR: config.supervisor_token,
+        SGRAPH: config.sgraph_token,
+        OBSERVER: config.observer_token,
+    }
     holder: dict = {}
     logging.getLogger("uvicorn.access").addFilter(RedactTokens())
 
@@ -178,18 +201,88 @@ def create_app(config: ServerConfig, runtime: TeleopRuntime | None = None) -> Fa
         return dependency
 
     operator = allow(OPERATOR, SUPERVISOR)
-    reader = allow(OPERATOR, SUPERVISOR, SGRAPH)
+    reader = allow(OPERATOR, SUPERVISOR, SGRAPH, OBSERVER)
+    watcher = allow(OPERATOR, SUPERVISOR, OBSERVER)
 
-    @app.get("/", include_in_schema=False)
-    async def index(request: Request):
+    def with_token_as_cookie(request: Request, page: str) -> Response:
         """The printed URL: its token becomes a cookie, and the address bar loses it (the
         page's other parameters, such as name or watch, go on)."""
         rest = urlencode([(k, v) for k, v in request.query_params.multi_items() if k != "token"])
-        response = RedirectResponse(f"/client/index.html{'?' + rest if rest else ''}")
+        response = RedirectResponse(f"/client/{page}{'?' + rest if rest else ''}")
         token = request.query_params.get("token")
         if token and any(secrets.compare_digest(token.encode(), s.encode()) for s in credentials.values()):
             response.set_cookie(TOKEN_COOKIE, token, httponly=True, samesite="strict", secure=not config.http, path="/")
         return response
+
+    @app.get("/", include_in_schema=False)
+    async def index(request: Request):
+        return with_token_as_cookie(request, "index.html")
+
+    @app.get("/console", include_in_schema=False)
+    async def console_page(request: Request):
+        return with_token_as_cookie(request, "console.html")
+
+    @app.get("/api/console/events")
+    async def console_events(request: Request, rt: TeleopRuntime = Depends(watcher)):
+        """The console's live picture as server-sent events: a full one first, then what changed."""
+        hub = rt.console
+        sub, first = await hub.subscribe(request.state.credential)
+
+        async def stream():
+            try:
+                yield f"retry: 1000\ndata: {first}\n\n"
+                while not hub.closed.is_set():
+                    try:
+                        message = await asyncio.wait_for(sub.queue.get(), 1.0)
+                    except TimeoutError:
+                        if await request.is_disconnected():
+                            break
+                        yield ": still here\n\n"
+                        continue
+                    if message is None:  # dropped for falling behind, or closing
+                        break
+                    yield f"data: {message}\n\n"
+            finally:
+                hub.unsubscribe(sub)
+
+        return StreamingResponse(
+            stream(), media_type="text/event-stream", headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"}
+        )
+
+    @app.get("/api/console/video.mjpg")
+    async def console_video(request: Request, rt: TeleopRuntime = Depends(watcher)):
+        """The left eye as a flat picture, a few frames a second, for the console's <img>."""
+        return StreamingResponse(
+            rt.console.video(request.is_disconnected),
+            media_type="multipart/x-mixed-replace; boundary=frame",
+            headers={"Cache-Control": "no-store"},
+        )
+
+    @app.post("/api/console/command")
+    async def console_command(cmd: ConsoleCommand, request: Request, rt: TeleopRuntime = Depends(watcher)):
+        """A console's command, stamped with its credential and name; the observer's are refused
+        except a stop and the reset of its own stop."""
+        from teleop_server.console import CommandRefused
+
+        try:
+            body = cmd.model_dump(exclude_none=True)
+            return JSONResponse(json_safe(rt.console.command(request.state.credential, cmd.console, cmd.name, body)))
+        except CommandRefused as e:
+            raise HTTPException(e.status, str(e)) from None
+
+    @app.get("/api/console/timeline.jsonl")
+    async def console_timeline(rt: TeleopRuntime = Depends(watcher)):
+        """The whole timeline as JSON lines, to keep."""
+        if rt.authority is None:
+            raise HTTPException(409, "this server runs without autonomy: it keeps no timeline")
+        tl = rt.authority.handover.timeline
+        entries = await asyncio.to_thread(lambda: tl.page(0, max(tl.count, 1))[1])
+        body = "".join(json.dumps(json_safe(e), allow_nan=False) + "\n" for e in entries)
+        return Response(
+            body,
+            media_type="application/x-ndjson",
+            headers={"Content-Disposition": 'attachment; filename="timeline.jsonl"'},
+        )
 
     @app.get("/api/health")
     async def health():

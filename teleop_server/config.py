@@ -94,4 +94,5 @@ class ServerConfig:
     # A supervisor may reset any page's e-stop; an external S-graph system has its own
     # credential with an autonomy's rights only. None: a fresh random one at start.
     supervisor_token: str | None = None
+    observer_token: str | None = None  # the console's watch-only credential
     sgraph_token: str | None = None

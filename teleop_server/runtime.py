@@ -19,6 +19,7 @@ from hardware.input_device import InputDevice
 from hardware.robot import Robot
 from teleop_server import webrtc_compat
 from teleop_server.config import ServerConfig
+from teleop_server.console import ConsoleHub
 from teleop_server.control_loop import ControlLoop
 from teleop_server.estop import EStopLatch, ResetRefused
 from teleop_server.operators import ControlArbiter
@@ -123,6 +124,7 @@ class TeleopRuntime:
         self.loop: asyncio.AbstractEventLoop | None = None
         self.started = 0.0
         self._tasks: list[asyncio.Task] = []  # the session reaper and the listening marks
+        self.console = ConsoleHub(self)
         self.authority = None
         if config.autonomy != "none":
             from teleop_server.autonomy_link import AutonomyLink
@@ -152,6 +154,7 @@ class TeleopRuntime:
         if self.authority is not None:
             self.authority.start()
         self.started = time.time()
+        self.console.start()
         self._tasks = [
             asyncio.ensure_future(self._reap_sessions()),
             asyncio.ensure_future(self._tell_control_we_listen()),
@@ -223,6 +226,7 @@ class TeleopRuntime:
             await asyncio.sleep(0.05)
 
     async def stop(self) -> None:
+        self.console.close()
         for task in self._tasks:
             task.cancel()
         for s in list(self.sessions.values()):

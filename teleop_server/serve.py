@@ -48,6 +48,9 @@ def banner(config: ServerConfig) -> str:
     lines += [
         f"Supervisor token (resets any e-stop, from the API): {config.supervisor_token}",
         f"External S-graph system's token (an autonomy's rights only): {config.sgraph_token}",
+        "The supervision console, on a desktop browser:",
+        f"  {scheme}://{hosts[0]}:{config.port}/console?token={config.token}",
+        f"  watch only (may stop the robot, commands nothing): {scheme}://{hosts[0]}:{config.port}/console?token={config.observer_token}",
     ]
     if not config.http:
         _, _, fp = ensure_certificate(config.state_dir / "tls")
@@ -126,6 +129,8 @@ class ServerThread:
         return self
 
     def stop(self) -> None:
+        if getattr(self.app.state, "runtime", None) is not None:
+            self.app.state.runtime.console.close()  # its streams end first, so shutdown waits on none
         self.server.should_exit = True
         self._thread.join(timeout=15)
 

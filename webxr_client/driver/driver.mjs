@@ -115,6 +115,21 @@ const commands = {
 
   async click({ selector }) { await page.click(selector); return {}; },
 
+  // A mouse click at a point of the page (CSS pixels), as on the console's map.
+  async mouse_click({ x, y }) { await page.mouse.click(x, y); return {}; },
+
+  // Until an expression is true in the page, evaluated from here (a page whose CSP
+  // forbids eval cannot evaluate a string itself).
+  async wait_for({ expr, ms = 30000 }) {
+    const deadline = Date.now() + ms;
+    for (;;) {
+      const value = await page.evaluate(expr);
+      if (value) return { value };
+      if (Date.now() > deadline) throw new Error(`not true within ${ms} ms: ${expr}`);
+      await sleep(100);
+    }
+  },
+
   // Load the page again in the same browser (its storage kept), as a person would.
   async reload({ timeout = 20000 }) {
     await page.reload();
