@@ -251,3 +251,16 @@ def test_an_observer_console_has_no_command_controls_and_its_forged_commands_are
         assert wait_for(lambda: rt.estops.engaged, 5)
         b.click_and_confirm(selector="#reset-estop")
         assert wait_for(lambda: not rt.estops.engaged, 5)
+
+
+def test_the_console_benchmark_measures_update_latency_and_frame_rate(tmp_path):
+    from benchmarks import console as bench
+
+    sg = bench.grid_graph(100, extra_frontiers=3)
+    assert sg.summary()["places"] == 100 and sg.summary()["frontiers"] == 13
+    figures = bench.run(quick=True, out_dir=tmp_path)
+    for n in bench.QUICK_SIZES:
+        p50, p95 = figures[f"places_{n}.update_latency_ms_p50"], figures[f"places_{n}.update_latency_ms_p95"]
+        assert 0 < p50 <= p95 < 5000, (n, p50, p95)  # drawn after the change, and not lost
+        assert figures[f"places_{n}.fps"] > 5
+    assert (tmp_path / "console.png").stat().st_size > 10_000
