@@ -187,6 +187,7 @@ def test_the_console_follows_the_autonomy_answers_it_reallocates_a_job_and_stops
         assert wait_for(
             lambda: js(b, "document.getElementById('request-picture').src.startsWith('data:image/jpeg')"), 10
         )
+        assert wait_for(lambda: js(b, "teleopConsole.stats.drawn.asked") == req.object, 10)  # shown on the map
         b.click(selector="#accept")
         assert wait_for(lambda: h.commander == "operator" and h.state.pending is None, 10), js(
             b, "document.getElementById('hold').textContent"

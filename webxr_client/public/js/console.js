@@ -29,7 +29,8 @@ const view = { cx: 8, cy: 6, scale: 30, fitted: false };
 let dirty = true;
 let pendingStamps = [];  // server times of graph changes not drawn yet
 let arrivedUndrawn = [];  // nodes new in a change, not drawn yet
-const drawnAt = new Map();  // node -> when it was first on the screen (ms, wall clock)
+const drawnAt = new Map();
+let pulse = null;  // node -> when it was first on the screen (ms, wall clock)
 
 // -- the stream ---------------------------------------------------------------------
 function connect() {
@@ -190,6 +191,17 @@ function draw() {
     }
     counts[n.kind]++;
   }
+  // what the open request is about: where it is on the map
+  const asked = model.authority && model.authority.request;
+  if (asked && nodes[asked.object]) {
+    const [sx, sy] = toScreen(nodes[asked.object].x, nodes[asked.object].y);
+    const r = 12 + 4 * Math.sin(performance.now() / 200);
+    ctx.strokeStyle = COLORS.requestTeleop; ctx.lineWidth = 3;
+    ctx.beginPath(); ctx.arc(sx, sy, r, 0, 2 * Math.PI); ctx.stroke();
+    label(`asks: ${asked.object}`, sx + 14, sy + 16, COLORS.requestTeleop);
+    // the ring pulses while the request is open (a few redraws a second, not every frame)
+    if (!pulse) pulse = setTimeout(() => { pulse = null; dirty = true; }, 150);
+  }
   const good = intent && intent.last_good_place;
   if (good && nodes[good]) {
     const [sx, sy] = toScreen(nodes[good].x, nodes[good].y);
@@ -204,7 +216,7 @@ function draw() {
     ctx.beginPath(); ctx.moveTo(12, 0); ctx.lineTo(-8, 7); ctx.lineTo(-8, -7); ctx.closePath(); ctx.fill(); ctx.stroke();
     ctx.restore();
   }
-  stats.drawn = { ...counts, edges: edgesDrawn, plan: planDrawn };
+  stats.drawn = { ...counts, edges: edgesDrawn, plan: planDrawn, asked: asked && nodes[asked.object] ? asked.object : null };
   stats.draws++;
   const ms = performance.now() - t0;
   stats.drawMs.push(ms); if (stats.drawMs.length > 600) stats.drawMs.shift();
