@@ -53,6 +53,7 @@ def _cmd_bench(args) -> int:
             "record": args.record,
             "networks": tuple(args.network or ()),
             "only_networks": args.network_only,
+            "audio": args.audio,
         }
     results = module.run(quick=args.quick, out_dir=out_dir, **extra)
     width = max(len(k) for k in results)
@@ -100,6 +101,11 @@ def add_parser(sub) -> None:
         "link profile, ours beside plain aiortc; repeatable (--matrix runs good-4g, poor-4g and outage)",
     )
     lat.add_argument("--network-only", action="store_true", help="with --network: only the runs over the test network")
+    lat.add_argument(
+        "--audio",
+        action="store_true",
+        help="also a browser run with two-way audio: mouth-to-ear each way, glass-to-glass with audio on",
+    )
     lat.add_argument(
         "--playout-compare",
         action="store_true",

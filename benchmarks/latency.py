@@ -61,6 +61,9 @@ class RunSpec:
     # A link profile (netlab.profiles): the robot relay-only through coturn, its uplink
     # through the impaired link; None: straight over loopback.
     network: str | None = None
+    # Two-way audio on (`--audio`, the measuring microphone's bursts; the page speaks
+    # bursts back): mouth-to-ear each way, and what audio costs glass-to-glass.
+    audio: bool = False
 
     @property
     def name(self) -> str:
@@ -70,6 +73,7 @@ class RunSpec:
         where = "" if self.robot == "sim" else "-spot-api"
         where += "-recording" if self.record else ""
         where += f"-net-{self.network}" if self.network else ""
+        where += "-audio" if self.audio else ""
         return f"{self.client}-{ours}-{self.codec}-{2 * self.eye_size}x{self.eye_size}@{self.fps:g}{where}"
 
 
@@ -161,6 +165,8 @@ class Server:
         self.record_dir = state_dir / "record" if spec.record else None
         if self.record_dir is not None:
             cmd += ["--record", str(self.record_dir)]
+        if spec.audio:
+            cmd += ["--audio", "--microphone", "test-bursts"]
         if network is not None:  # relay-only: the robot through the impaired link, pages straight to TURN
             cmd += ["--relay-only", "--turn", network.robot_turn, "--page-turn", network.turn.url]
             env["TELEOP_TURN_SECRET"] = network.turn.secret
@@ -300,6 +306,9 @@ def _browser_client(server: Server, spec: RunSpec, progress, log_dir: Path) -> d
         b.wait_video(frames=10, timeout=60000)
         b.enter_vr(timeout=60000)
         b.controller(hand="right", position=HAND0.tolist(), quaternion=[0, 0, 0, 1], buttons={"squeeze": 0})
+        if spec.audio:  # the robot's bursts heard, the page's own bursts sent
+            b.wait_for(expr="teleop.audio.playing", ms=20000, timeout=30)
+            b.eval(expr="teleop.audioBench.start()")
         pids = [b.proc.pid] + _descendants(b.proc.pid)
         cpu0 = {p: _cpu_seconds(p) for p in pids}
         steps, t0 = [], time.time() + 1.0
@@ -321,9 +330,11 @@ def _browser_client(server: Server, spec: RunSpec, progress, log_dir: Path) -> d
             time.sleep(0.02)
         state = b.state()
         cpu = sum(_cpu_seconds(p) - cpu0.get(p, 0.0) for p in pids)
+        audio = b.eval(expr="teleop.audioBench.stop()")["value"] if spec.audio else None
         time.sleep(0.3)  # the last frame reports
         raw = server.get("/api/latency")
     return {
+        "audio": audio,
         "steps": steps,
         "decoded": state["stats"]["framesDecoded"],
         "client_cpu_s": cpu,
@@ -442,6 +453,23 @@ def analyse(spec: RunSpec, raw: dict, client: dict, steps_wall, emulator_sent: d
     out["encoded_kbit_per_s"] = sum(r["bytes"] for r in ok) * 8 / 1e3 / seconds
     out["cpu_percent"] = cpu
     out["control_tick_ms"] = _ms(raw["control_tick_ms"])
+    if spec.audio and client.get("audio"):
+        heard_ms, sent_ms = client["audio"]["heard"], client["audio"]["sent"]
+        out["mouth_to_ear_ms"] = {
+            "robot_to_page": _ms(_first_after([t * 1e3 for t in raw.get("audio_bursts", [])], heard_ms)),
+            "page_to_robot": _ms(_first_after(sent_ms, [t * 1e3 for t in raw.get("voice_onsets", [])])),
+        }
+    return out
+
+
+def _first_after(sent: list, heard: list, within_ms: float = 800.0) -> list:
+    """For each sound sent, how long until it was first heard (ms); unheard ones left out."""
+    heard = sorted(heard)
+    out = []
+    for t in sent:
+        k = int(np.searchsorted(heard, t))
+        if k < len(heard) and heard[k] - t < within_ms:
+            out.append(heard[k] - t)
     return out
 
 
@@ -547,6 +575,7 @@ def plan(
     robots=("sim",),
     record: bool = False,
     networks=(),
+    audio: bool = False,
 ) -> list[RunSpec]:
     secs = seconds or (5.0 if quick else 20.0)
     specs = []
@@ -565,6 +594,8 @@ def plan(
         specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs))
         if record:  # the same run with the recording on, next to it
             specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs, record=True))
+        if audio and client == "browser":  # the same run with two-way audio, next to it
+            specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs, audio=True))
         if playout_compare and client == "browser":
             specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs, playout_delay="browser"))
         if baseline:
@@ -587,13 +618,14 @@ def run(
     record: bool = False,
     networks=(),
     only_networks: bool = False,
+    audio: bool = False,
 ) -> dict:
     from tqdm import tqdm
 
     out_dir = Path(out_dir or "results/latency")
     out_dir.mkdir(parents=True, exist_ok=True)
     results = []
-    specs = plan(quick, matrix, clients, baseline, seconds, playout_compare, robots, record, networks)
+    specs = plan(quick, matrix, clients, baseline, seconds, playout_compare, robots, record, networks, audio)
     if only_networks:
         specs = [s for s in specs if s.network]
     for spec in specs:
@@ -625,6 +657,9 @@ def flatten(results: list[dict]) -> dict:
         flat[f"{n}.delivered_fps"] = r["delivered_fps"]
         if "record_bytes_per_min" in r:
             flat[f"{n}.record_bytes_per_min"] = r["record_bytes_per_min"]
+        for way, m in r.get("mouth_to_ear_ms", {}).items():
+            flat[f"{n}.mouth_to_ear_{way}_ms_p50"] = m["p50"]
+            flat[f"{n}.mouth_to_ear_{way}_ms_p95"] = m["p95"]
         flat[f"{n}.camera_fps"] = r["camera_fps"]
         if "network" in r:
             net = r["network"]
@@ -706,6 +741,18 @@ def report(results: list[dict]) -> str:
                 f"{r['control_ms']['arrived_to_applied']['p99']:.2f} | {r['data_channel_one_way_ms']['p95']:.0f} | "
                 f"{r['encoded_kbit_per_s']:.0f} | {adapted} |"
             )
+    heard = [r for r in results if "mouth_to_ear_ms" in r]
+    if heard:
+        lines += [
+            "",
+            "Two-way audio (`--audio`): mouth-to-ear one way (p50 / p95 / p99 ms), each direction",
+            "",
+            "| run | robot -> page | page -> robot |",
+            "| --- | --- | --- |",
+        ]
+        for r in heard:
+            m = r["mouth_to_ear_ms"]
+            lines.append(f"| {r['name']} | {_fmt(m['robot_to_page'])} | {_fmt(m['page_to_robot'])} |")
     recorded = [r for r in results if "record_bytes_per_min" in r]
     if recorded:
         lines += ["", "The record (`--record`): bytes written per minute", "", "| run | MB / min |", "| --- | --- |"]

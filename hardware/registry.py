@@ -12,7 +12,7 @@ import dataclasses
 import importlib
 from typing import Any
 
-ROBOT, CAMERA, INPUT = "robot", "camera", "input"
+ROBOT, CAMERA, INPUT, MICROPHONE, SPEAKER = "robot", "camera", "input", "microphone", "speaker"
 
 # One line per backend.
 # fmt: off
@@ -30,6 +30,13 @@ _BACKENDS: dict[str, dict[str, Any]] = {
     },
     INPUT: {
         "pedal": "pedal.device:PedalDevice",
+    },
+    MICROPHONE: {
+        "sim": "sim.microphone:SimMicrophone",
+        "test-bursts": "sim.microphone:BurstMicrophone",
+    },
+    SPEAKER: {
+        "sim": "sim.speaker:SimSpeaker",
     },
 }
 # fmt: on

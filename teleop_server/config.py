@@ -71,6 +71,13 @@ class ServerConfig:
     robot_options: dict = field(default_factory=dict)  # that backend's Config fields
     camera: str = "sim"  # a camera backend in hardware.registry
     camera_options: dict = field(default_factory=dict)
+    # Two-way audio: the robot's microphone to the page, the operator's push-to-talk back
+    # to the robot's speaker (`--audio`); each a backend in hardware.registry.
+    audio: bool = False
+    microphone: str = "sim"
+    microphone_options: dict = field(default_factory=dict)
+    speaker: str = "sim"
+    speaker_options: dict = field(default_factory=dict)
     state_dir: Path = DEFAULT_STATE_DIR  # certificate, saved settings
     loopback_ice: bool = False  # offer 127.0.0.1 (same-machine clients in an isolated namespace)
     ice: IceSettings = field(default_factory=IceSettings)  # STUN/TURN servers, relay-only (a robot on 4G)

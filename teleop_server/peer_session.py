@@ -13,7 +13,7 @@ import collections
 import logging
 import secrets
 import time
-from typing import Protocol
+from typing import Any, Protocol
 
 from aiortc import RTCPeerConnection, RTCRtpSender, RTCSessionDescription
 
@@ -66,6 +66,8 @@ class SessionHost(Protocol):
     frames: FrameSource
     low_latency: bool
     loop: asyncio.AbstractEventLoop | None
+    audio: Any  # teleop_server.audio.MicrophoneTap, with --audio
+    speaker: Any
 
     def join(self, session: PeerSession) -> bool: ...
 
@@ -110,6 +112,18 @@ class PeerSession:
         transceiver = self.pc.addTransceiver(self.track, direction="sendonly")
         transceiver.setCodecPreferences(codec_preferences(runtime.config.video.codec))
         self.sender = transceiver.sender
+        # Audio beside the video: the robot's microphone out, the operator's voice in (only
+        # while push-to-talk is held, and heard only from the page that holds control).
+        self.audio_track = None
+        self.voice = None
+        self._voice_task: asyncio.Task | None = None
+        if runtime.audio is not None:
+            from teleop_server.audio import MicrophoneTrack, VoiceReceiver
+
+            self.audio_track = MicrophoneTrack(runtime.audio)
+            self.pc.addTransceiver(self.audio_track, direction="sendrecv")
+            self.voice = VoiceReceiver(runtime.speaker, lambda: runtime.control.holder == self.id)
+            self.pc.on("track", self._on_track)
         video = runtime.config.video
         # The low-latency pipeline follows the link (bitrate, then frame rate and size);
         # the plain-aiortc baseline keeps aiortc's own REMB-only behaviour.
@@ -147,6 +161,10 @@ class PeerSession:
             if t.sender.track is self.track and t._codecs:
                 return t._codecs[0].mimeType
         return None
+
+    def _on_track(self, track) -> None:
+        if track.kind == "audio" and self.voice is not None and self._voice_task is None:
+            self._voice_task = asyncio.ensure_future(self.voice.run(track))
 
     # -- channel events --------------------------------------------------------------
     @property
@@ -398,5 +416,9 @@ class PeerSession:
         if self._adapt is not None:
             self._adapt.cancel()
         self.track.stop()
+        if self.audio_track is not None:
+            self.audio_track.stop()
+        if self._voice_task is not None:
+            self._voice_task.cancel()
         self.runtime.leave(self)
         await self.pc.close()

@@ -56,6 +56,16 @@ def make_camera(config: ServerConfig, robot: Robot) -> StereoCamera:
     return registry.create(registry.CAMERA, config.camera, options, robot=robot)
 
 
+def make_audio(kind: str, name: str, options: dict, robot: Robot):
+    """The robot's microphone or speaker, or None when it cannot be had: audio is
+    reported missing, never fatal to the server."""
+    try:
+        return registry.create(kind, name, options, robot=robot)
+    except Exception as e:
+        log.error("no %s: %s: %s (the rest runs without it)", kind, type(e).__name__, e)
+        return None
+
+
 def make_inputs(config: ServerConfig) -> list[InputDevice]:
     """The configured base devices (`--pedal`, `--input`), in priority order."""
     devices = []
@@ -114,6 +124,18 @@ class TeleopRuntime:
             on_access_unit=self._recorded_access_unit if self.record else None,
             keyframe_wanted=self.record.keyframe_wanted if self.record else None,
         )
+        self.audio = None  # the microphone's tap, with --audio
+        self.speaker = None
+        if config.audio:
+            from teleop_server.audio import MicrophoneTap
+
+            self.audio = MicrophoneTap(
+                make_audio(registry.MICROPHONE, config.microphone, config.microphone_options, self.robot)
+            )
+            speaker_options = dict(config.speaker_options)
+            if self.record is not None and config.speaker == "sim" and "wav" not in speaker_options:
+                speaker_options["wav"] = str(self.record.folder / "operator_voice.wav")
+            self.speaker = make_audio(registry.SPEAKER, config.speaker, speaker_options, self.robot)
         self.inputs = make_inputs(config) if inputs is None else list(inputs)
         self.estops = EStopLatch()
         self.faults: dict[str, str] = {}  # loop -> what the watchdog saw; health says 503 while any
@@ -155,6 +177,8 @@ class TeleopRuntime:
             self.authority.start()
         self.started = time.time()
         self.console.start()
+        if self.audio is not None:
+            self.audio.start()
         self._tasks = [
             asyncio.ensure_future(self._reap_sessions()),
             asyncio.ensure_future(self._tell_control_we_listen()),
@@ -237,6 +261,10 @@ class TeleopRuntime:
         for device in self.inputs:
             device.stop()
         self.robot.stop_base()
+        if self.audio is not None:
+            self.audio.stop()
+        if self.speaker is not None:
+            self.speaker.close()
         self.camera.stop()
         self.robot.close()
         if self.record is not None:
@@ -442,6 +470,23 @@ class TeleopRuntime:
             "pedal": next(({"connected": d.present()} for d in self.inputs if d.name == "pedal"), None),
             "inputs": [{"name": d.name, "present": d.present()} for d in self.control.inputs],
             "authority": None if self.authority is None else self.authority.snapshot(),
+            "audio": None if self.audio is None else self.audio_status(session),
+        }
+
+    def audio_status(self, session: PeerSession | None = None) -> dict:
+        """The microphone's level and direction, and whether the operator is heard."""
+        holder = self.sessions.get(self.arbiter.holder or "")
+        voice = holder.voice if holder is not None else None
+        mine = session.voice if session is not None else None
+        direction = self.audio.direction()
+        return {
+            "level_db": round(self.audio.level_db, 1),
+            "direction": None if direction is None else [round(float(v), 3) for v in direction],
+            "microphone_fault": self.audio.fault,
+            "speaker_fault": None if self.speaker is not None else "no speaker on this robot",
+            "operator_heard": bool(voice is not None and voice.heard),
+            "voice_level_db": None if voice is None else round(voice.level_db, 1),
+            "you_sent": None if mine is None else mine.frames,
         }
 
     def latency_records(self) -> dict:
@@ -508,6 +553,9 @@ class TeleopRuntime:
                 if e["type"] in ("operator_lost", "operator_back")
             ],
             "links": [s.link for s in self.sessions.values()],
+            # Mouth-to-ear: the measuring microphone's bursts, the operator's voice onsets.
+            "audio_bursts": list(getattr(self.audio.microphone, "bursts", []) if self.audio else []),
+            "voice_onsets": [t for s in self.sessions.values() if s.voice is not None for t in s.voice.onsets],
         }
 
     def status(self) -> dict:

@@ -83,6 +83,24 @@ def add_parser(sub) -> None:
         help="an option of the camera backend's Config (repeatable)",
     )
     p.add_argument(
+        "--audio",
+        action="store_true",
+        help="two-way audio: the robot's microphone to the headset (placed where it comes from), "
+        "push-to-talk back to the robot's speaker",
+    )
+    p.add_argument(
+        "--microphone",
+        default="sim",
+        choices=registry.names(registry.MICROPHONE),
+        help="with --audio: the robot's microphone backend",
+    )
+    p.add_argument(
+        "--speaker",
+        default="sim",
+        choices=registry.names(registry.SPEAKER),
+        help="with --audio: the robot's speaker backend (sim: kept, measured, written with --record)",
+    )
+    p.add_argument(
         "--input",
         action="append",
         default=[],
@@ -238,6 +256,9 @@ def config_from_args(args):
         foxglove_port=args.foxglove,
         loopback_ice=args.loopback_ice,
         inputs=inputs,
+        audio=args.audio,
+        microphone=args.microphone,
+        speaker=args.speaker,
         video=VideoSettings(
             codec=args.codec,
             fps=args.fps,

@@ -36,10 +36,16 @@ function installHeadset() {
 }
 
 const commands = {
-  async open({ url, xr = true, width = 1280, height = 720, page_only = false }) {
+  // microphone: a WAV file the page's getUserMedia hears (Chromium's fake capture device).
+  async open({ url, xr = true, width = 1280, height = 720, page_only = false, microphone = null }) {
     profile = mkdtempSync(join(tmpdir(), 'teleop-chromium-'));
+    const args = microphone
+      ? [...FLAGS, '--use-fake-device-for-media-stream', '--use-fake-ui-for-media-stream',
+         `--use-file-for-fake-audio-capture=${microphone}`]
+      : FLAGS;
     context = await chromium.launchPersistentContext(profile, {
-      executablePath: CHROMIUM, headless: true, args: FLAGS, viewport: { width, height },
+      executablePath: CHROMIUM, headless: true, args, viewport: { width, height },
+      permissions: microphone ? ['microphone'] : [],
     });
     page = context.pages()[0] || (await context.newPage());
     page.on('console', (m) => { if (m.type() === 'error') process.stderr.write(`[page] ${m.text()}\n`); });

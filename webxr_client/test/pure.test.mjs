@@ -60,3 +60,14 @@ test('comfort settings are clamped, adjusted by the stick, kept per operator and
   assert.ok(Math.abs((left.yaw + right.yaw) / 2 - (5 * Math.PI) / 180) < 1e-9, 'the trim turns both');
   assert.equal(domePose(0, COMFORT_DEFAULTS, 20).scale, 1);
 });
+
+test('a sound ahead of the cameras is placed ahead of the head, turned with the domes', async () => {
+  const { cameraToXR, placeAround } = await import('../public/js/audio.js');
+  assert.deepEqual(cameraToXR([1, 0, 0]), [-0, 0, -1]); // forward is -z in WebXR
+  assert.deepEqual(cameraToXR([0, 1, 0]), [-1, 0, -0]); // left is -x
+  const close = (a, b) => a.every((v, i) => Math.abs(v - b[i]) < 1e-9);
+  assert.ok(close(placeAround([0, 1.6, 0], [1, 0, 0], 0, 2), [0, 1.6, -2]));
+  assert.ok(close(placeAround([1, 1.6, 1], [0, 0, 1], 0, 2), [1, 3.6, 1])); // above
+  // a yaw trim of +90 degrees (about +y, to the left) turns "ahead" to the left, as the domes turn
+  assert.ok(close(placeAround([0, 1.6, 0], [1, 0, 0], Math.PI / 2, 2), [-2, 1.6, 0]));
+});

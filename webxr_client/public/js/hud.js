@@ -31,6 +31,18 @@ export function linkText(l, page) {
   return `${poor ? 'LINK POOR' : `link ${l.quality || 'good'}`}: ${parts.join(', ')}`;
 }
 
+// The robot's microphone level as a meter, and push-to-talk: the operator must know
+// whether they are heard on site.
+export function audioText(a, talking, pageLevel) {
+  if (!a) return '';
+  const level = pageLevel != null ? pageLevel : a.level_db;
+  const bars = Math.max(0, Math.min(10, Math.round((level + 60) / 6)));
+  const meter = `${'|'.repeat(bars)}${'.'.repeat(10 - bars)}`;
+  const you = talking ? (a.operator_heard ? 'TALKING: heard on site' : 'TALKING...') : 'hold V / left trigger to talk';
+  const fault = a.microphone_fault || a.speaker_fault;
+  return `mic ${meter} ${level.toFixed(0)} dB  ${you}${fault ? `  (${fault})` : ''}`;
+}
+
 export class Hud {
   constructor() {
     this.state = { mode: '-', holder: '-', you: false, link: 'connecting', rtt: null, fps: 0,
@@ -56,6 +68,9 @@ export class Hud {
       + `${s.frameAge != null ? `, frame ${frameAgeText(s.frameAge)} old` : ''}${recordingText(s.recording)}`;
     $('hud-latency').textContent = s.latency ? `glass-to-glass ${s.latency.p50.toFixed(0)} ms (p95 ${s.latency.p95.toFixed(0)})` : '-';
     $('hud-quality').textContent = linkText(s.linkQuality, s.pageLink) || '-';
+    const audio = audioText(s.audio, s.talking, s.audioLevel);
+    $('hud-audio-row').hidden = !audio;
+    if (audio) $('hud-audio').textContent = audio;
     $('hud-arm').textContent = s.arm;
     $('hud-base').textContent = s.base;
     $('hud-autonomy').textContent = s.autonomy || '-';
@@ -83,6 +98,7 @@ export class Hud {
     ];
     const quality = linkText(s.linkQuality, s.pageLink);
     if (quality) lines.push(quality);
+
     lines.forEach((l, i) => {
       g.fillStyle = l.startsWith('LINK POOR') ? '#f66' : '#eee';
       g.fillText(l, 24, 56 + i * 52);
@@ -95,6 +111,9 @@ export class Hud {
       g.fillStyle = '#fb3';
       g.fillText(`Request: ${s.request.reason}`, 24, 280);
       g.fillText('A accept   B decline', 24, 336);
+    } else if (s.talking && s.audio) {
+      g.fillStyle = s.audio.operator_heard ? '#9f9' : '#fb3';
+      g.fillText(audioText(s.audio, s.talking, s.audioLevel), 24, 300);
     } else if (s.job && s.mode.startsWith('operator')) {
       g.fillStyle = '#9cf';
       g.fillText(`X: L2 -> ${s.job.behavior} ${s.job.target}   Y: next   B: L1`, 24, 300);

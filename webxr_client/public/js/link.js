@@ -102,6 +102,13 @@ export class Link extends EventTarget {
       }
     };
     await pc.setRemoteDescription(body.offer);
+    // A server with audio offers it both ways: answer so, so push-to-talk can send later
+    // without a new offer (nothing is sent until it does).
+    this.audioTransceiver = pc.getTransceivers().find((t) => t.receiver.track && t.receiver.track.kind === 'audio') || null;
+    if (this.audioTransceiver) {
+      this.audioTransceiver.direction = 'sendrecv';
+      if (this.talkTrack) await this.audioTransceiver.sender.replaceTrack(this.talkTrack);
+    }
     await pc.setLocalDescription(await pc.createAnswer());
     await this._gathered(pc, 3000);
     const r2 = await fetch(`/api/sessions/${body.id}/answer`, { method: 'POST', headers: this.headers(),
@@ -156,7 +163,17 @@ export class Link extends EventTarget {
     }
   }
 
+  // Push-to-talk: the microphone's track while held, null (nothing sent) when released.
+  async talk(track) {
+    this.talkTrack = track;
+    if (this.audioTransceiver) await this.audioTransceiver.sender.replaceTrack(track);
+  }
+
   _onTrack(ev) {
+    if (ev.track.kind === 'audio') {
+      this.dispatchEvent(new CustomEvent('audio', { detail: ev.track }));
+      return;
+    }
     const receiver = ev.receiver;
     // Ask for the smallest playout delay the browser allows: this is live control.
     try { receiver.jitterBufferTarget = 0; } catch (e) { /* not supported */ }

@@ -9,6 +9,7 @@ import { RADIUS as DOME_RADIUS, makeDome } from './domes.js';
 import { Hud } from './hud.js';
 import { ButtonEdges, DesktopController, PoseSender, readXRFrame } from './input.js';
 import { Link } from './link.js';
+import { AudioBench, PushToTalk, RobotAudio } from './audio.js';
 
 const params = new URLSearchParams(location.search);
 // The token leaves the address bar (and so the history) at once; the API then takes it
@@ -59,6 +60,35 @@ function buildDomes(info) {
 
 link.addEventListener('video-info', (e) => buildDomes(e.detail));
 
+// --- audio (a server with --audio) -------------------------------------------------
+const robotAudio = new RobotAudio();
+const talk = new PushToTalk(link);
+link.addEventListener('audio', (e) => robotAudio.attach(e.detail));
+setInterval(() => {
+  if (!robotAudio.playing) return;
+  robotAudio.measure();
+  hud.update({ audioLevel: robotAudio.level, talking: talk.talking, ...(talk.error ? { notice: talk.error } : {}) });
+}, 100);
+let triggerTalking = false;
+function pushToTalk(down) {
+  robotAudio.resume();
+  if (down) talk.down(); else talk.up();
+}
+// A person found: the request card offers talking as well as handling (accept, and the
+// microphone stays open until "Stop talking").
+const talkButton = document.getElementById('talk');
+const stopTalking = document.getElementById('stop-talking');
+let talkLatched = false;
+talkButton.onclick = () => { if (hud.state.request) act('accept'); talkLatched = true; pushToTalk(true); };
+stopTalking.onclick = () => { talkLatched = false; pushToTalk(false); };
+setInterval(() => {
+  const req = hud.state.request;
+  talkButton.hidden = !(robotAudio.playing && req && /person/.test(req.reason || ''));
+  stopTalking.hidden = !talkLatched;
+}, 250);
+window.addEventListener('keydown', (e) => { if (e.key.toLowerCase() === 'v' && !e.repeat) pushToTalk(true); });
+window.addEventListener('keyup', (e) => { if (e.key.toLowerCase() === 'v' && !talkLatched) pushToTalk(false); });
+
 // --- messages from the server ----------------------------------------------------
 let lastTelemetry = null;
 link.addEventListener('message', (e) => {
@@ -73,7 +103,7 @@ link.addEventListener('message', (e) => {
       arm: armState(m),
       base: m.base_waiting_for_neutral ? `${m.base_waiting_for_neutral}: back to neutral to drive`
         : `${m.base_source} ${m.base_velocity.map((v) => v.toFixed(2)).join(' / ')}`,
-      frameAge: m.frame_age_ms, hold: m.hold, estop: m.estop, recording: m.recording,
+      frameAge: m.frame_age_ms, hold: m.hold, estop: m.estop, recording: m.recording, audio: m.audio,
       linkQuality: m.link, pageLink: link.stats.inbound,
       request: a && a.request ? a.request : null,
       autonomy: a && a.autonomy ? (a.autonomy.job ? `${a.autonomy.job.behavior} ${a.autonomy.job.target}`
@@ -252,7 +282,16 @@ function onXRFrame(time, frame) {
       }
       hud.update({ job: jobs.length ? jobs[Math.min(jobIndex, jobs.length - 1)] : null });
     }
-    if (head) placeDomes(head);
+    if (head) {
+      placeDomes(head);
+      robotAudio.listen(head);
+      if (lastTelemetry && lastTelemetry.audio) {
+        robotAudio.place(head.p, lastTelemetry.audio.direction, (comfort.yaw_trim_deg * Math.PI) / 180);
+      }
+    }
+    // Push-to-talk in the headset: hold the left trigger.
+    const talkHeld = !!(l && l.trigger > 0.5);
+    if (talkHeld !== triggerTalking) { triggerTalking = talkHeld; if (!talkLatched) pushToTalk(talkHeld); }
   }
   hud.drawPanel();
   renderer.render(scene, camera);
@@ -285,7 +324,8 @@ if (navigator.xr) {
 
 // --- for tests and diagnostics -----------------------------------------------------
 window.teleop = {
-  link, hud, events: [], enterVR,
+  link, hud, events: [], enterVR, audio: robotAudio, talk,
+  audioBench: new AudioBench(robotAudio, link),
   get xrFrames() { return xrFrames; },
   get inXR() { return !!xrSession; },
   get telemetry() { return lastTelemetry; },
