@@ -68,3 +68,18 @@ def test_latency_bench_over_the_test_network_beside_plain_aiortc(tmp_path):
     assert results[0]["network"]["link"]["up"]["lost"] > 0  # the outage dropped the robot's packets
     assert (tmp_path / "network_outage.png").stat().st_size > 5000
     assert "Over the test network" in (tmp_path / "latency.md").read_text()
+
+
+def test_latency_bench_with_two_way_audio_beside_the_same_run_without(tmp_path):
+    """`teleop bench latency --audio`: the page in Chromium hears the robot's bursts and
+    speaks its own back; mouth-to-ear each way, and glass-to-glass with audio on and off."""
+    figures = latency_bench.run(
+        quick=True, out_dir=tmp_path, clients=("browser",), baseline=False, seconds=8.0, audio=True
+    )
+    plain, audio = "browser-ours-h264-1920x960@30", "browser-ours-h264-1920x960@30-audio"
+    for way in ("robot_to_page", "page_to_robot"):
+        p50, p95 = figures[f"{audio}.mouth_to_ear_{way}_ms_p50"], figures[f"{audio}.mouth_to_ear_{way}_ms_p95"]
+        assert math.isfinite(p50) and 0 < p50 <= p95 < 800, (way, p50, p95)
+    for name in (plain, audio):
+        assert figures[f"{name}.g2g_ms_n"] > 10 and math.isfinite(figures[f"{name}.g2g_ms_p50"])
+    assert "mouth-to-ear" in (tmp_path / "latency.md").read_text()
