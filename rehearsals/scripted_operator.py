@@ -151,6 +151,12 @@ class ScriptedOperator:
                 self.power_on()
             self.b.controller(hand="right", buttons={"squeeze": 0})
             time.sleep(0.3)
+            # A person keeps the grip open until the HUD stops saying "grip again": on a
+            # loaded machine the page's frames (and so its samples) come few and late, and a
+            # release too short for one to reach the server leaves the arm waiting for it.
+            deadline = time.time() + 3.0
+            while time.time() < deadline and control.arm.needs_release:
+                time.sleep(0.05)
             self.b.controller(hand="right", buttons={"squeeze": 1})
             deadline = time.time() + 5.0
             while time.time() < deadline and not control.engaged:
@@ -158,7 +164,10 @@ class ScriptedOperator:
             if control.engaged:
                 time.sleep(0.2)
                 return
-        self.say(f"operator: the arm did not engage ({control.hold_reason or 'no reason shown'})")
+        why = control.hold_reason or (
+            "grip again: the release never reached the server" if control.arm.needs_release else "no reason shown"
+        )
+        self.say(f"operator: the arm did not engage ({why})")
 
     def trigger(self, value: float) -> None:
         """Set the trigger. After a hold the gripper waits for the trigger to come to its
