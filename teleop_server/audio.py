@@ -32,10 +32,10 @@ ONSET_AFTER_QUIET = 0.1  # s ... after at least this long below it
 
 class MicrophoneTap:
     """Reads the microphone once every 20 ms on the event loop and hands each chunk to
-    every page's track (a bounded queue each: a page that stops reading loses its oldest
-    chunks, never holds the others)."""
+    every page's track (a short queue each: a page that stops reading loses its oldest
+    chunks, never holds the others, and never hears the past)."""
 
-    QUEUE = 10  # chunks (200 ms)
+    QUEUE = 3  # chunks (60 ms): more would be a standing delay once a reader fell behind
 
     def __init__(self, microphone: Microphone | None):
         self.microphone = microphone
@@ -110,11 +110,15 @@ class MicrophoneTrack(MediaStreamTrack):
         self._queue = tap.subscribe()
         self._pts = 0
         self.sent = 0
+        self.skipped = 0  # chunks left out to catch up
 
     async def recv(self) -> av.AudioFrame:
         if self.readyState != "live":
             raise MediaStreamError
         samples = await self._queue.get()
+        while self._queue.qsize() > 1:  # behind: the newest sound, not a growing delay
+            samples = self._queue.get_nowait()
+            self.skipped += 1
         frame = av.AudioFrame.from_ndarray(samples.reshape(1, -1), format="s16", layout="mono")
         frame.sample_rate = SAMPLE_RATE
         frame.pts = self._pts
