@@ -139,3 +139,29 @@ def test_the_page_hears_the_person_louder_as_the_robot_nears_and_push_to_talk_re
         b.sleep(ms=1500)
         assert session.voice.frames - sent <= 2, (sent, session.voice.frames)
         assert wait_for(lambda: not rt.audio_status(session)["operator_heard"], 3)
+
+
+def test_only_the_page_that_holds_control_is_played_on_the_robot():
+    import av
+
+    from sim.speaker import SimSpeaker
+    from teleop_server.audio import VoiceReceiver
+
+    def frame(i):  # 20 ms of a continuous tone
+        t = (i * 960 + np.arange(960)) / SAMPLE_RATE
+        pcm = (0.4 * np.sin(2 * np.pi * OPERATOR_HZ * t) * 32767).astype(np.int16)
+        f = av.AudioFrame.from_ndarray(pcm.reshape(1, -1), format="s16", layout="mono")
+        f.sample_rate, f.pts = SAMPLE_RATE, i * 960
+        return f
+
+    holds = {"value": False}
+    speaker = SimSpeaker()
+    voice = VoiceReceiver(speaker, lambda: holds["value"])
+    for i in range(20):
+        voice._take(frame(i))
+    assert speaker.samples_played == 0 and voice.refused > 0 and not voice.heard  # a watcher is not heard
+    holds["value"] = True
+    for i in range(20, 70):
+        voice._take(frame(i))
+    assert speaker.samples_played > 0.5 * SAMPLE_RATE and voice.heard
+    assert abs(speaker.frequency(0.5) - OPERATOR_HZ) < 0.02 * OPERATOR_HZ
