@@ -325,7 +325,12 @@ class Autonomy:
     def offered_jobs(self, limit: int = 6) -> list[dict]:
         """What the operator can hand back to at level 2, best first."""
         here = self.recorder.current
-        jobs = planning.jobs(self.graph, here, self.mode) if here else []
+        best: dict = {}  # one offer per target and behavior: the best way to it
+        for j in planning.jobs(self.graph, here, self.mode) if here else []:
+            key = (j.target, j.behavior)
+            if key not in best or j.value > best[key].value:
+                best[key] = j
+        jobs = list(best.values())
         return [
             {
                 "target": j.target,

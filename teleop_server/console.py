@@ -17,6 +17,7 @@ import asyncio
 import base64
 import json
 import logging
+import math
 import threading
 import time
 import zlib
@@ -34,7 +35,8 @@ from teleop_server.messages import json_safe
 log = logging.getLogger(__name__)
 
 PERIOD = 0.1  # s between gatherings
-GRAPH_EVERY = 2  # gatherings between graph diffs (5 Hz)
+GRAPH_BUDGET = 0.15  # of one core: the graph's diff runs as often as this allows, every gathering at most ...
+GRAPH_MAX_SKIP = 3  # ... and at least every third
 MAP_EVERY = 10  # gatherings between map checks (1 Hz)
 LINKS_EVERY = 10
 QUEUE = 50  # updates a console may fall behind before it is dropped (5 s)
@@ -104,6 +106,8 @@ class ConsoleHub:
         self._flat_jpeg: tuple[int, bytes] | None = None
         self._flat_lock = threading.Lock()
         self._ticks = 0
+        self._graph_due = 0  # the gathering at which the graph is diffed next
+        self._graph_cost = 0.0  # s a diff usually takes (smoothed)
         self.updates = 0
         self.gather_ms: deque[float] = deque(maxlen=1000)  # how long each gathering took
 
@@ -224,12 +228,18 @@ class ConsoleHub:
                 first, entries = tl.page(self._timeline_next, 500)
                 self._timeline_next = first + len(entries)
                 out["timeline"] = {"first": first, "entries": entries}
-            if tick % GRAPH_EVERY == 0:
+            if tick >= self._graph_due:
+                t0 = time.perf_counter()
                 view = self._graph_view()
                 if view is not None:
                     change = graph_view.diff(self._view, view)
                     if change is not None:
                         out["graph"] = change
+                # A small graph is diffed every gathering, a large one less often (within the
+                # budget, by its usual cost: one slow diff must not delay the next ones).
+                self._graph_cost = 0.8 * self._graph_cost + 0.2 * (time.perf_counter() - t0)
+                skip = math.ceil(self._graph_cost / (GRAPH_BUDGET * PERIOD))
+                self._graph_due = tick + min(max(1, skip), GRAPH_MAX_SKIP)
             if tick % MAP_EVERY == 0 and a.autonomy is not None:
                 with a.autonomy.lock:
                     grid = a.autonomy.recorder.map

@@ -354,7 +354,7 @@ function renderPanels() {
   model.wasStopped = stopped;
   setPill('estop-state', stopped ? `E-STOPPED by ${est.stops.map((x) => x.by).join(', ')}` : 'no stop', stopped ? 'alert' : 'good');
   $('reset-estop').hidden = !(stopped && (model.pressed || model.role === 'supervisor'));
-  if (c && c.hold) notice(`holding: ${c.hold}`);
+  if (c && c.hold && commander === 'operator') notice(`the operator's input is held: ${c.hold}`);
   $('authority-text').textContent = a
     ? `${commander} commands at level ${a.level}; operator page: ${c && c.holder ? c.holder : 'none'}`
     : 'this server runs without autonomy';
