@@ -22,7 +22,7 @@ const COLORS = {
 const model = {
   role: null, canCommand: false, nodes: {}, edges: {}, map: null, mapImage: null, path: [], robot: null,
   authority: null, intent: null, behaviors: [], links: [], estop: null, control: null,
-  timeline: [], timelineNext: 0, pictures: {}, serverOffset: 0,
+  timeline: [], timelineNext: 0, pictures: {},
 };
 const stats = { updates: 0, fulls: 0, graphChanges: 0, graphLatencyMs: [], draws: 0, drawMs: [], drawn: {}, errors: [] };
 const view = { cx: 8, cy: 6, scale: 30, fitted: false };
@@ -57,7 +57,6 @@ function onFull(m) {
   setMap(m.map);
   addTimeline(m.timeline);
   for (const k of ['robot', 'authority', 'intent', 'behaviors', 'links', 'estop', 'control']) if (k in m) model[k] = m[k];
-  model.serverOffset = m.server_time - Date.now();
   if (!model.canCommand) for (const el of document.querySelectorAll('.command')) el.remove();
   $('who').textContent = `${NAME} (${m.role}${model.canCommand ? '' : ', watching'})`;
   pendingStamps.push(m.server_time);
