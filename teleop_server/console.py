@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import asyncio
 import base64
+import contextlib
 import json
 import logging
 import math
@@ -66,7 +67,6 @@ class Subscriber:
 
     role: str
     queue: asyncio.Queue = field(default_factory=lambda: asyncio.Queue(QUEUE))
-    dropped: bool = False
 
 
 def map_picture(grid) -> dict:
@@ -108,7 +108,6 @@ class ConsoleHub:
         self._ticks = 0
         self._graph_due = 0  # the gathering at which the graph is diffed next
         self._graph_cost = 0.0  # s a diff usually takes (smoothed)
-        self.updates = 0
         self.gather_ms: deque[float] = deque(maxlen=1000)  # how long each gathering took
 
     # -- lifecycle -------------------------------------------------------------------
@@ -119,7 +118,7 @@ class ConsoleHub:
         """Ends every console's stream (before the server shuts down, so none holds it open)."""
         self.closed.set()
         for sub in list(self.subscribers):
-            with _suppress_full():
+            with contextlib.suppress(asyncio.QueueFull, asyncio.QueueEmpty):
                 sub.queue.put_nowait(None)
         if self._task is not None:
             self._task.cancel()
@@ -177,14 +176,12 @@ class ConsoleHub:
                 self._view = view
             if update is None:
                 continue
-            self.updates += 1
             for sub in list(self.subscribers):
                 try:
                     sub.queue.put_nowait(update)
                 except asyncio.QueueFull:  # fallen behind: it reconnects to a fresh full picture
-                    sub.dropped = True
                     self.subscribers.discard(sub)
-                    with _suppress_full():
+                    with contextlib.suppress(asyncio.QueueFull, asyncio.QueueEmpty):
                         sub.queue.get_nowait()
                         sub.queue.put_nowait(None)
 
@@ -397,11 +394,3 @@ def _int(x, what: str) -> int:
     if isinstance(x, bool) or not isinstance(x, int):
         raise CommandRefused(f"{what} must be an integer", 422)
     return x
-
-
-class _suppress_full:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, kind, *_):
-        return kind is not None and issubclass(kind, (asyncio.QueueFull, asyncio.QueueEmpty))

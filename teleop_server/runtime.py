@@ -483,7 +483,7 @@ class TeleopRuntime:
             "level_db": round(self.audio.level_db, 1),
             "direction": None if direction is None else [round(float(v), 3) for v in direction],
             "microphone_fault": self.audio.fault,
-            "speaker_fault": None if self.speaker is not None else "no speaker on this robot",
+            "speaker_fault": voice.fault if voice is not None else None if self.speaker else "no speaker on this robot",
             "operator_heard": bool(voice is not None and voice.heard),
             "voice_level_db": None if voice is None else round(voice.level_db, 1),
             "you_sent": None if mine is None else mine.frames,

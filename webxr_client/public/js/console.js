@@ -47,7 +47,6 @@ function onFull(m) {
   stats.fulls++;
   model.role = m.role;
   model.canCommand = m.can_command;
-  model.autonomyMode = m.autonomy;
   model.nodes = m.graph.nodes || {};
   model.edges = m.graph.edges || {};
   model.path = m.path || [];
