@@ -227,7 +227,8 @@ class PeerSession:
         except MessageError as e:
             self.rejected.add(f"pose: {e}")
             return
-        if msg.type not in UNRELIABLE_TYPES:  # a command must come reliably
+        if msg.type not in UNRELIABLE_TYPES and msg.type != "estop":
+            # A command must come reliably; a stop is never refused for the way it came.
             self.rejected.add(f"pose: {msg.type} belongs on the control channel")
             return
         self.received[msg.type] += 1

@@ -322,7 +322,7 @@ def test_the_reliable_control_channel_does_not_hold_up_the_poses_on_a_lossy_link
     retransmission and holds the association's window meanwhile. So heartbeats and
     frame reports, frequent and replaced by the next, go unreliably beside the poses;
     the reliable channel carries pings and commands only, and the poses arrive on time
-    while it does. A command sent on the unreliable channel is refused."""
+    while it does. A command sent on the unreliable channel is refused; a stop is obeyed."""
 
     async def main(srv):
         c = TeleopClient(srv.url, srv.config.token)
@@ -339,14 +339,25 @@ def test_the_reliable_control_channel_does_not_hold_up_the_poses_on_a_lossy_link
                     c.send_control({"type": "hello", "t": time.time() * 1e3})
                 await asyncio.sleep(1 / 60)
             lost = [e for e in srv.runtime.control.events if e["type"] == "operator_lost" and e["time"] > t0]
-            c.send_unreliable({"type": "estop"})  # a command on the wrong channel
-            await asyncio.sleep(1.0)
-            return list(session.pose_oneway), dict(session.received), lost, dict(session.rejected)
+            holder = srv.runtime.arbiter.holder
+            # A command on the wrong channel, sent again until one gets through this lossy link.
+            wrong = lambda: any("belongs on the control channel" in k for k in session.rejected)  # noqa: E731
+            for _ in range(20):
+                c.send_unreliable({"type": "release_control"})
+                if await until(wrong, 0.5):
+                    break
+            kept = srv.runtime.arbiter.holder == holder
+            # A stop on that channel is obeyed all the same.
+            for _ in range(20):
+                c.send_unreliable({"type": "estop"})
+                if await until(lambda: srv.runtime.estops.engaged, 0.5):
+                    break
+            return list(session.pose_oneway), dict(session.received), lost, dict(session.rejected), kept
         finally:
             await c.close()
 
     with robot_on_a_link(turn, "poor-4g") as (srv, wan):
-        oneway, received, lost, rejected = asyncio.run(main(srv))
+        oneway, received, lost, rejected, kept = asyncio.run(main(srv))
         summary = wan.summary()
         estopped = srv.runtime.estops.engaged
     assert summary["down"]["lost"] > 0  # the link did lose some of what the client sent
@@ -357,4 +368,5 @@ def test_the_reliable_control_channel_does_not_hold_up_the_poses_on_a_lossy_link
     p95 = float(np.percentile(oneway, 95))
     assert p95 < 1000, f"pose one-way p95 {p95:.0f} ms"
     assert lost == []
-    assert not estopped and any("belongs on the control channel" in k for k in rejected), rejected
+    assert kept and any("release_control belongs on the control channel" in k for k in rejected), rejected
+    assert estopped, "a stop must be obeyed whichever channel brought it"

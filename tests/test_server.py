@@ -10,6 +10,7 @@ import pytest
 from helpers import local_config, until
 
 from clients.python_client import TeleopClient, hand
+from sim.base_controller import BaseLimits
 from sim.lab import ROBOT_START
 from teleop_server.config import ControlSettings
 from teleop_server.serve import ServerThread
@@ -298,7 +299,13 @@ def _losing_the_heartbeat(server):
         silent = time.monotonic()
         await until(lambda: not rt.control.live, 3.0, period=0.005)
         noticed = time.monotonic() - silent
-        await asyncio.sleep(0.8)
+        # The base's speed against the robot's own clock (a busy machine slows the sim's).
+        first = rt.robot.state()
+        trace = [(0.0, first.base_velocity[0])]
+        while trace[-1][0] < 0.8 and time.monotonic() - silent < 10.0:
+            await asyncio.sleep(0.005)
+            s = rt.robot.state()
+            trace.append((s.time - first.time, s.base_velocity[0]))
         v_after = rt.robot.state().base_velocity.copy()
         # Held: the arm stays where it braked (a following arm drifts 3 cm/s with the hand).
         q_braked = rt.robot.state().arm_q.copy()
@@ -308,11 +315,15 @@ def _losing_the_heartbeat(server):
         c.silent = False
         back = await until(lambda: rt.control.live, 3.0)
         await close_all(server, c)
-        return driving, noticed, v_after, drift, lost, back
+        return driving, noticed, trace, v_after, drift, lost, back
 
-    driving, noticed, v_after, drift, lost, back = run(body())
+    driving, noticed, trace, v_after, drift, lost, back = run(body())
     assert driving[0] == "thumbstick" and driving[1] > 0.3
     assert noticed < 0.3 + 0.25, f"took {noticed:.3f} s to notice the lost operator"
+    # Braking at once, at the base's limit: not coasting on until the last command expires.
+    accel, v0 = BaseLimits().linear_accel, trace[0][1]
+    late = [(t, v) for t, v in trace if v > max(0.0, v0 - accel * (t - 0.1)) + 1e-6]
+    assert not late, f"the base was still at {late[0][1]:.2f} m/s {late[0][0]:.2f} s (robot time) after the hold"
     assert np.allclose(v_after, 0.0, atol=1e-6), "the base must stop"
     assert drift < 0.003, f"the arm must hold where it braked (moved {drift:.4f} rad in 0.5 s)"
     assert lost and back
