@@ -12,6 +12,7 @@ run with plain aiortc (its pacing, RGB frames, default encoder) sits beside ours
 from __future__ import annotations
 
 import asyncio
+import base64
 import json
 import os
 import secrets
@@ -309,6 +310,9 @@ def _browser_client(server: Server, spec: RunSpec, progress, log_dir: Path) -> d
         if spec.audio:  # the robot's bursts heard, the page's own bursts sent
             b.wait_for(expr="teleop.audio.playing", ms=20000, timeout=30)
             b.eval(expr="teleop.audioBench.start()")
+        # The eyes' picture at the first frame with the ghost clearly ahead of the arm.
+        b.eval(expr="(() => { window.__ghostPicture = teleop.ghostSnapshot(0.5); return 1; })()")
+        xr0 = b.eval(expr="teleop.xrFrames")["value"]
         pids = [b.proc.pid] + _descendants(b.proc.pid)
         cpu0 = {p: _cpu_seconds(p) for p in pids}
         steps, t0 = [], time.time() + 1.0
@@ -331,15 +335,21 @@ def _browser_client(server: Server, spec: RunSpec, progress, log_dir: Path) -> d
         state = b.state()
         cpu = sum(_cpu_seconds(p) - cpu0.get(p, 0.0) for p in pids)
         audio = b.eval(expr="teleop.audioBench.stop()")["value"] if spec.audio else None
+        ghost_steps = b.eval(expr="teleop.ghost.steps")["value"]
+        picture = b.eval(
+            expr="Promise.race([window.__ghostPicture, new Promise((r) => setTimeout(() => r(null), 2000))])"
+        )["value"]
         time.sleep(0.3)  # the last frame reports
         raw = server.get("/api/latency")
     return {
         "audio": audio,
+        "ghost_steps": ghost_steps,
+        "ghost_picture": picture,
         "steps": steps,
         "decoded": state["stats"]["framesDecoded"],
         "client_cpu_s": cpu,
         "client_pids": pids,
-        "xr_frames": state["xrFrames"],
+        "xr_frames": state["xrFrames"] - xr0,
         "raw": raw,
     }
 
@@ -432,6 +442,21 @@ def analyse(spec: RunSpec, raw: dict, client: dict, steps_wall, emulator_sent: d
             to_capture.append((frame["capture"] - later[0]) * 1e3)
             to_photon.append((frame["presented"] - frame["capture"]) * 1e3)
     out["motion_to_photon_ms"] = _ms(mtp)
+    if "ghost_steps" in client:
+        # Motion to ghost: the same controller steps -> the page's XR frame that drew the
+        # ghost there (the page's own frame timestamps; one machine, one clock).
+        seen = sorted((g["seen"], g["drawn"], g["previous"]) for g in client["ghost_steps"] if g.get("drawn"))
+        to_ghost, within_frame, next_frame = [], [], 0
+        for ts in steps_wall:
+            later = [g for g in seen if ts * 1e3 - 50.0 <= g[0] < ts * 1e3 + 500.0]
+            if later:
+                to_ghost.append(later[0][1] - ts * 1e3)
+                within_frame.append(later[0][1] - later[0][0])
+                next_frame += later[0][2] < ts * 1e3  # the frame before it began before the step
+        out["motion_to_ghost_ms"] = _ms(to_ghost)
+        out["ghost_frame_to_drawn_ms"] = _ms(within_frame)
+        out["ghost_in_next_xr_frame"] = [next_frame, len(to_ghost)]
+        out["xr_fps"] = client.get("xr_frames", 0) / seconds
     # Its parts: the sample's way to the arm and the arm's jerk-limited start (joint speed
     # past 0.05 rad/s), waiting for the next camera frame, and that frame's glass-to-glass.
     out["motion_to_photon_stages_ms"] = {
@@ -558,6 +583,9 @@ def run_one(spec: RunSpec, out_dir: Path, progress_bar=None) -> dict:
         written = sum(p.stat().st_size for p in server.record_dir.glob("*/*.mcap"))
         result["record_bytes_per_min"] = 60.0 * written / wall
     (out_dir / "raw").mkdir(parents=True, exist_ok=True)
+    picture = client.pop("ghost_picture", None)
+    if picture:
+        (out_dir / f"ghost_{spec.name}.png").write_bytes(base64.b64decode(picture.split(",", 1)[1]))
     (out_dir / "raw" / f"{spec.name}.json").write_text(json.dumps({"raw": raw, "client": client}, default=float))
     return result
 
@@ -648,6 +676,9 @@ def flatten(results: list[dict]) -> dict:
         flat[f"{n}.control_arrived_to_applied_ms_p99"] = r["control_ms"]["arrived_to_applied"]["p99"]
         flat[f"{n}.data_channel_one_way_ms_p95"] = r["data_channel_one_way_ms"]["p95"]
         flat[f"{n}.motion_to_photon_ms_p50"] = r["motion_to_photon_ms"]["p50"]
+        if "motion_to_ghost_ms" in r:
+            flat[f"{n}.motion_to_ghost_ms_p50"] = r["motion_to_ghost_ms"]["p50"]
+            flat[f"{n}.motion_to_ghost_ms_p95"] = r["motion_to_ghost_ms"]["p95"]
         for k in ("p50", "p95", "p99"):
             flat[f"{n}.step_to_arm_moving_ms_{k}"] = r["motion_to_photon_stages_ms"]["step_to_arm_moving"][k]
         if "commanded_to_spot_api_received" in r["control_ms"]:
@@ -702,6 +733,24 @@ def report(results: list[dict]) -> str:
             for k in ("step_to_arm_moving", "arm_moving_to_next_capture", "capture_to_photon")
         ]
         lines.append(f"| {r['name']} | " + " | ".join(cells) + " |")
+    ghosts = [r for r in results if "motion_to_ghost_ms" in r]
+    if ghosts:
+        lines += [
+            "",
+            "The gripper's ghost in the headset page (p50 / p95 / p99 ms): controller step -> the XR frame "
+            "that drew the ghost there, beside motion-to-photon from the same steps; and the XR frame's "
+            "own time -> its ghost drawn",
+            "",
+            "| run | motion-to-ghost | motion-to-photon | XR frame -> ghost drawn | in the first XR frame "
+            "after the step | XR frames/s |",
+            "| --- | --- | --- | --- | --- | --- |",
+        ]
+        for r in ghosts:
+            first, n = r["ghost_in_next_xr_frame"]
+            lines.append(
+                f"| {r['name']} | {_fmt(r['motion_to_ghost_ms'])} | {_fmt(r['motion_to_photon_ms'])} | "
+                f"{_fmt(r['ghost_frame_to_drawn_ms'])} | {first} of {n} | {r['xr_fps']:.1f} |"
+            )
     lines += [
         "",
         "The arm's way (p50 / p95 / p99 ms): controller step -> the arm setting off in the sim; sample "
@@ -883,3 +932,21 @@ def _plots(results: list[dict], out_dir: Path) -> None:
     fig.tight_layout()
     fig.savefig(out_dir / "latency_stages.png")
     plt.close(fig)
+
+    ghosts = [r for r in results if r.get("motion_to_ghost_ms", {}).get("n")]
+    if ghosts:
+        fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
+        x = np.arange(len(ghosts))
+        for k, (key, label) in enumerate((("motion_to_ghost_ms", "ghost"), ("motion_to_photon_ms", "video"))):
+            p50 = np.array([r[key]["p50"] if r[key]["n"] else np.nan for r in ghosts])
+            p95 = np.array([r[key]["p95"] if r[key]["n"] else np.nan for r in ghosts])
+            ax.bar(x + (k - 0.5) * 0.38, p50, 0.38, yerr=[np.zeros_like(p50), p95 - p50], capsize=4, label=label)
+        ax.axhline(1000 / 72, color="k", ls="--", lw=1, label="one headset frame (72 Hz)")
+        ax.set_xticks(x, [r["name"].replace("-h264", "\nh264") for r in ghosts], fontsize=7)
+        ax.set_ylabel("controller step -> shown (ms): p50, bar to p95")
+        ax.set_title("Motion-to-ghost against motion-to-photon")
+        ax.legend(fontsize=8)
+        ax.grid(axis="y", alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(out_dir / "motion_to_ghost.png")
+        plt.close(fig)

@@ -78,6 +78,34 @@ class LensModel:
 
 
 @dataclass(frozen=True)
+class CameraMount:
+    """Where the two eyes sit on the robot's body: each eye's position in the body frame
+    and their common orientation (eye frame x forward, y left, z up). A drawing that must
+    land where the camera sees a point (the arm's preview) needs it beside the lens."""
+
+    left: tuple[float, float, float]
+    right: tuple[float, float, float]
+    rotation: tuple[tuple[float, ...], ...] = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+    @classmethod
+    def centred(cls, midpoint, baseline: float, pitch_deg: float = 0.0) -> CameraMount:
+        """A level pair across the body's y axis, `baseline` apart, tilted down by `pitch_deg`."""
+        mid = np.asarray(midpoint, float)
+        half = np.array([0.0, baseline / 2.0, 0.0])
+        p = np.deg2rad(pitch_deg)
+        c, s = float(np.cos(p)), float(np.sin(p))
+        rot = ((c, 0.0, s), (0.0, 1.0, 0.0), (-s, 0.0, c))
+        return cls(tuple((mid + half).tolist()), tuple((mid - half).tolist()), rot)
+
+    def eye(self, side: str) -> tuple[np.ndarray, np.ndarray]:
+        """(position, rotation) of one eye ("left" or "right") in the body frame."""
+        return np.asarray(self.left if side == "left" else self.right, float), np.asarray(self.rotation, float)
+
+    def to_dict(self) -> dict:
+        return {"left": list(self.left), "right": list(self.right), "rotation": [list(r) for r in self.rotation]}
+
+
+@dataclass(frozen=True)
 class StereoFrame:
     """One side-by-side stereo capture (left | right), RGB uint8, H x 2W x 3."""
 
@@ -89,6 +117,7 @@ class StereoFrame:
     baseline: float  # m between the eyes
     lens_right: LensModel | None = None  # None: the same as the left
     timing: dict = field(default_factory=dict)  # how the frame was made, ms (render, remap)
+    mount: CameraMount | None = None  # None: the robot's nominal mount (hardware.description)
 
     @property
     def lenses(self) -> tuple[LensModel, LensModel]:

@@ -36,6 +36,18 @@ class ArmCommand:
     clamp: str | None  # why the target was moved into the workspace, if it was
 
 
+@dataclass(frozen=True)
+class ArmIntent:
+    """Where the arm is being taken, for a preview: the clutch's target, the IK's answer
+    to it (joint limits applied) and the smoothed joints the robot was sent."""
+
+    engaged: bool
+    target: np.ndarray | None  # 4x4 tool target in the body frame (workspace-clamped), while engaged
+    ik_q: np.ndarray  # the joints the IK gives for it: where the arm will stop
+    command_q: np.ndarray  # the jerk-limited joints sent this tick
+    clamp: str | None
+
+
 class ArmTeleop:
     """Controller samples in, jerk-limited joint targets out: the arm's part of the control loop."""
 
@@ -77,6 +89,8 @@ class ArmTeleop:
         self._target: np.ndarray | None = None
         self.rejected: dict[str, int] = {}
         self.ik.set_q(q0)
+        q0 = np.asarray(q0, float)
+        self.intent = ArmIntent(False, None, q0.copy(), q0.copy(), None)
 
     @property
     def newest_sample(self) -> ControllerSample | None:
@@ -132,21 +146,28 @@ class ArmTeleop:
             if self.retarget.engaged:
                 self._release()
             q = self.joints.coast()
+            goal = self.joints.position  # braking: it stops about where it is
         else:
             if not self.retarget.engaged:
                 # Engaging: the target is where the tool is, so the arm holds exactly.
                 self._engage(current)
                 self._target = self.retarget.target(current)
-                q = self.joints.update(self.joints.position)
+                goal = self.joints.position
+                q = self.joints.update(goal)
             else:
                 if sample is not None:
                     self._target = self.retarget.target(current)
                 # The IK keeps converging toward the latest target between samples.
-                q = self.joints.update(self.ik.step(self._target))
+                goal = self.ik.step(self._target)
+                q = self.joints.update(goal)
         if current is not None and not timed_out:
             self._follow_trigger(1.0 - float(np.clip(current.trigger, 0.0, 1.0)))
         grip = float(self.gripper.update([self._gripper_target])[0])
-        return ArmCommand(q, grip, self.retarget.engaged, self.retarget.last_clamp if self.retarget.engaged else None)
+        engaged = self.retarget.engaged
+        clamp = self.retarget.last_clamp if engaged else None
+        target = None if not engaged or self._target is None else self._target.copy()
+        self.intent = ArmIntent(engaged, target, np.array(goal, float), np.array(q, float), clamp)
+        return ArmCommand(q, grip, engaged, clamp)
 
     def _follow_trigger(self, desired: float) -> None:
         """The gripper keeps its opening until the trigger comes to it (or crosses it);

@@ -89,6 +89,22 @@ class ClutchRetargeter:
         self._tool0 = None
         self.last_clamp: str | None = None
 
+    def definition(self) -> dict:
+        """This mapping's numbers, for a page that predicts it: one definition, both sides."""
+        ws = self.workspace
+        return {
+            "frame": self.frame.tolist(),
+            "translation_scale": self.translation_scale,
+            "rotation_scale": self.rotation_scale,
+            "workspace": {
+                "shoulder": ws.shoulder.tolist(),
+                "reach": ws.reach,
+                "floor_z": ws.floor_z,
+                "keepout_min": ws.keepout_min.tolist(),
+                "keepout_max": ws.keepout_max.tolist(),
+            },
+        }
+
     def hand_pose(self, s: ControllerSample) -> tuple[np.ndarray, np.ndarray]:
         """The controller pose expressed in robot-aligned axes."""
         p = self.frame @ np.asarray(s.position, float)

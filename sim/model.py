@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 
 from hardware import description as desc
+from hardware.camera import CameraMount
 from sim.fisheye import CubeFace, atlas_layout, faces_needed
 from sim.lab import ROBOT_CONAFFINITY, ROBOT_CONTYPE, ROBOT_START, LabObject, add_lab
 
@@ -26,6 +27,8 @@ GRIPPER_KP, GRIPPER_KV = 40.0, 1.0
 
 SPOT_YELLOW = [0.96, 0.76, 0.08, 1.0]
 SPOT_BLACK = [0.12, 0.12, 0.13, 1.0]
+#: The wrist's markers: a colour nothing else in the lab has, so a picture finds the gripper.
+GRIPPER_MARKER_RGBA = [0.95, 0.1, 0.9, 1.0]
 #: The robot's own geoms are in this geom group, so perception rays can leave them out.
 ROBOT_GEOM_GROUP = 1
 
@@ -35,19 +38,20 @@ class CameraRigConfig:
     """Where the stereo pair sits on the body and how each eye is rendered."""
 
     baseline: float = 0.063  # m, about a human interpupillary distance
-    mount: tuple = (0.47, 0.0, 0.19)  # eye midpoint in the body frame, at the base of the arm
-    pitch_deg: float = 0.0  # positive tilts the cameras down
+    mount: tuple = desc.CAMERA_MOUNT  # eye midpoint in the body frame, at the base of the arm
+    pitch_deg: float = desc.CAMERA_PITCH_DEG  # positive tilts the cameras down
     fov_deg: float = 180.0
     face_size: int = 480
 
+    def camera_mount(self) -> CameraMount:
+        return CameraMount.centred(self.mount, self.baseline, self.pitch_deg)
+
     def eye_position(self, side: str) -> np.ndarray:
-        sign = 1.0 if side == "left" else -1.0
-        return np.asarray(self.mount, float) + np.array([0.0, sign * self.baseline / 2, 0.0])
+        return self.camera_mount().eye(side)[0]
 
     def eye_rotation(self) -> np.ndarray:
         """Eye frame (x forward, y left, z up) in the body frame."""
-        p = np.deg2rad(self.pitch_deg)
-        return np.array([[np.cos(p), 0, np.sin(p)], [0, 1, 0], [-np.sin(p), 0, np.cos(p)]])
+        return self.camera_mount().eye("left")[1]
 
 
 def face_camera_name(side: str, face: CubeFace) -> str:
@@ -157,6 +161,18 @@ def build_spec(rig: CameraRigConfig = CameraRigConfig(), with_lab: bool = True):
     g.ctrlrange, g.ctrllimited = [desc.GRIPPER_OPEN_ANGLE, 0.0], 1
 
     spec.body(desc.TOOL_FRAME).add_site(name="tool", size=[0.005, 0, 0], rgba=[1, 0, 0, 0.5], group=5)
+    for i, pos in enumerate(desc.GRIPPER_MARKERS):
+        spec.body(desc.TOOL_FRAME).add_geom(
+            name=f"gripper_marker_{i}",
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            pos=list(pos),
+            size=[desc.GRIPPER_MARKER_RADIUS, 0, 0],
+            rgba=GRIPPER_MARKER_RGBA,
+            contype=0,
+            conaffinity=0,
+            density=0.0,
+            group=ROBOT_GEOM_GROUP,
+        )
 
     eye_rot = rig.eye_rotation()
     for side in ("left", "right"):

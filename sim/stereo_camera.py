@@ -96,6 +96,7 @@ class StereoFisheyeRenderer:
             sim_time=float(d.time),
             lens=self.lens,
             baseline=self.sim.rig.baseline,
+            mount=self.sim.rig.camera_mount(),
             timing=dict(self.last_timing),
         )
 

@@ -139,6 +139,7 @@ class ControlLoop:
         self.live = False
         self.engaged = False
         self.arm_command = None
+        self.arm_sample_page_t: float | None = None  # the page's own `t` (ms) of the newest sample the arm took
         self._measured_at = -math.inf  # when the clutch-out arm was last compared with the robot's
         self.base_velocity = (0.0, 0.0)
         self.base_source = "none"
@@ -308,6 +309,8 @@ class ControlLoop:
             if (reason := self.arm.feed(sample)) is not None:
                 self.rejected.add(reason)
                 fresh = False
+            else:
+                self.arm_sample_page_t = msg.t
         if not self.engaged and now - self._measured_at >= MEASURED_ARM_EVERY:
             self._measured_at = now
             if self.arm.follow_measured(self.robot.state().arm_q):

@@ -18,6 +18,7 @@ from typing import Any, Protocol
 from aiortc import RTCPeerConnection, RTCRtpSender, RTCSessionDescription
 
 from core.stats import percentiles
+from hardware import description as desc
 from teleop_server import frame_marker, ice, webrtc_compat
 from teleop_server.config import ServerConfig
 from teleop_server.control_loop import ControlLoop
@@ -143,6 +144,7 @@ class PeerSession:
         self.pc.on("connectionstatechange", self._on_state)
         self.client = Client(self.id, self.name, self.send)
         self._telemetry: asyncio.Task | None = None
+        self._preview: asyncio.Task | None = None
 
     # -- signaling -------------------------------------------------------------------
     async def offer(self) -> dict:
@@ -187,10 +189,13 @@ class PeerSession:
                 "video": self.runtime.frames.describe(),
                 "server_time": time.time() * 1e3,
                 "heartbeat_timeout": self.runtime.config.control.heartbeat_timeout,
+                # What the page needs to predict the arm: the clutch's numbers and the gripper.
+                "arm": {"retarget": self.runtime.control.arm.retarget.definition(), "gripper": desc.gripper_shape()},
             }
         )
         self._telemetry = asyncio.ensure_future(self._telemetry_loop())
         self._adapt = asyncio.ensure_future(self._adapt_loop())
+        self._preview = asyncio.ensure_future(self._preview_loop())
 
     async def _on_state(self) -> None:
         state = self.pc.connectionState
@@ -340,6 +345,30 @@ class PeerSession:
         except asyncio.CancelledError:
             pass
 
+    async def _preview_loop(self, rate: float = 60.0) -> None:
+        """The arm's preview for the page's ghost, unreliably at the pose rate while the arm
+        follows (newest wins); otherwise when it changes, and a few times a second."""
+        failures, last, sent_at = 0, None, 0.0
+        try:
+            while not self.closed.is_set():
+                await asyncio.sleep(1.0 / rate)
+                if self.pose_channel.readyState != "open":
+                    continue
+                try:
+                    preview = self.runtime.preview()
+                    text = dumps(preview)
+                    now = time.monotonic()
+                    if not preview["engaged"] and text == last and now - sent_at < 0.25:
+                        continue
+                    self.pose_channel.send(text)
+                    last, sent_at = text, now
+                except Exception:
+                    failures += 1
+                    if failures == 1 or failures % 100 == 0:
+                        log.exception("arm preview for %s failed (%d times)", self.id, failures)
+        except asyncio.CancelledError:
+            pass
+
     async def _adapt_loop(self, period: float = 0.25) -> None:
         """Feed the receiver's reports to the rate controller, and the ladder's choice to
         the track and its encoder; keep the figures the HUD shows."""
@@ -416,6 +445,8 @@ class PeerSession:
             self._telemetry.cancel()
         if self._adapt is not None:
             self._adapt.cancel()
+        if self._preview is not None:
+            self._preview.cancel()
         self.track.stop()
         if self.audio_track is not None:
             self.audio_track.stop()

@@ -18,6 +18,7 @@ from hardware.camera import StereoCamera
 from hardware.input_device import InputDevice
 from hardware.robot import Robot
 from teleop_server import webrtc_compat
+from teleop_server.arm_preview import ArmPreview
 from teleop_server.config import ServerConfig
 from teleop_server.console import ConsoleHub
 from teleop_server.control_loop import ControlLoop
@@ -141,6 +142,8 @@ class TeleopRuntime:
         self.faults: dict[str, str] = {}  # loop -> what the watchdog saw; health says 503 while any
         self.control = ControlLoop(self.robot, settings=config.control, inputs=self.inputs, frame_age=self.frames.age)
         self.control.on_event = self._on_control_event
+        self.arm_preview = ArmPreview(self.control.arm.config)
+        self._preview: tuple[float, dict] | None = None
         self.arbiter = ControlArbiter()
         self.sessions: dict[str, PeerSession] = {}
         self.loop: asyncio.AbstractEventLoop | None = None
@@ -444,6 +447,13 @@ class TeleopRuntime:
             s.send(event)
 
     # -- status ----------------------------------------------------------------------
+    def preview(self, max_age: float = 0.005) -> dict:
+        """The arm's preview (teleop_server.arm_preview), made once for all the pages."""
+        now = time.monotonic()
+        if self._preview is None or now - self._preview[0] > max_age:
+            self._preview = (now, self.arm_preview.message(self.control, self.robot.state()))
+        return self._preview[1]
+
     def telemetry(self, session: PeerSession | None = None) -> dict:
         st = self.robot.state()
         c = self.control

@@ -20,7 +20,8 @@ import numpy as np
 from aiortc import MediaStreamTrack, VideoStreamTrack
 from av import VideoFrame
 
-from hardware.camera import StereoCamera, StereoFrame
+from hardware import description as desc
+from hardware.camera import CameraMount, StereoCamera, StereoFrame
 from teleop_server import frame_marker
 
 CLOCK_RATE = 90000
@@ -86,6 +87,7 @@ class FrameSource:
             "width": self.size[0],
             "height": self.size[1],
             "marker": self.layout.to_dict(),
+            "mount": self.mount.to_dict(),
         }
 
     def _prepare(self, frame: StereoFrame) -> None:
@@ -93,6 +95,7 @@ class FrameSource:
         self.layout = frame_marker.MarkerLayout.for_frame(h, frame.lens.width)
         self.size = (w, h)
         self.lenses, self.baseline = frame.lenses, frame.baseline
+        self.mount = frame.mount or CameraMount.centred(desc.CAMERA_MOUNT, frame.baseline, desc.CAMERA_PITCH_DEG)
         self.lens = frame.lens  # last: describe() treats a lens as "ready"
 
     def _on_frame(self, frame: StereoFrame) -> None:

@@ -55,3 +55,15 @@ def wait_for(pred, timeout=10.0, period=0.02) -> bool:
             return True
         time.sleep(period)
     return False
+
+
+def grip_until_engaged(browser, server, tries: int = 3) -> None:
+    """Press the grip; if the HUD says "grip again" (a hold came first), release and press
+    again, as an operator would."""
+    for _ in range(tries):
+        browser.controller(hand="right", buttons={"squeeze": 1})
+        if wait_for(lambda: server.runtime.control.engaged, 5):
+            return
+        browser.controller(hand="right", buttons={"squeeze": 0})
+        browser.sleep(ms=400)
+    raise AssertionError("the grip never engaged the arm")

@@ -1,9 +1,11 @@
 """The real headset page in headless Chromium, an emulated Quest 3 (IWER), real WebRTC
 to the server on the simulated Spot."""
 
+import time
+
 import numpy as np
 import pytest
-from helpers import local_config, only_session, relaxed_control, wait_for
+from helpers import grip_until_engaged, local_config, only_session, relaxed_control, wait_for
 
 from clients.browser_operator import BrowserOperator, available
 from teleop_server import webrtc_compat
@@ -29,18 +31,6 @@ def browser(tmp_path):
         yield b
 
 
-def grip_until_engaged(browser, server, tries: int = 3) -> None:
-    """Press the grip; if the HUD says "grip again" (a hold came first), release and press
-    again, as an operator would."""
-    for _ in range(tries):
-        browser.controller(hand="right", buttons={"squeeze": 1})
-        if wait_for(lambda: server.runtime.control.engaged, 5):
-            return
-        browser.controller(hand="right", buttons={"squeeze": 0})
-        browser.sleep(ms=400)
-    raise AssertionError("the grip never engaged the arm")
-
-
 def move_like_a_person(browser, server, frm, to, seconds: float, steps: int = 20) -> None:
     """Move the controller in a straight line, holding still while the HUD shows a pause
     (stale video on a loaded machine: what the hand does then is dropped by design)."""
@@ -51,6 +41,16 @@ def move_like_a_person(browser, server, frm, to, seconds: float, steps: int = 20
         p = start + (np.asarray(to, float) - start) * k / steps
         browser.controller(hand="right", position=p.tolist())
         browser.sleep(ms=int(1000 * seconds / steps))
+
+
+# Pixels the desktop fallback's ghost overlay has drawn.
+GHOST_OVERLAY_PIXELS = """(() => {
+  const c = document.getElementById('ghost-overlay');
+  const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+  let n = 0;
+  for (let i = 3; i < d.length; i += 4) if (d[i] > 0) n++;
+  return n;
+})()"""
 
 
 def url(server, **query):
@@ -135,11 +135,27 @@ def test_desktop_fallback_shows_the_video_and_drives_arm_and_base(server, browse
     start = robot.tool_position()
     browser.key(key=" ", action="down")  # grip
     browser.sleep(ms=300)
-    browser.key(key="u", ms=400)  # hand up at 0.25 m/s
+    t0 = time.monotonic()
+    browser.key(key="u", action="down")  # hand up at 0.25 m/s
+    browser.sleep(ms=250)
+    # While the hand moves, the gripper's ghost is drawn over the flat video, ahead of the arm.
+    overlay = browser.eval(expr=GHOST_OVERLAY_PIXELS)["value"]
+    ghost = browser.eval(expr="teleop.ghost")["value"]
+    browser.sleep(ms=max(0, int(400 - (time.monotonic() - t0) * 1e3)))
+    browser.key(key="u", action="up")
+    held = time.monotonic() - t0
     browser.sleep(ms=800)
     browser.key(key=" ", action="up")
     up = robot.tool_position()[2] - start[2]
-    assert 0.05 < up < 0.16, f"tool rose {up:.3f} m"
+    assert 0.05 < up < 0.25 * held + 0.06, f"tool rose {up:.3f} m in {held:.2f} s of the key"
+    assert ghost["on"] and ghost["pose"]["predicted"] and overlay > 20, (overlay, ghost["text"])
+    # H turns the ghost off, for this operator, kept in this browser.
+    browser.key(key="h")
+    assert browser.eval(expr="[teleop.ghost.on, localStorage.getItem('teleop.ghost.operator')]")["value"] == [
+        False,
+        "off",
+    ]
+    browser.key(key="h")
     x0 = robot.state().base_pose[0]
     browser.key(key="w", ms=1200)  # base forward
     browser.sleep(ms=800)

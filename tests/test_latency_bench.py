@@ -83,3 +83,9 @@ def test_latency_bench_with_two_way_audio_beside_the_same_run_without(tmp_path):
     for name in (plain, audio):
         assert figures[f"{name}.g2g_ms_n"] > 10 and math.isfinite(figures[f"{name}.g2g_ms_p50"])
     assert "mouth-to-ear" in (tmp_path / "latency.md").read_text()
+    # The gripper's ghost, from the same controller steps: drawn long before the video shows the arm.
+    ghost, photon = figures[f"{plain}.motion_to_ghost_ms_p50"], figures[f"{plain}.motion_to_photon_ms_p50"]
+    assert math.isfinite(ghost) and 0 < ghost < photon, (ghost, photon)
+    assert "motion-to-ghost" in (tmp_path / "latency.md").read_text()
+    assert (tmp_path / "motion_to_ghost.png").stat().st_size > 10_000
+    assert (tmp_path / f"ghost_{plain}.png").stat().st_size > 10_000

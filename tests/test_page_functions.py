@@ -67,3 +67,56 @@ def test_the_page_functions_agree_with_the_vectors():
     assert out.returncode == 0, out.stdout + out.stderr
     passed = re.search(r"^# pass (\d+)$", out.stdout, re.M)
     assert "# fail 0" in out.stdout and passed and int(passed.group(1)) >= 3, out.stdout  # none skipped
+
+
+def test_the_shared_ghost_vectors_are_the_servers_retargeting_and_opencvs_projection():
+    """The page predicts the arm with the server's own clutch (ik/retarget.py) and draws it
+    where the camera sees it: the vectors it is held to come from those."""
+    from hardware.camera import CameraMount
+    from hardware.input_device import ControllerSample
+    from ik.retarget import ClutchRetargeter
+    from ik.rotations import XR_TO_ROBOT, rot_z
+
+    vectors = json.loads((VECTORS / "ghost.json").read_text())
+    clamps = set()
+    for c in vectors["retarget"]:
+        d = c["definition"]
+        ws = d["workspace"]
+        frame = np.asarray(d["frame"])
+        yaw = np.degrees(np.arctan2((frame @ XR_TO_ROBOT.T)[1, 0], (frame @ XR_TO_ROBOT.T)[0, 0]))
+        assert np.allclose(rot_z(np.radians(yaw)) @ XR_TO_ROBOT, frame)
+        retarget = ClutchRetargeter(
+            {"translation_scale": d["translation_scale"], "rotation_scale": d["rotation_scale"], "yaw_offset_deg": yaw},
+            {
+                "shoulder": ws["shoulder"],
+                "reach": ws["reach"],
+                "floor_z": ws["floor_z"],
+                "body_keepout_min": ws["keepout_min"],
+                "body_keepout_max": ws["keepout_max"],
+            },
+        )
+        assert np.allclose(retarget.definition()["frame"], frame)
+        sample = lambda h, t: ControllerSample(t, np.asarray(h["p"]), np.asarray(h["q"]), True, 0.0)  # noqa: E731
+        t0 = np.eye(4)
+        t0[:3, :3], t0[:3, 3] = c["tool0"]["r"], c["tool0"]["p"]
+        retarget.engage(sample(c["hand0"], 0.0), t0)
+        t = retarget.target(sample(c["hand"], 0.1))
+        assert t[:3, 3] == pytest.approx(c["p"], abs=1e-9) and t[:3, :3] == pytest.approx(np.asarray(c["r"]), abs=1e-9)
+        assert retarget.last_clamp == c["clamp"]
+        clamps.add(c["clamp"])
+    assert clamps >= {None, "beyond reach", "below the floor limit", "inside the body keep-out"}
+    checked = 0
+    for c in vectors["projection"]:
+        m, d = c["mount"], c["lens"]
+        mount = CameraMount(tuple(m["left"]), tuple(m["right"]), tuple(tuple(r) for r in m["rotation"]))
+        lens = LensModel(d["fov_deg"], d["width"], d["height"], d["cx"], d["cy"], d["radius"], tuple(d["distortion"]))
+        pos, rot = mount.eye("left" if c["eye"] == 0 else "right")
+        x, y, z = rot.T @ (np.asarray(c["point"]) - pos)  # forward, left, up
+        if x <= 1e-3:
+            continue  # OpenCV projects points in front of the camera only
+        k = np.array([[lens.focal, 0, lens.cx], [0, lens.focal, lens.cy], [0, 0, 1]], float)
+        dist = np.array(lens.distortion or (0, 0, 0, 0), float).reshape(4, 1)
+        pts, _ = cv2.fisheye.projectPoints(np.array([[[-y, -z, x]]], float), np.zeros(3), np.zeros(3), k, dist)
+        assert c["pixel"] == pytest.approx(pts[0, 0].tolist(), abs=1e-6)
+        checked += 1
+    assert checked >= 10 and any(c["pixel"] is None for c in vectors["projection"])

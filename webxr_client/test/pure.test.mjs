@@ -71,3 +71,61 @@ test('a sound ahead of the cameras is placed ahead of the head, turned with the 
   // a yaw trim of +90 degrees (about +y, to the left) turns "ahead" to the left, as the domes turn
   assert.ok(close(placeAround([0, 1.6, 0], [1, 0, 0], Math.PI / 2, 2), [-2, 1.6, 0]));
 });
+
+test("the ghost's retargeting and projection are the server's, vector for vector", async () => {
+  const { bodyToEye, eyePixel, retarget } = await import('../public/js/ghost_model.js');
+  const { retarget: cases, projection } = vectors('ghost.json');
+  assert.ok(cases.length >= 20 && cases.some((c) => c.clamp) && cases.some((c) => !c.clamp));
+  for (const c of cases) {
+    const got = retarget(c.definition, c.hand0, c.tool0, c.hand);
+    got.p.forEach((v, i) => assert.ok(Math.abs(v - c.p[i]) < 1e-9, `p ${got.p} vs ${c.p}`));
+    got.r.flat().forEach((v, i) => assert.ok(Math.abs(v - c.r.flat()[i]) < 1e-9, `r ${got.r} vs ${c.r}`));
+    assert.equal(got.clamp, c.clamp);
+  }
+  for (const c of projection) {
+    const px = eyePixel(c.lens, bodyToEye(c.mount, c.eye, c.point));
+    if (c.pixel === null) assert.equal(px, null);
+    else assert.ok(Math.hypot(px[0] - c.pixel[0], px[1] - c.pixel[1]) < 1e-6, `${px} vs ${c.pixel}`);
+  }
+});
+
+test('the ghost predicts from the hand, takes the server correction, and shows a hold', async () => {
+  const { GhostPredictor, ghostOpacity, ghostText, loadGhostOn, saveGhostOn } = await import('../public/js/ghost_model.js');
+  const { retarget: cases } = vectors('ghost.json');
+  const def = cases[0].definition;
+  const eye3 = [1, 0, 0, 0, 1, 0, 0, 0, 1];
+  const g = new GhostPredictor();
+  g.setDefinition(def);
+  const server = (over) => ({ engaged: false, t: null, target: null, goal: { p: [0.9, 0, 0.2], r: eye3 },
+                              measured: { p: [0.9, 0, 0.2], r: eye3 }, why: null, settled: true, ...over });
+  g.onServer(server());
+  const hand = (x, grip = 1) => ({ p: [0.2 + x, 1.2, -0.4], q: [0, 0, 0, 1], grip });
+  assert.equal(g.update(hand(0, 0), 0, true).predicted, false, 'no grip: where the server says');
+  g.update(hand(0), 10, true);
+  const moved = g.update(hand(0.1), 20, true); // 10 cm right: robot -y
+  assert.ok(moved.predicted && Math.abs(moved.p[1] + 0.1) < 1e-9 && Math.abs(moved.p[0] - 0.9) < 1e-9, moved.p);
+  // The server's answer to the sample at t=20 is 1 cm lower: the ghost takes that offset.
+  g.onServer(server({ engaged: true, t: 20, target: [0.9, -0.1, 0.19], settled: false }));
+  const corrected = g.update(hand(0.1), 30, true);
+  assert.ok(Math.abs(corrected.p[2] - 0.19) < 1e-9, corrected.p);
+  // A hold the server reports, settled: the ghost goes to where the arm stops.
+  g.onServer(server({ engaged: true, t: 30, target: [0.9, -0.1, 0.19], why: 'stopped at a joint limit', settled: true,
+                      goal: { p: [0.88, -0.05, 0.2], r: eye3 } }));
+  assert.deepEqual(g.update(hand(0.1), 40, true).p, [0.88, -0.05, 0.2]);
+  // Not the operator's page: no prediction.
+  const w = new GhostPredictor(); w.setDefinition(def); w.onServer(server());
+  assert.equal(w.update(hand(0.1), 50, false).predicted, false);
+  // Visible while ahead of the picture, gone once it caught up; off is off.
+  assert.ok(ghostOpacity([0.9, 0, 0.2], [0.9, 0.05, 0.2]) > 0.6);
+  assert.equal(ghostOpacity([0.9, 0, 0.2], [0.9, 0.002, 0.2]), 0);
+  assert.equal(ghostOpacity([0.9, 0, 0.2], [0.9, 0.05, 0.2], false), 0);
+  assert.match(ghostText(true, { clamp: 'beyond reach' }, server()), /STOPPED at the workspace edge/);
+  assert.match(ghostText(true, { clamp: null }, server({ why: 'stopped at a joint limit' })), /^STOPPED at a joint/);
+  assert.match(ghostText(true, { clamp: null }, server(), 0.08), /8 cm behind/);
+  const store = new Map();
+  const storage = { getItem: (k) => store.get(k) ?? null, setItem: (k, v) => store.set(k, v) };
+  assert.equal(loadGhostOn(storage, 'ana'), true, 'on by default');
+  saveGhostOn(storage, 'ana', false);
+  assert.equal(loadGhostOn(storage, 'ana'), false);
+  assert.equal(loadGhostOn(storage, 'ben'), true, 'kept per operator');
+});

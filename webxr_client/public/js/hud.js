@@ -72,6 +72,7 @@ export class Hud {
     $('hud-audio-row').hidden = !audio;
     if (audio) $('hud-audio').textContent = audio;
     $('hud-arm').textContent = s.arm;
+    $('hud-ghost').textContent = s.ghost || '-';
     $('hud-base').textContent = s.base;
     $('hud-autonomy').textContent = s.autonomy || '-';
     $('hud-comfort').textContent = s.comfort || '-';
@@ -98,9 +99,10 @@ export class Hud {
     ];
     const quality = linkText(s.linkQuality, s.pageLink);
     if (quality) lines.push(quality);
+    if (s.ghost && /^STOPPED|^blocked/.test(s.ghost)) lines.push(`ghost: ${s.ghost}`);
 
     lines.forEach((l, i) => {
-      g.fillStyle = l.startsWith('LINK POOR') ? '#f66' : '#eee';
+      g.fillStyle = l.startsWith('LINK POOR') || l.startsWith('ghost:') ? '#f66' : '#eee';
       g.fillText(l, 24, 56 + i * 52);
     });
     if (s.adjusting) {

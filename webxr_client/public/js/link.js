@@ -223,7 +223,15 @@ export class Link extends EventTarget {
   }
 
   _onChannel(ch) {
-    if (ch.label === 'pose') this.pose = ch;
+    if (ch.label === 'pose') {
+      this.pose = ch;
+      // The server's arm preview comes this way, newest wins (the ghost in main.js).
+      ch.onmessage = (ev) => {
+        let msg;
+        try { msg = JSON.parse(ev.data); } catch (e) { return; }
+        if (msg && msg.type === 'arm_pose') this.dispatchEvent(new CustomEvent('arm-pose', { detail: msg }));
+      };
+    }
     if (ch.label === 'control') {
       this.control = ch;
       ch.onmessage = (ev) => this._onMessage(ev.data);
@@ -257,7 +265,10 @@ export class Link extends EventTarget {
         this.clockOffset = this._clockSamples.reduce((a, b) => (b[0] < a[0] ? b : a))[1];
       }
     }
-    if (msg.type === 'welcome') this._setVideoInfo(msg.video);
+    if (msg.type === 'welcome') {
+      this._setVideoInfo(msg.video);
+      if (msg.arm) { this.armInfo = msg.arm; this.dispatchEvent(new CustomEvent('arm-info', { detail: msg.arm })); }
+    }
     this.dispatchEvent(new CustomEvent('message', { detail: msg }));
   }
 

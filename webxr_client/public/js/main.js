@@ -10,6 +10,8 @@ import { Hud } from './hud.js';
 import { ButtonEdges, DesktopController, PoseSender, readXRFrame } from './input.js';
 import { Link } from './link.js';
 import { AudioBench, PushToTalk, RobotAudio } from './audio.js';
+import { GhostOverlay, GhostView, ghostPixels } from './ghost.js';
+import { GhostPredictor, ghostOpacity, ghostText, loadGhostOn, norm, saveGhostOn, sub } from './ghost_model.js';
 
 const params = new URLSearchParams(location.search);
 // The token leaves the address bar (and so the history) at once; the API then takes it
@@ -59,6 +61,54 @@ function buildDomes(info) {
 }
 
 link.addEventListener('video-info', (e) => buildDomes(e.detail));
+
+// --- the gripper's ghost: where the arm is commanded to be, ahead of the video -----------
+const predictor = new GhostPredictor();
+const ghostView = new GhostView(scene);
+const ghostOverlay = new GhostOverlay(video);
+let ghostOn = loadGhostOn(localStorage, name);
+let armShape = null, lastArmPose = null, ghost = null, ghostOpacityNow = 0;
+const measuredSeen = []; // [page ms, measured tool point]: what the video shows one latency later
+const ghostFrames = []; // recent frames, for diagnostics: hand, ghost, the left eye's ghost in the scene
+const ghostSteps = []; // frames where the hand jumped and the ghost with it (motion-to-ghost)
+const ghostToggle = document.getElementById('ghost-on');
+ghostToggle.checked = ghostOn;
+function setGhostOn(on) { ghostOn = on; ghostToggle.checked = on; saveGhostOn(localStorage, name, on); }
+ghostToggle.onchange = () => setGhostOn(ghostToggle.checked);
+link.addEventListener('arm-info', (e) => {
+  predictor.setDefinition(e.detail.retarget);
+  armShape = e.detail.gripper;
+  ghostView.setShape(armShape);
+});
+link.addEventListener('arm-pose', (e) => {
+  lastArmPose = e.detail;
+  predictor.onServer(e.detail);
+  measuredSeen.push([performance.now(), e.detail.measured.p]);
+  while (measuredSeen.length > 240) measuredSeen.shift();
+});
+
+// The measured tool point the picture shows now: the one heard about a glass-to-glass ago.
+function measuredOnScreen() {
+  const lag = (lastTelemetry && lastTelemetry.glass_to_glass_ms && lastTelemetry.glass_to_glass_ms.p50) || 150;
+  const then = performance.now() - lag;
+  let best = null;
+  for (const [t, p] of measuredSeen) { if (t <= then) best = p; else break; }
+  return best || (measuredSeen.length ? measuredSeen[0][1] : null);
+}
+
+// One frame of the ghost from the right hand (XR or the desktop's virtual controller);
+// t is the `t` the pose sender gave this frame's sample.
+function updateGhost(hand, t) {
+  const before = ghost;
+  ghost = predictor.update(hand, t, !!hud.state.you);
+  if (!ghost) return null;
+  const onScreen = measuredOnScreen();
+  ghostOpacityNow = ghostOpacity(ghost.p, onScreen, ghostOn);
+  const behind = onScreen ? norm(sub(ghost.p, onScreen)) : 0;
+  const text = ghostText(ghostOn, ghost, lastArmPose, behind);
+  if (text !== hud.state.ghost) hud.update({ ghost: text });
+  return before;
+}
 
 // --- audio (a server with --audio) -------------------------------------------------
 const robotAudio = new RobotAudio();
@@ -169,7 +219,10 @@ function act(action) {
 }
 const KEY_ACTIONS = { t: 'take', r: 'release', y: 'accept', n: 'decline', escape: 'stop',
                       1: 'level1', 2: 'level2', 3: 'level3' };
-desktop.attach(window, (k) => { if (KEY_ACTIONS[k]) act(KEY_ACTIONS[k]); });
+desktop.attach(window, (k) => {
+  if (KEY_ACTIONS[k]) act(KEY_ACTIONS[k]);
+  else if (k === 'h') setGhostOn(!ghostOn);
+});
 desktop.attachMouse(video);
 document.getElementById('take-control').onclick = () => act('take');
 document.getElementById('release-control').onclick = () => act('release');
@@ -203,6 +256,9 @@ setInterval(() => {
   if (xrSession) return;
   const s = desktop.sample();
   sender.send(s.hands, s.head, 'desktop');
+  updateGhost(s.hands.right, sender.lastT);
+  const info = link.videoInfo;
+  ghostOverlay.draw(ghost, info && info.mount, info, armShape, ghostOpacityNow, lastArmPose ? lastArmPose.gripper : 0);
 }, 1000 / 60);
 
 // --- the headset -----------------------------------------------------------------
@@ -265,6 +321,8 @@ function onXRFrame(time, frame) {
     const adjusting = adjustComfortFrom(hands, dt);
     if (adjusting || hud.state.adjusting) hud.update({ adjusting, comfort: comfortText(comfort) });
     if (Object.keys(hands).length) sender.send(hands, head, 'xr');
+    const before = updateGhost(hands.right || null, sender.lastT);
+    placeGhost(frame, ref, time, hands.right, before);
     if (r) {
       if (edges.pressed('A', !!r.buttons[4])) act(hud.state.request ? 'accept' : 'take');
       if (edges.pressed('B', !!r.buttons[5])) act(hud.state.request ? 'decline' : 'level1');
@@ -295,6 +353,39 @@ function onXRFrame(time, frame) {
   }
   hud.drawPanel();
   renderer.render(scene, camera);
+  if (ghostFrames.length) ghostFrames[ghostFrames.length - 1].drawn = nowWall();
+  if (snapshotWanted && ghostOpacityNow >= snapshotWanted.opacity) {
+    // Read in the same task as the render, before the frame is handed on.
+    snapshotWanted.resolve(canvas.toDataURL('image/png'));
+    snapshotWanted = null;
+  }
+  const step = ghostSteps[ghostSteps.length - 1];
+  if (step && step.drawn == null) step.drawn = nowWall();
+}
+
+let snapshotWanted = null; // { opacity, resolve }: the eyes' picture at the next frame with the ghost that clear
+const nowWall = () => performance.timeOrigin + performance.now() + (link.clockOffset || 0);
+
+// The ghost for each eye, from the eyes' own positions this frame.
+function placeGhost(frame, ref, time, hand, before) {
+  const info = link.videoInfo, pose = frame.getViewerPose(ref);
+  if (!ghost || !info || !info.mount || !pose || domes.length < 2) return;
+  const views = ['left', 'right'].map((eye) => pose.views.find((v) => v.eye === eye) || pose.views[0]);
+  const eyes = views.map((v, i) => ({ position: [v.transform.position.x, v.transform.position.y, v.transform.position.z],
+                                      yaw: domes[i].rotation.y }));
+  ghostView.place(ghost, info.mount, eyes, ghostOpacityNow, lastArmPose ? lastArmPose.gripper : 0);
+  const world = ghostView.worldPoints()[0].tool;
+  const prev = ghostFrames[ghostFrames.length - 1];
+  ghostFrames.push({ frame: xrFrames, time: performance.timeOrigin + time + (link.clockOffset || 0),
+                     hand: hand ? hand.p : null, ghost: ghost.p, world, predicted: ghost.predicted });
+  if (ghostFrames.length > 240) ghostFrames.shift();
+  // A step of the hand seen this frame, and the ghost's jump with it.
+  if (prev && prev.hand && hand && norm(sub(hand.p, prev.hand)) > 0.03 && before
+      && norm(sub(ghost.p, before.p)) > 0.03) {
+    ghostSteps.push({ frame: xrFrames, previous: prev.time, seen: ghostFrames[ghostFrames.length - 1].time,
+                      drawn: null });
+    if (ghostSteps.length > 500) ghostSteps.shift();
+  }
 }
 
 function resize() {
@@ -330,6 +421,20 @@ window.teleop = {
   get inXR() { return !!xrSession; },
   get telemetry() { return lastTelemetry; },
   get comfort() { return { ...comfort }; },
+  // The ghost now: its body-frame pose, how visible, what the HUD says, each eye's copy in
+  // the scene and where the marker lands in the video's pixels; recent frames and steps.
+  get ghost() {
+    const info = link.videoInfo;
+    return {
+      on: ghostOn, opacity: ghostOpacityNow, pose: ghost, text: hud.state.ghost, server: lastArmPose,
+      world: armShape ? ghostView.worldPoints() : null,
+      markers_px: ghost && info && info.mount && armShape
+        ? armShape.markers.map((m) => ghostPixels(ghost, info.mount, info, m)) : null,
+      frames: ghostFrames.slice(-120), steps: ghostSteps.slice(),
+    };
+  },
+  // The eyes' picture (a PNG data URL) at the next XR frame whose ghost is at least this clear.
+  ghostSnapshot(opacity = 0.5) { return new Promise((resolve) => { snapshotWanted = { opacity, resolve }; }); },
   get domes() {
     return domes.map((d) => ({ position: d.position.toArray(), yaw: d.rotation.y, scale: d.scale.x }));
   },

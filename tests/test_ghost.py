@@ -1,0 +1,128 @@
+"""The gripper's ghost in the real headset page (headless Chromium, an emulated Quest 3):
+it moves with the hand in the same XR frame, sits where the camera shows the gripper
+once the arm has settled (the wrist's markers found in the decoded video), and stops
+where the arm stops at the workspace edge."""
+
+import cv2
+import numpy as np
+import pytest
+from helpers import grip_until_engaged, local_config, relaxed_control, wait_for
+
+from clients.browser_operator import BrowserOperator, available
+from hardware import description as desc
+from ik.config import load as load_arm_config
+from teleop_server.serve import ServerThread
+
+HAND0 = [0.2, 1.2, -0.4]
+
+if available():
+    raise RuntimeError(f"the browser tests need Chromium and the page's npm packages: {available()}")
+
+# The decoded video's pixels the sim paints the wrist's markers with (sim.model), in the page.
+FIND_MARKERS = """(() => {
+  const v = document.getElementById('video');
+  const c = new OffscreenCanvas(v.videoWidth, v.videoHeight), g = c.getContext('2d', { willReadFrequently: true });
+  g.drawImage(v, 0, 0);
+  const d = g.getImageData(0, 0, c.width, c.height).data, pts = [];
+  for (let i = 0; i < d.length; i += 4) if (d[i] > 120 && d[i + 2] > 120 && d[i + 1] < 90) pts.push(i / 4);
+  return { width: c.width, height: c.height, pts };
+})()"""
+
+
+@pytest.fixture(scope="module")
+def server():
+    with ServerThread(local_config(control=relaxed_control(heartbeat_timeout=1.5))) as srv:
+        yield srv
+
+
+def marker_blobs(found: dict) -> list[np.ndarray]:
+    mask = np.zeros((found["height"], found["width"]), np.uint8)
+    mask.flat[np.asarray(found["pts"], int)] = 1
+    n, _, stats, centres = cv2.connectedComponentsWithStats(mask)
+    return [centres[i] for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] >= 8]
+
+
+def tool_in_body(robot) -> np.ndarray:
+    """The sim's tool point in the body frame, from the sim itself (not the page or the IK)."""
+    with robot.lock:
+        body = robot.model.body(desc.BODY_LINK).id
+        r, p = robot.data.xmat[body].reshape(3, 3).copy(), robot.data.xpos[body].copy()
+        tool = robot.data.body(desc.TOOL_FRAME).xpos.copy()
+    return r.T @ (tool - p)
+
+
+def ghost(browser) -> dict:
+    return browser.eval(expr="teleop.ghost")["value"]
+
+
+def test_the_ghost_leads_the_arm_lands_on_the_video_and_stops_at_the_workspace_edge(server, tmp_path):
+    robot = server.runtime.robot
+    with BrowserOperator(log_path=tmp_path / "browser.log") as b:
+        b.open(url=f"{server.url}/?token={server.config.token}")
+        b.wait_video(frames=15)
+        b.enter_vr()
+        b.controller(hand="right", position=HAND0, quaternion=[0, 0, 0, 1])
+        b.sleep(ms=500)
+        grip_until_engaged(b, server)
+        assert wait_for(lambda: (ghost(b)["server"] or {}).get("engaged"), 5), "the server's preview says engaged"
+        g0 = ghost(b)
+        assert g0["on"] and g0["pose"]["predicted"]
+        start_world = np.asarray(g0["frames"][-1]["world"])
+
+        # A 10 cm step of the controller (right: the robot's -y): the ghost moves 10 cm in
+        # the scene in the XR frame that first sees the hand there, long before the arm.
+        b.controller(hand="right", position=[HAND0[0] + 0.10, HAND0[1], HAND0[2]])
+        arm_before = tool_in_body(robot)
+        b.sleep(ms=150)
+        g1 = ghost(b)
+        b.screenshot(path=str(tmp_path / "ghost_ahead.png"), selector="#xr-canvas")
+        frames = g1["frames"]
+        seen = next(i for i, f in enumerate(frames) if f["hand"] and f["hand"][0] > HAND0[0] + 0.095)
+        moved = [np.linalg.norm(np.asarray(f["world"]) - start_world) for f in frames[seen : seen + 2]]
+        assert abs(moved[0] - 0.10) < 0.003 or abs(moved[-1] - 0.10) < 0.003, (moved, frames[seen - 1 : seen + 2])
+        assert g1["opacity"] > 0.3, "ahead of the picture, the ghost is clearly drawn"
+
+        # The arm settles; the ghost and the gripper the video shows agree within 1 cm.
+        expected = arm_before + np.array([0.0, -0.10, 0.0])
+        wait_for(lambda: np.linalg.norm(tool_in_body(robot) - expected) < 0.005, 10)
+        wait_for(lambda: float(np.abs(robot.state().arm_dq).max()) < 0.005, 5)
+        b.sleep(ms=800)  # the newest frame, decoded
+        g2 = ghost(b)
+        assert np.linalg.norm(np.asarray(g2["pose"]["p"]) - tool_in_body(robot)) < 0.01
+        found = b.eval(expr=FIND_MARKERS)["value"]
+        info = b.eval(expr="teleop.link.videoInfo")["value"]
+        k = found["width"] / info["width"]  # the video may come scaled down
+        blobs = marker_blobs(found)
+        assert len(blobs) >= 2, f"the wrist's markers must show in the video: {blobs}"
+        mount = info["mount"]
+        p, r = np.asarray(g2["pose"]["p"]), np.asarray(g2["pose"]["r"])
+        errors = []
+        for blob in blobs:
+            eye = 0 if blob[0] < found["width"] / 2 else 1
+            candidates = [
+                (np.linalg.norm(np.asarray(px[eye]) * k - blob), m)
+                for px, m in zip(g2["markers_px"], desc.GRIPPER_MARKERS)
+                if px[eye] is not None
+            ]
+            px_error, marker = min(candidates, key=lambda c: c[0])
+            lens = info["lens"] if eye == 0 else info["lens_right"]
+            distance = np.linalg.norm(p + r @ np.asarray(marker) - np.asarray(mount["left" if eye == 0 else "right"]))
+            errors.append(px_error / (lens["focal"] * k) * distance)
+        assert max(errors) < 0.01, f"ghost vs video: {np.round(np.asarray(errors) * 1000, 1)} mm"
+        assert {0 if x[0] < found["width"] / 2 else 1 for x in blobs} == {0, 1}, "seen in both eyes"
+
+        # Far forward, past the reach: the ghost stops at the workspace edge at once, the
+        # HUD says why, and once the arm has stopped the ghost is where it stopped.
+        b.controller(hand="right", position=[HAND0[0] + 0.10, HAND0[1], HAND0[2] - 0.8])
+        b.sleep(ms=150)
+        g3 = ghost(b)
+        ws = load_arm_config().workspace
+        assert g3["pose"]["clamp"] == "beyond reach" and "workspace edge" in g3["text"], g3["text"]
+        assert np.linalg.norm(np.asarray(g3["pose"]["p"]) - ws["shoulder"]) <= ws["reach"] + 1e-6
+        wait_for(lambda: (ghost(b)["server"] or {}).get("settled"), 10)
+        wait_for(lambda: float(np.abs(robot.state().arm_dq).max()) < 0.005, 5)
+        g4 = ghost(b)
+        stopped = tool_in_body(robot)
+        assert np.linalg.norm(np.asarray(g4["pose"]["p"]) - stopped) < 0.01, (g4["pose"]["p"], stopped)
+        assert "workspace edge" in g4["text"] and "workspace edge" in b.state()["hud"]["ghost"]
+        b.controller(hand="right", buttons={"squeeze": 0})
