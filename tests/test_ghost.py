@@ -87,6 +87,9 @@ def test_the_ghost_leads_the_arm_lands_on_the_video_and_stops_at_the_workspace_e
         wait_for(lambda: np.linalg.norm(tool_in_body(robot) - expected) < 0.005, 10)
         wait_for(lambda: float(np.abs(robot.state().arm_dq).max()) < 0.005, 5)
         b.sleep(ms=800)  # the newest frame, decoded
+        # A busy machine's link may have the ladder send a smaller picture; the full one shows
+        # the markers with more pixels (the check below scales either way).
+        wait_for(lambda: b.eval(expr="teleop.videoStats().width === teleop.link.videoInfo.width")["value"], 10)
         g2 = ghost(b)
         assert np.linalg.norm(np.asarray(g2["pose"]["p"]) - tool_in_body(robot)) < 0.01
         found = b.eval(expr=FIND_MARKERS)["value"]

@@ -112,6 +112,8 @@ test('the ghost predicts from the hand, takes the server correction, and shows a
   g.onServer(server({ engaged: true, t: 30, target: [0.9, -0.1, 0.19], why: 'stopped at a joint limit', settled: true,
                       goal: { p: [0.88, -0.05, 0.2], r: eye3 } }));
   assert.deepEqual(g.update(hand(0.1), 40, true).p, [0.88, -0.05, 0.2]);
+  // The hand moves on: that answer was about where the hand was, so the ghost predicts again.
+  assert.equal(g.update(hand(0.2), 50, true).predicted, true);
   // Not the operator's page: no prediction.
   const w = new GhostPredictor(); w.setDefinition(def); w.onServer(server());
   assert.equal(w.update(hand(0.1), 50, false).predicted, false);

@@ -134,9 +134,7 @@ export class GhostPredictor {
     if (!held) { this.anchor = null; this.history = []; this.offset = [0, 0, 0]; }
     else if (!this.anchor) this.anchor = { hand0: hand, tool0: { p: s.goal.p, r: rows(s.goal.r) }, t };
     const waitedOut = this.anchor && !s.engaged && t - this.anchor.t > ENGAGE_GRACE_MS;
-    // A clamp, a limit or a block, and the arm has stopped: the ghost shows where it stopped.
-    const limited = s.engaged && !!s.why && !!s.settled;
-    if (!this.anchor || waitedOut || limited) {
+    if (!this.anchor || waitedOut) {
       return { p: s.goal.p, r: rows(s.goal.r), predicted: false, clamp: null, wish: null };
     }
     const pr = retarget(this.def, this.anchor.hand0, this.anchor.tool0, hand);
@@ -144,6 +142,12 @@ export class GhostPredictor {
     while (this.history.length && this.history[0].t < t - 2000) this.history.shift();
     const wish = add(this.anchor.tool0.p, scale(sub(mv(this.def.frame, hand.p), mv(this.def.frame, this.anchor.hand0.p)),
       this.def.translation_scale));
+    // A clamp, a limit or a block, the arm stopped, and the hand where it was for that
+    // answer: the ghost shows where the arm stopped (an answer from before the hand moved
+    // on says nothing about where it goes now).
+    const answered = this.history.find((x) => x.t === s.t);
+    const limited = s.engaged && !!s.why && !!s.settled && !!answered && norm(sub(pr.p, answered.p)) < 0.01;
+    if (limited) return { p: s.goal.p, r: rows(s.goal.r), predicted: false, clamp: pr.clamp, wish: add(wish, this.offset) };
     return { p: add(pr.p, this.offset), r: pr.r, predicted: true, clamp: pr.clamp, wish: add(wish, this.offset) };
   }
 }
