@@ -8,6 +8,7 @@ rejected with a reason and the arm holds.
 from __future__ import annotations
 
 import logging
+import math
 import threading
 from dataclasses import dataclass
 
@@ -84,6 +85,7 @@ class ArmTeleop:
         # released before a press engages, and the trigger must come to the gripper's
         # opening before the gripper follows it.
         self.needs_release = True
+        self._held_at = -math.inf  # the last hold, on the samples' clock
         self.gripper_follows = False
         self._last_desired: float | None = None
         self._target: np.ndarray | None = None
@@ -140,7 +142,8 @@ class ArmTeleop:
                 self._last = sample
             current = self._last
         timed_out = current is None or (now is not None and now - current.t > self.sample_timeout)
-        if not timed_out and not current.grip:
+        if current is not None and not current.grip and (not timed_out or current.t > self._held_at):
+            # Released: from a timely sample, or a late one made after the last hold.
             self.needs_release = False
         if timed_out or not current.grip or self.needs_release:
             if self.retarget.engaged:
@@ -190,10 +193,19 @@ class ArmTeleop:
         self._target = None
         self.joints.stop()  # freeze where the arm is, braking within the jerk limit
 
-    def hold(self) -> None:
+    def hold(self, now: float | None = None) -> None:
         """Disengage and bring the arm to rest where it is (operator lost, authority change);
-        from here a press engages only after the grip was seen released."""
-        self._let_go(hold=True)
+        from here a press engages only after the grip was seen released. `now` (the
+        samples' clock) lets a release shown by a sample made after it count even when
+        that sample came too late to steer by; without it only a timely sample counts."""
+        self._let_go(hold=True, now=now)
+
+    def release_seen(self, t: float) -> None:
+        """A sample too late to steer by showed the grip released at `t` (the samples'
+        clock): after the last hold, the operator did let go, so the next press is fresh."""
+        with self._state:
+            if t > self._held_at:
+                self.needs_release = False
 
     def pause(self) -> None:
         """Brake and let go of the clutch without asking for a new press: while the video
@@ -202,7 +214,7 @@ class ArmTeleop:
         gripper goes on following the trigger."""
         self._let_go(hold=False)
 
-    def _let_go(self, hold: bool) -> None:
+    def _let_go(self, hold: bool, now: float | None = None) -> None:
         """Forget the newest sample, release the clutch, brake. After a hold a press must
         follow a release, and the gripper keeps its opening until the trigger comes to it."""
         with self._lock:
@@ -211,6 +223,7 @@ class ArmTeleop:
         with self._state:
             if hold:
                 self.needs_release = True
+                self._held_at = math.inf if now is None else now
                 self.gripper_follows = False
                 self._last_desired = None
             if self.retarget.engaged:

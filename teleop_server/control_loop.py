@@ -186,7 +186,7 @@ class ControlLoop:
             self._clock = ClockMapper()
             # A new holder is live only from its first heartbeat or pose, never before.
             self._heartbeat = -float("inf")
-        self.arm.hold()
+        self.arm.hold(time.monotonic())
 
     def estop(self, engaged: bool) -> None:
         """Latch or clear the e-stop (any thread). Latching stops the base and brakes the
@@ -194,7 +194,7 @@ class ControlLoop:
         self.estopped = engaged
         if engaged:
             self.robot.stop_base()
-            self.arm.hold()
+            self.arm.hold(time.monotonic())
 
     def heartbeat(self, client_id: str) -> None:
         with self._lock:
@@ -211,16 +211,20 @@ class ControlLoop:
     def submit(self, client_id: str, msg: PoseMessage) -> str | None:
         """Offer a pose message; returns why it was dropped, or None. Latest wins."""
         arrival, arrival_mono = time.time(), time.monotonic()
+        released_at = None
         with self._lock:
             if client_id != self._holder:
                 reason = "not in control"
             elif self._last_t is not None and msg.t <= self._last_t:
                 reason = "stale (older than the newest)"
             else:
-                _, lateness = self._clock.map(msg.t / 1e3, arrival_mono)
+                made, lateness = self._clock.map(msg.t / 1e3, arrival_mono)
                 reason = "late" if lateness > self.settings.max_sample_lateness else None
                 if reason is not None:
                     self._late_at = arrival_mono
+                    hand = msg.hands.get(ARM_HAND)
+                    if hand is not None and hand.grip < GRIP_PRESSED:
+                        released_at = made
             if reason is None:
                 self._pose, self._last_t = msg, msg.t
                 self._pose_arrival, self._pose_arrival_mono = arrival, arrival_mono
@@ -229,6 +233,9 @@ class ControlLoop:
                 self._heartbeat = max(self._heartbeat, arrival_mono)
         if reason is not None:
             self.rejected.add(reason)
+        if released_at is not None:
+            # Too late to steer by, but it shows the grip let go: the next press is fresh.
+            self.arm.release_seen(released_at)
         return reason
 
     # -- the loop --------------------------------------------------------------------
@@ -292,7 +299,7 @@ class ControlLoop:
             else:
                 # A hold: only a grip released and pressed again, and a base input seen at
                 # neutral, move the robot after it.
-                self.arm.hold()
+                self.arm.hold(now)
                 self._base_armed = None
             fresh = False
         else:

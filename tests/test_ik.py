@@ -235,6 +235,34 @@ def test_a_grip_held_through_a_hold_does_not_move_the_arm_until_pressed_again():
     assert cmd.engaged  # released and pressed again: the arm follows from here
 
 
+def test_a_release_made_after_the_hold_counts_even_from_a_sample_too_old_to_steer_by():
+    """A loaded machine delivers the release late: a sample older than the sample timeout
+    still shows the operator let go after the hold, so the next press engages; one made
+    before the hold does not, and without the hold's time only a timely sample counts."""
+    arm = ArmTeleop(q0=desc.ARM_READY, sample_timeout=0.3)
+    t, cmd = _run_still(arm, 0.0, np.zeros(3), np.eye(3), 5)
+    t, cmd = _run_still(arm, t, np.zeros(3), np.eye(3), 5)
+    assert cmd.engaged
+    arm.hold(t)
+    held = t
+    arm.feed(xr_sample(held - 0.1, np.zeros(3), np.eye(3), grip=False))  # let go before the hold
+    arm.tick(held + 1.0)
+    assert arm.needs_release
+    arm.release_seen(held - 0.05)
+    assert arm.needs_release
+    arm.feed(xr_sample(held + 0.1, np.zeros(3), np.eye(3), grip=False))  # after it, 0.9 s old
+    arm.tick(held + 1.0)
+    assert not arm.needs_release
+    t, cmd = _run_still(arm, held + 1.0, np.zeros(3), np.eye(3), 3, grip=True)
+    assert cmd.engaged
+    other = ArmTeleop(q0=desc.ARM_READY, sample_timeout=0.3)
+    other.hold()  # no time: the late release cannot be placed after it
+    other.release_seen(1e9)
+    other.feed(xr_sample(5.0, np.zeros(3), np.eye(3), grip=False))
+    other.tick(6.0)
+    assert other.needs_release
+
+
 def test_the_gripper_keeps_its_opening_until_the_trigger_comes_to_it():
     arm = ArmTeleop(q0=desc.ARM_READY, gripper0=0.0)  # closed on a bottle
     t, openings = 0.0, []

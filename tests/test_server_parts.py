@@ -407,3 +407,38 @@ def test_samples_dropped_as_late_are_given_as_the_reason_the_arm_does_not_move()
     loop.listening()
     loop._tick()
     assert loop.hold_reason is None
+
+
+def test_a_late_sample_that_shows_the_grip_released_after_a_hold_makes_the_next_press_fresh():
+    """On a loaded machine every sample may come too late to steer by; one that shows the
+    grip let go after the hold still says the operator released, so the next press engages.
+    A release made before the hold does not count, and a grip held all along never does."""
+    from sim.robot import SimRobot
+
+    loop = ControlLoop(SimRobot(), settings=ControlSettings(heartbeat_timeout=5.0, max_sample_lateness=0.2))
+    loop.set_holder("a")
+    arm = loop.arm
+
+    def offer(seq: int, delay_ms: float, grip: float, made_ms: float | None = None) -> str | None:
+        right = {"p": [0.1, 1.2, -0.4], "q": [0, 0, 0, 1], "grip": grip, "trigger": 0.0, "buttons": [], "axes": []}
+        made = made_ms if made_ms is not None else time.time() * 1e3 - delay_ms
+        return loop.submit("a", messages.parse_pose(_pose(seq=seq, t=made, hands={"right": right})))
+
+    loop.listening()
+    assert offer(1, 0.0, grip=1.0) is None  # the fastest delivery sets the clock
+    assert arm.needs_release  # a start is a hold
+    before_hold = time.time() * 1e3
+    time.sleep(0.05)
+    loop.estop(True)  # a hold
+    loop.estop(False)
+    assert arm.needs_release
+    # Released before the hold, arriving late after it: not a release after the hold.
+    assert offer(2, 0.0, grip=0.0, made_ms=before_hold) in ("late", None)
+    assert arm.needs_release
+    # Held all along, late: nothing.
+    time.sleep(0.7)
+    assert offer(3, 600.0, grip=1.0) == "late" and arm.needs_release
+    # Released after the hold, but late: the next press is a fresh one.
+    time.sleep(0.7)
+    assert offer(4, 600.0, grip=0.0) == "late"
+    assert not arm.needs_release
