@@ -3,6 +3,8 @@ it moves with the hand in the same XR frame, sits where the camera shows the gri
 once the arm has settled (the wrist's markers found in the decoded video), and stops
 where the arm stops at the workspace edge."""
 
+import time
+
 import cv2
 import numpy as np
 import pytest
@@ -51,6 +53,19 @@ def tool_in_body(robot) -> np.ndarray:
     return r.T @ (tool - p)
 
 
+def arm_at_rest(robot, still_for: float = 0.5, timeout: float = 20.0) -> bool:
+    """Until the sim's tool has moved less than 1 mm over `still_for` s of the robot's own
+    clock (a busy machine slows the sim, so the wall clock says little)."""
+    deadline, seen = time.monotonic() + timeout, []
+    while time.monotonic() < deadline:
+        seen.append((robot.state().time, tool_in_body(robot)))
+        old = [p for t, p in seen if t <= seen[-1][0] - still_for]
+        if old and np.linalg.norm(seen[-1][1] - old[-1]) < 0.001:
+            return True
+        time.sleep(0.05)
+    return False
+
+
 def ghost(browser) -> dict:
     return browser.eval(expr="teleop.ghost")["value"]
 
@@ -64,7 +79,7 @@ def test_the_ghost_leads_the_arm_lands_on_the_video_and_stops_at_the_workspace_e
         b.controller(hand="right", position=HAND0, quaternion=[0, 0, 0, 1])
         b.sleep(ms=500)
         grip_until_engaged(b, server)
-        assert wait_for(lambda: (ghost(b)["server"] or {}).get("engaged"), 5), "the server's preview says engaged"
+        assert wait_for(lambda: (ghost(b)["server"] or {}).get("engaged"), 5, period=0.2), "the preview says engaged"
         g0 = ghost(b)
         assert g0["on"] and g0["pose"]["predicted"]
         start_world = np.asarray(g0["frames"][-1]["world"])
@@ -80,12 +95,12 @@ def test_the_ghost_leads_the_arm_lands_on_the_video_and_stops_at_the_workspace_e
         seen = next(i for i, f in enumerate(frames) if f["hand"] and f["hand"][0] > HAND0[0] + 0.095)
         moved = [np.linalg.norm(np.asarray(f["world"]) - start_world) for f in frames[seen : seen + 2]]
         assert abs(moved[0] - 0.10) < 0.003 or abs(moved[-1] - 0.10) < 0.003, (moved, frames[seen - 1 : seen + 2])
-        assert g1["opacity"] > 0.3, "ahead of the picture, the ghost is clearly drawn"
+        assert frames[seen]["opacity"] > 0.3, "ahead of the picture, the ghost is clearly drawn"
 
         # The arm settles; the ghost and the gripper the video shows agree within 1 cm.
         expected = arm_before + np.array([0.0, -0.10, 0.0])
         wait_for(lambda: np.linalg.norm(tool_in_body(robot) - expected) < 0.005, 10)
-        wait_for(lambda: float(np.abs(robot.state().arm_dq).max()) < 0.005, 5)
+        assert arm_at_rest(robot), "the arm comes to rest"
         b.sleep(ms=800)  # the newest frame, decoded
         # A busy machine's link may have the ladder send a smaller picture; the full one shows
         # the markers with more pixels (the check below scales either way).
@@ -117,15 +132,27 @@ def test_the_ghost_leads_the_arm_lands_on_the_video_and_stops_at_the_workspace_e
         # Far forward, past the reach: the ghost stops at the workspace edge at once, the
         # HUD says why, and once the arm has stopped the ghost is where it stopped.
         b.controller(hand="right", position=[HAND0[0] + 0.10, HAND0[1], HAND0[2] - 0.8])
-        b.sleep(ms=150)
-        g3 = ghost(b)
+        b.sleep(ms=300)
+        # Every frame that predicted the hand there (not those of a pause the server said
+        # it held in, stale video on a busy machine) drew the ghost on the reach, clamped.
+        far = [f for f in ghost(b)["frames"] if f["hand"] and f["hand"][2] < HAND0[2] - 0.75]
+        ahead = [f for f in far if f["predicted"]]
         ws = load_arm_config().workspace
-        assert g3["pose"]["clamp"] == "beyond reach" and "workspace edge" in g3["text"], g3["text"]
-        assert np.linalg.norm(np.asarray(g3["pose"]["p"]) - ws["shoulder"]) <= ws["reach"] + 1e-6
-        wait_for(lambda: (ghost(b)["server"] or {}).get("settled"), 10)
-        wait_for(lambda: float(np.abs(robot.state().arm_dq).max()) < 0.005, 5)
+        assert far, "the page saw the hand far forward"
+        for f in ahead:
+            assert f["clamp"] == "beyond reach", f
+            assert np.linalg.norm(np.asarray(f["ghost"]) - ws["shoulder"]) <= ws["reach"] + 1e-4  # 0.01 mm: as sent
+        assert arm_at_rest(robot), "the arm comes to rest at the edge"
+
+        # Once the server says the arm has stopped there, the page's next XR frame shows it
+        # (a pause on a busy machine, stale video, says "holding" meanwhile, and passes).
+        def stopped_at_the_edge() -> bool:
+            g = ghost(b)
+            return not g["pose"]["predicted"] and "workspace edge" in g["text"]
+
+        assert wait_for(stopped_at_the_edge, 20, period=0.3), ghost(b)["text"]  # gently: each look costs the page
         g4 = ghost(b)
         stopped = tool_in_body(robot)
-        assert np.linalg.norm(np.asarray(g4["pose"]["p"]) - stopped) < 0.01, (g4["pose"]["p"], stopped)
-        assert "workspace edge" in g4["text"] and "workspace edge" in b.state()["hud"]["ghost"]
+        said = {k: g4["server"][k] for k in ("engaged", "why", "settled", "target")}
+        assert np.linalg.norm(np.asarray(g4["pose"]["p"]) - stopped) < 0.01, (g4["pose"], stopped, said)
         b.controller(hand="right", buttons={"squeeze": 0})

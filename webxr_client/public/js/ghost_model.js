@@ -114,6 +114,7 @@ export class GhostPredictor {
     this.anchor = null; // { hand0, tool0, t } since the press
     this.history = []; // [{ t, p }]: what was predicted for the sample sent at t
     this.offset = [0, 0, 0];
+    this.stoppedFor = null; // the hand's ask (predicted point) for which the server said the arm stopped
   }
 
   setDefinition(retargetDef) { this.def = retargetDef; }
@@ -131,7 +132,7 @@ export class GhostPredictor {
     const s = this.server;
     if (!this.def || !s) return null;
     const held = !!hand && commanding && hand.grip >= GRIP_PRESSED;
-    if (!held) { this.anchor = null; this.history = []; this.offset = [0, 0, 0]; }
+    if (!held) { this.anchor = null; this.history = []; this.offset = [0, 0, 0]; this.stoppedFor = null; }
     else if (!this.anchor) this.anchor = { hand0: hand, tool0: { p: s.goal.p, r: rows(s.goal.r) }, t };
     const waitedOut = this.anchor && !s.engaged && t - this.anchor.t > ENGAGE_GRACE_MS;
     if (!this.anchor || waitedOut) {
@@ -142,11 +143,15 @@ export class GhostPredictor {
     while (this.history.length && this.history[0].t < t - 2000) this.history.shift();
     const wish = add(this.anchor.tool0.p, scale(sub(mv(this.def.frame, hand.p), mv(this.def.frame, this.anchor.hand0.p)),
       this.def.translation_scale));
-    // A clamp, a limit or a block, the arm stopped, and the hand where it was for that
-    // answer: the ghost shows where the arm stopped (an answer from before the hand moved
-    // on says nothing about where it goes now).
-    const answered = this.history.find((x) => x.t === s.t);
-    const limited = s.engaged && !!s.why && !!s.settled && !!answered && norm(sub(pr.p, answered.p)) < 0.01;
+    // A clamp, a limit or a block, the arm stopped, and the hand still asking for what
+    // that answer was about: the ghost shows where the arm stopped (an answer about where
+    // the hand was before it moved on says nothing about where the arm goes now).
+    // Once taken, kept while the hand asks for the same place, so an IK that creeps at
+    // the edge of its reach does not make the ghost flicker between the two.
+    const sameAsk = !!s.target && norm(sub(add(pr.p, this.offset), s.target)) < 0.01;
+    if (!s.engaged || !s.why || (this.stoppedFor && norm(sub(pr.p, this.stoppedFor)) >= 0.01)) this.stoppedFor = null;
+    if (!this.stoppedFor && s.engaged && s.why && s.settled && sameAsk) this.stoppedFor = pr.p;
+    const limited = !!this.stoppedFor;
     if (limited) return { p: s.goal.p, r: rows(s.goal.r), predicted: false, clamp: pr.clamp, wish: add(wish, this.offset) };
     return { p: add(pr.p, this.offset), r: pr.r, predicted: true, clamp: pr.clamp, wish: add(wish, this.offset) };
   }

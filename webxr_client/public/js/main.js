@@ -377,7 +377,8 @@ function placeGhost(frame, ref, time, hand, before) {
   const world = ghostView.worldPoints()[0].tool;
   const prev = ghostFrames[ghostFrames.length - 1];
   ghostFrames.push({ frame: xrFrames, time: performance.timeOrigin + time + (link.clockOffset || 0),
-                     hand: hand ? hand.p : null, ghost: ghost.p, world, predicted: ghost.predicted });
+                     hand: hand ? hand.p : null, ghost: ghost.p, world, predicted: ghost.predicted,
+                     clamp: ghost.clamp, opacity: ghostOpacityNow });
   if (ghostFrames.length > 240) ghostFrames.shift();
   // A step of the hand seen this frame, and the ghost's jump with it.
   if (prev && prev.hand && hand && norm(sub(hand.p, prev.hand)) > 0.03 && before
