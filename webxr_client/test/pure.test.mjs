@@ -123,7 +123,8 @@ test('the ghost predicts from the hand, takes the server correction, and shows a
   assert.equal(ghostOpacity([0.9, 0, 0.2], [0.9, 0.05, 0.2], false), 0);
   assert.match(ghostText(true, { clamp: 'beyond reach' }, server()), /STOPPED at the workspace edge/);
   assert.match(ghostText(true, { clamp: null }, server({ why: 'stopped at a joint limit' })), /^STOPPED at a joint/);
-  assert.match(ghostText(true, { clamp: null }, server(), 0.08), /8 cm behind/);
+  assert.equal(ghostText(true, { clamp: null }, server(), 0.08), 'arm on its way');
+  assert.equal(ghostText(true, { clamp: null }, server(), 0.01), 'arm there');
   const store = new Map();
   const storage = { getItem: (k) => store.get(k) ?? null, setItem: (k, v) => store.set(k, v) };
   assert.equal(loadGhostOn(storage, 'ana'), true, 'on by default');

@@ -168,13 +168,15 @@ export function ghostOpacity(ghostP, measuredThen, on = true) {
 }
 
 // The HUD's line: why the arm will not be where the hand asks (a clamp, a limit, blocked,
-// a hold), or how far the ghost is ahead of the arm.
+// a hold), or whether the arm is still on its way to the ghost.
 export function ghostText(on, ghost, server, aheadM) {
   if (!on) return 'off (H)';
   if (!ghost || !server) return 'waiting for the arm';
   if (ghost.clamp) return `STOPPED at the workspace edge (${ghost.clamp})`;
   if (server.why) return server.why.startsWith('holding') ? server.why : server.why.replace(/^stopped/, 'STOPPED');
-  return aheadM > 0.03 ? `arm on its way (${(aheadM * 100).toFixed(0)} cm behind)` : 'arm there';
+  // Words that change only with the state: the panel in front of the eyes is redrawn
+  // (and uploaded as a texture) on every change, which a number would make every frame.
+  return aheadM > 0.03 ? 'arm on its way' : 'arm there';
 }
 
 const key = (operator) => `teleop.ghost.${operator}`;
