@@ -136,13 +136,11 @@ export class GhostPredictor {
     else if (!this.anchor) this.anchor = { hand0: hand, tool0: { p: s.goal.p, r: rows(s.goal.r) }, t };
     const waitedOut = this.anchor && !s.engaged && t - this.anchor.t > ENGAGE_GRACE_MS;
     if (!this.anchor || waitedOut) {
-      return { p: s.goal.p, r: rows(s.goal.r), predicted: false, clamp: null, wish: null };
+      return { p: s.goal.p, r: rows(s.goal.r), predicted: false, clamp: null };
     }
     const pr = retarget(this.def, this.anchor.hand0, this.anchor.tool0, hand);
     this.history.push({ t, p: pr.p });
     while (this.history.length && this.history[0].t < t - 2000) this.history.shift();
-    const wish = add(this.anchor.tool0.p, scale(sub(mv(this.def.frame, hand.p), mv(this.def.frame, this.anchor.hand0.p)),
-      this.def.translation_scale));
     // A clamp, a limit or a block, the arm stopped, and the hand still asking for what
     // that answer was about: the ghost shows where the arm stopped (an answer about where
     // the hand was before it moved on says nothing about where the arm goes now).
@@ -152,8 +150,8 @@ export class GhostPredictor {
     if (!s.engaged || !s.why || (this.stoppedFor && norm(sub(pr.p, this.stoppedFor)) >= 0.01)) this.stoppedFor = null;
     if (!this.stoppedFor && s.engaged && s.why && s.settled && sameAsk) this.stoppedFor = pr.p;
     const limited = !!this.stoppedFor;
-    if (limited) return { p: s.goal.p, r: rows(s.goal.r), predicted: false, clamp: pr.clamp, wish: add(wish, this.offset) };
-    return { p: add(pr.p, this.offset), r: pr.r, predicted: true, clamp: pr.clamp, wish: add(wish, this.offset) };
+    if (limited) return { p: s.goal.p, r: rows(s.goal.r), predicted: false, clamp: pr.clamp };
+    return { p: add(pr.p, this.offset), r: pr.r, predicted: true, clamp: pr.clamp };
   }
 }
 

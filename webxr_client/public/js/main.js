@@ -353,7 +353,6 @@ function onXRFrame(time, frame) {
   }
   hud.drawPanel();
   renderer.render(scene, camera);
-  if (ghostFrames.length) ghostFrames[ghostFrames.length - 1].drawn = nowWall();
   if (snapshotWanted && ghostOpacityNow >= snapshotWanted.opacity) {
     // Read in the same task as the render, before the frame is handed on.
     snapshotWanted.resolve(canvas.toDataURL('image/png'));
