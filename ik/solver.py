@@ -35,10 +35,12 @@ class ArmIK:
         self.config = config or load()
         cfg = self.config.ik
         self.robot = placo.RobotWrapper(str(desc.URDF_PATH), placo.Flags.ignore_collisions)
-        for name in desc.ARM_JOINTS:
-            lo, hi = self.robot.get_joint_limits(name)
-            m = self.config.limit_margin
-            self.robot.set_joint_limits(name, lo + m, hi - m)
+        m = self.config.limit_margin
+        limits = [self.robot.get_joint_limits(name) for name in desc.ARM_JOINTS]
+        self.lower_limits = np.array([lo + m for lo, _ in limits])
+        self.upper_limits = np.array([hi - m for _, hi in limits])
+        self._found_lower = self._found_upper = None
+        self._apply_limits(self.lower_limits, self.upper_limits)
         for name, v in zip(desc.ARM_JOINTS, self.config.max_velocity):
             self.robot.set_velocity_limit(name, float(v))
         for leg in desc.LEGS:
@@ -66,6 +68,7 @@ class ArmIK:
         for name, v in zip(desc.ARM_JOINTS, q):
             self.robot.set_joint(name, float(v))
         self.robot.update_kinematics()
+        self._limits_around(self.q())
 
     def q(self) -> np.ndarray:
         return np.array([self.robot.get_joint(n) for n in desc.ARM_JOINTS])
@@ -81,6 +84,27 @@ class ArmIK:
         return j[:, self._v_offsets]
 
     # -- solving ---------------------------------------------------------------------
+    def _limits_around(self, q) -> None:
+        """A joint found past its margin (the stowed arm rests on a hard limit, a robot
+        left it there) would make the QP infeasible with velocity limits on: it cannot
+        reach the margin in one step. Its limit is where it was found until it comes back
+        inside: the arm never goes further out, and is not pulled in without a command."""
+        self._apply_limits(np.minimum(self.lower_limits, q), np.maximum(self.upper_limits, q))
+
+    def _tighten_limits(self) -> None:
+        """Back to the margin for each joint that has come inside it."""
+        q = self.q()
+        lower = np.where(q >= self.lower_limits, self.lower_limits, self._found_lower)
+        upper = np.where(q <= self.upper_limits, self.upper_limits, self._found_upper)
+        self._apply_limits(lower, upper)
+
+    def _apply_limits(self, lower, upper) -> None:
+        if np.array_equal(lower, self._found_lower) and np.array_equal(upper, self._found_upper):
+            return
+        self._found_lower, self._found_upper = lower, upper
+        for name, lo, hi in zip(desc.ARM_JOINTS, lower, upper):
+            self.robot.set_joint_limits(name, float(lo), float(hi))
+
     def _update_damping(self) -> None:
         """More regularisation as the arm nears a singular pose."""
         cfg = self.config.ik
@@ -95,6 +119,7 @@ class ArmIK:
         self.frame_task.T_world_frame = target
         self.solver.enable_velocity_limits(velocity_limits)
         for _ in range(iterations or int(self.config.ik["iterations_per_tick"])):
+            self._tighten_limits()
             self._update_damping()
             self.solver.solve(True)
             self.robot.update_kinematics()

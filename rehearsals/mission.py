@@ -197,6 +197,12 @@ def _run_with_person(cfg: MissionConfig) -> dict:
     return report
 
 
+def _hazards_handled(auto) -> bool:
+    """Every hazard is in the graph and was answered (not new, not waiting for the operator)."""
+    with auto.lock:
+        return all(o in auto.graph.g and auto.graph.node(o)["status"] not in ("new", "requested") for o in HAZARDS)
+
+
 def _supervise(cfg, runtime, robot, mlog, t0, bottle_in_box) -> str:
     """Tell the person what happens (requests, who commands, bottles landing) until the end."""
     h, auto = runtime.authority.handover, runtime.authority.autonomy
@@ -214,10 +220,7 @@ def _supervise(cfg, runtime, robot, mlog, t0, bottle_in_box) -> str:
             if bottle_in_box(robot, bottle):
                 in_box.add(bottle)
                 mlog.say(f"{bottle} is in the waste box")
-        with auto.lock:
-            handled = all(
-                o in auto.graph.g and auto.graph.node(o)["status"] not in ("new", "requested") for o in HAZARDS
-            )
+        handled = _hazards_handled(auto)
         if (
             in_box >= set(cfg.bottles)
             and handled
@@ -425,10 +428,11 @@ def _mission(cfg, op, h, auto, robot, mlog, t0, feet, b, shoot=lambda name: None
             op.wait_for(lambda: h.commander == "autonomy" and h.state.level == 1, 10, "level 1")
             continue
         if set(cfg.bottles) <= done:
-            with auto.lock:
-                found = set(HAZARDS) <= set(auto.graph.g)
-            finished = auto.idle_reason == "nothing worth doing" and s.commander == "autonomy"
-            if not cfg.explore_after or (found and finished):
+            # Explored means every hazard found and answered (the person too), nothing
+            # pending, and the autonomy idle with nothing worth doing: its idle reason
+            # alone can still be the one from before the last hand-back.
+            finished = s.pending is None and s.commander == "autonomy" and auto.idle_reason == "nothing worth doing"
+            if not cfg.explore_after or (finished and _hazards_handled(auto)):
                 return
         time.sleep(0.4)
     raise TimeoutError("the mission ran out of time")

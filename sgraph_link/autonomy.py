@@ -26,6 +26,10 @@ from sgraph_link.recording import GraphRecorder
 log = logging.getLogger(__name__)
 
 STANDOFF = {"person": 1.6, "door": 1.1, "bottle": 1.1}
+# A job that failed (no progress, no route) is set aside for a while, then tried again a
+# few times: one stalled approach must not hide a person or a chemical for good.
+RETRY_AFTER_S = 20.0
+JOB_TRIES = 3
 
 
 def _locked(method):
@@ -65,7 +69,7 @@ class Autonomy:
         self._last_perceive = -math.inf
         self.executor = None
         self.job: planning.Job | None = None
-        self.failed: set[str] = set()
+        self.failed: dict[str, tuple[int, float]] = {}  # target -> (failures, robot time of the last)
         self.last_good_place: str | None = None
         self.selected_job: str | None = None  # level 2: the operator's choice of target
         self.selected_behavior: tuple[str, str] | None = None  # level 3: (target, behavior) at the current place
@@ -131,7 +135,7 @@ class Autonomy:
             return
         self._was_commanding = True
         if self.executor is None:
-            self._choose(s)
+            self._choose(s, now)
         if self.executor is not None:
             status = self.executor.tick(now)
             if status != RUNNING:
@@ -149,7 +153,7 @@ class Autonomy:
             n = self.graph.node(o)
             self.timeline.add("object", node=o, label=n["label"], position=n["position"], seen_from=res.place)
 
-    def _choose(self, s) -> None:
+    def _choose(self, s, now: float) -> None:
         here = self.recorder.current
         if here is None:
             self.idle_reason = "no place yet"
@@ -160,7 +164,7 @@ class Autonomy:
             return
         job = None
         if s.level == 1:
-            job = planning.select_job(self.graph, here, self.mode, exclude=self.failed)
+            job = planning.select_job(self.graph, here, self.mode, exclude=self._set_aside(now))
         elif s.level == 2 and self.selected_job:
             job = self._job_for(here, self.selected_job)
             self.selected_job = None
@@ -221,8 +225,16 @@ class Autonomy:
             level=self.handover.state.level,
         )
 
+    def _failed(self, target: str) -> None:
+        tries, _ = self.failed.get(target, (0, 0.0))
+        self.failed[target] = (tries + 1, self.robot.state().time)
+
+    def _set_aside(self, now: float) -> set[str]:
+        """Targets not to pick now: failed too often, or too recently."""
+        return {t for t, (n, at) in self.failed.items() if n >= JOB_TRIES or now - at < RETRY_AFTER_S}
+
     def _unreachable(self, job) -> None:
-        self.failed.add(job.target)
+        self._failed(job.target)
         self.timeline.add("job_done", target=job.target, behavior=job.behavior, status="unreachable")
         if self.graph.node(job.target)["kind"] == FRONTIER:
             self.graph.remove(job.target)
@@ -304,7 +316,7 @@ class Autonomy:
             self.handover.event("arrived_home", "autonomy")
             return
         if status == FAILED:
-            self.failed.add(job.target)
+            self._failed(job.target)
             if job.target in self.graph.g and self.graph.node(job.target)["kind"] == FRONTIER:
                 self.graph.remove(job.target)
             return

@@ -35,6 +35,7 @@ FULL_PIXELS = 2 * 960 * 960
 UP_MARGIN = 1.25  # the rate must exceed the next rung's threshold by this much ...
 UP_HOLD = 2.0  # ... for this many seconds before the picture steps up
 NACK_CUT_EVERY = 0.5  # s between cuts on NACKed loss
+THROUGH_BACKOFF = 0.85  # a cut on NACKed loss goes this far below what got through
 
 
 @dataclass
@@ -82,16 +83,17 @@ class RateController:
 
     def on_nacks(self, fraction_lost: float, now: float | None = None, sent_bps: float | None = None) -> None:
         """Loss seen from the receiver's NACKs over the last moment (sooner than its
-        reports): only ever lowers the rate, at most twice a second, and never leaves it
-        above what got through (`sent_bps` less the loss): a link that drops a quarter
-        of the packets carries three quarters of the rate."""
+        reports): only ever lowers the rate, at most twice a second, and leaves it below
+        what got through (`sent_bps` less the loss, and 15 % under that, as Google
+        congestion control backs off from the received rate): a link that drops half the
+        packets carries half the rate, and a queue full behind it must drain."""
         now = time.monotonic() if now is None else now
         if fraction_lost > 0.10 and now - self._nack_cut_at >= NACK_CUT_EVERY:
             before = self.target
             loss = min(fraction_lost, 1.0)
             cut = min(self.loss_based, self.target) * (1.0 - 0.5 * loss)
             if sent_bps:
-                cut = min(cut, sent_bps * (1.0 - loss))
+                cut = min(cut, THROUGH_BACKOFF * sent_bps * (1.0 - loss))
             self.loss_based = max(self.minimum, cut)
             self._nack_cut_at = now
             self.changes += self.target != before

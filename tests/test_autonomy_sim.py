@@ -95,3 +95,29 @@ def test_a_long_comms_loss_sends_it_back_to_the_last_good_node(lab):
     assert events[-3:] == ["operator_lost", "long_loss", "arrived_home"]
     handover.event("operator_back", "heartbeat")
     assert handover.commander == AUTONOMY  # it was the autonomy's: it carries on
+
+
+def test_a_failed_approach_to_a_hazard_is_tried_again_later_a_few_times(lab):
+    """One stalled approach must not hide a chemical (or a person) for good: the target is
+    set aside for a while, then tried again, at most a few times."""
+    from sgraph_link.autonomy import JOB_TRIES, RETRY_AFTER_S
+
+    handover = Handover(long_loss_after=1e9)
+    auto = Autonomy(lab, handover)
+    handover.event("start_autonomy", "test", level=1)
+    run_offline(lab, auto, 60.0, until=lambda: "bottle_1" in auto.graph.g)
+    assert "bottle_1" in auto.graph.g
+    lab.command_base = lambda *a, **k: None  # the base takes no command now: every drive stalls
+
+    def failures():
+        done = [e for e in handover.timeline.entries if e["kind"] == "job_done" and e["target"] == "bottle_1"]
+        return sum(e["status"] in ("failed", "unreachable") for e in done)
+
+    failed_at, t_end = [], lab.state().time + JOB_TRIES * (RETRY_AFTER_S + 15.0) + 20.0
+    while lab.state().time < t_end:
+        run_offline(lab, auto, t_end - lab.state().time, until=lambda: failures() > len(failed_at))
+        if failures() > len(failed_at):
+            failed_at.append(lab.state().time)  # on the robot's clock
+    assert len(failed_at) == JOB_TRIES, failed_at
+    assert all(b - a >= RETRY_AFTER_S for a, b in zip(failed_at, failed_at[1:])), failed_at
+    assert handover.state.pending is None and auto.graph.node("bottle_1")["status"] == "new"

@@ -125,6 +125,35 @@ def test_engaging_never_moves_the_arm_and_motion_maps_scaled_and_rotated():
         t, cmd = _run_still(arm, t, p_hand + d, r_hand, 200, grip=False)  # release
 
 
+def test_the_arm_engages_from_stow_and_follows_without_jumping():
+    """The stowed arm rests with the shoulder on its hard limit, inside the IK's margin:
+    the first command from there must neither fail (an infeasible QP holds the arm and
+    asks for grip again, over and over) nor pull the joint back in by itself."""
+    arm = ArmTeleop(q0=desc.ARM_STOW)
+    lower = arm.ik.lower_limits  # the margin kept clear of each hard limit
+    assert desc.ARM_STOW[1] < lower[1]  # the case: sh1 past the margin at rest
+    p_hand, r_hand = np.array([0.2, 1.1, -0.35]), np.eye(3)
+    t, cmd = _run_still(arm, 0.0, p_hand, r_hand, 20, grip=False)
+    t, cmd = _run_still(arm, t, p_hand, r_hand, 100, grip=True)  # engaged, holding still
+    assert cmd.engaged and not arm.needs_release, cmd.clamp
+    tool0 = arm.ik.tool_pose(cmd.q)
+    stowed = arm.ik.tool_pose(desc.ARM_STOW)
+    assert np.linalg.norm(tool0[:3, 3] - stowed[:3, 3]) < 1e-3  # not pulled in without a command
+    assert np.abs(cmd.q - desc.ARM_STOW).max() < 0.01
+    d = np.array([0.08, 0.0, 0.10])  # forward and up, out of the stow
+    q_prev, worst = cmd.q, 0.0
+    for k in range(1, 501):
+        t, cmd = _run_still(arm, t, p_hand + d * min(1.0, k / 250), r_hand, 1, grip=True)
+        worst = max(worst, float(np.abs(cmd.q - q_prev).max()))
+        q_prev = cmd.q
+        assert cmd.engaged, (k, cmd.clamp)
+        assert cmd.q[1] >= desc.ARM_STOW[1] - 1e-9  # never further past the margin
+    moved = arm.ik.tool_pose(cmd.q)[:3, 3] - tool0[:3, 3]
+    assert np.linalg.norm(moved - CFG.retarget["translation_scale"] * d) < 5e-3, moved
+    assert worst <= max(CFG.max_velocity) * DT * 1.01  # no tick moved a joint faster than its limit
+    assert cmd.q[1] > lower[1]  # and the shoulder came back inside its margin by moving
+
+
 def test_release_freezes_the_arm():
     arm = ArmTeleop(q0=desc.ARM_READY)
     t = 0.0

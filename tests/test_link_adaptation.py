@@ -41,8 +41,8 @@ def test_nacked_loss_cuts_the_rate_at_once_but_not_more_than_twice_a_second():
     assert rate.target == 3_000_000
     rate.on_nacks(0.5, now=11.0)
     assert rate.target == 2_250_000
-    rate.on_nacks(0.25, now=12.0, sent_bps=1_000_000)  # never above what got through
-    assert rate.target == 750_000
+    rate.on_nacks(0.25, now=12.0, sent_bps=1_000_000)  # below what got through, so a queue drains
+    assert rate.target == int(0.85 * 750_000)
 
 
 def test_the_ladder_steps_down_at_once_and_up_only_after_holding_above_the_next_rung():

@@ -212,9 +212,9 @@ def test_a_bandwidth_drop_brings_the_encoder_under_the_cap_without_a_long_freeze
     """The robot's uplink falls from 8 Mbit/s to 2 while the encoder sends a grainy
     picture at up to 4 Mbit/s: its target comes under the cap (within 6 s here; 1 to
     4.5 s seen), and the drop adds less than a second to the longest gap between
-    decoded frames. A busy machine encodes fewer frames and its receiver's estimate
-    runs lower, so the cap is at most half of what is being sent: it always bites (a
-    queue builds behind it)."""
+    decoded frames. A busy machine encodes fewer frames, and how many changes with what
+    else runs: the cap is 40 % of what is being sent, so that it bites (a queue builds
+    behind it) even when the machine sends less after the drop than before."""
     # 15 frames a second: what this machine renders beside the suite, and what the
     # encoder's rate control budgets each frame for.
     video = VideoSettings(eye_size=480, fps=15, bitrate_start=4_000_000, bitrate_min=300_000, bitrate_max=4_000_000)
@@ -229,7 +229,7 @@ def test_a_bandwidth_drop_brings_the_encoder_under_the_cap_without_a_long_freeze
             await asyncio.sleep(3.0)
             before = dict(session.link)
             steady = gaps(c.frames, time.time() - 2.5)
-            cap = min(2e6, 0.5 * before["sent_kbps"] * 1e3)
+            cap = max(min(2e6, 0.4 * before["sent_kbps"] * 1e3), 1.5 * video.bitrate_min)
             drop_at = time.time()
             wan.set_link(profile("lan").capped(cap))
             under_at = None
