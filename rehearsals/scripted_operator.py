@@ -32,6 +32,7 @@ JAW_OFFSET = 0.046  # m from the tool point toward the finger: the bottle's cent
 BOX_DROP_BOTTLE_HEIGHT = 0.58  # bottle centre over the waste box when letting go (its base 9 cm lower)
 GRASP_DEPTH = 0.025
 KNOCKED_ASIDE = 0.03  # m the bottle may move on the way in before the grasp is given up
+REACHED = 0.03  # m from the grasp point: farther, a person does not close the gripper
 TUCKED_REACH = 0.55  # m ahead of the body centre: the gripper just past the body's front
 
 
@@ -421,6 +422,10 @@ class ScriptedOperator:
         if moved > KNOCKED_ASIDE:
             # Closing now would grip nothing: a person backs off and tries again from where it is.
             self.say(f"operator: the bottle was knocked {1e3 * moved:.0f} mm aside on the way in; backing off")
+            return
+        if errors[-1] > REACHED:
+            # The arm did not get there (a pause, the reach): closing would grip nothing.
+            self.say(f"operator: the tool stopped {1e3 * errors[-1]:.0f} mm short of the grasp; backing off")
             return
         self.say(f"operator: closing the gripper on {bottle}")
         self.trigger(1.0)

@@ -34,7 +34,10 @@ LADDER = (Rung(2.0e6, 30, 1.0), Rung(1.3e6, 20, 1.0), Rung(0.9e6, 15, 0.75), Run
 FULL_PIXELS = 2 * 960 * 960
 UP_MARGIN = 1.25  # the rate must exceed the next rung's threshold by this much ...
 UP_HOLD = 2.0  # ... for this many seconds before the picture steps up
-NACK_CUT_EVERY = 0.5  # s between cuts on NACKed loss
+#: s between cuts on NACKed loss: the NACKs for what was queued before a cut go on
+#: coming for a queue's length and a round trip after it; cutting on them again would
+#: take the rate far under the cap.
+NACK_CUT_EVERY = 1.0
 THROUGH_BACKOFF = 0.85  # a cut on NACKed loss goes this far below what got through
 
 
@@ -71,6 +74,7 @@ class RateController:
 
     def on_report(self, fraction_lost: float, rtt_ms: float | None, packets_lost: int = 0, now: float | None = None):
         """One RTCP receiver report for the stream."""
+        now = time.monotonic() if now is None else now
         before = self.target
         loss = min(max(float(fraction_lost), 0.0), 1.0)
         if loss > 0.10:
@@ -78,12 +82,12 @@ class RateController:
         elif loss < 0.02:
             # Grow from what is being sent, never far beyond what the receiver can take.
             self.loss_based = min(self.maximum, max(self.loss_based, self.minimum) * 1.08, self.estimate * 1.5)
-        self.report = LinkReport(loss, rtt_ms, packets_lost, time.monotonic() if now is None else now)
+        self.report = LinkReport(loss, rtt_ms, packets_lost, now)
         self.changes += self.target != before
 
     def on_nacks(self, fraction_lost: float, now: float | None = None, sent_bps: float | None = None) -> None:
         """Loss seen from the receiver's NACKs over the last moment (sooner than its
-        reports): only ever lowers the rate, at most twice a second, and leaves it below
+        reports): only ever lowers the rate, at most once a second, and leaves it below
         what got through (`sent_bps` less the loss, and 15 % under that, as Google
         congestion control backs off from the received rate): a link that drops half the
         packets carries half the rate, and a queue full behind it must drain."""

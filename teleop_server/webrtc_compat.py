@@ -10,7 +10,8 @@
   With it at min = max = 0 Chromium shows each video frame as soon as it is decoded
   instead of holding it in its jitter buffer (the page's `jitterBufferTarget = 0`
   only lowers the minimum).
-- Marker-bit frame release (receiving side): see `release_video_frames_on_marker`.
+- Marker-bit frame release and lost packets given up on (receiving side): see
+  `release_video_frames_on_marker`.
 - A sender's encoder: aiortc keeps it private; the link adaptation needs it.
 - NACKs counted per sender: the receiver asks for a lost packet at once, a receiver
   report comes about once a second; the link adaptation reacts to the first.
@@ -129,31 +130,114 @@ def ask_for_zero_playout_delay(enabled: bool = True) -> None:
     _applied["playout"] = True
 
 
+#: A hole in the video's packets is waited for (a NACK may bring it back) until the
+#: stream is this far past it, in RTP time (90 kHz): then its frames are given up.
+GIVE_UP_HOLE_TICKS = 90 * 150
+#: After giving up, frames wait for a keyframe (as a browser does), at most this long.
+KEYFRAME_WAIT_TICKS = 90 * 1500
+
+
+def _is_h264_keyframe(data: bytes) -> bool:
+    """An IDR slice or a sequence parameter set in an Annex B access unit."""
+    i = data.find(b"\x00\x00\x01")
+    while i >= 0 and i + 3 < len(data):
+        if data[i + 3] & 0x1F in (5, 7):
+            return True
+        i = data.find(b"\x00\x00\x01", i + 3)
+    return False
+
+
+def _ticks_after(a: int, b: int) -> int:
+    """How far RTP timestamp `a` is after `b` (32-bit, wrapping)."""
+    d = (a - b) & 0xFFFFFFFF
+    return d - (1 << 32) if d >= 1 << 31 else d
+
+
 def release_video_frames_on_marker() -> None:
     """aiortc's receiver only knows a video frame is complete when the next frame's
     first packet arrives: one frame interval of added latency. The RTP marker bit ends
-    a frame; release it then (the receiving side, used by the Python client)."""
+    a frame; release it then (the receiving side, used by the Python client).
+
+    aiortc also waits for a lost packet until 512 more have come (seconds of video at a
+    low rate): one packet lost for good, its retransmission too, freezes the picture. Here
+    a hole is given up once the stream is 150 ms past it: the frames up to the next
+    frame's start are dropped, a keyframe is asked for (PLI), and frames until it are
+    dropped too, since they refer to what was lost (at most 1.5 s; a browser waits the
+    same way)."""
     if _applied.get("marker"):
         return
     import aiortc.rtcrtpreceiver as receiver
     from aiortc.jitterbuffer import JitterBuffer, JitterFrame
 
     class MarkerJitterBuffer(JitterBuffer):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.newest_timestamp: int | None = None
+            self.given_up = 0  # holes given up on
+            self._ask_keyframe = False
+            self._keyframe_wait_since: int | None = None
+
+        def add(self, packet):
+            if self.newest_timestamp is None or _ticks_after(packet.timestamp, self.newest_timestamp) > 0:
+                self.newest_timestamp = packet.timestamp
+            pli, frame = super().add(packet)
+            if frame is not None and self._keyframe_wait_since is not None:
+                waited = _ticks_after(frame.timestamp, self._keyframe_wait_since)
+                if frame.data.startswith(b"\x00\x00\x00\x01") and not _is_h264_keyframe(frame.data):
+                    if waited < KEYFRAME_WAIT_TICKS:
+                        frame = None  # it refers to what was lost
+                    else:
+                        self._keyframe_wait_since = None
+                else:
+                    self._keyframe_wait_since = None
+            if self._ask_keyframe:
+                self._ask_keyframe, pli = False, True
+            return pli, frame
+
+        def _give_up_hole(self, hole: int, timestamp) -> bool:
+            """Drop up to the first frame start after the hole at `hole`, if the stream
+            is far enough past it; True when something was dropped."""
+            after = None
+            for k in range(hole + 1, self.capacity):
+                packet = self._packets[(self._origin + k) % self.capacity]
+                if packet is not None:
+                    after = packet
+                    break
+            if after is None or self.newest_timestamp is None:
+                return False
+            since = timestamp if timestamp is not None else after.timestamp
+            if _ticks_after(self.newest_timestamp, since) < GIVE_UP_HOLE_TICKS:
+                return False
+            for k in range(hole + 1, self.capacity):
+                before = self._packets[(self._origin + k - 1) % self.capacity]
+                if before is not None and before.marker:
+                    self.remove(k)
+                    self.given_up += 1
+                    self._ask_keyframe = True
+                    if self._keyframe_wait_since is None:
+                        self._keyframe_wait_since = since
+                    return True
+            return False
+
         def _remove_frame(self, sequence_number: int):
-            packets, timestamp = [], None
-            for count in range(self.capacity):
-                packet = self._packets[(self._origin + count) % self.capacity]
-                if packet is None:
+            for _ in range(4):  # a few holes given up per packet at most
+                packets, timestamp, hole = [], None, None
+                for count in range(self.capacity):
+                    packet = self._packets[(self._origin + count) % self.capacity]
+                    if packet is None:
+                        hole = count
+                        break
+                    if timestamp is None:
+                        timestamp = packet.timestamp
+                    elif packet.timestamp != timestamp:  # a frame that ended without a marker
+                        self.remove(count)
+                        return JitterFrame(data=b"".join(p._data for p in packets), timestamp=timestamp)
+                    packets.append(packet)
+                    if packet.marker:
+                        self.remove(count + 1)
+                        return JitterFrame(data=b"".join(p._data for p in packets), timestamp=timestamp)
+                if hole is None or not self._give_up_hole(hole, timestamp):
                     return None
-                if timestamp is None:
-                    timestamp = packet.timestamp
-                elif packet.timestamp != timestamp:  # a frame that ended without a marker
-                    self.remove(count)
-                    return JitterFrame(data=b"".join(p._data for p in packets), timestamp=timestamp)
-                packets.append(packet)
-                if packet.marker:
-                    self.remove(count + 1)
-                    return JitterFrame(data=b"".join(p._data for p in packets), timestamp=timestamp)
             return None
 
     def jitter_buffer(capacity, prefetch=0, is_video=False):

@@ -31,11 +31,11 @@ def test_the_target_is_the_lower_of_the_receivers_estimate_and_the_loss_based_ra
     assert rate.report.rtt_ms == 80.0
 
 
-def test_nacked_loss_cuts_the_rate_at_once_but_not_more_than_twice_a_second():
+def test_nacked_loss_cuts_the_rate_at_once_but_not_more_than_once_a_second():
     rate = RateController(start=4_000_000, minimum=300_000, maximum=6_000_000)
     rate.on_nacks(0.5, now=10.0)
     assert rate.target == 3_000_000
-    rate.on_nacks(0.5, now=10.2)  # too soon: the first cut has not been seen yet
+    rate.on_nacks(0.5, now=10.6)  # too soon: NACKs for what was queued before the cut
     assert rate.target == 3_000_000
     rate.on_nacks(0.05, now=11.0)  # little loss: nothing
     assert rate.target == 3_000_000
@@ -108,3 +108,64 @@ def test_a_picture_the_ladder_sent_smaller_still_carries_a_readable_marker():
         assert frame_marker.read(back, layout) == 123456, scale
         rgb_small = cv2.cvtColor(small, cv2.COLOR_YUV2RGB_I420)  # a valid I420 picture
         assert rgb_small.shape[:2] == (sh, small.shape[1])
+
+
+def _video_packets(frames, per_frame=3, keyframes=(0,), lost=(), start_seq=65530):
+    """RTP packets of `frames` H.264 access units, 15 a second, `per_frame` packets
+    each (the last with the marker), their payloads Annex B as aiortc depayloads them;
+    the packets numbered in `lost` never arrive."""
+    from aiortc.rtp import RtpPacket
+
+    out, seq = [], start_seq
+    for f in range(frames):
+        nal = 0x65 if f in keyframes else 0x41  # IDR slice, or a non-IDR one
+        for k in range(per_frame):
+            p = RtpPacket(
+                payload_type=96, sequence_number=seq & 0xFFFF, timestamp=(4_294_960_000 + f * 6000) & 0xFFFFFFFF
+            )
+            p.marker = int(k == per_frame - 1)
+            p._data = (b"\x00\x00\x00\x01" + bytes([nal]) if k == 0 else b"") + bytes([f, k]) * 20
+            if seq - start_seq not in lost:
+                out.append(p)
+            seq += 1
+    return out
+
+
+def _feed(buffer, packets):
+    """What a receiver gets from its jitter buffer: each frame (its number) and each PLI."""
+    shown, plis = [], 0
+    for p in packets:
+        pli, frame = buffer.add(p)
+        plis += bool(pli)
+        if frame is not None:
+            shown.append(frame.data[5] if frame.data.startswith(b"\x00\x00\x00\x01") else frame.data[0])
+    return shown, plis
+
+
+def test_a_packet_lost_for_good_freezes_the_python_client_only_until_the_next_keyframe():
+    """aiortc waits for a lost video packet until 512 more have come (seconds at a low
+    rate). The client's jitter buffer gives the hole up 150 ms of stream past it, asks
+    for a keyframe, drops the frames that refer to what was lost, and shows the
+    keyframe and what follows; sequence numbers and timestamps wrap on the way."""
+    import aiortc.rtcrtpreceiver as receiver
+    from aiortc.jitterbuffer import JitterBuffer
+
+    from teleop_server import webrtc_compat
+
+    webrtc_compat.release_video_frames_on_marker()
+    buffer = receiver.JitterBuffer(capacity=512, is_video=True)
+    # 20 frames; frame 4's middle packet is lost; the sender's next keyframe is frame 9.
+    packets = _video_packets(20, keyframes=(0, 9), lost={4 * 3 + 1})
+    shown, plis = _feed(buffer, packets)
+    assert shown[:4] == [0, 1, 2, 3]
+    assert 4 not in shown and not set(shown) & {5, 6, 7, 8}  # they refer to the lost packet
+    assert shown[4:] == list(range(9, 20)), shown
+    assert plis >= 1 and buffer.given_up == 1
+    # Without giving up (aiortc's own buffer), nothing after the hole is ever shown.
+    plain, _ = _feed(JitterBuffer(capacity=512, is_video=True), _video_packets(20, keyframes=(0, 9), lost={13}))
+    assert max(plain) < 4, plain
+    # A hole that a retransmission fills in time loses nothing.
+    late = _video_packets(20, keyframes=(0, 9))
+    late.insert(4 * 3 + 3, late.pop(4 * 3 + 1))  # frame 4's middle packet comes after its last
+    again, _ = _feed(receiver.JitterBuffer(capacity=512, is_video=True), late)
+    assert again == list(range(20)), again

@@ -59,9 +59,11 @@ async def stream_hand(c: TeleopClient, seconds: float, start=HAND0, step=(0.0, 0
         await asyncio.sleep(1.0 / rate)
 
 
-def gaps(frames, since: float) -> list[float]:
-    t = [when for _, when in frames if when >= since]
-    return list(np.diff(t)) if len(t) > 1 else []
+def gaps(frames, since: float, until: float) -> list[float]:
+    """The gaps between frames shown from `since` to `until`, the edges included: a
+    picture that stops coming is one long gap, not none."""
+    t = [since] + [when for _, when in frames if since <= when <= until] + [until]
+    return list(np.diff(t))
 
 
 # -- credentials ------------------------------------------------------------------------
@@ -210,11 +212,13 @@ def test_in_an_outage_the_robot_holds_and_moves_again_only_on_a_fresh_grip(turn)
 
 def test_a_bandwidth_drop_brings_the_encoder_under_the_cap_without_a_long_freeze(turn):
     """The robot's uplink falls from 8 Mbit/s to 2 while the encoder sends a grainy
-    picture at up to 4 Mbit/s: its target comes under the cap (within 6 s here; 1 to
-    4.5 s seen), and the drop adds less than a second to the longest gap between
-    decoded frames. A busy machine encodes fewer frames, and how many changes with what
-    else runs: the cap is 40 % of what is being sent, so that it bites (a queue builds
-    behind it) even when the machine sends less after the drop than before."""
+    picture at up to 4 Mbit/s: its target comes under the cap within 3 s (0.7 to 0.9 s
+    seen beside a busy loop), and the picture goes on: the drop adds less than 2 s to
+    the longest gap between shown frames, the gaps to the first and from the last frame
+    included (0.2 to 1.0 s seen; the 500 ms goal is not held). A busy machine encodes
+    fewer frames, and how many changes with what else runs: the cap is 40 % of what is
+    being sent, so that it bites (a queue builds behind it) even when the machine sends
+    less after the drop than before."""
     # 15 frames a second: what this machine renders beside the suite, and what the
     # encoder's rate control budgets each frame for.
     video = VideoSettings(eye_size=480, fps=15, bitrate_start=4_000_000, bitrate_min=300_000, bitrate_max=4_000_000)
@@ -228,7 +232,7 @@ def test_a_bandwidth_drop_brings_the_encoder_under_the_cap_without_a_long_freeze
             assert await until(lambda: (session.link or {}).get("adaptive"), 10)
             await asyncio.sleep(3.0)
             before = dict(session.link)
-            steady = gaps(c.frames, time.time() - 2.5)
+            steady = gaps(c.frames, time.time() - 2.5, time.time())
             cap = max(min(2e6, 0.4 * before["sent_kbps"] * 1e3), 1.5 * video.bitrate_min)
             drop_at = time.time()
             wan.set_link(profile("lan").capped(cap))
@@ -237,7 +241,7 @@ def test_a_bandwidth_drop_brings_the_encoder_under_the_cap_without_a_long_freeze
                 if under_at is None and session.rate.target <= cap:
                     under_at = time.time()
                 await asyncio.sleep(0.05)
-            after = gaps(c.frames, drop_at)
+            after = gaps(c.frames, drop_at, time.time())
             return before, cap, under_at, drop_at, steady, after, dict(session.link), wan.summary()
         finally:
             await c.close()
@@ -247,14 +251,12 @@ def test_a_bandwidth_drop_brings_the_encoder_under_the_cap_without_a_long_freeze
     with robot_on_a_link(turn, eight, video=video, camera="test-pattern", camera_options=camera) as (srv, wan):
         before, cap, under_at, drop_at, steady, frame_gaps, after, summary = asyncio.run(main(srv, wan))
     assert before["sent_kbps"] > 500, f"too little was sent to test a cap: {before}"
-    # Seen here: 1 to 4.5 s; the 3 s the target should take at most is not held yet.
-    assert under_at is not None and under_at - drop_at < 6.0, (cap, before, after)
-    # The drop adds less than a second of freeze to what the machine's own load causes
-    # (the longest gap between frames in the steady seconds before it). Seen here:
-    # 0.4 to 0.9 s longer; the 500 ms an operator should see at most is not held yet.
-    assert steady and frame_gaps
+    assert under_at is not None and under_at - drop_at < 3.0, (cap, before, after)
+    # What the drop adds to the freezes the machine's own load causes (the longest gap
+    # between frames in the steady seconds before it). A picture that stops coming is
+    # one long gap (aiortc's receiver used to wait seconds for a packet lost for good).
     longest, usual = max(frame_gaps), max(steady)
-    assert longest < usual + 1.0, f"longest freeze {longest * 1e3:.0f} ms after the drop, {usual * 1e3:.0f} ms before"
+    assert longest < usual + 2.0, f"longest freeze {longest * 1e3:.0f} ms after the drop, {usual * 1e3:.0f} ms before"
     # The cap did bite: a queue built up behind it (the receiver's delay-based estimate
     # may cut the rate before the queue overflows, or loss does it after).
     assert summary["up"]["max_backlog_ms"] > 50 or summary["up"]["overflowed"] > 0, (summary, cap, before, after)
