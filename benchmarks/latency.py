@@ -304,8 +304,8 @@ def _browser_client(server: Server, spec: RunSpec, progress, log_dir: Path) -> d
         # otherwise take the cores the server needs; a real headset decodes and draws on its own.
         # One machine, one wall clock: the page need not estimate the server's over the link.
         b.open(url=f"{server.url}/?token={server.token}&clock=shared", xr=True, width=640, height=360)
-        b.wait_video(frames=10, timeout=60000)
-        b.enter_vr(timeout=60000)
+        b.wait_video(frames=10, timeout_ms=60000)
+        b.enter_vr(timeout_ms=60000)
         b.controller(hand="right", position=HAND0.tolist(), quaternion=[0, 0, 0, 1], buttons={"squeeze": 0})
         if spec.audio:  # the robot's bursts heard, the page's own bursts sent
             b.wait_for(expr="teleop.audio.playing", ms=20000, timeout=30)

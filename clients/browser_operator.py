@@ -51,11 +51,15 @@ class BrowserOperator:
         self._lock = threading.Lock()
 
     def call(self, cmd: str, timeout: float = 60.0, **args) -> dict:
+        """One driver command; `timeout` is how many seconds to wait for its reply."""
+        return self._send(cmd, timeout, args)
+
+    def _send(self, cmd: str, reply_within: float, args: dict) -> dict:
         with self._lock:
             i = next(self._ids)
             self.proc.stdin.write(json.dumps({"id": i, "cmd": cmd, **args}) + "\n")
             self.proc.stdin.flush()
-            reply = self._read(timeout)
+            reply = self._read(reply_within)
         if reply.get("id") != i:
             raise BrowserError(f"out-of-order reply {reply}")
         if not reply.get("ok"):
@@ -78,6 +82,16 @@ class BrowserOperator:
         if cmd.startswith("_"):
             raise AttributeError(cmd)
         return lambda timeout=60.0, **args: self.call(cmd, timeout=timeout, **args)
+
+    # The driver's own waits take milliseconds as `timeout`, which the generic call above
+    # would take as its seconds to wait for the reply: these pass it on to the driver.
+    def wait_video(self, frames: int = 10, timeout_ms: int = 30000) -> dict:
+        """Wait until the page has read `frames` frame markers from the video."""
+        return self._send("wait_video", timeout_ms / 1000 + 30, {"frames": frames, "timeout": timeout_ms})
+
+    def enter_vr(self, timeout_ms: int = 20000) -> dict:
+        """Press Enter VR and wait for the emulated headset's first frames."""
+        return self._send("enter_vr", timeout_ms / 1000 + 30, {"timeout": timeout_ms})
 
     def close(self) -> None:
         if self.proc.poll() is None:

@@ -281,10 +281,10 @@ def _run_scripted(cfg: MissionConfig) -> dict:
                 # Small, for the CPU the emulated headset renders with; tall enough that
                 # the page's HUD and its buttons (Power on among them) fit.
                 b.open(url=f"{srv.url}/?token={srv.config.token}&name=officer", xr=True, width=640, height=440)
-                b.wait_video(frames=5, timeout=90000)
+                b.wait_video(frames=5, timeout_ms=90000)
                 if spot:
                     _power_on(b, runtime, h, mlog)
-                b.enter_vr(timeout=90000)
+                b.enter_vr(timeout_ms=90000)
                 op = ScriptedOperator(
                     b,
                     runtime,
