@@ -38,8 +38,13 @@ class TestPatternCamera(StereoCamera):
         n = config.eye_size
         self.lens = LensModel(180.0, n, n, (n - 1) / 2, (n - 1) / 2, n / 2)
         v, u = np.mgrid[0:n, 0:n]
-        self._angle = np.arctan2(v - n / 2, u - n / 2)
+        # Each pixel's angle round the centre in 1/65536 turns, and the grey disc, made once:
+        # the bar is then a wrapping integer sum and one comparison a frame, a millisecond
+        # or so (a complex exponential per pixel took about 70 ms a frame, most of a core).
+        turns = np.arctan2(v - n / 2, u - n / 2) / (2 * np.pi)
+        self._angle = np.round(turns * 65536).astype(np.int64).astype(np.uint16)
         self._inside = np.hypot(v - n / 2, u - n / 2) < n / 2
+        self._disc = np.where(self._inside, 70, 0).astype(np.uint8)
         self._latest: StereoFrame | None = None
         self._rng = np.random.default_rng(7)
         self._stop = threading.Event()
@@ -67,9 +72,8 @@ class TestPatternCamera(StereoCamera):
         number = 0
         while not self._stop.wait(1.0 / self.config.fps):
             number += 1
-            eye = np.where(self._inside, 70, 0).astype(np.uint8)
-            sweep = np.abs(np.angle(np.exp(1j * (self._angle - number * 0.1)))) < 0.15
-            eye[sweep & self._inside] = 200
+            eye = self._disc.copy()
+            eye[self._sweep(number) & self._inside] = 200
             pair = np.concatenate([eye, eye], axis=1)
             if self.config.grain:
                 grain = self._rng.integers(0, self.config.grain, pair.shape, dtype=np.uint8)
@@ -77,3 +81,9 @@ class TestPatternCamera(StereoCamera):
             image = np.repeat(pair[..., None], 3, axis=2)
             self._latest = StereoFrame(image, number, time.time(), time.monotonic(), self.lens, 0.063)
             self._publish(self._latest)
+
+    def _sweep(self, number: int) -> np.ndarray:
+        """The bar: pixels within 0.15 rad of its angle (0.1 rad further each frame)."""
+        half = round(0.15 / (2 * np.pi) * 65536)
+        shift = np.uint16(round(half - number * 0.1 / (2 * np.pi) * 65536) % 65536)
+        return (self._angle + shift) < 2 * half  # uint16: wraps round the turn by itself

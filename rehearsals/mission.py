@@ -32,6 +32,12 @@ HAZARDS = ("bottle_1", "bottle_2", "person_1")
 BOTTLE_2_POSE = (6.3, 3.75)
 FAULTS = ("drop-link", "unplug-pedal")
 GRASP_ATTEMPTS = 3  # a missed grasp is tried again, at most this often in all
+# The emulated headset's display: WebGL renders on the CPU here, beside the robot stack
+# (Chromium's GPU process took about two thirds of a core at 60 Hz during the mission,
+# about half at 30); a headset at 30 Hz still sends a pose a frame.
+DISPLAY_HZ = 30
+# The test pattern's eyes (px a side) and rate in the rehearsal through the Spot API.
+SPOT_PATTERN_EYE, SPOT_PATTERN_FPS = 320, 15
 OPERATORS = ("scripted", "person")
 
 
@@ -257,9 +263,13 @@ def _run_scripted(cfg: MissionConfig) -> dict:
         timeline=timeline,
         long_loss_after=cfg.long_loss_after,
         state_dir=work,
-        video=VideoSettings(eye_size=cfg.eye_size),
         # Through the Spot API the sim renders nothing for the server: the page sees the
-        # test pattern (a real Spot's fisheye pair is the `v4l2` camera).
+        # test pattern (a real Spot's fisheye pair is the `v4l2` camera), small, since
+        # the operator steers by the lab's ground truth and every pixel encoded, decoded
+        # and drawn costs the same two cores as the three processes and the browser.
+        video=VideoSettings(eye_size=SPOT_PATTERN_EYE, fps=SPOT_PATTERN_FPS)
+        if spot
+        else VideoSettings(eye_size=cfg.eye_size),
         camera="test-pattern" if spot else "sim",
         record=out / "record" if cfg.record else None,
     )
@@ -278,9 +288,15 @@ def _run_scripted(cfg: MissionConfig) -> dict:
             h = runtime.authority.handover
             auto = runtime.authority.autonomy
             with BrowserOperator(log_path=out / "browser.log") as b, _supervisor(cfg, srv, out) as shoot:
-                # Small, for the CPU the emulated headset renders with; tall enough that
-                # the page's HUD and its buttons (Power on among them) fit.
-                b.open(url=f"{srv.url}/?token={srv.config.token}&name=officer", xr=True, width=640, height=440)
+                # Small and at 30 Hz, for the CPU the emulated headset renders with; tall
+                # enough that the page's HUD and its buttons (Power on among them) fit.
+                b.open(
+                    url=f"{srv.url}/?token={srv.config.token}&name=officer",
+                    xr=True,
+                    width=640,
+                    height=440,
+                    display_hz=DISPLAY_HZ,
+                )
                 b.wait_video(frames=5, timeout_ms=90000)
                 if spot:
                     _power_on(b, runtime, h, mlog)
@@ -295,10 +311,9 @@ def _run_scripted(cfg: MissionConfig) -> dict:
                     deadline=t0 + cfg.time_limit,
                 )
                 if spot:
-                    op.press("A")  # in command, then released to the autonomy at level 1
-                    op.wait_for(lambda: h.commander == "operator", 10, "command")
-                    op.press("B")
-                    op.wait_for(lambda: h.commander == "autonomy", 10, "the autonomy at level 1")
+                    # In command, then released to the autonomy at level 1.
+                    op.press_until("A", lambda: h.commander == "operator", "command")
+                    op.press_until("B", lambda: h.commander == "autonomy", "the autonomy at level 1")
                 mlog.say("operator in the headset; the autonomy explores at level 1")
                 try:
                     _mission(cfg, op, h, auto, lab, mlog, t0, feet, b, shoot)
@@ -387,18 +402,15 @@ def _mission(cfg, op, h, auto, robot, mlog, t0, feet, b, shoot=lambda name: None
                 label = auto.graph.node(obj)["label"] if obj in auto.graph.g else ""
             if label == "person" or obj not in cfg.bottles or obj in done:
                 mlog.say(f"request: {req['reason']} -> decline (marked; nothing to carry)")
-                op.press("B")
-                op.wait_for(lambda: h.state.pending is None, 10, "the decline")
+                op.press_until("B", lambda: h.state.pending is None, "the decline")
                 continue
             shoot(f"console_request_{obj}")
             mlog.say(f"request: {req['reason']} -> accept")
-            op.press("A")
-            op.wait_for(lambda: h.commander == "operator", 10, "command after accepting")
+            op.press_until("A", lambda: h.commander == "operator", "command after accepting")
             _intervention(cfg, op, h, obj, mlog, feet, b, first=not done)
             done.add(obj)
             mlog.say("operator hands back at level 1 (B)")
-            op.press("B")
-            op.wait_for(lambda: h.commander == "autonomy", 10, "the autonomy taking over")
+            op.press_until("B", lambda: h.commander == "autonomy", "the autonomy taking over")
             continue
         # Teleoperation first: the operator sees the second bottle coming and takes over unasked.
         heading_to = ((hud.get("autonomy") or {}).get("job") or {}).get("target")  # the HUD shows it
@@ -407,8 +419,7 @@ def _mission(cfg, op, h, auto, robot, mlog, t0, feet, b, shoot=lambda name: None
             x, y, _ = robot.state().base_pose
             if math.hypot(bx - x, by - y) < 3.5:
                 mlog.say(f"operator sees {teleop_first} and takes over unasked (A)")
-                op.press("A")
-                op.wait_for(lambda: h.commander == "operator", 10, "command after taking over")
+                op.press_until("A", lambda: h.commander == "operator", "command after taking over")
                 _intervention(cfg, op, h, teleop_first, mlog, feet, b, first=False)
                 done.add(teleop_first)
                 jobs = op.hud().get("jobs") or []
@@ -416,16 +427,13 @@ def _mission(cfg, op, h, auto, robot, mlog, t0, feet, b, shoot=lambda name: None
                     "operator hands back at level 2, picking the next job (X): "
                     + (f"{jobs[0]['behavior']} {jobs[0]['target']}" if jobs else "none offered")
                 )
-                op.press("X", hand="left")
-                op.wait_for(lambda: h.commander == "autonomy" and h.state.level == 2, 10, "level 2")
+                op.press_until("X", lambda: h.commander == "autonomy" and h.state.level == 2, "level 2", hand="left")
                 continue
         # At level 2 the autonomy does the picked job, then waits: the operator puts it back at level 1.
         if s.commander == "autonomy" and s.level == 2 and auto.job is None and auto.idle_reason.startswith("waiting"):
             mlog.say("the picked job is done; operator returns the robot to level 1 (A, then B)")
-            op.press("A")
-            op.wait_for(lambda: h.commander == "operator", 10, "command")
-            op.press("B")
-            op.wait_for(lambda: h.commander == "autonomy" and h.state.level == 1, 10, "level 1")
+            op.press_until("A", lambda: h.commander == "operator", "command")
+            op.press_until("B", lambda: h.commander == "autonomy" and h.state.level == 1, "level 1")
             continue
         if set(cfg.bottles) <= done:
             # Explored means every hazard found and answered (the person too), nothing
@@ -445,8 +453,10 @@ def _intervention(cfg, op, h, bottle, mlog, feet, b, first: bool) -> None:
         # A person sees a miss (the bottle knocked aside, the jaws closed on nothing) and
         # tries again from where the bottle is now.
         mlog.grasp_attempts[bottle] = attempt
-        op.pick_up(bottle)
-        held = np.linalg.norm(robot.body_position(bottle) - robot.tool_position()) < 0.1
+        # Held: the jaws closed on it and it came up with the tool (a tool that stopped
+        # short beside a bottle still standing on the table holds nothing).
+        closed = op.pick_up(bottle)
+        held = closed and np.linalg.norm(robot.body_position(bottle) - robot.tool_position()) < 0.1
         mlog.say(f"{bottle} {'in the gripper' if held else 'NOT in the gripper'} (attempt {attempt})")
         if held:
             break

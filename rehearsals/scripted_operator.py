@@ -125,13 +125,29 @@ class ScriptedOperator:
         raise TimeoutError(f"waited {timeout:.0f} s for {what}")
 
     # -- buttons ---------------------------------------------------------------------
-    def press(self, button: str, hand: str = "right", hold: float = 0.35) -> None:
-        """A press long enough for the page's XR loop (a few frames a second here) to see."""
+    def press_until(self, button: str, done, what: str, hand: str = "right", timeout: float = 30.0) -> None:
+        """Press and watch the HUD, as a person does: hold the button until it shows the
+        effect (3 s at most), and press again if it never came. On a loaded machine the
+        page's XR frames come so far apart that a short press can fall between two of them;
+        a button held down acts once, on the frame that first sees it."""
         name = {"A": "a-button", "B": "b-button", "X": "x-button", "Y": "y-button"}[button]
-        self.b.controller(hand=hand, buttons={name: 1})
-        time.sleep(hold)
-        self.b.controller(hand=hand, buttons={name: 0})
-        time.sleep(0.2)
+        deadline = time.time() + timeout
+        while True:
+            self._in_time()
+            self.b.controller(hand=hand, buttons={name: 1})
+            held = time.time() + 3.0
+            while time.time() < held and not done():
+                time.sleep(0.05)
+            self.b.controller(hand=hand, buttons={name: 0})
+            seen = time.time() + 1.5  # the server may still be acting on it
+            while time.time() < seen and not done():
+                time.sleep(0.05)
+            if done():
+                time.sleep(0.2)
+                return
+            if time.time() > deadline:
+                raise TimeoutError(f"waited {timeout:.0f} s for {what}")
+            self.say(f"operator: the HUD does not show {what} yet; pressing {button} again")
 
     def grip(self, on: bool, tries: int = 3) -> None:
         """Clutch in or out. In is always a fresh press (released, then pressed): after any
@@ -373,7 +389,8 @@ class ScriptedOperator:
         stand_off = d + 0.55 + 0.12  # the table edge, half the body, a margin
         return bx + nx * stand_off, by + ny * stand_off, math.atan2(-ny, -nx)
 
-    def pick_up(self, bottle: str) -> None:
+    def pick_up(self, bottle: str) -> bool:
+        """Drive up, reach in, close and lift; False where it backed off without closing."""
         gx, gy, gyaw = self.grasp_pose(bottle)
         # Get the hand ready where there is room: jaws sideways, open, tucked in close to the
         # body at the bottle's height, so nothing sticks out over the table while driving up.
@@ -422,11 +439,11 @@ class ScriptedOperator:
         if moved > KNOCKED_ASIDE:
             # Closing now would grip nothing: a person backs off and tries again from where it is.
             self.say(f"operator: the bottle was knocked {1e3 * moved:.0f} mm aside on the way in; backing off")
-            return
+            return False
         if errors[-1] > REACHED:
             # The arm did not get there (a pause, the reach): closing would grip nothing.
             self.say(f"operator: the tool stopped {1e3 * errors[-1]:.0f} mm short of the grasp; backing off")
-            return
+            return False
         self.say(f"operator: closing the gripper on {bottle}")
         self.trigger(1.0)
         self.wait_physics(1.2)  # the jaws close in physics time, which lags the wall clock under load
@@ -438,6 +455,7 @@ class ScriptedOperator:
             f"gripper {self.lab.state().gripper_opening:.2f}"
         )
         self.grip(False)  # clutch out: the arm holds, the gripper stays closed
+        return True
 
     def let_go_and_back_off(self, bottle: str) -> None:
         """A grasp that missed: open, lift clear and tuck in, ready to try again."""

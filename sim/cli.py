@@ -106,9 +106,14 @@ def _cmd_spot_api(args) -> int:
         signal.signal(sig, lambda *_: stopping.set())
     print(f"simulated Spot API on {args.host}:{server.port}, CA {server.ca}", flush=True)
     t0 = time.time()
+    parent = os.getppid()
     try:
         while not stopping.wait(0.2) and (args.seconds is None or time.time() - t0 < args.seconds):
-            pass
+            if args.exit_with_parent and os.getppid() != parent:
+                # The rehearsal or benchmark that started it was killed: a sim left running
+                # would take a core from whatever runs next.
+                print("the process that started this one is gone: stopping", flush=True)
+                break
     finally:
         if args.timing_out:
             tmp = Path(args.timing_out).with_suffix(".part")
@@ -160,6 +165,11 @@ def add_parser(sub) -> None:
     api.add_argument("--host", default="127.0.0.1", help="address to listen on")
     api.add_argument("--tls", default=None, help="folder for the CA and the server certificate")
     api.add_argument("--seconds", type=float, default=None, help="stop after this long (default: until Ctrl-C)")
+    api.add_argument(
+        "--exit-with-parent",
+        action="store_true",
+        help="stop when the process that started this one ends (a rehearsal's or benchmark's sim)",
+    )
     api.add_argument(
         "--timing-out", default=None, metavar="PATH", help="on exit, write arm command and motion times (JSON)"
     )

@@ -31,7 +31,7 @@ class SpotApiProcess:
         self.log_path = state_dir / "spot-api.log"
         env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"), **credentials)
         cmd = [sys.executable, "-m", "teleop_server.cli", "sim", "spot-api", "--tls", str(state_dir / "spot-tls")]
-        cmd += ["--timing-out", str(self.timing_path)]
+        cmd += ["--timing-out", str(self.timing_path), "--exit-with-parent"]
         if lab_view is not None:
             cmd += ["--lab-view", str(lab_view)]
         if start_pose is not None:

@@ -219,3 +219,30 @@ def test_an_unknown_backend_or_option_is_a_clear_error(toy_backends):
     with pytest.raises(ValueError, match="ToyRobot has no option y .*takes: x"):
         registry.create(registry.ROBOT, "toy", {"y": 1})
     assert "toy" in registry.names(registry.CAMERA) and "sim" in registry.names(registry.CAMERA)
+
+
+def test_the_test_pattern_sweeps_its_bar_round_the_image_circle():
+    """The bar is where the angle says (0.1 rad a frame, 0.3 rad wide), inside the circle only."""
+    from cameras.test_pattern import TestPatternCamera, TestPatternConfig
+
+    camera = TestPatternCamera(TestPatternConfig(eye_size=200, fps=200))
+    camera.start()
+    try:
+        deadline = time.time() + 20
+        while time.time() < deadline and (camera.latest() is None or camera.latest().frame_number < 70):
+            time.sleep(0.05)
+        frame = camera.latest()
+    finally:
+        camera.stop()
+    n = 200
+    v, u = np.mgrid[0:n, 0:n]
+    inside = np.hypot(v - n / 2, u - n / 2) < n / 2
+    wanted = inside & (
+        np.abs(np.angle(np.exp(1j * (np.arctan2(v - n / 2, u - n / 2) - frame.frame_number * 0.1)))) < 0.15
+    )
+    eye = frame.image[:, :n, 0]
+    assert frame.image.shape == (n, 2 * n, 3) and np.array_equal(frame.image[:, :n], frame.image[:, n:])
+    bar = eye == 200
+    assert bar.sum() > 0.03 * inside.sum()  # 0.3 rad of the turn
+    assert (bar != wanted).sum() <= 0.01 * wanted.sum(), "the bar is not where its angle puts it"
+    assert not (bar & ~inside).any() and (eye[~inside] == 0).all()

@@ -49,3 +49,51 @@ def test_the_lab_view_answers_from_the_sim_process_and_refuses_what_it_does_not_
         assert RemoteLabView(work / "lab.sock").state().time > t0, "still answering the keyholder"
     finally:
         api.stop()
+
+
+def _running(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"  # a zombie has stopped
+    except OSError:
+        return False
+
+
+def test_the_sim_process_stops_when_what_started_it_is_killed(tmp_path):
+    """A rehearsal killed hard (SIGKILL, a CI timeout) cannot stop its sim; left running,
+    the sim would take a core from every test after it."""
+    import signal
+    import subprocess
+    import sys
+
+    work = Path(tempfile.mkdtemp(prefix="teleop-orphan-"))
+    starter = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys, time\n"
+            "from pathlib import Path\n"
+            "from sim.spot_api_process import SpotApiProcess\n"
+            f"api = SpotApiProcess(Path({str(work)!r}), {{'SPOT_USERNAME': 'u', 'SPOT_PASSWORD': 'p'}})\n"
+            "print(api.proc.pid, flush=True)\n"
+            "time.sleep(300)\n",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        sim = int(starter.stdout.readline())
+        assert _running(sim)
+        starter.send_signal(signal.SIGKILL)
+        starter.wait(timeout=10)
+        deadline = time.time() + 20
+        while _running(sim) and time.time() < deadline:
+            time.sleep(0.1)
+        gone = not _running(sim)
+        if not gone:
+            os.kill(sim, signal.SIGKILL)
+        assert gone, "the sim outlived the process that started it"
+        assert "the process that started this one is gone" in (work / "spot-api.log").read_text()
+    finally:
+        if starter.poll() is None:
+            starter.kill()

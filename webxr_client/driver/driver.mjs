@@ -27,8 +27,42 @@ let page = null;
 let profile = null;
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 
-// Runs in the page before any of its scripts: the emulated Quest 3.
-function installHeadset() {
+// Runs in the page before any of its scripts: the emulated Quest 3. IWER draws a frame on
+// each of the window's animation frames (60 Hz here); `displayHz` below that gives the
+// headset a slower display, for a machine that renders WebGL on its CPU beside the robot
+// stack: the frames skipped are ones the page never sees (it runs on the ones it gets,
+// as on a headset at that rate), and the time they would have taken goes to the rest.
+function installHeadset(displayHz) {
+  if (displayHz) {
+    const raf = window.requestAnimationFrame.bind(window);
+    const caf = window.cancelAnimationFrame.bind(window);
+    const period = 1000 / displayHz;
+    const waiting = new Map(); // our handle -> the window's, while a frame is skipped
+    let nextHandle = 1;
+    let slot = -1;
+    let slotTime = -1;
+    // Every callback of one window frame gets the same time: the first in a new slot
+    // opens it, and the rest of that frame run too.
+    const shown = (t) => {
+      const s = Math.floor(t / period);
+      if (s !== slot) { slot = s; slotTime = t; }
+      return t === slotTime;
+    };
+    window.requestAnimationFrame = (cb) => {
+      const handle = nextHandle++;
+      const frame = (t) => {
+        if (!shown(t)) { waiting.set(handle, raf(frame)); return; }
+        waiting.delete(handle);
+        cb(t);
+      };
+      waiting.set(handle, raf(frame));
+      return handle;
+    };
+    window.cancelAnimationFrame = (handle) => {
+      const h = waiting.get(handle);
+      if (h !== undefined) { caf(h); waiting.delete(handle); }
+    };
+  }
   const device = new IWER.XRDevice(IWER.metaQuest3, { stereoEnabled: true });
   device.installRuntime({ forceInstall: true });
   device.position.set(0, 1.6, 0);
@@ -37,7 +71,9 @@ function installHeadset() {
 
 const commands = {
   // microphone: a WAV file the page's getUserMedia hears (Chromium's fake capture device).
-  async open({ url, xr = true, width = 1280, height = 720, page_only = false, microphone = null }) {
+  // display_hz: the emulated headset's display rate (default: the window's, 60 Hz).
+  async open({ url, xr = true, width = 1280, height = 720, page_only = false, microphone = null,
+               display_hz = null }) {
     profile = mkdtempSync(join(tmpdir(), 'teleop-chromium-'));
     const args = microphone
       ? [...FLAGS, '--use-fake-device-for-media-stream', '--use-fake-ui-for-media-stream',
@@ -55,7 +91,7 @@ const commands = {
     context.on('close', () => process.stderr.write(`[browser closed] ${new Date().toISOString()}\n`));
     if (xr) {
       await page.addInitScript({ path: IWER_PATH });
-      await page.addInitScript(installHeadset);
+      await page.addInitScript(installHeadset, display_hz);
     }
     await page.goto(url);
     if (!page_only) await page.waitForFunction(() => window.teleop !== undefined, null, { timeout: 20000 });

@@ -7,6 +7,10 @@ const HEARTBEAT_MS = 100;
 const PING_MS = 500;
 const CLOCK_SAMPLES = 60; // pongs the clock offset is chosen from
 const REPORT_EVERY = 5;
+// Newest wins on the pose channel: with more than this waiting to be sent (about three
+// poses), a new one is not queued behind them. A deeper queue, behind a congestion
+// window that collapsed on a slow or stalled peer, delivered every pose a second late.
+const POSE_QUEUE_BYTES = 2048;
 const nowMs = () => performance.timeOrigin + performance.now();
 
 export class Link extends EventTarget {
@@ -285,7 +289,7 @@ export class Link extends EventTarget {
   // the reliable channel, whose lost messages, on a lossy link, hold the whole
   // association's window (and with it the poses) until they are resent.
   sendUnreliable(msg) {
-    if (this.pose && this.pose.readyState === 'open' && this.pose.bufferedAmount < 16384) {
+    if (this.pose && this.pose.readyState === 'open' && this.pose.bufferedAmount < POSE_QUEUE_BYTES) {
       this.pose.send(JSON.stringify(msg));
       return true;
     }
@@ -293,7 +297,7 @@ export class Link extends EventTarget {
   }
 
   sendPose(msg) {
-    if (this.pose && this.pose.readyState === 'open' && this.pose.bufferedAmount < 16384) {
+    if (this.pose && this.pose.readyState === 'open' && this.pose.bufferedAmount < POSE_QUEUE_BYTES) {
       this.pose.send(JSON.stringify(msg));
       this.stats.posesSent += 1;
       return true;
