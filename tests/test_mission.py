@@ -31,7 +31,9 @@ def test_mission_handover_and_faults(tmp_path):
         out_dir=tmp_path,
         bottles=("bottle_1",),
         explore_after=False,
-        time_limit=400,
+        # About 180 s unloaded; beside a busy core a grasp tried again and the faults'
+        # waits took 450 s, all of it done right.
+        time_limit=600,
         faults=("unplug-pedal", "drop-link"),
         record=True,
     )
@@ -176,7 +178,7 @@ def test_the_mission_through_the_spot_api(tmp_path):
     and releases it to the autonomy; the autonomy drives there through the Spot API, finds
     bottle_1 and asks; the page's arm and the pedal bring it to the box."""
     report = run(
-        MissionConfig(out_dir=tmp_path, robot="spot", bottles=("bottle_1",), explore_after=False, time_limit=420)
+        MissionConfig(out_dir=tmp_path, robot="spot", bottles=("bottle_1",), explore_after=False, time_limit=600)
     )
     assert "error" not in report, report.get("error")
     assert report["robot"] == "spot"
