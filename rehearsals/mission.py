@@ -460,8 +460,12 @@ def _intervention(cfg, op, h, bottle, mlog, feet, b, first: bool) -> None:
         mlog.say(f"{bottle} {'in the gripper' if held else 'NOT in the gripper'} (attempt {attempt})")
         if held:
             break
-        if attempt < GRASP_ATTEMPTS:
-            op.let_go_and_back_off(bottle)
+        op.let_go_and_back_off(bottle)
+    if not held:
+        # Nothing to carry: a person says so and hands back rather than drive an empty
+        # gripper to the box (the report shows the bottle not in the box).
+        mlog.say(f"{bottle} not picked up after {GRASP_ATTEMPTS} attempts; nothing to carry")
+        return
     if first and "unplug-pedal" in cfg.faults:
         mlog.say("fault: the pedal is unplugged mid-drive")
         feet.lean_for(0.35, 0.0)
