@@ -88,7 +88,7 @@ def test_mission_handover_and_faults(tmp_path):
 def test_the_whole_mission(tmp_path):
     """Both bottles into the box (one asked for, one teleoperation first with a level-2
     hand-back), the person declined, the lab explored."""
-    report = run(MissionConfig(out_dir=tmp_path, time_limit=600))  # about 300 s unloaded, 380 s beside a busy core
+    report = run(MissionConfig(out_dir=tmp_path, time_limit=600))  # 300 to 400 s unloaded
     assert "error" not in report, report.get("error")
     assert report["bottles_in_box"] == {"bottle_1": True, "bottle_2": True}
     # Each grasp was checked; a miss is tried again, at most three times, and counted.
