@@ -576,7 +576,9 @@ def _report(cfg, runtime, mlog, status, robot, t0, timeline_path, bottle_in_box,
         if g.node(o)["label"] in ("bottle", "person", "chemical_container")
     }
     safety, holds = _safety_and_link_holds(handovers, cfg.long_loss_after)
-    sessions = list(status.get("sessions", {}).values())
+    # The operator's page: the session that showed the most frames (a fault may have
+    # reconnected it, and a console or a watcher shows none).
+    sessions = sorted(status.get("sessions", {}).values(), key=lambda s: s.get("frames", 0), reverse=True)
     latency = {
         "glass_to_glass_ms": sessions[0]["glass_to_glass_ms"] if sessions else None,
         "pose_one_way_ms": sessions[0]["pose_one_way_ms"] if sessions else None,
@@ -662,7 +664,7 @@ img{{max-width:100%;border:1px solid #ccc}}</style></head><body>
 {report["graph"]["objects"]} objects. Safety events: {len(report["safety_events"])}; brief link holds:
 {len(report.get("link_holds", []))}; commander conflicts:
 {report["commander_conflicts"]}; faults injected: {", ".join(report["faults_injected"]) or "none"}.
-Glass-to-glass p50: {g2g if g2g is None else round(g2g)} ms.</p>
+Glass-to-glass p50: {"none measured" if g2g is None or not math.isfinite(g2g) else f"{g2g:.0f} ms"}.</p>
 <div class="cols"><div><h2>Hazards found</h2><ul>{hz}</ul><h2>Bottles</h2><ul>{box}</ul></div>
 <div><h2>Time under each level</h2><ul>{lv}</ul><h2>Faults</h2><ul>{faults}</ul></div></div>
 <h2>Map</h2><img src="map.png" alt="the graph over the lab">

@@ -116,6 +116,10 @@ class SimPerception:
 
     # -- local grid ------------------------------------------------------------------
     def _scan(self, pose) -> LocalGrid:
+        """All rays at once: a loop over 1440 rays in Python held the interpreter's lock
+        for tens of milliseconds a scan, which the server's network thread waited behind.
+        A cell any ray passed is free, a cell any ray ended on is occupied (whatever the
+        order), the rest unknown."""
         m, d = self.robot.model, self._data
         res, size = self.resolution, self.grid_size
         n = int(round(size / res))
@@ -123,6 +127,8 @@ class SimPerception:
         y0 = math.floor((pose[1] - size / 2) / res) * res
         cells = np.full((n, n), -1, np.int8)
         nray = len(self._dirs)
+        steps = np.arange(0.0, self.scan_range, res / 2)
+        free, occupied = np.zeros((n, n), bool), np.zeros((n, n), bool)
         for h in self.heights:
             origin = np.array([pose[0], pose[1], h])
             dist = np.zeros(nray)
@@ -130,18 +136,18 @@ class SimPerception:
             mujoco.mj_multiRay(m, d, origin, self._dirs.ravel(), RAY_GROUPS, 1, -1, geomid, dist, nray, self.scan_range)
             hit = (dist >= 0) & (dist <= self.scan_range)
             reach = np.where(hit, dist, self.scan_range)
-            for k in range(nray):
-                steps = np.arange(0.0, reach[k], res / 2)
-                xs = origin[0] + self._dirs[k, 0] * steps
-                ys = origin[1] + self._dirs[k, 1] * steps
-                c = np.floor((xs - x0) / res).astype(int)
-                r = np.floor((ys - y0) / res).astype(int)
-                ok = (r >= 0) & (r < n) & (c >= 0) & (c < n)
-                free = cells[r[ok], c[ok]]
-                cells[r[ok], c[ok]] = np.where(free == 100, np.int8(100), np.int8(0))
-                if hit[k]:
-                    hx, hy = origin[0] + self._dirs[k, 0] * reach[k], origin[1] + self._dirs[k, 1] * reach[k]
-                    hc, hr = int((hx - x0) // res), int((hy - y0) // res)
-                    if 0 <= hr < n and 0 <= hc < n:
-                        cells[hr, hc] = 100
+            along = steps[None, :] < reach[:, None]  # the samples short of where each ray ended
+            xs = origin[0] + self._dirs[:, 0:1] * steps[None, :]
+            ys = origin[1] + self._dirs[:, 1:2] * steps[None, :]
+            c = np.floor((xs - x0) / res).astype(int)
+            r = np.floor((ys - y0) / res).astype(int)
+            ok = along & (r >= 0) & (r < n) & (c >= 0) & (c < n)
+            free[r[ok], c[ok]] = True
+            hx = origin[0] + self._dirs[hit, 0] * reach[hit]
+            hy = origin[1] + self._dirs[hit, 1] * reach[hit]
+            hc, hr = ((hx - x0) // res).astype(int), ((hy - y0) // res).astype(int)
+            inside = (hr >= 0) & (hr < n) & (hc >= 0) & (hc < n)
+            occupied[hr[inside], hc[inside]] = True
+        cells[free] = 0
+        cells[occupied] = 100
         return LocalGrid(float(x0), float(y0), res, cells)

@@ -121,3 +121,20 @@ def test_a_failed_approach_to_a_hazard_is_tried_again_later_a_few_times(lab):
     assert len(failed_at) == JOB_TRIES, failed_at
     assert all(b - a >= RETRY_AFTER_S for a, b in zip(failed_at, failed_at[1:])), failed_at
     assert handover.state.pending is None and auto.graph.node("bottle_1")["status"] == "new"
+
+
+def test_the_scan_sees_the_wall_free_up_to_it_and_nothing_behind_it(lab):
+    """The lidar's local grid from the start by the west wall (x = 0, 0.2 m thick): the
+    cells between the robot and the wall free, the cell at its face occupied, the cells
+    behind it unknown; and more walls and floor seen all round."""
+    from sim.perception import SimPerception
+
+    grid = SimPerception(lab).perceive().grid
+    x, y = lab.state().base_pose[:2]
+    row = int((y - grid.y0) // grid.resolution)
+    col = lambda wx: int((wx - grid.x0) // grid.resolution)  # noqa: E731
+    along = grid.cells[row]
+    assert (along[col(0.25) : col(x - 0.5)] == 0).all(), along[col(0.25) : col(x - 0.5)]  # free up to the wall
+    assert along[col(0.1)] == 100  # its face (x = 0.1)
+    assert (along[: col(-0.3)] == -1).all()  # behind it: never seen
+    assert (grid.cells == 100).sum() > 100 and (grid.cells == 0).sum() > 1000

@@ -39,7 +39,7 @@ def test_latency_bench_through_the_spot_api_beside_the_in_process_sim(tmp_path):
     """`teleop bench latency --robot spot`: the same controller steps through the Spot
     backend to `teleop sim spot-api` in its own process, beside the in-process sim, in one run."""
     figures = latency_bench.run(
-        quick=True, out_dir=tmp_path, clients=("python",), baseline=False, seconds=6.0, robots=("sim", "spot")
+        quick=True, out_dir=tmp_path, clients=("python",), baseline=False, seconds=10.0, robots=("sim", "spot")
     )
     sim, spot = "python-ours-h264-1920x960@30", "python-ours-h264-1920x960@30-spot-api"
     for name in (sim, spot):

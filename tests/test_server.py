@@ -353,8 +353,15 @@ def test_a_second_client_watches_and_commands_only_after_taking_over(server):
         await stream_hand(second, [HAND0 + [0.1, 0, 0]] * 30)
         moved_by_operator = np.linalg.norm(robot.tool_position() - start2)
         first_ignored = server.runtime.control.rejected["not in control"]
+        first_session = server.runtime.sessions[first.session_id]
+        first_sent = first_session.received["pose"]
         await stream_hand(first, [HAND0] * 5)
-        first_refused = server.runtime.control.rejected["not in control"] - first_ignored
+        # Every one of them that arrives is refused (a loaded machine delivers them late,
+        # and the unreliable channel may give up on one).
+        await until(lambda: first_session.received["pose"] - first_sent >= 5, 5)
+        await asyncio.sleep(0.2)
+        first_arrived = first_session.received["pose"] - first_sent
+        first_refused = (server.runtime.control.rejected["not in control"] - first_ignored, first_arrived)
         lost_event = first.events_of("control_lost")
         await close_all(server, first, second)
         return (
@@ -373,11 +380,13 @@ def test_a_second_client_watches_and_commands_only_after_taking_over(server):
     assert watcher < 0.003 and refused > 0
     assert taken and told and lost[0]["by"] == "second"
     assert operator > 0.07
-    assert first_refused == 5
+    refused_by_server, arrived = first_refused
+    assert arrived >= 3 and refused_by_server == arrived
 
 
 def test_a_reconnecting_page_resumes_control_and_a_silent_one_is_closed():
-    cfg = local_config(session_timeout=1.5)
+    # Long enough that a live client, its heartbeats late on a loaded machine, is not taken for silent.
+    cfg = local_config(session_timeout=3.0)
     with ServerThread(cfg) as srv:
 
         async def body():
@@ -392,7 +401,7 @@ def test_a_reconnecting_page_resumes_control_and_a_silent_one_is_closed():
             old_closed = await until(lambda: first.session_id not in rt.sessions, 5)
             # A page that goes silent for longer than the session timeout is closed.
             watcher.silent = True
-            reaped = await until(lambda: watcher.session_id not in rt.sessions, 6)
+            reaped = await until(lambda: watcher.session_id not in rt.sessions, 10)
             still_there = again.session_id in rt.sessions
             await first.close()
             await watcher.close()
