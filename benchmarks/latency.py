@@ -126,6 +126,7 @@ class Server:
             "-m",
             "teleop_server.cli",
             "serve",
+            "--exit-with-parent",  # a killed benchmark leaves no server taking a core
             "--http",
             "--host",
             "127.0.0.1",

@@ -15,6 +15,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from core.parent_watch import signal_with_parent
+
 REALM = "teleop.test"
 
 
@@ -91,7 +93,9 @@ class TurnServer:
             cmd += ["--use-auth-secret", f"--static-auth-secret={self.secret}"]
         else:
             cmd += ["--lt-cred-mech", f"--user={self.user}:{self.password}"]
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        self.proc = subprocess.Popen(
+            cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, preexec_fn=signal_with_parent()
+        )
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:

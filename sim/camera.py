@@ -1,18 +1,15 @@
 """The simulated stereo fisheye pair: the `StereoCamera` backend that renders the sim
-robot's state with MuJoCo on its own thread, at a lower priority than physics."""
+robot's state with MuJoCo on its own thread, at normal priority. At nice 5 the headset
+page on the same CPU starved it into stale video, and physics kept real time worse, not
+better (docs/performance.md)."""
 
 from __future__ import annotations
 
-import os
-import threading
 import time
 from dataclasses import dataclass
 
 from core.realtime import RealTimeLoop
 from hardware.camera import StereoCamera, StereoFrame
-
-#: Scheduling niceness of the camera thread (higher is nicer).
-CAMERA_NICE = 5
 
 
 @dataclass(frozen=True)
@@ -85,13 +82,6 @@ class SimStereoCamera(StereoCamera):
         return frame
 
     def _tick(self) -> None:
-        if self._renderer is None:
-            # The renderer (and the rasteriser threads it starts, which inherit this) yields
-            # to physics and control when the CPU is full: a late frame beats a late step.
-            try:
-                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), CAMERA_NICE)
-            except (OSError, AttributeError):
-                pass
         self._publish(self.capture())
 
     def _close_renderer(self) -> None:

@@ -88,6 +88,7 @@ def _pose(text: str) -> tuple[float, float, float]:
 def _cmd_spot_api(args) -> int:
     import os
 
+    from core.parent_watch import watch_parent
     from sim.spot_api import SpotApiServer
 
     server = SpotApiServer(
@@ -105,15 +106,17 @@ def _cmd_spot_api(args) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stopping.set())
     print(f"simulated Spot API on {args.host}:{server.port}, CA {server.ca}", flush=True)
+    if args.exit_with_parent:
+
+        def parent_gone() -> None:
+            print("the process that started this one is gone: stopping", flush=True)
+            stopping.set()
+
+        watch_parent(parent_gone)
     t0 = time.time()
-    parent = os.getppid()
     try:
         while not stopping.wait(0.2) and (args.seconds is None or time.time() - t0 < args.seconds):
-            if args.exit_with_parent and os.getppid() != parent:
-                # The rehearsal or benchmark that started it was killed: a sim left running
-                # would take a core from whatever runs next.
-                print("the process that started this one is gone: stopping", flush=True)
-                break
+            pass
     finally:
         if args.timing_out:
             tmp = Path(args.timing_out).with_suffix(".part")

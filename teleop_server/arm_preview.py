@@ -55,6 +55,7 @@ class ArmPreview:
             "t": control.arm_sample_page_t,
             "engaged": intent.engaged,
             "target": None if target is None else [round(float(v), 5) for v in target[:3, 3]],
+            "clamp": intent.clamp,  # the target was moved onto the workspace's edge (why), or None
             "goal": _pose(goal),
             "measured": _pose(measured),
             "gripper": round(float(arm.gripper_target), 3),

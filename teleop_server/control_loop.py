@@ -136,6 +136,8 @@ class ControlLoop:
         self._base_armed: str | None = None  # the device seen at neutral since the last hold
         self.last_tick = time.monotonic()  # the loop's heartbeat, for the runtime's watchdog
         self.stalls = 0  # times the network thread went quiet for longer than the timeout
+        self.pauses = 0  # times the operator's command was paused (stale video, a server too busy)
+        self._paused = False
         self.live = False
         self.engaged = False
         self.arm_command = None
@@ -290,6 +292,9 @@ class ControlLoop:
         # The operator may command; stale video or a server too busy to read only pauses them.
         commanding = live and not self.estopped and not self.faulted and self.commander() == "operator"
         operating = commanding and not deaf and not blind
+        if commanding and not operating and not self._paused:
+            self.pauses += 1
+        self._paused = commanding and not operating
         if not operating:
             self.hold_reason = self._why_holding(holder, live, deaf)
             if commanding:

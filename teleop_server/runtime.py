@@ -581,6 +581,7 @@ class TeleopRuntime:
                 "ticks": c_stats(self.control),
                 "rejected": dict(self.control.rejected),
                 "network_stalls": self.control.stalls,
+                "pauses": self.control.pauses,
                 "scheduling": self.control.scheduling,
             }
             | self.control.latency_summary(),

@@ -16,6 +16,7 @@ import urllib.request
 
 import uvicorn
 
+from core.parent_watch import watch_parent
 from teleop_server.app import create_app
 from teleop_server.certs import ensure_certificate, lan_addresses
 from teleop_server.config import ServerConfig
@@ -68,9 +69,18 @@ def banner(config: ServerConfig) -> str:
     return "\n".join(lines)
 
 
-def run(config: ServerConfig) -> int:
+def run(config: ServerConfig, exit_with_parent: bool = False) -> int:
+    """Serve until Ctrl-C or SIGTERM; with `exit_with_parent`, also once the process that
+    started this one is gone (a benchmark's or rehearsal's server)."""
     config.token = config.token or secrets.token_urlsafe(12)
     server = uvicorn.Server(_uvicorn_config(config, log_level="info"))
+    if exit_with_parent:
+
+        def parent_gone() -> None:
+            print("the process that started this one is gone: stopping", flush=True)
+            server.should_exit = True  # the same graceful shutdown as Ctrl-C: the robot stopped first
+
+        watch_parent(parent_gone)
     # The banner prints once the socket listens; uvicorn's own startup log shows it too.
     threading.Thread(target=_print_when_up, args=(server, config), daemon=True).start()
     try:

@@ -234,6 +234,11 @@ def add_parser(sub) -> None:
         metavar="PORT",
         help="with --record: also serve the recording live to the Foxglove app (WebSocket on 127.0.0.1:PORT)",
     )
+    p.add_argument(
+        "--exit-with-parent",
+        action="store_true",
+        help="stop when the process that started this one ends (a benchmark's or rehearsal's server)",
+    )
     p.set_defaults(func=_cmd_serve)
 
 
@@ -334,4 +339,4 @@ def _cmd_serve(args) -> int:
     logging.getLogger("aiortc").setLevel(logging.WARNING)
     from teleop_server import serve
 
-    return serve.run(config_from_args(args))
+    return serve.run(config_from_args(args), exit_with_parent=args.exit_with_parent)

@@ -66,6 +66,17 @@ def arm_at_rest(robot, still_for: float = 0.5, timeout: float = 20.0) -> bool:
     return False
 
 
+def grip_again_from(browser, server, position) -> None:
+    """Let go, bring the hand back to `position` and grip again: what an operator does
+    when a pause (stale video, a server too busy) dropped what the hand just did."""
+    browser.controller(hand="right", buttons={"squeeze": 0})
+    assert wait_for(lambda: not server.runtime.control.engaged, 5), "the grip let go"
+    browser.controller(hand="right", position=position)
+    browser.sleep(ms=300)
+    grip_until_engaged(browser, server)
+    assert wait_for(lambda: (ghost(browser)["server"] or {}).get("engaged"), 5, period=0.2), "the preview says engaged"
+
+
 def ghost(browser) -> dict:
     return browser.eval(expr="teleop.ghost")["value"]
 
@@ -80,21 +91,28 @@ def test_the_ghost_leads_the_arm_lands_on_the_video_and_stops_at_the_workspace_e
         b.sleep(ms=500)
         grip_until_engaged(b, server)
         assert wait_for(lambda: (ghost(b)["server"] or {}).get("engaged"), 5, period=0.2), "the preview says engaged"
-        g0 = ghost(b)
-        assert g0["on"] and g0["pose"]["predicted"]
-        start_world = np.asarray(g0["frames"][-1]["world"])
+        control = server.runtime.control
 
         # A 10 cm step of the controller (right: the robot's -y): the ghost moves 10 cm in
         # the scene in the XR frame that first sees the hand there, long before the arm.
-        b.controller(hand="right", position=[HAND0[0] + 0.10, HAND0[1], HAND0[2]])
-        arm_before = tool_in_body(robot)
-        b.sleep(ms=150)
-        g1 = ghost(b)
+        for attempt in range(1, 4):
+            pauses = control.pauses
+            g0 = ghost(b)
+            assert g0["on"] and g0["pose"]["predicted"]
+            start_world = np.asarray(g0["frames"][-1]["world"])
+            b.controller(hand="right", position=[HAND0[0] + 0.10, HAND0[1], HAND0[2]])
+            arm_before = tool_in_body(robot)
+            b.sleep(ms=150)
+            g1 = ghost(b)
+            frames = g1["frames"]
+            seen = next(i for i, f in enumerate(frames) if f["hand"] and f["hand"][0] > HAND0[0] + 0.095)
+            moved = [np.linalg.norm(np.asarray(f["world"]) - start_world) for f in frames[seen : seen + 2]]
+            stepped = abs(moved[0] - 0.10) < 0.003 or abs(moved[-1] - 0.10) < 0.003
+            if stepped or control.pauses == pauses or attempt == 3:
+                break
+            grip_again_from(b, server, HAND0)  # a pause dropped the step: as an operator would
         b.screenshot(path=str(tmp_path / "ghost_ahead.png"), selector="#xr-canvas")
-        frames = g1["frames"]
-        seen = next(i for i, f in enumerate(frames) if f["hand"] and f["hand"][0] > HAND0[0] + 0.095)
-        moved = [np.linalg.norm(np.asarray(f["world"]) - start_world) for f in frames[seen : seen + 2]]
-        assert abs(moved[0] - 0.10) < 0.003 or abs(moved[-1] - 0.10) < 0.003, (moved, frames[seen - 1 : seen + 2])
+        assert stepped, (moved, frames[seen - 1 : seen + 2], f"{control.pauses - pauses} pauses")
         assert frames[seen]["opacity"] > 0.3, "ahead of the picture, the ghost is clearly drawn"
 
         # The arm settles; the ghost and the gripper the video shows agree within 1 cm.
@@ -131,26 +149,34 @@ def test_the_ghost_leads_the_arm_lands_on_the_video_and_stops_at_the_workspace_e
 
         # Far forward, past the reach: the ghost stops at the workspace edge at once, the
         # HUD says why, and once the arm has stopped the ghost is where it stopped.
-        b.controller(hand="right", position=[HAND0[0] + 0.10, HAND0[1], HAND0[2] - 0.8])
-        b.sleep(ms=300)
-        # Every frame that predicted the hand there (not those of a pause the server said
-        # it held in, stale video on a busy machine) drew the ghost on the reach, clamped.
-        far = [f for f in ghost(b)["frames"] if f["hand"] and f["hand"][2] < HAND0[2] - 0.75]
-        ahead = [f for f in far if f["predicted"]]
+        near = [HAND0[0] + 0.10, HAND0[1], HAND0[2]]
         ws = load_arm_config().workspace
-        assert far, "the page saw the hand far forward"
-        for f in ahead:
-            assert f["clamp"] == "beyond reach", f
-            assert np.linalg.norm(np.asarray(f["ghost"]) - ws["shoulder"]) <= ws["reach"] + 1e-4  # 0.01 mm: as sent
-        assert arm_at_rest(robot), "the arm comes to rest at the edge"
 
-        # Once the server says the arm has stopped there, the page's next XR frame shows it
-        # (a pause on a busy machine, stale video, says "holding" meanwhile, and passes).
         def stopped_at_the_edge() -> bool:
             g = ghost(b)
             return not g["pose"]["predicted"] and "workspace edge" in g["text"]
 
-        assert wait_for(stopped_at_the_edge, 20, period=0.3), ghost(b)["text"]  # gently: each look costs the page
+        for attempt in range(1, 4):
+            pauses = control.pauses
+            b.controller(hand="right", position=[near[0], near[1], near[2] - 0.8])
+            b.sleep(ms=300)
+            # Every frame that predicted the hand there (not those of a pause the server
+            # said it held in) drew the ghost on the reach, clamped.
+            far = [f for f in ghost(b)["frames"] if f["hand"] and f["hand"][2] < near[2] - 0.75]
+            assert far, "the page saw the hand far forward"
+            for f in far:
+                if f["predicted"]:
+                    assert f["clamp"] == "beyond reach", f
+                    assert np.linalg.norm(np.asarray(f["ghost"]) - ws["shoulder"]) <= ws["reach"] + 1e-4  # as sent
+            assert arm_at_rest(robot), "the arm comes to rest at the edge"
+            # Once the server says the arm has stopped there, the page's next XR frame shows
+            # it. A pause on a busy machine (stale video) says "holding" meanwhile and drops
+            # what the hand did: the operator lets go, comes back and pushes again.
+            edge = wait_for(stopped_at_the_edge, 20, period=0.3)  # gently: each look costs the page
+            if edge or control.pauses == pauses or attempt == 3:
+                break
+            grip_again_from(b, server, near)
+        assert edge, (ghost(b)["text"], f"{control.pauses - pauses} pauses")
         g4 = ghost(b)
         stopped = tool_in_body(robot)
         said = {k: g4["server"][k] for k in ("engaged", "why", "settled", "target")}

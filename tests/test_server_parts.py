@@ -371,10 +371,12 @@ def test_a_server_too_busy_to_read_holds_the_robot_but_does_not_blame_the_operat
     loop._tick()
     assert loop.deaf and loop.stalls == 1 and loop.base_source == "none"
     assert loop.live and list(loop.events) == []  # held, but the operator's link is not called lost
+    assert loop.pauses == 1, "a pause (counted once however long), not a hold"
     listen_for(0.1)  # it reads again and finds the waiting heartbeats
     assert loop.live and not loop.deaf and list(loop.events) == []
     listen_for(0.25, heartbeats=False)  # now the page itself goes quiet while the server listens
     assert not loop.live and [e["type"] for e in loop.events] == ["operator_lost"]
+    assert loop.pauses == 1, "a lost operator is held, not paused"
     listen_for(0.05)
     assert loop.live and [e["type"] for e in loop.events] == ["operator_lost", "operator_back"]
 

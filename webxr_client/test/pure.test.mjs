@@ -99,7 +99,7 @@ test('the ghost predicts from the hand, takes the server correction, and shows a
   const server = (over) => ({ engaged: false, t: null, target: null, goal: { p: [0.9, 0, 0.2], r: eye3 },
                               measured: { p: [0.9, 0, 0.2], r: eye3 }, why: null, settled: true, ...over });
   g.onServer(server());
-  const hand = (x, grip = 1) => ({ p: [0.2 + x, 1.2, -0.4], q: [0, 0, 0, 1], grip });
+  const hand = (x, grip = 1, z = 0) => ({ p: [0.2 + x, 1.2, -0.4 + z], q: [0, 0, 0, 1], grip });
   assert.equal(g.update(hand(0, 0), 0, true).predicted, false, 'no grip: where the server says');
   g.update(hand(0), 10, true);
   const moved = g.update(hand(0.1), 20, true); // 10 cm right: robot -y
@@ -114,6 +114,20 @@ test('the ghost predicts from the hand, takes the server correction, and shows a
   assert.deepEqual(g.update(hand(0.1), 40, true).p, [0.88, -0.05, 0.2]);
   // The hand moves on: that answer was about where the hand was, so the ghost predicts again.
   assert.equal(g.update(hand(0.2), 50, true).predicted, true);
+  // Pushed past the reach with the anchor corrected outward (the server's target 1 cm
+  // further forward): the ghost stays on the workspace's edge, where the server clamps.
+  const c = new GhostPredictor(); c.setDefinition(def); c.onServer(server());
+  c.update(hand(0), 10, true);
+  c.update(hand(0, 1, -0.05), 20, true); // 5 cm forward: robot +x
+  c.onServer(server({ engaged: true, t: 20, target: [0.96, 0, 0.2], settled: false }));
+  const ws = def.workspace, fromShoulder = (p) => Math.hypot(...p.map((v, i) => v - ws.shoulder[i]));
+  const far = c.update(hand(0, 1, -0.8), 30, true);
+  assert.equal(far.clamp, 'beyond reach');
+  assert.ok(Math.abs(fromShoulder(far.p) - ws.reach) < 1e-9, `${fromShoulder(far.p)} from the shoulder`);
+  // An answer the server clamped says nothing about the anchor: the correction stays.
+  c.onServer(server({ engaged: true, t: 30, target: [0.5, 0, 0.2], clamp: 'beyond reach', settled: false }));
+  const near = c.update(hand(0, 1, -0.1), 40, true);
+  assert.ok(Math.abs(near.p[0] - (0.9 + 0.01 + 0.1)) < 1e-9, near.p); // the anchor, corrected, and 10 cm
   // Not the operator's page: no prediction.
   const w = new GhostPredictor(); w.setDefinition(def); w.onServer(server());
   assert.equal(w.update(hand(0.1), 50, false).predicted, false);

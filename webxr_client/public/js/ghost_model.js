@@ -104,8 +104,8 @@ export const GRIP_PRESSED = 0.5; // as teleop_server.control_loop
 
 // The ghost's pose each frame: predicted from the hand while the grip is held (the same
 // retargeting as the server, anchored where the server last said the arm is), moved by
-// what the server's answer to an earlier sample says the prediction got wrong (an anchor
-// a little off, a clamp); where the server says the arm goes otherwise (not engaged, or a
+// what the server's answer to an earlier unclamped sample says the prediction got wrong
+// (an anchor a little off); where the server says the arm goes otherwise (not engaged, or a
 // joint limit, which only the server's IK knows).
 export class GhostPredictor {
   constructor() {
@@ -123,7 +123,9 @@ export class GhostPredictor {
     this.server = msg;
     if (!this.anchor || !msg.engaged || msg.t == null || !msg.target) return;
     const h = this.history.find((x) => x.t === msg.t);
-    if (h) this.offset = sub(msg.target, h.p);
+    // Only an answer neither side clamped says how far off the anchor is: two points
+    // pushed onto the workspace's edge differ by where each was pushed from.
+    if (h && !h.clamp && !msg.clamp) this.offset = add(h.offset, sub(msg.target, h.p));
   }
 
   // hand: { p, q, grip } in the XR reference space, or null; t: the `t` of the pose the
@@ -138,20 +140,23 @@ export class GhostPredictor {
     if (!this.anchor || waitedOut) {
       return { p: s.goal.p, r: rows(s.goal.r), predicted: false, clamp: null };
     }
-    const pr = retarget(this.def, this.anchor.hand0, this.anchor.tool0, hand);
-    this.history.push({ t, p: pr.p });
+    // The correction moves the anchor, before the clamp: the ghost never leaves the
+    // workspace the server clamps its own target to.
+    const tool0 = { p: add(this.anchor.tool0.p, this.offset), r: this.anchor.tool0.r };
+    const pr = retarget(this.def, this.anchor.hand0, tool0, hand);
+    this.history.push({ t, p: pr.p, clamp: pr.clamp, offset: this.offset });
     while (this.history.length && this.history[0].t < t - 2000) this.history.shift();
     // A clamp, a limit or a block, the arm stopped, and the hand still asking for what
     // that answer was about: the ghost shows where the arm stopped (an answer about where
     // the hand was before it moved on says nothing about where the arm goes now).
     // Once taken, kept while the hand asks for the same place, so an IK that creeps at
     // the edge of its reach does not make the ghost flicker between the two.
-    const sameAsk = !!s.target && norm(sub(add(pr.p, this.offset), s.target)) < 0.01;
+    const sameAsk = !!s.target && norm(sub(pr.p, s.target)) < 0.01;
     if (!s.engaged || !s.why || (this.stoppedFor && norm(sub(pr.p, this.stoppedFor)) >= 0.01)) this.stoppedFor = null;
     if (!this.stoppedFor && s.engaged && s.why && s.settled && sameAsk) this.stoppedFor = pr.p;
     const limited = !!this.stoppedFor;
     if (limited) return { p: s.goal.p, r: rows(s.goal.r), predicted: false, clamp: pr.clamp };
-    return { p: add(pr.p, this.offset), r: pr.r, predicted: true, clamp: pr.clamp };
+    return { p: pr.p, r: pr.r, predicted: true, clamp: pr.clamp };
   }
 }
 
