@@ -277,7 +277,8 @@ def test_the_headset_page_connects_relay_only_through_turn_and_shows_the_link(tu
         assert wait_for(lambda: (b.state()["stats"].get("inbound") or {}).get("candidate") == "relay", 10)
         quality = lambda: b.eval(expr="document.getElementById('hud-quality').textContent")["value"]  # noqa: E731
         assert wait_for(lambda: "Mb/s" in quality() and "rtt" in quality(), 15), quality()
-        assert wan.summary()["up"]["delivered"] > 200
+        # It did cross the link (counted as it goes: a busy machine sends fewer frames).
+        assert wait_for(lambda: wan.summary()["up"]["delivered"] > 200, 15), wan.summary()["up"]
         # The arm, in the headset, over the same link: a fresh grip and a 10 cm move up.
         b.enter_vr()
         robot, control = srv.runtime.robot, srv.runtime.control
