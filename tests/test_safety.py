@@ -14,6 +14,7 @@ import pytest
 from helpers import local_config, until
 
 from clients.python_client import TeleopClient, hand
+from teleop_server.app import API_BURST, API_RATE
 from teleop_server.serve import ServerThread
 
 HEAD = {"p": [0.0, 1.6, 0.0], "q": [0.0, 0.0, 0.0, 1.0]}
@@ -245,15 +246,22 @@ def test_sessions_are_capped_and_the_api_rate_limited():
         names = sorted(s.name for s in srv.runtime.sessions.values())
         pending = len(srv.runtime.sessions)
 
-        async def burst_of(n):
+        async def bursts():
+            """Bursts of 200 at once until one is refused (five at most): a busy machine
+            serves a burst slowly enough for the bucket to refill meanwhile."""
+            seen, t0 = [], time.monotonic()
             async with httpx.AsyncClient(timeout=30) as http:
-                replies = await asyncio.gather(*(http.get(f"{srv.url}/api/health") for _ in range(n)))
-            return [r.status_code for r in replies]
+                while 429 not in seen and len(seen) < 1000:
+                    replies = await asyncio.gather(*(http.get(f"{srv.url}/api/health") for _ in range(200)))
+                    seen += [r.status_code for r in replies]
+            return seen, time.monotonic() - t0
 
-        burst = run(burst_of(200))
+        burst, took = run(bursts())
     assert codes == [200, 200, 429, 429] and pending == 2
     assert names == ["flood", "flood-2"]  # names are unique
     assert 429 in burst and burst.count(200) >= 50
+    # No more let through than the bucket holds and refills (requests a second per address).
+    assert burst.count(200) <= API_BURST + API_RATE * took + 1, (burst.count(200), took)
 
 
 def test_a_holder_asking_again_for_control_costs_nothing(tmp_path):
