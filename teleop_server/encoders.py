@@ -29,6 +29,8 @@ REOPEN_EVERY = 1.0  # s
 FAST_FALL = 0.7  # a target below this share of the current one reopens at once
 #: Keyframes asked for by the receiver (PLI, after a loss) come at most this often: a
 #: lossy link asking for one per lost frame would otherwise get nothing but keyframes.
+#: A keyframe of a new bitrate does not count: it may have gone into the very queue
+#: that overflowed, and the receiver's request after it must not wait for it.
 MIN_KEYFRAME_INTERVAL = 0.5  # s
 
 
@@ -52,10 +54,13 @@ class LowLatencyH264Encoder(H264Encoder):
         self.rate = None  # a RateController once the session attaches one
         self._bitrate = int(h264.DEFAULT_BITRATE)
         self._opened_at = -float("inf")
-        self._keyframe_at = -float("inf")
+        self._asked_keyframe_at = -float("inf")
         self._keyframe_owed = False
         self.keyframes = 0
         self.reopened = 0
+        self.skipped = 0  # frames not sent while the link drained
+        self.keyframe_at = -float("inf")  # monotonic time of the last keyframe, whatever its cause
+        self._restart_with_keyframe = False
 
     @property
     def target_bitrate(self) -> int:
@@ -81,7 +86,15 @@ class LowLatencyH264Encoder(H264Encoder):
 
     def _encode_frame(self, frame: av.VideoFrame, force_keyframe: bool):
         now = time.monotonic()
-        if self.codec and self._needs_reopen(frame, now):
+        if self.rate is not None and self.rate.draining(now + 1.0 / max(self.fps, 1.0)):
+            # The link's queue overflowed and is draining: send nothing into it, and
+            # start again with a keyframe, since what was lost is what frames refer to.
+            # (The frame due as the drain ends goes out: the queue has room for it.)
+            self.skipped += 1
+            self._restart_with_keyframe = True
+            return
+        if self.codec and (self._restart_with_keyframe or self._needs_reopen(frame, now)):
+            # (After a drain the picture starts again at the rate the drain led to.)
             self.buffer_data = b""
             self.buffer_pts = None
             self.codec = None
@@ -90,15 +103,22 @@ class LowLatencyH264Encoder(H264Encoder):
             force_keyframe = True
         if force_keyframe or self._keyframe_owed:
             # A receiver's request within the interval is owed, not dropped: it comes due.
-            self._keyframe_owed = now - self._keyframe_at < MIN_KEYFRAME_INTERVAL
+            self._keyframe_owed = now - self._asked_keyframe_at < MIN_KEYFRAME_INTERVAL
             force_keyframe = not self._keyframe_owed
+            if force_keyframe:
+                self._asked_keyframe_at = now  # the interval is between keyframes asked for
+        restart, self._restart_with_keyframe = self._restart_with_keyframe, False
+        force_keyframe = force_keyframe or restart
         if force_keyframe or self.codec is None:
-            self._keyframe_at = now
             self.keyframes += 1
+            self.keyframe_at = now
         frame.pict_type = av.video.frame.PictureType.I if force_keyframe else av.video.frame.PictureType.NONE
         if self.codec is None:
             self._opened_at = now
             rate = int(round(self.fps))
+            # A frame's worth of buffer after a drain: the keyframe that ends the freeze
+            # is then no bigger than a frame, and crosses the link in a frame's time.
+            buffered = 1 if restart else 2
             self.codec = av.CodecContext.create("libx264", "w")
             self.codec.width, self.codec.height = frame.width, frame.height
             self.codec.bit_rate = self.target_bitrate
@@ -113,7 +133,7 @@ class LowLatencyH264Encoder(H264Encoder):
                 "profile": "baseline",
                 "sliced-threads": "1",
                 "x264-params": f"vbv-maxrate={self.target_bitrate // 1000}:"
-                f"vbv-bufsize={max(1, self.target_bitrate // 1000 // rate * 2)}:keyint=600",
+                f"vbv-bufsize={max(1, self.target_bitrate // 1000 // rate * buffered)}:keyint=600",
             }
             self.codec.profile = "Baseline"
         data = b"".join(bytes(p) for p in self.codec.encode(frame))

@@ -39,6 +39,10 @@ UP_HOLD = 2.0  # ... for this many seconds before the picture steps up
 #: take the rate far under the cap.
 NACK_CUT_EVERY = 1.0
 THROUGH_BACKOFF = 0.85  # a cut on NACKed loss goes this far below what got through
+#: After a cut on NACKed loss the encoder sends nothing while the queue that overflowed
+#: drains (how long it is, from how late the NACKs came), at most this long: frames sent
+#: into a full queue lose their tails, the keyframe that ends the freeze with them.
+DRAIN_MAX = 0.4  # s
 
 
 @dataclass
@@ -60,6 +64,9 @@ class RateController:
         self.loss_based = float(start)
         self.report = LinkReport()
         self.changes = 0
+        self.base_rtt_ms: float | None = None  # the least round trip seen: the link without a queue
+        self.drain_until = -float("inf")
+        self.drains = 0
         self._nack_cut_at = -float("inf")
 
     @property
@@ -83,24 +90,54 @@ class RateController:
             # Grow from what is being sent, never far beyond what the receiver can take.
             self.loss_based = min(self.maximum, max(self.loss_based, self.minimum) * 1.08, self.estimate * 1.5)
         self.report = LinkReport(loss, rtt_ms, packets_lost, now)
+        if rtt_ms is not None and (self.base_rtt_ms is None or rtt_ms < self.base_rtt_ms):
+            self.base_rtt_ms = float(rtt_ms)
         self.changes += self.target != before
 
-    def on_nacks(self, fraction_lost: float, now: float | None = None, sent_bps: float | None = None) -> None:
+    def on_nacks(
+        self,
+        fraction_lost: float,
+        now: float | None = None,
+        sent_bps: float | None = None,
+        nack_age: float | None = None,
+    ) -> None:
         """Loss seen from the receiver's NACKs over the last moment (sooner than its
         reports): only ever lowers the rate, at most once a second, and leaves it below
         what got through (`sent_bps` less the loss, and 15 % under that, as Google
         congestion control backs off from the received rate): a link that drops half the
-        packets carries half the rate, and a queue full behind it must drain."""
+        packets carries half the rate, and a queue full behind it must drain.
+
+        `nack_age` is how old the newest packet NACKed was when its NACK came: beyond
+        the link's least round trip that is the queue the packet waited behind: the
+        encoder pauses that long (at most `DRAIN_MAX`) so it empties before the next
+        picture goes in."""
         now = time.monotonic() if now is None else now
-        if fraction_lost > 0.10 and now - self._nack_cut_at >= NACK_CUT_EVERY:
-            before = self.target
-            loss = min(fraction_lost, 1.0)
-            cut = min(self.loss_based, self.target) * (1.0 - 0.5 * loss)
-            if sent_bps:
-                cut = min(cut, THROUGH_BACKOFF * sent_bps * (1.0 - loss))
-            self.loss_based = max(self.minimum, cut)
-            self._nack_cut_at = now
-            self.changes += self.target != before
+        queue = None if nack_age is None else nack_age - (self.base_rtt_ms or 0.0) / 1e3
+        if fraction_lost <= 0.10:
+            return
+        before = self.target
+        loss = min(fraction_lost, 1.0)
+        through = THROUGH_BACKOFF * sent_bps * (1.0 - loss) if sent_bps else None
+        if now - self._nack_cut_at < NACK_CUT_EVERY:
+            # The same overflow seen again: only what got through, known better now
+            # (the same figure, never compounding), may lower the rate further.
+            if through is not None and through < self.loss_based:
+                self.loss_based = max(self.minimum, through)
+                self.changes += self.target != before
+            return
+        cut = min(self.loss_based, self.target) * (1.0 - 0.5 * loss)
+        if through is not None:
+            cut = min(cut, through)
+        self.loss_based = max(self.minimum, cut)
+        self._nack_cut_at = now
+        self.changes += self.target != before
+        if queue is not None and queue > 0.0:
+            self.drain_until = now + min(queue, DRAIN_MAX)
+            self.drains += 1
+
+    def draining(self, now: float | None = None) -> bool:
+        """Whether the encoder should send nothing now (a queue is draining)."""
+        return (time.monotonic() if now is None else now) < self.drain_until
 
 
 class QualityLadder:

@@ -129,6 +129,10 @@ class PeerSession:
         # The low-latency pipeline follows the link (bitrate, then frame rate and size);
         # the plain-aiortc baseline keeps aiortc's own REMB-only behaviour.
         self.rate = RateController(video.bitrate_start, video.bitrate_min, video.bitrate_max)
+        if runtime.low_latency:
+            self.sender.careful_resends = True
+            self.sender.on_nacks = self._on_nacks
+            self.sender.resends_paused = self.rate.draining
         self.ladder: QualityLadder | None = None
         self.link: dict = {}
         self._adapt: asyncio.Task | None = None
@@ -369,12 +373,18 @@ class PeerSession:
         except asyncio.CancelledError:
             pass
 
+    def _on_nacks(self, newest_age: float | None, loss: float | None, sent_bps: float | None) -> None:
+        """The receiver asked for lost packets: cut the rate now if the loss says so,
+        rather than at the next look at the statistics."""
+        if loss is not None:
+            self.rate.on_nacks(loss, time.monotonic(), sent_bps, newest_age)
+
     async def _adapt_loop(self, period: float = 0.25) -> None:
         """Feed the receiver's reports to the rate controller, and the ladder's choice to
         the track and its encoder; keep the figures the HUD shows."""
         from aiortc.stats import RTCOutboundRtpStreamStats, RTCRemoteInboundRtpStreamStats
 
-        last_report, last_sent, last_nacks = None, None, None
+        last_report, last_sent = None, None
         adaptive = isinstance(self.track, StereoVideoTrack)
         try:
             while not self.closed.is_set():
@@ -400,11 +410,6 @@ class PeerSession:
                                 0.8 * self.link.get("sent_kbps", sent_bps / 1e3) + 0.2 * sent_bps / 1e3
                             )
                         last_sent = (now, s.bytesSent)
-                        nacked = getattr(self.sender, "nacked", 0)
-                        if last_nacks is not None and s.packetsSent > last_nacks[1]:
-                            asked = nacked - last_nacks[0]
-                            self.rate.on_nacks(asked / (s.packetsSent - last_nacks[1]), now, sent_bps)
-                        last_nacks = (nacked, s.packetsSent)
                 if encoder is None:
                     continue  # no frame encoded yet
                 controlled = getattr(encoder, "rate", None) is self.rate

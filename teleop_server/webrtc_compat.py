@@ -13,13 +13,16 @@
 - Marker-bit frame release and lost packets given up on (receiving side): see
   `release_video_frames_on_marker`.
 - A sender's encoder: aiortc keeps it private; the link adaptation needs it.
-- NACKs counted per sender: the receiver asks for a lost packet at once, a receiver
-  report comes about once a second; the link adaptation reacts to the first.
+- NACKs answered with care (`resend_with_care`): a resend at most once a round trip,
+  none for a packet the receiver has given up (a keyframe instead), none while a queue
+  drains; each NACK's first-time loss goes to the link adaptation at once (a receiver
+  report comes about once a second).
 """
 
 from __future__ import annotations
 
 import logging
+import time
 from dataclasses import dataclass
 
 log = logging.getLogger(__name__)
@@ -88,7 +91,7 @@ def set_video_bitrate(codec: str, limits: BitrateLimits) -> None:
 
 def apply(loopback: bool = False) -> None:
     cap_dtls_at_1_2()
-    count_nacks()
+    resend_with_care()
     if loopback:
         offer_loopback_candidates()
 
@@ -132,7 +135,7 @@ def ask_for_zero_playout_delay(enabled: bool = True) -> None:
 
 #: A hole in the video's packets is waited for (a NACK may bring it back) until the
 #: stream is this far past it, in RTP time (90 kHz): then its frames are given up.
-GIVE_UP_HOLE_TICKS = 90 * 150
+GIVE_UP_HOLE_TICKS = 90 * 300
 #: After giving up, frames wait for a keyframe (as a browser does), at most this long.
 KEYFRAME_WAIT_TICKS = 90 * 1500
 
@@ -144,6 +147,14 @@ def _is_h264_keyframe(data: bytes) -> bool:
         if data[i + 3] & 0x1F in (5, 7):
             return True
         i = data.find(b"\x00\x00\x01", i + 3)
+    return False
+
+
+def _begins_with_sps(data: bytes) -> bool:
+    """An Annex B payload whose first NAL unit is a sequence parameter set."""
+    for code in (b"\x00\x00\x00\x01", b"\x00\x00\x01"):
+        if data.startswith(code):
+            return len(data) > len(code) and data[len(code)] & 0x1F == 7
     return False
 
 
@@ -208,16 +219,33 @@ def release_video_frames_on_marker() -> None:
             since = timestamp if timestamp is not None else after.timestamp
             if _ticks_after(self.newest_timestamp, since) < GIVE_UP_HOLE_TICKS:
                 return False
+            start = self._frame_start_after(hole)
+            if start is None:
+                return False
+            self.remove(start)
+            self.given_up += 1
+            self._ask_keyframe = True
+            if self._keyframe_wait_since is None:
+                self._keyframe_wait_since = since
+            return True
+
+        def _frame_start_after(self, hole: int) -> int | None:
+            """The first packet after `hole` known to begin a frame: one after a marker
+            or after a packet of another frame, or one that begins with a sequence
+            parameter set (a keyframe). A link that drops at its tail loses the end of
+            each burst, so each frame's marker and the boundary between frames are
+            often lost: only the keyframe is then certain."""
             for k in range(hole + 1, self.capacity):
+                packet = self._packets[(self._origin + k) % self.capacity]
+                if packet is None:
+                    continue
                 before = self._packets[(self._origin + k - 1) % self.capacity]
-                if before is not None and before.marker:
-                    self.remove(k)
-                    self.given_up += 1
-                    self._ask_keyframe = True
-                    if self._keyframe_wait_since is None:
-                        self._keyframe_wait_since = since
-                    return True
-            return False
+                if before is not None:
+                    if before.marker or before.timestamp != packet.timestamp:
+                        return k
+                elif _begins_with_sps(getattr(packet, "_data", b"")):
+                    return k
+            return None
 
         def _remove_frame(self, sequence_number: int):
             for _ in range(4):  # a few holes given up per packet at most
@@ -248,6 +276,11 @@ def release_video_frames_on_marker() -> None:
     _applied["marker"] = True
 
 
+def packets_sent(sender) -> int:
+    """How many RTP packets a sender has sent (aiortc keeps the count private)."""
+    return int(getattr(sender, "_RTCRtpSender__packet_count", 0))
+
+
 def sender_encoder(sender):
     """The encoder an RTCRtpSender made for its negotiated codec (None before its first
     frame). aiortc keeps it in a private attribute."""
@@ -255,19 +288,121 @@ def sender_encoder(sender):
     return getattr(encoder, "inner", encoder)  # through the timing wrapper
 
 
-def count_nacks() -> None:
-    """Count the packets each RTCRtpSender was asked to resend (`sender.nacked`)."""
+#: A lost packet is resent at most once a round trip (this long while none is known) ...
+RESEND_DEFAULT_RTT = 0.1  # s
+#: ... and never once it is this old, or two round trips if longer: by then the
+#: receiver has given up on it (the Python client asks for a keyframe instead), and
+#: resending only fills the queue that lost it.
+MAX_RESEND_AGE = 0.3  # s
+
+
+def _abs_send_age(abs_send_time: int, now_ntp: int) -> float:
+    """Seconds since an RTP packet's abs-send-time (6.18 fixed point, wrapping at 64 s)."""
+    return (((now_ntp >> 14) - abs_send_time) & 0x00FFFFFF) / (1 << 18)
+
+
+LOSS_WINDOW = 64  # packets
+
+
+def _loss_up_to(history: dict, asked: dict, newest: int, size: int) -> tuple[float | None, float | None]:
+    """The share of the packets up to `newest` that were NACKed, and the rate they went
+    out at (bits/s), over the last `LOSS_WINDOW` of them the history still holds."""
+    sent = lost = nbytes = 0
+    first = last = None
+    for k in range(min(LOSS_WINDOW, size)):
+        seq = (newest - k) & 0xFFFF
+        p = history.get(seq % size)
+        if p is None or p.sequence_number != seq or p.extensions.abs_send_time is None:
+            break
+        sent += 1
+        lost += seq in asked
+        nbytes += len(p.payload) + 12
+        last = p.extensions.abs_send_time if last is None else last
+        first = p.extensions.abs_send_time
+    if sent < 10 or first is None or last is None:
+        return None, None
+    span = ((last - first) & 0x00FFFFFF) / (1 << 18)
+    return lost / sent, (nbytes * 8 / span if span > 0 else None)
+
+
+def resend_with_care() -> None:
+    """Answer NACKs as a careful sender does, and count them.
+
+    aiortc's receiver asks again for every packet still missing each time it finds a
+    new hole, and aiortc's sender resends all of them each time: behind a full queue (a
+    link whose rate just fell) the same old packets go out again and again, keep that
+    queue full and starve the keyframe that would end the freeze. Here a packet is
+    resent at most once a round trip and not at all once `MAX_RESEND_AGE` (or two round
+    trips) old; asked
+    for then, and with no keyframe sent since it (the encoder's `keyframe_at`), a
+    keyframe goes out instead, since the receiver would wait for the packet in vain.
+    `sender.nacked` counts the packets asked for the first time (what was lost, not how
+    often it was asked for), `sender.resent` and `sender.resends_refused` what was done.
+    Only a sender with `careful_resends` set is answered so; any other as aiortc does.
+    While `sender.resends_paused()` says so (a queue is draining), nothing is resent.
+
+    `sender.on_nacks(age, loss, sent_bps)`, where set, hears of each NACK that asked for
+    a packet for the first time: how old the newest of those was (s), and, over the
+    `LOSS_WINDOW` packets sent up to it, the share lost and the rate they went out at:
+    the loss of the moment they were sent, not of the moment the NACK came, which is a
+    queue's length later."""
     if _applied.get("nacks"):
         return
+    from aiortc import clock
     from aiortc.rtcrtpsender import RTCRtpSender
-    from aiortc.rtp import RTCP_RTPFB_NACK, RtcpRtpfbPacket
+    from aiortc.rtp import RTCP_RTPFB_NACK, RTP_HISTORY_SIZE, RtcpRtpfbPacket
 
     original = RTCRtpSender._handle_rtcp_packet
 
     async def _handle_rtcp_packet(self, packet):
-        if isinstance(packet, RtcpRtpfbPacket) and packet.fmt == RTCP_RTPFB_NACK:
+        if not (isinstance(packet, RtcpRtpfbPacket) and packet.fmt == RTCP_RTPFB_NACK):
+            return await original(self, packet)
+        if not getattr(self, "careful_resends", False):  # aiortc's own way (the baseline)
             self.nacked = getattr(self, "nacked", 0) + len(packet.lost)
-        return await original(self, packet)
+            return await original(self, packet)
+        asked = self.__dict__.setdefault("_resent_at", {})  # sequence number -> when resent
+        given_up = self.__dict__.setdefault("_given_up", set())  # too old to resend
+        history = getattr(self, "_RTCRtpSender__rtp_history", {})
+        rtt = getattr(self, "_RTCRtpSender__rtt", None)
+        rtt = RESEND_DEFAULT_RTT if rtt is None else rtt
+        now, now_ntp = time.monotonic(), clock.current_ntp_time()
+        first, newest_age, newest_seq, stale = False, None, None, False
+        for seq in packet.lost:
+            sent = history.get(seq % RTP_HISTORY_SIZE)
+            age = None
+            if sent is not None and sent.sequence_number == seq and sent.extensions.abs_send_time is not None:
+                age = _abs_send_age(sent.extensions.abs_send_time, now_ntp)
+            if seq not in asked:
+                self.nacked = getattr(self, "nacked", 0) + 1
+                first = True
+                if age is not None and (newest_age is None or age < newest_age):
+                    newest_age, newest_seq = age, seq
+            paused = getattr(self, "resends_paused", None)
+            too_soon = now - asked.get(seq, -float("inf")) < rtt
+            gone = age is None or age > max(MAX_RESEND_AGE, 2.0 * rtt)  # too old, or no longer held
+            if gone or too_soon or (paused is not None and paused()):
+                self.resends_refused = getattr(self, "resends_refused", 0) + 1
+                asked.setdefault(seq, now)
+                if gone and seq not in given_up:
+                    given_up.add(seq)
+                    since_keyframe = now - getattr(sender_encoder(self), "keyframe_at", -float("inf"))
+                    stale = stale or since_keyframe > (max(MAX_RESEND_AGE, 2.0 * rtt) if age is None else age)
+                continue
+            asked[seq] = now
+            self.resent = getattr(self, "resent", 0) + 1
+            await self._retransmit(seq)
+        if len(asked) > 4 * RTP_HISTORY_SIZE:  # forget what is long gone
+            for seq in sorted(asked, key=asked.get)[: len(asked) - 2 * RTP_HISTORY_SIZE]:
+                del asked[seq]
+                given_up.discard(seq)
+        if stale:
+            # What the receiver waits for will not come, and no keyframe has gone out
+            # since it: a browser goes on asking, and only then wants one; send it now.
+            self._send_keyframe()
+        hook = getattr(self, "on_nacks", None)
+        if first and hook is not None and newest_seq is not None:
+            loss, sent_bps = _loss_up_to(history, asked, newest_seq, RTP_HISTORY_SIZE)
+            hook(newest_age, loss, sent_bps)
 
     RTCRtpSender._handle_rtcp_packet = _handle_rtcp_packet
     _applied["nacks"] = True

@@ -1,11 +1,14 @@
 """The video's answer to the link: the rate controller, the ladder, the keyframe limit
 and the pictures the ladder sends smaller (their frame marker still read)."""
 
+import time
+
 import av
 import cv2
 import numpy as np
+import pytest
 
-from teleop_server import frame_marker
+from teleop_server import frame_marker, webrtc_compat
 from teleop_server.encoders import MIN_KEYFRAME_INTERVAL, LowLatencyH264Encoder
 from teleop_server.link_adaptation import QualityLadder, RateController, link_quality
 from teleop_server.video_track import scaled_i420
@@ -43,6 +46,31 @@ def test_nacked_loss_cuts_the_rate_at_once_but_not_more_than_once_a_second():
     assert rate.target == 2_250_000
     rate.on_nacks(0.25, now=12.0, sent_bps=1_000_000)  # below what got through, so a queue drains
     assert rate.target == int(0.85 * 750_000)
+
+
+def test_a_cut_on_nacked_loss_drains_the_queue_and_the_same_overflow_never_compounds():
+    """A NACK that comes a queue's length late names a link that overflows: with the
+    cut, the encoder pauses for the queue's length less the link's own round trip. A
+    few percent lost cut nothing, however late their NACKs (a busy receiver is late
+    too). Seen again within the second, the same overflow lowers the rate only to what
+    got through, never by compounding."""
+    radio = RateController(start=2_000_000, minimum=300_000, maximum=4_000_000)
+    radio.on_report(0.0, 40.0)
+    radio.on_nacks(0.05, now=10.0, sent_bps=2_000_000, nack_age=0.30)
+    assert radio.target == 2_000_000 and radio.drains == 0 and not radio.draining(10.0)
+    queued = RateController(start=2_000_000, minimum=300_000, maximum=4_000_000)
+    queued.on_report(0.0, 40.0)
+    queued.on_nacks(0.2, now=10.0, sent_bps=2_000_000, nack_age=0.30)
+    assert queued.target == int(0.85 * 2_000_000 * 0.8) and queued.drains == 1
+    assert queued.draining(10.25) and not queued.draining(10.27)  # 300 - 40 ms
+    queued.on_nacks(0.6, now=10.1, sent_bps=2_000_000, nack_age=0.30)  # more of it is known now
+    assert queued.target == int(0.85 * 2_000_000 * 0.4) and queued.drains == 1
+    queued.on_nacks(0.6, now=10.2, sent_bps=2_000_000, nack_age=0.30)
+    assert queued.target == int(0.85 * 2_000_000 * 0.4), "the same overflow again: no further cut"
+    prompt = RateController(start=2_000_000, minimum=300_000, maximum=4_000_000)
+    prompt.on_report(0.0, 40.0)
+    prompt.on_nacks(0.2, now=10.0, sent_bps=2_000_000, nack_age=0.03)  # as soon as a round trip
+    assert prompt.drains == 0 and not prompt.draining(10.0), "no queue: nothing to drain"
 
 
 def test_the_ladder_steps_down_at_once_and_up_only_after_holding_above_the_next_rung():
@@ -84,14 +112,55 @@ def test_keyframes_asked_for_too_often_are_owed_not_sent_each_time():
     enc = LowLatencyH264Encoder(fps=30)
     frames = list(_frames(12))
     list(enc._encode_frame(frames[0], False))  # the first is a keyframe
-    for f in frames[1:6]:  # a receiver asking for one with every frame (a lossy link)
+    list(enc._encode_frame(frames[1], True))  # asked for at once: the first may have been lost
+    assert enc.keyframes == 2, "a keyframe of a new codec does not hold back one asked for"
+    for f in frames[2:6]:  # a receiver asking for one with every frame (a lossy link)
         list(enc._encode_frame(f, True))
-    assert enc.keyframes == 1, "within the interval the requests wait"
-    enc._keyframe_at -= MIN_KEYFRAME_INTERVAL  # the interval has passed
+    assert enc.keyframes == 2, "within the interval the requests wait"
+    enc._asked_keyframe_at -= MIN_KEYFRAME_INTERVAL  # the interval has passed
     list(enc._encode_frame(frames[6], False))  # the owed one comes due by itself
-    assert enc.keyframes == 2
+    assert enc.keyframes == 3
     list(enc._encode_frame(frames[7], False))
-    assert enc.keyframes == 2
+    assert enc.keyframes == 3
+
+
+def _access_unit_sizes(enc, frames, force=False):
+    """Bytes each frame came out as (0: nothing sent), and whether it was a keyframe."""
+    out, units = [], []
+    enc.on_access_unit = lambda _id, _frame, data: units.append(data)
+    for f in frames:
+        units.clear()
+        list(enc._encode_frame(f, force))
+        data = b"".join(units)
+        out.append((len(data), bool(data) and webrtc_compat._is_h264_keyframe(data)))
+    return out
+
+
+def test_while_the_link_drains_nothing_is_sent_and_a_small_keyframe_starts_it_again():
+    """After a cut on an overflowing link the encoder sends no frame for as long as the
+    queue needs to drain, then a keyframe at the new rate no bigger than about a frame's
+    share of it (a frame's worth of buffer), and from then on ordinary frames."""
+    rate = RateController(start=2_000_000, minimum=300_000, maximum=4_000_000)
+    enc = LowLatencyH264Encoder(fps=15)
+    enc.rate = rate
+    frames = list(_frames(30, w=640, h=320))
+    before = _access_unit_sizes(enc, frames[:8])
+    assert before[0][1] and all(n > 0 and not k for n, k in before[1:]), before
+    rate.on_report(0.0, 20.0)  # the link's round trip without a queue
+    now = time.monotonic()
+    rate.on_nacks(0.5, now=now, sent_bps=2_000_000, nack_age=0.27)  # 250 ms behind a queue
+    assert rate.drains == 1 and abs(rate.drain_until - (now + 0.25)) < 1e-6
+    assert rate.target == int(0.85 * 2_000_000 * 0.5)
+    during = _access_unit_sizes(enc, frames[8:10])
+    assert during == [(0, False), (0, False)] and enc.skipped == 2
+    rate.drain_until = time.monotonic()  # the queue has drained
+    after = _access_unit_sizes(enc, frames[10:20])
+    size, key = after[0]
+    assert key, "the picture starts again with a keyframe"
+    assert enc.codec.bit_rate == rate.target
+    per_frame = rate.target / 8 / 15
+    assert size < 1.2 * per_frame, (size, per_frame)  # (two frames' buffer: 1.4 frames)
+    assert all(n > 0 and not k for n, k in after[1:]), after
 
 
 def test_a_picture_the_ladder_sent_smaller_still_carries_a_readable_marker():
@@ -110,15 +179,16 @@ def test_a_picture_the_ladder_sent_smaller_still_carries_a_readable_marker():
         assert rgb_small.shape[:2] == (sh, small.shape[1])
 
 
-def _video_packets(frames, per_frame=3, keyframes=(0,), lost=(), start_seq=65530):
+def _video_packets(frames, per_frame=3, keyframes=(0,), lost=(), start_seq=65530, sps=False):
     """RTP packets of `frames` H.264 access units, 15 a second, `per_frame` packets
-    each (the last with the marker), their payloads Annex B as aiortc depayloads them;
+    each (the last with the marker), their payloads Annex B as aiortc depayloads them
+    (with `sps`, a keyframe begins with its sequence parameter set, as libx264's do);
     the packets numbered in `lost` never arrive."""
     from aiortc.rtp import RtpPacket
 
     out, seq = [], start_seq
     for f in range(frames):
-        nal = 0x65 if f in keyframes else 0x41  # IDR slice, or a non-IDR one
+        nal = (0x67 if sps else 0x65) if f in keyframes else 0x41  # SPS or IDR slice, or a non-IDR one
         for k in range(per_frame):
             p = RtpPacket(
                 payload_type=96, sequence_number=seq & 0xFFFF, timestamp=(4_294_960_000 + f * 6000) & 0xFFFFFFFF
@@ -169,3 +239,103 @@ def test_a_packet_lost_for_good_freezes_the_python_client_only_until_the_next_ke
     late.insert(4 * 3 + 3, late.pop(4 * 3 + 1))  # frame 4's middle packet comes after its last
     again, _ = _feed(receiver.JitterBuffer(capacity=512, is_video=True), late)
     assert again == list(range(20)), again
+
+
+def test_a_link_that_drops_the_tail_of_each_frame_freezes_the_client_only_until_the_keyframe():
+    """A full queue drops the end of each burst: every frame loses its last packet, the
+    one with the marker, so no frame boundary after the hole is ever seen. The client
+    still gives the hole up at the keyframe (it begins with its sequence parameter set)
+    and shows it and what follows, instead of dropping it with the broken frames."""
+    import aiortc.rtcrtpreceiver as receiver
+
+    webrtc_compat.release_video_frames_on_marker()
+    buffer = receiver.JitterBuffer(capacity=512, is_video=True)
+    tails = {f * 3 + 2 for f in range(4, 9)}  # frames 4 to 8 lose their last packet
+    shown, plis = _feed(buffer, _video_packets(20, keyframes=(0, 9), lost=tails, sps=True))
+    assert shown[:4] == [0, 1, 2, 3]
+    assert shown[4:] == list(range(9, 20)), shown
+    assert plis >= 1 and buffer.given_up >= 1
+
+
+def _sender_with_history(ages):
+    """A real aiortc video sender (its transport never started) whose history holds one
+    1000-byte packet per age (s), numbered from 0, stamped as aiortc stamps them; what it
+    would resend is written down instead of going out."""
+    from aiortc import RTCCertificate, RTCDtlsTransport, RTCIceGatherer, RTCIceTransport, clock
+    from aiortc.rtcrtpsender import RTCRtpSender
+    from aiortc.rtp import RTP_HISTORY_SIZE, RtpPacket
+
+    webrtc_compat.resend_with_care()
+    dtls = RTCDtlsTransport(RTCIceTransport(RTCIceGatherer()), [RTCCertificate.generateCertificate()])
+    sender = RTCRtpSender("video", dtls)
+    sender.careful_resends = True
+    history = sender._RTCRtpSender__rtp_history
+    now = clock.current_ntp_time()
+    for seq, age in enumerate(ages):
+        p = RtpPacket(payload_type=96, sequence_number=seq, timestamp=seq * 3000)
+        p.payload = bytes(1000)
+        p.extensions.abs_send_time = ((now - int(age * (1 << 32))) >> 14) & 0x00FFFFFF
+        history[seq % RTP_HISTORY_SIZE] = p
+    sender.went_out = []
+
+    async def retransmit(seq):
+        sender.went_out.append(seq)
+
+    sender._retransmit = retransmit
+    return sender
+
+
+@pytest.fixture
+def loop():
+    """An event loop of the test's own, current while it runs (aiortc's objects want one)."""
+    import asyncio
+
+    loop = asyncio.new_event_loop()
+    asyncio.set_event_loop(loop)
+    yield loop
+    asyncio.set_event_loop(None)
+    loop.close()
+
+
+def test_a_lost_packet_is_resent_once_a_round_trip_and_never_once_too_old(loop):
+    """aiortc's receiver asks again for everything still missing with each new hole, and
+    aiortc's sender resent it all each time: behind a full queue that kept the queue
+    full. Asked for twice within a round trip, a packet goes out once; one older than the
+    receiver waits for does not go out, and a keyframe is asked of the encoder instead;
+    none goes out while a queue drains. The NACK's first-time packets reach the link
+    adaptation with the loss and rate they were sent at."""
+    from aiortc.rtp import RTCP_RTPFB_NACK, RtcpRtpfbPacket
+
+    ages = [0.5 - 0.008 * k for k in range(64)]  # 64 packets over half a second
+    sender = _sender_with_history(ages)
+    heard = []
+    sender.on_nacks = lambda age, loss, sent_bps: heard.append((age, loss, sent_bps))
+    sender._RTCRtpSender__rtt = 0.2
+
+    def nack(*seqs):
+        packet = RtcpRtpfbPacket(fmt=RTCP_RTPFB_NACK, ssrc=1, media_ssrc=2, lost=list(seqs))
+        loop.run_until_complete(sender._handle_rtcp_packet(packet))
+
+    nack(60, 61)
+    assert sender.went_out == [60, 61] and sender.nacked == 2
+    ((age, loss, sent_bps),) = heard
+    assert abs(age - ages[61]) < 0.002 and abs(loss - 2 / 62) < 1e-9
+    assert abs(sent_bps - 62 * 1012 * 8 / (ages[0] - ages[61])) < 0.01 * sent_bps
+    nack(60, 61, 62)  # asked again at once (the next hole): only the new one goes out
+    assert sender.went_out == [60, 61, 62] and sender.nacked == 3 and len(heard) == 2
+    nack(60)  # again, nothing new: the link adaptation hears nothing
+    assert sender.went_out == [60, 61, 62] and len(heard) == 2
+    assert not sender._RTCRtpSender__force_keyframe
+    nack(3)  # 0.48 s old: too old to resend; a keyframe instead (none was sent since)
+    assert sender.went_out == [60, 61, 62] and sender.resends_refused >= 1
+    assert sender._RTCRtpSender__force_keyframe
+    sender._RTCRtpSender__force_keyframe = False
+    nack(3)  # asked for again: it was answered already
+    assert not sender._RTCRtpSender__force_keyframe
+    sender.resends_paused = lambda: True
+    nack(50)
+    assert sender.went_out == [60, 61, 62]
+    sender.resends_paused = lambda: False
+    sender._RTCRtpSender__rtt = 0.0  # a round trip later
+    nack(60)
+    assert sender.went_out == [60, 61, 62, 60]
