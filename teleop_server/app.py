@@ -39,7 +39,6 @@ PAGE_DIR = CLIENT_DIR / "public"
 THREE_DIR = CLIENT_DIR / "node_modules" / "three"
 TOKEN_COOKIE = "teleop_token"
 OPERATOR, SUPERVISOR, SGRAPH, OBSERVER = "operator", "supervisor", "sgraph", "observer"
-API_RATE, API_BURST = 40.0, 80.0  # requests a second per client address, on /api
 NAME_PATTERN = r"^[A-Za-z0-9 ._-]{1,64}$"  # what a page may call itself: no newlines, no markup
 
 
@@ -171,7 +170,7 @@ def create_app(config: ServerConfig, runtime: TeleopRuntime | None = None) -> Fa
             if bucket is None:
                 if len(buckets) > 1024:  # bounded: forget the quietest
                     buckets.clear()
-                bucket = buckets[peer] = RateLimit(API_RATE, API_BURST)
+                bucket = buckets[peer] = RateLimit(config.api_rate, config.api_burst)
             if not bucket.allow():
                 return JSONResponse({"detail": "too many requests"}, status_code=429, headers={"Retry-After": "1"})
         response = await call_next(request)

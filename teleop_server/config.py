@@ -98,6 +98,8 @@ class ServerConfig:
     pending_timeout: float = 10.0  # s a session may take to connect after its offer
     max_sessions: int = 8  # pages at once; more get 429
     max_pending_sessions: int = 4  # of those, still connecting
+    api_rate: float = 40.0  # requests a second per client address on /api; more get 429 ...
+    api_burst: float = 80.0  # ... once this many have come at once
     # A supervisor may reset any page's e-stop; an external S-graph system has its own
     # credential with an autonomy's rights only. None: a fresh random one at start.
     supervisor_token: str | None = None

@@ -436,6 +436,8 @@ class PeerSession:
                             report.fraction_lost, report.rtt_ms, target, self.runtime.config.video.bitrate_min
                         ),
                         "keyframes": getattr(encoder, "keyframes", None),
+                        "drains": self.rate.drains,  # pauses while an overflowed queue drained
+                        "resent": getattr(self.sender, "resent", 0),
                         "adaptive": controlled,
                     }
                 )

@@ -132,9 +132,17 @@ def test_the_page_hears_the_person_louder_as_the_robot_nears_and_push_to_talk_re
         assert abs(rt.speaker.frequency() - OPERATOR_HZ) < 0.02 * OPERATOR_HZ, rt.speaker.frequency()
         assert wait_for(lambda: rt.audio_status(session)["operator_heard"], 5)
         b.wait_for(expr="document.getElementById('hud-audio').textContent.includes('heard')", ms=5000)
-        # Released: the page stops sending.
+        # Released: the page stops sending. What was on its way still comes (a busy
+        # machine's page acts on the key late and its packets wait): then nothing.
         b.key(key="v", action="up")
-        b.sleep(ms=800)
+        b.wait_for(expr="document.getElementById('hud-audio').textContent.includes('hold V')", ms=5000)
+        counts = []
+
+        def settled() -> bool:
+            counts.append(session.voice.frames)
+            return len(counts) > 5 and counts[-1] == counts[-6]  # none for 0.5 s
+
+        assert wait_for(settled, 8, period=0.1), counts[-10:]
         sent = session.voice.frames
         b.sleep(ms=1500)
         assert session.voice.frames - sent <= 2, (sent, session.voice.frames)

@@ -262,6 +262,8 @@ def test_a_bandwidth_drop_brings_the_encoder_under_the_cap_without_a_long_freeze
     # The cap did bite: a queue built up behind it (the receiver's delay-based estimate
     # may cut the rate before the queue overflows, or loss does it after).
     assert summary["up"]["max_backlog_ms"] > 50 or summary["up"]["overflowed"] > 0, (summary, cap, before, after)
+    if summary["up"]["overflowed"] > 0:  # it overflowed: the encoder paused while it drained
+        assert after["drains"] >= 1, after
 
 
 def test_the_headset_page_connects_relay_only_through_turn_and_shows_the_link(turn, tmp_path):

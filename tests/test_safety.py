@@ -14,7 +14,6 @@ import pytest
 from helpers import local_config, until
 
 from clients.python_client import TeleopClient, hand
-from teleop_server.app import API_BURST, API_RATE
 from teleop_server.serve import ServerThread
 
 HEAD = {"p": [0.0, 1.6, 0.0], "q": [0.0, 0.0, 0.0, 1.0]}
@@ -239,7 +238,9 @@ def test_full_latency_buffers_are_served_without_holding_the_interpreter():
 
 
 def test_sessions_are_capped_and_the_api_rate_limited():
-    cfg = local_config(eye_size=240, max_sessions=3, max_pending_sessions=2)
+    # A bucket a busy machine's server outruns: at the default 40 a second, one that
+    # served fewer than that (the suite beside a busy loop did) never refused a request.
+    cfg = local_config(eye_size=240, max_sessions=3, max_pending_sessions=2, api_rate=5.0, api_burst=20.0)
     with ServerThread(cfg) as srv:
         h = auth(cfg.token)
         codes = [httpx.post(f"{srv.url}/api/sessions", json={"name": "flood"}, headers=h).status_code for _ in range(4)]
@@ -247,8 +248,7 @@ def test_sessions_are_capped_and_the_api_rate_limited():
         pending = len(srv.runtime.sessions)
 
         async def bursts():
-            """Bursts of 200 at once until one is refused (five at most): a busy machine
-            serves a burst slowly enough for the bucket to refill meanwhile."""
+            """Bursts of 200 at once until one is refused (five at most)."""
             seen, t0 = [], time.monotonic()
             async with httpx.AsyncClient(timeout=30) as http:
                 while 429 not in seen and len(seen) < 1000:
@@ -259,9 +259,9 @@ def test_sessions_are_capped_and_the_api_rate_limited():
         burst, took = run(bursts())
     assert codes == [200, 200, 429, 429] and pending == 2
     assert names == ["flood", "flood-2"]  # names are unique
-    assert 429 in burst and burst.count(200) >= 50
+    assert 429 in burst and burst.count(200) >= 20
     # No more let through than the bucket holds and refills (requests a second per address).
-    assert burst.count(200) <= API_BURST + API_RATE * took + 1, (burst.count(200), took)
+    assert burst.count(200) <= cfg.api_burst + cfg.api_rate * took + 1, (burst.count(200), took)
 
 
 def test_a_holder_asking_again_for_control_costs_nothing(tmp_path):
