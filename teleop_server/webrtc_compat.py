@@ -276,11 +276,6 @@ def release_video_frames_on_marker() -> None:
     _applied["marker"] = True
 
 
-def packets_sent(sender) -> int:
-    """How many RTP packets a sender has sent (aiortc keeps the count private)."""
-    return int(getattr(sender, "_RTCRtpSender__packet_count", 0))
-
-
 def sender_encoder(sender):
     """The encoder an RTCRtpSender made for its negotiated codec (None before its first
     frame). aiortc keeps it in a private attribute."""
