@@ -11,6 +11,7 @@ import itertools
 import json
 import os
 import shutil
+import signal
 import subprocess
 import threading
 from pathlib import Path
@@ -44,8 +45,16 @@ class BrowserOperator:
         if why:
             raise BrowserError(why)
         self._log = open(log_path, "w") if log_path else subprocess.DEVNULL
+        # Its own process group: the Chromium it starts goes with it, even when the driver
+        # itself hangs and is killed (an orphaned headset page would go on rendering).
         self.proc = subprocess.Popen(
-            ["node", str(DRIVER)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._log, text=True, bufsize=1
+            ["node", str(DRIVER)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=self._log,
+            text=True,
+            bufsize=1,
+            start_new_session=True,
         )
         self._ids = itertools.count(1)
         self._lock = threading.Lock()
@@ -72,11 +81,26 @@ class BrowserOperator:
         t.start()
         t.join(timeout)
         if not result:
-            self.proc.kill()
+            self._kill()
             raise BrowserError(f"the browser driver did not answer within {timeout:.0f} s")
         if not result[0]:
             raise BrowserError(f"the browser driver exited (code {self.proc.poll()})")
         return json.loads(result[0])
+
+    def _kill(self) -> None:
+        """The driver and everything it started. SIGTERM first: Playwright starts Chromium in
+        a process group of its own and closes it on that signal; then SIGKILL for what is left."""
+        for sig, grace in ((signal.SIGTERM, 5.0), (signal.SIGKILL, None)):
+            try:
+                os.killpg(self.proc.pid, sig)
+            except (ProcessLookupError, PermissionError):
+                break
+            try:
+                self.proc.wait(timeout=grace)
+                break
+            except subprocess.TimeoutExpired:
+                continue
+        self.proc.wait()
 
     def __getattr__(self, cmd):
         if cmd.startswith("_"):
@@ -103,7 +127,8 @@ class BrowserOperator:
             try:
                 self.proc.wait(timeout=10)
             except subprocess.TimeoutExpired:
-                self.proc.kill()
+                pass
+        self._kill()  # whatever of the browser is left
         if self._log is not subprocess.DEVNULL:
             self._log.close()
 

@@ -268,7 +268,8 @@ class ControlLoop:
             arrival = self._pose_arrival
             timeout = self.settings.heartbeat_timeout
             heard_until = now if self._heard_until is None else self._heard_until
-            live = holder is not None and heard_until - self._heartbeat <= timeout
+            heartbeat = self._heartbeat
+            live = holder is not None and heard_until - heartbeat <= timeout
             deaf = self._listened_at is not None and now - self._listened_at > timeout
             clock_offset = self._clock.offset
             # The holder's samples come, but too late to steer by (a slow link or a busy
@@ -285,9 +286,12 @@ class ControlLoop:
         if live != self.live:
             self.live = live
             if holder is not None:
-                self._emit(
-                    {"type": "operator_back" if live else "operator_lost", "client": holder, "time": time.time()}
-                )
+                event = {"type": "operator_back" if live else "operator_lost", "client": holder, "time": time.time()}
+                if not live and math.isfinite(heartbeat):
+                    # How long the server had heard nothing: the heartbeat timeout and a tick, however late
+                    # the last input came in (a link's delay or a backlog is before it).
+                    event["silent_for"] = round(heard_until - heartbeat, 4)
+                self._emit(event)
         blind = self._check_video(now)
         # The operator may command; stale video or a server too busy to read only pauses them.
         commanding = live and not self.estopped and not self.faulted and self.commander() == "operator"

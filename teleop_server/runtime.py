@@ -32,6 +32,7 @@ log = logging.getLogger(__name__)
 GIL_SWITCH_INTERVAL = 0.0005  # s
 LISTEN_PERIOD = 0.02  # s between "still reading" marks for the control loop's watchdog
 WATCH_PERIOD = 0.1  # s between the loop watchdog's checks
+SESSION_CLOSE_TIMEOUT = 5.0  # s a session may take to close when the server stops
 # Long enough that a loaded machine's late ticks are not called dead; the heartbeat and
 # frame-age rules hold the robot much sooner.
 LOOP_SILENCE = 2.0  # s without a control tick: the control loop has stopped
@@ -253,25 +254,37 @@ class TeleopRuntime:
             await asyncio.sleep(0.05)
 
     async def stop(self) -> None:
-        self.console.close()
+        """Everything stops, each part whatever the one before it did: a session that fails
+        to close must not leave the control loop, the camera or the robot running."""
+
+        def attempt(what: str, step) -> None:
+            try:
+                step()
+            except Exception:
+                log.exception("stopping %s failed; stopping the rest", what)
+
+        attempt("the console", self.console.close)
         for task in self._tasks:
             task.cancel()
         for s in list(self.sessions.values()):
-            await s.close()
+            try:
+                await asyncio.wait_for(s.close(), SESSION_CLOSE_TIMEOUT)
+            except Exception:
+                log.exception("closing session %s failed; stopping the rest", s.name)
         if self.authority is not None:
-            self.authority.stop()
-        self.control.stop()
+            attempt("the autonomy", self.authority.stop)
+        attempt("the control loop", self.control.stop)
         for device in self.inputs:
-            device.stop()
-        self.robot.stop_base()
+            attempt(device.name, device.stop)
+        attempt("the base", self.robot.stop_base)
         if self.audio is not None:
-            self.audio.stop()
+            attempt("the audio", self.audio.stop)
         if self.speaker is not None:
-            self.speaker.close()
-        self.camera.stop()
-        self.robot.close()
+            attempt("the speaker", self.speaker.close)
+        attempt("the camera", self.camera.stop)
+        attempt("the robot", self.robot.close)
         if self.record is not None:
-            self.record.close()
+            attempt("the record", self.record.close)
 
     def _recorded_access_unit(self, encoder_id: int, video_frame, data: bytes) -> None:
         self.record.access_unit(encoder_id, self.frames.capture_time_of(video_frame), data)
@@ -436,7 +449,10 @@ class TeleopRuntime:
     def _handle_control_event(self, event: dict) -> None:
         if self.authority is not None and event.get("client") == self.arbiter.holder:
             if event["type"] == "operator_lost":
-                self.authority.operator_lost("operator heartbeat lost")
+                silent = event.get("silent_for")
+                self.authority.operator_lost(
+                    "operator heartbeat lost" + ("" if silent is None else f" ({silent:.2f} s silent)")
+                )
             elif event["type"] == "operator_back":
                 self.authority.operator_back("operator heartbeat back")
         for s in list(self.sessions.values()):
