@@ -461,6 +461,11 @@ def _intervention(cfg, op, h, bottle, mlog, feet, b, first: bool) -> None:
         if held:
             break
         op.let_go_and_back_off(bottle)
+        if not op.on_a_table(bottle):
+            # Knocked off its table: not something to pick up from a table's edge. A person
+            # says so and leaves it (the report shows it not in the box).
+            mlog.say(f"{bottle} is no longer on a table (at {np.round(robot.body_position(bottle), 2).tolist()})")
+            break
     if not held:
         # Nothing to carry: a person says so and hands back rather than drive an empty
         # gripper to the box (the report shows the bottle not in the box).

@@ -33,6 +33,8 @@ BOX_DROP_BOTTLE_HEIGHT = 0.58  # bottle centre over the waste box when letting g
 GRASP_DEPTH = 0.025
 KNOCKED_ASIDE = 0.03  # m the bottle may move on the way in before the grasp is given up
 REACHED = 0.03  # m from the grasp point: farther, a person does not close the gripper
+#: The HUD's arm lines after which a person stops moving the hand on (teleop_server.arm_preview).
+STOPPED_LINES = ("blocked", "stopped at")
 TUCKED_REACH = 0.55  # m ahead of the body centre: the gripper just past the body's front
 
 
@@ -123,6 +125,14 @@ class ScriptedOperator:
                 return v
             time.sleep(period)
         raise TimeoutError(f"waited {timeout:.0f} s for {what}")
+
+    def hud_arm_line(self) -> str:
+        """The HUD's line on the arm (why it will not be where the hand asks), or its hold."""
+        try:
+            ghost = self.b.eval(expr="teleop.ghost")["value"] or {}
+        except Exception as e:  # a page too busy to answer says so too
+            return f"nothing readable ({type(e).__name__})"
+        return str(ghost.get("text") or (ghost.get("server") or {}).get("why") or "nothing")
 
     # -- buttons ---------------------------------------------------------------------
     def press_until(self, button: str, done, what: str, hand: str = "right", timeout: float = 30.0) -> None:
@@ -257,16 +267,29 @@ class ScriptedOperator:
         self, target_world, speed: float = 0.2, tol: float = 0.012, tries: int = 5, settle: float = 0.6
     ) -> float:
         """Move the gripped tool point to a world position: hand moves, watch, correct."""
-        err = math.inf
+        err = last = math.inf
         for _ in range(tries):
-            if self.gripping and self.rt.control.arm.needs_release:
+            control = self.rt.control
+            if self.gripping and control.arm.needs_release:
                 self.say("operator: the HUD says grip again")
+                self.grip(True)
+            elif self.gripping and not control.engaged and control.hold_reason is None:
+                self.say("operator: the HUD shows the arm not engaged; gripping again")
                 self.grip(True)
             x, y, yaw = self._pose()
             delta = np.asarray(target_world, float) - self.lab.tool_position()
             err = float(np.linalg.norm(delta))
             if err < tol:
                 break
+            if err > 0.8 * last:
+                # The last move did not bring the tool closer: read the HUD's arm line, as a
+                # person would. Blocked (pressing on something) or stopped at a limit, moving
+                # the hand on would only press harder or walk it away: stop and say so.
+                line = self.hud_arm_line()
+                self.say(f"operator: the tool is still {1e3 * err:.0f} mm off; the HUD says {line!r}")
+                if line.lower().startswith(STOPPED_LINES):
+                    break
+            last = err
             c, s = math.cos(yaw), math.sin(yaw)
             body = np.array([c * delta[0] + s * delta[1], -s * delta[0] + c * delta[1], delta[2]])
             hand_delta = XR_TO_ROBOT.T @ body  # robot axes -> WebXR axes
@@ -311,9 +334,11 @@ class ScriptedOperator:
         speed: float = 0.45,
         turn: float = 0.7,
     ) -> None:
-        deadline = time.time() + timeout
+        # `timeout` on the robot's own clock (a busy machine slows the sim, and the base with
+        # it), and never more than four times that on the wall's.
+        start, deadline = self.lab.state().time, time.time() + 4 * timeout
         try:
-            while time.time() < deadline:
+            while self.lab.state().time - start < timeout and time.time() < deadline:
                 px, py, pyaw = self._pose()
                 dx, dy = x - px, y - py
                 dist = math.hypot(dx, dy)
@@ -371,6 +396,14 @@ class ScriptedOperator:
         return g
 
     # -- the job ---------------------------------------------------------------------
+    def on_a_table(self, bottle: str) -> bool:
+        """Whether the bottle still stands over a table top, not below it (on the floor)."""
+        from sim.lab import TABLE_HEIGHT
+
+        bx, by, bz = self.lab.body_position(bottle)
+        top = TABLE_HEIGHT - 0.05
+        return bz > top and any(abs(bx - cx) <= hx and abs(by - cy) <= hy for cx, cy, hx, hy in self.lab.table_tops())
+
     def grasp_pose(self, bottle: str) -> tuple[float, float, float]:
         """Stand square to the table edge nearest the bottle, close enough to reach it."""
         bx, by, _ = self.lab.body_position(bottle)

@@ -205,6 +205,24 @@ class SpotApiSim:
         self.trajectory = []
         self.robot.command_arm(self.robot.state().arm_q)
 
+    def refresh_stop_level(self, now: float) -> int:
+        """The E-Stop system's level from its endpoints now (the caller holds the lock): at
+        each check-in as well as on the supervisor's rounds, so that a stop released by a
+        check-in is released for the power command that follows it, as on the robot."""
+        from bosdyn.api import estop_pb2
+
+        level = estop_pb2.ESTOP_LEVEL_NONE
+        for e in self.estops.values():
+            timeout = e.endpoint.timeout.seconds + e.endpoint.timeout.nanos * 1e-9
+            missed = now - e.last_check_in > timeout
+            # The most severe level wins: CUT (1) < SETTLE_THEN_CUT (2) < NONE (4).
+            level = min(level, estop_pb2.ESTOP_LEVEL_SETTLE_THEN_CUT if missed else e.level)
+        if level != self.stop_level:
+            log.warning("E-Stop level %s", estop_pb2.EstopStopLevel.Name(level))
+            self.stop_level = level
+            self.stopped_since = now if level != estop_pb2.ESTOP_LEVEL_NONE else None
+        return level
+
     def _supervise(self) -> None:
         from bosdyn.api import estop_pb2
 
@@ -212,16 +230,7 @@ class SpotApiSim:
         while not self._stop.wait(period):
             now = time.time()
             with self.lock:
-                level = estop_pb2.ESTOP_LEVEL_NONE
-                for e in self.estops.values():
-                    timeout = e.endpoint.timeout.seconds + e.endpoint.timeout.nanos * 1e-9
-                    missed = now - e.last_check_in > timeout
-                    # The most severe level wins: CUT (1) < SETTLE_THEN_CUT (2) < NONE (4).
-                    level = min(level, estop_pb2.ESTOP_LEVEL_SETTLE_THEN_CUT if missed else e.level)
-                if level != self.stop_level:
-                    log.warning("E-Stop level %s", estop_pb2.EstopStopLevel.Name(level))
-                    self.stop_level = level
-                    self.stopped_since = now if level != estop_pb2.ESTOP_LEVEL_NONE else None
+                level = self.refresh_stop_level(now)
                 if self.estopped():
                     self._halt()
                     cut_after = 0.0 if level == estop_pb2.ESTOP_LEVEL_CUT else self._cut_power_timeout()
@@ -727,6 +736,7 @@ def build_server(sim: SpotApiSim, port: int, tls_folder: Path, host: str = "127.
                 correct = request.challenge == e.challenge and request.response == response_from_challenge(e.challenge)
                 if correct:
                     e.level, e.last_check_in = request.stop_level, time.time()
+                    sim.refresh_stop_level(e.last_check_in)
                     out.status = estop_pb2.EstopCheckInResponse.STATUS_OK
                 else:
                     out.status = estop_pb2.EstopCheckInResponse.STATUS_INCORRECT_CHALLENGE_RESPONSE

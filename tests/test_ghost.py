@@ -107,13 +107,15 @@ def test_the_ghost_leads_the_arm_lands_on_the_video_and_stops_at_the_workspace_e
             frames = g1["frames"]
             seen = next(i for i, f in enumerate(frames) if f["hand"] and f["hand"][0] > HAND0[0] + 0.095)
             moved = [np.linalg.norm(np.asarray(f["world"]) - start_world) for f in frames[seen : seen + 2]]
-            stepped = abs(moved[0] - 0.10) < 0.003 or abs(moved[-1] - 0.10) < 0.003
+            # The XR frame that sees the hand there, or (a loaded page) the one after it.
+            jumped = next((seen + i for i, m in enumerate(moved) if abs(m - 0.10) < 0.003), None)
+            stepped = jumped is not None
             if stepped or control.pauses == pauses or attempt == 3:
                 break
             grip_again_from(b, server, HAND0)  # a pause dropped the step: as an operator would
         b.screenshot(path=str(tmp_path / "ghost_ahead.png"), selector="#xr-canvas")
         assert stepped, (moved, frames[seen - 1 : seen + 2], f"{control.pauses - pauses} pauses")
-        assert frames[seen]["opacity"] > 0.3, "ahead of the picture, the ghost is clearly drawn"
+        assert frames[jumped]["opacity"] > 0.3, ("ahead of the picture, the ghost is clearly drawn", frames[jumped])
 
         # The arm settles; the ghost and the gripper the video shows agree within 1 cm.
         expected = arm_before + np.array([0.0, -0.10, 0.0])

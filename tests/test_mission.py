@@ -1,7 +1,8 @@
 """The mission rehearsal through the real stack (server, autonomy, the real page in
-headless Chromium with an emulated Quest 3, the pty pedal): the first bottle, gripped
-through clutch control and carried to the waste box, with both faults on the way:
-the pedal unplugged mid-drive and the operator's link dropped mid-carry."""
+headless Chromium with an emulated Quest 3, the pty pedal): the bottles gripped through
+clutch control and carried to the waste box, with the pedal unplugged mid-drive and the
+operator's link dropped mid-carry on the way; a person in a headset answering the
+autonomy; and the same mission with the sim behind the Spot API."""
 
 import json
 
@@ -26,25 +27,33 @@ def test_brief_link_holds_are_told_apart_from_safety_events():
     assert [h["event"] for h in safety] == ["long_loss", "estop", "operator_lost"]
 
 
-def test_mission_handover_and_faults(tmp_path):
+def test_the_whole_mission(tmp_path):
+    """Both bottles into the box (one asked for, one teleoperation first with a level-2
+    hand-back), the person declined, the lab explored; on the way with the first bottle,
+    both faults: the pedal unplugged mid-drive and the operator's link dropped mid-carry.
+    The record of it all gives the same figures again."""
     cfg = MissionConfig(
         out_dir=tmp_path,
-        bottles=("bottle_1",),
-        explore_after=False,
-        # About 180 s unloaded; beside a busy core a grasp tried again and the faults'
-        # waits took 450 s, all of it done right.
-        time_limit=600,
+        # 350 to 400 s unloaded; beside a busy core the mission without its faults took 590 s.
+        time_limit=900,
         faults=("unplug-pedal", "drop-link"),
         record=True,
     )
     report = run(cfg)
     assert "error" not in report, report.get("error")
-    # The autonomy found the bottle and asked; the operator accepted, worked and handed back.
-    assert "bottle_1" in report["hazards_found"]
+    assert report["bottles_in_box"] == {"bottle_1": True, "bottle_2": True}
+    # Each grasp was checked; a miss is tried again, at most three times, and counted.
+    assert set(report["grasp_attempts"]) == {"bottle_1", "bottle_2"}
+    assert all(1 <= n <= 3 for n in report["grasp_attempts"].values()), report["grasp_attempts"]
+    assert {"bottle_1", "bottle_2", "person_1"} <= set(report["hazards_found"])
+    assert report["hazards_found"]["person_1"]["status"] == "declined"
     events = [h["event"] for h in report["handovers"]]
-    for ev in ("start_autonomy", "request_teleop", "accept", "release"):
+    # The autonomy found the first bottle and asked; the operator accepted, worked and handed back.
+    for ev in ("start_autonomy", "request_teleop", "accept", "release", "decline", "take_over"):
         assert ev in events, events
+    assert events.count("request_teleop") >= 2
     assert events.index("request_teleop") < events.index("accept") < events.index("release")
+    assert any(h["event"] == "release" and h["level"] == 2 for h in report["handovers"])
     # Pedal unplugged mid-drive: zero commanded within the pedal's timeout (0.2 s) and a
     # late tick or two, and the base stopped promptly in the robot's own time (physics that
     # a busy machine cannot run in real time stretches the wall-clock stop, not this one).
@@ -60,14 +69,19 @@ def test_mission_handover_and_faults(tmp_path):
     i_long = events.index("long_loss")
     assert "arrived_home" in events[i_long:] and "operator_back" in events[i_long:]
     assert report["commander_conflicts"] == 0
-    # Through it all the bottle went where it belongs.
-    assert report["bottles_in_box"]["bottle_1"]
+    # The one safety event is the long loss the dropped link made.
+    assert [e["event"] for e in report["safety_events"]] == ["long_loss"], report["safety_events"]
+    # The emulated headset shares two cores with the server and the sim: a late heartbeat
+    # may hold the robot for a moment, and then it must go on by itself.
+    assert all(h["held_s"] < 3.0 for h in report["link_holds"]), report["link_holds"]
     assert report["time_per_level_s"]["level 4 (operator)"] > 10
+    logged = [json.loads(line) for line in (tmp_path / "timeline.jsonl").read_text().splitlines()]
+    accepted = [e for e in logged if e["kind"] == "authority" and e["accepted"]]
+    assert len(accepted) >= len(report["handovers"])  # every handover is in the timeline file
     # The report, as data and as a page with the map.
     assert json.loads((tmp_path / "report.json").read_text())["mission"] == "drug-lab"
     assert "Timeline of authority" in (tmp_path / "report.html").read_text()
     assert (tmp_path / "map.png").stat().st_size > 20000
-    assert len((tmp_path / "timeline.jsonl").read_text().splitlines()) >= len(report["handovers"])
     # The same figures again from the mission's record alone (teleop replay).
     from recording.manifest import verify
     from rehearsals.replay import replay
@@ -83,29 +97,6 @@ def test_mission_handover_and_faults(tmp_path):
     assert abs(again["distance_driven_m"] - report["distance_driven_m"]) < 0.1 * report["distance_driven_m"] + 0.2
     level4 = "level 4 (operator)"
     assert abs(again["time_per_level_s"][level4] - report["time_per_level_s"][level4]) < 3.0
-
-
-def test_the_whole_mission(tmp_path):
-    """Both bottles into the box (one asked for, one teleoperation first with a level-2
-    hand-back), the person declined, the lab explored."""
-    report = run(MissionConfig(out_dir=tmp_path, time_limit=600))  # 300 to 400 s unloaded
-    assert "error" not in report, report.get("error")
-    assert report["bottles_in_box"] == {"bottle_1": True, "bottle_2": True}
-    # Each grasp was checked; a miss is tried again, at most three times, and counted.
-    assert set(report["grasp_attempts"]) == {"bottle_1", "bottle_2"}
-    assert all(1 <= n <= 3 for n in report["grasp_attempts"].values()), report["grasp_attempts"]
-    assert {"bottle_1", "bottle_2", "person_1"} <= set(report["hazards_found"])
-    assert report["hazards_found"]["person_1"]["status"] == "declined"
-    events = [h["event"] for h in report["handovers"]]
-    assert events.count("request_teleop") >= 2 and "decline" in events and "take_over" in events
-    assert any(h["event"] == "release" and h["level"] == 2 for h in report["handovers"])
-    assert report["commander_conflicts"] == 0 and report["safety_events"] == []
-    # The emulated headset shares two cores with the server and the sim: a late heartbeat
-    # may hold the robot for a moment, and then it must go on by itself.
-    assert all(h["held_s"] < 3.0 for h in report["link_holds"]), report["link_holds"]
-    logged = [json.loads(line) for line in (tmp_path / "timeline.jsonl").read_text().splitlines()]
-    accepted = [e for e in logged if e["kind"] == "authority" and e["accepted"]]
-    assert len(accepted) >= len(report["handovers"])  # every handover is in the timeline file
 
 
 def test_a_person_in_a_headset_answers_the_autonomy_over_https(tmp_path, capsys):

@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 from aiortc import RTCPeerConnection
-from helpers import local_config, only_session, relaxed_control, until, wait_for
+from helpers import grip_until_engaged, local_config, only_session, relaxed_control, until, wait_for
 
 from clients.browser_operator import BrowserOperator, available
 from clients.python_client import TeleopClient, hand
@@ -144,13 +144,16 @@ def test_video_and_control_work_relay_only_through_turn_on_each_link(turn, link)
             rt = srv.runtime
             tool0 = rt.robot.tool_position().copy()
             await stream_hand(c, 0.5, grip=0.0)  # released first: a fresh press follows
-            t0 = time.time()
+            t0, sent0 = time.time(), session.track.sent
             await stream_hand(c, 3.0, step=(0.0, 0.08, 0.0))  # 8 cm up, slowly
             await stream_hand(c, 1.0, start=HAND0 + (0.0, 0.08, 0.0))
             moved = rt.robot.tool_position() - tool0
             lost = [e for e in rt.control.events if e["type"] == "operator_lost" and e["time"] > t0]
-            frames_per_s = len([f for f in c.frames if f[1] >= t0]) / (time.time() - t0)
-            return moved, lost, frames_per_s, dict(session.link)
+            # Frames shown against frames the robot sent meanwhile: what the link delivers, not
+            # how fast a busy machine renders (the frames on their way at the end are allowed for).
+            seconds, sent = time.time() - t0, session.track.sent - sent0
+            shown = len([f for f in c.frames if f[1] >= t0])
+            return moved, lost, (shown / seconds, shown, sent), dict(session.link)
         finally:
             await c.close()
 
@@ -159,7 +162,9 @@ def test_video_and_control_work_relay_only_through_turn_on_each_link(turn, link)
         summary = wan.summary()
     assert moved[2] > 0.04, f"the tool rose {moved[2] * 100:.1f} cm for 8 cm of hand"
     assert lost == [], f"false holds on {link}: {lost}"
-    assert fps > 5, f"{fps:.1f} frames a second on {link}"
+    frames_per_s, shown, sent = fps
+    assert sent > 0 and shown >= 0.6 * sent - 3, f"{shown} of {sent} frames sent shown on {link}"
+    assert frames_per_s > 2, f"{frames_per_s:.1f} frames a second on {link} ({sent} sent in the same time)"
     assert summary["up"]["delivered"] > 100 and summary["down"]["delivered"] > 100  # it did cross the link
     if p.up.loss:
         assert summary["up"]["lost"] > 0  # and the link did drop some
@@ -287,18 +292,22 @@ def test_the_headset_page_connects_relay_only_through_turn_and_shows_the_link(tu
         # The arm, in the headset, over the same link: a fresh grip and a 10 cm move up.
         b.enter_vr()
         robot, control = srv.runtime.robot, srv.runtime.control
-        b.controller(hand="right", position=HAND0.tolist(), quaternion=[0, 0, 0, 1], buttons={"squeeze": 0})
-        b.sleep(ms=500)
-        start = robot.tool_position()
-        for _ in range(3):
-            b.controller(hand="right", buttons={"squeeze": 1})
-            if wait_for(lambda: control.engaged, 5):
+        # A picture frozen past the frame-age hold pauses the arm until the next grip (Chromium's
+        # stream over poor 4G freezes for seconds now and then): the operator grips again, and so
+        # does this test, at most three times.
+        tries = 0
+        while tries < 3:
+            tries += 1
+            b.controller(hand="right", position=HAND0.tolist(), quaternion=[0, 0, 0, 1], buttons={"squeeze": 0})
+            b.sleep(ms=500)
+            start, pauses = robot.tool_position(), control.pauses
+            grip_until_engaged(b, srv)
+            b.move(hand="right", to=(HAND0 + [0.0, 0.10, 0.0]).tolist(), seconds=2.0)
+            moved = wait_for(lambda z0=start[2]: robot.tool_position()[2] - z0 > 0.05, 8)
+            if moved or control.pauses == pauses:
                 break
-            b.controller(hand="right", buttons={"squeeze": 0})
-            b.sleep(ms=400)
-        assert control.engaged, control.hold_reason
-        b.move(hand="right", to=(HAND0 + [0.0, 0.10, 0.0]).tolist(), seconds=2.0)
-        assert wait_for(lambda: robot.tool_position()[2] - start[2] > 0.05, 10), robot.tool_position() - start
+        paused = f"{control.pauses - pauses} pauses"
+        assert moved, (robot.tool_position() - start, paused, control.hold_reason, f"{tries} tries")
 
 
 def test_teleop_serve_takes_turn_from_flags_and_the_environment_and_says_so(monkeypatch):

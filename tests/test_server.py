@@ -319,7 +319,11 @@ def _losing_the_heartbeat(server):
 
     driving, noticed, trace, v_after, drift, lost, back = run(body())
     assert driving[0] == "thumbstick" and driving[1] > 0.3
-    assert noticed < 0.3 + 0.25, f"took {noticed:.3f} s to notice the lost operator"
+    assert lost, f"the lost operator was not noticed in {noticed:.2f} s"
+    # Timed from the last input the server heard: a loaded machine's backlog comes before it.
+    silent_for = lost[0]["silent_for"]
+    assert silent_for <= noticed + 0.05, f"{silent_for:.3f} s silent, but the page was silent only {noticed:.3f} s"
+    assert 0.3 <= silent_for < 0.3 + 0.15, f"held after {silent_for:.3f} s of silence ({noticed:.3f} s from the page's)"
     # Braking at once, at the base's limit: not coasting on until the last command expires.
     accel, v0 = BaseLimits().linear_accel, trace[0][1]
     late = [(t, v) for t, v in trace if v > max(0.0, v0 - accel * (t - 0.1)) + 1e-6]
@@ -350,7 +354,11 @@ def test_a_second_client_watches_and_commands_only_after_taking_over(server):
         await stream_hand(second, [HAND0] * 5, grip=0.0)
         await stream_hand(second, [HAND0] * 10)
         await stream_hand(second, HAND0 + np.linspace(0, 1, 40)[:, None] * np.array([0.1, 0, 0]))
-        await stream_hand(second, [HAND0 + [0.1, 0, 0]] * 30)
+        # The hand held there until the arm has come (a loaded machine's arm comes later).
+        for _ in range(5 * 60):
+            if np.linalg.norm(robot.tool_position() - start2) > 0.07:
+                break
+            await stream_hand(second, [HAND0 + [0.1, 0, 0]])
         moved_by_operator = np.linalg.norm(robot.tool_position() - start2)
         first_ignored = server.runtime.control.rejected["not in control"]
         first_session = server.runtime.sessions[first.session_id]
