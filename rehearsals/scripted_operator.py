@@ -273,9 +273,6 @@ class ScriptedOperator:
             if self.gripping and control.arm.needs_release:
                 self.say("operator: the HUD says grip again")
                 self.grip(True)
-            elif self.gripping and not control.engaged and control.hold_reason is None:
-                self.say("operator: the HUD shows the arm not engaged; gripping again")
-                self.grip(True)
             x, y, yaw = self._pose()
             delta = np.asarray(target_world, float) - self.lab.tool_position()
             err = float(np.linalg.norm(delta))
