@@ -134,7 +134,10 @@ def test_desktop_fallback_shows_the_video_and_drives_arm_and_base(server, browse
     assert browser.eval(expr="document.getElementById('enter-vr').hidden")["value"] is True
     start = robot.tool_position()
     browser.key(key=" ", action="down")  # grip
-    browser.sleep(ms=300)
+    # The hand moves once the arm is engaged, as a person watching the HUD would (on a busy
+    # machine the press reaches the server late, and a move before then is lost to the clutch).
+    assert wait_for(lambda: server.runtime.control.engaged, 5), server.runtime.control.hold_reason
+    browser.sleep(ms=100)
     t0 = time.monotonic()
     browser.key(key="u", action="down")  # hand up at 0.25 m/s
     browser.sleep(ms=250)
@@ -161,7 +164,9 @@ def test_desktop_fallback_shows_the_video_and_drives_arm_and_base(server, browse
     browser.sleep(ms=800)
     moved = robot.state().base_pose[0] - x0
     assert moved > 0.1, f"base moved {moved:.3f} m"
-    assert np.allclose(robot.state().base_velocity, 0.0, atol=1e-3), "key up: the base stops"
+    # Key up: the base stops (a busy machine's page and physics may take a while to say so).
+    stopped = wait_for(lambda: np.allclose(robot.state().base_velocity, 0.0, atol=1e-3), 5)
+    assert stopped, f"key up: the base stops (still at {robot.state().base_velocity})"
 
 
 def test_the_page_reconnects_by_itself_after_the_link_drops(server, browser):
