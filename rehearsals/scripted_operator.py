@@ -269,8 +269,7 @@ class ScriptedOperator:
         """Move the gripped tool point to a world position: hand moves, watch, correct."""
         err = last = math.inf
         for _ in range(tries):
-            control = self.rt.control
-            if self.gripping and control.arm.needs_release:
+            if self.gripping and self.rt.control.arm.needs_release:
                 self.say("operator: the HUD says grip again")
                 self.grip(True)
             x, y, yaw = self._pose()
