@@ -328,9 +328,9 @@ def resend_with_care() -> None:
     link whose rate just fell) the same old packets go out again and again, keep that
     queue full and starve the keyframe that would end the freeze. Here a packet is
     resent at most once a round trip and not at all once `MAX_RESEND_AGE` (or two round
-    trips) old; asked
-    for then, and with no keyframe sent since it (the encoder's `keyframe_at`), a
-    keyframe goes out instead, since the receiver would wait for the packet in vain.
+    trips) old; asked for then, and with no keyframe sent since it (the encoder's
+    `keyframe_at`), a keyframe goes out instead, since the receiver would wait for the
+    packet in vain.
     `sender.nacked` counts the packets asked for the first time (what was lost, not how
     often it was asked for), `sender.resent` and `sender.resends_refused` what was done.
     Only a sender with `careful_resends` set is answered so; any other as aiortc does.
@@ -360,6 +360,8 @@ def resend_with_care() -> None:
         history = getattr(self, "_RTCRtpSender__rtp_history", {})
         rtt = getattr(self, "_RTCRtpSender__rtt", None)
         rtt = RESEND_DEFAULT_RTT if rtt is None else rtt
+        oldest = max(MAX_RESEND_AGE, 2.0 * rtt)  # older than this, a resend comes too late
+        paused = getattr(self, "resends_paused", None)
         now, now_ntp = time.monotonic(), clock.current_ntp_time()
         first, newest_age, newest_seq, stale = False, None, None, False
         for seq in packet.lost:
@@ -372,16 +374,15 @@ def resend_with_care() -> None:
                 first = True
                 if age is not None and (newest_age is None or age < newest_age):
                     newest_age, newest_seq = age, seq
-            paused = getattr(self, "resends_paused", None)
             too_soon = now - asked.get(seq, -float("inf")) < rtt
-            gone = age is None or age > max(MAX_RESEND_AGE, 2.0 * rtt)  # too old, or no longer held
+            gone = age is None or age > oldest  # too old, or no longer held
             if gone or too_soon or (paused is not None and paused()):
                 self.resends_refused = getattr(self, "resends_refused", 0) + 1
                 asked.setdefault(seq, now)
                 if gone and seq not in given_up:
                     given_up.add(seq)
                     since_keyframe = now - getattr(sender_encoder(self), "keyframe_at", -float("inf"))
-                    stale = stale or since_keyframe > (max(MAX_RESEND_AGE, 2.0 * rtt) if age is None else age)
+                    stale = stale or since_keyframe > (oldest if age is None else age)
                 continue
             asked[seq] = now
             self.resent = getattr(self, "resent", 0) + 1
