@@ -19,7 +19,7 @@ def _cmd_mission(args) -> int:
         eye_size=args.eye_size,
         faults=tuple(args.fault or ()),
         bottles=tuple(args.bottles.split(",")),
-        explore_after=not args.no_explore,
+        until=args.until,
         time_limit=args.time_limit,
         operator=args.operator,
         host=args.host,
@@ -88,7 +88,12 @@ def add_mission_parser(sub) -> None:
         help="inject a fault during the first carry (repeatable)",
     )
     mis.add_argument("--bottles", default="bottle_1,bottle_2", help="the bottles the operator brings to the box")
-    mis.add_argument("--no-explore", action="store_true", help="end once the bottles are handled")
+    mis.add_argument(
+        "--until",
+        choices=("bottles", "hazards", "explored"),
+        default="explored",
+        help="end once the bottles are handled, once every hazard is found and answered, or once the lab is explored",
+    )
     mis.add_argument("--eye-size", type=int, default=480)
     mis.add_argument("--time-limit", type=float, default=900.0)
     mis.set_defaults(func=_cmd_mission)

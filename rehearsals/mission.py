@@ -39,6 +39,7 @@ DISPLAY_HZ = 30
 # The test pattern's eyes (px a side) and rate in the rehearsal through the Spot API.
 SPOT_PATTERN_EYE, SPOT_PATTERN_FPS = 320, 15
 OPERATORS = ("scripted", "person")
+ENDS = ("bottles", "hazards", "explored")
 
 
 @dataclass
@@ -62,7 +63,10 @@ class MissionConfig:
     # The sim renders on the CPU beside the whole stack and the browser: its frames come
     # late more often than a real camera's, so the frame-age hold waits longer than 0.3 s.
     max_frame_age: float = 1.0
-    explore_after: bool = True  # let the autonomy finish exploring (and find the person) at the end
+    # When the mission is over: "bottles" once the bottles are handled, "hazards" once
+    # every hazard is found and answered (the person too), "explored" once the lab is
+    # explored as well (the autonomy has nothing left worth doing).
+    until: str = "explored"
     # "scripted": the scripted operator in headless Chromium; "person": a person in a headset
     # answers the requests on the HUD (the server listens on host:port over HTTPS).
     operator: str = "scripted"
@@ -76,6 +80,8 @@ class MissionConfig:
     def __post_init__(self):
         if self.operator not in OPERATORS:
             raise ValueError(f"operator must be one of {OPERATORS}, got {self.operator!r}")
+        if self.until not in ENDS:
+            raise ValueError(f"until must be one of {ENDS}, got {self.until!r}")
 
 
 @dataclass
@@ -126,14 +132,15 @@ def _robot_and_lab(cfg: MissionConfig, work: Path):
         yield robot, LocalLabView(robot)
 
 
-def run(cfg: MissionConfig) -> dict:
-    """The mission with the configured operator; returns the report (also written to out_dir)."""
+def run(cfg: MissionConfig, stop: threading.Event | None = None) -> dict:
+    """The mission with the configured operator; returns the report (also written to out_dir).
+    With a person, `stop` set by the caller ends the mission as Ctrl-C does."""
     if cfg.robot not in ("sim", "spot"):
         raise ValueError(f"robot must be sim or spot, not {cfg.robot!r}")
     if cfg.operator == "person":
         if cfg.robot != "sim":
             raise ValueError("a person rehearses on the sim; for a Spot run teleop serve --robot spot")
-        return _run_with_person(cfg)
+        return _run_with_person(cfg, stop or threading.Event())
     return _run_scripted(cfg)
 
 
@@ -156,7 +163,7 @@ def _trail(robot, mlog: MissionLog):
         stop.set()
 
 
-def _run_with_person(cfg: MissionConfig) -> dict:
+def _run_with_person(cfg: MissionConfig, stop: threading.Event) -> dict:
     """The lab, the server over HTTPS and the autonomy at level 1; a person in a headset
     answers the autonomy's requests. Ends when every hazard is handled and the lab is
     explored, at the time limit, or with Ctrl-C; the report is written in every case."""
@@ -191,7 +198,7 @@ def _run_with_person(cfg: MissionConfig) -> dict:
             "(A accepts, B declines or hands back, X hands back at level 2)"
         )
         try:
-            result["ended"] = _supervise(cfg, runtime, robot, mlog, t0, bottle_in_box)
+            result["ended"] = _supervise(cfg, runtime, robot, mlog, t0, bottle_in_box, stop)
         except KeyboardInterrupt:
             result["ended"] = "stopped with Ctrl-C"
         mlog.say(f"mission over: {result['ended']}")
@@ -209,11 +216,13 @@ def _hazards_handled(auto) -> bool:
         return all(o in auto.graph.g and auto.graph.node(o)["status"] not in ("new", "requested") for o in HAZARDS)
 
 
-def _supervise(cfg, runtime, robot, mlog, t0, bottle_in_box) -> str:
+def _supervise(cfg, runtime, robot, mlog, t0, bottle_in_box, stop: threading.Event) -> str:
     """Tell the person what happens (requests, who commands, bottles landing) until the end."""
     h, auto = runtime.authority.handover, runtime.authority.autonomy
     last_request, last_mode, in_box = None, None, set()
     while time.time() - t0 < cfg.time_limit:
+        if stop.is_set():
+            return "stopped"
         s = h.state
         if s.pending is not None and s.pending.id != last_request:
             last_request = s.pending.id
@@ -226,15 +235,14 @@ def _supervise(cfg, runtime, robot, mlog, t0, bottle_in_box) -> str:
             if bottle_in_box(robot, bottle):
                 in_box.add(bottle)
                 mlog.say(f"{bottle} is in the waste box")
-        handled = _hazards_handled(auto)
-        if (
-            in_box >= set(cfg.bottles)
-            and handled
-            and s.pending is None
-            and s.commander == "autonomy"
-            and auto.idle_reason == "nothing worth doing"
-        ):
-            return "every hazard handled and the lab explored"
+        if in_box >= set(cfg.bottles):
+            handled = s.pending is None and s.commander == "autonomy" and _hazards_handled(auto)
+            if cfg.until == "bottles":
+                return "the bottles in the box"
+            if cfg.until == "hazards" and handled:
+                return "every hazard handled"
+            if handled and auto.idle_reason == "nothing worth doing":
+                return "every hazard handled and the lab explored"
         time.sleep(0.25)
     return "time limit"
 
@@ -436,11 +444,12 @@ def _mission(cfg, op, h, auto, robot, mlog, t0, feet, b, shoot=lambda name: None
             op.press_until("B", lambda: h.commander == "autonomy" and h.state.level == 1, "level 1")
             continue
         if set(cfg.bottles) <= done:
-            # Explored means every hazard found and answered (the person too), nothing
-            # pending, and the autonomy idle with nothing worth doing: its idle reason
-            # alone can still be the one from before the last hand-back.
-            finished = s.pending is None and s.commander == "autonomy" and auto.idle_reason == "nothing worth doing"
-            if not cfg.explore_after or (finished and _hazards_handled(auto)):
+            # Handled means every hazard found and answered (the person too) and nothing
+            # pending; explored, also the autonomy idle with nothing worth doing (its idle
+            # reason alone can still be the one from before the last hand-back).
+            handled = s.pending is None and s.commander == "autonomy" and _hazards_handled(auto)
+            explored = handled and auto.idle_reason == "nothing worth doing"
+            if cfg.until == "bottles" or (cfg.until == "hazards" and handled) or explored:
                 return
         time.sleep(0.4)
     raise TimeoutError("the mission ran out of time")

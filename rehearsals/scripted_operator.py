@@ -32,6 +32,7 @@ JAW_OFFSET = 0.046  # m from the tool point toward the finger: the bottle's cent
 BOX_DROP_BOTTLE_HEIGHT = 0.58  # bottle centre over the waste box when letting go (its base 9 cm lower)
 GRASP_DEPTH = 0.025
 KNOCKED_ASIDE = 0.03  # m the bottle may move on the way in before the grasp is given up
+ROUGHLY = 0.03  # m: near enough for a move that only has to clear something (tuck, lift, over the box)
 REACHED = 0.03  # m from the grasp point: farther, a person does not close the gripper
 #: The HUD's arm lines after which a person stops moving the hand on (teleop_server.arm_preview).
 STOPPED_LINES = ("blocked", "stopped at")
@@ -427,7 +428,7 @@ class ScriptedOperator:
         self.trigger(0.0)
         self.roll(ROLL_90)
         self.square_the_jaws()
-        self.move_tool(self.body_point(TUCKED_REACH, self.lab.body_position(bottle)[2] + 0.06))
+        self.move_tool(self.body_point(TUCKED_REACH, self.lab.body_position(bottle)[2] + 0.06), tol=ROUGHLY)
         self.grip(False)  # clutch out: the arm holds while the base moves
         self.say(f"operator: driving to {bottle} with the pedal")
         start = self.lab.body_position(bottle)
@@ -476,8 +477,8 @@ class ScriptedOperator:
         self.say(f"operator: closing the gripper on {bottle}")
         self.trigger(1.0)
         self.wait_physics(1.2)  # the jaws close in physics time, which lags the wall clock under load
-        self.move_tool(self.lab.tool_position() + [0, 0, 0.18])  # lift
-        self.move_tool(self.body_point(TUCKED_REACH, self.lab.tool_position()[2]))  # in close to carry
+        self.move_tool(self.lab.tool_position() + [0, 0, 0.18], tol=ROUGHLY)  # lift
+        self.move_tool(self.body_point(TUCKED_REACH, self.lab.tool_position()[2]), tol=ROUGHLY)  # in close to carry
         gap = np.linalg.norm(self.lab.tool_position() - self.lab.body_position(bottle))
         self.say(
             f"operator: lifted; the bottle {1e3 * gap:.0f} mm from the tool point, "
@@ -491,8 +492,8 @@ class ScriptedOperator:
         self.grip(True)
         self.trigger(0.0)
         self.wait_physics(0.8)
-        self.move_tool(self.lab.tool_position() + [0, 0, 0.15])
-        self.move_tool(self.body_point(TUCKED_REACH, self.lab.tool_position()[2]))
+        self.move_tool(self.lab.tool_position() + [0, 0, 0.15], tol=ROUGHLY)
+        self.move_tool(self.body_point(TUCKED_REACH, self.lab.tool_position()[2]), tol=ROUGHLY)
         self.grip(False)
 
     def drop_in_box(self, box: str = "waste_box", approach=(1, 0), bottle: str | None = None) -> None:
@@ -512,8 +513,9 @@ class ScriptedOperator:
             self.say("operator: the bottle is no longer in the gripper")
             off = np.array([0.0, 0.0, 0.08])
         drop = np.array([bx, by, BOX_DROP_BOTTLE_HEIGHT]) + off
-        self.move_tool(drop + [0, 0, 0.12])
-        self.move_tool(drop, tol=0.006, tries=8, settle=1.0)
+        # Over the box's inner half metre, a few centimetres either way: the bottle's base
+        # hangs 9 cm above the rim all the way from the carrying height.
+        self.move_tool(drop, tol=ROUGHLY, tries=6)
         self.say(
             f"operator: letting go over the box (tool at {np.round(self.lab.tool_position(), 2).tolist()}, "
             f"box at {np.round([bx, by], 2).tolist()})"
@@ -522,7 +524,7 @@ class ScriptedOperator:
         self.wait_physics(1.5)
         if bottle is not None:
             self.say(f"operator: {bottle} now at {np.round(self.lab.body_position(bottle), 2).tolist()}")
-        self.move_tool(self.lab.tool_position() + [0, 0, 0.12])
+        self.move_tool(self.lab.tool_position() + [0, 0, 0.12], tol=ROUGHLY)
         self.roll(IDENTITY, 0.8)
         self.grip(False)
         self.move_hand(HAND_HOME, 1.0)

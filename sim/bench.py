@@ -25,7 +25,11 @@ def run(
     rig = CameraRigConfig(face_size=face_size)
     robot = SimRobot(rig=rig, arm_q=desc.ARM_READY, keep_periods=int(seconds * 600))
     camera = SimStereoCamera(robot, eye_size=eye_size, fps=fps)
-    results: dict[str, float] = {"eye_size": eye_size, "face_size": face_size, "target_fps": fps}
+    from sim.stereo_camera import matched_face_size
+
+    # The faces rendered: as fine as the lens samples them, at most `face_size`.
+    faces = matched_face_size(eye_size, rig.fov_deg, face_size)
+    results: dict[str, float] = {"eye_size": eye_size, "face_size": faces, "target_fps": fps}
 
     # 1. The camera alone: render + remap per frame.
     render, remap = [], []

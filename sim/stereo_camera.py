@@ -9,6 +9,7 @@ off-axis frustum and a viewport; the whole atlas is read back once.
 
 from __future__ import annotations
 
+import math
 import time
 
 import mujoco
@@ -21,6 +22,15 @@ from sim.model import SimModel, face_camera_name
 SIDES = ("left", "right")
 
 
+def matched_face_size(eye_size: int, fov_deg: float, most: int) -> int:
+    """The cube faces as fine as the fisheye samples them at its centre, and no finer: an
+    equidistant lens spreads eye_size/fov pixels over a radian there, a face size/2, in
+    steps of 4 px (half faces share a block); at most `most` (the model's offscreen
+    buffer). Finer faces cost the CPU rasteriser their square for detail the remap
+    throws away."""
+    return max(16, min(most, 4 * round(2 * eye_size / math.radians(fov_deg) / 4)))
+
+
 class StereoFisheyeRenderer:
     """Must be created and used on one thread (it owns an OpenGL context)."""
 
@@ -29,7 +39,8 @@ class StereoFisheyeRenderer:
         m = sim.model
         rig = sim.rig
         self.lens = make_lens(eye_size, rig.fov_deg)
-        self.remapper = FisheyeRemapper(self.lens, rig.face_size)
+        self.face_size = matched_face_size(eye_size, rig.fov_deg, rig.face_size)
+        self.remapper = FisheyeRemapper(self.lens, self.face_size)
         h, w = self.remapper.atlas_shape
         if h > m.vis.global_.offheight or w > m.vis.global_.offwidth:
             raise ValueError(

@@ -20,14 +20,17 @@ def local_config(eye_size: int = 480, codec: str = "h264", **kw) -> ServerConfig
     cores, so frames, heartbeats and the emulated headset's poses come late more often
     than on a robot with a headset: here the frame-age hold waits 1 s, the heartbeat
     0.8 s, the clutch 1 s for a controller sample and a sample may come 1 s late (0.3 s
-    each and 0.2 s by default; the mission rehearsal relaxes them too). The tests of those holds set their own."""
+    each and 0.2 s by default; the mission rehearsal relaxes them too). The tests of those holds set their own.
+    The camera runs at 15 frames a second: each sim frame costs the CPU rasteriser about
+    50 ms of CPU here, so at 30 it would take most of both cores from what a test watches
+    (the latency benchmarks measure the full rate)."""
     kw.setdefault("control", relaxed_control())
     return ServerConfig(
         http=True,
         host="127.0.0.1",
         port=0,
         loopback_ice=True,
-        video=VideoSettings(eye_size=eye_size, fps=30, codec=codec),
+        video=VideoSettings(eye_size=eye_size, fps=15, codec=codec),
         **kw,
     )
 

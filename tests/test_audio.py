@@ -3,6 +3,7 @@ page in Chromium (placed, measured), push-to-talk with Chromium's fake microphon
 the robot's speaker, and what happens when a device is missing or fails."""
 
 import asyncio
+import time
 import wave
 
 import mujoco
@@ -89,11 +90,17 @@ def tone_wav(path, hz: float, seconds: float = 10.0) -> None:
         w.writeframes((0.4 * np.sin(2 * np.pi * hz * t) * 32767).astype(np.int16).tobytes())
 
 
-def median_page_level(b, seconds: float = 1.5) -> float:
-    values = []
-    for _ in range(int(seconds / 0.1)):
-        values.append(b.eval(expr="teleop.audio.level")["value"])
+def median_page_level(b, readings: int = 15, limit: float = 15.0) -> float:
+    """The median level the page hears while sound arrives: a starved machine's page may go
+    without audio for a while (its level then reads the floor, -120 dB), and those gaps say
+    nothing of how loud the person is. No sound at all within `limit` s fails."""
+    values, deadline = [], time.monotonic() + limit
+    while len(values) < readings and time.monotonic() < deadline:
+        level = b.eval(expr="teleop.audio.level")["value"]
+        if level > -90:
+            values.append(level)
         b.sleep(ms=100)
+    assert len(values) == readings, f"the page heard sound in {len(values)} of its readings in {limit:.0f} s"
     return float(np.median(values))
 
 

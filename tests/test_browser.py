@@ -144,7 +144,9 @@ def test_desktop_fallback_shows_the_video_and_drives_arm_and_base(server, browse
     # While the hand moves, the gripper's ghost is drawn over the flat video, ahead of the arm.
     overlay = browser.eval(expr=GHOST_OVERLAY_PIXELS)["value"]
     ghost = browser.eval(expr="teleop.ghost")["value"]
-    browser.sleep(ms=max(0, int(400 - (time.monotonic() - t0) * 1e3)))
+    # The key is held until the arm has come up 6 cm, as a person watching it would (a
+    # starved page moves its hand slower than the key asks, never faster).
+    wait_for(lambda: robot.tool_position()[2] - start[2] > 0.06, 8, period=0.05)
     browser.key(key="u", action="up")
     held = time.monotonic() - t0
     browser.sleep(ms=800)

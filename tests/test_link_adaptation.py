@@ -271,6 +271,7 @@ def _sender_with_history(ages):
     sender.careful_resends = True
     history = sender._RTCRtpSender__rtp_history
     now = clock.current_ntp_time()
+    sender.stamped_at = time.monotonic()
     for seq, age in enumerate(ages):
         p = RtpPacket(payload_type=96, sequence_number=seq, timestamp=seq * 3000)
         p.payload = bytes(1000)
@@ -319,7 +320,10 @@ def test_a_lost_packet_is_resent_once_a_round_trip_and_never_once_too_old(loop):
     nack(60, 61)
     assert sender.went_out == [60, 61] and sender.nacked == 2
     ((age, loss, sent_bps),) = heard
-    assert abs(age - ages[61]) < 0.002 and abs(loss - 2 / 62) < 1e-9
+    # The age is reckoned when the NACK is handled: the history was stamped a moment before.
+    waited = time.monotonic() - sender.stamped_at
+    assert ages[61] - 0.001 < age < ages[61] + waited + 0.001, (age, ages[61], waited)
+    assert abs(loss - 2 / 62) < 1e-9
     assert abs(sent_bps - 62 * 1012 * 8 / (ages[0] - ages[61])) < 0.01 * sent_bps
     nack(60, 61, 62)  # asked again at once (the next hole): only the new one goes out
     assert sender.went_out == [60, 61, 62] and sender.nacked == 3 and len(heard) == 2

@@ -29,12 +29,12 @@ def test_brief_link_holds_are_told_apart_from_safety_events():
 
 def test_the_whole_mission(tmp_path):
     """Both bottles into the box (one asked for, one teleoperation first with a level-2
-    hand-back), the person declined, the lab explored; on the way with the first bottle,
-    both faults: the pedal unplugged mid-drive and the operator's link dropped mid-carry.
-    The record of it all gives the same figures again."""
+    hand-back), the person found and declined; on the way with the first bottle, both
+    faults: the pedal unplugged mid-drive and the operator's link dropped mid-carry. The
+    record of it all gives the same figures again."""
     cfg = MissionConfig(
         out_dir=tmp_path,
-        # 350 to 400 s unloaded; beside a busy core the mission without its faults took 590 s.
+        until="hazards",  # the lab's last frontiers after the person are the autonomy's alone
         time_limit=900,
         faults=("unplug-pedal", "drop-link"),
         record=True,
@@ -105,7 +105,7 @@ def test_a_person_in_a_headset_answers_the_autonomy_over_https(tmp_path, capsys)
     import asyncio
     import threading
 
-    from helpers import until
+    from helpers import until, wait_for
 
     from clients.python_client import TeleopClient, hand
     from teleop_server.serve import free_port
@@ -120,10 +120,10 @@ def test_a_person_in_a_headset_answers_the_autonomy_over_https(tmp_path, capsys)
         state_dir=tmp_path,
         loopback_ice=True,
         eye_size=240,
-        time_limit=75,
+        time_limit=120,
     )
-    box = {}
-    mission = threading.Thread(target=lambda: box.update(report=run(cfg)), daemon=True)
+    box, stop = {}, threading.Event()
+    mission = threading.Thread(target=lambda: box.update(report=run(cfg, stop)), daemon=True)
     mission.start()
 
     async def person():
@@ -146,9 +146,17 @@ def test_a_person_in_a_headset_answers_the_autonomy_over_https(tmp_path, capsys)
 
     req, decoded = asyncio.run(person())
     assert decoded > 10, "the headset must have seen the video"
-    mission.join(timeout=120)
+
+    def home_after_release() -> bool:  # the mission's timeline file, as it is written
+        lines = (tmp_path / "mission" / "timeline.jsonl").read_text().splitlines()
+        events = [e.get("event") for e in map(json.loads, lines) if e.get("kind") == "authority"]
+        return "release" in events and "arrived_home" in events[events.index("release") :]
+
+    wait_for(home_after_release, 60, period=0.5)
+    stop.set()  # as Ctrl-C would
+    mission.join(timeout=60)
     report = box["report"]
-    assert report["ended"] == "time limit" and "error" not in report
+    assert report["ended"] == "stopped" and "error" not in report
     assert req["object"] in report["hazards_found"]
     events = [h["event"] for h in report["handovers"]]
     assert events.index("request_teleop") < events.index("accept") < events.index("release")
@@ -168,9 +176,7 @@ def test_the_mission_through_the_spot_api(tmp_path):
     the Spot backend (the unmodified SDK). The operator powers the Spot on from the page
     and releases it to the autonomy; the autonomy drives there through the Spot API, finds
     bottle_1 and asks; the page's arm and the pedal bring it to the box."""
-    report = run(
-        MissionConfig(out_dir=tmp_path, robot="spot", bottles=("bottle_1",), explore_after=False, time_limit=600)
-    )
+    report = run(MissionConfig(out_dir=tmp_path, robot="spot", bottles=("bottle_1",), until="bottles", time_limit=600))
     assert "error" not in report, report.get("error")
     assert report["robot"] == "spot"
     events = [h["event"] for h in report["handovers"]]
