@@ -236,26 +236,35 @@ class ScriptedOperator:
         time.sleep(0.5)
 
     def square_the_jaws(self, tol_deg: float = 8.0) -> None:
-        """Look at the jaws and turn the hand by what is missing to have them sideways (a
-        late grip or a pause may have dropped part of the roll), as a person would."""
+        """Look at the gripper and turn the hand by what is missing to have it level and its
+        jaws sideways (a late grip or a pause may have dropped part of a turn, and a clutch
+        engaged on a tilted gripper keeps the tilt), as a person would."""
         before = None
         for _ in range(3):
             self.wait_until_still(0.3)
             yaw = self._pose()[2]
             axes = rot_z(-yaw) @ self.lab.body_axes("arm_tool")
             along, jaw = axes[:, 0], axes[:, 2]
-            # The turn about the gripper's own axis that brings the jaw level, the short way.
+            # The gripper's axis tilted out of the level, undone about the level line across it.
+            tilt = math.atan2(along[2], math.hypot(along[0], along[1]))
+            across = np.cross(along, [0.0, 0.0, 1.0])
+            level = exp_so3(across / np.linalg.norm(across) * -tilt) if np.linalg.norm(across) > 1e-6 else np.eye(3)
+            along, jaw = level @ along, level @ jaw
+            # Then the turn about the gripper's own axis that brings the jaw level, the short way.
             phi = math.atan2(-jaw[2], np.cross(along, jaw)[2])
             if abs(phi) > math.pi / 2:
                 phi -= math.copysign(math.pi, phi)
-            if abs(phi) < math.radians(tol_deg):
+            if abs(phi) < math.radians(tol_deg) and abs(tilt) < math.radians(tol_deg):
                 return
-            self.say(f"operator: the jaws are {math.degrees(phi):.0f} deg off sideways; turning the hand")
-            if before is not None and abs(phi - before) < math.radians(3):
+            self.say(
+                f"operator: the jaws are {math.degrees(phi):.0f} deg off sideways, the gripper "
+                f"{math.degrees(tilt):.0f} deg off level; turning the hand"
+            )
+            if before is not None and max(abs(phi - before[0]), abs(tilt - before[1])) < math.radians(3):
                 self.say("operator: the arm did not turn with the hand; gripping again")
                 self.grip(True)
-            before = phi
-            turn = exp_so3(along / np.linalg.norm(along) * phi)  # in the body's axes
+            before = (phi, tilt)
+            turn = exp_so3(along / np.linalg.norm(along) * phi) @ level  # in the body's axes
             hand = XR_TO_ROBOT.T @ turn @ XR_TO_ROBOT @ quat_to_matrix(self.quat)
             self.roll(matrix_to_quat(hand).tolist(), 1.0, steps=6)
 
@@ -434,6 +443,7 @@ class ScriptedOperator:
         start = self.lab.body_position(bottle)
         self.drive_path(gx, gy, gyaw)
         self.grip(True)
+        self.square_the_jaws()  # a tilt the drive or the clutch left would meet the table's edge
         bottle_pos = self.lab.body_position(bottle)
         if np.linalg.norm(bottle_pos - start) > 0.01:
             self.say(f"operator: the bottle moved {1e3 * np.linalg.norm(bottle_pos - start):.0f} mm on the way in")

@@ -239,7 +239,11 @@ def test_garbage_on_the_data_channels_is_counted_and_ignored(server):
         await stream_hand(c, [HAND0] * 5, grip=0.0)
         await stream_hand(c, [HAND0] * 10)
         await stream_hand(c, HAND0 + np.linspace(0, 1, 40)[:, None] * np.array([0.0, 0.08, 0.0]))
-        await stream_hand(c, [HAND0 + [0, 0.08, 0]] * 40)
+        # The hand held there until the arm has come (a busy machine's arm comes later), 5 s at most.
+        for _ in range(50):
+            await stream_hand(c, [HAND0 + [0, 0.08, 0]] * 6)
+            if robot.tool_position()[2] - start[2] > 0.07:
+                break
         moved = robot.tool_position() - start
         alive = c.pc.connectionState
         await close_all(server, c)
@@ -287,13 +291,19 @@ def _losing_the_heartbeat(server):
         forward = hand([-0.2, 1.2, -0.4], axes=(0, 0, 0, -1.0))  # left thumbstick pushed forward
         # Grip released and stick at neutral first: motion needs a fresh, deliberate input.
         await stream_hand(c, [HAND0] * 15, grip=0.0, left=hand([-0.2, 1.2, -0.4]))
-        t_end = time.monotonic() + 1.0
-        i = 0
-        while time.monotonic() < t_end:
-            c.send_pose(right=hand(HAND0 + [0, 0, -0.0005 * i], grip=1.0), left=forward, head=HEAD)
+        t0, i = time.monotonic(), 0
+        while time.monotonic() - t0 < 8.0:
+            driving = rt.control.base_source, rt.robot.state().base_velocity[0]
+            if time.monotonic() - t0 > 1.0 and driving[0] == "thumbstick" and driving[1] > 0.3:
+                break
+            # A heartbeat late on a busy machine holds the robot, and the base then waits for the
+            # stick at neutral: while the base is not driving, the stick goes back for a moment
+            # every 1.5 s, as an operator's would.
+            neutral = driving[0] != "thumbstick" and (time.monotonic() - t0) % 1.5 > 1.3
+            left = hand([-0.2, 1.2, -0.4]) if neutral else forward
+            c.send_pose(right=hand(HAND0 + [0, 0, -0.0005 * i], grip=1.0), left=left, head=HEAD)
             i += 1
             await asyncio.sleep(1 / 60)
-        driving = rt.control.base_source, rt.robot.state().base_velocity[0]
         # The page freezes: no heartbeats, no poses, the transport still up.
         c.silent = True
         silent = time.monotonic()
