@@ -105,6 +105,9 @@ def test_headset_sees_the_stream_on_both_domes_and_moves_the_arm(server, browser
         step = np.array([-missing[1], missing[2], -missing[0]])  # robot -> XR axes (facing +x)
         move_like_a_person(browser, server, hand, hand + step, seconds=1.0, steps=10)
         hand = hand + step
+    # Let go once the arm has come to rest, as an operator would (a busy machine's arm may
+    # still be closing its last millimetres, which it then finishes at its own pace).
+    wait_for(lambda: float(np.abs(robot.state().arm_dq).max()) < 0.003, 5)
     end = robot.tool_position()
     # The hand went about where the tool did (the scale itself is held in test_ik.py): no
     # further than 2.5 times, whatever a loaded machine dropped.
