@@ -119,7 +119,12 @@ def test_headset_sees_the_stream_on_both_domes_and_moves_the_arm(server, browser
     after = robot.tool_position()
     assert np.linalg.norm(held - start) < 0.005, "pressing the grip must not move the arm"
     assert np.linalg.norm(end - expected) < 0.02, f"tool at {end}, expected {expected}"
-    assert np.linalg.norm(after - end) < 0.005, "released: the arm stays where it was"
+    # Released, the arm does not follow the hand back (14 cm); it may finish braking the
+    # last millimetres of its own move (up to 7 mm, onward, seen on a busy machine).
+    back = (start - end) / np.linalg.norm(start - end)
+    followed, settled = float(np.dot(after - end, back)), float(np.linalg.norm(after - end))
+    moved = f"released: the arm moved {1e3 * settled:.1f} mm, {1e3 * followed:.1f} of it back"
+    assert followed < 0.005 and settled < 0.01, moved
     sess = only_session(server.runtime)
     # Chromium accepted the zero playout delay the server asks for.
     assert webrtc_compat.PLAYOUT_DELAY_URI in sess.pc.remoteDescription.sdp
