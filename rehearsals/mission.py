@@ -165,8 +165,8 @@ def _trail(robot, mlog: MissionLog):
 
 def _run_with_person(cfg: MissionConfig, stop: threading.Event) -> dict:
     """The lab, the server over HTTPS and the autonomy at level 1; a person in a headset
-    answers the autonomy's requests. Ends when every hazard is handled and the lab is
-    explored, at the time limit, or with Ctrl-C; the report is written in every case."""
+    answers the autonomy's requests. Ends as `cfg.until` says, at the time limit, when the
+    caller sets `stop`, or with Ctrl-C; the report is written in every case."""
     from rehearsals.scripted_operator import bottle_in_box
     from teleop_server.config import DEFAULT_STATE_DIR, ServerConfig, VideoSettings
     from teleop_server.runtime import TeleopRuntime
@@ -216,6 +216,20 @@ def _hazards_handled(auto) -> bool:
         return all(o in auto.graph.g and auto.graph.node(o)["status"] not in ("new", "requested") for o in HAZARDS)
 
 
+def _over(cfg: MissionConfig, s, auto) -> str | None:
+    """Why the mission is over once its bottles are done (None: not yet), as `cfg.until`
+    says. Handled: every hazard found and answered (the person too) and nothing pending;
+    explored: also the autonomy idle with nothing worth doing (its idle reason alone can
+    still be the one from before the last hand-back)."""
+    if cfg.until == "bottles":
+        return "the bottles handled"
+    if not (s.pending is None and s.commander == "autonomy" and _hazards_handled(auto)):
+        return None
+    if cfg.until == "hazards":
+        return "every hazard handled"
+    return "every hazard handled and the lab explored" if auto.idle_reason == "nothing worth doing" else None
+
+
 def _supervise(cfg, runtime, robot, mlog, t0, bottle_in_box, stop: threading.Event) -> str:
     """Tell the person what happens (requests, who commands, bottles landing) until the end."""
     h, auto = runtime.authority.handover, runtime.authority.autonomy
@@ -235,14 +249,8 @@ def _supervise(cfg, runtime, robot, mlog, t0, bottle_in_box, stop: threading.Eve
             if bottle_in_box(robot, bottle):
                 in_box.add(bottle)
                 mlog.say(f"{bottle} is in the waste box")
-        if in_box >= set(cfg.bottles):
-            handled = s.pending is None and s.commander == "autonomy" and _hazards_handled(auto)
-            if cfg.until == "bottles":
-                return "the bottles in the box"
-            if cfg.until == "hazards" and handled:
-                return "every hazard handled"
-            if handled and auto.idle_reason == "nothing worth doing":
-                return "every hazard handled and the lab explored"
+        if in_box >= set(cfg.bottles) and (why := _over(cfg, s, auto)):
+            return why
         time.sleep(0.25)
     return "time limit"
 
@@ -443,14 +451,8 @@ def _mission(cfg, op, h, auto, robot, mlog, t0, feet, b, shoot=lambda name: None
             op.press_until("A", lambda: h.commander == "operator", "command")
             op.press_until("B", lambda: h.commander == "autonomy" and h.state.level == 1, "level 1")
             continue
-        if set(cfg.bottles) <= done:
-            # Handled means every hazard found and answered (the person too) and nothing
-            # pending; explored, also the autonomy idle with nothing worth doing (its idle
-            # reason alone can still be the one from before the last hand-back).
-            handled = s.pending is None and s.commander == "autonomy" and _hazards_handled(auto)
-            explored = handled and auto.idle_reason == "nothing worth doing"
-            if cfg.until == "bottles" or (cfg.until == "hazards" and handled) or explored:
-                return
+        if set(cfg.bottles) <= done and _over(cfg, s, auto):
+            return
         time.sleep(0.4)
     raise TimeoutError("the mission ran out of time")
 
