@@ -104,6 +104,14 @@ class TeleopClient:
         await asyncio.wait_for(self.welcome.wait(), timeout)
         self._tasks.append(asyncio.ensure_future(self._heartbeat_loop()))
 
+    def video_buffer(self):
+        """The video receiver's jitter buffer (its holes given up and frames dropped
+        waiting for a keyframe tell what the link cost the picture), or None."""
+        for receiver in self.pc.getReceivers() if self.pc else []:
+            if receiver.track is not None and receiver.track.kind == "video":
+                return getattr(receiver, "_RTCRtpReceiver__jitter_buffer", None)
+        return None
+
     def _on_channel(self, channel) -> None:
         self.channels[channel.label] = channel
         if channel.label == "control":

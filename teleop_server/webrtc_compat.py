@@ -21,6 +21,7 @@
 
 from __future__ import annotations
 
+import collections
 import logging
 import time
 from dataclasses import dataclass
@@ -134,8 +135,12 @@ def ask_for_zero_playout_delay(enabled: bool = True) -> None:
 
 
 #: A hole in the video's packets is waited for (a NACK may bring it back) until the
-#: stream is this far past it, in RTP time (90 kHz): then its frames are given up.
+#: stream is this far past it, in RTP time (90 kHz): then its frames are given up ...
 GIVE_UP_HOLE_TICKS = 90 * 300
+#: ... or longer where resent packets have been seen to come later than that (a long
+#: round trip), half as long again as the latest of the last few, at most this long.
+MOST_HOLE_WAIT_TICKS = 90 * 1000
+LATE_PACKETS_REMEMBERED = 16
 #: After giving up, frames wait for a keyframe (as a browser does), at most this long.
 KEYFRAME_WAIT_TICKS = 90 * 1500
 
@@ -171,7 +176,8 @@ def release_video_frames_on_marker() -> None:
 
     aiortc also waits for a lost packet until 512 more have come (seconds of video at a
     low rate): one packet lost for good, its retransmission too, freezes the picture. Here
-    a hole is given up once the stream is 150 ms past it: the frames up to the next
+    a hole is given up once the stream is 300 ms past it (longer where resent packets
+    have come later, up to a second): the frames up to the next
     frame's start are dropped, a keyframe is asked for (PLI), and frames until it are
     dropped too, since they refer to what was lost (at most 1.5 s; a browser waits the
     same way)."""
@@ -185,18 +191,31 @@ def release_video_frames_on_marker() -> None:
             super().__init__(*args, **kwargs)
             self.newest_timestamp: int | None = None
             self.given_up = 0  # holes given up on
+            self.dropped_for_keyframe = 0  # whole frames dropped waiting for the keyframe
             self._ask_keyframe = False
             self._keyframe_wait_since: int | None = None
+            self._late: collections.deque[int] = collections.deque(maxlen=LATE_PACKETS_REMEMBERED)
+
+        def hole_wait_ticks(self) -> int:
+            """How far past a hole the stream may go before it is given up: long enough
+            for the resends this link has brought (how late they came, in stream time)."""
+            latest = max(self._late, default=0)
+            return min(MOST_HOLE_WAIT_TICKS, max(GIVE_UP_HOLE_TICKS, latest * 3 // 2))
 
         def add(self, packet):
             if self.newest_timestamp is None or _ticks_after(packet.timestamp, self.newest_timestamp) > 0:
                 self.newest_timestamp = packet.timestamp
+            else:
+                lag = _ticks_after(self.newest_timestamp, packet.timestamp)
+                if lag > 0:  # a packet of an older frame: resent or reordered, this late
+                    self._late.append(lag)
             pli, frame = super().add(packet)
             if frame is not None and self._keyframe_wait_since is not None:
                 waited = _ticks_after(frame.timestamp, self._keyframe_wait_since)
                 if frame.data.startswith(b"\x00\x00\x00\x01") and not _is_h264_keyframe(frame.data):
                     if waited < KEYFRAME_WAIT_TICKS:
                         frame = None  # it refers to what was lost
+                        self.dropped_for_keyframe += 1
                     else:
                         self._keyframe_wait_since = None
                 else:
@@ -217,7 +236,7 @@ def release_video_frames_on_marker() -> None:
             if after is None or self.newest_timestamp is None:
                 return False
             since = timestamp if timestamp is not None else after.timestamp
-            if _ticks_after(self.newest_timestamp, since) < GIVE_UP_HOLE_TICKS:
+            if _ticks_after(self.newest_timestamp, since) < self.hole_wait_ticks():
                 return False
             start = self._frame_start_after(hole)
             if start is None:

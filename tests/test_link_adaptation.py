@@ -214,7 +214,7 @@ def _feed(buffer, packets):
 
 def test_a_packet_lost_for_good_freezes_the_python_client_only_until_the_next_keyframe():
     """aiortc waits for a lost video packet until 512 more have come (seconds at a low
-    rate). The client's jitter buffer gives the hole up 150 ms of stream past it, asks
+    rate). The client's jitter buffer gives the hole up 300 ms of stream past it, asks
     for a keyframe, drops the frames that refer to what was lost, and shows the
     keyframe and what follows; sequence numbers and timestamps wrap on the way."""
     import aiortc.rtcrtpreceiver as receiver
@@ -239,6 +239,35 @@ def test_a_packet_lost_for_good_freezes_the_python_client_only_until_the_next_ke
     late.insert(4 * 3 + 3, late.pop(4 * 3 + 1))  # frame 4's middle packet comes after its last
     again, _ = _feed(receiver.JitterBuffer(capacity=512, is_video=True), late)
     assert again == list(range(20)), again
+
+
+def test_the_client_waits_for_a_hole_as_long_as_the_links_resends_take():
+    """On a long round trip a resent packet comes later than the 300 ms a hole is
+    waited for: the first such hole is given up, but the client learns how late resends
+    come and waits half as long again for the next, so a filled hole loses nothing."""
+    import aiortc.rtcrtpreceiver as receiver
+
+    webrtc_compat.release_video_frames_on_marker()
+
+    def resent_late(packets, frame, frames_late):
+        """Frame `frame`'s middle packet arrives after the last of `frames_late` frames on."""
+        late = packets.pop(frame * 3 + 1)
+        packets.insert((frame + frames_late) * 3 + 2, late)
+        return packets
+
+    packets = resent_late(resent_late(_video_packets(40, keyframes=(0, 12)), 3, 7), 20, 7)
+    buffer = receiver.JitterBuffer(capacity=512, is_video=True)
+    shown, _ = _feed(buffer, packets)
+    assert shown[:3] == [0, 1, 2] and not set(shown) & set(range(3, 12)), shown  # the first: too late
+    assert shown[3:] == list(range(12, 40)), shown  # the second: waited for (467 ms), all shown
+    assert buffer.given_up == 1
+    # Without the first lesson the second hole is given up as well.
+    fresh = receiver.JitterBuffer(capacity=512, is_video=True)
+    alone, _ = _feed(fresh, resent_late(_video_packets(40, keyframes=(0, 12)), 20, 7))
+    assert 20 not in alone and fresh.given_up == 1, alone
+    # However late a resend once came, a hole is waited for a second at most.
+    fresh.add(_video_packets(1)[0])
+    assert fresh.hole_wait_ticks() <= webrtc_compat.MOST_HOLE_WAIT_TICKS
 
 
 def test_a_link_that_drops_the_tail_of_each_frame_freezes_the_client_only_until_the_keyframe():

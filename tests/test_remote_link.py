@@ -153,6 +153,13 @@ def test_video_and_control_work_relay_only_through_turn_on_each_link(turn, link)
             # how fast a busy machine renders (the frames on their way at the end are allowed for).
             seconds, sent = time.time() - t0, session.track.sent - sent0
             shown = len([f for f in c.frames if f[1] >= t0])
+            buffer = c.video_buffer()
+            print(
+                f"{link}: {shown} of {sent} frames shown in {seconds:.1f} s; holes given up "
+                f"{getattr(buffer, 'given_up', None)}, frames dropped for a keyframe "
+                f"{getattr(buffer, 'dropped_for_keyframe', None)}, unreadable {c.unreadable}; "
+                f"link {dict(session.link)}"
+            )
             return moved, lost, (shown / seconds, shown, sent), dict(session.link)
         finally:
             await c.close()
