@@ -177,7 +177,7 @@ def release_video_frames_on_marker() -> None:
     aiortc also waits for a lost packet until 512 more have come (seconds of video at a
     low rate): one packet lost for good, its retransmission too, freezes the picture. Here
     a hole is given up once the stream is 300 ms past it (longer where resent packets
-    have come later, up to a second): the frames up to the next
+    have come later, up to a second), or at once when a keyframe has begun after it: the frames up to the next
     frame's start are dropped, a keyframe is asked for (PLI), and frames until it are
     dropped too, since they refer to what was lost (at most 1.5 s; a browser waits the
     same way)."""
@@ -236,7 +236,8 @@ def release_video_frames_on_marker() -> None:
             if after is None or self.newest_timestamp is None:
                 return False
             since = timestamp if timestamp is not None else after.timestamp
-            if _ticks_after(self.newest_timestamp, since) < self.hole_wait_ticks():
+            waited_long = _ticks_after(self.newest_timestamp, since) >= self.hole_wait_ticks()
+            if not waited_long and not self._keyframe_after(hole):
                 return False
             start = self._frame_start_after(hole)
             if start is None:
@@ -247,6 +248,15 @@ def release_video_frames_on_marker() -> None:
             if self._keyframe_wait_since is None:
                 self._keyframe_wait_since = since
             return True
+
+        def _keyframe_after(self, hole: int) -> bool:
+            """A keyframe has begun to arrive after the hole: nothing before it is worth
+            waiting for any longer (the sender answered the loss with it)."""
+            for k in range(hole + 1, self.capacity):
+                packet = self._packets[(self._origin + k) % self.capacity]
+                if packet is not None and _begins_with_sps(getattr(packet, "_data", b"")):
+                    return True
+            return False
 
         def _frame_start_after(self, hole: int) -> int | None:
             """The first packet after `hole` known to begin a frame: one after a marker

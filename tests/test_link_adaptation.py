@@ -270,6 +270,27 @@ def test_the_client_waits_for_a_hole_as_long_as_the_links_resends_take():
     assert fresh.hole_wait_ticks() <= webrtc_compat.MOST_HOLE_WAIT_TICKS
 
 
+def test_a_keyframe_after_a_hole_ends_the_wait_for_it_at_once():
+    """The sender answers a loss it will not resend with a keyframe: once that keyframe
+    has begun to arrive the client stops waiting for the hole and shows the keyframe
+    as soon as it is complete, not only once the stream is 300 ms past the hole."""
+    import aiortc.rtcrtpreceiver as receiver
+
+    webrtc_compat.release_video_frames_on_marker()
+    buffer = receiver.JitterBuffer(capacity=512, is_video=True)
+    # Frame 4's middle packet never comes; the keyframe is frame 6, 133 ms after it.
+    packets = _video_packets(20, keyframes=(0, 6), lost={4 * 3 + 1}, sps=True)
+    released_on = {}
+    for n, p in enumerate(packets):
+        _, frame = buffer.add(p)
+        if frame is not None:
+            released_on[frame.data[5]] = n
+    assert sorted(released_on) == [0, 1, 2, 3, *range(6, 20)], released_on
+    keyframe_last = 6 * 3 + 2 - 1  # the index of its last packet, one packet before it lost
+    assert packets[keyframe_last].marker and packets[keyframe_last]._data[:2] == bytes([6, 2])
+    assert released_on[6] == keyframe_last, (released_on[6], keyframe_last)
+
+
 def test_a_link_that_drops_the_tail_of_each_frame_freezes_the_client_only_until_the_keyframe():
     """A full queue drops the end of each burst: every frame loses its last packet, the
     one with the marker, so no frame boundary after the hole is ever seen. The client

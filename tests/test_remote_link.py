@@ -271,6 +271,10 @@ def test_a_bandwidth_drop_brings_the_encoder_under_the_cap_without_a_long_freeze
     # between frames in the steady seconds before it). A picture that stops coming is
     # one long gap (aiortc's receiver used to wait seconds for a packet lost for good).
     longest, usual = max(frame_gaps), max(steady)
+    print(
+        f"cap {cap / 1e6:.2f} Mbit/s, target under it after {under_at - drop_at if under_at else None} s; longest gap "
+        f"{longest * 1e3:.0f} ms after the drop, {usual * 1e3:.0f} ms before; uplink {summary['up']}"
+    )
     assert longest < usual + 0.8, f"longest freeze {longest * 1e3:.0f} ms after the drop, {usual * 1e3:.0f} ms before"
     # The cap did bite: a queue built up behind it (the receiver's delay-based estimate
     # may cut the rate before the queue overflows, or loss does it after).
