@@ -177,10 +177,10 @@ def release_video_frames_on_marker() -> None:
     aiortc also waits for a lost packet until 512 more have come (seconds of video at a
     low rate): one packet lost for good, its retransmission too, freezes the picture. Here
     a hole is given up once the stream is 300 ms past it (longer where resent packets
-    have come later, up to a second), or at once when a keyframe has begun after it: the frames up to the next
-    frame's start are dropped, a keyframe is asked for (PLI), and frames until it are
-    dropped too, since they refer to what was lost (at most 1.5 s; a browser waits the
-    same way)."""
+    have come later, up to a second), or at once when a keyframe has begun after it:
+    the frames up to the next frame's start are dropped, a keyframe is asked for (PLI),
+    and frames until it are dropped too, since they refer to what was lost (at most
+    1.5 s; a browser waits the same way)."""
     if _applied.get("marker"):
         return
     import aiortc.rtcrtpreceiver as receiver
