@@ -80,6 +80,7 @@ class TeleopClient:
     async def connect(self, timeout: float = 20.0) -> None:
         webrtc_compat.cap_dtls_at_1_2()
         webrtc_compat.release_video_frames_on_marker()
+        webrtc_compat.send_transport_feedback()
         async with httpx.AsyncClient(verify=self.verify, timeout=timeout) as http:
             r = await http.post(
                 f"{self.url}/api/sessions",

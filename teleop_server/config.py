@@ -47,6 +47,9 @@ class VideoSettings:
     # "zero": ask the browser to show frames as soon as decoded (RTP playout-delay
     # extension); "browser": leave the playout delay to the browser's jitter buffer.
     playout_delay: str = "zero"
+    # The receiver's transport-wide feedback read at the sender (teleop_server.
+    # transport_feedback): a link that slows is seen in the first frame after.
+    transport_feedback: bool = True
 
     def __post_init__(self):
         if self.playout_delay not in PLAYOUT_DELAYS:

@@ -16,6 +16,7 @@ for a while, so the picture does not flap.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 
@@ -43,6 +44,14 @@ THROUGH_BACKOFF = 0.85  # a cut on NACKed loss goes this far below what got thro
 #: drains (how long it is, from how late the NACKs came), at most this long: frames sent
 #: into a full queue lose their tails, the keyframe that ends the freeze with them.
 DRAIN_MAX = 0.4  # s
+#: Transport-wide feedback (teleop_server.transport_feedback) says the link carries less
+#: than is sent when a queue this long (s) builds behind it ...
+QUEUE_BUILDING = 0.06
+SQUEEZED_READINGS = 2  # ... in this many readings in a row: then the rate is held ...
+CAPACITY_SHARE = 0.9  # ... this far under what the link carries ...
+CAPACITY_HOLD = 3.0  # ... until no queue has built for this long (s) ...
+QUEUE_KEPT = 0.03  # ... and the encoder pauses until the queue is down to this (s),
+QUEUE_LIMIT = 0.1  # and after that sends no frame into a queue longer than this (s).
 
 
 @dataclass
@@ -56,7 +65,8 @@ class LinkReport:
 
 
 class RateController:
-    """The encoder's target bitrate: min(receiver estimate, loss-based rate), in bounds."""
+    """The encoder's target bitrate: min(receiver estimate, loss-based rate, what the
+    link carries while it is squeezed), in bounds."""
 
     def __init__(self, start: int, minimum: int, maximum: int):
         self.minimum, self.maximum = int(minimum), int(maximum)
@@ -68,15 +78,72 @@ class RateController:
         self.drain_until = -float("inf")
         self.drains = 0
         self._nack_cut_at = -float("inf")
+        self.remb_seen = False
+        self.feedback_seen = False  # transport-wide feedback has come
+        self.capacity_cap: float | None = None  # under what the link carries, while it is squeezed
+        self.capacity_cuts = 0
+        self._squeezed = 0
+        self._queue_at = -float("inf")
+        self._capacity_drain_at = -float("inf")
+        #: How long a packet sent at a given time would queue (transport_feedback's
+        #: `DeliveryWatch.queue`), where the receiver sends transport-wide feedback.
+        self.queue_probe: Callable[[float], float | None] | None = None
+
+    @property
+    def receiver_estimate(self) -> float:
+        """REMB's figure; a receiver that sends transport-wide feedback instead (Chromium
+        where it is negotiated) sends no REMB, and then only the sender's reading of
+        that feedback and the losses bound the rate."""
+        return self.estimate if self.remb_seen or not self.feedback_seen else self.maximum
 
     @property
     def target(self) -> int:
-        return int(max(self.minimum, min(self.estimate, self.loss_based, self.maximum)))
+        cap = self.maximum if self.capacity_cap is None else self.capacity_cap
+        return int(max(self.minimum, min(self.receiver_estimate, self.loss_based, cap, self.maximum)))
 
     def on_estimate(self, bps: float) -> None:
         """The receiver's delay-based estimate (aiortc sets it from REMB)."""
         before = self.target
+        self.remb_seen = True
         self.estimate = int(max(self.minimum, min(bps, self.maximum)))
+        self.changes += self.target != before
+
+    def on_delivery(
+        self, capacity_bps: float | None, queue_s: float | None, send_bps: float, now: float | None = None
+    ) -> None:
+        """One reading of the receiver's transport-wide feedback: what the link carries
+        and how long a packet sent now would queue.
+
+        A queue building while more is sent than the link carries is a link that has
+        slowed: the rate goes under what it carries at once, and the encoder pauses
+        until the queue is short, before it overflows and loses the frames that follow.
+        (Two readings in a row, so that one late burst of arrivals on a busy receiver
+        does not pass for it, unless the queue is already twice as long.) The rate then
+        follows what the link carries, and no frame goes into a queue longer than
+        `QUEUE_LIMIT`, until no queue has built for `CAPACITY_HOLD`."""
+        now = time.monotonic() if now is None else now
+        self.feedback_seen = True
+        before = self.target
+        if capacity_bps is None or queue_s is None:
+            self._squeezed = 0
+        else:
+            if queue_s > QUEUE_BUILDING:
+                self._queue_at = now
+            squeezed = queue_s > QUEUE_BUILDING and send_bps > capacity_bps
+            self._squeezed = self._squeezed + 1 if squeezed else 0
+            if squeezed and queue_s > 2 * QUEUE_BUILDING:
+                self._squeezed = max(self._squeezed, SQUEEZED_READINGS)  # too long to wait for
+            if self._squeezed >= SQUEEZED_READINGS or self.capacity_cap is not None:
+                if self.capacity_cap is None:
+                    self.capacity_cuts += 1
+                self.capacity_cap = max(float(self.minimum), CAPACITY_SHARE * capacity_bps)
+            if self._squeezed >= SQUEEZED_READINGS and now - self._capacity_drain_at >= NACK_CUT_EVERY:
+                self._capacity_drain_at = now
+                if queue_s > QUEUE_KEPT and now >= self.drain_until:
+                    self.drain_until = now + min(queue_s - QUEUE_KEPT, DRAIN_MAX)
+                    self.drains += 1
+        if self.capacity_cap is not None and now - self._queue_at > CAPACITY_HOLD:
+            self.capacity_cap = None
         self.changes += self.target != before
 
     def on_report(self, fraction_lost: float, rtt_ms: float | None, packets_lost: int = 0, now: float | None = None):
@@ -88,7 +155,7 @@ class RateController:
             self.loss_based = max(self.minimum, self.loss_based * (1.0 - 0.5 * loss))
         elif loss < 0.02:
             # Grow from what is being sent, never far beyond what the receiver can take.
-            self.loss_based = min(self.maximum, max(self.loss_based, self.minimum) * 1.08, self.estimate * 1.5)
+            self.loss_based = min(self.maximum, max(self.loss_based, self.minimum) * 1.08, self.receiver_estimate * 1.5)
         self.report = LinkReport(loss, rtt_ms, packets_lost, now)
         if rtt_ms is not None and (self.base_rtt_ms is None or rtt_ms < self.base_rtt_ms):
             self.base_rtt_ms = float(rtt_ms)
@@ -110,9 +177,14 @@ class RateController:
         `nack_age` is how old the newest packet NACKed was when its NACK came: beyond
         the link's least round trip that is the queue the packet waited behind: the
         encoder pauses that long (at most `DRAIN_MAX`) so it empties before the next
-        picture goes in."""
+        picture goes in. Where transport-wide feedback tells the queue of now, that is
+        used instead (less `QUEUE_KEPT`): a pause after the queue has drained only
+        lengthens the freeze."""
         now = time.monotonic() if now is None else now
         queue = None if nack_age is None else nack_age - (self.base_rtt_ms or 0.0) / 1e3
+        told = self._queue_now(now)
+        if told is not None:  # the feedback knows the queue of now; the NACK, of its packet
+            queue = told - QUEUE_KEPT
         if fraction_lost <= 0.10:
             return
         before = self.target
@@ -136,8 +208,19 @@ class RateController:
             self.drains += 1
 
     def draining(self, now: float | None = None) -> bool:
-        """Whether the encoder should send nothing now (a queue is draining)."""
-        return (time.monotonic() if now is None else now) < self.drain_until
+        """Whether the encoder should send nothing now (a queue is draining): after a
+        cut, and while the link is squeezed, as long as its queue is over the limit."""
+        now = time.monotonic() if now is None else now
+        if now < self.drain_until:
+            return True
+        if self.capacity_cap is None or self.queue_probe is None:
+            return False
+        queue = self.queue_probe(now)
+        return queue is not None and queue > QUEUE_LIMIT
+
+    def _queue_now(self, now: float) -> float | None:
+        """The queue as the feedback tells it now, where it does."""
+        return None if self.queue_probe is None else self.queue_probe(now)
 
 
 class QualityLadder:

@@ -34,6 +34,7 @@ from teleop_server.messages import (
     parse_pose,
 )
 from teleop_server.operators import Client
+from teleop_server.transport_feedback import DeliveryReading, DeliveryWatch
 from teleop_server.video_track import FrameSource, PlainAiortcTrack, StereoVideoTrack
 
 log = logging.getLogger(__name__)
@@ -129,10 +130,15 @@ class PeerSession:
         # The low-latency pipeline follows the link (bitrate, then frame rate and size);
         # the plain-aiortc baseline keeps aiortc's own REMB-only behaviour.
         self.rate = RateController(video.bitrate_start, video.bitrate_min, video.bitrate_max)
+        self.delivery: DeliveryWatch | None = None
         if runtime.low_latency:
             self.sender.careful_resends = True
             self.sender.on_nacks = self._on_nacks
             self.sender.resends_paused = self.rate.draining
+            if video.transport_feedback:
+                self.delivery = DeliveryWatch()
+                self.rate.queue_probe = self.delivery.queue
+                webrtc_compat.watch_delivery(self.sender, self.delivery, self._on_delivery)
         self.ladder: QualityLadder | None = None
         self.link: dict = {}
         self._adapt: asyncio.Task | None = None
@@ -379,6 +385,13 @@ class PeerSession:
         if loss is not None:
             self.rate.on_nacks(loss, time.monotonic(), sent_bps, newest_age)
 
+    def _on_delivery(self, reading: DeliveryReading) -> None:
+        """The receiver's transport-wide feedback, read: a link that slowed is answered
+        now, within a frame or two, not at the next look at the statistics."""
+        self.rate.on_delivery(reading.capacity_bps, reading.queue_s, reading.send_bps, time.monotonic())
+        self.link["capacity_kbps"] = None if reading.capacity_bps is None else round(reading.capacity_bps / 1e3)
+        self.link["queue_ms"] = None if reading.queue_s is None else round(reading.queue_s * 1e3)
+
     async def _adapt_loop(self, period: float = 0.25) -> None:
         """Feed the receiver's reports to the rate controller, and the ladder's choice to
         the track and its encoder; keep the figures the HUD shows."""
@@ -437,6 +450,7 @@ class PeerSession:
                         ),
                         "keyframes": getattr(encoder, "keyframes", None),
                         "drains": self.rate.drains,  # pauses while an overflowed queue drained
+                        "capacity_cuts": self.rate.capacity_cuts,  # the link was seen to slow
                         "resent": getattr(self.sender, "resent", 0),
                         "adaptive": controlled,
                     }

@@ -95,6 +95,7 @@ class TeleopRuntime:
         v = config.video
         self.low_latency = v.pipeline == "low-latency"
         webrtc_compat.ask_for_zero_playout_delay(self.low_latency and v.playout_delay == "zero")
+        webrtc_compat.negotiate_transport_feedback(self.low_latency and v.transport_feedback)
         if self.low_latency:  # the baseline keeps aiortc's own bitrates
             webrtc_compat.set_video_bitrate(
                 "h264", webrtc_compat.BitrateLimits(v.bitrate_start, v.bitrate_min, v.bitrate_max)

@@ -22,9 +22,11 @@
 from __future__ import annotations
 
 import collections
+import contextlib
 import logging
 import time
 from dataclasses import dataclass
+from struct import pack, unpack
 
 log = logging.getLogger(__name__)
 
@@ -431,3 +433,155 @@ def resend_with_care() -> None:
 
     RTCRtpSender._handle_rtcp_packet = _handle_rtcp_packet
     _applied["nacks"] = True
+
+
+TRANSPORT_CC_ID = 5  # aiortc uses 1 (mid) and 3 (abs-send-time), the playout delay 6
+
+
+def negotiate_transport_feedback(enabled: bool = True) -> None:
+    """Offer and accept transport-wide feedback on video (the header extension and the
+    `transport-cc` RTCP feedback), or stop offering it, and handle the feedback
+    (`_handle_transport_feedback`). See teleop_server.transport_feedback."""
+    from aiortc.codecs import CODECS, HEADER_EXTENSIONS
+    from aiortc.rtcrtpparameters import RTCRtcpFeedback, RTCRtpHeaderExtensionParameters
+
+    from teleop_server import transport_feedback as tf
+
+    video = HEADER_EXTENSIONS["video"]
+    video[:] = [e for e in video if e.uri != tf.URI]
+    feedback = RTCRtcpFeedback(type="transport-cc")
+    for codec in CODECS["video"]:
+        codec.rtcpFeedback[:] = [f for f in codec.rtcpFeedback if f != feedback]
+    if enabled:
+        video.append(RTCRtpHeaderExtensionParameters(id=TRANSPORT_CC_ID, uri=tf.URI))
+        for codec in CODECS["video"]:
+            if not codec.mimeType.lower().endswith("/rtx"):
+                codec.rtcpFeedback.append(feedback)
+    _applied["transport-cc negotiated"] = True
+    _handle_transport_feedback()
+
+
+def send_transport_feedback() -> None:
+    """A receiver's side (the Python client): send transport-wide feedback where packets
+    carry the extension, offering it unless this process has already decided."""
+    if _applied.get("transport-cc negotiated"):
+        _handle_transport_feedback()
+    else:
+        negotiate_transport_feedback(True)
+
+
+def _handle_transport_feedback() -> None:
+    """Read transport-wide feedback where it comes (aiortc would parse it as a NACK),
+    stamp the packets of a sender that `watch_delivery` set up, and send the feedback
+    for packets that carry the extension (aiortc's receiver sends none)."""
+    from aiortc import rtp
+    from aiortc.rtcdtlstransport import RtpRouter
+    from aiortc.rtcrtpreceiver import RTCRtpReceiver
+    from aiortc.rtcrtpsender import RTCRtpSender
+
+    from teleop_server import transport_feedback as tf
+
+    if _applied.get("transport-cc"):
+        return
+
+    @dataclass
+    class TransportFeedbackPacket(rtp.RtcpRtpfbPacket):
+        """An RTCP transport-wide feedback packet, its FCI kept as it came."""
+
+        fci: bytes = b""
+
+        def __bytes__(self) -> bytes:
+            body = pack("!LL", self.ssrc, self.media_ssrc) + self.fci
+            return rtp.pack_rtcp_packet(rtp.RTCP_RTPFB, self.fmt, body)
+
+    parse_rtpfb = rtp.RtcpRtpfbPacket.parse.__func__
+
+    def parse(cls, data: bytes, fmt: int):
+        if fmt != tf.FMT:
+            return parse_rtpfb(cls, data, fmt)
+        if len(data) < 8:
+            raise ValueError("RTCP transport feedback length is invalid")
+        ssrc, media_ssrc = unpack("!LL", data[:8])
+        return TransportFeedbackPacket(fmt=fmt, ssrc=ssrc, media_ssrc=media_ssrc, fci=bytes(data[8:]))
+
+    rtp.RtcpRtpfbPacket.parse = classmethod(parse)
+
+    route_rtcp = RtpRouter.route_rtcp
+
+    def route(self, packet):
+        if isinstance(packet, TransportFeedbackPacket):
+            # To whichever sender stamps the extension: the feedback's media SSRC may be
+            # the resends' (RTX) stream.
+            return {s for s in self.senders.values() if getattr(s, "delivery_watch", None) is not None}
+        return route_rtcp(self, packet)
+
+    RtpRouter.route_rtcp = route
+
+    handle_rtcp = RTCRtpSender._handle_rtcp_packet
+
+    async def _handle_rtcp_packet(self, packet):
+        if not isinstance(packet, TransportFeedbackPacket):
+            return await handle_rtcp(self, packet)
+        watch = getattr(self, "delivery_watch", None)
+        if watch is None:
+            return
+        try:
+            feedback = tf.parse_feedback(packet.fci)
+        except ValueError:
+            watch.malformed += 1
+            return
+        reading = watch.on_feedback(feedback, time.monotonic())
+        hook = getattr(self, "on_delivery", None)
+        if reading is not None and hook is not None:
+            hook(reading)
+
+    RTCRtpSender._handle_rtcp_packet = _handle_rtcp_packet
+
+    serialize = rtp.RtpPacket.serialize
+
+    def serialize_stamped(self, *args, **kwargs) -> bytes:
+        stamp = getattr(args[0] if args else kwargs.get("extensions_map"), "stamp", None)
+        if stamp is not None:
+            stamp(self)
+        return serialize(self, *args, **kwargs)
+
+    rtp.RtpPacket.serialize = serialize_stamped
+
+    handle_rtp = RTCRtpReceiver._handle_rtp_packet
+
+    async def _handle_rtp_packet(self, packet, arrival_time_ms: int) -> None:
+        seq = packet.extensions.transport_sequence_number
+        if seq is not None:
+            arrivals = self.__dict__.get("arrival_log")
+            if arrivals is None:
+                arrivals = self.__dict__["arrival_log"] = tf.ArrivalLog()
+            now_us = time.monotonic_ns() // 1000
+            arrivals.add(seq, now_us)
+            ssrc = getattr(self, "_RTCRtpReceiver__rtcp_ssrc", None)
+            if ssrc is not None and arrivals.due(now_us):
+                data = arrivals.take(ssrc, packet.ssrc, now_us)
+                if data is not None:
+                    with contextlib.suppress(ConnectionError):
+                        await self.transport._send_rtp(data)
+        await handle_rtp(self, packet, arrival_time_ms)
+
+    RTCRtpReceiver._handle_rtp_packet = _handle_rtp_packet
+    _applied["transport-cc"] = True
+
+
+def watch_delivery(sender, watch, on_reading) -> None:
+    """Stamp `sender`'s packets with transport-wide sequence numbers (where the
+    extension is negotiated), log them in `watch` (a DeliveryWatch), and hand each
+    reading of the receiver's feedback to `on_reading`. Call before negotiation."""
+    from aiortc import rtp
+
+    class StampingMap(rtp.HeaderExtensionsMap):
+        def stamp(self, packet) -> None:
+            ids = getattr(self, "_HeaderExtensionsMap__ids", None)
+            if ids is not None and ids.transport_sequence_number:
+                size = len(packet.payload) + 12 + 4 * (1 + len(packet.csrc))
+                packet.extensions.transport_sequence_number = watch.on_sent(size + 16, time.monotonic())
+
+    sender._RTCRtpSender__rtp_header_extensions_map = StampingMap()
+    sender.delivery_watch = watch
+    sender.on_delivery = on_reading

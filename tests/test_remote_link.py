@@ -224,13 +224,16 @@ def test_in_an_outage_the_robot_holds_and_moves_again_only_on_a_fresh_grip(turn)
 
 def test_a_bandwidth_drop_brings_the_encoder_under_the_cap_without_a_long_freeze(turn):
     """The robot's uplink falls from 8 Mbit/s to 2 while the encoder sends a grainy
-    picture at up to 4 Mbit/s: its target comes under the cap within 3 s (0.5 to 0.8 s
-    seen), and the picture goes on: the drop adds less than 0.8 s to the longest gap
-    between shown frames (the gaps to the first and from the last frame included) that
-    the machine's own load makes before it. Seen: the longest gap 0.42 to 0.53 s idle,
-    0.33 to 0.54 s beside a busy loop, 0.73 s in the suite beside one, against 0.15 to
-    0.25 s before the drop; 1.15 to 1.59 s idle before the sender answered the overflow
-    (one resend a round trip, a drain, a small keyframe). The goal is 500 ms.
+    picture at up to 4 Mbit/s: its target comes under the cap within 3 s, and the
+    picture freezes for less than 500 ms: the longest gap between shown frames after
+    the drop (the gaps to the first and from the last frame included) is under 0.5 s,
+    or, on a machine whose own load makes long gaps, under the longest of the steady
+    seconds before it plus 0.25 s. The sender reads the drop from the client's
+    transport-wide feedback within the first frame after it (the target under the cap
+    after 0.10 to 0.22 s seen) and pauses until the queue is short, before it
+    overflows. Seen: the longest gap 0.17 to 0.25 s idle and beside a busy loop; 0.58
+    and 0.63 s without the feedback (the queue overflowed, the NACK came a queue's
+    length later), 1.15 to 1.59 s before the sender answered the overflow at all.
     A busy machine encodes fewer frames, and how many changes with what else runs: the
     cap is 40 % of what is being sent, so that it bites (a queue builds behind it) even
     when the machine sends less after the drop than before."""
@@ -267,17 +270,19 @@ def test_a_bandwidth_drop_brings_the_encoder_under_the_cap_without_a_long_freeze
         before, cap, under_at, drop_at, steady, frame_gaps, after, summary = asyncio.run(main(srv, wan))
     assert before["sent_kbps"] > 500, f"too little was sent to test a cap: {before}"
     assert under_at is not None and under_at - drop_at < 3.0, (cap, before, after)
-    # What the drop adds to the freezes the machine's own load causes (the longest gap
-    # between frames in the steady seconds before it). A picture that stops coming is
-    # one long gap (aiortc's receiver used to wait seconds for a packet lost for good).
+    # The freeze, against the machine's own (the longest gap between frames in the
+    # steady seconds before the drop). A picture that stops coming is one long gap.
     longest, usual = max(frame_gaps), max(steady)
     print(
         f"cap {cap / 1e6:.2f} Mbit/s, target under it after {under_at - drop_at if under_at else None} s; longest gap "
         f"{longest * 1e3:.0f} ms after the drop, {usual * 1e3:.0f} ms before; uplink {summary['up']}"
     )
-    assert longest < usual + 0.8, f"longest freeze {longest * 1e3:.0f} ms after the drop, {usual * 1e3:.0f} ms before"
-    # The cap did bite: a queue built up behind it (the receiver's delay-based estimate
-    # may cut the rate before the queue overflows, or loss does it after).
+    assert longest < max(0.5, usual + 0.25), (
+        f"longest freeze {longest * 1e3:.0f} ms after the drop, {usual * 1e3:.0f} ms before"
+    )
+    assert after["capacity_cuts"] >= 1, after  # the feedback said the link had slowed
+    # The cap did bite: a queue built up behind it (the feedback cuts the rate before
+    # the queue overflows; where it does not, loss does after).
     assert summary["up"]["max_backlog_ms"] > 50 or summary["up"]["overflowed"] > 0, (summary, cap, before, after)
     if summary["up"]["overflowed"] > 0:  # it overflowed: the encoder paused while it drained
         assert after["drains"] >= 1, after
@@ -295,6 +300,10 @@ def test_the_headset_page_connects_relay_only_through_turn_and_shows_the_link(tu
         session = only_session(srv.runtime)
         assert candidate_types(session.pc.localDescription.sdp) == {"relay"}
         assert candidate_types(session.pc.remoteDescription.sdp) == {"relay"}  # the page's own
+        # Chromium sends transport-wide feedback for the video, and every one is read.
+        assert "transport-wide-cc" in session.pc.remoteDescription.sdp
+        assert wait_for(lambda: session.delivery.feedbacks > 20, 10), session.delivery.feedbacks
+        assert session.delivery.malformed == 0
         assert wait_for(lambda: (b.state()["stats"].get("inbound") or {}).get("candidate") == "relay", 10)
         quality = lambda: b.eval(expr="document.getElementById('hud-quality').textContent")["value"]  # noqa: E731
         assert wait_for(lambda: "Mb/s" in quality() and "rtt" in quality(), 15), quality()
