@@ -88,6 +88,7 @@ class RateController:
         #: How long a packet sent at a given time would queue (transport_feedback's
         #: `DeliveryWatch.queue`), where the receiver sends transport-wide feedback.
         self.queue_probe: Callable[[float], float | None] | None = None
+        self._held_since: float | None = None
 
     @property
     def receiver_estimate(self) -> float:
@@ -209,14 +210,22 @@ class RateController:
 
     def draining(self, now: float | None = None) -> bool:
         """Whether the encoder should send nothing now (a queue is draining): after a
-        cut, and while the link is squeezed, as long as its queue is over the limit."""
+        cut, and while the link is squeezed, as long as its queue is over the limit, but
+        never more than `DRAIN_MAX` at a time (a queue that seems not to drain is a
+        reading gone wrong, and the picture must go on)."""
         now = time.monotonic() if now is None else now
         if now < self.drain_until:
             return True
-        if self.capacity_cap is None or self.queue_probe is None:
+        queue = None if self.capacity_cap is None else self._queue_now(now)
+        if queue is None or queue <= QUEUE_LIMIT:
+            self._held_since = None
             return False
-        queue = self.queue_probe(now)
-        return queue is not None and queue > QUEUE_LIMIT
+        if self._held_since is None:
+            self._held_since = now
+        if now - self._held_since > DRAIN_MAX:
+            self._held_since = None  # this frame goes out
+            return False
+        return True
 
     def _queue_now(self, now: float) -> float | None:
         """The queue as the feedback tells it now, where it does."""

@@ -193,6 +193,7 @@ PAIRS_WINDOW = 0.5  # ... arrived within this long of the latest arrival (s)
 BASE_WINDOW = 10.0  # s over which the least one-way delay is the link without a queue
 SEND_WINDOW = 1.0  # s of sending that `send_bps` averages
 WIRE_OVERHEAD = 10  # bytes an RTP packet grows by on the wire (the SRTP tag)
+MOST_QUEUE = 2.0  # s: a longer wait read from the feedback is a clock's jump, not a queue
 
 
 class DeliveryWatch:
@@ -290,7 +291,7 @@ class DeliveryWatch:
         if capacity is None or latest is None or base is None:
             return None
         seq, sent_at, delay = latest
-        waited = delay - base  # the latest packet's time in the queue
+        waited = min(delay - base, MOST_QUEUE)  # the latest packet's time in the queue
         behind = 0
         for s in range(seq + 1, self.next):
             item = self.sent.get(s)

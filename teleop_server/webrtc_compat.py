@@ -17,6 +17,9 @@
   none for a packet the receiver has given up (a keyframe instead), none while a queue
   drains; each NACK's first-time loss goes to the link adaptation at once (a receiver
   report comes about once a second).
+- Transport-wide feedback (`negotiate_transport_feedback`): aiortc neither offers it,
+  reads it (it takes it for a NACK) nor sends it; here it does all three, so that the
+  sender sees a link slow down within a frame (teleop_server.transport_feedback).
 """
 
 from __future__ import annotations

@@ -288,6 +288,58 @@ def test_a_bandwidth_drop_brings_the_encoder_under_the_cap_without_a_long_freeze
         assert after["drains"] >= 1, after
 
 
+def test_a_bandwidth_drop_freezes_the_headset_pages_picture_less_than_half_a_second(turn, tmp_path):
+    """The same drop with Chromium as the receiver: it sends transport-wide feedback
+    (and no REMB) once it is negotiated, and the sender reads the squeeze from it. The
+    picture the page presents (the times it reports for each frame) freezes for less
+    than 500 ms, or the steady seconds' longest gap plus 0.25 s on a loaded machine.
+    Seen: the target under the cap after 0.15 to 0.20 s, the longest gap 0.27 to 0.40 s
+    (5 runs; the queue overflowing by 15 to 23 packets: Chromium's feedback comes less
+    often than the Python client's); with REMB alone, 0.66 and 0.71 s, and 0.52 and
+    0.62 s."""
+    assert available() is None, available()
+    video = VideoSettings(eye_size=480, fps=15, bitrate_start=4_000_000, bitrate_min=300_000, bitrate_max=4_000_000)
+    camera = {"eye_size": 480, "fps": 15, "grain": 64}
+    eight = profile("lan").capped(8e6)
+    with (
+        robot_on_a_link(turn, eight, video=video, camera="test-pattern", camera_options=camera) as (srv, wan),
+        BrowserOperator(log_path=tmp_path / "browser.log") as b,
+    ):
+        b.open(url=f"{srv.url}/?token={srv.config.token}")
+        b.wait_video(frames=15)
+        session = only_session(srv.runtime)
+        assert "transport-wide-cc" in session.pc.remoteDescription.sdp
+        assert wait_for(lambda: (session.link or {}).get("adaptive"), 10)
+        time.sleep(3.0)
+        before = dict(session.link)
+        presented = lambda since, until: [row[5] for row in list(session.frame_latency) if since <= row[5] <= until]  # noqa: E731
+        steady = gaps([(None, t) for t in presented(time.time() - 2.5, time.time())], time.time() - 2.5, time.time())
+        cap = max(min(2e6, 0.4 * before["sent_kbps"] * 1e3), 1.5 * video.bitrate_min)
+        drop_at = time.time()
+        wan.set_link(profile("lan").capped(cap))
+        under_at = None
+        while time.time() - drop_at < 8.0:
+            if under_at is None and session.rate.target <= cap:
+                under_at = time.time()
+            time.sleep(0.05)
+        time.sleep(1.0)  # the page reports its frames in batches
+        after_at = drop_at + 8.0
+        frame_gaps = gaps([(None, t) for t in presented(drop_at, after_at)], drop_at, after_at)
+        after, summary = dict(session.link), wan.summary()
+    assert before["sent_kbps"] > 500, f"too little was sent to test a cap: {before}"
+    assert under_at is not None and under_at - drop_at < 3.0, (cap, before, after)
+    longest, usual = max(frame_gaps), max(steady)
+    print(
+        f"Chromium: cap {cap / 1e6:.2f} Mbit/s, target under it after {under_at - drop_at:.2f} s; longest gap "
+        f"{longest * 1e3:.0f} ms after the drop, {usual * 1e3:.0f} ms before; {len(frame_gaps) - 1} frames shown "
+        f"in 8 s; uplink {summary['up']}"
+    )
+    assert longest < max(0.5, usual + 0.25), (
+        f"longest freeze {longest * 1e3:.0f} ms after the drop, {usual * 1e3:.0f} ms before"
+    )
+    assert after["capacity_cuts"] >= 1, after
+
+
 def test_the_headset_page_connects_relay_only_through_turn_and_shows_the_link(turn, tmp_path):
     """Chromium with the page, told by the server to use TURN only: its candidates are
     relays, the video plays over the poor link, the HUD shows what the link does, and

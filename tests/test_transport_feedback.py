@@ -205,6 +205,10 @@ def test_while_squeezed_no_frame_goes_into_a_queue_over_the_limit():
     assert rate.draining(1.2)  # the pause for 0.05 s is over, but the queue is 0.3 s
     queue["now"] = QUEUE_LIMIT - 0.01
     assert not rate.draining(1.2)
+    queue["now"] = 5.0  # a queue that seems not to drain holds the picture no longer than a drain
+    held = [rate.draining(1.3 + 0.05 * k) for k in range(30)]  # a frame every 50 ms
+    runs = "".join("x" if h else "." for h in held).split(".")
+    assert max(len(r) for r in runs) == round(DRAIN_MAX / 0.05) + 1 and held.count(False) >= 2, runs
     # A NACK's loss from that queue pauses for the queue of now, not the NACK's.
     queue["now"] = 0.1
     rate.on_nacks(0.5, now=1.5, sent_bps=4e6, nack_age=0.35)
