@@ -38,6 +38,7 @@ bench: setup
 	$(TELEOP) bench sgraph --out results/sgraph --json results/sgraph/figures.json
 	$(TELEOP) bench console --out results/console --json results/console/figures.json
 	$(TELEOP) bench latency --out results/latency --json results/latency/figures.json
+	$(TELEOP) bench drop --out results/drop --json results/drop/figures.json
 
 clean:
 	rm -rf $(VENV) results .pytest_cache

@@ -25,6 +25,11 @@ BENCHMARKS = {
         "the operator console: graph change -> screen p50/p95/p99 and its frame rate, up to 1,000 places",
         "benchmarks.console",
     ),
+    "drop": (
+        "a bandwidth drop over the test network: time under the cap, longest freeze, overflow; "
+        "with the receiver's transport-wide feedback and without",
+        "benchmarks.bandwidth_drop",
+    ),
     "latency": (
         "glass-to-glass and its stages, control, motion-to-photon, pedal, data channel; "
         "Python and browser clients, beside plain aiortc",

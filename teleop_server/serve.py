@@ -65,6 +65,11 @@ def banner(config: ServerConfig) -> str:
     else:
         lines.append("Plain HTTP: WebXR works only on this machine (localhost).")
     lines.append(config.ice.describe())
+    if config.video.pipeline == "low-latency":
+        lines.append(
+            "Video follows the link: transport-wide feedback "
+            + ("on (a link that slows is read within a frame)" if config.video.transport_feedback else "off")
+        )
     lines.append("Ctrl-C stops the robot and the server.")
     return "\n".join(lines)
 

@@ -132,6 +132,13 @@ def add_parser(sub) -> None:
         help="zero: the headset shows each frame as soon as it is decoded (RTP playout-delay "
         "extension); browser: its jitter buffer decides",
     )
+    p.add_argument(
+        "--transport-feedback",
+        default="on" if v.transport_feedback else "off",
+        choices=("on", "off"),
+        help="on: offer transport-wide feedback, and read from it a link that slows within a frame; "
+        "off: REMB, NACKed loss and receiver reports only",
+    )
     p.add_argument("--pedal", default=None, metavar="PORT", help="serial port (or pty) of the foot pedal")
     p.add_argument("--pedal-operator", default="default", help="whose pedal calibration to load")
     p.add_argument(
@@ -272,6 +279,7 @@ def config_from_args(args):
             bitrate_max=int(max(args.max_bitrate, args.bitrate) * 1e6),
             pipeline=args.pipeline,
             playout_delay=args.playout_delay,
+            transport_feedback=args.transport_feedback == "on",
         ),
     )
     cfg.control.heartbeat_timeout = args.heartbeat_timeout

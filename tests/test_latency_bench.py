@@ -89,3 +89,17 @@ def test_latency_bench_with_two_way_audio_beside_the_same_run_without(tmp_path):
     assert "motion-to-ghost" in (tmp_path / "latency.md").read_text()
     assert (tmp_path / "motion_to_ghost.png").stat().st_size > 10_000
     assert (tmp_path / f"ghost_{plain}.png").stat().st_size > 10_000
+
+
+def test_the_bandwidth_drop_bench_runs_both_ways_and_plots_them(tmp_path):
+    """`teleop bench drop --quick`: one drop with the transport-wide feedback and one
+    without, their figures and the plot (what the feedback buys is the remote-link
+    tests' to show)."""
+    from benchmarks import bandwidth_drop
+
+    results = bandwidth_drop.run(quick=True, out_dir=tmp_path)
+    assert results["runs_each"] == 1
+    for name in ("feedback", "without"):
+        assert math.isfinite(results[f"{name}.longest_gap_ms_p50"]), results
+        assert results[f"{name}.never_under_cap"] == 0, results
+    assert (tmp_path / "bandwidth_drop.png").stat().st_size > 10_000

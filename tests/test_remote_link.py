@@ -404,6 +404,10 @@ def test_teleop_serve_takes_turn_from_flags_and_the_environment_and_says_so(monk
     assert "from-the-environment" not in text
     page = ice.browser_configuration(cfg.ice, "officer")
     assert page["iceTransportPolicy"] == "relay" and page["iceServers"][0]["username"].endswith(":officer")
+    assert cfg.video.transport_feedback and "transport-wide feedback on" in text
+    off = serve_cli.config_from_args(parser.parse_args([*argv, "--transport-feedback", "off"]))
+    off.token, off.supervisor_token, off.sgraph_token = "t", "s", "g"
+    assert not off.video.transport_feedback and "transport-wide feedback off" in banner(off)
 
 
 def test_the_reliable_control_channel_does_not_hold_up_the_poses_on_a_lossy_link(turn):
