@@ -6,7 +6,8 @@ alone).
 
 Relay-only through coturn on 127.0.0.1 and the impaired link (netlab), the Python
 client as the receiver, a grainy test pattern at 15 frames a second so that the
-encoder fills what it is given. Each run: 3 s steady, the drop, 6 s after it.
+encoder fills what it is given. Each run: 3 s steady, the drop, 6 s after it (a
+quick run: one of each, 2 s and 3 s).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ def _gaps(times: list[float], since: float, until: float) -> list[float]:
     return list(np.diff(t))
 
 
-def one_run(turn, feedback: bool, seed: int) -> dict:
+def one_run(turn, feedback: bool, seed: int, steady_s: float = STEADY_S, after_s: float = AFTER_S) -> dict:
     """One drop; what the receiver showed and what the sender did, in times from it."""
     from clients.python_client import TeleopClient
     from netlab.impaired_link import ImpairedLink
@@ -70,16 +71,16 @@ def one_run(turn, feedback: bool, seed: int) -> dict:
                     session = next(iter(srv.runtime.sessions.values()))
                     while not (session.link or {}).get("adaptive"):
                         await asyncio.sleep(0.1)
-                    await asyncio.sleep(STEADY_S)
+                    await asyncio.sleep(steady_s)
                     sent = session.link["sent_kbps"] * 1e3
                     cap = max(min(2e6, 0.4 * sent), 1.5 * video.bitrate_min)
                     drop = time.time()
                     wan.set_link(profile("lan").capped(cap))
                     targets = []
-                    while time.time() - drop < AFTER_S:
+                    while time.time() - drop < after_s:
                         targets.append((time.time() - drop, session.rate.target))
                         await asyncio.sleep(0.02)
-                    shown = [w - drop for _, w in c.frames if w >= drop - STEADY_S]
+                    shown = [w - drop for _, w in c.frames if w >= drop - steady_s]
                     return {
                         "cap_bps": cap,
                         "sent_before_bps": sent,
@@ -94,8 +95,8 @@ def one_run(turn, feedback: bool, seed: int) -> dict:
             result = asyncio.run(main())
     under = next((t for t, bps in result["targets"] if bps <= result["cap_bps"]), None)
     result["under_cap_s"] = under
-    result["longest_gap_s"] = max(_gaps(result["shown"], 0.0, AFTER_S))
-    result["steady_longest_gap_s"] = max(_gaps(result["shown"], -STEADY_S + 0.5, 0.0))
+    result["longest_gap_s"] = max(_gaps(result["shown"], 0.0, after_s))
+    result["steady_longest_gap_s"] = max(_gaps(result["shown"], -steady_s + 0.5, 0.0))
     return result
 
 
@@ -134,11 +135,12 @@ def run(quick: bool = False, out_dir: Path | None = None) -> dict:
     from netlab.turn_server import TurnServer
 
     n = 1 if quick else 5
+    lengths = (2.0, 3.0) if quick else (STEADY_S, AFTER_S)
     runs: dict[bool, list[dict]] = {True: [], False: []}
     with TurnServer(secret=SECRET) as turn:
         for k in range(n):
             for feedback in (True, False):
-                r = one_run(turn, feedback, seed=3 + k)
+                r = one_run(turn, feedback, seed=3 + k, steady_s=lengths[0], after_s=lengths[1])
                 runs[feedback].append(r)
                 under = "never" if r["under_cap_s"] is None else f"{r['under_cap_s']:.2f} s"
                 print(
