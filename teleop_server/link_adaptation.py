@@ -6,6 +6,9 @@ radio losses, a shaper that drops at its tail) is never answered. Here the encod
 target is the lower of the receiver's estimate and a loss-based rate driven by the
 RTCP receiver reports, as in Google congestion control: above 10 % loss the rate falls
 by half the loss, below 2 % it grows by 8 % a report, in between it holds.
+Where the receiver sends transport-wide feedback, the sender also reads from it a link
+that has slowed, within a frame of the drop, and holds the rate under what the link
+carries, before its queue overflows (`on_delivery`).
 
 The ladder then chooses what to spend the bits on: fewer frames a second first, then a
 smaller picture, before the encoder is starved into blocks. Going down is immediate;
