@@ -177,8 +177,6 @@ class DeliveryReading:
     capacity_bps: float | None  # what the link carries, from a frame's packets' spacing
     queue_s: float | None  # how long a packet sent now would wait in the link's queue
     send_bps: float  # what was sent over the last second
-    received: int
-    lost: int
 
 
 #: A pair of packets sent back to back (this close, s) tells the link's rate by how far
@@ -241,17 +239,16 @@ class DeliveryWatch:
         if self.next == 0:
             return None
         first = _unwrap(feedback.base_seq, self.next - 1)
-        received = lost = 0
+        reported = 0  # packets of this sender's that the feedback speaks of
         least = None
         for k, arrived_us in enumerate(feedback.arrivals):
             seq = first + k
             item = self.sent.get(seq)
             if item is None:
                 continue
+            reported += 1
             if arrived_us is None:
-                lost += 1
                 continue
-            received += 1
             sent_at, size = item
             arrived = arrived_us / 1e6
             delay = arrived - sent_at  # the one-way delay, but for the two clocks' offset
@@ -264,7 +261,7 @@ class DeliveryWatch:
             self._last = (seq, sent_at, arrived)
             if self._latest is None or seq > self._latest[0]:
                 self._latest = (seq, sent_at, delay)
-        if received == 0 and lost == 0:
+        if reported == 0:
             return None
         self.feedbacks += 1
         if least is not None:
@@ -273,7 +270,7 @@ class DeliveryWatch:
             self._base.popleft()
         self._base_delay = min(d for _, d in self._base) if self._base else None
         self._capacity_now = self._capacity()
-        return DeliveryReading(self._capacity_now, self.queue(now), self.send_bps(now), received, lost)
+        return DeliveryReading(self._capacity_now, self.queue(now), self.send_bps(now))
 
     def _capacity(self) -> float | None:
         if self._last is None:
