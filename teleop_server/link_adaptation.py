@@ -8,7 +8,9 @@ RTCP receiver reports, as in Google congestion control: above 10 % loss the rate
 by half the loss, below 2 % it grows by 8 % a report, in between it holds.
 Where the receiver sends transport-wide feedback, the sender also reads from it a link
 that has slowed, within a frame of the drop, and holds the rate under what the link
-carries, before its queue overflows (`on_delivery`).
+carries, before its queue overflows (`on_delivery`); a receiver that sends that feedback
+sends no REMB (Chromium), and the sender then keeps the estimate REMB would have given
+from the same arrivals.
 
 The ladder then chooses what to spend the bits on: fewer frames a second first, then a
 smaller picture, before the encoder is starved into blocks. Going down is immediate;
@@ -55,6 +57,13 @@ CAPACITY_SHARE = 0.9  # ... this far under what the link carries ...
 CAPACITY_HOLD = 3.0  # ... until no queue has built for this long (s) ...
 QUEUE_KEPT = 0.03  # ... and the encoder pauses until the queue is down to this (s),
 QUEUE_LIMIT = 0.1  # and after that sends no frame into a queue longer than this (s).
+#: The estimate kept from the feedback where no REMB comes (Chromium's own rules for
+#: REMB, from the rate it receives): it grows by this much a second ...
+ESTIMATE_GROWTH = 1.08
+RECEIVED_HEADROOM = 1.5  # ... to at most this times what the receiver got, and 10 kbit/s,
+OVERUSE_BACKOFF = 0.85  # ... and falls to this share of it when a queue builds,
+OVERUSE_EVERY = 0.5  # at most this often (s).
+RECEIVED_WINDOW_AFTER_DRAIN = 0.5  # s after a drain before what arrives tells the rate again
 
 
 @dataclass
@@ -73,7 +82,9 @@ class RateController:
 
     def __init__(self, start: int, minimum: int, maximum: int):
         self.minimum, self.maximum = int(minimum), int(maximum)
-        self.estimate = int(start)  # the receiver's (REMB), or the start until it speaks
+        #: The receiver's (REMB), or kept from its transport-wide feedback where it sends
+        #: no REMB; the start until either speaks.
+        self.estimate = int(start)
         self.loss_based = float(start)
         self.report = LinkReport()
         self.changes = 0
@@ -82,7 +93,6 @@ class RateController:
         self.drains = 0
         self._nack_cut_at = -float("inf")
         self.remb_seen = False
-        self.feedback_seen = False  # transport-wide feedback has come
         self.capacity_cap: float | None = None  # under what the link carries, while it is squeezed
         self.capacity_cuts = 0
         self._squeezed = 0
@@ -92,18 +102,13 @@ class RateController:
         #: `DeliveryWatch.queue`), where the receiver sends transport-wide feedback.
         self.queue_probe: Callable[[float], float | None] | None = None
         self._held_since: float | None = None
-
-    @property
-    def receiver_estimate(self) -> float:
-        """REMB's figure; a receiver that sends transport-wide feedback instead (Chromium
-        where it is negotiated) sends no REMB, and then only the sender's reading of
-        that feedback and the losses bound the rate."""
-        return self.estimate if self.remb_seen or not self.feedback_seen else self.maximum
+        self._estimated_at: float | None = None
+        self._overuse_at = -float("inf")
 
     @property
     def target(self) -> int:
         cap = self.maximum if self.capacity_cap is None else self.capacity_cap
-        return int(max(self.minimum, min(self.receiver_estimate, self.loss_based, cap, self.maximum)))
+        return int(max(self.minimum, min(self.estimate, self.loss_based, cap, self.maximum)))
 
     def on_estimate(self, bps: float) -> None:
         """The receiver's delay-based estimate (aiortc sets it from REMB)."""
@@ -113,7 +118,12 @@ class RateController:
         self.changes += self.target != before
 
     def on_delivery(
-        self, capacity_bps: float | None, queue_s: float | None, send_bps: float, now: float | None = None
+        self,
+        capacity_bps: float | None,
+        queue_s: float | None,
+        send_bps: float,
+        now: float | None = None,
+        received_bps: float | None = None,
     ) -> None:
         """One reading of the receiver's transport-wide feedback: what the link carries
         and how long a packet sent now would queue.
@@ -124,10 +134,14 @@ class RateController:
         (Two readings in a row, so that one late burst of arrivals on a busy receiver
         does not pass for it, unless the queue is already twice as long.) The rate then
         follows what the link carries, and no frame goes into a queue longer than
-        `QUEUE_LIMIT`, until no queue has built for `CAPACITY_HOLD`."""
+        `QUEUE_LIMIT`, until no queue has built for `CAPACITY_HOLD`.
+
+        Without REMB, `received_bps` (what the receiver got lately) keeps the estimate
+        (`_estimate_from_arrivals`)."""
         now = time.monotonic() if now is None else now
-        self.feedback_seen = True
         before = self.target
+        if not self.remb_seen and received_bps is not None:
+            self._estimate_from_arrivals(received_bps, queue_s, now)
         if capacity_bps is None or queue_s is None:
             self._squeezed = 0
         else:
@@ -150,6 +164,25 @@ class RateController:
             self.capacity_cap = None
         self.changes += self.target != before
 
+    def _estimate_from_arrivals(self, received_bps: float, queue_s: float | None, now: float) -> None:
+        """What a receiver's REMB would say, kept by the sender: a queue building is the
+        link (or the receiver) taking less than is sent, and the estimate falls under
+        what got through; otherwise it grows, slowly, and never far past what the
+        receiver takes in. A busy receiver that reads its packets late looks like a queue
+        too, and then gets fewer bits to decode, as REMB gave it. While the encoder is
+        held (a drain) what arrives says nothing of the link, and the estimate waits."""
+        last, self._estimated_at = self._estimated_at, now
+        if queue_s is not None and queue_s > QUEUE_BUILDING:
+            if now - self._overuse_at >= OVERUSE_EVERY:
+                self._overuse_at = now
+                self.estimate = int(max(self.minimum, min(self.estimate, OVERUSE_BACKOFF * received_bps)))
+            return
+        if last is None or now - self.drain_until < RECEIVED_WINDOW_AFTER_DRAIN:
+            return
+        grown = self.estimate * ESTIMATE_GROWTH ** min(now - last, 1.0)
+        bound = RECEIVED_HEADROOM * received_bps + 10_000
+        self.estimate = int(max(self.minimum, min(grown, bound, self.maximum)))
+
     def on_report(self, fraction_lost: float, rtt_ms: float | None, packets_lost: int = 0, now: float | None = None):
         """One RTCP receiver report for the stream."""
         now = time.monotonic() if now is None else now
@@ -159,7 +192,7 @@ class RateController:
             self.loss_based = max(self.minimum, self.loss_based * (1.0 - 0.5 * loss))
         elif loss < 0.02:
             # Grow from what is being sent, never far beyond what the receiver can take.
-            self.loss_based = min(self.maximum, max(self.loss_based, self.minimum) * 1.08, self.receiver_estimate * 1.5)
+            self.loss_based = min(self.maximum, max(self.loss_based, self.minimum) * 1.08, self.estimate * 1.5)
         self.report = LinkReport(loss, rtt_ms, packets_lost, now)
         if rtt_ms is not None and (self.base_rtt_ms is None or rtt_ms < self.base_rtt_ms):
             self.base_rtt_ms = float(rtt_ms)

@@ -388,7 +388,9 @@ class PeerSession:
     def _on_delivery(self, reading: DeliveryReading) -> None:
         """The receiver's transport-wide feedback, read: a link that slowed is answered
         now, within a frame or two, not at the next look at the statistics."""
-        self.rate.on_delivery(reading.capacity_bps, reading.queue_s, reading.send_bps, time.monotonic())
+        self.rate.on_delivery(
+            reading.capacity_bps, reading.queue_s, reading.send_bps, time.monotonic(), reading.received_bps
+        )
         self.link["capacity_kbps"] = None if reading.capacity_bps is None else round(reading.capacity_bps / 1e3)
         self.link["queue_ms"] = None if reading.queue_s is None else round(reading.queue_s * 1e3)
 

@@ -177,6 +177,9 @@ class DeliveryReading:
     capacity_bps: float | None  # what the link carries, from a frame's packets' spacing
     queue_s: float | None  # how long a packet sent now would wait in the link's queue
     send_bps: float  # what was sent over the last second
+    #: What the receiver got over the last `RECEIVED_WINDOW` of its arrivals; None until
+    #: it has been receiving that long.
+    received_bps: float | None = None
 
 
 #: A pair of packets sent back to back (this close, s) tells the link's rate by how far
@@ -190,6 +193,7 @@ PAIRS_NEEDED = 5  # ... when at least this many ...
 PAIRS_WINDOW = 0.5  # ... arrived within this long of the latest arrival (s)
 BASE_WINDOW = 10.0  # s over which the least one-way delay is the link without a queue
 SEND_WINDOW = 1.0  # s of sending that `send_bps` averages
+RECEIVED_WINDOW = 0.5  # s of arrivals that `received_bps` averages (as a receiver's REMB does)
 WIRE_OVERHEAD = 10  # bytes an RTP packet grows by on the wire (the SRTP tag)
 MOST_QUEUE = 2.0  # s: a longer wait read from the feedback is a clock's jump, not a queue
 
@@ -210,6 +214,10 @@ class DeliveryWatch:
         self._pairs: collections.deque = collections.deque(maxlen=PAIRS_USED)  # (arrived, bps)
         self._base: collections.deque = collections.deque()  # (monotonic s, least one-way delay)
         self._latest: tuple[int, float, float] | None = None  # highest received: seq, sent, delay
+        self._arrived: collections.deque = collections.deque()  # (arrived, bytes, seq), latest window
+        self._arrived_seqs: set[int] = set()  # those, so that a packet reported twice counts once
+        self._arrived_bytes = 0
+        self._first_arrival: float | None = None
         # What `queue` reads, replaced whole by each feedback: the encoder's thread reads
         # them while the network's loop writes them.
         self._base_delay: float | None = None
@@ -259,6 +267,10 @@ class DeliveryWatch:
                 if gap < PAIR_SENT_WITHIN and spread < PAIR_LONGEST:
                     self._pairs.append((arrived, size * 8 / spread if spread > 0 else float("inf")))
             self._last = (seq, sent_at, arrived)
+            if seq not in self._arrived_seqs:
+                self._arrived.append((arrived, size, seq))
+                self._arrived_seqs.add(seq)
+                self._arrived_bytes += size
             if self._latest is None or seq > self._latest[0]:
                 self._latest = (seq, sent_at, delay)
         if reported == 0:
@@ -270,7 +282,22 @@ class DeliveryWatch:
             self._base.popleft()
         self._base_delay = min(d for _, d in self._base) if self._base else None
         self._capacity_now = self._capacity()
-        return DeliveryReading(self._capacity_now, self.queue(now), self.send_bps(now))
+        return DeliveryReading(self._capacity_now, self.queue(now), self.send_bps(now), self._received_bps())
+
+    def _received_bps(self) -> float | None:
+        """What arrived over the receiver's last `RECEIVED_WINDOW`, by its own clock."""
+        if not self._arrived:
+            return None
+        newest = max(self._arrived[-1][0], self._last[2] if self._last else 0.0)
+        if self._first_arrival is None:
+            self._first_arrival = self._arrived[0][0]
+        while self._arrived and self._arrived[0][0] <= newest - RECEIVED_WINDOW:
+            _, size, seq = self._arrived.popleft()
+            self._arrived_seqs.discard(seq)
+            self._arrived_bytes -= size
+        if newest - self._first_arrival < RECEIVED_WINDOW:
+            return None
+        return self._arrived_bytes * 8 / RECEIVED_WINDOW
 
     def _capacity(self) -> float | None:
         if self._last is None:

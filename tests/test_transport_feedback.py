@@ -12,8 +12,11 @@ from teleop_server.link_adaptation import (
     CAPACITY_HOLD,
     CAPACITY_SHARE,
     DRAIN_MAX,
+    ESTIMATE_GROWTH,
+    OVERUSE_BACKOFF,
     QUEUE_KEPT,
     QUEUE_LIMIT,
+    RECEIVED_HEADROOM,
     RateController,
 )
 
@@ -136,6 +139,10 @@ def test_the_sender_reads_what_the_link_carries_and_its_queue_from_the_feedback(
     capacity = [r.capacity_bps for _, r in link.readings[-10:] if r.capacity_bps]
     assert capacity and all(abs(c - 8e6) < 0.1 * 8e6 for c in capacity), capacity
     assert max(r.queue_s for _, r in link.readings[-10:] if r.queue_s is not None) < 0.05
+    # What the receiver got: the 15 frames a second of 33 kB sent (3.96 Mbit/s) and their tags.
+    received = [r.received_bps for _, r in link.readings[-10:]]
+    assert all(r is not None and abs(r - 4.0e6) < 0.15 * 4.0e6 for r in received), received
+    assert link.readings[0][1].received_bps is None  # too soon to say
     link.rate = 1.6e6  # the drop
     drop = now
     for _ in range(3):
@@ -223,11 +230,40 @@ def test_a_queue_while_sending_less_than_the_link_carries_is_not_a_squeeze():
     assert rate.capacity_cap is None and rate.drains == 0
 
 
-def test_a_receiver_that_sends_feedback_and_no_remb_is_not_held_at_the_start_rate():
+def test_without_remb_the_estimate_follows_what_the_receiver_gets_as_remb_would():
+    """Chromium sends no REMB once the feedback is negotiated; the sender keeps the
+    estimate from the feedback instead: never far past what the receiver takes in (an
+    encoder with little to say gets few bits, not the maximum's worth to decode on a busy
+    receiver), growing slowly while it takes more, falling under it when a queue
+    builds, and heard from REMB where a receiver sends one."""
     rate = RateController(2_500_000, 500_000, 6_000_000)
-    rate.on_delivery(None, None, 2e6, now=1.0)
-    for k in range(20):  # clean receiver reports: the loss-based rate grows
-        rate.on_report(0.0, 20.0, now=2.0 + k)
-    assert rate.target > 2_500_000 * 1.5
-    rate.on_estimate(3_000_000)  # a receiver that does send REMB is heard
-    assert rate.target == 3_000_000
+    for k in range(20):  # a still picture: the encoder sends 400 kbit/s of its 2.5 Mbit/s
+        rate.on_delivery(None, 0.0, 0.4e6, now=1.0 + 0.05 * k, received_bps=0.4e6)
+        rate.on_report(0.0, 5.0, now=1.0 + 0.05 * k)  # no loss: the loss-based rate grows
+    assert rate.target == int(RECEIVED_HEADROOM * 0.4e6 + 10_000)
+    start, now = rate.target, 2.0
+    for _ in range(100):  # the picture moves: the receiver takes all it is sent
+        now += 0.05
+        rate.on_delivery(None, 0.0, rate.target, now=now, received_bps=rate.target)
+        rate.on_report(0.0, 5.0, now=now)
+    grown = rate.target
+    assert start * ESTIMATE_GROWTH**4 < grown <= start * ESTIMATE_GROWTH**5.1, (start, grown)
+    rate.on_delivery(None, 0.09, grown, now=now + 0.05, received_bps=0.8e6)  # a queue builds
+    assert rate.target == int(OVERUSE_BACKOFF * 0.8e6)
+    rate.on_delivery(None, 0.09, grown, now=now + 0.1, received_bps=0.7e6)  # the same queue: once
+    assert rate.target == int(OVERUSE_BACKOFF * 0.8e6)
+    rate.on_estimate(3_000_000)  # a receiver that does send REMB is heard, and only it
+    rate.on_delivery(None, 0.0, 3e6, now=now + 1.0, received_bps=0.5e6)
+    assert rate.estimate == 3_000_000
+
+
+def test_without_remb_a_drain_does_not_pass_for_a_receiver_that_wants_less():
+    """While the encoder is held the receiver gets nothing: that is the pause, not the
+    link, and the estimate does not fall to it."""
+    rate = RateController(2_500_000, 500_000, 6_000_000)
+    rate.on_delivery(None, 0.0, 2.5e6, now=1.0, received_bps=2.5e6)
+    rate.drain_until = 1.4
+    rate.on_delivery(None, 0.0, 0.5e6, now=1.5, received_bps=0.6e6)
+    assert rate.estimate == 2_500_000
+    rate.on_delivery(None, 0.0, 0.5e6, now=2.0, received_bps=0.6e6)  # long after: it does
+    assert rate.estimate == int(RECEIVED_HEADROOM * 0.6e6 + 10_000)
