@@ -306,10 +306,13 @@ class QualityLadder:
         return self.rung
 
 
-def link_quality(loss: float, rtt_ms: float | None, bps: float, minimum: float) -> str:
-    """ "good", "fair" or "poor", as the HUD shows it."""
+def link_quality(loss: float, rtt_ms: float | None, bps: float, minimum: float, sent_bps: float | None = None) -> str:
+    """ "good", "fair" or "poor", as the HUD shows it. A target at the minimum is a
+    starved encoder only where it sends about that much (`sent_bps`): a still picture
+    that needs a fraction of it keeps the estimate there on a perfect link too."""
     rtt = rtt_ms or 0.0
-    if loss > 0.05 or rtt > 300 or bps <= minimum * 1.05:
+    starved = bps <= minimum * 1.05 and (sent_bps is None or sent_bps >= 0.5 * bps)
+    if loss > 0.05 or rtt > 300 or starved:
         return "poor"
     if loss > 0.01 or rtt > 120:
         return "fair"

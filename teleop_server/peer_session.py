@@ -448,7 +448,11 @@ class PeerSession:
                         "fps": self.ladder.rung.fps if self.ladder else self.runtime.config.video.fps,
                         "scale": self.ladder.rung.scale if self.ladder else 1.0,
                         "quality": link_quality(
-                            report.fraction_lost, report.rtt_ms, target, self.runtime.config.video.bitrate_min
+                            report.fraction_lost,
+                            report.rtt_ms,
+                            target,
+                            self.runtime.config.video.bitrate_min,
+                            None if "sent_kbps" not in self.link else self.link["sent_kbps"] * 1e3,
                         ),
                         "keyframes": getattr(encoder, "keyframes", None),
                         "drains": self.rate.drains,  # pauses while an overflowed queue drained

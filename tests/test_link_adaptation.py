@@ -95,6 +95,8 @@ def test_link_quality_says_poor_on_loss_delay_or_a_starved_encoder():
     assert link_quality(0.08, 40.0, 3e6, 5e5) == "poor"
     assert link_quality(0.0, 400.0, 3e6, 5e5) == "poor"
     assert link_quality(0.0, 40.0, 5e5, 5e5) == "poor"
+    assert link_quality(0.0, 40.0, 5e5, 5e5, sent_bps=4.8e5) == "poor"  # it sends all it may
+    assert link_quality(0.0, 5.0, 5e5, 5e5, sent_bps=0.8e5) == "good"  # a still picture on a LAN
 
 
 def _frames(n, w=320, h=160):
