@@ -132,6 +132,12 @@ def test_headset_sees_the_stream_on_both_domes_and_moves_the_arm(server, browser
     invalid = {k: n for k, n in sess.rejected.items() if k not in ("pose: late", "pose: stale (older than the newest)")}
     assert sess.received["pose"] > 20 and not invalid, invalid
     assert sess.rejected.total < 0.1 * sess.received["pose"]
+    # Chromium sends transport-wide feedback and no REMB: the sender keeps the estimate
+    # from it, and the page gets not much more than the picture needs (the maximum's worth
+    # would be several times as many bits to decode on the same two cores).
+    assert sess.rate.queue_probe is not None and not sess.rate.remb_seen
+    sent_bps, video = sess.link["sent_kbps"] * 1e3, server.config.video
+    assert sess.rate.target <= max(1.05 * video.bitrate_min, 2.0 * sent_bps + 50_000), (sess.rate.target, sess.link)
 
 
 def test_desktop_fallback_shows_the_video_and_drives_arm_and_base(server, browser):
