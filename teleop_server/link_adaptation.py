@@ -165,12 +165,13 @@ class RateController:
         self.changes += self.target != before
 
     def _estimate_from_arrivals(self, received_bps: float, queue_s: float | None, now: float) -> None:
-        """What a receiver's REMB would say, kept by the sender: a queue building is the
-        link (or the receiver) taking less than is sent, and the estimate falls under
-        what got through; otherwise it grows, slowly, and never far past what the
-        receiver takes in. A busy receiver that reads its packets late looks like a queue
-        too, and then gets fewer bits to decode, as REMB gave it. While the encoder is
-        held (a drain) what arrives says nothing of the link, and the estimate waits."""
+        """What a receiver's REMB would say, kept by the sender: a queue building (told
+        where the link is slower than the sender) is the link taking less than is sent,
+        and the estimate falls under what got through; otherwise it grows, slowly, and
+        never far past what the receiver takes in, so that a picture that needs few bits
+        gets few, and a busy receiver is not handed the maximum's worth to decode. While
+        the encoder is held (a drain) what arrives says nothing of the link, and the
+        estimate waits."""
         last, self._estimated_at = self._estimated_at, now
         if queue_s is not None and queue_s > QUEUE_BUILDING:
             if now - self._overuse_at >= OVERUSE_EVERY:
