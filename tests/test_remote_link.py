@@ -222,6 +222,23 @@ def test_in_an_outage_the_robot_holds_and_moves_again_only_on_a_fresh_grip(turn)
     assert fresh_grip
 
 
+def drop_cap(link: dict, video: VideoSettings) -> float:
+    """The cap a drop test falls to: 40 % of what is being sent (at most 2 Mbit/s), so
+    that it bites on a busy machine that sends less, and above the encoder's minimum."""
+    return max(min(2e6, 0.4 * link["sent_kbps"] * 1e3), 1.5 * video.bitrate_min)
+
+
+def came_under(session, cap: float, since: float, seconds: float = 8.0) -> float | None:
+    """When the session's target first came under `cap`, watched for `seconds` from
+    `since` (the whole time, so that what follows the drop is seen to its end)."""
+    under_at = None
+    while time.time() - since < seconds:
+        if under_at is None and session.rate.target <= cap:
+            under_at = time.time()
+        time.sleep(0.05)
+    return under_at
+
+
 def test_a_bandwidth_drop_brings_the_encoder_under_the_cap_without_a_long_freeze(turn):
     """The robot's uplink falls from 8 Mbit/s to 2 while the encoder sends a grainy
     picture at up to 4 Mbit/s: its target comes under the cap within 3 s, and the
@@ -251,14 +268,10 @@ def test_a_bandwidth_drop_brings_the_encoder_under_the_cap_without_a_long_freeze
             await asyncio.sleep(3.0)
             before = dict(session.link)
             steady = gaps(c.frames, time.time() - 2.5, time.time())
-            cap = max(min(2e6, 0.4 * before["sent_kbps"] * 1e3), 1.5 * video.bitrate_min)
+            cap = drop_cap(before, video)
             drop_at = time.time()
             wan.set_link(profile("lan").capped(cap))
-            under_at = None
-            while time.time() - drop_at < 8.0:
-                if under_at is None and session.rate.target <= cap:
-                    under_at = time.time()
-                await asyncio.sleep(0.05)
+            under_at = await asyncio.to_thread(came_under, session, cap, drop_at)
             after = gaps(c.frames, drop_at, time.time())
             return before, cap, under_at, drop_at, steady, after, dict(session.link), wan.summary()
         finally:
@@ -314,14 +327,10 @@ def test_a_bandwidth_drop_freezes_the_headset_pages_picture_less_than_half_a_sec
         before = dict(session.link)
         presented = lambda since, until: [row[5] for row in list(session.frame_latency) if since <= row[5] <= until]  # noqa: E731
         steady = gaps([(None, t) for t in presented(time.time() - 2.5, time.time())], time.time() - 2.5, time.time())
-        cap = max(min(2e6, 0.4 * before["sent_kbps"] * 1e3), 1.5 * video.bitrate_min)
+        cap = drop_cap(before, video)
         drop_at = time.time()
         wan.set_link(profile("lan").capped(cap))
-        under_at = None
-        while time.time() - drop_at < 8.0:
-            if under_at is None and session.rate.target <= cap:
-                under_at = time.time()
-            time.sleep(0.05)
+        under_at = came_under(session, cap, drop_at)
         time.sleep(1.0)  # the page reports its frames in batches
         after_at = drop_at + 8.0
         frame_gaps = gaps([(None, t) for t in presented(drop_at, after_at)], drop_at, after_at)
