@@ -239,6 +239,25 @@ def came_under(session, cap: float, since: float, seconds: float = 8.0) -> float
     return under_at
 
 
+def check_the_drop(who, before, cap, drop_at, under_at, steady, frame_gaps, after, summary) -> None:
+    """What a drop must do for any receiver: the target under the cap within 3 s, the
+    freeze under 0.5 s, against the machine's own (the longest gap between frames in
+    the steady seconds before the drop, plus 0.25 s; a picture that stops coming is one
+    long gap), and the feedback saying the link had slowed."""
+    assert before["sent_kbps"] > 500, f"too little was sent to test a cap: {before}"
+    assert under_at is not None and under_at - drop_at < 3.0, (cap, before, after)
+    longest, usual = max(frame_gaps), max(steady)
+    print(
+        f"{who}: cap {cap / 1e6:.2f} Mbit/s, target under it after {under_at - drop_at:.2f} s; longest gap "
+        f"{longest * 1e3:.0f} ms after the drop, {usual * 1e3:.0f} ms before; {len(frame_gaps) - 1} frames shown "
+        f"in 8 s; uplink {summary['up']}"
+    )
+    assert longest < max(0.5, usual + 0.25), (
+        f"longest freeze {longest * 1e3:.0f} ms after the drop, {usual * 1e3:.0f} ms before"
+    )
+    assert after["capacity_cuts"] >= 1, after
+
+
 def test_a_bandwidth_drop_brings_the_encoder_under_the_cap_without_a_long_freeze(turn):
     """The robot's uplink falls from 8 Mbit/s to 2 while the encoder sends a grainy
     picture at up to 4 Mbit/s: its target comes under the cap within 3 s, and the
@@ -281,19 +300,7 @@ def test_a_bandwidth_drop_brings_the_encoder_under_the_cap_without_a_long_freeze
     eight = profile("lan").capped(8e6)
     with robot_on_a_link(turn, eight, video=video, camera="test-pattern", camera_options=camera) as (srv, wan):
         before, cap, under_at, drop_at, steady, frame_gaps, after, summary = asyncio.run(main(srv, wan))
-    assert before["sent_kbps"] > 500, f"too little was sent to test a cap: {before}"
-    assert under_at is not None and under_at - drop_at < 3.0, (cap, before, after)
-    # The freeze, against the machine's own (the longest gap between frames in the
-    # steady seconds before the drop). A picture that stops coming is one long gap.
-    longest, usual = max(frame_gaps), max(steady)
-    print(
-        f"cap {cap / 1e6:.2f} Mbit/s, target under it after {under_at - drop_at if under_at else None} s; longest gap "
-        f"{longest * 1e3:.0f} ms after the drop, {usual * 1e3:.0f} ms before; uplink {summary['up']}"
-    )
-    assert longest < max(0.5, usual + 0.25), (
-        f"longest freeze {longest * 1e3:.0f} ms after the drop, {usual * 1e3:.0f} ms before"
-    )
-    assert after["capacity_cuts"] >= 1, after  # the feedback said the link had slowed
+    check_the_drop("Python client", before, cap, drop_at, under_at, steady, frame_gaps, after, summary)
     # The cap did bite: a queue built up behind it (the feedback cuts the rate before
     # the queue overflows; where it does not, loss does after).
     assert summary["up"]["max_backlog_ms"] > 50 or summary["up"]["overflowed"] > 0, (summary, cap, before, after)
@@ -306,8 +313,8 @@ def test_a_bandwidth_drop_freezes_the_headset_pages_picture_less_than_half_a_sec
     (and no REMB) once it is negotiated, and the sender reads the squeeze from it. The
     picture the page presents (the times it reports for each frame) freezes for less
     than 500 ms, or the steady seconds' longest gap plus 0.25 s on a loaded machine.
-    Seen: the target under the cap after 0.15 to 0.20 s, the longest gap 0.27 to 0.40 s
-    (5 runs; the queue overflowing by 15 to 23 packets: Chromium's feedback comes less
+    Seen: the target under the cap after 0.10 to 0.20 s, the longest gap 0.25 to 0.45 s
+    (12 runs; the queue overflowing by 13 to 23 packets: Chromium's feedback comes less
     often than the Python client's); with REMB alone, 0.66 and 0.71 s, and 0.52 and
     0.62 s."""
     assert available() is None, available()
@@ -335,18 +342,7 @@ def test_a_bandwidth_drop_freezes_the_headset_pages_picture_less_than_half_a_sec
         after_at = drop_at + 8.0
         frame_gaps = gaps([(None, t) for t in presented(drop_at, after_at)], drop_at, after_at)
         after, summary = dict(session.link), wan.summary()
-    assert before["sent_kbps"] > 500, f"too little was sent to test a cap: {before}"
-    assert under_at is not None and under_at - drop_at < 3.0, (cap, before, after)
-    longest, usual = max(frame_gaps), max(steady)
-    print(
-        f"Chromium: cap {cap / 1e6:.2f} Mbit/s, target under it after {under_at - drop_at:.2f} s; longest gap "
-        f"{longest * 1e3:.0f} ms after the drop, {usual * 1e3:.0f} ms before; {len(frame_gaps) - 1} frames shown "
-        f"in 8 s; uplink {summary['up']}"
-    )
-    assert longest < max(0.5, usual + 0.25), (
-        f"longest freeze {longest * 1e3:.0f} ms after the drop, {usual * 1e3:.0f} ms before"
-    )
-    assert after["capacity_cuts"] >= 1, after
+    check_the_drop("Chromium", before, cap, drop_at, under_at, steady, frame_gaps, after, summary)
 
 
 def test_the_headset_page_connects_relay_only_through_turn_and_shows_the_link(turn, tmp_path):
