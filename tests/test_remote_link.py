@@ -314,7 +314,7 @@ def test_a_bandwidth_drop_freezes_the_headset_pages_picture_less_than_half_a_sec
     picture the page presents (the times it reports for each frame) freezes for less
     than 500 ms, or the steady seconds' longest gap plus 0.25 s on a loaded machine.
     Seen: the target under the cap after 0.10 to 0.20 s, the longest gap 0.25 to 0.45 s
-    (12 runs; the queue overflowing by 13 to 23 packets: Chromium's feedback comes less
+    (12 runs; the queue overflowing by up to 23 packets: Chromium's feedback comes less
     often than the Python client's); with REMB alone, 0.66 and 0.71 s, and 0.52 and
     0.62 s."""
     assert available() is None, available()
