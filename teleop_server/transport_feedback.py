@@ -217,7 +217,7 @@ class DeliveryWatch:
         self._arrived: collections.deque = collections.deque()  # (arrived, bytes, seq), latest window
         self._arrived_seqs: set[int] = set()  # those, so that a packet reported twice counts once
         self._arrived_bytes = 0
-        self._first_arrival: float | None = None
+        self._arrivals_span: tuple[float, float] | None = None  # the first and the latest arrival
         # What `queue` reads, replaced whole by each feedback: the encoder's thread reads
         # them while the network's loop writes them.
         self._base_delay: float | None = None
@@ -271,6 +271,8 @@ class DeliveryWatch:
                 self._arrived.append((arrived, size, seq))
                 self._arrived_seqs.add(seq)
                 self._arrived_bytes += size
+                span = self._arrivals_span
+                self._arrivals_span = (arrived, arrived) if span is None else (span[0], max(span[1], arrived))
             if self._latest is None or seq > self._latest[0]:
                 self._latest = (seq, sent_at, delay)
         if reported == 0:
@@ -286,16 +288,14 @@ class DeliveryWatch:
 
     def _received_bps(self) -> float | None:
         """What arrived over the receiver's last `RECEIVED_WINDOW`, by its own clock."""
-        if not self._arrived:
+        if self._arrivals_span is None:
             return None
-        newest = max(self._arrived[-1][0], self._last[2] if self._last else 0.0)
-        if self._first_arrival is None:
-            self._first_arrival = self._arrived[0][0]
+        first, newest = self._arrivals_span
         while self._arrived and self._arrived[0][0] <= newest - RECEIVED_WINDOW:
             _, size, seq = self._arrived.popleft()
             self._arrived_seqs.discard(seq)
             self._arrived_bytes -= size
-        if newest - self._first_arrival < RECEIVED_WINDOW:
+        if newest - first < RECEIVED_WINDOW:
             return None
         return self._arrived_bytes * 8 / RECEIVED_WINDOW
 

@@ -267,3 +267,16 @@ def test_without_remb_a_drain_does_not_pass_for_a_receiver_that_wants_less():
     assert rate.estimate == 2_500_000
     rate.on_delivery(None, 0.0, 0.5e6, now=2.0, received_bps=0.6e6)  # long after: it does
     assert rate.estimate == int(RECEIVED_HEADROOM * 0.6e6 + 10_000)
+
+
+def test_what_the_receiver_got_counts_a_packet_reported_twice_once():
+    """A packet that arrives after its feedback went is reported again in the next one."""
+    watch = tf.DeliveryWatch()
+    for k in range(60):  # 60 packets of 1000 bytes over 0.6 s
+        watch.on_sent(1000, 1.0 + 0.01 * k)
+    arrivals = tuple(1_000_000 + 10_000 * k + 5_000 for k in range(60))
+    first = watch.on_feedback(tf.Feedback(0, 0, arrivals), now=1.7)
+    again = watch.on_feedback(tf.Feedback(30, 1, arrivals[30:]), now=1.72)
+    expected = 50 * (1000 + tf.WIRE_OVERHEAD) * 8 / tf.RECEIVED_WINDOW  # the last half second's 50
+    assert first.received_bps == pytest.approx(expected, rel=0.03)
+    assert again.received_bps == pytest.approx(first.received_bps)
