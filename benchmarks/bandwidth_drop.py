@@ -24,10 +24,17 @@ SECRET = "bandwidth-drop-bench"
 STEADY_S, AFTER_S = 3.0, 6.0
 
 
-def _gaps(times: list[float], since: float, until: float) -> list[float]:
-    """Gaps between shown frames from `since` to `until`, the edges counted."""
+def frame_gaps(times: list[float], since: float, until: float) -> list[float]:
+    """Gaps between frames shown from `since` to `until`, the edges included: a picture
+    that stops coming is one long gap, not none."""
     t = [since] + [w for w in times if since <= w <= until] + [until]
     return list(np.diff(t))
+
+
+def drop_cap(sent_bps: float, minimum_bps: float) -> float:
+    """The cap the link falls to: 2 Mbit/s, or 40 % of what is being sent where a busy
+    machine sends less (so that it bites), and above the encoder's minimum."""
+    return max(min(2e6, 0.4 * sent_bps), 1.5 * minimum_bps)
 
 
 def one_run(turn, feedback: bool, seed: int, steady_s: float = STEADY_S, after_s: float = AFTER_S) -> dict:
@@ -73,7 +80,7 @@ def one_run(turn, feedback: bool, seed: int, steady_s: float = STEADY_S, after_s
                         await asyncio.sleep(0.1)
                     await asyncio.sleep(steady_s)
                     sent = session.link["sent_kbps"] * 1e3
-                    cap = max(min(2e6, 0.4 * sent), 1.5 * video.bitrate_min)
+                    cap = drop_cap(sent, video.bitrate_min)
                     drop = time.time()
                     wan.set_link(profile("lan").capped(cap))
                     targets = []
@@ -95,8 +102,8 @@ def one_run(turn, feedback: bool, seed: int, steady_s: float = STEADY_S, after_s
             result = asyncio.run(main())
     under = next((t for t, bps in result["targets"] if bps <= result["cap_bps"]), None)
     result["under_cap_s"] = under
-    result["longest_gap_s"] = max(_gaps(result["shown"], 0.0, after_s))
-    result["steady_longest_gap_s"] = max(_gaps(result["shown"], -steady_s + 0.5, 0.0))
+    result["longest_gap_s"] = max(frame_gaps(result["shown"], 0.0, after_s))
+    result["steady_longest_gap_s"] = max(frame_gaps(result["shown"], -steady_s + 0.5, 0.0))
     return result
 
 

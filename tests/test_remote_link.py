@@ -11,6 +11,7 @@ import pytest
 from aiortc import RTCPeerConnection
 from helpers import grip_until_engaged, local_config, only_session, relaxed_control, until, wait_for
 
+from benchmarks.bandwidth_drop import drop_cap, frame_gaps
 from clients.browser_operator import BrowserOperator, available
 from clients.python_client import TeleopClient, hand
 from netlab.impaired_link import ImpairedLink
@@ -60,10 +61,8 @@ async def stream_hand(c: TeleopClient, seconds: float, start=HAND0, step=(0.0, 0
 
 
 def gaps(frames, since: float, until: float) -> list[float]:
-    """The gaps between frames shown from `since` to `until`, the edges included: a
-    picture that stops coming is one long gap, not none."""
-    t = [since] + [when for _, when in frames if since <= when <= until] + [until]
-    return list(np.diff(t))
+    """The gaps between a client's frames (number, time shown) from `since` to `until`."""
+    return frame_gaps([when for _, when in frames], since, until)
 
 
 # -- credentials ------------------------------------------------------------------------
@@ -222,12 +221,6 @@ def test_in_an_outage_the_robot_holds_and_moves_again_only_on_a_fresh_grip(turn)
     assert fresh_grip
 
 
-def drop_cap(link: dict, video: VideoSettings) -> float:
-    """The cap a drop test falls to: 40 % of what is being sent (at most 2 Mbit/s), so
-    that it bites on a busy machine that sends less, and above the encoder's minimum."""
-    return max(min(2e6, 0.4 * link["sent_kbps"] * 1e3), 1.5 * video.bitrate_min)
-
-
 def came_under(session, cap: float, since: float, seconds: float = 8.0) -> float | None:
     """When the session's target first came under `cap`, watched for `seconds` from
     `since` (the whole time, so that what follows the drop is seen to its end)."""
@@ -239,17 +232,17 @@ def came_under(session, cap: float, since: float, seconds: float = 8.0) -> float
     return under_at
 
 
-def check_the_drop(who, before, cap, drop_at, under_at, steady, frame_gaps, after, summary) -> None:
+def check_the_drop(who, before, cap, drop_at, under_at, steady, after_gaps, after, summary) -> None:
     """What a drop must do for any receiver: the target under the cap within 3 s, the
     freeze under 0.5 s, against the machine's own (the longest gap between frames in
     the steady seconds before the drop, plus 0.25 s; a picture that stops coming is one
     long gap), and the feedback saying the link had slowed."""
     assert before["sent_kbps"] > 500, f"too little was sent to test a cap: {before}"
     assert under_at is not None and under_at - drop_at < 3.0, (cap, before, after)
-    longest, usual = max(frame_gaps), max(steady)
+    longest, usual = max(after_gaps), max(steady)
     print(
         f"{who}: cap {cap / 1e6:.2f} Mbit/s, target under it after {under_at - drop_at:.2f} s; longest gap "
-        f"{longest * 1e3:.0f} ms after the drop, {usual * 1e3:.0f} ms before; {len(frame_gaps) - 1} frames shown "
+        f"{longest * 1e3:.0f} ms after the drop, {usual * 1e3:.0f} ms before; {len(after_gaps) - 1} frames shown "
         f"in 8 s; uplink {summary['up']}"
     )
     assert longest < max(0.5, usual + 0.25), (
@@ -287,7 +280,7 @@ def test_a_bandwidth_drop_brings_the_encoder_under_the_cap_without_a_long_freeze
             await asyncio.sleep(3.0)
             before = dict(session.link)
             steady = gaps(c.frames, time.time() - 2.5, time.time())
-            cap = drop_cap(before, video)
+            cap = drop_cap(before["sent_kbps"] * 1e3, video.bitrate_min)
             drop_at = time.time()
             wan.set_link(profile("lan").capped(cap))
             under_at = await asyncio.to_thread(came_under, session, cap, drop_at)
@@ -299,8 +292,8 @@ def test_a_bandwidth_drop_brings_the_encoder_under_the_cap_without_a_long_freeze
     # A clean link but for its cap, so what moves the encoder is the cap alone.
     eight = profile("lan").capped(8e6)
     with robot_on_a_link(turn, eight, video=video, camera="test-pattern", camera_options=camera) as (srv, wan):
-        before, cap, under_at, drop_at, steady, frame_gaps, after, summary = asyncio.run(main(srv, wan))
-    check_the_drop("Python client", before, cap, drop_at, under_at, steady, frame_gaps, after, summary)
+        before, cap, under_at, drop_at, steady, after_gaps, after, summary = asyncio.run(main(srv, wan))
+    check_the_drop("Python client", before, cap, drop_at, under_at, steady, after_gaps, after, summary)
     # The cap did bite: a queue built up behind it (the feedback cuts the rate before
     # the queue overflows; where it does not, loss does after).
     assert summary["up"]["max_backlog_ms"] > 50 or summary["up"]["overflowed"] > 0, (summary, cap, before, after)
@@ -333,16 +326,17 @@ def test_a_bandwidth_drop_freezes_the_headset_pages_picture_less_than_half_a_sec
         time.sleep(3.0)
         before = dict(session.link)
         presented = lambda since, until: [row[5] for row in list(session.frame_latency) if since <= row[5] <= until]  # noqa: E731
-        steady = gaps([(None, t) for t in presented(time.time() - 2.5, time.time())], time.time() - 2.5, time.time())
-        cap = drop_cap(before, video)
+        now = time.time()
+        steady = frame_gaps(presented(now - 2.5, now), now - 2.5, now)
+        cap = drop_cap(before["sent_kbps"] * 1e3, video.bitrate_min)
         drop_at = time.time()
         wan.set_link(profile("lan").capped(cap))
         under_at = came_under(session, cap, drop_at)
         time.sleep(1.0)  # the page reports its frames in batches
         after_at = drop_at + 8.0
-        frame_gaps = gaps([(None, t) for t in presented(drop_at, after_at)], drop_at, after_at)
+        after_gaps = frame_gaps(presented(drop_at, after_at), drop_at, after_at)
         after, summary = dict(session.link), wan.summary()
-    check_the_drop("Chromium", before, cap, drop_at, under_at, steady, frame_gaps, after, summary)
+    check_the_drop("Chromium", before, cap, drop_at, under_at, steady, after_gaps, after, summary)
 
 
 def test_the_headset_page_connects_relay_only_through_turn_and_shows_the_link(turn, tmp_path):
