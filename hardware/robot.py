@@ -65,6 +65,19 @@ class ArmTiming:
     onsets: list = field(default_factory=list)  # times the arm began to move after resting
 
 
+@dataclass(frozen=True)
+class LeaseStatus:
+    """Who may command the robot's body, on a robot shared with other users (a handler's
+    tablet): ours, another client's by its name, or nobody's (owner None, not ours)."""
+
+    ours: bool
+    owner: str | None  # the holder's client name; ours when `ours`
+    lost: str = ""  # why a lease the server held stopped being its own
+
+    def snapshot(self) -> dict:
+        return {"ours": self.ours, "owner": self.owner, "lost": self.lost or None}
+
+
 class Robot(abc.ABC):
     """What the teleop server and the autonomy may ask of a robot."""
 
@@ -122,6 +135,19 @@ class Robot(abc.ABC):
     def estop(self, engaged: bool) -> None:
         """The server's e-stop latched (True) or reset (False), for a robot with an e-stop
         of its own to follow; the server has stopped the base and braked the arm already."""
+
+    def lease(self) -> LeaseStatus | None:
+        """Who holds the robot's lease now; None for a robot that is the server's alone."""
+        return None
+
+    def take_lease(self, from_owner: str | None) -> None:
+        """The operator's confirmed action: take the lease from `from_owner` (the holder the
+        operator was shown), or acquire it when free. Never called by the server itself."""
+        raise ValueError("this robot has no lease to take")
+
+    def stop_behaviour(self, why: str) -> None:
+        """End a behaviour the robot runs by itself (Spot's door behaviour) before anyone
+        commands it: the operator's take-over. A robot without such behaviours ignores it."""
 
     def fault(self) -> str | None:
         """What is wrong with the robot's own loops or link now (None: nothing), for the

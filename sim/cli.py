@@ -99,6 +99,8 @@ def _cmd_spot_api(args) -> int:
         host=args.host,
         lab_view=Path(args.lab_view) if args.lab_view else None,
         start_pose=args.start_pose,
+        serial=args.serial,
+        clock_skew=args.clock_skew,
     ).start()
     # Ctrl-C or SIGTERM stop it, also when started where SIGINT is ignored (a background
     # job); a second signal while stopping changes nothing.
@@ -106,6 +108,8 @@ def _cmd_spot_api(args) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stopping.set())
     print(f"simulated Spot API on {args.host}:{server.port}, CA {server.ca}", flush=True)
+    if args.clock_skew:
+        print(f"the robot's clock runs {args.clock_skew:+.3f} s off this machine's", flush=True)
     if args.exit_with_parent:
 
         def parent_gone() -> None:
@@ -182,6 +186,17 @@ def add_parser(sub) -> None:
         default=None,
         metavar="X,Y,YAW",
         help="where the robot stands in the lab at start (m, m, rad; default the lab's entrance)",
+    )
+    api.add_argument(
+        "--serial", default="sim-spot-0001", help="the serial number the robot id service gives (default %(default)s)"
+    )
+    api.add_argument(
+        "--clock-skew",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="the robot's clock is this many seconds ahead of this machine's (negative: behind); time sync "
+        "reports it and every end time is read in it",
     )
     api.add_argument(
         "--lab-view",

@@ -7,42 +7,29 @@ the unmodified SDK connects to it as to a robot. Behaviour follows Spot's: a com
 without the current lease is refused, a velocity command stops at its end time, an
 E-Stop endpoint that stops checking in cuts motion after its timeout (and power after
 its cut-power timeout), a lease not retained goes stale, motors must be on to move.
+
+It is not the server's alone, as a robot in the field is not: another client (a
+handler's tablet) may hold the lease first and keep it, other E-Stop endpoints share the
+configuration (a new configuration keeps the registrations of the endpoints it keeps;
+a registration fills the slot its unique id names, or a free one of its role), a robot
+command pre-empts a door behaviour in progress, and the robot's clock may be off the
+client's (`clock_skew`): every end time and stamp is in robot time.
 """
 
 from __future__ import annotations
 
 import collections
-import datetime
-import ipaddress
 import logging
 import secrets
 import threading
 import time
-from concurrent import futures
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from core.private_files import write_private
-
 log = logging.getLogger(__name__)
 
-#: The names the SDK checks on its TLS channels: the fixed authorities, and ours for the rest.
-AUTHORITIES = ("auth.spot.robot", "api.spot.robot", "id.spot.robot")
-API_AUTHORITY = "api.spot.robot"
-SERVICES = {  # name -> type, as the Directory lists them
-    "auth": "bosdyn.api.AuthService",
-    "directory": "bosdyn.api.DirectoryService",
-    "robot-id": "bosdyn.api.RobotIdService",
-    "time-sync": "bosdyn.api.TimeSyncService",
-    "lease": "bosdyn.api.LeaseService",
-    "estop": "bosdyn.api.EstopService",
-    "power": "bosdyn.api.PowerService",
-    "robot-state": "bosdyn.api.RobotStateService",
-    "robot-command": "bosdyn.api.RobotCommandService",
-    "door": "bosdyn.api.spot.DoorService",
-}
 ARM_JOINTS_SPOT = ("arm0.sh0", "arm0.sh1", "arm0.el0", "arm0.el1", "arm0.wr0", "arm0.wr1")
 GRIPPER_JOINT_SPOT = "arm0.f1x"
 GRIPPER_OPEN_RAD = 1.5708  # arm0.f1x when fully open (negative)
@@ -51,53 +38,8 @@ DOOR_STALL_AFTER = 3.0  # s of a panel not moving, short of open: the door behav
 DOOR_RAY_MISS = 1.0  # m: a search ray that ends further than this from any door finds none
 LEASE_STALE_AFTER = 5.0  # s without a retain: another client may take over, commands stop
 SUPERVISE_HZ = 100.0
-
-
-def make_tls(folder: Path) -> tuple[Path, Path, Path]:
-    """A CA and a server certificate for the Spot authorities (made once, kept): (ca, cert, key)."""
-    from cryptography import x509
-    from cryptography.hazmat.primitives import hashes, serialization
-    from cryptography.hazmat.primitives.asymmetric import ec
-    from cryptography.x509.oid import NameOID
-
-    folder = Path(folder)
-    ca_path, cert_path, key_path = folder / "ca.pem", folder / "server.pem", folder / "server.key"
-    if ca_path.exists() and cert_path.exists() and key_path.exists():
-        return ca_path, cert_path, key_path
-    folder.mkdir(parents=True, exist_ok=True, mode=0o700)
-    now = datetime.datetime.now(datetime.UTC)
-    ca_key = ec.generate_private_key(ec.SECP256R1())
-    ca_name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "teleop sim spot-api CA")])
-    ca = (
-        x509.CertificateBuilder()
-        .subject_name(ca_name)
-        .issuer_name(ca_name)
-        .public_key(ca_key.public_key())
-        .serial_number(x509.random_serial_number())
-        .not_valid_before(now - datetime.timedelta(minutes=5))
-        .not_valid_after(now + datetime.timedelta(days=3650))
-        .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
-        .sign(ca_key, hashes.SHA256())
-    )
-    key = ec.generate_private_key(ec.SECP256R1())
-    names = [x509.DNSName(n) for n in (*AUTHORITIES, "*.spot.robot", "localhost")]
-    names.append(x509.IPAddress(ipaddress.ip_address("127.0.0.1")))
-    cert = (
-        x509.CertificateBuilder()
-        .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, API_AUTHORITY)]))
-        .issuer_name(ca_name)
-        .public_key(key.public_key())
-        .serial_number(x509.random_serial_number())
-        .not_valid_before(now - datetime.timedelta(minutes=5))
-        .not_valid_after(now + datetime.timedelta(days=3650))
-        .add_extension(x509.SubjectAlternativeName(names), critical=False)
-        .sign(ca_key, hashes.SHA256())
-    )
-    pem = serialization.Encoding.PEM
-    ca_path.write_bytes(ca.public_bytes(pem))
-    cert_path.write_bytes(cert.public_bytes(pem))
-    write_private(key_path, key.private_bytes(pem, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()))
-    return ca_path, cert_path, key_path
+ESTOP_MAX_ENDPOINTS = 6  # a configuration with more is refused
+SERIAL = "sim-spot-0001"
 
 
 @dataclass
@@ -126,11 +68,13 @@ class SpotApiSim:
     """The robot's side of the Spot API over a SimRobot: leases, E-Stop, power, state,
     commands. Thread-safe: gRPC calls arrive on a pool, the supervisor runs at 100 Hz."""
 
-    def __init__(self, robot, username: str, password: str):
+    def __init__(self, robot, username: str, password: str, serial: str = SERIAL, clock_skew: float = 0.0):
         from bosdyn.api import estop_pb2
 
         self.robot = robot
         self.username, self.password = username, password
+        self.serial = serial
+        self.clock_offset = float(clock_skew)  # robot clock = this machine's + offset
         self.tokens: set[str] = set()
         self.lock = threading.RLock()
         self.clock_id = secrets.token_hex(4)
@@ -152,6 +96,8 @@ class SpotApiSim:
         self.trajectory: list[tuple[float, np.ndarray]] = []  # (robot time, arm q)
         self.arm_received: collections.deque = collections.deque(maxlen=20000)  # wall times, for the benchmark
         self.door_commands: dict[int, str] = {}  # door command id -> door
+        self.doors_active: set[int] = set()  # door commands not yet ended
+        self.doors_overridden: set[int] = set()  # ended by another command
         self.door_motion: dict[int, tuple[float, float]] = {}  # id -> (angle, when it last moved)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._supervise, name="spot-api-supervisor", daemon=True)
@@ -163,6 +109,10 @@ class SpotApiSim:
     def stop(self) -> None:
         self._stop.set()
         self._thread.join(timeout=2)
+
+    def now(self) -> float:
+        """The robot's clock: what end times and stamps are read in."""
+        return time.time() + self.clock_offset
 
     # -- the rules -------------------------------------------------------------------
     def lease_problem(self, lease) -> int | None:
@@ -239,7 +189,7 @@ class SpotApiSim:
                         self.motors_on = self.standing = False
                 elif self.lease_owner is not None and self._lease_stale():
                     self.robot.stop_base()  # a lease not retained: comms lost, the robot stops
-                self._follow_trajectory(now)
+                self._follow_trajectory(self.now())
 
     def _cut_power_timeout(self) -> float:
         times = [
@@ -271,6 +221,7 @@ class SpotApiSim:
         with self.lock:
             self.command_ids += 1
             cid = self.command_ids
+            self._preempt_doors()
             if cmd.HasField("full_body_command"):
                 fb = cmd.full_body_command
                 if fb.HasField("safe_power_off_request"):
@@ -309,6 +260,16 @@ class SpotApiSim:
                 self.commands.pop(next(iter(self.commands)))
             return rc.RobotCommandResponse.STATUS_OK, "", cid
 
+    def _preempt_doors(self) -> None:
+        """A new robot command ends a door behaviour in progress, as on the robot: the
+        panel stays where it is and the door's feedback says it was overridden."""
+        for cid in list(self.doors_active):
+            door = self.door_commands[cid]
+            self.robot.set_door(door, self.robot.door_angle(door))
+            self.doors_active.discard(cid)
+            self.doors_overridden.add(cid)
+            log.warning("door command %d (%s) pre-empted by a robot command", cid, door)
+
     def open_door(self, door_command) -> tuple[int, str, int]:
         """An OpenDoor request (its lease already checked): (status, message, command id).
         The sim takes the auto-grasp form: the search ray, in the odom frame (the sim's
@@ -335,27 +296,41 @@ class SpotApiSim:
                     best, miss = door, float(np.linalg.norm(centre - end))
             if best is None:
                 return r.STATUS_DOOR_PLANE_NOT_DETECTED, "no door where the search ray ends, within reach", 0
+            self._preempt_doors()
             self.robot.stop_base()
             self.robot.open_door(best)
             self.command_ids += 1
             self.door_commands[self.command_ids] = best
+            self.doors_active.add(self.command_ids)
             log.info("opening %s (door command %d)", best, self.command_ids)
             return r.STATUS_OK, "", self.command_ids
 
-    def door_feedback(self, command_id: int) -> int:
-        """DoorCommand.Feedback status: completed once the panel has swung most of the way."""
+    def door_feedback(self, command_id: int) -> tuple[int, int]:
+        """(DoorCommand.Feedback status, RobotCommandFeedbackStatus): completed once the
+        panel has swung most of the way; overridden once another command came."""
+        from bosdyn.api import basic_command_pb2
         from bosdyn.api.spot import door_pb2
 
         from sim.lab import DOOR_OPEN_ANGLE
 
-        f = door_pb2.DoorCommand.Feedback
+        f, c = door_pb2.DoorCommand.Feedback, basic_command_pb2.RobotCommandFeedbackStatus
         door = self.door_commands.get(command_id)
         if door is None:
-            return f.STATUS_UNKNOWN
+            return f.STATUS_UNKNOWN, c.STATUS_UNKNOWN
+        if command_id in self.doors_overridden:
+            return f.STATUS_UNKNOWN, c.STATUS_COMMAND_OVERRIDDEN
+        return self._door_status(command_id, door, DOOR_OPEN_ANGLE[door]), c.STATUS_PROCESSING
+
+    def _door_status(self, command_id: int, door: str, open_angle: float) -> int:
+        from bosdyn.api.spot import door_pb2
+
+        f = door_pb2.DoorCommand.Feedback
         if self.estopped() or not self.motors_on:
+            self.doors_active.discard(command_id)
             return f.STATUS_STALLED
         angle, now = self.robot.door_angle(door), time.time()
-        if abs(angle) > 0.8 * abs(DOOR_OPEN_ANGLE[door]):
+        if abs(angle) > 0.8 * abs(open_angle):
+            self.doors_active.discard(command_id)
             return f.STATUS_COMPLETED
         last, moved_at = self.door_motion.get(command_id, (angle, now))
         if abs(angle - last) > 0.01:
@@ -363,7 +338,10 @@ class SpotApiSim:
         self.door_motion[command_id] = (last, moved_at)
         # A panel that has stopped short (something in its way: the robot itself, if it
         # stands in the swing) is a stalled door behaviour, as on the robot.
-        return f.STATUS_STALLED if now - moved_at > DOOR_STALL_AFTER else f.STATUS_IN_PROGRESS
+        if now - moved_at > DOOR_STALL_AFTER:
+            self.doors_active.discard(command_id)
+            return f.STATUS_STALLED
+        return f.STATUS_IN_PROGRESS
 
     def _mobility(self, m) -> tuple[int, str]:
         from bosdyn.api import robot_command_pb2 as rc
@@ -379,7 +357,7 @@ class SpotApiSim:
                 return rc.RobotCommandResponse.STATUS_INVALID_REQUEST, "stand first"
             req = m.se2_velocity_request
             end = _seconds(req.end_time)
-            remaining = end - time.time()
+            remaining = end - self.now()
             if remaining <= 0:
                 return rc.RobotCommandResponse.STATUS_EXPIRED, "the command's end time has passed"
             v = req.velocity
@@ -398,7 +376,7 @@ class SpotApiSim:
             traj = a.arm_joint_move_command.trajectory
             if not traj.points:
                 return rc.RobotCommandResponse.STATUS_INVALID_REQUEST, "a trajectory needs points"
-            ref = _seconds(traj.reference_time) if traj.HasField("reference_time") else time.time()
+            ref = _seconds(traj.reference_time) if traj.HasField("reference_time") else self.now()
             points = []
             for p in traj.points:
                 q = np.array(
@@ -414,8 +392,8 @@ class SpotApiSim:
                 if not np.all(np.isfinite(q)):
                     return rc.RobotCommandResponse.STATUS_INVALID_REQUEST, "joint positions must be finite"
                 points.append((ref + _seconds(p.time_since_reference), q))
-            now = time.time()
-            self.arm_received.append(now)
+            now = self.now()
+            self.arm_received.append(time.time())
             start = (now, self.robot.state().arm_q)
             self.trajectory = [start] + [pt for pt in points if pt[0] > now] or [points[-1]]
         elif kind == "stop_request":
@@ -433,9 +411,9 @@ class SpotApiSim:
         out.power_state.motor_power_state = (
             robot_state_pb2.PowerState.STATE_ON if self.motors_on else robot_state_pb2.PowerState.STATE_OFF
         )
-        out.power_state.timestamp.CopyFrom(_ts(time.time()))
+        out.power_state.timestamp.CopyFrom(_ts(self.now()))
         ks = out.kinematic_state
-        ks.acquisition_timestamp.CopyFrom(_ts(time.time()))
+        ks.acquisition_timestamp.CopyFrom(_ts(self.now()))
         for name, q, dq in zip(ARM_JOINTS_SPOT, st.arm_q, st.arm_dq):
             j = ks.joint_states.add(name=name)
             j.position.value, j.velocity.value = float(q), float(dq)
@@ -466,405 +444,58 @@ class SpotApiSim:
             )
         return out
 
+    # -- the E-Stop configuration, shared with the robot's other users ----------------
+    def set_estop_config(self, request) -> int:
+        """SetEstopConfig (the caller holds the lock): a SetEstopConfigResponse status. The
+        endpoints the new configuration keeps (same unique id and name) stay registered,
+        so a client that adds its own slot leaves the others' stops working."""
+        from bosdyn.api import estop_pb2
 
-def _respond(response, request, context=None):
-    """Every response carries the request's header, its times and CODE_OK."""
-    from bosdyn.api import header_pb2
+        s = estop_pb2.SetEstopConfigResponse
+        if request.target_config_id != self.estop_config.unique_id:
+            return s.STATUS_INVALID_ID
+        if self.motors_on:
+            return s.STATUS_MOTORS_ON
+        if len(request.config.endpoints) > ESTOP_MAX_ENDPOINTS:
+            raise ValueError(f"an E-Stop configuration holds at most {ESTOP_MAX_ENDPOINTS} endpoints")
+        config = estop_pb2.EstopConfig()
+        config.CopyFrom(request.config)
+        config.unique_id = f"config-{secrets.token_hex(4)}"
+        kept = {}
+        for e in config.endpoints:
+            e.unique_id = e.unique_id or secrets.token_hex(8)
+            old = self.estops.get(e.unique_id)
+            if old is not None and old.endpoint.name == e.name:
+                kept[e.unique_id] = old
+        dropped = [e.endpoint.name for uid, e in self.estops.items() if uid not in kept]
+        if dropped:
+            log.warning("E-Stop configuration replaced: %s no longer registered", ", ".join(dropped))
+        self.estop_config, self.estops = config, kept
+        return s.STATUS_SUCCESS
 
-    now = _ts(time.time())
-    h = response.header
-    h.request_header.CopyFrom(request.header)
-    h.request_received_timestamp.CopyFrom(now)
-    h.response_timestamp.CopyFrom(now)
-    h.error.code = header_pb2.CommonError.CODE_OK
-    return response
+    def register_estop(self, request):
+        """RegisterEstopEndpoint (the caller holds the lock): (status, the endpoint as
+        registered). The slot is the one a unique id names (the target's or the new
+        endpoint's), else a slot of the target's role that nobody has registered in."""
+        from bosdyn.api import estop_pb2
 
-
-def _authorised(sim: SpotApiSim, context) -> None:
-    """Calls other than auth and robot id need a token the auth service gave out."""
-    import grpc
-
-    meta = dict(context.invocation_metadata())
-    token = meta.get("authorization", "").removeprefix("Bearer ").strip()
-    if token not in sim.tokens:
-        context.abort(grpc.StatusCode.UNAUTHENTICATED, "a valid token is required")
-
-
-def build_server(sim: SpotApiSim, port: int, tls_folder: Path, host: str = "127.0.0.1"):
-    """A grpc server with every simulated service, listening with TLS on host:port."""
-    import grpc
-    from bosdyn.api import (
-        auth_pb2,
-        auth_service_pb2_grpc,
-        directory_pb2,
-        directory_service_pb2_grpc,
-        estop_pb2,
-        estop_service_pb2_grpc,
-        lease_pb2,
-        lease_service_pb2_grpc,
-        power_pb2,
-        power_service_pb2_grpc,
-        robot_command_pb2,
-        robot_command_service_pb2_grpc,
-        robot_id_pb2,
-        robot_id_service_pb2_grpc,
-        robot_state_pb2,
-        robot_state_service_pb2_grpc,
-        time_sync_pb2,
-        time_sync_service_pb2_grpc,
-    )
-
-    class Auth(auth_service_pb2_grpc.AuthServiceServicer):
-        def GetAuthToken(self, request, context):
-            out = auth_pb2.GetAuthTokenResponse()
-            if request.token and request.token in sim.tokens:
-                out.status, out.token = auth_pb2.GetAuthTokenResponse.STATUS_OK, request.token
-            elif request.username == sim.username and request.password == sim.password:
-                token = secrets.token_urlsafe(24)
-                sim.tokens.add(token)
-                out.status, out.token = auth_pb2.GetAuthTokenResponse.STATUS_OK, token
-            else:
-                out.status = auth_pb2.GetAuthTokenResponse.STATUS_INVALID_LOGIN
-            return _respond(out, request)
-
-    def entries():
-        return [
-            directory_pb2.ServiceEntry(name=n, type=t, authority=API_AUTHORITY, user_token_required=True)
-            for n, t in SERVICES.items()
-        ]
-
-    class Directory(directory_service_pb2_grpc.DirectoryServiceServicer):
-        def ListServiceEntries(self, request, context):
-            _authorised(sim, context)
-            return _respond(directory_pb2.ListServiceEntriesResponse(service_entries=entries()), request)
-
-        def GetServiceEntry(self, request, context):
-            _authorised(sim, context)
-            out = directory_pb2.GetServiceEntryResponse()
-            match = [e for e in entries() if e.name == request.service_name]
-            if match:
-                out.status = directory_pb2.GetServiceEntryResponse.STATUS_OK
-                out.service_entry.CopyFrom(match[0])
-            else:
-                out.status = directory_pb2.GetServiceEntryResponse.STATUS_NONEXISTENT_SERVICE
-            return _respond(out, request)
-
-    class RobotId(robot_id_service_pb2_grpc.RobotIdServiceServicer):
-        def GetRobotId(self, request, context):
-            out = robot_id_pb2.RobotIdResponse()
-            rid = out.robot_id
-            rid.serial_number, rid.species, rid.nickname = "sim-spot-0001", "spot", "sim-spot"
-            rid.version.major_version, rid.version.minor_version = 5, 2
-            return _respond(out, request)
-
-    class TimeSync(time_sync_service_pb2_grpc.TimeSyncServiceServicer):
-        def TimeSyncUpdate(self, request, context):
-            _authorised(sim, context)
-            out = time_sync_pb2.TimeSyncUpdateResponse(clock_identifier=sim.clock_id)
-            out.state.status = time_sync_pb2.TimeSyncState.STATUS_OK
-            out.state.best_estimate.round_trip_time.FromNanoseconds(200_000)
-            out.state.best_estimate.clock_skew.FromNanoseconds(0)  # one machine, one clock
-            out.state.measurement_time.CopyFrom(_ts(time.time()))
-            out.previous_estimate.CopyFrom(out.state.best_estimate)
-            return _respond(out, request)
-
-    class Lease(lease_service_pb2_grpc.LeaseServiceServicer):
-        def _grant(self, request, out):
-            sim.lease_seq += 1
-            sim.lease_owner = request.header.client_name or "client"
-            sim.lease_retained = time.time()
-            out.status = type(out).STATUS_OK
-            out.lease.CopyFrom(sim.current_lease())
-            out.lease_owner.client_name = sim.lease_owner
-            log.info("lease %d to %s", sim.lease_seq, sim.lease_owner)
-
-        def AcquireLease(self, request, context):
-            _authorised(sim, context)
-            out = lease_pb2.AcquireLeaseResponse()
-            with sim.lock:
-                if request.resource != "body":
-                    out.status = lease_pb2.AcquireLeaseResponse.STATUS_INVALID_RESOURCE
-                elif sim.lease_owner is not None and not sim._lease_stale():
-                    out.status = lease_pb2.AcquireLeaseResponse.STATUS_RESOURCE_ALREADY_CLAIMED
-                    out.lease_owner.client_name = sim.lease_owner
-                else:
-                    self._grant(request, out)
-            return _respond(out, request)
-
-        def TakeLease(self, request, context):
-            _authorised(sim, context)
-            out = lease_pb2.TakeLeaseResponse()
-            with sim.lock:
-                if request.resource != "body":
-                    out.status = lease_pb2.TakeLeaseResponse.STATUS_INVALID_RESOURCE
-                else:
-                    self._grant(request, out)
-            return _respond(out, request)
-
-        def ReturnLease(self, request, context):
-            _authorised(sim, context)
-            out = lease_pb2.ReturnLeaseResponse()
-            with sim.lock:
-                if sim.lease_problem(request.lease) is None:
-                    sim.lease_owner = None
-                    out.status = lease_pb2.ReturnLeaseResponse.STATUS_OK
-                else:
-                    out.status = lease_pb2.ReturnLeaseResponse.STATUS_NOT_ACTIVE_LEASE
-            return _respond(out, request)
-
-        def RetainLease(self, request, context):
-            _authorised(sim, context)
-            out = lease_pb2.RetainLeaseResponse()
-            with sim.lock:
-                problem = sim.lease_problem(request.lease)
-                out.lease_use_result.status = problem or lease_pb2.LeaseUseResult.STATUS_OK
-                if problem is None:
-                    sim.lease_retained = time.time()
-                out.lease_use_result.attempted_lease.CopyFrom(request.lease)
-                out.lease_use_result.latest_known_lease.CopyFrom(sim.current_lease())
-            return _respond(out, request)
-
-        def ListLeases(self, request, context):
-            _authorised(sim, context)
-            out = lease_pb2.ListLeasesResponse()
-            with sim.lock:
-                r = out.resources.add(resource="body")
-                if sim.lease_owner is not None:
-                    r.lease.CopyFrom(sim.current_lease())
-                    r.lease_owner.client_name = sim.lease_owner
-                    r.is_stale = sim._lease_stale()
-            return _respond(out, request)
-
-    def lease_result(out, lease):
-        problem = sim.lease_problem(lease)
-        out.lease_use_result.status = problem or lease_pb2.LeaseUseResult.STATUS_OK
-        out.lease_use_result.attempted_lease.CopyFrom(lease)
-        out.lease_use_result.latest_known_lease.CopyFrom(sim.current_lease())
-        return problem is None
-
-    class Estop(estop_service_pb2_grpc.EstopServiceServicer):
-        def GetEstopConfig(self, request, context):
-            _authorised(sim, context)
-            out = estop_pb2.GetEstopConfigResponse()
-            out.request.CopyFrom(request)
-            with sim.lock:
-                out.active_config.CopyFrom(sim.estop_config)
-            return _respond(out, request)
-
-        def SetEstopConfig(self, request, context):
-            _authorised(sim, context)
-            out = estop_pb2.SetEstopConfigResponse()
-            out.request.CopyFrom(request)
-            with sim.lock:
-                if request.target_config_id != sim.estop_config.unique_id:
-                    out.status = estop_pb2.SetEstopConfigResponse.STATUS_INVALID_ID
-                elif sim.motors_on:
-                    out.status = estop_pb2.SetEstopConfigResponse.STATUS_MOTORS_ON
-                else:
-                    config = estop_pb2.EstopConfig()
-                    config.CopyFrom(request.config)
-                    config.unique_id = f"config-{secrets.token_hex(4)}"
-                    for e in config.endpoints:
-                        e.unique_id = e.unique_id or secrets.token_hex(8)
-                    sim.estop_config, sim.estops = config, {}
-                    out.status = estop_pb2.SetEstopConfigResponse.STATUS_SUCCESS
-                out.active_config.CopyFrom(sim.estop_config)
-            return _respond(out, request)
-
-        def RegisterEstopEndpoint(self, request, context):
-            _authorised(sim, context)
-            out = estop_pb2.RegisterEstopEndpointResponse()
-            out.request.CopyFrom(request)
-            with sim.lock:
-                if request.target_config_id != sim.estop_config.unique_id:
-                    out.status = estop_pb2.RegisterEstopEndpointResponse.STATUS_CONFIG_MISMATCH
-                    return _respond(out, request)
-                want = request.target_endpoint
-                slot = next(  # the slot named by its id, or else by its role (how the SDK asks)
-                    (
-                        e
-                        for e in sim.estop_config.endpoints
-                        if (want.unique_id and e.unique_id == want.unique_id)
-                        or (not want.unique_id and e.role == want.role)
-                    ),
-                    None,
-                )
-                if slot is None:
-                    out.status = estop_pb2.RegisterEstopEndpointResponse.STATUS_ENDPOINT_MISMATCH
-                    return _respond(out, request)
-                new = estop_pb2.EstopEndpoint()
-                new.CopyFrom(request.new_endpoint)
-                new.unique_id = slot.unique_id
-                slot.CopyFrom(new)
-                sim.estops[new.unique_id] = EstopState(
-                    new, time.time(), secrets.randbits(63), estop_pb2.ESTOP_LEVEL_CUT
-                )
-                out.new_endpoint.CopyFrom(new)
-                out.status = estop_pb2.RegisterEstopEndpointResponse.STATUS_SUCCESS
-            return _respond(out, request)
-
-        def DeregisterEstopEndpoint(self, request, context):
-            _authorised(sim, context)
-            out = estop_pb2.DeregisterEstopEndpointResponse()
-            out.request.CopyFrom(request)
-            with sim.lock:
-                sim.estops.pop(request.target_endpoint.unique_id, None)
-                out.status = estop_pb2.DeregisterEstopEndpointResponse.STATUS_SUCCESS
-            return _respond(out, request)
-
-        def GetEstopSystemStatus(self, request, context):
-            _authorised(sim, context)
-            out = estop_pb2.GetEstopSystemStatusResponse()
-            with sim.lock:
-                out.status.stop_level = sim.stop_level
-                for e in sim.estops.values():
-                    s = out.status.endpoints.add(stop_level=e.level)
-                    s.endpoint.CopyFrom(e.endpoint)
-            return _respond(out, request)
-
-        def EstopCheckIn(self, request, context):
-            _authorised(sim, context)
-            out = estop_pb2.EstopCheckInResponse()
-            out.request.CopyFrom(request)
-            with sim.lock:
-                e = sim.estops.get(request.endpoint.unique_id)
-                if e is None:
-                    out.status = estop_pb2.EstopCheckInResponse.STATUS_ENDPOINT_UNKNOWN
-                    return _respond(out, request)
-                from bosdyn.client.estop import response_from_challenge
-
-                correct = request.challenge == e.challenge and request.response == response_from_challenge(e.challenge)
-                if correct:
-                    e.level, e.last_check_in = request.stop_level, time.time()
-                    sim.refresh_stop_level(e.last_check_in)
-                    out.status = estop_pb2.EstopCheckInResponse.STATUS_OK
-                else:
-                    out.status = estop_pb2.EstopCheckInResponse.STATUS_INCORRECT_CHALLENGE_RESPONSE
-                e.challenge = secrets.randbits(63)
-                out.challenge = e.challenge
-            return _respond(out, request)
-
-    class Power(power_service_pb2_grpc.PowerServiceServicer):
-        def PowerCommand(self, request, context):
-            _authorised(sim, context)
-            out = power_pb2.PowerCommandResponse()
-            with sim.lock:
-                if not lease_result(out, request.lease):
-                    out.status = power_pb2.STATUS_UNKNOWN
-                elif request.request in (
-                    power_pb2.PowerCommandRequest.REQUEST_ON_MOTORS,
-                    power_pb2.PowerCommandRequest.REQUEST_ON,
-                ):
-                    if sim.estopped():
-                        out.status = power_pb2.STATUS_ESTOPPED
-                    else:
-                        sim.motors_on = True
-                        out.status = power_pb2.STATUS_SUCCESS
-                else:
-                    sim._halt()
-                    sim.motors_on = sim.standing = False
-                    out.status = power_pb2.STATUS_SUCCESS
-                sim.command_ids += 1
-                out.power_command_id = sim.command_ids
-            return _respond(out, request)
-
-        def PowerCommandFeedback(self, request, context):
-            _authorised(sim, context)
-            out = power_pb2.PowerCommandFeedbackResponse(status=power_pb2.STATUS_SUCCESS)
-            return _respond(out, request)
-
-    class RobotState(robot_state_service_pb2_grpc.RobotStateServiceServicer):
-        def GetRobotState(self, request, context):
-            _authorised(sim, context)
-            out = robot_state_pb2.RobotStateResponse()
-            with sim.lock:
-                out.robot_state.CopyFrom(sim.robot_state())
-            return _respond(out, request)
-
-    class RobotCommand(robot_command_service_pb2_grpc.RobotCommandServiceServicer):
-        def RobotCommand(self, request, context):
-            _authorised(sim, context)
-            out = robot_command_pb2.RobotCommandResponse()
-            with sim.lock:
-                if not lease_result(out, request.lease):
-                    out.status = robot_command_pb2.RobotCommandResponse.STATUS_UNKNOWN
-                    return _respond(out, request)
-                out.status, out.message, out.robot_command_id = sim.command(request.command)
-            return _respond(out, request)
-
-        def RobotCommandFeedback(self, request, context):
-            _authorised(sim, context)
-            from bosdyn.api import basic_command_pb2
-
-            out = robot_command_pb2.RobotCommandFeedbackResponse()
-            with sim.lock:
-                kind = sim.commands.get(request.robot_command_id, "")
-                sync = out.feedback.synchronized_feedback
-                if "stand_request" in kind:
-                    sync.mobility_command_feedback.stand_feedback.status = (
-                        basic_command_pb2.StandCommand.Feedback.STATUS_IS_STANDING
-                        if sim.standing
-                        else basic_command_pb2.StandCommand.Feedback.STATUS_IN_PROGRESS
-                    )
-                    sync.mobility_command_feedback.status = (
-                        basic_command_pb2.RobotCommandFeedbackStatus.STATUS_PROCESSING
-                    )
-                if "sit_request" in kind:
-                    sync.mobility_command_feedback.sit_feedback.status = (
-                        basic_command_pb2.SitCommand.Feedback.STATUS_IS_SITTING
-                    )
-                    sync.mobility_command_feedback.status = (
-                        basic_command_pb2.RobotCommandFeedbackStatus.STATUS_PROCESSING
-                    )
-            return _respond(out, request)
-
-        def ClearBehaviorFault(self, request, context):
-            _authorised(sim, context)
-            out = robot_command_pb2.ClearBehaviorFaultResponse(
-                status=robot_command_pb2.ClearBehaviorFaultResponse.STATUS_CLEARED
-            )
-            return _respond(out, request)
-
-    from bosdyn.api import basic_command_pb2
-    from bosdyn.api.spot import door_pb2, door_service_pb2_grpc
-
-    class Door(door_service_pb2_grpc.DoorServiceServicer):
-        def OpenDoor(self, request, context):
-            _authorised(sim, context)
-            out = door_pb2.OpenDoorCommandResponse()
-            with sim.lock:
-                if not lease_result(out, request.lease):
-                    out.status = door_pb2.OpenDoorCommandResponse.STATUS_UNKNOWN
-                    return _respond(out, request)
-                out.status, out.message, out.door_command_id = sim.open_door(request.door_command)
-            return _respond(out, request)
-
-        def OpenDoorFeedback(self, request, context):
-            _authorised(sim, context)
-            out = door_pb2.OpenDoorFeedbackResponse()
-            with sim.lock:
-                out.feedback.status = sim.door_feedback(request.door_command_id)
-            out.status = basic_command_pb2.RobotCommandFeedbackStatus.STATUS_PROCESSING
-            return _respond(out, request)
-
-    ca, cert, key = make_tls(tls_folder)
-    server = grpc.server(futures.ThreadPoolExecutor(max_workers=16))
-    for servicer, add in (
-        (Auth(), auth_service_pb2_grpc.add_AuthServiceServicer_to_server),
-        (Directory(), directory_service_pb2_grpc.add_DirectoryServiceServicer_to_server),
-        (RobotId(), robot_id_service_pb2_grpc.add_RobotIdServiceServicer_to_server),
-        (TimeSync(), time_sync_service_pb2_grpc.add_TimeSyncServiceServicer_to_server),
-        (Lease(), lease_service_pb2_grpc.add_LeaseServiceServicer_to_server),
-        (Estop(), estop_service_pb2_grpc.add_EstopServiceServicer_to_server),
-        (Power(), power_service_pb2_grpc.add_PowerServiceServicer_to_server),
-        (RobotState(), robot_state_service_pb2_grpc.add_RobotStateServiceServicer_to_server),
-        (RobotCommand(), robot_command_service_pb2_grpc.add_RobotCommandServiceServicer_to_server),
-        (Door(), door_service_pb2_grpc.add_DoorServiceServicer_to_server),
-    ):
-        add(servicer, server)
-    creds = grpc.ssl_server_credentials([(key.read_bytes(), cert.read_bytes())])
-    bound = server.add_secure_port(f"{host}:{port}", creds)
-    return server, bound, ca
+        r = estop_pb2.RegisterEstopEndpointResponse
+        if request.target_config_id != self.estop_config.unique_id:
+            return r.STATUS_CONFIG_MISMATCH, None
+        want, ids = request.target_endpoint, {request.target_endpoint.unique_id, request.new_endpoint.unique_id} - {""}
+        slots = self.estop_config.endpoints
+        slot = next((e for e in slots if e.unique_id in ids), None)
+        if slot is None and not ids:
+            slot = next((e for e in slots if e.role == want.role and e.unique_id not in self.estops), None)
+        if slot is None:
+            return r.STATUS_ENDPOINT_MISMATCH, None
+        new = estop_pb2.EstopEndpoint()
+        new.CopyFrom(request.new_endpoint)
+        new.unique_id = slot.unique_id
+        slot.CopyFrom(new)
+        self.estops[new.unique_id] = EstopState(new, time.time(), secrets.randbits(63), estop_pb2.ESTOP_LEVEL_CUT)
+        log.info("E-Stop endpoint %s registered", new.name)
+        return r.STATUS_SUCCESS, new
 
 
 class SpotApiServer:
@@ -879,13 +510,16 @@ class SpotApiServer:
         host: str = "127.0.0.1",
         lab_view: Path | None = None,
         start_pose: tuple[float, float, float] | None = None,
+        serial: str = SERIAL,
+        clock_skew: float = 0.0,
     ):
         from hardware import description as desc
         from sim.lab import ROBOT_START
         from sim.robot import SimRobot
+        from sim.spot_api_services import build_server
 
         self.robot = SimRobot(base_pose=start_pose or ROBOT_START, arm_q=desc.ARM_READY)
-        self.sim = SpotApiSim(self.robot, username, password)
+        self.sim = SpotApiSim(self.robot, username, password, serial=serial, clock_skew=clock_skew)
         self.tls_folder = Path(tls_folder) if tls_folder else Path.home() / ".config" / "teleop" / "spot-api-tls"
         self.server, self.port, self.ca = build_server(self.sim, port, self.tls_folder, host)
         self.lab_view = None

@@ -26,6 +26,7 @@ class SpotApiProcess:
         credentials: dict[str, str],
         lab_view: Path | None = None,
         start_pose: tuple[float, float, float] | None = None,
+        extra_args: tuple[str, ...] = (),
     ):
         self.timing_path = state_dir / "spot-api-timing.json"
         self.log_path = state_dir / "spot-api.log"
@@ -36,6 +37,7 @@ class SpotApiProcess:
             cmd += ["--lab-view", str(lab_view)]
         if start_pose is not None:
             cmd += ["--start-pose", ",".join(f"{v:.6f}" for v in start_pose)]
+        cmd += list(extra_args)
         self.log = open(self.log_path, "w+")
         self.proc = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT, env=env)
         deadline = time.time() + 60

@@ -6,6 +6,13 @@ robot takes (the base as a velocity with an end time, so the robot stops by itse
 when commands stop; the arm as a short joint trajectory; the gripper on change),
 while a state thread keeps the newest robot state. Every SDK error becomes a fault
 the server shows the operator, and a hold, never a crash.
+
+The robot is shared: its lease is acquired, never taken, and a lease another client
+holds stays theirs until the operator takes it (`spot.lease`); the server's E-Stop
+joins the robot's others and asserts the stop it wants on every reconnect
+(`spot.estop`); while the robot's own door behaviour runs nothing else is sent; the
+robot is who it should be and its certificate is explained when it is not
+(`spot.identity`); one time sync runs for the backend's life, re-checked every second.
 """
 
 from __future__ import annotations
@@ -23,7 +30,10 @@ import numpy as np
 
 from core.ratelog import RateLimitedLog
 from hardware import description as desc
-from hardware.robot import ArmTiming, LocalGrid, PerceptionEvent, Robot, RobotState
+from hardware.robot import ArmTiming, LeaseStatus, LocalGrid, PerceptionEvent, Robot, RobotState
+from spot.estop import EstopNotRegistered, SpotEstop
+from spot.identity import RobotIdentityError, check_serial, explain_connect_error
+from spot.lease import SpotLease
 
 log = logging.getLogger(__name__)
 rate_log = RateLimitedLog(log)
@@ -35,6 +45,7 @@ USERNAME_VAR, PASSWORD_VAR = "SPOT_USERNAME", "SPOT_PASSWORD"
 RECONNECT_AFTER = 1.0  # s of failing state reads: the connection is gone
 RECONNECT_EVERY = 2.0  # s between reconnection attempts
 DOOR_TIMEOUT = 45.0  # s for the door behaviour to report the door open
+LEASE_LOOK_EVERY = 1.0  # s between looks at who holds a lease that is not ours
 
 
 @dataclass(frozen=True)
@@ -46,7 +57,9 @@ class SpotConfig:
     port: int = 0  # 0: the robot's standard secure port
     ca: str = ""  # a CA to trust besides Boston Dynamics' own (the sim's, say)
     client_name: str = "teleop"
+    serial: str = ""  # the robot's serial number, pinned: another robot at this address is refused
     estop_timeout: float = 5.0  # s without a check-in: the robot settles, then cuts power
+    time_sync_every: float = 1.0  # s between time-sync updates: a robot clock that jumps is caught in seconds
     command_rate_hz: float = 25.0  # base and arm commands sent to the robot
     state_rate_hz: float = 50.0
     arm_lookahead: float = 0.12  # s: each arm trajectory reaches the newest target in this time
@@ -93,7 +106,17 @@ class SpotRobot(Robot):
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self.powered = False
-        self.robot = self.lease_keepalive = self.estop_keepalive = None
+        self.robot = None  # the SDK's robot: one for the backend's life, and one time-sync thread
+        self.serial = ""
+        self.connected = False
+        self.lease_holder: SpotLease | None = None
+        self.estop_link = SpotEstop(config.client_name, config.estop_timeout)
+        self._motors_on = False  # as the robot's state last said
+        # The gripper wish when the lease or the link went: not sent again until it changes,
+        # so that an object in the gripper stays held whatever the wish was meanwhile.
+        self._gripper_hold: tuple[bool, float | None] = (False, None)
+        self._had_lease = False  # at the last look: a lease that goes is seen once
+        self._time_synced = False
 
     @classmethod
     def from_config(cls, config: SpotConfig) -> SpotRobot:
@@ -102,10 +125,9 @@ class SpotRobot(Robot):
 
     # -- lifecycle -------------------------------------------------------------------
     def start(self) -> None:
-        """Connect: authenticate, time sync, register the E-Stop endpoint, take the lease.
-        Powering on and standing wait for the operator (`set_power(True)`)."""
-        self._connect()
-        self._read_state()  # the real arm, before the control loop holds it anywhere
+        """Connect: the robot's identity, authenticate, time sync, join the E-Stop, acquire
+        the lease if free. Powering on and standing wait for the operator (`set_power(True)`)."""
+        self._connect()  # reads the real arm before the control loop holds it anywhere
         self._stop.clear()
         self._threads = [
             threading.Thread(target=self._send_loop, name="spot-commands", daemon=True),
@@ -114,51 +136,76 @@ class SpotRobot(Robot):
         for t in self._threads:
             t.start()
 
-    def _connect(self) -> None:
+    def _sdk_robot(self):
         import bosdyn.client
-        from bosdyn.client.estop import EstopClient, EstopEndpoint, EstopKeepAlive
-        from bosdyn.client.lease import LeaseClient, LeaseKeepAlive
+
+        if self.robot is None:
+            cfg = self.config
+            sdk = bosdyn.client.create_standard_sdk(cfg.client_name, cert_resource_glob=cfg.ca or None)
+            robot = sdk.create_robot(cfg.hostname)
+            if cfg.port:
+                robot.update_secure_channel_port(cfg.port)
+            self.robot = robot
+        return self.robot
+
+    def _connect(self) -> None:
+        """Who the robot is (before any credential), authenticate, time sync; the E-Stop
+        first, at the level the server wants; then the lease, acquired if free."""
+        from bosdyn.client.estop import EstopClient
+        from bosdyn.client.lease import LeaseClient
 
         cfg = self.config
-        sdk = bosdyn.client.create_standard_sdk(cfg.client_name, cert_resource_glob=cfg.ca or None)
-        robot = sdk.create_robot(cfg.hostname)
-        if cfg.port:
-            robot.update_secure_channel_port(cfg.port)
-        robot.authenticate(self._username, self._password)
-        robot.time_sync.wait_for_sync(timeout_sec=10)
-        endpoint = EstopEndpoint(
-            robot.ensure_client(EstopClient.default_service_name), cfg.client_name, cfg.estop_timeout
-        )
-        endpoint.force_simple_setup()
-        endpoint.allow()  # released now, not on the keepalive's first round: power may follow at once
-        self.estop_keepalive = EstopKeepAlive(endpoint)
-        self.lease_client = robot.ensure_client(LeaseClient.default_service_name)
-        self.lease_client.take()
-        self.lease_keepalive = LeaseKeepAlive(
-            self.lease_client, must_acquire=False, return_at_exit=True, on_failure_callback=self._lease_failed
-        )
-        self.robot = robot
-        self._arm_sent = self._gripper_sent = None
+        robot = self._sdk_robot()
+        try:
+            self.serial = check_serial(robot, cfg.serial)
+            robot.authenticate(self._username, self._password)
+            robot.start_time_sync(cfg.time_sync_every)  # restarts the one thread if a lost link ended it
+            self._time_synced = True
+            robot.time_sync.wait_for_sync(timeout_sec=10)
+        except RobotIdentityError:
+            raise
+        except Exception as e:
+            why = explain_connect_error(e, cfg.hostname, cfg.ca)
+            if why is not None:
+                raise RobotIdentityError(why) from e
+            raise
+        self._read_state()
+        try:
+            self.estop_link.register(robot.ensure_client(EstopClient.default_service_name), self._motors_on)
+        except EstopNotRegistered as e:
+            log.error("Spot: %s", e)
+        self.estop_link.start()
+        if self.lease_holder is None:
+            self.lease_holder = SpotLease(robot.ensure_client(LeaseClient.default_service_name), cfg.client_name)
+        self._had_lease = self.lease_holder.connect()
+        self._arm_sent = None
+        self.connected = True
         self._fault = None
+        lease = self.lease_holder.status()
         log.info(
-            "connected to Spot at %s: lease taken, E-Stop endpoint registered (%.0f s)", cfg.hostname, cfg.estop_timeout
+            "connected to Spot %s at %s: %s; E-Stop %s",
+            self.serial,
+            cfg.hostname,
+            "lease acquired" if lease.ours else f"the lease is {lease.owner}'s",
+            "registered" if self.estop_link.registered else self.estop_link.problem,
         )
 
     def _drop_connection(self, why: str) -> None:
-        """The robot's API is gone: forget the session (its lease and E-Stop died with it)."""
+        """The robot's API is gone: nothing is sent until it answers again. The lease and
+        E-Stop check-ins go on trying, so a short drop keeps both."""
         self.powered = False  # a robot that comes back is powered on again only by the operator
-        with self._lock:  # nor does it get the wishes from before: the control loop says anew
+        self._forget_wishes()
+        self.connected = False
+        self._fault = f"connection lost: {why}"
+        log.error("Spot: %s; reconnecting", self._fault)
+
+    def _forget_wishes(self) -> None:
+        """The control loop says anew after a lost link or lease: no arm target from before,
+        and the gripper stays as it is until its wish changes."""
+        with self._lock:
+            self._gripper_hold = (True, self._gripper)
             self._arm_q = self._gripper = None
             self._state_known = False
-        self._fault = f"connection lost: {why}"
-        for keepalive in (self.lease_keepalive, self.estop_keepalive):
-            if keepalive is not None:
-                try:
-                    keepalive.shutdown()
-                except Exception:
-                    pass
-        self.lease_keepalive = self.estop_keepalive = None
-        log.error("Spot: %s; reconnecting", self._fault)
 
     def stop(self) -> None:
         """Sit and power off if powered, stop sending, return the lease, leave the E-Stop."""
@@ -172,22 +219,24 @@ class SpotRobot(Robot):
         for t in self._threads:
             t.join(timeout=2)
         self._threads = []
-        if self.lease_keepalive is not None:
-            self.lease_keepalive.shutdown()  # returns the lease
-            self.lease_keepalive = None
-        if self.estop_keepalive is not None:
-            self.estop_keepalive.shutdown()
-            self.estop_keepalive = None
-
-    def _lease_failed(self, err) -> None:
-        self._fault = f"the lease was lost ({type(err).__name__}): another client may have taken the robot"
-        rate_log.warning("lease", "%s", self._fault)
+        if self.lease_holder is not None:
+            self.lease_holder.release()  # the other users may have it
+        self.estop_link.shutdown()  # leaves the configuration: the others' stops alone decide
+        if self._time_synced:
+            self.robot.time_sync.stop()
 
     # -- the operator's explicit actions -----------------------------------------------
     def set_power(self, on: bool) -> None:
         """Power on and stand, or sit and power off: only on the operator's request."""
         from bosdyn.client.robot_command import RobotCommandBuilder, RobotCommandClient, blocking_stand
 
+        if self.robot is None or not self.connected:
+            raise ValueError("the robot is not reachable")
+        lease = self.lease()
+        if lease is not None and not lease.ours:
+            raise ValueError(f"the lease is {lease.owner or 'free'}: take it first (the operator's action)")
+        if on and not self.estop_link.registered:
+            raise ValueError(f"power on refused: the server's E-Stop is not registered ({self.estop_link.problem})")
         command = self.robot.ensure_client(RobotCommandClient.default_service_name)
         if on:
             self.robot.power_on(timeout_sec=20)
@@ -202,18 +251,44 @@ class SpotRobot(Robot):
             self.robot.power_off(cut_immediately=False, timeout_sec=20)
 
     def estop(self, engaged: bool) -> None:
-        """The project's e-stop on the robot's own: settle, then cut power; allow on reset."""
-        if self.estop_keepalive is None:
-            return
-        try:
-            if engaged:
-                self.estop_keepalive.settle_then_cut()
-                self.powered = False
-            else:
-                self.estop_keepalive.allow()
-        except Exception as e:
-            self._fault = f"E-Stop: {e}"
-            log.error("E-Stop endpoint: %s", e)
+        """The project's e-stop on the robot's own: settle, then cut power; allow on reset.
+        Remembered while the robot is unreachable, and asserted first when it is back."""
+        if engaged:
+            self.powered = False
+        self.estop_link.want(engaged)
+
+    def lease(self) -> LeaseStatus | None:
+        if self.lease_holder is None:
+            return LeaseStatus(False, None, "not connected")
+        return self.lease_holder.status()
+
+    def take_lease(self, from_owner: str | None) -> None:
+        """The operator's confirmed action: the lease taken from `from_owner`, or acquired.
+        The robot is then unpowered to the server until the operator powers it."""
+        if self.lease_holder is None or not self.connected:
+            raise ValueError("the robot is not reachable")
+        self._forget_wishes()
+        self.powered = False
+        self.lease_holder.take(from_owner)
+        self._had_lease = True
+        log.warning("Spot: the lease is the server's again (the operator's action, from %s)", from_owner or "nobody")
+
+    def stop_behaviour(self, why: str) -> None:
+        """A door behaviour in progress is stopped by a stop command before anyone drives."""
+        from bosdyn.client.robot_command import RobotCommandBuilder, RobotCommandClient
+
+        with self._lock:
+            running = [d for d, p in self._doors.items() if p == "opening"]
+            for d in running:
+                self._doors[d] = f"failed: stopped ({why})"
+        if running and self.robot is not None and self.lease_holder is not None and self.lease_holder.ours:
+            client = self.robot.ensure_client(RobotCommandClient.default_service_name)
+            client.robot_command(RobotCommandBuilder.stop_command())
+            log.warning("Spot: door behaviour for %s stopped: %s", ", ".join(running), why)
+
+    def behaviour_running(self) -> bool:
+        with self._lock:
+            return any(p == "opening" for p in self._doors.values())
 
     # -- commands (the control loop's thread; never blocks) ----------------------------
     def command_base(self, v_x: float, v_y: float, yaw_rate: float, timeout: float | None = None) -> None:
@@ -246,7 +321,17 @@ class SpotRobot(Robot):
         return self._state
 
     def fault(self) -> str | None:
-        return self._fault
+        """The link first; then an E-Stop that could not join, and a lease not the server's."""
+        if self._fault:
+            return self._fault
+        if not self.estop_link.registered:
+            return f"E-Stop: {self.estop_link.problem}"
+        lease = self.lease()
+        if lease is not None and not lease.ours:
+            if lease.owner:
+                return f"the lease is held by {lease.owner}: the robot holds (take the lease to drive)"
+            return "the lease is free: acquire it to drive" + (f" (lost: {lease.lost})" if lease.lost else "")
+        return None
 
     def arm_timing(self) -> ArmTiming:
         """When the control loop asked for each arm target and when the robot accepted the
@@ -283,11 +368,14 @@ class SpotRobot(Robot):
             return self._doors.get(door_id, "failed: never asked to open")
 
     def _open_door(self, door_id: str, position: list[float]) -> None:
+        from bosdyn.api import basic_command_pb2
         from bosdyn.api.spot import door_pb2
         from bosdyn.client.door import DoorClient
 
         def done(progress: str) -> None:
             with self._lock:
+                if self._doors.get(door_id) != "opening":
+                    return  # stopped meanwhile: that says why
                 self._doors[door_id] = progress
             log.info("door %s: %s", door_id, progress)
 
@@ -315,12 +403,16 @@ class SpotRobot(Robot):
         deadline = time.time() + DOOR_TIMEOUT
         while time.time() < deadline and not self._stop.is_set():
             try:
-                status = client.open_door_feedback(
+                reply = client.open_door_feedback(
                     door_pb2.OpenDoorFeedbackRequest(door_command_id=response.door_command_id)
-                ).feedback.status
+                )
             except Exception as e:
                 done(f"failed: {type(e).__name__}: {e}")
                 return
+            if reply.status == basic_command_pb2.RobotCommandFeedbackStatus.STATUS_COMMAND_OVERRIDDEN:
+                done("failed: another command pre-empted the door behaviour")
+                return
+            status = reply.feedback.status
             if status == feedback.STATUS_COMPLETED:
                 done("open")
                 return
@@ -341,8 +433,12 @@ class SpotRobot(Robot):
                 base, base_stop, arm, grip = self._base, self._base_stop, self._arm_q, self._gripper
                 arm_at = self._arm_q_at
                 self._base_stop = False
-            if not self.powered or self.robot is None:
+            if not self.powered or not self.connected or self.robot is None:
                 continue
+            if self.lease_holder is None or not self.lease_holder.ours:
+                continue  # another client's robot now: nothing from here
+            if self.behaviour_running():
+                continue  # the robot's own door behaviour: a command would pre-empt it
             if not self._state_known:
                 arm = grip = None
             try:
@@ -371,6 +467,11 @@ class SpotRobot(Robot):
                     client.robot_command(cmd)
                     self._arm_sent = arm
                     self.arm_applied.append((arm_at, time.time()))
+                held, held_wish = self._gripper_hold
+                if grip is not None and held and grip == held_wish:
+                    grip = None  # the wish from before the loss: the gripper stays as it is
+                elif grip is not None and held:
+                    self._gripper_hold = (False, None)
                 if grip is not None and grip != self._gripper_sent:
                     client.robot_command(RobotCommandBuilder.claw_gripper_open_fraction_command(grip))
                     self._gripper_sent = grip
@@ -389,6 +490,7 @@ class SpotRobot(Robot):
         proto = client.get_robot_state(timeout=1.0)
         self._state = _state_from_proto(proto, self._state)
         self._state_known = True
+        self._motors_on = proto.power_state.motor_power_state == robot_state_pb2.PowerState.STATE_ON
         if self.powered and proto.power_state.motor_power_state == robot_state_pb2.PowerState.STATE_OFF:
             # Cut by the robot itself (its E-Stop after missed check-ins, its comms-loss
             # behaviour, a hardware stop): nothing moves until the operator powers it again.
@@ -398,15 +500,20 @@ class SpotRobot(Robot):
 
     def _state_loop(self) -> None:
         """The newest state at its rate; a robot silent for RECONNECT_AFTER is reconnected
-        to, every RECONNECT_EVERY, until it answers."""
+        to, every RECONNECT_EVERY, until it answers; the lease and E-Stop looked after."""
 
         period = 1.0 / self.config.state_rate_hz
         failing_since = None
+        looked_at = 0.0
         while not self._stop.wait(period):
-            if self.lease_keepalive is None:  # lost: try again
+            if not self.connected:  # lost: try again
                 try:
                     self._connect()
                     failing_since = None
+                except RobotIdentityError as e:
+                    self._fault = str(e)
+                    rate_log.error("identity", "Spot: %s", e)
+                    self._stop.wait(RECONNECT_EVERY)
                 except Exception as e:
                     self._fault = f"connection lost: reconnecting ({type(e).__name__})"
                     self._stop.wait(RECONNECT_EVERY)
@@ -416,12 +523,37 @@ class SpotRobot(Robot):
                 failing_since = None
                 if self._fault and self._fault.startswith("state"):
                     self._fault = None
+                now = time.monotonic()
+                if now - looked_at >= LEASE_LOOK_EVERY:
+                    looked_at = now
+                    self._look_after_lease_and_estop()
             except Exception as e:
                 self._fault = f"state: {type(e).__name__}: {e}"
                 rate_log.warning("state", "Spot state failed: %s", e)
                 failing_since = failing_since or time.monotonic()
                 if time.monotonic() - failing_since > RECONNECT_AFTER:
                     self._drop_connection(type(e).__name__)
+
+    def _look_after_lease_and_estop(self) -> None:
+        """A lease gone to another client: the server holds, forgets its wishes and never
+        takes it back by itself; an E-Stop that could not join tries again."""
+        from bosdyn.client.estop import EstopClient
+
+        holder = self.lease_holder
+        if holder is not None:
+            holder.refresh()
+            was_ours, self._had_lease = self._had_lease, holder.ours
+            if was_ours and not holder.ours:
+                self.powered = False
+                self._forget_wishes()
+                if self._fault and self._fault.startswith("command"):
+                    self._fault = None  # refused for the lease: the lease says it now
+                log.error("Spot: the lease is gone (%s holds it): the robot holds", holder.status().owner or "nobody")
+        if not self.estop_link.registered and self.robot is not None:
+            try:
+                self.estop_link.register(self.robot.ensure_client(EstopClient.default_service_name), self._motors_on)
+            except EstopNotRegistered as e:
+                rate_log.warning("estop-join", "Spot: %s", e)
 
 
 def _arm_limits() -> tuple[float, float]:

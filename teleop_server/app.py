@@ -26,7 +26,7 @@ from urllib.parse import urlencode
 from fastapi import Depends, FastAPI, HTTPException, Request
 from fastapi.responses import JSONResponse, RedirectResponse, Response, StreamingResponse
 from fastapi.staticfiles import StaticFiles
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field
 
 from teleop_server import ice
 from teleop_server.config import ServerConfig
@@ -83,6 +83,15 @@ class PowerRequest(BaseModel):
     """Power on and stand (true), or sit and power off (false)."""
 
     on: bool
+
+
+class LeaseRequest(BaseModel):
+    """Take the lease from the client named (as shown), or acquire it when free (null)."""
+
+    model_config = ConfigDict(populate_by_name=True)
+
+    from_: str | None = Field(default=None, alias="from", max_length=128)
+    confirm: str = Field(default="", max_length=32)
 
 
 class RedactTokens(logging.Filter):
@@ -287,9 +296,11 @@ def create_app(config: ServerConfig, runtime: TeleopRuntime | None = None) -> Fa
     async def health():
         rt = holder.get("rt")
         faults = rt.faults if rt is not None else {"server": "starting"}
+        lease = rt.robot.lease() if rt is not None else None
+        shared = {} if lease is None else {"lease": lease.snapshot()}  # who holds a shared robot
         if faults:
-            return JSONResponse({"ok": False, "faults": faults}, status_code=503)
-        return {"ok": True}
+            return JSONResponse({"ok": False, "faults": faults} | shared, status_code=503)
+        return {"ok": True} | shared
 
     @app.get("/api/status")
     async def status(rt: TeleopRuntime = Depends(reader)):
@@ -362,6 +373,19 @@ def create_app(config: ServerConfig, runtime: TeleopRuntime | None = None) -> Fa
         except PermissionError as e:
             raise HTTPException(409, str(e)) from None
         except Exception as e:  # the robot refused: say why
+            raise HTTPException(502, f"the robot refused: {type(e).__name__}: {e}") from None
+
+    @app.post("/api/robot/lease", status_code=204)
+    async def take_lease(req: LeaseRequest, request: Request, rt: TeleopRuntime = Depends(operator)):
+        """Take a shared robot's lease from the client the operator was shown (`from`), or
+        acquire it when free (`from` null): a person's confirmed action, never the server's."""
+        if req.confirm != "take the lease":
+            raise HTTPException(422, 'taking the lease is confirmed: "confirm": "take the lease"')
+        try:
+            await rt.take_lease(req.from_, f"API ({request.state.credential})")
+        except ValueError as e:  # changed hands meanwhile, or no lease on this robot
+            raise HTTPException(409, str(e)) from None
+        except Exception as e:
             raise HTTPException(502, f"the robot refused: {type(e).__name__}: {e}") from None
 
     from sgraph_link.api import make_router

@@ -132,6 +132,8 @@ class AutonomyLink:
         self.runtime.broadcast({"type": "authority", "event": t.event, "reason": t.reason} | self.snapshot())
         if t.before.commander == OPERATOR and t.after.commander != OPERATOR:
             self.runtime.robot.stop_base()  # the operator's last base command must not run on
+        if t.after.commander == OPERATOR and t.before.commander != OPERATOR:
+            self.runtime.stop_robot_behaviour("the operator took over")  # a door behaviour ends first
 
     def snapshot(self) -> dict:
         """The authority and the autonomy's intent for the HUD and the API; cached for

@@ -202,6 +202,7 @@ class ConsoleHub:
                 "hold": c.hold_reason,
                 "holder": rt.sessions[rt.arbiter.holder].name if rt.arbiter.holder in rt.sessions else None,
                 "faults": dict(rt.faults),
+                "lease": None if (lease := rt.robot.lease()) is None else lease.snapshot(),
             },
         }
         view = None

@@ -35,6 +35,7 @@ CONTROL_TYPES = frozenset(
         "estop",
         "reset",
         "power",
+        "lease",
         "hello",
     }
 )
@@ -235,6 +236,10 @@ def parse_control(raw) -> ControlMessage:
     elif kind == "power":
         if not isinstance(msg.get("on"), bool):
             raise MessageError('power needs "on": true or false')
+    elif kind == "lease":
+        owner = msg.get("from")
+        if owner is not None and (not isinstance(owner, str) or not 0 < len(owner) <= 128):
+            raise MessageError('lease needs "from": the holder the operator was shown (a name), or null when free')
     elif kind == "select_job":
         if not isinstance(msg.get("job"), str) or len(msg["job"]) > 128:
             raise MessageError("job must be an id")

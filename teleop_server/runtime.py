@@ -9,7 +9,6 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import logging
-import os
 import sys
 import time
 
@@ -398,6 +397,19 @@ class TeleopRuntime:
         future.add_done_callback(lambda f: f.exception() and log.error("%s failed: %s", fn.__name__, f.exception()))
         return future
 
+    async def take_lease(self, from_owner: str | None, by: str) -> None:
+        """The operator's confirmed take of a shared robot's lease from `from_owner` (the
+        holder the operator was shown), or its acquiring once free: never the server's own."""
+        if self.robot.lease() is None:
+            raise ValueError("this robot has no lease")
+        log.warning("lease: %s takes it from %s", by, from_owner or "nobody (free)")
+        await asyncio.get_running_loop().run_in_executor(None, self.robot.take_lease, from_owner)
+        self.broadcast({"type": "lease", "by": by} | self.robot.lease().snapshot())
+
+    def stop_robot_behaviour(self, why: str) -> None:
+        """The robot's own behaviour (a door) ends before the operator commands."""
+        self._off_loop(self.robot.stop_behaviour, why)
+
     async def set_power(self, on: bool, by: str) -> None:
         """Power on and stand, or sit and power off: an explicit action of the operator."""
         if on and self.estops.engaged:
@@ -419,6 +431,14 @@ class TeleopRuntime:
             task = asyncio.ensure_future(self.set_power(bool(body["on"]), f"page {session.name}"))
             task.add_done_callback(
                 lambda t: t.exception() and session.send({"type": "error", "message": f"power: {t.exception()}"})
+            )
+            return
+        if kind == "lease":
+            if not self.arbiter.is_holder(session.id):
+                raise PermissionError("take control first: only the operator takes the robot's lease")
+            task = asyncio.ensure_future(self.take_lease(body.get("from"), f"page {session.name}"))
+            task.add_done_callback(
+                lambda t: t.exception() and session.send({"type": "error", "message": f"lease: {t.exception()}"})
             )
             return
         if kind == "estop":
@@ -495,6 +515,7 @@ class TeleopRuntime:
             "base_velocity": list(c.base_velocity),
             "robot": {"time": st.time, "base_pose": st.base_pose.tolist(), "gripper": st.gripper_opening},
             "pedal": next(({"connected": d.present()} for d in self.inputs if d.name == "pedal"), None),
+            "lease": None if (lease := self.robot.lease()) is None else lease.snapshot(),
             "inputs": [{"name": d.name, "present": d.present()} for d in self.control.inputs],
             "authority": None if self.authority is None else self.authority.snapshot(),
             "audio": None if self.audio is None else self.audio_status(session),
@@ -518,72 +539,9 @@ class TeleopRuntime:
 
     def latency_records(self) -> dict:
         """Raw timings for the latency benchmark (wall clock seconds unless noted)."""
-        frames = []
-        for sess in self.sessions.values():
-            for row in list(sess.frame_latency):
-                number, _, _, _, decoded, presented, t, received, processing, presentation = row
-                frames.append(
-                    [
-                        number,
-                        t.capture,
-                        t.rendered,
-                        t.converted,
-                        t.sent,
-                        t.encode_start,
-                        t.encode_end,
-                        t.encoded_bytes,
-                        t.render_ms,
-                        t.remap_ms,
-                        decoded,
-                        presented,
-                        received,
-                        processing,
-                        presentation,
-                    ]
-                )
-        arm = self.robot.arm_timing()
-        return {
-            "pid": os.getpid(),
-            "frame_columns": [
-                "number",
-                "capture",
-                "rendered",
-                "converted",
-                "sent",
-                "encode_start",
-                "encode_end",
-                "bytes",
-                "render_ms",
-                "remap_ms",
-                "decoded",
-                "presented",
-                "received",
-                "processing",
-                "presentation",
-            ],
-            "frames": frames,
-            "camera_frames": self.frames.frames,
-            "tracks": [
-                {"sent": s.track.sent, "skipped": s.track.skipped, "reports_reattributed": s.track.rtp_index.corrected}
-                for s in self.sessions.values()
-            ],
-            "control": [[c.created, c.arrived, c.applied] for c in list(self.control.timings)],
-            "arm_applied": [list(x) for x in arm.applied],
-            "arm_onsets": list(arm.onsets),
-            "pedal_used": [list(x) for d in self.inputs for x in d.used()],
-            "pose_one_way_ms": [v for sess in self.sessions.values() for v in list(sess.pose_oneway)],
-            "control_tick_ms": [v * 1e3 for v in list(self.control.tick_times)],
-            # When the operator was called lost and back (a bad link's false holds, an outage's real one)
-            "link_events": [
-                [e["time"], e["type"]]
-                for e in list(self.control.events)
-                if e["type"] in ("operator_lost", "operator_back")
-            ],
-            "links": [s.link for s in self.sessions.values()],
-            # Mouth-to-ear: the measuring microphone's bursts, the operator's voice onsets.
-            "audio_bursts": list(getattr(self.audio.microphone, "bursts", []) if self.audio else []),
-            "voice_onsets": [t for s in self.sessions.values() if s.voice is not None for t in s.voice.onsets],
-        }
+        from teleop_server.latency_records import latency_records
+
+        return latency_records(self)
 
     def status(self) -> dict:
         t = self.telemetry()

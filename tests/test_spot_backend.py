@@ -1,9 +1,6 @@
 """The Spot backend with the unmodified Spot SDK against `teleop sim spot-api`: the
 MuJoCo Spot in its own process, serving the Spot API over TLS as a robot does."""
 
-import os
-import re
-import subprocess
 import sys
 import tempfile
 import time
@@ -12,29 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from helpers import wait_for
+from spot_users import connect, spot_server_config, start_spot_api
 
 from spot.robot import SpotConfig, SpotRobot
-
-
-def start_spot_api(tls, port: int = 0):
-    """`teleop sim spot-api` as its own process: (port, ca path, process)."""
-    env = os.environ | {"SPOT_USERNAME": "officer", "SPOT_PASSWORD": "s3cret", "MUJOCO_GL": "egl"}
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "teleop_server.cli", "sim", "spot-api", "--tls", str(tls), "--port", str(port)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        env=env,
-    )
-    line = ""
-    deadline = time.time() + 60
-    while time.time() < deadline and "Spot API on" not in line:
-        line = proc.stdout.readline()
-        if not line and proc.poll() is not None:
-            break
-    m = re.search(r"on 127[.]0[.]0[.]1:([0-9]+), CA ([^ ]+)", line.strip())
-    assert m, f"teleop sim spot-api did not start: {line!r}"
-    return int(m.group(1)), m.group(2), proc
 
 
 @pytest.fixture
@@ -44,28 +21,6 @@ def spot_api(tmp_path):
     if proc.poll() is None:
         proc.terminate()
         proc.wait(timeout=10)
-
-
-def spot_server_config(spot_api, monkeypatch, **kw):
-    """The local server on the Spot backend against the fixture's Spot API, the test pattern as camera."""
-    from helpers import local_config
-
-    port, ca, _ = spot_api
-    monkeypatch.setenv("SPOT_USERNAME", "officer")
-    monkeypatch.setenv("SPOT_PASSWORD", "s3cret")
-    return local_config(
-        eye_size=240,
-        robot="spot",
-        robot_options={"hostname": "127.0.0.1", "port": port, "ca": ca, "estop_timeout": 3.0},
-        camera="test-pattern",
-        **kw,
-    )
-
-
-def connect(port, ca, **kw) -> SpotRobot:
-    robot = SpotRobot(SpotConfig(hostname="127.0.0.1", port=port, ca=ca, **kw), "officer", "s3cret")
-    robot.start()
-    return robot
 
 
 def test_the_backend_drives_the_sim_through_the_unmodified_sdk(spot_api):
@@ -109,7 +64,7 @@ def test_an_estop_endpoint_that_stops_checking_in_cuts_motion(spot_api):
     robot = connect(port, ca, estop_timeout=1.5)
     try:
         robot.set_power(True)
-        robot.estop_keepalive.shutdown()  # the check-ins stop (a hung or killed server)
+        robot.estop_link.halt()  # the check-ins stop (a hung or killed server)
         stopped_at = time.time()
         cut = False
         while time.time() - stopped_at < 5:
@@ -125,7 +80,6 @@ def test_an_estop_endpoint_that_stops_checking_in_cuts_motion(spot_api):
         # The backend sees the robot's own cut: unpowered, and the HUD says what to do.
         assert wait_for(lambda: not robot.powered and "power it on again" in (robot.fault() or ""), 8), robot.fault()
     finally:
-        robot.estop_keepalive = None
         robot.stop()
 
 

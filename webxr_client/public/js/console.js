@@ -341,6 +341,10 @@ window.addEventListener('keydown', (e) => {
 });
 
 // -- the panels -----------------------------------------------------------------------
+function leaseText(lease) {
+  if (lease.ours) return 'lease: this server';
+  return lease.owner ? `lease: ${lease.owner} holds the robot` : `lease: free${lease.lost ? ` (lost: ${lease.lost})` : ''}`;
+}
 function renderPanels() {
   const a = model.authority, est = model.estop, c = model.control;
   const commander = a ? a.commander : (c ? c.mode : '-');
@@ -352,6 +356,12 @@ function renderPanels() {
   model.wasStopped = stopped;
   setPill('estop-state', stopped ? `E-STOPPED by ${est.stops.map((x) => x.by).join(', ')}` : 'no stop', stopped ? 'alert' : 'good');
   $('reset-estop').hidden = !(stopped && (model.pressed || model.role === 'supervisor'));
+  // A shared robot's lease: who may drive it (a handler's tablet may hold it).
+  const lease = c && c.lease;
+  $('lease-state').hidden = !lease;
+  if (lease) {
+    setPill('lease-state', leaseText(lease), lease.ours ? 'good' : 'alert');
+  }
   if (c && c.hold && commander === 'operator') notice(`the operator's input is held: ${c.hold}`);
   $('authority-text').textContent = a
     ? `${commander} commands at level ${a.level}; operator page: ${c && c.holder ? c.holder : 'none'}`

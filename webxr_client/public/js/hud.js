@@ -43,6 +43,21 @@ export function audioText(a, talking, pageLevel) {
   return `mic ${meter} ${level.toFixed(0)} dB  ${you}${fault ? `  (${fault})` : ''}`;
 }
 
+// Who holds a shared robot's lease (a handler's tablet may): the operator must know why
+// the robot does not move, and whom a take would take it from.
+export function leaseText(lease) {
+  if (!lease) return '';
+  if (lease.ours) return 'yours (this server)';
+  if (lease.owner) return `HELD BY ${lease.owner}: the robot holds`;
+  return `free: acquire it to drive${lease.lost ? ` (lost: ${lease.lost})` : ''}`;
+}
+
+// What the take-the-lease button says, or null when there is nothing to take.
+export function leaseAction(lease) {
+  if (!lease || lease.ours) return null;
+  return lease.owner ? `Take the lease from ${lease.owner}` : 'Acquire the lease';
+}
+
 export class Hud {
   constructor() {
     this.state = { mode: '-', holder: '-', you: false, link: 'connecting', rtt: null, fps: 0,
@@ -64,6 +79,9 @@ export class Hud {
     $('hud-mode').textContent = s.estop && s.estop.engaged ? `E-STOP (${s.estop.stops.map((x) => x.by).join(', ')})`
       : s.mode;
     $('hud-holder').textContent = s.you ? `you (${s.holder})` : (s.holder || 'nobody');
+    const lease = leaseText(s.lease);
+    $('hud-lease-row').hidden = !lease;
+    if (lease) $('hud-lease').textContent = lease;
     $('hud-link').textContent = `${s.link}${s.rtt != null ? `, rtt ${s.rtt.toFixed(0)} ms` : ''}, ${s.fps.toFixed(0)} fps`
       + `${s.frameAge != null ? `, frame ${frameAgeText(s.frameAge)} old` : ''}${recordingText(s.recording)}`;
     $('hud-latency').textContent = s.latency ? `glass-to-glass ${s.latency.p50.toFixed(0)} ms (p95 ${s.latency.p95.toFixed(0)})` : '-';
@@ -97,12 +115,13 @@ export class Hud {
         + `${s.frameAge != null ? `  frame ${frameAgeText(s.frameAge)}` : ''}${recordingText(s.recording)}`,
       `latency ${s.latency ? `${s.latency.p50.toFixed(0)} ms` : '-'}   arm ${s.arm}`,
     ];
+    if (s.lease && !s.lease.ours) lines.push(`lease ${leaseText(s.lease)}`);
     const quality = linkText(s.linkQuality, s.pageLink);
     if (quality) lines.push(quality);
     if (s.ghost && /^STOPPED|^blocked/.test(s.ghost)) lines.push(`ghost: ${s.ghost}`);
 
     lines.forEach((l, i) => {
-      g.fillStyle = l.startsWith('LINK POOR') || l.startsWith('ghost:') ? '#f66' : '#eee';
+      g.fillStyle = l.startsWith('LINK POOR') || l.startsWith('ghost:') || l.startsWith('lease') ? '#f66' : '#eee';
       g.fillText(l, 24, 56 + i * 52);
     });
     if (s.adjusting) {

@@ -6,7 +6,7 @@
 import * as THREE from 'three';
 import { adjustComfort, clampComfort, comfortText, domePose, loadComfort, saveComfort } from './comfort.js';
 import { RADIUS as DOME_RADIUS, makeDome } from './domes.js';
-import { Hud } from './hud.js';
+import { Hud, leaseAction } from './hud.js';
 import { ButtonEdges, DesktopController, PoseSender, readXRFrame } from './input.js';
 import { Link } from './link.js';
 import { AudioBench, PushToTalk, RobotAudio } from './audio.js';
@@ -153,13 +153,16 @@ link.addEventListener('message', (e) => {
       arm: armState(m),
       base: m.base_waiting_for_neutral ? `${m.base_waiting_for_neutral}: back to neutral to drive`
         : `${m.base_source} ${m.base_velocity.map((v) => v.toFixed(2)).join(' / ')}`,
-      frameAge: m.frame_age_ms, hold: m.hold, estop: m.estop, recording: m.recording, audio: m.audio,
+      frameAge: m.frame_age_ms, hold: m.hold, estop: m.estop, recording: m.recording, audio: m.audio, lease: m.lease,
       linkQuality: m.link, pageLink: link.stats.inbound,
       request: a && a.request ? a.request : null,
       autonomy: a && a.autonomy ? (a.autonomy.job ? `${a.autonomy.job.behavior} ${a.autonomy.job.target}`
         : a.autonomy.idle) : '-',
     });
     updateJobs(a && a.jobs);
+    updateLeaseButton(m.lease);
+  } else if (m.type === 'lease') {
+    hud.update({ lease: m, notice: m.ours ? `the lease is the server's again (${m.by})` : hud.state.notice });
   } else if (m.type === 'control_lost') {
     hud.update({ notice: `${m.by} took control` });
   } else if (m.type === 'control') {
@@ -235,6 +238,20 @@ document.getElementById('power-on').onclick = () => {
   if (window.confirm('Power on the robot and stand it up?')) link.sendControl({ type: 'power', on: true });
 };
 document.getElementById('power-off').onclick = () => link.sendControl({ type: 'power', on: false });
+// A shared robot's lease is taken only by a person who knows from whom: confirmed, and
+// naming the holder shown, so that a lease that changed hands meanwhile is not taken.
+const leaseButton = document.getElementById('take-lease');
+function updateLeaseButton(lease) {
+  const label = leaseAction(lease);
+  leaseButton.hidden = !label;
+  if (label) { leaseButton.textContent = label; leaseButton.dataset.from = lease.owner || ''; }
+}
+leaseButton.onclick = () => {
+  const from = leaseButton.dataset.from || null;
+  const ask = from ? `Take the lease from ${from}? ${from} will no longer command the robot.`
+    : 'Acquire the robot\'s lease? It is free.';
+  if (window.confirm(ask)) link.sendControl({ type: 'lease', from });
+};
 const jobSelect = document.getElementById('job-select');
 jobSelect.onchange = () => {
   if (jobSelect.value) link.sendControl({ type: 'select_job', job: jobSelect.value });
