@@ -12,12 +12,8 @@ import secrets
 import time
 from concurrent import futures
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from sim.spot_api_tls import API_AUTHORITY, make_tls
-
-if TYPE_CHECKING:
-    from sim.spot_api import SpotApiSim
 
 log = logging.getLogger(__name__)
 
@@ -58,7 +54,7 @@ def _respond(response, request, now_s: float, error: str = ""):
     return response
 
 
-def _authorised(sim: SpotApiSim, context) -> None:
+def _authorised(sim, context) -> None:
     """Calls other than auth and robot id need a token the auth service gave out."""
     import grpc
 
@@ -68,8 +64,9 @@ def _authorised(sim: SpotApiSim, context) -> None:
         context.abort(grpc.StatusCode.UNAUTHENTICATED, "a valid token is required")
 
 
-def build_server(sim: SpotApiSim, port: int, tls_folder: Path, host: str = "127.0.0.1"):
-    """A grpc server with every simulated service, listening with TLS on host:port."""
+def build_server(sim, port: int, tls_folder: Path, host: str = "127.0.0.1"):
+    """A grpc server with every simulated service over `sim` (a `sim.spot_api.SpotApiSim`),
+    listening with TLS on host:port."""
     import grpc
     from bosdyn.api import (
         auth_pb2,

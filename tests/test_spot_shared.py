@@ -355,3 +355,42 @@ def test_one_time_sync_thread_for_the_backends_life(spot_api, tmp_path):
         for p in procs[1:]:
             p.terminate()
             p.wait(timeout=10)
+
+
+def test_the_page_says_who_holds_the_lease_and_takes_it_only_when_confirmed(spot_api, monkeypatch, tmp_path):
+    """The real page in headless Chromium: the HUD names the tablet that holds the lease,
+    the button offers to take it from that client, a declined dialog takes nothing, and
+    the confirmed one makes the lease the server's."""
+    from clients.browser_operator import BrowserOperator, available
+    from teleop_server.serve import ServerThread
+
+    if available():
+        raise RuntimeError(f"this test needs Chromium and the page's npm packages: {available()}")
+    port, ca, _ = spot_api
+    tablet = Tablet(port, ca)
+    tablet.hold_lease()
+    cfg = spot_server_config(spot_api, monkeypatch)
+    try:
+        with ServerThread(cfg) as srv, BrowserOperator(log_path=tmp_path / "browser.log") as b:
+            rt = srv.runtime
+            b.open(url=f"{srv.url}/?token={cfg.token}", xr=False)
+            b.wait_video(frames=5)
+
+            def page(expr):
+                return b.eval(expr=expr)["value"]
+
+            want = f"Take the lease from {tablet.client_name}"
+            assert wait_for(lambda: page("document.getElementById('take-lease').textContent") == want, 15)
+            assert page("document.getElementById('take-lease').hidden") is False
+            assert tablet.client_name in page("document.getElementById('hud-lease').textContent")
+            b.screenshot(path=str(tmp_path / "lease.png"))
+            assert tablet.client_name in b.click_and_decline(selector="#take-lease")["asked"]
+            time.sleep(1.0)
+            assert tablet.still_holds() and not rt.robot.lease().ours
+            asked = b.click_and_confirm(selector="#take-lease")["asked"]
+            assert tablet.client_name in asked
+            assert wait_for(lambda: rt.robot.lease().ours, 10), rt.robot.lease()
+            assert not tablet.still_holds()
+            assert wait_for(lambda: page("document.getElementById('take-lease').hidden") is True, 10)
+    finally:
+        tablet.close()

@@ -186,6 +186,13 @@ const commands = {
     return { asked: await asked };
   },
 
+  // Click a button that asks to confirm, and decline: nothing must happen.
+  async click_and_decline({ selector }) {
+    const asked = new Promise((resolve) => page.once('dialog', async (d) => { await d.dismiss(); resolve(d.message()); }));
+    await page.click(selector);
+    return { asked: await asked };
+  },
+
   async sleep({ ms }) { await sleep(ms); return {}; },
 
   async screenshot({ path, selector }) {
