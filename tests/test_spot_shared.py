@@ -394,3 +394,47 @@ def test_the_page_says_who_holds_the_lease_and_takes_it_only_when_confirmed(spot
             assert wait_for(lambda: page("document.getElementById('take-lease').hidden") is True, 10)
     finally:
         tablet.close()
+
+
+def test_an_estop_that_cannot_join_says_why_refuses_power_and_joins_once_it_can(tmp_path):
+    """Motors on (the handler drives on the tablet): the server does not register, since a
+    registration seeds at CUT and would stop them; a full configuration is refused by the
+    robot. Either way the fault says so and power is refused; the first joins once the
+    motors are off, without a restart."""
+    from bosdyn.api import estop_pb2 as pb
+
+    api = _start_in_process(tmp_path)
+    tablet = Tablet(api.port, str(api.ca))
+    robot = None
+    try:
+        tablet.join_estop()
+        tablet.hold_lease()
+        tablet.robot.power_on(timeout_sec=10)  # the handler's robot, motors on
+        robot = SpotRobot(SpotConfig(hostname="127.0.0.1", port=api.port, ca=str(api.ca)), "officer", "s3cret")
+        robot.start()
+        assert "motors are on" in (robot.fault() or ""), robot.fault()
+        assert set(tablet.estop_names()) == {"tablet-1-estop"} and api.sim.motors_on
+        tablet.robot.power_off(cut_immediately=False, timeout_sec=10)
+        assert wait_for(lambda: robot.estop_link.registered, 5), robot.fault()
+        assert set(tablet.estop_names()) == {"tablet-1-estop", "teleop"}
+        robot.stop()  # the server's endpoint leaves the configuration; the tablet's stays
+        assert {e.endpoint.name for e in tablet.estop_client.get_status().endpoints} == {"tablet-1-estop"}
+        # A configuration the robot will not grow: refused with its reason.
+        full = pb.EstopConfig()
+        full.CopyFrom(tablet.estop_client.get_config())
+        full.ClearField("endpoints")
+        for i in range(6):
+            full.endpoints.add(role="PDB_rooted", name=f"stop-{i}", timeout={"seconds": 9})
+        tablet.return_lease()
+        tablet.close()
+        tablet.estop_client.set_config(full, tablet.estop_client.get_config().unique_id)
+        robot = SpotRobot(SpotConfig(hostname="127.0.0.1", port=api.port, ca=str(api.ca)), "officer", "s3cret")
+        robot.start()
+        assert "refused a configuration of 7 endpoints" in (robot.fault() or ""), robot.fault()
+        with pytest.raises(ValueError, match="E-Stop is not registered"):
+            robot.set_power(True)
+    finally:
+        tablet.close()
+        if robot is not None:
+            robot.stop()
+        api.stop()
