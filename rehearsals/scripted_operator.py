@@ -34,6 +34,8 @@ GRASP_DEPTH = 0.025
 KNOCKED_ASIDE = 0.03  # m the bottle may move on the way in before the grasp is given up
 ROUGHLY = 0.03  # m: near enough for a move that only has to clear something (tuck, lift, over the box)
 REACHED = 0.03  # m from the grasp point: farther, a person does not close the gripper
+SHUT = 0.1  # an opening below this after closing: the jaws met nothing (a bottle holds them at 0.4)
+JAWS_SETTLED = 0.4  # s of the robot's time with the opening unchanged: the jaws have closed
 #: The HUD's arm lines after which a person stops moving the hand on (teleop_server.arm_preview).
 STOPPED_LINES = ("blocked", "stopped at")
 TUCKED_REACH = 0.55  # m ahead of the body centre: the gripper just past the body's front
@@ -485,8 +487,12 @@ class ScriptedOperator:
             self.say(f"operator: the tool stopped {1e3 * errors[-1]:.0f} mm short of the grasp; backing off")
             return False
         self.say(f"operator: closing the gripper on {bottle}")
-        self.trigger(1.0)
-        self.wait_physics(1.2)  # the jaws close in physics time, which lags the wall clock under load
+        opening = self.close_gripper()
+        if opening < SHUT:
+            # The jaws met nothing: lifting now would only sweep the table. A person sees it
+            # in the video and backs off to try again from where the bottle is.
+            self.say(f"operator: the jaws closed on nothing (opening {opening:.2f}); backing off")
+            return False
         self.move_tool(self.lab.tool_position() + [0, 0, 0.18], tol=ROUGHLY)  # lift
         self.move_tool(self.body_point(TUCKED_REACH, self.lab.tool_position()[2]), tol=ROUGHLY)  # in close to carry
         gap = np.linalg.norm(self.lab.tool_position() - self.lab.body_position(bottle))
@@ -496,6 +502,29 @@ class ScriptedOperator:
         )
         self.grip(False)  # clutch out: the arm holds, the gripper stays closed
         return True
+
+    def close_gripper(self, limit: float = 20.0) -> float:
+        """Pull the trigger and watch the jaws close, as a person does in the video: until
+        the opening has not moved for a while of the robot's own time (on the bottle, or
+        shut), however late physics runs; a hold meanwhile (the gripper waits for the
+        trigger again) is answered as the HUD asks. The opening it came to."""
+        arm = self.rt.control.arm
+        self.trigger(1.0)
+        deadline = time.time() + limit
+        last = still_since = None
+        while time.time() < deadline:
+            if not arm.gripper_follows:
+                self.trigger(1.0)
+            st = self.lab.state()
+            if last is not None and abs(st.gripper_opening - last) < 0.002 and arm.gripper_target < 0.01:
+                still_since = st.time if still_since is None else still_since
+                if st.time - still_since >= JAWS_SETTLED:
+                    break
+            else:
+                still_since = None
+            last = st.gripper_opening
+            time.sleep(0.05)
+        return float(self.lab.state().gripper_opening)
 
     def let_go_and_back_off(self, bottle: str) -> None:
         """A grasp that missed: open, lift clear and tuck in, ready to try again."""

@@ -171,6 +171,12 @@ class SpotApiSim:
             log.warning("E-Stop level %s", estop_pb2.EstopStopLevel.Name(level))
             self.stop_level = level
             self.stopped_since = now if level != estop_pb2.ESTOP_LEVEL_NONE else None
+        if level == estop_pb2.ESTOP_LEVEL_CUT and self.motors_on:
+            # CUT cuts the motors at once, as on the robot: even a check-in at CUT that the
+            # next one releases (a fresh registration's first) has stopped the robot.
+            log.warning("E-Stop CUT: motor power cut")
+            self._halt()
+            self.motors_on = self.standing = False
         return level
 
     def _supervise(self) -> None:
@@ -494,6 +500,7 @@ class SpotApiSim:
         new.unique_id = slot.unique_id
         slot.CopyFrom(new)
         self.estops[new.unique_id] = EstopState(new, time.time(), secrets.randbits(63), estop_pb2.ESTOP_LEVEL_CUT)
+        self.refresh_stop_level(time.time())  # a new endpoint starts at CUT, at once
         log.info("E-Stop endpoint %s registered", new.name)
         return r.STATUS_SUCCESS, new
 
