@@ -23,7 +23,7 @@ import secrets
 from pathlib import Path
 from urllib.parse import urlencode
 
-from fastapi import Depends, FastAPI, HTTPException, Request
+from fastapi import Depends, FastAPI, HTTPException, Query, Request
 from fastapi.responses import JSONResponse, RedirectResponse, Response, StreamingResponse
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field
@@ -31,14 +31,16 @@ from pydantic import BaseModel, ConfigDict, Field
 from teleop_server import ice
 from teleop_server.config import ServerConfig
 from teleop_server.estop import ResetRefused
+from teleop_server.gate import TOKEN_COOKIE, Credentials, GateRules, RequestGate
 from teleop_server.messages import RateLimit, dumps_in_pieces, json_safe
 from teleop_server.runtime import SessionLimit, TeleopRuntime
 
 CLIENT_DIR = Path(__file__).resolve().parent.parent / "webxr_client"
 PAGE_DIR = CLIENT_DIR / "public"
 THREE_DIR = CLIENT_DIR / "node_modules" / "three"
-TOKEN_COOKIE = "teleop_token"
 OPERATOR, SUPERVISOR, SGRAPH, OBSERVER = "operator", "supervisor", "sgraph", "observer"
+CONSOLE_ID = r"^[A-Za-z0-9_-]{1,64}$"
+SGRAPH_BODY_LIMIT = 16 * 1024 * 1024  # bytes: a building's S-graph pushed whole
 NAME_PATTERN = r"^[A-Za-z0-9 ._-]{1,64}$"  # what a page may call itself: no newlines, no markup
 
 
@@ -67,7 +69,7 @@ class ConsoleCommand(BaseModel):
     """A command from the console: its kind and arguments, the console's own id and name."""
 
     type: str = Field(..., max_length=32)
-    console: str = Field(..., pattern=r"^[A-Za-z0-9_-]{1,64}$")
+    console: str = Field(..., pattern=CONSOLE_ID)
     name: str = Field("console", pattern=NAME_PATTERN)
     level: int | None = None
     job: str | None = Field(None, max_length=64)
@@ -145,6 +147,7 @@ def create_app(config: ServerConfig, runtime: TeleopRuntime | None = None) -> Fa
         SGRAPH: config.sgraph_token,
         OBSERVER: config.observer_token,
     }
+    tokens = Credentials(credentials)
     holder: dict = {}
     logging.getLogger("uvicorn.access").addFilter(RedactTokens())
 
@@ -186,15 +189,17 @@ def create_app(config: ServerConfig, runtime: TeleopRuntime | None = None) -> Fa
         response.headers.update(headers)
         return response
 
+    # Outermost: the credential and the body's size are checked before anything is parsed
+    # (the S-graph system's building may be large; everything else is a few kB).
+    app.add_middleware(
+        RequestGate,
+        credentials=tokens,
+        rules=GateRules(limits={("PUT", "/api/sgraph"): SGRAPH_BODY_LIMIT}),
+        headers=headers,
+    )
+
     def credential_of(request: Request) -> str | None:
-        given = request.headers.get("authorization", "")
-        token = given[7:] if given.lower().startswith("bearer ") else request.cookies.get(TOKEN_COOKIE, "")
-        if not token:
-            return None
-        for name, secret in credentials.items():
-            if secrets.compare_digest(token.encode(), secret.encode()):
-                return name
-        return None
+        return tokens.of(request.headers.get("authorization", ""), request.headers.get("cookie", ""))
 
     def allow(*names: str):
         def dependency(request: Request) -> TeleopRuntime:
@@ -218,7 +223,7 @@ def create_app(config: ServerConfig, runtime: TeleopRuntime | None = None) -> Fa
         rest = urlencode([(k, v) for k, v in request.query_params.multi_items() if k != "token"])
         response = RedirectResponse(f"/client/{page}{'?' + rest if rest else ''}")
         token = request.query_params.get("token")
-        if token and any(secrets.compare_digest(token.encode(), s.encode()) for s in credentials.values()):
+        if token and tokens.named(token) is not None:
             response.set_cookie(TOKEN_COOKIE, token, httponly=True, samesite="strict", secure=not config.http, path="/")
         return response
 
@@ -231,10 +236,14 @@ def create_app(config: ServerConfig, runtime: TeleopRuntime | None = None) -> Fa
         return with_token_as_cookie(request, "console.html")
 
     @app.get("/api/console/events")
-    async def console_events(request: Request, rt: TeleopRuntime = Depends(watcher)):
-        """The console's live picture as server-sent events: a full one first, then what changed."""
+    async def console_events(
+        request: Request, console: str | None = Query(None, pattern=CONSOLE_ID), rt: TeleopRuntime = Depends(watcher)
+    ):
+        """The console's live picture as server-sent events: a full one first (with the id the
+        server issued this console; `console` asks for the one it had, on a reconnect), then
+        what changed."""
         hub = rt.console
-        sub, first = await hub.subscribe(request.state.credential)
+        sub, first = await hub.subscribe(request.state.credential, console)
 
         async def stream():
             try:

@@ -19,10 +19,11 @@ import contextlib
 import json
 import logging
 import math
+import secrets
 import threading
 import time
 import zlib
-from collections import deque
+from collections import OrderedDict, deque
 from dataclasses import dataclass, field
 
 import cv2
@@ -41,6 +42,7 @@ GRAPH_MAX_SKIP = 3  # ... and at least every third
 MAP_EVERY = 10  # gatherings between map checks (1 Hz)
 LINKS_EVERY = 10
 QUEUE = 50  # updates a console may fall behind before it is dropped (5 s)
+MAX_ISSUED = 4096  # console ids remembered (the oldest forgotten first)
 TIMELINE_ON_CONNECT = 300
 PATH_STEP = 0.1  # m between the path's points
 PATH_POINTS = 4000
@@ -66,6 +68,7 @@ class Subscriber:
     """One console's stream: a bounded queue of encoded updates."""
 
     role: str
+    console: str = ""  # the id the server issued it: its stops are its own
     queue: asyncio.Queue = field(default_factory=lambda: asyncio.Queue(QUEUE))
 
 
@@ -93,6 +96,7 @@ class ConsoleHub:
     def __init__(self, runtime):
         self.runtime = runtime
         self.subscribers: set[Subscriber] = set()
+        self.issued: OrderedDict[str, str] = OrderedDict()  # console id -> the credential it was issued to
         self.closed = threading.Event()
         self._task: asyncio.Task | None = None
         self._view: tuple[dict, dict] = ({}, {})
@@ -124,10 +128,24 @@ class ConsoleHub:
             self._task.cancel()
 
     # -- subscribers -----------------------------------------------------------------
-    async def subscribe(self, role: str) -> tuple[Subscriber, str]:
-        """A new console: its stream, and the full picture it starts from (encoded)."""
-        sub = Subscriber(role)
-        first = await asyncio.to_thread(self._encode, self._full(role))
+    def issue(self, role: str, asked: str | None = None) -> str:
+        """The console id for a stream: the one it had (a reconnect) if the server issued it
+        to this credential, else a new one. A client cannot choose one: a copied or guessed
+        id does not reset another console's stop."""
+        if asked and self.issued.get(asked) == role:
+            self.issued.move_to_end(asked)
+            return asked
+        console = "c" + secrets.token_urlsafe(12)
+        self.issued[console] = role
+        while len(self.issued) > MAX_ISSUED:
+            self.issued.popitem(last=False)
+        return console
+
+    async def subscribe(self, role: str, asked: str | None = None) -> tuple[Subscriber, str]:
+        """A new console: its stream, and the full picture it starts from (encoded), with
+        the console id the server issued it."""
+        sub = Subscriber(role, self.issue(role, asked))
+        first = await asyncio.to_thread(self._encode, self._full(role) | {"console_id": sub.console})
         self.subscribers.add(sub)
         return sub, first
 
@@ -342,9 +360,11 @@ class ConsoleHub:
             raise CommandRefused(f"unknown command {kind!r}; one of {', '.join(COMMANDS)}", 422)
         if role == OBSERVER and kind not in OBSERVER_MAY:
             raise CommandRefused(f"the observer credential watches: it may stop the robot, not {kind}", 403)
+        if self.issued.get(console) != role:
+            raise CommandRefused("this console id was not issued to this credential: open the console again", 403)
         rt = self.runtime
         by = f"console {name} ({role})"
-        endpoint = f"console:{console}"
+        endpoint = f"console:{role}:{console}"  # a stop is owned by the credential and the server's id
         if kind == "estop":
             rt.estop(endpoint, by, f"e-stop from the console of {name}")
             return {"estop": rt.estops.snapshot()}

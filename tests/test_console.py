@@ -80,8 +80,19 @@ def events(srv, token, count: int, timeout: float = 20.0):
     return out
 
 
+_issued: dict = {}
+
+
+def console_id(srv, token, name: str = "desk1") -> str:
+    """The id the server issued a console (on its stream), one per test name for a console."""
+    key = (srv.url, token, name)
+    if key not in _issued:
+        _issued[key] = events(srv, token, 1)[0]["console_id"]
+    return _issued[key]
+
+
 def command(srv, token, **body):
-    body.setdefault("console", "desk1")
+    body["console"] = console_id(srv, token, body.get("console", "desk1"))
     return httpx.post(
         srv.url + "/api/console/command", headers={"Authorization": f"Bearer {token}"}, json=body, timeout=10
     )

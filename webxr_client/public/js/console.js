@@ -8,11 +8,9 @@
 const $ = (id) => document.getElementById(id);
 const params = new URLSearchParams(location.search);
 const NAME = (params.get('name') || 'console').replace(/[^A-Za-z0-9 ._-]/g, '').slice(0, 64) || 'console';
-const CONSOLE_ID = (() => {
-  let id = sessionStorage.getItem('teleop-console-id');
-  if (!id) { id = 'c' + Math.random().toString(36).slice(2, 12); sessionStorage.setItem('teleop-console-id', id); }
-  return id;
-})();
+// The id the server issued this console on its stream, in memory only: a duplicated tab
+// gets its own, so its reset cannot clear this console's stop.
+let CONSOLE_ID = null;
 
 const COLORS = {
   place: '#e44', frontier: '#3c5', object: '#39f', handled: '#888', declined: '#a5a', requested: '#f80',
@@ -34,17 +32,23 @@ let pulse = null;  // node -> when it was first on the screen (ms, wall clock)
 
 // -- the stream ---------------------------------------------------------------------
 function connect() {
-  const source = new EventSource('/api/console/events');
+  // A reconnect asks for the id it had, so that its stop stays its own.
+  const source = new EventSource(`/api/console/events${CONSOLE_ID ? `?console=${CONSOLE_ID}` : ''}`);
   source.onmessage = (ev) => {
     let msg;
     try { msg = JSON.parse(ev.data); } catch (e) { stats.errors.push('not JSON'); return; }
     if (msg.type === 'full') onFull(msg); else onUpdate(msg);
   };
-  source.onerror = () => { $('who').textContent = 'reconnecting...'; };
+  source.onerror = () => {
+    $('who').textContent = 'reconnecting...';
+    source.close();
+    setTimeout(connect, 1000);
+  };
 }
 
 function onFull(m) {
   stats.fulls++;
+  CONSOLE_ID = m.console_id;
   model.role = m.role;
   model.canCommand = m.can_command;
   model.nodes = m.graph.nodes || {};

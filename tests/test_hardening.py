@@ -1,0 +1,177 @@
+"""Strangers on the network: a request without a token never reaches the routes, and no
+body is read past its route's cap (`teleop_server.gate`)."""
+
+import socket
+import subprocess
+import sys
+import time
+
+import httpx
+import numpy as np
+from helpers import local_config
+
+from teleop_server.serve import ServerThread
+
+BIG = 33 * 1024 * 1024
+WRITE_ROUTES = [
+    ("POST", "/api/console/command"),
+    ("POST", "/api/sessions"),
+    ("POST", "/api/sessions/x/answer"),
+    ("POST", "/api/stop"),
+    ("POST", "/api/reset"),
+    ("POST", "/api/robot/power"),
+    ("POST", "/api/robot/lease"),
+    ("POST", "/api/authority/events"),
+    ("PUT", "/api/sgraph"),
+]
+
+
+STRANGERS = """
+import signal, socket, sys, threading
+port, size = int(sys.argv[1]), int(sys.argv[2])
+sent, done = [0], threading.Event()
+head = (f"POST /api/console/command HTTP/1.1\\r\\nHost: x\\r\\nContent-Length: {size}\\r\\n\\r\\n").encode()
+body = b"x" * size
+def one():
+    while not done.is_set() and sent[0] < 200:
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=10) as s:
+                s.sendall(head + body)
+        except OSError:
+            pass
+        sent[0] += 1
+signal.signal(signal.SIGTERM, lambda *_: done.set())
+ts = [threading.Thread(target=one) for _ in range(3)]
+[t.start() for t in ts]
+[t.join() for t in ts]
+print("sent", sent[0])
+"""
+
+
+def head(method: str, path: str, length: int | None, token: str | None = None, chunked: bool = False) -> bytes:
+    lines = [f"{method} {path} HTTP/1.1", "Host: 127.0.0.1", "Content-Type: application/json"]
+    if length is not None:
+        lines.append(f"Content-Length: {length}")
+    if chunked:
+        lines.append("Transfer-Encoding: chunked")
+    if token:
+        lines.append(f"Authorization: Bearer {token}")
+    return ("\r\n".join(lines) + "\r\n\r\n").encode()
+
+
+def status_of(sock: socket.socket, timeout: float) -> int | None:
+    """The status of the answer on this socket, or None if none came in time."""
+    sock.settimeout(timeout)
+    try:
+        first = sock.recv(4096)
+    except (TimeoutError, ConnectionResetError):
+        return None
+    return int(first.split(b" ")[1]) if first.startswith(b"HTTP/1.1 ") else None
+
+
+def test_a_request_without_a_token_is_refused_from_its_headers_and_its_body_is_never_read():
+    with ServerThread(local_config(eye_size=240)) as srv:
+        port = int(srv.url.rsplit(":", 1)[1])
+        for method, path in WRITE_ROUTES:
+            # Only the headers go out: the answer must come without the 33 MB that they announce.
+            with socket.create_connection(("127.0.0.1", port)) as s:
+                s.sendall(head(method, path, BIG))
+                assert status_of(s, 5.0) == 401, (method, path)
+        gate = srv.app.middleware_stack
+        while not hasattr(gate, "refused"):
+            gate = gate.app
+        assert gate.refused.get(401, 0) >= len(WRITE_ROUTES)
+
+
+def _percentiles(ms: list[float]) -> tuple[float, float, float]:
+    return tuple(float(np.percentile(ms, p)) for p in (50, 95, 99))
+
+
+def test_health_answers_on_time_while_strangers_post_33_mb_bodies():
+    with ServerThread(local_config(eye_size=240)) as srv:
+        port = int(srv.url.rsplit(":", 1)[1])
+
+        def health_times(n: int) -> list[float]:
+            out = []
+            with httpx.Client(timeout=10) as c:
+                for _ in range(n):
+                    t = time.perf_counter()
+                    c.get(f"{srv.url}/api/health")
+                    out.append((time.perf_counter() - t) * 1e3)
+                    time.sleep(0.005)
+            return out
+
+        quiet = health_times(150)
+        # The strangers are another process, as they would be: their own CPU time is not
+        # the server's interpreter's.
+        flood = subprocess.Popen(
+            [sys.executable, "-c", STRANGERS, str(port), str(BIG)], stdout=subprocess.PIPE, text=True
+        )
+        time.sleep(0.5)
+        flooded = health_times(150)
+        flood.terminate()
+        sent = int((flood.communicate(timeout=30)[0] or "0").split()[-1] or 0)
+        q, f = _percentiles(quiet), _percentiles(flooded)
+        print(
+            f"/api/health p50/p95/p99 ms: quiet {q[0]:.1f}/{q[1]:.1f}/{q[2]:.1f}, "
+            f"beside {sent} unauthenticated 33 MB POSTs {f[0]:.1f}/{f[1]:.1f}/{f[2]:.1f}"
+        )
+        assert sent >= 3
+        # Under 20 ms on a quiet machine; on a loaded one, within 20 ms of its own quiet p99.
+        assert f[2] < q[2] + 20.0, (q, f)
+
+
+def test_an_authenticated_body_past_its_cap_is_refused_unread():
+    with ServerThread(local_config(eye_size=240)) as srv:
+        port, token = int(srv.url.rsplit(":", 1)[1]), srv.app.state.runtime.config.token
+        with socket.create_connection(("127.0.0.1", port)) as s:
+            s.sendall(head("POST", "/api/console/command", BIG, token))
+            assert status_of(s, 5.0) == 413
+        # Streamed without a length: refused once the bytes pass the cap.
+        with socket.create_connection(("127.0.0.1", port)) as s:
+            s.sendall(head("POST", "/api/console/command", None, token, chunked=True))
+            chunk = b"x" * 65536
+            try:
+                for _ in range(8):
+                    s.sendall(f"{len(chunk):x}\r\n".encode() + chunk + b"\r\n")
+            except OSError:
+                pass
+            assert status_of(s, 5.0) == 413
+        # A body within its cap still works.
+        r = httpx.post(f"{srv.url}/api/stop", headers={"Authorization": f"Bearer {token}"}, timeout=10)
+        assert r.status_code == 204
+        assert httpx.get(f"{srv.url}/api/health", timeout=10).status_code in (200, 503)
+
+
+def test_a_consoles_stop_is_reset_only_by_the_console_the_server_issued_its_id_to():
+    from test_console import events
+
+    with ServerThread(local_config(eye_size=240)) as srv:
+        rt, cfg = srv.runtime, srv.runtime.config
+
+        def post(token, **body):
+            return httpx.post(
+                f"{srv.url}/api/console/command", headers={"Authorization": f"Bearer {token}"}, json=body, timeout=10
+            )
+
+        mine = events(srv, cfg.token, 1)[0]["console_id"]
+        tab = events(srv, cfg.token, 1)[0]["console_id"]  # a duplicated tab: its own id
+        assert mine != tab
+        assert post(cfg.token, type="estop", console="cSHARED").status_code == 403  # an id nobody issued
+        assert post(cfg.token, type="estop", console=mine).status_code == 200
+        assert rt.estops.engaged
+        # The observer with the same id, another tab of the same credential: refused.
+        assert post(cfg.observer_token, type="reset", console=mine, confirm="reset").status_code == 403
+        assert post(cfg.token, type="reset", console=tab, confirm="reset").status_code == 403
+        assert rt.estops.engaged
+        # A reconnect keeps the id it asked for; the console that pressed resets.
+        with httpx.stream(
+            "GET",
+            f"{srv.url}/api/console/events?console={mine}",
+            headers={"Authorization": f"Bearer {cfg.token}"},
+            timeout=10,
+        ) as r:
+            first = next(line for line in r.iter_lines() if line.startswith("data: "))
+        assert f'"console_id":"{mine}"' in first
+        assert post(cfg.token, type="reset", console=mine, confirm="reset").status_code == 200
+        assert not rt.estops.engaged
