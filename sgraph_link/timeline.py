@@ -1,12 +1,18 @@
 """The mission timeline: every transition of authority, and every notable event, with
 its time and reason, appended to a JSON-lines file and flushed to disk at once, so a
-crash loses nothing."""
+crash loses nothing.
+
+Writing it is best-effort behind the authority: a disk that fills or fails stops the
+file (with the reason in `error`, which every page is shown), never a transition; the
+file also stops, saying so, before the disk is full."""
 
 from __future__ import annotations
 
 import collections
 import json
+import logging
 import os
+import shutil
 import threading
 import time
 from pathlib import Path
@@ -14,6 +20,9 @@ from pathlib import Path
 KEEP_IN_MEMORY = 10_000  # newest entries served by the API; the file keeps them all
 MAX_FILE_BYTES = 16 * 1024 * 1024  # then the file rotates to .1, .2, .3
 ROTATED_FILES = 3
+MIN_FREE_BYTES = 64 * 1024 * 1024  # the file stops before its disk has less than this
+
+log = logging.getLogger(__name__)
 
 
 class Timeline:
@@ -29,6 +38,8 @@ class Timeline:
         self._count = 0  # entries ever added; the oldest kept is number count - len
         self._lock = threading.Lock()
         self._file = None
+        self.error: str | None = None  # why the file stopped; the entries go on in memory
+        self.min_free = MIN_FREE_BYTES
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._file = open(self.path, "a", encoding="utf-8")
@@ -57,13 +68,35 @@ class Timeline:
         with self._lock:
             self._entries.append(json.loads(line))
             self._count += 1
-            if self._file is not None:
-                self._file.write(line + "\n")
-                self._file.flush()
-                os.fsync(self._file.fileno())
-                if self._file.tell() > self.max_bytes:
-                    self._rotate()
+            if self._file is not None and self.error is None:
+                try:
+                    self._write(line)
+                except OSError as e:
+                    self._stop_writing(f"the timeline stopped writing {self.path}: {e.strerror or e}")
         return entry
+
+    def _write(self, line: str) -> None:
+        free = shutil.disk_usage(self.path.parent).free
+        if free < self.min_free:
+            self._stop_writing(
+                f"the timeline stopped writing {self.path}: {free // 2**20} MB left on its disk "
+                f"(it stops below {self.min_free // 2**20} MB)"
+            )
+            return
+        self._file.write(line + "\n")
+        self._file.flush()
+        os.fsync(self._file.fileno())
+        if self._file.tell() > self.max_bytes:
+            self._rotate()
+
+    def _stop_writing(self, why: str) -> None:
+        self.error = why
+        log.error("%s; the mission goes on, its timeline in memory only", why)
+        try:
+            self._file.close()
+        except OSError:
+            pass
+        self._file = None
 
     def _rotate(self) -> None:
         """path -> path.1 -> path.2 ...; the oldest beyond ROTATED_FILES goes."""

@@ -36,6 +36,10 @@ SESSION_CLOSE_TIMEOUT = 5.0  # s a session may take to close when the server sto
 # frame-age rules hold the robot much sooner.
 LOOP_SILENCE = 2.0  # s without a control tick: the control loop has stopped
 CAMERA_SILENCE = 2.0  # s without a camera frame: the camera has stopped
+# Faults that do not hold the operator: a stopped camera holds through the frame age
+# already, and a timeline that cannot be written changes nothing the robot does.
+NOT_HOLDING = frozenset({"camera", "timeline"})
+NOT_STOPPING = frozenset({"timeline"})
 
 
 class SessionLimit(Exception):
@@ -206,6 +210,8 @@ class TeleopRuntime:
             faults["robot"] = robot_fault
         if self.frames.age() > CAMERA_SILENCE:
             faults["camera"] = f"no camera frame for {self.frames.age():.1f} s"
+        if self.authority is not None and self.authority.handover.timeline.error:
+            faults["timeline"] = self.authority.handover.timeline.error
         return faults
 
     async def _watch_loops(self) -> None:
@@ -226,8 +232,8 @@ class TeleopRuntime:
                 self.broadcast({"type": "faults", "faults": faults})
             # A robot or control fault holds the operator's input too (once it clears the arm
             # needs a fresh grip); a stopped camera already holds it through the frame age.
-            self.control.faulted = bool(set(faults) - {"camera"})
-            if faults:
+            self.control.faulted = bool(set(faults) - NOT_HOLDING)
+            if set(faults) - NOT_STOPPING:
                 self.robot.stop_base()
 
     async def _reap_sessions(self) -> None:

@@ -5,6 +5,7 @@ import socket
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import httpx
 import numpy as np
@@ -175,3 +176,48 @@ def test_a_consoles_stop_is_reset_only_by_the_console_the_server_issued_its_id_t
         assert f'"console_id":"{mine}"' in first
         assert post(cfg.token, type="reset", console=mine, confirm="reset").status_code == 200
         assert not rt.estops.engaged
+
+
+def test_a_timeline_on_a_full_disk_changes_no_transition_and_every_page_is_told(tmp_path):
+    """/dev/full fails every write with ENOSPC: the authority and the e-stop go on, and
+    every page is told of the stop and of the timeline's fault; the robot is not held."""
+    import asyncio
+
+    from helpers import until
+
+    from clients.python_client import TeleopClient
+
+    cfg = local_config(eye_size=240, autonomy="builtin", timeline=Path("/dev/full"))
+    with ServerThread(cfg) as srv:
+        rt = srv.runtime
+        head = {"Authorization": f"Bearer {cfg.token}"}
+
+        async def body():
+            c = TeleopClient(srv.url, cfg.token)
+            await c.connect()
+            r = httpx.post(f"{srv.url}/api/stop", headers=head, timeout=10)
+            out = {"stop": r.status_code}
+            out["told"] = await until(lambda: any(e.get("engaged") for e in c.events_of("estop")), 10)
+            out["fault"] = await until(
+                lambda: any("timeline" in (e.get("faults") or {}) for e in c.events_of("telemetry")), 10
+            )
+            await c.close()
+            return out
+
+        out = asyncio.run(body())
+        assert out == {"stop": 204, "told": True, "fault": True}, out
+        assert rt.estops.engaged and rt.authority.handover.state.estopped
+        assert "timeline stopped writing /dev/full" in rt.authority.handover.timeline.error
+        assert rt.authority.handover.timeline.count > 0  # kept in memory
+        assert not rt.control.faulted  # the timeline holds nothing
+
+
+def test_the_timeline_stops_before_its_disk_is_full(tmp_path):
+    from sgraph_link.timeline import Timeline
+
+    tl = Timeline(tmp_path / "t.jsonl")
+    tl.add("a")
+    tl.min_free = 2**62  # more than any disk has free: as a disk about to fill
+    tl.add("b")
+    assert "MB left on its disk" in tl.error and tl.count == 2
+    assert [e["kind"] for e in Timeline.load(tmp_path / "t.jsonl")] == ["a"]
