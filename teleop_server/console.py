@@ -388,6 +388,7 @@ class ConsoleHub:
             level = {"select_job": 2, "select_behavior": 3}.get(kind) or _int(body.get("level"), "level")
             if level not in (1, 2, 3):
                 raise CommandRefused("release: level 1, 2 or 3", 422)
+            self._not_from_the_headset(role, name, kind, body)
             try:
                 if body.get("job") is not None or kind == "select_job":
                     self._autonomy(a).select_job(str(body.get("job") or body.get("node")))
@@ -403,6 +404,27 @@ class ConsoleHub:
         if not t.accepted:
             raise CommandRefused(f"{kind}: {t.reason}")
         return {"authority": a.snapshot()}
+
+    def _not_from_the_headset(self, role: str, name: str, kind: str, body: dict) -> None:
+        """A click never takes the robot from an operator who holds it in the headset: only
+        the supervisor may, confirmed, and the headset is told before anything changes."""
+        rt = self.runtime
+        holder = rt.sessions.get(rt.arbiter.holder or "")
+        if holder is None or rt.authority.handover.commander != "operator":
+            return  # the autonomy commands, or nobody holds the headset: nothing is taken
+        if role != "supervisor":
+            raise CommandRefused(
+                f"{kind}: the operator {holder.name} commands from the headset; a console does not take the "
+                "robot from them (ask them to release, or the supervisor may take it, confirmed)",
+                409,
+            )
+        if body.get("confirm") != "take":
+            raise CommandRefused(
+                f'{kind}: the operator {holder.name} commands from the headset: confirm ("confirm": "take") '
+                "to take the robot from them",
+                409,
+            )
+        rt.broadcast({"type": "notice", "message": f"the supervisor ({name}) takes the robot from the headset: {kind}"})
 
     @staticmethod
     def _autonomy(a):

@@ -221,3 +221,54 @@ def test_the_timeline_stops_before_its_disk_is_full(tmp_path):
     tl.add("b")
     assert "MB left on its disk" in tl.error and tl.count == 2
     assert [e["kind"] for e in Timeline.load(tmp_path / "t.jsonl")] == ["a"]
+
+
+def test_a_map_click_never_takes_the_robot_from_the_headset_and_the_supervisor_takes_it_only_confirmed(tmp_path):
+    import asyncio
+
+    from helpers import until
+    from test_console import events
+
+    from clients.python_client import TeleopClient
+
+    cfg = local_config(eye_size=240, autonomy="builtin", timeline=tmp_path / "t.jsonl")
+    with ServerThread(cfg) as srv:
+        rt = srv.runtime
+        h = rt.authority.handover
+
+        def click(token, **body):
+            body["console"] = events(srv, token, 1)[0]["console_id"]
+            return httpx.post(
+                f"{srv.url}/api/console/command", headers={"Authorization": f"Bearer {token}"}, json=body, timeout=10
+            )
+
+        async def body():
+            c = TeleopClient(srv.url, cfg.token)  # the headset: it holds control and commands
+            await c.connect()
+            assert await until(lambda: rt.arbiter.holder is not None and h.commander == "operator", 15), h.commander
+            out = {}
+            for kind in ({"type": "select_job", "node": "p0"}, {"type": "release", "level": 1}):
+                r = await asyncio.to_thread(click, cfg.token, **kind)
+                out[kind["type"]] = (r.status_code, "headset" in r.json()["detail"])
+            out["still_operator"] = h.commander == "operator"
+            r = await asyncio.to_thread(click, cfg.supervisor_token, type="release", level=1)
+            out["unconfirmed"] = (r.status_code, h.commander)
+            r = await asyncio.to_thread(click, cfg.supervisor_token, type="release", level=1, confirm="take")
+            out["confirmed"] = r.status_code
+            await until(lambda: any(e.get("event") == "release" for e in c.events_of("authority")), 10)
+            seen = [e.get("event", e["type"]) for e in c.events if e.get("type") in ("notice", "authority")]
+            out["told_first"] = "notice" in seen and "release" in seen[seen.index("notice") :]
+            out["told_first"] = out["told_first"] and "release" not in seen[: seen.index("notice")]
+            await c.close()
+            return out
+
+        out = asyncio.run(body())
+        assert out == {
+            "select_job": (409, True),
+            "release": (409, True),
+            "still_operator": True,
+            "unconfirmed": (409, "operator"),
+            "confirmed": 200,
+            "told_first": True,
+        }, out
+        assert h.commander == "autonomy"

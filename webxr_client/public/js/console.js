@@ -298,6 +298,12 @@ async function command(body, what) {
       body: JSON.stringify({ ...body, console: CONSOLE_ID, name: NAME }),
     });
     const reply = await r.json().catch(() => ({}));
+    if (r.status === 409 && model.role === 'supervisor' && !body.confirm && /"confirm": "take"/.test(reply.detail || '')) {
+      // The headset's operator holds the robot: the supervisor may take it, deliberately.
+      if (window.confirm(`The operator in the headset commands. Take the robot from them (${body.type})?`)) {
+        return command({ ...body, confirm: 'take' }, what);
+      }
+    }
     if (!r.ok) {
       const why = Array.isArray(reply.detail) ? reply.detail.map((d) => `${d.loc.slice(-1)}: ${d.msg}`).join('; ') : reply.detail;
       notice(`${body.type}: ${why || r.status}`, true);

@@ -184,7 +184,7 @@ link.addEventListener('message', (e) => {
   } else if (m.type === 'faults') {
     const f = Object.entries(m.faults).map(([k, v]) => `${k}: ${v}`).join('; ');
     hud.update({ notice: f ? `FAULT ${f}` : 'all loops running' });
-  } else if (m.type === 'error') {
+  } else if (m.type === 'error' || m.type === 'notice') {
     hud.update({ notice: m.message });
   }
   window.teleop.events.push(m);
