@@ -179,6 +179,7 @@ class OpenCVStereoCamera(StereoCamera):
         self._eyes = IdealEyes(self.calibration, config.eye_size) if self.calibration else None
         self.lens = LensModel.ideal(config.eye_size)
         self.readers = [_Reader(s, config, self._wake, self.is_file) for s in self.sources()]
+        self._pair_problem: str | None = None
         self._latest: StereoFrame | None = None
         self._wakeup = threading.Event()
         self._stop = threading.Event()
@@ -200,6 +201,10 @@ class OpenCVStereoCamera(StereoCamera):
         """Why a device gives no frames now (None: all do)."""
         problems = [f"{r.source}: {r.problem}" for r in self.readers if r.problem]
         return "; ".join(problems) or None
+
+    def fault(self) -> str | None:
+        """A device that gives nothing, or frames that make no stereo frame (the reason)."""
+        return self.problem or self._pair_problem
 
     def start(self) -> None:
         self._stop.clear()
@@ -233,7 +238,9 @@ class OpenCVStereoCamera(StereoCamera):
             self._published = tuple(c.number for c in caps)
             try:
                 self._publish_pair(caps)
-            except Exception:
+                self._pair_problem = None
+            except Exception as e:
+                self._pair_problem = f"could not make a stereo frame: {e}"
                 rate_log.exception("pair", "could not make a stereo frame")
 
     def _pair(self) -> list[_Capture] | None:

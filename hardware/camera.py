@@ -146,6 +146,11 @@ class StereoCamera(abc.ABC):
     def latest(self) -> StereoFrame | None:
         """The newest frame (latest wins; never a queue), or None before the first."""
 
+    def fault(self) -> str | None:
+        """Why no frame comes now (a device unplugged, a calibration for another size), or
+        None: what a failed start says as its reason."""
+        return None
+
     def add_listener(self, fn: FrameListener) -> None:
         """fn(frame) runs on the capture thread for every new frame; keep it short."""
         with self._listeners_lock:

@@ -38,6 +38,7 @@ from teleop_server.runtime import SessionLimit, TeleopRuntime
 CLIENT_DIR = Path(__file__).resolve().parent.parent / "webxr_client"
 PAGE_DIR = CLIENT_DIR / "public"
 THREE_DIR = CLIENT_DIR / "node_modules" / "three"
+log = logging.getLogger(__name__)
 OPERATOR, SUPERVISOR, SGRAPH, OBSERVER = "operator", "supervisor", "sgraph", "observer"
 CONSOLE_ID = r"^[A-Za-z0-9_-]{1,64}$"
 SGRAPH_BODY_LIMIT = 16 * 1024 * 1024  # bytes: a building's S-graph pushed whole
@@ -154,8 +155,16 @@ def create_app(config: ServerConfig, runtime: TeleopRuntime | None = None) -> Fa
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI):
         rt = runtime or TeleopRuntime(config)
-        rt.start()
-        await rt.wait_for_camera()
+        try:
+            rt.start()
+            await rt.wait_for_camera(config.first_frame_timeout)
+        except BaseException as e:
+            # Whatever had started stops, in order, with the robot stopped, before the
+            # reason goes up: nothing runs on when the process exits.
+            app.state.start_error = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
+            log.error("the server could not start (%s): stopping what had started", app.state.start_error)
+            await rt.stop()
+            raise
         holder["rt"] = rt
         app.state.runtime = rt
         try:

@@ -74,6 +74,7 @@ class ServerConfig:
     robot_options: dict = field(default_factory=dict)  # that backend's Config fields
     camera: str = "sim"  # a camera backend in hardware.registry
     camera_options: dict = field(default_factory=dict)
+    first_frame_timeout: float = 30.0  # s the camera has for its first frame, or the start fails
     # Two-way audio: the robot's microphone to the page, the operator's push-to-talk back
     # to the robot's speaker (`--audio`); each a backend in hardware.registry.
     audio: bool = False

@@ -256,7 +256,10 @@ class TeleopRuntime:
         deadline = time.monotonic() + timeout
         while not self.frames.describe():
             if time.monotonic() > deadline:
-                raise RuntimeError("the robot's stereo camera delivered no frame")
+                why = self.camera.fault()
+                raise RuntimeError(
+                    f"the robot's stereo camera delivered no frame in {timeout:.0f} s" + (f": {why}" if why else "")
+                )
             await asyncio.sleep(0.05)
 
     async def stop(self) -> None:

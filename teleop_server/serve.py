@@ -78,7 +78,8 @@ def run(config: ServerConfig, exit_with_parent: bool = False) -> int:
     """Serve until Ctrl-C or SIGTERM; with `exit_with_parent`, also once the process that
     started this one is gone (a benchmark's or rehearsal's server)."""
     config.token = config.token or secrets.token_urlsafe(12)
-    server = uvicorn.Server(_uvicorn_config(config, log_level="info"))
+    app = create_app(config)
+    server = uvicorn.Server(_uvicorn_config(config, log_level="info", app=app))
     if exit_with_parent:
 
         def parent_gone() -> None:
@@ -92,6 +93,14 @@ def run(config: ServerConfig, exit_with_parent: bool = False) -> int:
         server.run()  # on Ctrl-C uvicorn shuts down (robot stopped, peers closed), then re-raises it
     except KeyboardInterrupt:
         pass
+    except SystemExit:  # uvicorn's own exit when the start failed: the reason is ours to say
+        if getattr(app.state, "start_error", None) is None:
+            raise
+    failed = getattr(app.state, "start_error", None)
+    if failed:
+        # The reason is the last line: everything that had started is stopped already.
+        print(f"teleop server did not start, the robot stopped: {failed}", flush=True)
+        return 1
     print("teleop server stopped.", flush=True)
     return 0
 

@@ -114,6 +114,13 @@ def add_parser(sub) -> None:
         action="store_true",
         help="plain HTTP, for use on this machine only (WebXR needs a secure context elsewhere)",
     )
+    p.add_argument(
+        "--first-frame-timeout",
+        type=float,
+        default=d.first_frame_timeout,
+        metavar="S",
+        help="seconds the camera has for its first frame; without one the start fails, the robot stopped",
+    )
     p.add_argument("--codec", default=v.codec, choices=CODECS, help="preferred video codec")
     p.add_argument("--fps", type=float, default=v.fps, help="video frame rate (camera and stream)")
     p.add_argument("--eye-size", type=int, default=v.eye_size, help="pixels per eye; the stream is twice as wide")
@@ -282,6 +289,7 @@ def config_from_args(args):
             transport_feedback=args.transport_feedback == "on",
         ),
     )
+    cfg.first_frame_timeout = args.first_frame_timeout
     cfg.control.heartbeat_timeout = args.heartbeat_timeout
     cfg.control.max_frame_age = args.max_frame_age
     cfg.control.arm_sample_timeout = args.arm_sample_timeout

@@ -272,3 +272,38 @@ def test_a_map_click_never_takes_the_robot_from_the_headset_and_the_supervisor_t
             "told_first": True,
         }, out
         assert h.commander == "autonomy"
+
+
+def test_a_start_without_a_first_frame_stops_what_it_started_and_exits_with_the_reason_every_time(tmp_path):
+    """A camera whose calibration is for another size gives no frame: `teleop serve` on the
+    MuJoCo robot stops everything it had started, in order, and exits 1 with the reason as
+    its last line; never by a signal. Twenty starts, two at a time."""
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    from test_usb_cameras import record
+
+    from cameras.calibration import EyeCalibration, StereoCalibration
+    from teleop_server.serve import free_port
+
+    video = record(tmp_path / "pair.avi", frames=10)
+    eye = EyeCalibration(np.array([[300.0, 0, 639.5], [0, 300.0, 359.5], [0, 0, 1]]), np.zeros(4), 0.2)
+    StereoCalibration((1280, 720), eye, eye, np.eye(3), np.array([-0.07, 0, 0]), 0.3).save(tmp_path / "c.json")
+    env = os.environ | {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+
+    def start(k: int):
+        cmd = [sys.executable, "-m", "teleop_server.cli", "serve", "--http", "--port", str(free_port())]
+        cmd += ["--camera", f"file:{video}", "--camera-calibration", str(tmp_path / "c.json")]
+        cmd += ["--first-frame-timeout", "1", "--state-dir", str(tmp_path / f"state{k}"), "--exit-with-parent"]
+        p = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=120, env=env)
+        lines = [line for line in p.stdout.splitlines() if line.strip()]
+        return p.returncode, lines[-1] if lines else "", p.stdout
+
+    with ThreadPoolExecutor(2) as pool:
+        runs = list(pool.map(start, range(20)))
+    codes = [code for code, _, _ in runs]
+    print("exit codes:", codes)
+    for code, last, out in runs:
+        assert code == 1, f"exit {code}\n{out[-3000:]}"  # not a signal (negative), not a success
+        assert "did not start, the robot stopped" in last and "the calibration is for (1280, 720)" in last, last
+        assert "stopping what had started" in out
