@@ -41,6 +41,7 @@ THREE_DIR = CLIENT_DIR / "node_modules" / "three"
 log = logging.getLogger(__name__)
 OPERATOR, SUPERVISOR, SGRAPH, OBSERVER = "operator", "supervisor", "sgraph", "observer"
 CONSOLE_ID = r"^[A-Za-z0-9_-]{1,64}$"
+MAX_RATE_ADDRESSES = 1024  # addresses the rate limit remembers
 SGRAPH_BODY_LIMIT = 16 * 1024 * 1024  # bytes: a building's S-graph pushed whole
 NAME_PATTERN = r"^[A-Za-z0-9 ._-]{1,64}$"  # what a page may call itself: no newlines, no markup
 
@@ -181,17 +182,18 @@ def create_app(config: ServerConfig, runtime: TeleopRuntime | None = None) -> Fa
         openapi_url="/api/openapi.json",
     )
     headers = security_headers(config)
-    buckets: dict[str, RateLimit] = {}
+    buckets: dict[str, RateLimit] = {}  # in order of each address's last request
 
     @app.middleware("http")
     async def guard(request: Request, call_next):
         if request.url.path.startswith("/api/"):
             peer = request.client.host if request.client else "?"
-            bucket = buckets.get(peer)
+            bucket = buckets.pop(peer, None)
             if bucket is None:
-                if len(buckets) > 1024:  # bounded: forget the quietest
-                    buckets.clear()
-                bucket = buckets[peer] = RateLimit(config.api_rate, config.api_burst)
+                if len(buckets) >= MAX_RATE_ADDRESSES:  # bounded: the address heard from longest ago goes
+                    buckets.pop(next(iter(buckets)))
+                bucket = RateLimit(config.api_rate, config.api_burst)
+            buckets[peer] = bucket  # the newest last: the table is in order of last request
             if not bucket.allow():
                 return JSONResponse({"detail": "too many requests"}, status_code=429, headers={"Retry-After": "1"})
         response = await call_next(request)

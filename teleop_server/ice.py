@@ -27,6 +27,7 @@ from pathlib import Path
 
 ICE_SCHEMES = ("stun:", "stuns:", "turn:", "turns:")
 DEFAULT_TTL = 6 * 3600  # s a page's derived TURN credentials stay valid
+MAX_TTL = 24 * 3600  # s: a leaked credential is good for a day at most
 
 
 class IceConfigError(ValueError):
@@ -62,8 +63,10 @@ class IceSettings:
             raise IceConfigError("give TURN either a fixed credential or a shared secret, not both")
         if self.relay_only and not self.turn:
             raise IceConfigError("relay-only needs a TURN server to relay through")
-        if self.ttl <= 0:
-            raise IceConfigError("the TURN credential lifetime must be positive")
+        if not 0 < self.ttl <= MAX_TTL:
+            raise IceConfigError(
+                f"the TURN credential lifetime must be within 1..{MAX_TTL} s (a day at most), not {self.ttl}"
+            )
 
     @property
     def configured(self) -> bool:
@@ -161,7 +164,16 @@ def read_file(path: Path) -> dict:
         if isinstance(data.get(key), str):
             data[key] = [data[key]]
         if key in data:
+            if not isinstance(data[key], list) or not all(isinstance(u, str) for u in data[key]):
+                raise IceConfigError(f"{path}: {key} is a URL or a list of URLs (strings)")
             data[key] = tuple(data[key])
+    for key in ("username", "credential", "secret"):
+        if key in data and not isinstance(data[key], str):
+            raise IceConfigError(f"{path}: {key} is a string")
+    if "relay_only" in data and not isinstance(data["relay_only"], bool):
+        raise IceConfigError(f"{path}: relay_only is true or false (a TOML boolean, not {data['relay_only']!r})")
+    if "ttl" in data and (isinstance(data["ttl"], bool) or not isinstance(data["ttl"], int)):
+        raise IceConfigError(f"{path}: ttl is a whole number of seconds (not {data['ttl']!r})")
     return data
 
 

@@ -307,3 +307,69 @@ def test_a_start_without_a_first_frame_stops_what_it_started_and_exits_with_the_
         assert code == 1, f"exit {code}\n{out[-3000:]}"  # not a signal (negative), not a success
         assert "did not start, the robot stopped" in last and "the calibration is for (1280, 720)" in last, last
         assert "stopping what had started" in out
+
+
+def test_the_report_escapes_what_others_wrote(tmp_path):
+    from rehearsals.mission import write_html
+
+    evil = '<script>alert("x")</script>'
+    report = {
+        "handovers": [{"time": 1.0, "event": "request_teleop", "reason": evil, "commander": "nobody", "level": 2}],
+        "hazards_found": {evil: {"label": evil, "status": "found"}},
+        "bottles_in_box": {},
+        "time_per_level_s": {},
+        "fault_results": {},
+        "latency": {"glass_to_glass_ms": {}},
+        "duration_s": 1.0,
+        "distance_driven_m": 0.0,
+        "graph": {"places": 1, "objects": 1},
+        "safety_events": [],
+        "commander_conflicts": 0,
+        "faults_injected": [],
+    }
+    write_html(report, tmp_path)
+    page = (tmp_path / "report.html").read_text()
+    assert "<script>" not in page and "&lt;script&gt;alert(&quot;x&quot;)&lt;/script&gt;" in page
+
+
+def test_an_ice_file_with_wrong_types_or_a_long_ttl_is_refused(tmp_path):
+    import pytest
+
+    from teleop_server import ice
+
+    def settings(text):
+        path = tmp_path / "ice.toml"
+        path.write_text(text)
+        path.chmod(0o600)
+        return ice.settings_from(path, env={})
+
+    with pytest.raises(ice.IceConfigError, match="relay_only is true or false"):
+        settings('turn = "turn:127.0.0.1:3478"\nusername = "u"\ncredential = "c"\nrelay_only = "no"\n')
+    with pytest.raises(ice.IceConfigError, match="ttl is a whole number"):
+        settings('turn = "turn:127.0.0.1:3478"\nsecret = "s"\nttl = "3600"\n')
+    with pytest.raises(ice.IceConfigError, match="a day at most"):
+        settings('turn = "turn:127.0.0.1:3478"\nsecret = "s"\nttl = 9999999\n')
+    assert settings('turn = "turn:127.0.0.1:3478"\nsecret = "s"\nttl = 3600\n').ttl == 3600
+
+
+def test_the_rate_limit_forgets_the_longest_quiet_address_not_everyone():
+    cfg = local_config(eye_size=240, api_rate=0.01, api_burst=3.0)
+    with ServerThread(cfg) as srv:
+        port = int(srv.url.rsplit(":", 1)[1])
+
+        def health_from(address: str) -> int:
+            with socket.create_connection(("127.0.0.1", port), source_address=(address, 0)) as s:
+                s.sendall(b"GET /api/health HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+                return status_of(s, 5.0)
+
+        # One address spends its burst and is refused...
+        codes = [health_from("127.0.0.2") for _ in range(6)]
+        assert 429 in codes, codes
+        # ...then 1,100 others appear (loopback addresses of this machine only), while it
+        # goes on asking now and then.
+        for i in range(1100):
+            health_from(f"127.1.{i // 250}.{1 + i % 250}")
+            if i % 100 == 0:
+                assert health_from("127.0.0.2") == 429
+        # It stays limited: the table lost the addresses quiet longest, not everyone.
+        assert health_from("127.0.0.2") == 429
