@@ -209,6 +209,25 @@ def create_app(config: ServerConfig, runtime: TeleopRuntime | None = None) -> Fa
         headers=headers,
     )
 
+    open_streams: dict[str, int] = {}  # credential -> its console streams open now
+
+    def take_stream(credential: str):
+        """One more long-lived stream for this credential, or 429: a credential's tabs (or a
+        leaked token) cannot open streams without end. Returns its release, once."""
+        if open_streams.get(credential, 0) >= config.max_streams_per_credential:
+            raise HTTPException(
+                429, f"the {credential} credential has {config.max_streams_per_credential} streams open already"
+            )
+        open_streams[credential] = open_streams.get(credential, 0) + 1
+        done = []
+
+        def release() -> None:
+            if not done:
+                done.append(True)
+                open_streams[credential] -= 1
+
+        return release
+
     def credential_of(request: Request) -> str | None:
         return tokens.of(request.headers.get("authorization", ""), request.headers.get("cookie", ""))
 
@@ -254,7 +273,12 @@ def create_app(config: ServerConfig, runtime: TeleopRuntime | None = None) -> Fa
         server issued this console; `console` asks for the one it had, on a reconnect), then
         what changed."""
         hub = rt.console
-        sub, first = await hub.subscribe(request.state.credential, console)
+        release = take_stream(request.state.credential)
+        try:
+            sub, first = await hub.subscribe(request.state.credential, console)
+        except BaseException:
+            release()
+            raise
 
         async def stream():
             try:
@@ -272,6 +296,7 @@ def create_app(config: ServerConfig, runtime: TeleopRuntime | None = None) -> Fa
                     yield f"data: {message}\n\n"
             finally:
                 hub.unsubscribe(sub)
+                release()
 
         return StreamingResponse(
             stream(), media_type="text/event-stream", headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"}
@@ -280,10 +305,17 @@ def create_app(config: ServerConfig, runtime: TeleopRuntime | None = None) -> Fa
     @app.get("/api/console/video.mjpg")
     async def console_video(request: Request, rt: TeleopRuntime = Depends(watcher)):
         """The left eye as a flat picture, a few frames a second, for the console's <img>."""
+        release = take_stream(request.state.credential)
+
+        async def frames():
+            try:
+                async for part in rt.console.video(request.is_disconnected):
+                    yield part
+            finally:
+                release()
+
         return StreamingResponse(
-            rt.console.video(request.is_disconnected),
-            media_type="multipart/x-mixed-replace; boundary=frame",
-            headers={"Cache-Control": "no-store"},
+            frames(), media_type="multipart/x-mixed-replace; boundary=frame", headers={"Cache-Control": "no-store"}
         )
 
     @app.post("/api/console/command")

@@ -75,6 +75,7 @@ class ServerConfig:
     camera: str = "sim"  # a camera backend in hardware.registry
     camera_options: dict = field(default_factory=dict)
     first_frame_timeout: float = 30.0  # s the camera has for its first frame, or the start fails
+    max_streams_per_credential: int = 16  # console event and picture streams open at once, per credential
     # Two-way audio: the robot's microphone to the page, the operator's push-to-talk back
     # to the robot's speaker (`--audio`); each a backend in hardware.registry.
     audio: bool = False

@@ -373,3 +373,40 @@ def test_the_rate_limit_forgets_the_longest_quiet_address_not_everyone():
                 assert health_from("127.0.0.2") == 429
         # It stays limited: the table lost the addresses quiet longest, not everyone.
         assert health_from("127.0.0.2") == 429
+
+
+def test_console_streams_are_capped_per_credential_and_a_closed_one_frees_its_place():
+    cfg = local_config(eye_size=240, max_streams_per_credential=3)
+    with ServerThread(cfg) as srv:
+
+        def open_stream(token, path="/api/console/events"):
+            c = httpx.Client(timeout=10)
+            r = c.send(
+                c.build_request("GET", srv.url + path, headers={"Authorization": f"Bearer {token}"}), stream=True
+            )
+            return c, r
+
+        held = [open_stream(cfg.observer_token) for _ in range(2)]
+        held.append(open_stream(cfg.observer_token, "/api/console/video.mjpg"))
+        assert all(r.status_code == 200 for _, r in held)
+        c, r = open_stream(cfg.observer_token)
+        assert r.status_code == 429 and "3 streams" in r.read().decode()
+        c.close()
+        other = open_stream(cfg.token)  # another credential has its own
+        assert other[1].status_code == 200
+        held[0][1].close()
+        held[0][0].close()
+
+        def frees():
+            c, r = open_stream(cfg.observer_token)
+            ok = r.status_code == 200
+            r.close()
+            c.close()
+            return ok
+
+        from helpers import wait_for
+
+        assert wait_for(frees, 10, period=0.5)
+        for c, r in [*held[1:], other]:
+            r.close()
+            c.close()
