@@ -1,4 +1,5 @@
-"""`teleop record verify DIR`: is every file of a record there, unaltered, in order?"""
+"""`teleop record verify DIR`: is every file of a record there, unaltered, in order?
+`teleop record recover DIR`: the readable part of a file a power cut left unfinished."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ from pathlib import Path
 
 
 def _cmd_verify(args) -> int:
-    from recording.manifest import MANIFEST, verify
+    from recording.manifest import MANIFEST, unfinished, verify
 
     folders = (
         [args.folder]
@@ -26,11 +27,27 @@ def _cmd_verify(args) -> int:
                 print(f"  {p}")
         else:
             print(f"{folder}: intact")
+        for note in unfinished(folder) if (folder / MANIFEST).exists() else []:
+            print(f"  an unfinished file, its readable part recovered: {note}")
     return 1 if bad else 0
 
 
+def _cmd_recover(args) -> int:
+    from recording.manifest import MANIFEST, recover_folder
+
+    if not (args.folder / MANIFEST).exists():
+        print(f"no {MANIFEST} in {args.folder}")
+        return 2
+    done = recover_folder(args.folder)
+    for line in done:
+        print(line)
+    if not done:
+        print(f"{args.folder}: no unfinished file to recover")
+    return 0
+
+
 def add_parser(sub) -> None:
-    rec = sub.add_parser("record", help="the mission record: check its tamper evidence")
+    rec = sub.add_parser("record", help="the mission record: check its tamper evidence, recover after a power cut")
     rec_sub = rec.add_subparsers(dest="record_command", required=True, metavar="ACTION")
     v = rec_sub.add_parser(
         "verify",
@@ -39,3 +56,11 @@ def add_parser(sub) -> None:
     )
     v.add_argument("folder", type=Path, help="a record folder (with manifest.json) or a folder of them")
     v.set_defaults(func=_cmd_verify)
+    r = rec_sub.add_parser(
+        "recover",
+        help="save the readable part of a file the recording left unfinished (a power cut, a kill)",
+        description="Each unfinished MCAP file's messages, up to where the disk lost it, are written into "
+        "NAME.recovered.mcap and listed in the manifest; the original stays as it was.",
+    )
+    r.add_argument("folder", type=Path, help="a record folder (with manifest.json)")
+    r.set_defaults(func=_cmd_recover)

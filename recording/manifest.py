@@ -3,8 +3,12 @@
 `manifest.json` beside the files says who operated, when, on which server and robot,
 with which software, and lists the files in order; each entry's `chain` is the SHA-256
 of the previous entry's chain and this file's hash, so a file altered, removed,
-reordered or added after the fact shows, and `verify` names it. The manifest is
-rewritten whole (to a temporary name, then renamed) after each file closes.
+reordered or added after the fact shows, and `verify` names it. The manifest's seal
+covers its session block (who operated) and the file count with the chain's head, so an
+edited name shows too. The manifest is rewritten whole (to a temporary name, synced,
+then renamed) after each file closes, and each file is synced before it is listed: a
+power cut loses at most the file that was open, which `verify` calls unfinished (not
+tampered) and `recover` saves the readable part of (`recording.recover`).
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ from pathlib import Path
 
 MANIFEST = "manifest.json"
 GENESIS = "0" * 64
+VERSION = 2  # 2: sealed (session block and file count)
 
 
 def file_sha256(path: Path) -> str:
@@ -30,15 +35,37 @@ def link(previous_chain: str, sha256: str) -> str:
     return hashlib.sha256(f"{previous_chain}:{sha256}".encode()).hexdigest()
 
 
+def seal(data: dict) -> str:
+    """The session block, the file count and the chain's head, hashed together."""
+    files = data.get("files", [])
+    head = files[-1].get("chain", "") if files else GENESIS
+    session = json.dumps(data.get("session", {}), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(f"{session}:{len(files)}:{head}".encode()).hexdigest()
+
+
+def _sync_folder(folder: Path) -> None:
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 class Manifest:
     """The session's manifest, kept up to date as files close."""
 
-    def __init__(self, folder: Path, session: dict):
+    def __init__(self, folder: Path, session: dict, data: dict | None = None):
         self.folder = Path(folder)
-        self.data = {"version": 1, "session": dict(session), "files": []}
+        self.data = data or {"version": VERSION, "session": dict(session), "files": []}
         self._write()
 
-    def add(self, path: Path, first_time_ns: int | None, last_time_ns: int | None, messages: int) -> dict:
+    @classmethod
+    def load(cls, folder: Path) -> Manifest:
+        """The manifest already in `folder`, to list more files (a recovered one)."""
+        data = json.loads((Path(folder) / MANIFEST).read_text())
+        return cls(folder, data["session"], data)
+
+    def add(self, path: Path, first_time_ns: int | None, last_time_ns: int | None, messages: int, **extra) -> dict:
         previous = self.data["files"][-1]["chain"] if self.data["files"] else GENESIS
         sha = file_sha256(path)
         entry = {
@@ -49,7 +76,7 @@ class Manifest:
             "first_time_ns": first_time_ns,
             "last_time_ns": last_time_ns,
             "messages": messages,
-        }
+        } | extra
         self.data["files"].append(entry)
         self._write()
         return entry
@@ -59,25 +86,41 @@ class Manifest:
         self._write()
 
     def _write(self) -> None:
+        self.data["version"] = VERSION
+        self.data["seal"] = seal(self.data)
         tmp = self.folder / (MANIFEST + ".part")
-        tmp.write_text(json.dumps(self.data, indent=1) + "\n")
+        with open(tmp, "w") as f:
+            f.write(json.dumps(self.data, indent=1) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
         os.replace(tmp, self.folder / MANIFEST)
+        _sync_folder(self.folder)
 
 
 def verify(folder: Path) -> list[str]:
     """What is wrong with the record in `folder` (empty: every file is there, unaltered,
-    in order, and no MCAP file is unlisted)."""
+    in order, the session block and file count as sealed, and no MCAP file is unlisted
+    but an unfinished one whose readable part was recovered)."""
+    from recording.recover import PLAIN_NAME, finished
+
     folder = Path(folder)
     try:
         data = json.loads((folder / MANIFEST).read_text())
     except (OSError, ValueError) as e:
         return [f"{MANIFEST}: unreadable ({e})"]
     problems = []
+    if data.get("version", 1) >= 2 and data.get("seal") != seal(data):
+        problems.append(f"{MANIFEST}: its session block or file count was edited (the seal differs)")
     previous = GENESIS
-    listed = set()
+    listed, recovered_from = set(), set()
     for i, entry in enumerate(data.get("files", [])):
-        name = entry.get("name", f"entry {i}")
+        name = str(entry.get("name", f"entry {i}"))
+        if not PLAIN_NAME.match(name):
+            problems.append(f"{name!r}: not a plain file name in this folder (not read)")
+            continue
         listed.add(name)
+        if entry.get("recovered_from"):
+            recovered_from.add(str(entry["recovered_from"]))
         path = folder / name
         if entry.get("chain") != link(previous, entry.get("sha256", "")):
             problems.append(f"{name}: the manifest's chain is broken here (an entry edited, removed or reordered)")
@@ -90,6 +133,39 @@ def verify(folder: Path) -> list[str]:
         elif file_sha256(path) != entry.get("sha256"):
             problems.append(f"{name}: altered (its SHA-256 differs from the manifest's)")
     for path in sorted(folder.glob("*.mcap")):
-        if path.name not in listed and not path.name.endswith(".open.mcap"):
+        if path.name in listed or path.name.endswith(".open.mcap"):
+            continue
+        if not finished(path):
+            if path.name not in recovered_from:
+                problems.append(
+                    f"{path.name}: unfinished (the recording was cut off, a power cut or a kill; not an edit): "
+                    "`teleop record recover` saves its readable part"
+                )
+        else:
             problems.append(f"{path.name}: not in the manifest (added afterwards)")
     return problems
+
+
+def unfinished(folder: Path) -> list[str]:
+    """The unfinished files of a record whose readable part was recovered (a note, not a problem)."""
+    data = json.loads((Path(folder) / MANIFEST).read_text())
+    return [f"{e['recovered_from']} -> {e['name']}" for e in data.get("files", []) if e.get("recovered_from")]
+
+
+def recover_folder(folder: Path) -> list[str]:
+    """Each unfinished, unlisted file's readable part written as a valid MCAP file and
+    listed (chained, `recovered_from` the original, which stays as it was)."""
+    from recording.recover import finished, recover
+
+    folder = Path(folder)
+    manifest = Manifest.load(folder)
+    listed = {e["name"] for e in manifest.data["files"]}
+    done = {e.get("recovered_from") for e in manifest.data["files"]}
+    out = []
+    for path in sorted(folder.glob("*.mcap")):
+        if path.name in listed or path.name in done or path.name.endswith(".recovered.mcap") or finished(path):
+            continue
+        new, count, first, last = recover(path)
+        manifest.add(new, first, last, count, recovered_from=path.name)
+        out.append(f"{path.name}: {count} messages recovered into {new.name}")
+    return out

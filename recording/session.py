@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import os
 import queue
 import threading
 import time
@@ -74,6 +75,12 @@ class _CountingFile:
             raise
 
     def close(self) -> None:
+        """Synced before it closes: a file the manifest lists is on the disk, power cut or not."""
+        try:
+            self.f.flush()
+            os.fsync(self.f.fileno())
+        except (OSError, ValueError) as e:
+            self.error = self.error or (e if isinstance(e, OSError) else None)
         try:
             self.f.close()
         except OSError as e:

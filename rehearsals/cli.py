@@ -110,6 +110,8 @@ def _cmd_replay(args) -> int:
     from rehearsals.replay import replay
 
     report = replay(args.record, args.out, export=args.export)
+    for line in report["skipped"]:
+        print(line)
     print(
         f"{len(report['handovers'])} handovers, {report['distance_driven_m']:.1f} m driven, "
         f"hazards: {sorted(report['hazards_found'])}; report: {args.out / 'report.html'}"

@@ -19,13 +19,33 @@ TRAIL_PERIOD = 0.2  # s between the path's points, as the mission's own trail
 
 
 def _files(record: Path) -> list[Path]:
+    return _verified_files(record)[0]
+
+
+def _verified_files(record: Path) -> tuple[list[Path], list[str]]:
+    """The files to read, verified first, and what was skipped and why: of a record with
+    a manifest only the listed files that verify, in its order (a recovered file stands
+    for the unfinished one it came from); never a file the manifest does not vouch for."""
+    from recording.manifest import MANIFEST, verify
+    from recording.recover import PLAIN_NAME
+
     record = Path(record)
     if record.is_file():
-        return [record]
-    files = sorted(record.glob("*.mcap"))
+        return [record], []
+    if (record / MANIFEST).exists():
+        problems = verify(record)
+        bad = {p.split(":", 1)[0].strip("'") for p in problems}
+        entries = json.loads((record / MANIFEST).read_text()).get("files", [])
+        files = [
+            record / e["name"] for e in entries if PLAIN_NAME.match(str(e.get("name", ""))) and e["name"] not in bad
+        ]
+        skipped = [f"skipped {p}" for p in problems]
+    else:
+        files = sorted(record.glob("*.mcap"))
+        skipped = [f"{record}: no manifest, so its files are read unverified"] if files else []
     if not files:
-        raise ValueError(f"no MCAP files in {record}")
-    return files
+        raise ValueError(f"no readable MCAP files in {record}" + (f" ({'; '.join(skipped)})" if skipped else ""))
+    return files, skipped
 
 
 def _json_messages(files: list[Path], topics: set[str]):
@@ -41,7 +61,7 @@ def rebuild(record: Path) -> dict:
     """The report's figures from the record (a folder of MCAP files, or one file)."""
     from rehearsals.mission import _safety_and_link_holds, _time_per_level
 
-    files = _files(record)
+    files, skipped = _verified_files(record)
     authority, poses, graph, start, end, last_pose_t = [], [], None, None, None, -1.0
     for topic, t, msg in _json_messages(files, {"/authority", "/robot/state", "/sgraph"}):
         start = t if start is None else min(start, t)
@@ -68,6 +88,7 @@ def rebuild(record: Path) -> dict:
     return {
         "mission": "replay",
         "record": str(record),
+        "skipped": skipped,
         "session": session,
         "duration_s": end - start,
         "faults_injected": [],

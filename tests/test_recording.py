@@ -267,3 +267,59 @@ def test_the_live_view_serves_the_recording_to_the_foxglove_app_on_this_machine(
     advertised = {ch["topic"]: ch["schemaName"] for t in texts if t["op"] == "advertise" for ch in t["channels"]}
     for topic in ("/video/stereo", "/robot/state", "/operator/right", "/tf"):
         assert advertised.get(topic) == EXPECTED_SCHEMAS[topic], (topic, advertised)
+
+
+def test_a_record_cut_off_mid_session_is_told_from_tampering_recovered_and_replayed(tmp_path):
+    """The folder as a kill or a power cut leaves it (copied while the server writes): the
+    closed files and the manifest whole, the open file without its footer. `verify` calls
+    it unfinished, not tampered; `teleop record recover` saves its readable part as an
+    MCAP file the reference reader reads to the end, whose first video frame decodes;
+    `replay` builds the report from what survived. An operator's name edited in the
+    manifest shows."""
+    import shutil
+
+    cfg = local_config(record=tmp_path / "record", autonomy="builtin", start_level=None)
+    cut = tmp_path / "cut"
+    with ServerThread(cfg) as server:
+        server.runtime.record.recorder.settings = RecordingSettings(max_bytes=120_000, chunk_bytes=16_000)
+
+        async def body():
+            c = await _operate(server, 5.0)
+            folder = server.runtime.record.folder
+            assert await until(lambda: len(list(folder.glob("*.mcap"))) >= 2, 10)
+            await asyncio.sleep(1.0)
+            shutil.copytree(folder, cut)  # what the disk holds if the power goes now
+            await c.close()
+
+        asyncio.run(body())
+    manifest = json.loads((cut / "manifest.json").read_text())
+    listed = {e["name"] for e in manifest["files"]}
+    open_files = [p for p in sorted(cut.glob("*.mcap")) if p.name not in listed]
+    assert len(open_files) == 1 and listed, (listed, open_files)
+    problems = verify(cut)
+    assert len(problems) == 1 and "unfinished" in problems[0] and "added afterwards" not in problems[0], problems
+    cli = [sys.executable, "-m", "teleop_server.cli", "record"]
+    out = subprocess.run([*cli, "recover", str(cut)], capture_output=True, text=True)
+    assert out.returncode == 0 and "recovered into" in out.stdout, out.stdout + out.stderr
+    recovered = cut / open_files[0].name.replace(".mcap", ".recovered.mcap")
+    messages = list(_messages(recovered))  # read to the end by the reference reader
+    video = [m for topic, _, _, m in messages if topic == "/video/stereo"]
+    assert video, [t for t, *_ in messages][:20]
+    codec = av.CodecContext.create("h264", "r")
+    assert list(codec.decode(av.Packet(video[0].data))) + list(codec.decode(None)), "its first frame decodes"
+    assert verify(cut) == []
+    out = subprocess.run([*cli, "verify", str(cut)], capture_output=True, text=True)
+    assert out.returncode == 0 and "recovered" in out.stdout, out.stdout
+    from rehearsals.replay import replay
+
+    rebuilt = replay(cut, tmp_path / "replay")
+    assert rebuilt["skipped"] == [] and rebuilt["handovers"], rebuilt
+    # The session block is sealed: an operator's name edited is seen.
+    manifest = json.loads((cut / "manifest.json").read_text())
+    manifest["session"]["operators"] = ["someone else"]
+    (cut / "manifest.json").write_text(json.dumps(manifest))
+    assert any("seal differs" in p for p in verify(cut)), verify(cut)
+    # A manifest entry that names a path outside the folder is not read.
+    manifest["files"][0]["name"] = "../../etc/passwd"
+    (cut / "manifest.json").write_text(json.dumps(manifest))
+    assert any("not a plain file name" in p for p in verify(cut)), verify(cut)
