@@ -513,7 +513,8 @@ def test_the_token_is_never_taken_from_a_query_string_and_never_logged(capfd):
         page = httpx.get(f"{url}/client/index.html")
         assert "default-src 'self'" in page.headers["content-security-policy"]
         assert page.headers["x-frame-options"] == "DENY" and page.headers["referrer-policy"] == "no-referrer"
-        assert httpx.get(f"{url}/api/docs").status_code == 404
+        assert httpx.get(f"{url}/api/docs").status_code == 401  # no token: refused before any route
+        assert httpx.get(f"{url}/api/docs", cookies={"teleop_token": cookie}).status_code == 404  # and no Swagger UI
     logged = "".join(capfd.readouterr())
     assert "token=***" in logged and token not in logged
 
