@@ -17,9 +17,14 @@ def _cmd_verify(args) -> int:
     if not folders:
         print(f"no {MANIFEST} in {args.folder} or its folders")
         return 2
+    key = args.key_file.read_bytes() if args.key_file else None
+    head = None
+    if args.head:
+        files, _, chain = args.head.partition(":")
+        head = {"files": int(files), "head": chain}
     bad = 0
     for folder in folders:
-        problems = verify(folder)
+        problems = verify(folder, key=key, head=head)
         if problems:
             bad += 1
             print(f"{folder}: ALTERED OR INCOMPLETE")
@@ -55,6 +60,13 @@ def add_parser(sub) -> None:
         description="Exit 0 when intact; 1 naming each file altered, missing or added; 2 when there is no record.",
     )
     v.add_argument("folder", type=Path, help="a record folder (with manifest.json) or a folder of them")
+    v.add_argument("--key-file", type=Path, default=None, help="the record's key (--record-key): check the signature")
+    v.add_argument(
+        "--head",
+        default=None,
+        metavar="FILES:CHAIN",
+        help="the head a console kept of this record (its file count and chain): the chain must still hold it",
+    )
     v.set_defaults(func=_cmd_verify)
     r = rec_sub.add_parser(
         "recover",

@@ -5,7 +5,11 @@ with which software, and lists the files in order; each entry's `chain` is the S
 of the previous entry's chain and this file's hash, so a file altered, removed,
 reordered or added after the fact shows, and `verify` names it. The manifest's seal
 covers its session block (who operated) and the file count with the chain's head, so an
-edited name shows too. The manifest is rewritten whole (to a temporary name, synced,
+edited name shows too. With a key the robot does not hold the next time (`--record-key`,
+kept by whoever verifies), the seal is HMAC-signed; and the chain's head goes to the
+consoles as the record grows, so a record whose newest files were deleted, entries and
+all, is caught against the head a console kept (`verify(head=...)`). The manifest is
+rewritten whole (to a temporary name, synced,
 then renamed) after each file closes, and each file is synced before it is listed: a
 power cut loses at most the file that was open, which `verify` calls unfinished (not
 tampered) and `recover` saves the readable part of (`recording.recover`).
@@ -14,6 +18,7 @@ tampered) and `recover` saves the readable part of (`recording.recover`).
 from __future__ import annotations
 
 import hashlib
+import hmac
 import json
 import os
 from pathlib import Path
@@ -43,6 +48,10 @@ def seal(data: dict) -> str:
     return hashlib.sha256(f"{session}:{len(files)}:{head}".encode()).hexdigest()
 
 
+def sign(key: bytes, sealed: str) -> str:
+    return hmac.new(key, sealed.encode(), hashlib.sha256).hexdigest()
+
+
 def _sync_folder(folder: Path) -> None:
     fd = os.open(folder, os.O_RDONLY)
     try:
@@ -54,16 +63,23 @@ def _sync_folder(folder: Path) -> None:
 class Manifest:
     """The session's manifest, kept up to date as files close."""
 
-    def __init__(self, folder: Path, session: dict, data: dict | None = None):
+    def __init__(self, folder: Path, session: dict, data: dict | None = None, key: bytes | None = None):
         self.folder = Path(folder)
+        self.key = key
         self.data = data or {"version": VERSION, "session": dict(session), "files": []}
         self._write()
 
+    @property
+    def head(self) -> dict:
+        """What a console keeps of the record as it grows: the file count and the chain's head."""
+        files = self.data["files"]
+        return {"files": len(files), "head": files[-1]["chain"] if files else GENESIS, "folder": self.folder.name}
+
     @classmethod
-    def load(cls, folder: Path) -> Manifest:
+    def load(cls, folder: Path, key: bytes | None = None) -> Manifest:
         """The manifest already in `folder`, to list more files (a recovered one)."""
         data = json.loads((Path(folder) / MANIFEST).read_text())
-        return cls(folder, data["session"], data)
+        return cls(folder, data["session"], data, key)
 
     def add(self, path: Path, first_time_ns: int | None, last_time_ns: int | None, messages: int, **extra) -> dict:
         previous = self.data["files"][-1]["chain"] if self.data["files"] else GENESIS
@@ -88,6 +104,8 @@ class Manifest:
     def _write(self) -> None:
         self.data["version"] = VERSION
         self.data["seal"] = seal(self.data)
+        if self.key is not None:
+            self.data["signature"] = sign(self.key, self.data["seal"])
         tmp = self.folder / (MANIFEST + ".part")
         with open(tmp, "w") as f:
             f.write(json.dumps(self.data, indent=1) + "\n")
@@ -97,10 +115,12 @@ class Manifest:
         _sync_folder(self.folder)
 
 
-def verify(folder: Path) -> list[str]:
+def verify(folder: Path, key: bytes | None = None, head: dict | None = None) -> list[str]:
     """What is wrong with the record in `folder` (empty: every file is there, unaltered,
     in order, the session block and file count as sealed, and no MCAP file is unlisted
-    but an unfinished one whose readable part was recovered)."""
+    but an unfinished one whose readable part was recovered). With the record's `key`, the
+    seal's signature is checked; with a `head` a console kept, the chain must still hold
+    it, at its place."""
     from recording.recover import PLAIN_NAME, finished
 
     folder = Path(folder)
@@ -111,6 +131,16 @@ def verify(folder: Path) -> list[str]:
     problems = []
     if data.get("version", 1) >= 2 and data.get("seal") != seal(data):
         problems.append(f"{MANIFEST}: its session block or file count was edited (the seal differs)")
+    if key is not None and not hmac.compare_digest(str(data.get("signature", "")), sign(key, str(data.get("seal")))):
+        problems.append(f"{MANIFEST}: not signed with the record's key (rewritten without it)")
+    chains = [str(e.get("chain", "")) for e in data.get("files", [])]
+    if head is not None and head.get("files", 0) > 0:
+        n = int(head["files"])
+        if len(chains) < n or chains[n - 1] != head.get("head"):
+            problems.append(
+                f"{MANIFEST}: the chain no longer holds the head a console kept ({n} files, "
+                f"{str(head.get('head'))[:12]}): files and their entries were removed or replaced"
+            )
     previous = GENESIS
     listed, recovered_from = set(), set()
     for i, entry in enumerate(data.get("files", [])):

@@ -188,6 +188,7 @@ class SessionRecorder:
         settings: RecordingSettings | None = None,
         on_error=None,
         live: LiveView | None = None,
+        key: bytes | None = None,
     ):
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True, mode=0o700)
@@ -195,7 +196,7 @@ class SessionRecorder:
         self.on_error = on_error
         self.live = live
         self.stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
-        self.manifest = Manifest(self.folder, {"started": time.time(), **session})
+        self.manifest = Manifest(self.folder, {"started": time.time(), **session}, key=key)
         self.error: str | None = None
         self.dropped = 0
         self.written = 0

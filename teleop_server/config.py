@@ -97,6 +97,7 @@ class ServerConfig:
     long_loss_after: float = 10.0  # s of lost operator link before the autonomy brings the robot back
     timeline: Path | None = None  # the mission timeline file (JSON lines), appended
     record: Path | None = None  # record each run into a folder of its own here (MCAP, manifest)
+    record_key: Path | None = None  # a key file: the manifest's seal HMAC-signed with it (keep a copy off the robot)
     foxglove_port: int | None = None  # with record: also the live Foxglove WebSocket server on loopback
     telemetry_hz: float = 5.0
     session_timeout: float = 15.0  # s of silence after which a client's session is closed

@@ -222,6 +222,9 @@ class ConsoleHub:
                 "faults": dict(rt.faults),
                 "lease": None if (lease := rt.robot.lease()) is None else lease.snapshot(),
             },
+            # The record's head as it grows, kept by every console: deleting the newest
+            # files with their entries shows against it (`teleop record verify --head`).
+            "record": None if rt.record is None else rt.record.recorder.manifest.head,
         }
         view = None
         a = rt.authority

@@ -131,6 +131,7 @@ class MissionRecord:
             settings,
             on_error=self._failed,
             live=self.live,
+            key=Path(cfg.record_key).read_bytes() if cfg.record_key else None,
         )
         self._video_encoder: int | None = None
         self._video_seen = 0.0

@@ -242,6 +242,14 @@ def add_parser(sub) -> None:
         "with a hash-chained manifest, in a new folder under DIR; check it with teleop record verify",
     )
     p.add_argument(
+        "--record-key",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="with --record: HMAC-sign the manifest's seal with this key; keep a copy off the robot and give it "
+        "to teleop record verify --key-file",
+    )
+    p.add_argument(
         "--foxglove",
         type=int,
         default=None,
@@ -272,6 +280,7 @@ def config_from_args(args):
         camera_options=_camera_options(args),
         state_dir=args.state_dir,
         record=args.record,
+        record_key=args.record_key,
         foxglove_port=args.foxglove,
         loopback_ice=args.loopback_ice,
         inputs=inputs,

@@ -323,3 +323,49 @@ def test_a_record_cut_off_mid_session_is_told_from_tampering_recovered_and_repla
     manifest["files"][0]["name"] = "../../etc/passwd"
     (cut / "manifest.json").write_text(json.dumps(manifest))
     assert any("not a plain file name" in p for p in verify(cut)), verify(cut)
+
+
+def test_the_newest_files_deleted_with_their_entries_are_caught_by_the_key_and_the_head_a_console_kept(tmp_path):
+    """Someone with the robot's disk deletes the newest file and its manifest entry and
+    reseals the manifest: plain `verify` cannot tell, but the signature (a key the robot
+    does not hold afterwards) and the head the console kept as the record grew both can."""
+    import hashlib
+
+    from test_console import events
+
+    from recording.manifest import seal
+
+    key = tmp_path / "record.key"
+    key.write_bytes(os.urandom(32))
+    cfg = local_config(record=tmp_path / "record", record_key=key)
+    with ServerThread(cfg) as server:
+        server.runtime.record.recorder.settings = RecordingSettings(max_bytes=60_000, chunk_bytes=16_000)
+
+        async def body():
+            c = await _operate(server, 4.0)
+            await c.close()
+
+        asyncio.run(body())
+        folder = server.runtime.record.folder
+        # A console's view of the record as it stands (its first picture, or the update after).
+        kept = next(m["record"] for m in events(server, cfg.token, 3) if m.get("record"))
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert kept["files"] >= 2 and kept["head"] == manifest["files"][kept["files"] - 1]["chain"], kept
+    secret = key.read_bytes()
+    head = {"files": kept["files"], "head": kept["head"]}
+    assert verify(folder, key=secret, head=head) == []
+    # The newest files the console saw go, with their entries (and any after); the manifest
+    # is resealed as anyone could.
+    for gone in manifest["files"][kept["files"] - 1 :]:
+        (folder / gone["name"]).unlink()
+    manifest["files"] = manifest["files"][: kept["files"] - 1]
+    manifest["seal"] = seal(manifest)
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    assert verify(folder) == []  # the chain alone cannot tell
+    problems = verify(folder, key=secret, head=head)
+    assert any("not signed with the record's key" in p for p in problems), problems
+    assert any("no longer holds the head a console kept" in p for p in problems), problems
+    cli = [sys.executable, "-m", "teleop_server.cli", "record", "verify", str(folder)]
+    out = subprocess.run([*cli, "--head", f"{head['files']}:{head['head']}"], capture_output=True, text=True)
+    assert out.returncode == 1 and "a console kept" in out.stdout, out.stdout
+    assert hashlib.sha256(secret).hexdigest() not in (folder / "manifest.json").read_text()  # the key is not there

@@ -60,6 +60,7 @@ function onFull(m) {
   setMap(m.map);
   addTimeline(m.timeline);
   for (const k of ['robot', 'authority', 'intent', 'behaviors', 'links', 'estop', 'control']) if (k in m) model[k] = m[k];
+  keepRecordHead(m.record);
   if (!model.canCommand) for (const el of document.querySelectorAll('.command')) el.remove();
   $('who').textContent = `${NAME} (${m.role}${model.canCommand ? '' : ', watching'})`;
   pendingStamps.push(m.server_time);
@@ -85,6 +86,7 @@ function onUpdate(m) {
   if (m.picture) model.pictures[m.picture.request] = m.picture.jpeg;
   if (m.timeline) addTimeline(m.timeline);
   let panels = false;
+  keepRecordHead(m.record);
   for (const k of ['authority', 'intent', 'behaviors', 'links', 'estop', 'control']) {
     if (k in m) { model[k] = m[k]; panels = true; }
   }
@@ -317,6 +319,18 @@ async function command(body, what) {
     notice(`${body.type}: ${e}`, true);
     return { ok: false, status: 0, reply: String(e) };
   }
+}
+
+// The record's head (file count and chain) as it grows, kept in this browser: what the
+// robot's disk says later is checked against it (teleop record verify --head FILES:CHAIN).
+function keepRecordHead(record) {
+  if (!record) return;
+  const kept = JSON.parse(localStorage.getItem('teleop-record-heads') || '{}');
+  const was = kept[record.folder];
+  if (!was || record.files >= was.files) kept[record.folder] = { files: record.files, head: record.head, at: Date.now() };
+  localStorage.setItem('teleop-record-heads', JSON.stringify(kept));
+  const el = $('record-head');
+  if (el) { el.hidden = false; el.textContent = `record ${record.folder}: --head ${record.files}:${record.head}`; }
 }
 
 function notice(text, bad = false) {
