@@ -15,10 +15,12 @@ recording with a message for the operator (`on_error`); nothing else stops with 
 from __future__ import annotations
 
 import dataclasses
+import errno
 import json
 import logging
 import os
 import queue
+import shutil
 import threading
 import time
 from dataclasses import dataclass
@@ -41,6 +43,7 @@ class RecordingSettings:
     compression: str = "zstd"  # or "none"
     queue_size: int = 4000  # messages waiting; more are dropped and counted
     keyframe_wait: float = 5.0  # s a due rotation waits for a keyframe before closing anyway
+    min_free_bytes: int = 64 * 1024 * 1024  # the recording stops, saying so, before its disk has less
 
 
 class _CountingFile:
@@ -209,6 +212,7 @@ class SessionRecorder:
         self._file: _File | None = None
         self._last_ns = 0
         self._due_since: float | None = None
+        self._space_checked = -1e9
         self._thread = threading.Thread(target=self._run, name="recorder", daemon=True)
         self._thread.start()
 
@@ -298,7 +302,21 @@ class SessionRecorder:
             return [dataclasses.replace(item, payload=msg)]
         return [item]
 
+    def _check_space(self) -> None:
+        """Once a second: a disk about to fill stops the recording with a message, before
+        a write fails halfway (the files so far stay whole and listed)."""
+        now = time.monotonic()
+        if now - self._space_checked < 1.0:
+            return
+        self._space_checked = now
+        free, floor = shutil.disk_usage(self.folder).free, self.settings.min_free_bytes
+        if free < floor:
+            raise OSError(
+                errno.ENOSPC, f"{free // 2**20} MB left on the record's disk (it stops below {floor // 2**20} MB)"
+            )
+
     def _write(self, item: _Item) -> None:
+        self._check_space()
         video = item.kind == "video"
         if self._file is not None and self._rotation_due():
             waited = time.monotonic() - (self._due_since or time.monotonic())

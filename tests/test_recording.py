@@ -181,8 +181,11 @@ def test_a_full_disk_stops_the_recording_with_a_message_and_nothing_else(tmp_pat
                 c = await _operate(server, 1.0)
                 # The disk fills: the recording stops and says so on every page ...
                 assert await until(lambda: rt.record.recorder.error is not None, 30), rt.record.recorder.status()
+                # (told as it happens, or by the HUD's "REC STOPPED" to a page that came after)
                 assert await until(
-                    lambda: any("recording stopped" in e.get("message", "") for e in c.events_of("error")), 5
+                    lambda: any("recording stopped" in e.get("message", "") for e in c.events_of("error"))
+                    or any((e.get("recording") or {}).get("error") for e in c.events_of("telemetry")),
+                    5,
                 )
                 # ... and the stream and the arm go on.
                 frames = len(c.frames)
@@ -197,7 +200,8 @@ def test_a_full_disk_stops_the_recording_with_a_message_and_nothing_else(tmp_pat
 
             moved, more = asyncio.run(body())
             error = rt.record.recorder.error
-        assert "No space left on device" in error or "Errno 28" in error, error
+        # Stopped before the disk was full (64 MB left at most), or by the full disk itself.
+        assert "left on the record's disk" in error or "No space left on device" in error or "Errno 28" in error, error
         assert more > 10, "the video goes on"
         assert moved > 0.01, "the arm still follows the operator"
     finally:
