@@ -155,6 +155,24 @@ def test_the_page_hears_the_person_louder_as_the_robot_nears_and_push_to_talk_re
         assert session.voice.frames - sent <= 2, (sent, session.voice.frames)
         assert wait_for(lambda: not rt.audio_status(session)["operator_heard"], 3)
 
+        # Talking, the page loses focus with V still held: the microphone closes, and the
+        # key held from before opens nothing again; only a fresh press does.
+        def sending(seconds: float) -> int:
+            start = session.voice.frames
+            b.sleep(ms=int(seconds * 1000))
+            return session.voice.frames - start
+
+        b.key(key="v", action="down")
+        assert wait_for(lambda: rt.audio_status(session)["operator_heard"], 10)
+        b.eval(expr="window.dispatchEvent(new Event('blur'))")
+        b.wait_for(expr="document.getElementById('hud-notice').textContent.includes('microphone closed')", ms=5000)
+        assert wait_for(lambda: sending(0.5) == 0, 8)
+        assert sending(1.5) <= 2  # the key is still down: nothing
+        b.key(key="v", action="up")
+        b.key(key="v", action="down")
+        assert wait_for(lambda: sending(0.5) > 5, 10)
+        b.key(key="v", action="up")
+
 
 def test_only_the_page_that_holds_control_is_played_on_the_robot():
     import av

@@ -111,7 +111,8 @@ export class Link extends EventTarget {
     this.audioTransceiver = pc.getTransceivers().find((t) => t.receiver.track && t.receiver.track.kind === 'audio') || null;
     if (this.audioTransceiver) {
       this.audioTransceiver.direction = 'sendrecv';
-      if (this.talkTrack) await this.audioTransceiver.sender.replaceTrack(this.talkTrack);
+      // A reconnect never opens the microphone by itself: talking again is a fresh press.
+      this.talkTrack = null;
     }
     await pc.setLocalDescription(await pc.createAnswer());
     await this._gathered(pc, 3000);

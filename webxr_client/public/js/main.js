@@ -120,23 +120,39 @@ setInterval(() => {
   hud.update({ audioLevel: robotAudio.level, talking: talk.talking, ...(talk.error ? { notice: talk.error } : {}) });
 }, 100);
 let triggerTalking = false;
+// After the microphone was closed for the operator (the link went, the page lost focus
+// or was hidden, the VR session ended), talking again takes a fresh press: a key or a
+// trigger still held from before opens nothing.
+let talkBlocked = false;
 function pushToTalk(down) {
   robotAudio.resume();
+  if (down && talkBlocked) return;
   if (down) talk.down(); else talk.up();
 }
+function releaseTalk(why) {
+  if (!talk.talking && !talkLatched && !triggerTalking) return;
+  talkLatched = false;
+  talkBlocked = true;
+  talk.up();
+  hud.update({ notice: `microphone closed: ${why}; press again to talk` });
+}
+window.addEventListener('blur', () => releaseTalk('the page lost focus'));
+window.addEventListener('pagehide', () => releaseTalk('the page was left'));
+document.addEventListener('visibilitychange', () => { if (document.hidden) releaseTalk('the page was hidden'); });
+link.addEventListener('state', (e) => { if (e.detail.state !== 'connected') releaseTalk(`the link is ${e.detail.state}`); });
 // A person found: the request card offers talking as well as handling (accept, and the
 // microphone stays open until "Stop talking").
 const talkButton = document.getElementById('talk');
 const stopTalking = document.getElementById('stop-talking');
 let talkLatched = false;
-talkButton.onclick = () => { if (hud.state.request) act('accept'); talkLatched = true; pushToTalk(true); };
+talkButton.onclick = () => { if (hud.state.request) act('accept'); talkBlocked = false; talkLatched = true; pushToTalk(true); };
 stopTalking.onclick = () => { talkLatched = false; pushToTalk(false); };
 setInterval(() => {
   const req = hud.state.request;
   talkButton.hidden = !(robotAudio.playing && req && /person/.test(req.reason || ''));
   stopTalking.hidden = !talkLatched;
 }, 250);
-window.addEventListener('keydown', (e) => { if (e.key.toLowerCase() === 'v' && !e.repeat) pushToTalk(true); });
+window.addEventListener('keydown', (e) => { if (e.key.toLowerCase() === 'v' && !e.repeat) { talkBlocked = false; pushToTalk(true); } });
 window.addEventListener('keyup', (e) => { if (e.key.toLowerCase() === 'v' && !talkLatched) pushToTalk(false); });
 
 // --- messages from the server ----------------------------------------------------
@@ -366,7 +382,11 @@ function onXRFrame(time, frame) {
     }
     // Push-to-talk in the headset: hold the left trigger.
     const talkHeld = !!(l && l.trigger > 0.5);
-    if (talkHeld !== triggerTalking) { triggerTalking = talkHeld; if (!talkLatched) pushToTalk(talkHeld); }
+    if (talkHeld !== triggerTalking) {
+      triggerTalking = talkHeld;
+      if (talkHeld) talkBlocked = false;  // a press seen now is a fresh one
+      if (!talkLatched) pushToTalk(talkHeld);
+    }
   }
   hud.drawPanel();
   renderer.render(scene, camera);
@@ -418,7 +438,12 @@ async function enterVR() {
   const session = await navigator.xr.requestSession('immersive-vr', { requiredFeatures: ['local-floor'] });
   xrSession = session;
   document.body.classList.add('xr');
-  session.addEventListener('end', () => { xrSession = null; document.body.classList.remove('xr'); });
+  session.addEventListener('end', () => {
+    xrSession = null;
+    document.body.classList.remove('xr');
+    triggerTalking = false;
+    releaseTalk('the VR session ended');
+  });
   renderer.setAnimationLoop(onXRFrame); // before setSession, so the first XR frame is ours
   await renderer.xr.setSession(session);
   return true;
