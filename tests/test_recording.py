@@ -183,8 +183,10 @@ def test_a_full_disk_stops_the_recording_with_a_message_and_nothing_else(tmp_pat
                 assert await until(lambda: rt.record.recorder.error is not None, 30), rt.record.recorder.status()
                 # (told as it happens, or by the HUD's "REC STOPPED" to a page that came after)
                 assert await until(
-                    lambda: any("recording stopped" in e.get("message", "") for e in c.events_of("error"))
-                    or any((e.get("recording") or {}).get("error") for e in c.events_of("telemetry")),
+                    lambda: (
+                        any("recording stopped" in e.get("message", "") for e in c.events_of("error"))
+                        or any((e.get("recording") or {}).get("error") for e in c.events_of("telemetry"))
+                    ),
                     5,
                 )
                 # ... and the stream and the arm go on.
