@@ -148,7 +148,7 @@ def export_eye(record: Path, out: Path, eye: str = "left") -> int:
 
 def replay(record: Path, out_dir: Path, export: str | None = None) -> dict:
     """Rebuild the report (report.json, report.html, a map of the path) into `out_dir`."""
-    from rehearsals.mission import write_html
+    from rehearsals.report_page import write_html
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

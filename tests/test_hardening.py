@@ -259,6 +259,7 @@ def test_a_map_click_never_takes_the_robot_from_the_headset_and_the_supervisor_t
             seen = [e.get("event", e["type"]) for e in c.events if e.get("type") in ("notice", "authority")]
             out["told_first"] = "notice" in seen and "release" in seen[seen.index("notice") :]
             out["told_first"] = out["told_first"] and "release" not in seen[: seen.index("notice")]
+            out["after"] = h.commander
             await c.close()
             return out
 
@@ -270,8 +271,8 @@ def test_a_map_click_never_takes_the_robot_from_the_headset_and_the_supervisor_t
             "unconfirmed": (409, "operator"),
             "confirmed": 200,
             "told_first": True,
+            "after": "autonomy",
         }, out
-        assert h.commander == "autonomy"
 
 
 def test_a_start_without_a_first_frame_stops_what_it_started_and_exits_with_the_reason_every_time(tmp_path):
@@ -310,7 +311,7 @@ def test_a_start_without_a_first_frame_stops_what_it_started_and_exits_with_the_
 
 
 def test_the_report_escapes_what_others_wrote(tmp_path):
-    from rehearsals.mission import write_html
+    from rehearsals.report_page import write_html
 
     evil = '<script>alert("x")</script>'
     report = {
