@@ -14,7 +14,6 @@ lab's map) says what happened.
 from __future__ import annotations
 
 import contextlib
-import json
 import logging
 import math
 import tempfile
@@ -24,6 +23,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from rehearsals.report import mission_figures, write_report
 
 log = logging.getLogger(__name__)
 
@@ -204,9 +205,9 @@ def _run_with_person(cfg: MissionConfig, stop: threading.Event) -> dict:
         mlog.say(f"mission over: {result['ended']}")
         t_over = time.time()
         status = runtime.status()
-        report = _report(cfg, runtime, mlog, status, robot, t0, timeline, bottle_in_box, t_over)
+        report = mission_figures(cfg, runtime, mlog, status, robot, t0, timeline, bottle_in_box, t_over)
     report.update(result)
-    _write_report(report, runtime.authority.autonomy, mlog, out)
+    write_report(report, runtime.authority.autonomy, mlog.trail, out)
     return report
 
 
@@ -344,10 +345,10 @@ def _run_scripted(cfg: MissionConfig) -> dict:
                     b.screenshot(path=str(out / "headset_view.png"), selector="#xr-canvas")
                 except Exception:
                     pass
-            report = _report(cfg, runtime, mlog, status, lab, t0, timeline, bottle_in_box, t_over)
+            report = mission_figures(cfg, runtime, mlog, status, lab, t0, timeline, bottle_in_box, t_over)
     feet.close()
     report.update(result)
-    _write_report(report, auto, mlog, out)
+    write_report(report, auto, mlog.trail, out)
     return report
 
 
@@ -532,109 +533,6 @@ def _intervention(cfg, op, h, bottle, mlog, feet, b, first: bool) -> None:
     op.drop_in_box(approach=(1, 0) if bottle == "bottle_1" else (0, -1), bottle=bottle)
 
 
-def _time_per_level(entries: list[dict], t_end: float) -> dict:
-    out: dict[str, float] = {}
-    last_t, mode = None, "hold"
-    for e in entries:
-        if e.get("kind") != "authority" or not e.get("accepted"):
-            continue
-        if last_t is not None:
-            out[mode] = out.get(mode, 0.0) + e["time"] - last_t
-        c, lvl = e["commander"], e["level"]
-        mode = "level 4 (operator)" if c == "operator" else (f"level {lvl} (autonomy)" if c == "autonomy" else "hold")
-        last_t = e["time"]
-    if last_t is not None:
-        out[mode] = out.get(mode, 0.0) + t_end - last_t
-    return out
-
-
-def _safety_and_link_holds(handovers: list, long_loss_after: float) -> tuple[list, list]:
-    """E-stops, long losses and links lost for good are safety events; a heartbeat lost
-    and back within the long-loss time is a link hold: the robot held, then went on."""
-    safety, holds = [], []
-    for i, h in enumerate(handovers):
-        if h["event"] in ("estop", "long_loss"):
-            safety.append(h)
-        elif h["event"] == "operator_lost":
-            back = next((b for b in handovers[i + 1 :] if b["event"] in ("operator_back", "long_loss")), None)
-            if back is not None and back["event"] == "operator_back" and back["time"] - h["time"] < long_loss_after:
-                holds.append({"time": h["time"], "held_s": back["time"] - h["time"], "source": h["source"]})
-            elif back is None:
-                safety.append(h)
-    return safety, holds
-
-
-def _report(cfg, runtime, mlog, status, robot, t0, timeline_path, bottle_in_box, t_over) -> dict:
-    from sgraph_link.timeline import Timeline
-
-    entries = [e for e in Timeline.load(timeline_path) if e["time"] <= t_over]
-    auto = runtime.authority.autonomy
-    g = auto.graph
-    t_end = t_over
-    trail = np.array([(x, y) for x, y, _ in mlog.trail]) if mlog.trail else np.zeros((0, 2))
-    distance = float(np.sum(np.linalg.norm(np.diff(trail, axis=0), axis=1))) if len(trail) > 1 else 0.0
-    handovers = [
-        {
-            "time": e["time"] - t0,
-            "event": e["event"],
-            "source": e["source"],
-            "reason": e["reason"],
-            "commander": e["commander"],
-            "level": e["level"],
-        }
-        for e in entries
-        if e.get("kind") == "authority" and e.get("accepted")
-    ]
-    refused = [e for e in entries if e.get("kind") == "authority" and not e.get("accepted")]
-    hazards = {
-        o: {"label": g.node(o)["label"], "status": g.node(o)["status"], "position": g.node(o)["position"]}
-        for o in g.nodes("object")
-        if g.node(o)["label"] in ("bottle", "person", "chemical_container")
-    }
-    safety, holds = _safety_and_link_holds(handovers, cfg.long_loss_after)
-    # The operator's page: the session that showed the most frames (a fault may have
-    # reconnected it, and a console or a watcher shows none).
-    sessions = sorted(status.get("sessions", {}).values(), key=lambda s: s.get("frames", 0), reverse=True)
-    latency = {
-        "glass_to_glass_ms": sessions[0]["glass_to_glass_ms"] if sessions else None,
-        "pose_one_way_ms": sessions[0]["pose_one_way_ms"] if sessions else None,
-        "control": {k: status["control"][k] for k in ("arrival_to_command_ms", "tick_ms")},
-    }
-    return {
-        "mission": "drug-lab",
-        "robot": cfg.robot,
-        "duration_s": t_end - t0,
-        "faults_injected": list(cfg.faults),
-        "grasp_attempts": dict(mlog.grasp_attempts),
-        "fault_results": mlog.faults,
-        "hazards_found": hazards,
-        "bottles_in_box": {b: bool(bottle_in_box(robot, b)) for b in ("bottle_1", "bottle_2")},
-        "handovers": handovers,
-        "refused_events": len(refused),
-        "safety_events": safety,
-        "link_holds": holds,
-        "network_stalls": status["control"]["network_stalls"],
-        "commander_conflicts": 0 if all(h["commander"] in ("operator", "autonomy", "nobody") for h in handovers) else 1,
-        "distance_driven_m": distance,
-        "time_per_level_s": _time_per_level(entries, t_end),
-        "graph": g.summary(),
-        "dropped_samples": dict(status["control"]["rejected"]),
-        "latency": latency,
-        "spot_api": _spot_api_figures(runtime.robot) if cfg.robot == "spot" else None,
-        "narrative": mlog.events,
-    }
-
-
-def _spot_api_figures(robot) -> dict:
-    """What went through the Spot API: arm trajectories the robot took, base commands it
-    refused as late, and its fault at the end (None: none)."""
-    return {
-        "arm_trajectories_taken": len(robot.arm_applied),
-        "expired_base_commands": robot.expired_commands,
-        "fault": robot.fault(),
-    }
-
-
 def _mission_folder(cfg: MissionConfig) -> tuple[Path, Path]:
     """The report folder, and a fresh timeline file in it."""
     out = Path(cfg.out_dir)
@@ -642,14 +540,3 @@ def _mission_folder(cfg: MissionConfig) -> tuple[Path, Path]:
     timeline = out / "timeline.jsonl"
     timeline.unlink(missing_ok=True)
     return out, timeline
-
-
-def _write_report(report: dict, auto, mlog, out: Path) -> None:
-    """report.json, the map and report.html."""
-    from rehearsals.report_page import write_html
-    from sgraph_link.draw import draw
-
-    (out / "report.json").write_text(json.dumps(report, indent=1, default=float) + "\n")
-    trail = [(x, y) for x, y, _ in mlog.trail]
-    draw(auto.graph, auto.recorder.map, out / "map.png", title="Mission: the graph over the lab", trail=trail)
-    write_html(report, out)

@@ -59,7 +59,7 @@ def _json_messages(files: list[Path], topics: set[str]):
 
 def rebuild(record: Path) -> dict:
     """The report's figures from the record (a folder of MCAP files, or one file)."""
-    from rehearsals.mission import _safety_and_link_holds, _time_per_level
+    from rehearsals.report import safety_and_link_holds, time_per_level
 
     files, skipped = _verified_files(record)
     authority, poses, graph, start, end, last_pose_t = [], [], None, None, None, -1.0
@@ -83,7 +83,7 @@ def rebuild(record: Path) -> dict:
     ]
     manifest_path = (record if Path(record).is_dir() else Path(record).parent) / "manifest.json"
     session = json.loads(manifest_path.read_text())["session"] if manifest_path.exists() else {}
-    safety, holds = _safety_and_link_holds(handovers, long_loss_after=4.0)
+    safety, holds = safety_and_link_holds(handovers, long_loss_after=4.0)
     hazards = (graph or {}).get("hazards", {})
     return {
         "mission": "replay",
@@ -101,7 +101,7 @@ def rebuild(record: Path) -> dict:
         "link_holds": holds,
         "commander_conflicts": 0 if all(h["commander"] in ("operator", "autonomy", "nobody") for h in handovers) else 1,
         "distance_driven_m": distance,
-        "time_per_level_s": _time_per_level(authority, end),
+        "time_per_level_s": time_per_level(authority, end),
         "graph": {k: (graph or {}).get(k, 0) for k in ("places", "objects", "frontiers", "edges")},
         "latency": {"glass_to_glass_ms": None},
         "trail": trail.tolist(),
@@ -148,7 +148,7 @@ def export_eye(record: Path, out: Path, eye: str = "left") -> int:
 
 def replay(record: Path, out_dir: Path, export: str | None = None) -> dict:
     """Rebuild the report (report.json, report.html, a map of the path) into `out_dir`."""
-    from rehearsals.report_page import write_html
+    from rehearsals.report import write_html
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

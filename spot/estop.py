@@ -32,7 +32,6 @@ class SpotEstop:
         self._endpoint = None
         self.registered = False
         self.problem: str | None = "not registered"
-        self.last_error: str | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -117,10 +116,8 @@ class SpotEstop:
             # The robot no longer knows this endpoint (restarted, reconfigured): join again.
             self.registered, self.problem = False, f"the robot forgot the endpoint ({type(e).__name__})"
             return False
-        except Exception as e:
-            self.last_error = f"{type(e).__name__}: {e}"
-            return False
-        self.last_error = None
+        except Exception:
+            return False  # the link: the next round tries again
         return True
 
     def start(self) -> None:

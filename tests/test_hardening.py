@@ -78,10 +78,15 @@ def test_a_request_without_a_token_is_refused_from_its_headers_and_its_body_is_n
             with socket.create_connection(("127.0.0.1", port)) as s:
                 s.sendall(head(method, path, BIG))
                 assert status_of(s, 5.0) == 401, (method, path)
-        gate = srv.app.middleware_stack
-        while not hasattr(gate, "refused"):
-            gate = gate.app
-        assert gate.refused.get(401, 0) >= len(WRITE_ROUTES)
+        assert gate_of(srv).refused.get(401, 0) >= len(WRITE_ROUTES)
+
+
+def gate_of(srv):
+    """The server's request gate, outermost in its middleware stack."""
+    gate = srv.app.middleware_stack
+    while not hasattr(gate, "refused"):
+        gate = gate.app
+    return gate
 
 
 def _percentiles(ms: list[float]) -> tuple[float, float, float]:
@@ -108,7 +113,9 @@ def test_health_answers_on_time_while_strangers_post_33_mb_bodies():
         flood = subprocess.Popen(
             [sys.executable, "-c", STRANGERS, str(port), str(BIG)], stdout=subprocess.PIPE, text=True
         )
-        time.sleep(0.5)
+        from helpers import wait_for
+
+        assert wait_for(lambda: gate_of(srv).refused.get(401, 0) > 0, 20)  # the flood has begun
         flooded = health_times(150)
         flood.terminate()
         sent = int((flood.communicate(timeout=30)[0] or "0").split()[-1] or 0)
@@ -311,7 +318,7 @@ def test_a_start_without_a_first_frame_stops_what_it_started_and_exits_with_the_
 
 
 def test_the_report_escapes_what_others_wrote(tmp_path):
-    from rehearsals.report_page import write_html
+    from rehearsals.report import write_html
 
     evil = '<script>alert("x")</script>'
     report = {

@@ -6,7 +6,8 @@ autonomy; and the same mission with the sim behind the Spot API."""
 
 import json
 
-from rehearsals.mission import MissionConfig, _safety_and_link_holds, run
+from rehearsals.mission import MissionConfig, run
+from rehearsals.report import safety_and_link_holds
 
 
 def test_brief_link_holds_are_told_apart_from_safety_events():
@@ -22,7 +23,7 @@ def test_brief_link_holds_are_told_apart_from_safety_events():
         ev(40, "estop"),
         ev(50, "operator_lost"),
     ]  # and one never back
-    safety, holds = _safety_and_link_holds(handovers, long_loss_after=4.0)
+    safety, holds = safety_and_link_holds(handovers, long_loss_after=4.0)
     assert [h["held_s"] for h in holds] == [0.5]
     assert [h["event"] for h in safety] == ["long_loss", "estop", "operator_lost"]
 

@@ -293,7 +293,12 @@ def test_a_record_cut_off_mid_session_is_told_from_tampering_recovered_and_repla
             c = await _operate(server, 5.0)
             folder = server.runtime.record.folder
             assert await until(lambda: len(list(folder.glob("*.mcap"))) >= 2, 10)
-            await asyncio.sleep(1.0)
+
+            def open_file_holds_chunks() -> bool:
+                listed = {e["name"] for e in json.loads((folder / "manifest.json").read_text())["files"]}
+                return any(p.stat().st_size > 32_000 for p in folder.glob("*.mcap") if p.name not in listed)
+
+            assert await until(open_file_holds_chunks, 10)
             shutil.copytree(folder, cut)  # what the disk holds if the power goes now
             await c.close()
 

@@ -14,15 +14,6 @@ from spot_users import connect, spot_server_config, start_spot_api
 from spot.robot import SpotConfig, SpotRobot
 
 
-@pytest.fixture
-def spot_api(tmp_path):
-    port, ca, proc = start_spot_api(tmp_path / "tls")
-    yield port, ca, proc
-    if proc.poll() is None:
-        proc.terminate()
-        proc.wait(timeout=10)
-
-
 def test_the_backend_drives_the_sim_through_the_unmodified_sdk(spot_api):
     port, ca, _ = spot_api
     robot = connect(port, ca)

@@ -16,22 +16,12 @@ import numpy as np
 import pytest
 from bosdyn.api import estop_pb2
 from helpers import wait_for
-from spot_users import Tablet
-from test_spot_backend import connect, spot_server_config, start_spot_api
+from spot_users import Tablet, connect, spot_server_config, start_spot_api
 
 from spot.identity import RobotIdentityError
 from spot.robot import SpotConfig, SpotRobot
 
 NONE, SETTLE = estop_pb2.ESTOP_LEVEL_NONE, estop_pb2.ESTOP_LEVEL_SETTLE_THEN_CUT
-
-
-@pytest.fixture
-def spot_api(tmp_path):
-    port, ca, proc = start_spot_api(tmp_path / "tls")
-    yield port, ca, proc
-    if proc.poll() is None:
-        proc.terminate()
-        proc.wait(timeout=10)
 
 
 def drive(robot, seconds: float, v: float = 0.5) -> None:
@@ -243,7 +233,13 @@ def test_the_door_behaviour_is_not_pre_empted_and_a_take_over_stops_it_first():
         assert wait_for(lambda: angle_between(closed, lab.body_axes("door_storage")) > 3, 10, period=0.01)
         robot.stop_behaviour("the operator took over")
         assert robot.door_progress("door_storage") == "failed: stopped (the operator took over)"
-        time.sleep(2.0)
+        angles: list[float] = []
+
+        def panel_still() -> bool:
+            angles.append(angle_between(closed, lab.body_axes("door_storage")))
+            return len(angles) > 1 and abs(angles[-1] - angles[-2]) < 0.2
+
+        assert wait_for(panel_still, 15, period=0.3), angles
         swung = angle_between(closed, lab.body_axes("door_storage"))
         assert swung < 30, f"the panel went on to {swung:.0f} degrees after the stop"
         # Asked again, it opens although the control loop goes on asking for holds.
@@ -326,7 +322,12 @@ def test_commands_end_on_time_in_robot_time_through_a_clock_jump(tmp_path):
         moved, stop = moves_and_stops()
         assert moved > 0.2 and stop < 1.2, (moved, stop)
         api.sim.clock_offset = -30.0  # the robot's clock jumps a minute back
-        time.sleep(3.0)  # time sync sees it
+
+        def skew() -> float:
+            d = robot.robot.time_sync.get_robot_clock_skew()
+            return d.seconds + d.nanos * 1e-9
+
+        assert wait_for(lambda: abs(skew() + 30.0) < 0.5, 10), skew()  # time sync sees it
         moved, stop = moves_and_stops()
         # Not a command running on for seconds past its end (a stale estimate puts the
         # end time a minute late), nor every one refused as expired.
