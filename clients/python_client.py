@@ -3,7 +3,10 @@
 Used by tests and by the latency benchmark where no browser is wanted. It answers
 the server's offer, reads the frame marker from every decoded frame, reports frames
 back (so the server measures glass-to-glass on one clock), and sends poses and
-heartbeats like the page does.
+heartbeats like the page does. Like the page it watches its link: when neither video
+nor a channel message has come for `link_timeout` seconds (a dead relay leaves aiortc's
+peer "connected" for many seconds more), it drops the peer and, where asked to,
+reconnects as the same client with the page's backoff.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ import httpx
 from aiortc import RTCPeerConnection, RTCSessionDescription
 from aiortc.mediastreams import MediaStreamError
 
-from teleop_server import frame_marker, ice, webrtc_compat
+from teleop_server import frame_marker, ice, sctp_link, webrtc_compat
 
 IDENTITY = (0.0, 0.0, 0.0, 1.0)
 
@@ -47,6 +50,8 @@ class TeleopClient:
         verify=False,
         client_key: str | None = None,
         ice_override: dict | None = None,
+        link_timeout: float | None = 5.0,
+        reconnect: bool = False,
     ):
         self.url, self.token, self.name, self.control = url.rstrip("/"), token, name, control
         # What the server says to use, unless this client reaches the TURN server by
@@ -72,15 +77,30 @@ class TeleopClient:
         self.opened = asyncio.Event()
         self.welcome = asyncio.Event()
         self.first_frame = asyncio.Event()
+        self.link_timeout, self.reconnect = link_timeout, reconnect
+        self.last_heard = time.monotonic()
+        self.drops: list[tuple[float, str, str]] = []  # (wall time, why, the peer's own state then)
+        self.connects = 0
+        self.reconnected = asyncio.Event()
+        self._backoff = 0.5
+        self._dropping = self._closing = False
+        self._link_tasks: list[asyncio.Task] = []
 
     @property
     def headers(self) -> dict:
         return {"Authorization": f"Bearer {self.token}"}
 
     async def connect(self, timeout: float = 20.0) -> None:
+        await self._open(timeout)
+        self._tasks.append(asyncio.ensure_future(self._heartbeat_loop()))
+        if self.link_timeout is not None:
+            self._tasks.append(asyncio.ensure_future(self._watch_link()))
+
+    async def _open(self, timeout: float) -> None:
         webrtc_compat.cap_dtls_at_1_2()
         webrtc_compat.release_video_frames_on_marker()
         webrtc_compat.send_transport_feedback()
+        self.channels, self.welcome = {}, asyncio.Event()
         async with httpx.AsyncClient(verify=self.verify, timeout=timeout) as http:
             r = await http.post(
                 f"{self.url}/api/sessions",
@@ -91,19 +111,63 @@ class TeleopClient:
             body = r.json()
             self.session_id, self.video = body["id"], body["video"]
             self.ice = body.get("ice")
-            self.pc = RTCPeerConnection(ice.client_configuration(self.ice_override or self.ice))
-            self.pc.on("datachannel", self._on_channel)
-            self.pc.on("track", self._on_track)
-            await self.pc.setRemoteDescription(RTCSessionDescription(**body["offer"]))
-            await self.pc.setLocalDescription(await self.pc.createAnswer())
+            self.pc = pc = RTCPeerConnection(ice.client_configuration(self.ice_override or self.ice))
+            pc.on("datachannel", self._on_channel)
+            pc.on("track", self._on_track)
+            pc.on("connectionstatechange", lambda: self._on_state(pc))
+            await pc.setRemoteDescription(RTCSessionDescription(**body["offer"]))
+            await pc.setLocalDescription(await pc.createAnswer())
+            sctp_link.widen_receive_buffers(pc)
             r = await http.post(
                 f"{self.url}/api/sessions/{self.session_id}/answer",
-                json={"sdp": self.pc.localDescription.sdp, "type": "answer"},
+                json={"sdp": pc.localDescription.sdp, "type": "answer"},
                 headers=self.headers,
             )
             r.raise_for_status()
         await asyncio.wait_for(self.welcome.wait(), timeout)
-        self._tasks.append(asyncio.ensure_future(self._heartbeat_loop()))
+        self.last_heard = time.monotonic()
+        self.connects += 1
+
+    # -- the link's watch ------------------------------------------------------------
+    def _on_state(self, pc) -> None:
+        if pc is self.pc and pc.connectionState in ("failed", "closed"):
+            self._drop(f"connection {pc.connectionState}")
+
+    async def _watch_link(self) -> None:
+        assert self.link_timeout is not None
+        while True:
+            await asyncio.sleep(min(0.25, self.link_timeout / 4))
+            quiet = time.monotonic() - self.last_heard
+            if quiet > self.link_timeout and not self._dropping:
+                self._drop(f"no video and no message for {quiet:.1f} s")
+
+    def _drop(self, why: str) -> None:
+        """Give up on this peer (as the page does) and, if asked to, connect again."""
+        if self._dropping or self._closing or self.pc is None:
+            return
+        self._dropping = True
+        self.drops.append((time.time(), why, self.pc.connectionState))
+        old, self.channels = self.pc, {}
+        for t in self._link_tasks:
+            t.cancel()
+        self._link_tasks = []
+        self._tasks.append(asyncio.ensure_future(self._after_drop(old)))
+
+    async def _after_drop(self, old) -> None:
+        await old.close()
+        while self.reconnect:
+            await asyncio.sleep(self._backoff)
+            try:
+                await self._open(timeout=max(5.0, 2 * (self.link_timeout or 5.0)))
+            except Exception:  # the link is still down: try again, later
+                self._backoff = min(5.0, self._backoff * 2)
+                if self.pc is not None and self.pc is not old:
+                    await self.pc.close()
+                continue
+            self._backoff = 0.5
+            self.reconnected.set()
+            break
+        self._dropping = False
 
     def video_buffer(self):
         """The video receiver's jitter buffer (its holes given up and frames dropped
@@ -121,6 +185,7 @@ class TeleopClient:
             self.opened.set()
 
     def _on_control(self, raw) -> None:
+        self.last_heard = time.monotonic()
         msg = json.loads(raw)
         self.events.append(msg)
         if msg.get("type") == "welcome":
@@ -129,7 +194,7 @@ class TeleopClient:
 
     def _on_track(self, track) -> None:
         if track.kind == "video":
-            self._tasks.append(asyncio.ensure_future(self._read_video(track)))
+            self._link_tasks.append(asyncio.ensure_future(self._read_video(track)))
 
     async def _read_video(self, track) -> None:
         while True:
@@ -137,6 +202,7 @@ class TeleopClient:
                 frame = await track.recv()
             except MediaStreamError:
                 return
+            self.last_heard = time.monotonic()
             now = time.time()
             img = frame.to_ndarray(format="yuv420p")
             luma = img[: frame.height]
@@ -201,7 +267,8 @@ class TeleopClient:
         return [e for e in self.events if e.get("type") == kind]
 
     async def close(self) -> None:
-        for t in self._tasks:
+        self.reconnect, self._closing = False, True
+        for t in self._tasks + self._link_tasks:
             t.cancel()
         if self.pc is not None:
             await self.pc.close()

@@ -19,7 +19,7 @@ from aiortc import RTCPeerConnection, RTCRtpSender, RTCSessionDescription
 
 from core.stats import percentiles
 from hardware import description as desc
-from teleop_server import frame_marker, ice, webrtc_compat
+from teleop_server import frame_marker, ice, sctp_link, webrtc_compat
 from teleop_server.config import ServerConfig
 from teleop_server.control_loop import ControlLoop
 from teleop_server.link_adaptation import QualityLadder, RateController, link_quality
@@ -155,10 +155,19 @@ class PeerSession:
         self.client = Client(self.id, self.name, self.send)
         self._telemetry: asyncio.Task | None = None
         self._preview: asyncio.Task | None = None
+        self._progress = sctp_link.LinkProgress()
+
+    def silent_for(self, now: float) -> float:
+        """Seconds since the peer was last heard: a message, or its link taking in new
+        data (a flood it sent still draining is not silence)."""
+        if self._progress.moved(self.pc):
+            self.last_seen = now
+        return now - self.last_seen
 
     # -- signaling -------------------------------------------------------------------
     async def offer(self) -> dict:
         await self.pc.setLocalDescription(await self.pc.createOffer())
+        sctp_link.widen_receive_buffers(self.pc)
         return {"sdp": self.pc.localDescription.sdp, "type": self.pc.localDescription.type}
 
     async def accept_answer(self, sdp: str, kind: str = "answer") -> None:

@@ -244,8 +244,9 @@ class TeleopRuntime:
                 self.authority.tick_clock()
             now = time.monotonic()
             for s in list(self.sessions.values()):
-                if now - s.last_seen > self.config.session_timeout:
-                    log.info("session %s (%s) silent for %.0f s: closing", s.id, s.name, now - s.last_seen)
+                silent = s.silent_for(now)
+                if silent > self.config.session_timeout:
+                    log.info("session %s (%s) silent for %.0f s: closing", s.id, s.name, silent)
                     await s.close()
                 elif not s.connected and now - s.opened > self.config.pending_timeout:
                     log.info("session %s (%s) never connected: closing", s.id, s.name)

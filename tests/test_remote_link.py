@@ -465,3 +465,35 @@ def test_the_reliable_control_channel_does_not_hold_up_the_poses_on_a_lossy_link
     assert lost == []
     assert kept and any("release_control belongs on the control channel" in k for k in rejected), rejected
     assert estopped, "a stop must be obeyed whichever channel brought it"
+
+
+def test_the_python_client_notices_a_dead_relay_and_reconnects_as_the_page_does(turn):
+    """A relay gone dead leaves aiortc's peer "connected" for many seconds; the client
+    gives it up when neither video nor a message has come for its timeout, and comes
+    back as the same operator once the relay carries again."""
+    link_timeout = 1.5
+
+    async def main(srv, wan):
+        rt = srv.runtime
+        c = TeleopClient(srv.url, srv.config.token, client_key="tab-1", link_timeout=link_timeout, reconnect=True)
+        await c.connect(timeout=30)
+        try:
+            first = c.session_id
+            held = await until(lambda: rt.arbiter.holder == first, 10)
+            dead_at = time.time()
+            wan.outage(8.0)
+            noticed = await until(lambda: c.drops, link_timeout + 5)
+            back = await until(lambda: c.reconnected.is_set(), 40)
+            resumed = await until(lambda: rt.arbiter.holder == c.session_id, 10)
+            return held, noticed, back, resumed, dead_at, list(c.drops), first, c.session_id
+        finally:
+            await c.close()
+
+    with robot_on_a_link(turn, "good-4g") as (srv, wan):
+        held, noticed, back, resumed, dead_at, drops, first, again = asyncio.run(main(srv, wan))
+    assert held and noticed, "the dead relay was not noticed"
+    when, why, peer_state = drops[0]
+    print(f"\ndropped {when - dead_at:.1f} s into the outage ({why}); the peer said {peer_state!r}")
+    assert "no video and no message" in why and peer_state == "connected"
+    assert when - dead_at < link_timeout + 2.0
+    assert back and resumed and again != first
