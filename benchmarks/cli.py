@@ -25,6 +25,11 @@ BENCHMARKS = {
         "the operator console: graph change -> screen p50/p95/p99 and its frame rate, up to 1,000 places",
         "benchmarks.console",
     ),
+    "ingest": (
+        "an external S-graph system pushing a building as changes, an operator connected: health and "
+        "data-channel ping p99 before and during, robot holds, change -> console; 1,000 to 20,000 places",
+        "benchmarks.ingest",
+    ),
     "drop": (
         "a bandwidth drop over the test network: time under the cap, longest freeze, overflow; "
         "with the receiver's transport-wide feedback and without",

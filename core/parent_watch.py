@@ -16,10 +16,11 @@ from collections.abc import Callable
 PR_SET_PDEATHSIG = 1
 
 
-def watch_parent(on_gone: Callable[[], None], period: float = 0.5) -> threading.Thread:
+def watch_parent(on_gone: Callable[[], None], period: float = 0.5, parent: int | None = None) -> threading.Thread:
     """Call `on_gone` once, from a daemon thread, when this process's parent has exited
-    (it is re-parented then, so its parent id changes)."""
-    parent = os.getppid()
+    (it is re-parented then, so its parent id changes). `parent`: the pid the starter
+    had, for a child that may be re-parented before it gets here."""
+    parent = os.getppid() if parent is None else parent
 
     def watch() -> None:
         stop = threading.Event()

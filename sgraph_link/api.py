@@ -12,16 +12,27 @@ from __future__ import annotations
 import asyncio
 import time
 
-from fastapi import APIRouter, Depends, HTTPException
+from fastapi import APIRouter, Depends, HTTPException, Request
+from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field
 
+from sgraph_link import schema
 from sgraph_link.authority import EVENTS
-from sgraph_link.graph import SituationalGraph
+from sgraph_link.ingest import Refused
 
 #: What an autonomy may send: everything else is the operator's or the server's.
 EXTERNAL_EVENTS = ("request_teleop", "start_autonomy", "arrived_home")
 EXTERNAL_SOURCE = "external S-graph"
 MAX_TIMELINE_PAGE = 500
+
+
+class JobAnswer(BaseModel):
+    """The external system's answer to a job chosen on a console."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    accepted: bool
+    reason: str = Field("", max_length=200)
 
 
 class AuthorityEvent(BaseModel):
@@ -88,22 +99,61 @@ def make_router(reader_dependency, sgraph_dependency) -> APIRouter:
         first, entries = tl.page(since, limit)
         return {"first": first, "next": first + len(entries), "entries": entries}
 
+    def ingest_of(a):
+        if a.autonomy is not None:
+            raise HTTPException(409, "the built-in autonomy owns the graph here")
+        return a.ingest
+
+    def refused(e: Refused) -> JSONResponse:
+        return JSONResponse(e.body | {"detail": e.body.get("error")}, status_code=e.status)
+
     @router.get("/sgraph")
     async def get_graph(a=Depends(link)):
         if a.autonomy is not None:
             return a.autonomy.graph_document()
-        if a.external_graph is None:
+        if not a.ingest.loaded:
             raise HTTPException(404, "no graph yet")
-        return a.external_graph.to_dict()
+        return await asyncio.to_thread(a.ingest.document)
 
     @router.put("/sgraph")
-    async def put_graph(doc: dict, a=Depends(writer)):
-        if a.autonomy is not None:
-            raise HTTPException(409, "the built-in autonomy owns the graph here")
+    async def put_graph(request: Request, a=Depends(writer)):
+        """A whole graph (a first load, or starting over): parsed and checked in a worker
+        process, stored only if every element is valid."""
+        ingest = ingest_of(a)
         try:
-            a.external_graph = SituationalGraph.from_dict(doc)
-        except (KeyError, ValueError, TypeError) as e:
-            raise HTTPException(422, f"not a valid S-graph document: {e}") from None
-        return a.external_graph.summary()
+            doc = await a.parser.parse(schema.parse_document, await request.body())
+            return await asyncio.to_thread(ingest.load, doc)
+        except Refused as e:
+            return refused(e)
+
+    @router.post("/sgraph/changes")
+    async def post_changes(request: Request, a=Depends(writer)):
+        """One numbered change to the graph; a gap is answered 409 with what is missing."""
+        ingest = ingest_of(a)
+        try:
+            change = await a.parser.parse(schema.parse_change, await request.body())
+            return await asyncio.to_thread(ingest.apply, change)
+        except Refused as e:
+            return refused(e)
+
+    @router.get("/sgraph/jobs")
+    async def jobs(since: int = 1, wait: float = 0.0, a=Depends(link)):
+        """The jobs consoles chose for the external system from id `since` on, each with its
+        answer once given; with `wait`, up to that many seconds (at most 30) for a new one."""
+        board = ingest_of(a) and a.jobs
+        deadline = time.monotonic() + min(max(wait, 0.0), 30.0)
+        while board.newest() < since and time.monotonic() < deadline:
+            await asyncio.sleep(0.05)
+        return {"jobs": board.since(since), "next": board.newest() + 1}
+
+    @router.post("/sgraph/jobs/{job_id}/answer")
+    async def answer_job(job_id: int, answer: JobAnswer, a=Depends(writer)):
+        board = ingest_of(a) and a.jobs
+        try:
+            return board.answer(job_id, answer.accepted, answer.reason, time.time())
+        except KeyError as e:
+            raise HTTPException(404, str(e.args[0])) from None
+        except ValueError as e:
+            raise HTTPException(409, str(e)) from None
 
     return router

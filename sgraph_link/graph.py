@@ -146,6 +146,21 @@ class SituationalGraph:
             self._index_remove(node_id)
             self.g.remove_node(node_id)
 
+    def put_node(self, nid: str, data: dict) -> None:
+        """Add a node, or replace all of an existing one's data (its edges stay)."""
+        if nid in self.g:
+            self._index_remove(nid)
+            attrs = self.g.nodes[nid]
+            attrs.clear()
+            attrs.update(data)
+        else:
+            self.g.add_node(nid, **data)
+        self._index_add(nid)
+
+    def remove_behavior(self, u: str, v: str, behavior: str) -> None:
+        if self.g.has_edge(u, v, key=behavior):
+            self.g.remove_edge(u, v, key=behavior)
+
     def nodes(self, kind: str | None = None) -> list[str]:
         return [n for n, k in self.g.nodes(data="kind") if kind is None or k == kind]
 

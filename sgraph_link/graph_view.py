@@ -33,20 +33,21 @@ def node_view(nid: str, n: dict) -> NodeView:
     return out
 
 
+def edge_view(a: str, b: str, k: str, d: dict) -> EdgeView:
+    return {
+        "source": a,
+        "target": b,
+        "behavior": k,
+        "valid": d["valid"],
+        "reward": round(d.get("reward", 0.0), 2),
+        "cost": round(d["cost"], 2),
+    }
+
+
 def light_view(sg: SituationalGraph) -> tuple[dict[str, NodeView], dict[str, EdgeView]]:
     """Every node and edge of the graph as a screen draws it, keyed by id."""
     nodes = {nid: node_view(nid, n) for nid, n in sg.g.nodes(data=True)}
-    edges = {
-        edge_id(a, b, k): {
-            "source": a,
-            "target": b,
-            "behavior": k,
-            "valid": d["valid"],
-            "reward": round(d.get("reward", 0.0), 2),
-            "cost": round(d["cost"], 2),
-        }
-        for a, b, k, d in sg.g.edges(keys=True, data=True)
-    }
+    edges = {edge_id(a, b, k): edge_view(a, b, k, d) for a, b, k, d in sg.g.edges(keys=True, data=True)}
     return nodes, edges
 
 
@@ -60,6 +61,16 @@ def diff(old: tuple[dict, dict], new: tuple[dict, dict]) -> dict | None:
         "removed_edges": [k for k in oe if k not in ne],
     }
     return out if any(out.values()) else None
+
+
+def merge(first: dict, then: dict) -> dict:
+    """One change that does what `first` then `then` do (for a screen that missed both)."""
+    out = {}
+    for part, removed in (("nodes", "removed_nodes"), ("edges", "removed_edges")):
+        gone = set(then[removed])
+        out[part] = {k: v for k, v in first[part].items() if k not in gone} | then[part]
+        out[removed] = sorted((set(first[removed]) - set(then[part])) | gone)
+    return out
 
 
 def apply(view: tuple[dict, dict], change: dict) -> tuple[dict, dict]:

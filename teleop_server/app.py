@@ -42,7 +42,8 @@ log = logging.getLogger(__name__)
 OPERATOR, SUPERVISOR, SGRAPH, OBSERVER = "operator", "supervisor", "sgraph", "observer"
 CONSOLE_ID = r"^[A-Za-z0-9_-]{1,64}$"
 MAX_RATE_ADDRESSES = 1024  # addresses the rate limit remembers
-SGRAPH_BODY_LIMIT = 16 * 1024 * 1024  # bytes: a building's S-graph pushed whole
+SGRAPH_BODY_LIMIT = 16 * 1024 * 1024  # bytes: a building's S-graph pushed whole (a first load)
+SGRAPH_CHANGE_LIMIT = 2 * 1024 * 1024  # bytes: one change
 NAME_PATTERN = r"^[A-Za-z0-9 ._-]{1,64}$"  # what a page may call itself: no newlines, no markup
 
 
@@ -205,7 +206,9 @@ def create_app(config: ServerConfig, runtime: TeleopRuntime | None = None) -> Fa
     app.add_middleware(
         RequestGate,
         credentials=tokens,
-        rules=GateRules(limits={("PUT", "/api/sgraph"): SGRAPH_BODY_LIMIT}),
+        rules=GateRules(
+            limits={("PUT", "/api/sgraph"): SGRAPH_BODY_LIMIT, ("POST", "/api/sgraph/changes"): SGRAPH_CHANGE_LIMIT}
+        ),
         headers=headers,
     )
 

@@ -15,6 +15,8 @@ from pathlib import Path
 from core.realtime import RealTimeLoop
 from sgraph_link.authority import NOBODY, OPERATOR
 from sgraph_link.handover import Handover
+from sgraph_link.ingest import GraphIngest, Parser
+from sgraph_link.jobs import JobBoard
 from sgraph_link.timeline import Timeline
 from teleop_server.config import AUTONOMY_MODES
 
@@ -43,8 +45,12 @@ class AutonomyLink:
         self.mode = mode
         self.handover = Handover(Timeline(timeline_path), long_loss_after=long_loss_after)
         self.autonomy = None
-        self.external_graph = None  # what an external S-graph system last sent (mode "external")
         self._thread = None
+        # What an external S-graph system keeps here (mode "external"): its graph, the
+        # worker that parses what it sends, and the jobs consoles choose for it.
+        self.ingest = GraphIngest()
+        self.parser = Parser()
+        self.jobs = JobBoard(self.handover.timeline, self._on_job)
         if mode == "builtin":
             from sgraph_link.autonomy import Autonomy
 
@@ -61,10 +67,13 @@ class AutonomyLink:
             self.handover.event("start_autonomy", "server", level=self.start_level)
         if self._thread is not None:
             self._thread.start()
+        if self.autonomy is None:
+            self.parser.start()
 
     def stop(self) -> None:
         if self._thread is not None:
             self._thread.stop()
+        self.parser.close()
         self.handover.timeline.close()
 
     def _tick(self) -> None:
@@ -104,14 +113,24 @@ class AutonomyLink:
         elif kind == "release_to_autonomy":
             t = h.event("release", f"operator {session.name}", level=int(body["level"]))
         elif kind == "select_job":
-            if self.autonomy is None:
-                raise ValueError("job selection needs the built-in autonomy")
-            self.autonomy.select_job(body["job"])
+            self.choose_job(str(body["job"]), 2, f"operator {session.name}")
             return
         else:
             raise ValueError(f"unknown authority message {kind}")
         if not t.accepted:
             session.send({"type": "error", "message": f"{kind}: {t.reason}"})
+
+    def choose_job(self, target: str, level: int, by: str, behavior: str | None = None) -> None:
+        """The built-in autonomy takes the job; an external system is sent it (and answers)."""
+        if self.autonomy is not None:
+            self.autonomy.select_job(target)
+            return
+        if not self.ingest.has(target):
+            raise KeyError(f"no node {target!r} in the external S-graph")
+        self.jobs.choose(target, level, by, time.time(), behavior)
+
+    def _on_job(self, job: dict) -> None:
+        self.runtime.broadcast({"type": "job", **job})
 
     def operator_commands(self) -> bool:
         return self.handover.commander == OPERATOR

@@ -110,6 +110,7 @@ class ConsoleHub:
         self._flat_jpeg: tuple[int, bytes] | None = None
         self._flat_lock = threading.Lock()
         self._ticks = 0
+        self._graph_rev = 0  # the external graph's revision this hub's view is at
         self._graph_due = 0  # the gathering at which the graph is diffed next
         self._graph_cost = 0.0  # s a diff usually takes (smoothed)
         self.gather_ms: deque[float] = deque(maxlen=1000)  # how long each gathering took
@@ -247,7 +248,14 @@ class ConsoleHub:
                 first, entries = tl.page(self._timeline_next, 500)
                 self._timeline_next = first + len(entries)
                 out["timeline"] = {"first": first, "entries": entries}
-            if tick >= self._graph_due:
+            if a.autonomy is None:
+                rev, change, view = a.ingest.since(self._graph_rev)
+                if rev != self._graph_rev and change is None:  # fallen behind the log
+                    change = graph_view.diff(self._view, view)
+                self._graph_rev = rev
+                if change:
+                    out["graph"] = change
+            elif tick >= self._graph_due:
                 t0 = time.perf_counter()
                 view = self._graph_view()
                 if view is not None:
@@ -286,12 +294,8 @@ class ConsoleHub:
 
     def _graph_view(self) -> tuple[dict, dict] | None:
         a = self.runtime.authority
-        if a.autonomy is not None:
-            with a.autonomy.lock:
-                return graph_view.light_view(a.autonomy.graph)
-        if a.external_graph is not None:
-            return graph_view.light_view(a.external_graph)
-        return None
+        with a.autonomy.lock:
+            return graph_view.light_view(a.autonomy.graph)
 
     def _links(self) -> list[dict]:
         rt = self.runtime
@@ -394,8 +398,10 @@ class ConsoleHub:
             self._not_from_the_headset(role, name, kind, body)
             try:
                 if body.get("job") is not None or kind == "select_job":
-                    self._autonomy(a).select_job(str(body.get("job") or body.get("node")))
-                    a.handover.timeline.add("job_selected_by", target=str(body.get("job") or body.get("node")), by=by)
+                    target = str(body.get("job") or body.get("node"))
+                    a.choose_job(target, level, by)
+                    if a.autonomy is not None:
+                        a.handover.timeline.add("job_selected_by", target=target, by=by)
                 if body.get("behavior") is not None:
                     self._autonomy(a).select_behavior(str(body.get("target")), str(body["behavior"]))
             except KeyError as e:

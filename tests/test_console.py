@@ -268,11 +268,13 @@ def test_an_observer_console_has_no_command_controls_and_its_forged_commands_are
 def test_the_console_benchmark_measures_update_latency_and_frame_rate(tmp_path):
     from benchmarks import console as bench
 
-    sg = bench.grid_graph(100, extra_frontiers=3)
-    assert sg.summary()["places"] == 100 and sg.summary()["frontiers"] == 13
+    doc = bench.building_doc(130)
+    assert sum(nd["kind"] == "place" for nd in doc["nodes"]) == 130 and len(doc["edges"]) > 2.5 * 130
     figures = bench.run(quick=True, out_dir=tmp_path)
     for n in bench.QUICK_SIZES:
         p50, p95 = figures[f"places_{n}.update_latency_ms_p50"], figures[f"places_{n}.update_latency_ms_p95"]
         assert 0 < p50 <= p95 < 5000, (n, p50, p95)  # drawn after the change, and not lost
         assert figures[f"places_{n}.fps"] > 5
+        # With no lab map, the console fits its view to the graph: the whole building is on the screen.
+        assert figures[f"places_{n}.nodes_on_screen_after_fitting"] == figures[f"places_{n}.nodes"], figures
     assert (tmp_path / "console.png").stat().st_size > 10_000

@@ -24,6 +24,7 @@ const model = {
 };
 const stats = { updates: 0, fulls: 0, graphChanges: 0, graphLatencyMs: [], draws: 0, drawMs: [], drawn: {}, errors: [] };
 const view = { cx: 8, cy: 6, scale: 30, fitted: false };
+const LABELS_MAX = 300;  // more labels than this on the screen cover each other
 let dirty = true;
 let pendingStamps = [];  // server times of graph changes not drawn yet
 let arrivedUndrawn = [];  // nodes new in a change, not drawn yet
@@ -58,6 +59,7 @@ function onFull(m) {
   model.timeline = [];
   model.timelineNext = 0;
   setMap(m.map);
+  if (!m.map) fitToGraph();
   addTimeline(m.timeline);
   for (const k of ['robot', 'authority', 'intent', 'behaviors', 'links', 'estop', 'control']) if (k in m) model[k] = m[k];
   keepRecordHead(m.record);
@@ -81,6 +83,7 @@ function onUpdate(m) {
     Object.assign(model.edges, g.edges);
     stats.graphChanges++;
     pendingStamps.push(m.server_time);
+    if (!model.map && (!view.fitted || view.auto)) fitToGraph();
   }
   if (m.map) setMap(m.map);
   if (m.picture) model.pictures[m.picture.request] = m.picture.jpeg;
@@ -110,8 +113,21 @@ const ctx = canvas.getContext('2d');
 function fitTo(x0, y0, x1, y1) {
   const w = canvas.clientWidth || 800, h = canvas.clientHeight || 600;
   view.cx = (x0 + x1) / 2; view.cy = (y0 + y1) / 2;
-  view.scale = Math.min(w / Math.max(1, x1 - x0), h / Math.max(1, y1 - y0)) * 0.95;
-  view.fitted = true; dirty = true;
+  view.scale = Math.max(0.05, Math.min(w / Math.max(1, x1 - x0), h / Math.max(1, y1 - y0)) * 0.95);
+  view.fitted = true; view.auto = false; dirty = true;
+}
+
+// With no lab map, the view follows the graph as it grows until the user pans or zooms.
+function fitToGraph() {
+  let x0 = Infinity, y0 = Infinity, x1 = -Infinity, y1 = -Infinity;
+  for (const id in model.nodes) {
+    const n = model.nodes[id];
+    if (n.x < x0) x0 = n.x; if (n.x > x1) x1 = n.x;
+    if (n.y < y0) y0 = n.y; if (n.y > y1) y1 = n.y;
+  }
+  if (x0 > x1) return;
+  fitTo(x0 - 1, y0 - 1, x1 + 1, y1 + 1);
+  view.auto = true;
 }
 
 function toScreen(x, y) {
@@ -139,16 +155,28 @@ function draw() {
     ctx.drawImage(model.mapImage, sx, sy, m.width * m.resolution * view.scale, m.height * m.resolution * view.scale);
   }
   const nodes = model.nodes;
+  const W = canvas.width, H = canvas.height;
+  // Edges in one path per style, and only those that can cross the screen: a building
+  // of thousands of places draws in a few strokes, not one per edge.
   let edgesDrawn = 0;
-  ctx.lineWidth = 1.5;
+  const strokes = new Map();
   for (const e of Object.values(model.edges)) {
     const a = nodes[e.source], b = nodes[e.target];
     if (!a || !b) continue;
-    ctx.strokeStyle = COLORS[e.behavior] || '#777';
-    ctx.setLineDash(e.valid ? [] : [4, 4]);
     const [x0, y0] = toScreen(a.x, a.y), [x1, y1] = toScreen(b.x, b.y);
-    ctx.beginPath(); ctx.moveTo(x0, y0); ctx.lineTo(x1, y1); ctx.stroke();
+    if ((x0 < 0 && x1 < 0) || (y0 < 0 && y1 < 0) || (x0 > W && x1 > W) || (y0 > H && y1 > H)) continue;
+    const key = `${e.behavior}|${e.valid ? 1 : 0}`;
+    let p = strokes.get(key);
+    if (!p) { p = new Path2D(); strokes.set(key, p); }
+    p.moveTo(x0, y0); p.lineTo(x1, y1);
     edgesDrawn++;
+  }
+  ctx.lineWidth = view.scale < 6 ? 1 : 1.5;
+  for (const [key, p] of strokes) {
+    const [behavior, valid] = key.split('|');
+    ctx.strokeStyle = COLORS[behavior] || '#777';
+    ctx.setLineDash(valid === '1' ? [] : [4, 4]);
+    ctx.stroke(p);
   }
   ctx.setLineDash([]);
   // the path the robot took
@@ -179,21 +207,38 @@ function draw() {
     for (const [x, y] of intent.path) { const [sx, sy] = toScreen(x, y); ctx.lineTo(sx, sy); }
     ctx.stroke(); ctx.setLineDash([]);
   }
+  // Nodes in one path per colour; far out, small dots; labels only where they can be
+  // read (close enough, and few enough on the screen not to cover each other).
   const counts = { place: 0, frontier: 0, object: 0 };
-  for (const [id, n] of Object.entries(nodes)) {
-    const [sx, sy] = toScreen(n.x, n.y);
-    if (sx < -20 || sy < -20 || sx > canvas.width + 20 || sy > canvas.height + 20) { counts[n.kind]++; continue; }
-    ctx.fillStyle = nodeColor(n);
-    ctx.beginPath();
-    const r = n.kind === 'place' ? 5 : n.kind === 'frontier' ? 4 : 6;
-    if (n.kind === 'object') ctx.rect(sx - r, sy - r, 2 * r, 2 * r); else ctx.arc(sx, sy, r, 0, 2 * Math.PI);
-    ctx.fill();
-    if (n.kind === 'object' || (n.kind === 'place' && view.scale > 25)) label(n.kind === 'object' && !id.startsWith(n.label) ? `${n.label} ${id}` : id, sx + 7, sy - 6);
-    if (id === (intent && intent.job && intent.job.target)) {
-      ctx.strokeStyle = COLORS.plan; ctx.lineWidth = 2;
-      ctx.beginPath(); ctx.arc(sx, sy, 10, 0, 2 * Math.PI); ctx.stroke();
-    }
+  const onScreen = [];
+  for (const id in nodes) {
+    const n = nodes[id];
     counts[n.kind]++;
+    const [sx, sy] = toScreen(n.x, n.y);
+    if (sx >= -20 && sy >= -20 && sx <= W + 20 && sy <= H + 20) onScreen.push([id, n, sx, sy]);
+  }
+  const far = view.scale < 6;
+  const fills = new Map();
+  for (const [, n, sx, sy] of onScreen) {
+    const colour = nodeColor(n);
+    let p = fills.get(colour);
+    if (!p) { p = new Path2D(); fills.set(colour, p); }
+    const r = (n.kind === 'place' ? 5 : n.kind === 'frontier' ? 4 : 6) * (far && n.kind !== 'object' ? 0.5 : 1);
+    if (n.kind === 'object' || far) p.rect(sx - r, sy - r, 2 * r, 2 * r);
+    else { p.moveTo(sx + r, sy); p.arc(sx, sy, r, 0, 2 * Math.PI); }
+  }
+  for (const [colour, p] of fills) { ctx.fillStyle = colour; ctx.fill(p); }
+  let labels = 0;
+  const objectsOnScreen = onScreen.filter(([, n]) => n.kind === 'object').length;
+  for (const [id, n, sx, sy] of onScreen) {
+    const legible = n.kind === 'object' ? objectsOnScreen <= LABELS_MAX : n.kind === 'place' && view.scale > 25 && onScreen.length <= LABELS_MAX;
+    if (legible) { label(n.kind === 'object' && !id.startsWith(n.label) ? `${n.label} ${id}` : id, sx + 7, sy - 6); labels++; }
+  }
+  const target = intent && intent.job && intent.job.target;
+  if (target && nodes[target]) {
+    const [sx, sy] = toScreen(nodes[target].x, nodes[target].y);
+    ctx.strokeStyle = COLORS.plan; ctx.lineWidth = 2;
+    ctx.beginPath(); ctx.arc(sx, sy, 10, 0, 2 * Math.PI); ctx.stroke();
   }
   // what the open request is about: where it is on the map
   const asked = model.authority && model.authority.request;
@@ -220,7 +265,7 @@ function draw() {
     ctx.beginPath(); ctx.moveTo(12, 0); ctx.lineTo(-8, 7); ctx.lineTo(-8, -7); ctx.closePath(); ctx.fill(); ctx.stroke();
     ctx.restore();
   }
-  stats.drawn = { ...counts, edges: edgesDrawn, plan: planDrawn, asked: asked && nodes[asked.object] ? asked.object : null };
+  stats.drawn = { ...counts, onScreen: onScreen.length, labels, edges: edgesDrawn, plan: planDrawn, asked: asked && nodes[asked.object] ? asked.object : null };
   stats.draws++;
   const ms = performance.now() - t0;
   stats.drawMs.push(ms); if (stats.drawMs.length > 600) stats.drawMs.shift();
@@ -259,7 +304,7 @@ canvas.addEventListener('mousemove', (e) => {
   if (!drag) return;
   const dx = e.offsetX - drag.x, dy = e.offsetY - drag.y;
   if (Math.abs(dx) + Math.abs(dy) > 3) drag.moved = true;
-  view.cx = drag.cx - dx / view.scale; view.cy = drag.cy + dy / view.scale; dirty = true;
+  view.cx = drag.cx - dx / view.scale; view.cy = drag.cy + dy / view.scale; view.auto = false; dirty = true;
 });
 canvas.addEventListener('mouseup', (e) => {
   const d = drag; drag = null;
@@ -269,7 +314,8 @@ canvas.addEventListener('mouseleave', () => { drag = null; });
 canvas.addEventListener('wheel', (e) => {
   e.preventDefault();
   const [wx, wy] = toWorld(e.offsetX, e.offsetY);
-  view.scale = Math.min(400, Math.max(2, view.scale * Math.exp(-e.deltaY * 0.0015)));
+  view.scale = Math.min(400, Math.max(0.05, view.scale * Math.exp(-e.deltaY * 0.0015)));
+  view.auto = false;
   const [nx, ny] = toWorld(e.offsetX, e.offsetY);
   view.cx += wx - nx; view.cy += wy - ny; dirty = true;
 }, { passive: false });
@@ -362,7 +408,12 @@ function answer(a) {
 }
 window.addEventListener('keydown', (e) => {
   if (e.key === 'Escape') estop();
+  if (e.key === 'f' && e.target === document.body) fitAll();
 });
+function fitAll() {
+  const m = model.map;
+  if (m) fitTo(m.x0, m.y0, m.x0 + m.width * m.resolution, m.y0 + m.height * m.resolution); else fitToGraph();
+}
 
 // -- the panels -----------------------------------------------------------------------
 function leaseText(lease) {
