@@ -126,9 +126,28 @@ class ConsoleWatch(threading.Thread):
                     self.seen.setdefault(nid, now)
 
 
+def _watch(conn, url: str, token: str) -> None:
+    """The health probe and a console's stream in a process of their own (on another
+    machine in the field), so that what they measure is the server, not the pusher's or
+    the operator's share of this process."""
+    from core.parent_watch import watch_parent
+
+    watch_parent(lambda: os._exit(0))
+    probe, watch = Probe(url), ConsoleWatch(url, token)
+    probe.start()
+    watch.start()
+    watch.ready.wait(20)
+    conn.send("ready")
+    conn.recv()  # "stop"
+    probe.done.set()
+    watch.done.set()
+    conn.send({"health": list(probe.samples), "seen": dict(watch.seen)})
+
+
 def _serve(conn, tokens: dict) -> None:
     """The server in a process of its own (as on the robot: the S-graph system, the
     operator and the probes are elsewhere), answering the bench's questions on `conn`."""
+    from core import collector
     from core.parent_watch import watch_parent
     from teleop_server.config import ServerConfig, VideoSettings
     from teleop_server.serve import ServerThread
@@ -144,11 +163,12 @@ def _serve(conn, tokens: dict) -> None:
         **tokens,
     )
     with ServerThread(cfg) as srv:
+        collector.settle()  # as `teleop serve` does once it is up
         conn.send(srv.url)
         while conn.recv() != "stop":
             rt = srv.runtime
             conn.send(
-                {"stalls": rt.control.stalls, "faults": dict(rt.faults), "places": len(rt.authority.ingest.view[0])}
+                {"stalls": rt.control.stalls, "faults": dict(rt.faults), "places": len(rt.authority.store.view[0])}
             )
 
 
@@ -163,8 +183,11 @@ def one_size(n: int, bar) -> dict:
     bodies = [json.dumps(ch).encode() for ch in changes]  # encoded before: the pusher only sends
     ctx = multiprocessing.get_context("spawn")
     conn, child_end = ctx.Pipe()
-    server = ctx.Process(target=_serve, args=(child_end, tokens), daemon=True)
+    # Not a daemon: the server starts its own parser worker; it stops with this process
+    # (watch_parent) or when the bench is done.
+    server = ctx.Process(target=_serve, args=(child_end, tokens))
     server.start()
+    child_end.close()  # a server that fails to start then ends the bench's wait
     try:
         url = conn.recv()
 
@@ -172,10 +195,11 @@ def one_size(n: int, bar) -> dict:
             conn.send("ask")
             return conn.recv()
 
-        probe, watch = Probe(url), ConsoleWatch(url, tokens["observer_token"])
-        probe.start()
-        watch.start()
-        watch.ready.wait(20)
+        watch_conn, watch_end = ctx.Pipe()
+        watcher = ctx.Process(target=_watch, args=(watch_end, url, tokens["observer_token"]), daemon=True)
+        watcher.start()
+        watch_end.close()
+        watch_conn.recv()  # "ready"
 
         async def operator() -> dict:
             c = TeleopClient(url, tokens["token"], name="bench")
@@ -216,25 +240,25 @@ def one_size(n: int, bar) -> dict:
                     firsts.append((ch["add"]["nodes"][0]["id"], time.time()))
                     bar.update(1)
                 ended = time.time()
-            deadline = time.time() + 10
-            while time.time() < deadline and not all(nid in watch.seen for nid, _ in firsts):
-                time.sleep(0.05)
+            time.sleep(2.0)  # the last change's way to the console
             after = ask()
             faults = len(after["faults"])
-            to_console = [(watch.seen[nid] - t) * 1e3 for nid, t in firsts if nid in watch.seen]
             return {
                 "began": began,
                 "ended": ended,
                 "answers": answers,
-                "to_console": to_console,
+                "firsts": firsts,
                 "stalls": after["stalls"] - before["stalls"],
                 "faults": faults,
                 "places": after["places"],
             }
 
         out = asyncio.run(operator())
-        probe.done.set()
-        watch.done.set()
+        watch_conn.send("stop")
+        watched = watch_conn.recv()
+        watcher.join(10)
+        seen = watched["seen"]
+        out["to_console"] = [(seen[nid] - t) * 1e3 for nid, t in out["firsts"] if nid in seen]
     finally:
         with contextlib.suppress(OSError, BrokenPipeError):
             conn.send("stop")
@@ -242,7 +266,7 @@ def one_size(n: int, bar) -> dict:
         if server.is_alive():
             server.kill()
     split = lambda xs: ([v for t, v in xs if t < out["began"]], [v for t, v in xs if out["began"] <= t <= out["ended"]])  # noqa: E731
-    out["health"], out["ping"] = split(probe.samples), split(out["pings"])
+    out["health"], out["ping"] = split(watched["health"]), split(out["pings"])
     return out
 
 

@@ -13,10 +13,9 @@ import asyncio
 import time
 
 from fastapi import APIRouter, Depends, HTTPException, Request
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 from pydantic import BaseModel, ConfigDict, Field
 
-from sgraph_link import schema
 from sgraph_link.authority import EVENTS
 from sgraph_link.ingest import Refused
 
@@ -102,7 +101,7 @@ def make_router(reader_dependency, sgraph_dependency) -> APIRouter:
     def ingest_of(a):
         if a.autonomy is not None:
             raise HTTPException(409, "the built-in autonomy owns the graph here")
-        return a.ingest
+        return a.store
 
     def refused(e: Refused) -> JSONResponse:
         return JSONResponse(e.body | {"detail": e.body.get("error")}, status_code=e.status)
@@ -111,28 +110,27 @@ def make_router(reader_dependency, sgraph_dependency) -> APIRouter:
     async def get_graph(a=Depends(link)):
         if a.autonomy is not None:
             return a.autonomy.graph_document()
-        if not a.ingest.loaded:
+        body = await a.store.document() if a.store.loaded else None
+        if body is None:
             raise HTTPException(404, "no graph yet")
-        return await asyncio.to_thread(a.ingest.document)
+        return Response(body, media_type="application/json")
 
     @router.put("/sgraph")
     async def put_graph(request: Request, a=Depends(writer)):
         """A whole graph (a first load, or starting over): parsed and checked in a worker
         process, stored only if every element is valid."""
-        ingest = ingest_of(a)
+        store = ingest_of(a)
         try:
-            doc = await a.parser.parse(schema.parse_document, await request.body())
-            return await asyncio.to_thread(ingest.load, doc)
+            return await store.load(await request.body())
         except Refused as e:
             return refused(e)
 
     @router.post("/sgraph/changes")
     async def post_changes(request: Request, a=Depends(writer)):
         """One numbered change to the graph; a gap is answered 409 with what is missing."""
-        ingest = ingest_of(a)
+        store = ingest_of(a)
         try:
-            change = await a.parser.parse(schema.parse_change, await request.body())
-            return await asyncio.to_thread(ingest.apply, change)
+            return await store.apply(await request.body())
         except Refused as e:
             return refused(e)
 

@@ -3,27 +3,21 @@ piece by piece, in order, each change all or nothing.
 
 A real S-graph system sends what changed (places, objects, edges added, changed,
 removed), numbered; a gap means a change was lost, and is answered with a request for
-what is missing rather than a graph that silently differs. Parsing and the element
-schema run in a worker process (`Parser`), so a big document never holds the server's
-interpreter; what needs the graph (edges between known nodes, an id added twice) is
-checked here, before anything is stored. Screens get the change to their view, not a
-rebuilt graph: each applied change leaves a view diff in a short log.
+what is missing rather than a graph that silently differs. What needs the graph
+(edges between known nodes, an id added twice) is checked here, before anything is
+stored. Screens get the change to their view, not a rebuilt graph: each applied change
+leaves a view diff in a short log. It runs in the store's worker process
+(`sgraph_link.store`), not in the server's interpreter.
 """
 
 from __future__ import annotations
 
-import asyncio
-import collections
-import concurrent.futures
-import multiprocessing
-import os
 import threading
 import uuid
 
-from sgraph_link import graph_view, schema
+from sgraph_link import graph_view
 from sgraph_link.graph import SituationalGraph
-
-LOG = 512  # view diffs kept for screens that fall behind
+from sgraph_link.view_log import ViewLog
 
 
 class Refused(Exception):
@@ -34,42 +28,6 @@ class Refused(Exception):
         self.status, self.body = status, body
 
 
-class Parser:
-    """JSON parsing and the schema, in one worker process (started with the server)."""
-
-    def __init__(self) -> None:
-        self._pool: concurrent.futures.ProcessPoolExecutor | None = None
-        self._lock = threading.Lock()
-
-    def start(self) -> None:
-        with self._lock:
-            if self._pool is None:
-                ctx = multiprocessing.get_context("spawn")  # never fork a threaded server
-                self._pool = concurrent.futures.ProcessPoolExecutor(
-                    1, mp_context=ctx, initializer=_worker_start, initargs=(os.getpid(),)
-                )
-                self._pool.submit(int)  # the worker starts now, not on the first request
-
-    async def parse(self, parse, body: bytes):
-        self.start()
-        assert self._pool is not None
-        try:
-            ok, out = await asyncio.wrap_future(self._pool.submit(schema.checked, parse, body))
-        except concurrent.futures.process.BrokenProcessPool:
-            with self._lock:
-                self._pool = None  # the next request starts a new worker
-            raise Refused(503, {"error": "the S-graph parser stopped; send again"}) from None
-        if not ok:
-            raise Refused(422, out)
-        return out
-
-    def close(self) -> None:
-        with self._lock:
-            if self._pool is not None:
-                self._pool.shutdown(wait=True, cancel_futures=True)
-                self._pool = None
-
-
 class GraphIngest:
     """The external graph, its version and sequence, and the screens' view of it."""
 
@@ -78,9 +36,7 @@ class GraphIngest:
         self.graph = SituationalGraph()
         self.version: str | None = None
         self.seq = 0
-        self.view: tuple[dict, dict] = ({}, {})  # replaced by each change, never changed in place
-        self.revision = 0
-        self._log: collections.deque[tuple[int, dict]] = collections.deque(maxlen=LOG)
+        self.screens = ViewLog()
         self.loaded = False
 
     # -- writing ---------------------------------------------------------------------
@@ -99,9 +55,9 @@ class GraphIngest:
         view = graph_view.light_view(sg)
         with self.lock:
             change = graph_view.diff(self.view, view)
-            self.graph, self.view, self.loaded = sg, view, True
+            self.graph, self.loaded = sg, True
             self.version, self.seq = doc["version"] or uuid.uuid4().hex[:12], 0
-            self._logged(change)
+            self.screens.record(view, change)
             return self.state() | sg.summary()
 
     def apply(self, change: dict) -> dict:
@@ -133,9 +89,9 @@ class GraphIngest:
                     },
                 )
             self._check(change)
-            diff = self._apply(change)
+            view, diff = self._apply(change)
             self.seq = change["seq"]
-            self._logged(diff)
+            self.screens.record(view, diff)
             return self.state()
 
     def _check(self, change: dict) -> None:
@@ -192,33 +148,18 @@ class GraphIngest:
                 sg.add_behavior(u, v, k, e["cost"], e["objects"], e["valid"], e["rule"], e["reward"])
                 eid = graph_view.edge_id(u, v, k)
                 edges[eid] = out["edges"][eid] = graph_view.edge_view(u, v, k, g.edges[u, v, k])
-        self.view = (nodes, edges)
-        return out
-
-    def _logged(self, change: dict | None) -> None:
-        if change is not None:
-            self.revision += 1
-            self._log.append((self.revision, change))
+        return (nodes, edges), out
 
     # -- reading ---------------------------------------------------------------------
     def state(self) -> dict:
         return {"version": self.version, "seq": self.seq}
 
+    @property
+    def view(self) -> tuple[dict, dict]:
+        return self.screens.view
+
     def since(self, revision: int) -> tuple[int, dict | None, tuple[dict, dict]]:
-        """(the newest revision, what changed after `revision`, the view now). The change is
-        None when nothing did, or when `revision` is further behind than the log keeps
-        (the screen then diffs its own view against this one)."""
-        with self.lock:
-            rev, view, log = self.revision, self.view, list(self._log)
-        if revision >= rev:
-            return rev, None, view
-        if not log or log[0][0] > revision + 1:
-            return rev, None, view
-        merged = None
-        for r, change in log:
-            if r > revision:
-                merged = change if merged is None else graph_view.merge(merged, change)
-        return rev, merged, view
+        return self.screens.since(revision)
 
     def document(self) -> dict:
         with self.lock:
@@ -227,13 +168,6 @@ class GraphIngest:
     def has(self, nid: str) -> bool:
         with self.lock:
             return nid in self.graph.g
-
-
-def _worker_start(server: int) -> None:
-    """The parser's process ends with the server, even one killed without a goodbye."""
-    from core.parent_watch import watch_parent
-
-    watch_parent(lambda: os._exit(0), parent=server)
 
 
 def _key(e: dict) -> str:

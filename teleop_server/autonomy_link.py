@@ -15,8 +15,8 @@ from pathlib import Path
 from core.realtime import RealTimeLoop
 from sgraph_link.authority import NOBODY, OPERATOR
 from sgraph_link.handover import Handover
-from sgraph_link.ingest import GraphIngest, Parser
 from sgraph_link.jobs import JobBoard
+from sgraph_link.store import GraphStore
 from sgraph_link.timeline import Timeline
 from teleop_server.config import AUTONOMY_MODES
 
@@ -46,10 +46,9 @@ class AutonomyLink:
         self.handover = Handover(Timeline(timeline_path), long_loss_after=long_loss_after)
         self.autonomy = None
         self._thread = None
-        # What an external S-graph system keeps here (mode "external"): its graph, the
-        # worker that parses what it sends, and the jobs consoles choose for it.
-        self.ingest = GraphIngest()
-        self.parser = Parser()
+        # What an external S-graph system keeps here (mode "external"): its graph (in a
+        # worker process, the screens' view of it here) and the jobs consoles choose for it.
+        self.store = GraphStore()
         self.jobs = JobBoard(self.handover.timeline, self._on_job)
         if mode == "builtin":
             from sgraph_link.autonomy import Autonomy
@@ -68,12 +67,12 @@ class AutonomyLink:
         if self._thread is not None:
             self._thread.start()
         if self.autonomy is None:
-            self.parser.start()
+            self.store.start()
 
     def stop(self) -> None:
         if self._thread is not None:
             self._thread.stop()
-        self.parser.close()
+        self.store.close()
         self.handover.timeline.close()
 
     def _tick(self) -> None:
@@ -125,7 +124,7 @@ class AutonomyLink:
         if self.autonomy is not None:
             self.autonomy.select_job(target)
             return
-        if not self.ingest.has(target):
+        if not self.store.has(target):
             raise KeyError(f"no node {target!r} in the external S-graph")
         self.jobs.choose(target, level, by, time.time(), behavior)
 

@@ -249,7 +249,7 @@ class ConsoleHub:
                 self._timeline_next = first + len(entries)
                 out["timeline"] = {"first": first, "entries": entries}
             if a.autonomy is None:
-                rev, change, view = a.ingest.since(self._graph_rev)
+                rev, change, view = a.store.since(self._graph_rev)
                 if rev != self._graph_rev and change is None:  # fallen behind the log
                     change = graph_view.diff(self._view, view)
                 self._graph_rev = rev

@@ -16,6 +16,7 @@ import urllib.request
 
 import uvicorn
 
+from core import collector
 from core.parent_watch import watch_parent
 from teleop_server.app import create_app
 from teleop_server.certs import ensure_certificate, lan_addresses
@@ -109,6 +110,10 @@ def _print_when_up(server: uvicorn.Server, config: ServerConfig) -> None:
     while not server.started and not server.should_exit:
         time.sleep(0.05)
     if server.started:
+        # This process is the server's own: what start-up built lives as long as it does,
+        # and leaves the collector's passes (a server inside another program, as in the
+        # tests, leaves its host's collector alone).
+        collector.settle()
         print(banner(config), flush=True)
 
 

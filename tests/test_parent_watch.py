@@ -73,24 +73,24 @@ def test_a_turn_servers_parent_killed_outright_takes_coturn_with_it():
 
 PARSER_MIDDLE = """
 import time
-from sgraph_link.ingest import Parser
+from sgraph_link.store import GraphStore
 if __name__ == "__main__":
-    p = Parser()
-    p.start()
-    while not p._pool._processes:
+    store = GraphStore()
+    store.start()
+    while store.worker_pid() is None:
         time.sleep(0.05)
-    print(next(iter(p._pool._processes.values())).pid, flush=True)
+    print(store.worker_pid(), flush=True)
     time.sleep(600)
 """
 
 
-def test_the_s_graph_parsers_worker_goes_with_a_server_killed_outright(tmp_path):
+def test_the_s_graph_stores_worker_goes_with_a_server_killed_outright(tmp_path):
     script = tmp_path / "middle.py"
     script.write_text(PARSER_MIDDLE)
     middle = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True, cwd=Path.cwd())
     pid = orphan(middle, alive)
     try:
-        assert wait_for(lambda: not alive(pid), 10, period=0.2), "the parser's worker outlived its server"
+        assert wait_for(lambda: not alive(pid), 10, period=0.2), "the S-graph store's worker outlived its server"
     finally:
         if alive(pid):
             subprocess.run(["kill", "-9", str(pid)])

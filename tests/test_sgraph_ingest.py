@@ -1,14 +1,18 @@
 """An external S-graph system at a building's scale: a whole graph once, then numbered
 changes; every element checked at the door, a refusal that names the element and the
 field and stores nothing; a gap asked for; a console's job choice sent to the system
-and its answer, both in the timeline (`sgraph_link.ingest`, `sgraph_link.jobs`)."""
+and its answer, both in the timeline; the graph kept out of the server's interpreter
+(`sgraph_link.ingest`, `sgraph_link.store`, `sgraph_link.jobs`)."""
 
+import gc
 import json
+import os
+import signal
 import time
 
 import httpx
 import pytest
-from helpers import local_config
+from helpers import local_config, wait_for
 
 from sgraph_link import graph_view
 from sgraph_link.ingest import GraphIngest
@@ -47,6 +51,11 @@ def put(srv, doc) -> httpx.Response:
     return httpx.put(srv.url + "/api/sgraph", headers=auth, content=json.dumps(doc), timeout=30)
 
 
+def stored(srv) -> dict:
+    auth = {"Authorization": f"Bearer {srv.config.token}"}
+    return httpx.get(srv.url + "/api/sgraph", headers=auth, timeout=30).json()
+
+
 def post(srv, doc, raw: bytes | None = None) -> httpx.Response:
     auth = {"Authorization": f"Bearer {srv.config.sgraph_token}"}
     return httpx.post(srv.url + "/api/sgraph/changes", headers=auth, content=raw or json.dumps(doc), timeout=30)
@@ -78,7 +87,7 @@ GARBAGE = [
 @pytest.mark.parametrize("bad,element,field", GARBAGE)
 def test_a_bad_element_is_refused_naming_it_and_its_field_and_nothing_is_stored(server, bad, element, field):
     assert put(server, building(3)).status_code == 200
-    before = server.runtime.authority.ingest.document()
+    before = stored(server)
     doc = building(3)
     doc["nodes"].append(bad)
     r = put(server, doc)
@@ -86,7 +95,7 @@ def test_a_bad_element_is_refused_naming_it_and_its_field_and_nothing_is_stored(
     assert r.json()["element"] == element and r.json()["field"].startswith(field), r.json()
     r = post(server, change(1, add={"nodes": [bad]}))
     assert r.status_code == 422 and r.json()["element"] == element and r.json()["field"].startswith(field)
-    assert server.runtime.authority.ingest.document() == before
+    assert stored(server) == before
 
 
 def test_an_edge_to_an_unknown_node_and_a_pose_of_1e999_are_refused_and_the_consoles_keep_their_updates(server):
@@ -103,7 +112,7 @@ def test_an_edge_to_an_unknown_node_and_a_pose_of_1e999_are_refused_and_the_cons
     # Nothing was stored: the next change is still number 1, and it applies.
     r = post(server, change(1, add={"nodes": [place(3)], "edges": [go("p2", "p3")]}))
     assert r.status_code == 200 and r.json()["seq"] == 1
-    assert server.runtime.authority.ingest.view[1]["p2>p3:goTo"]["source"] == "p2"
+    assert server.runtime.authority.store.view[1]["p2>p3:goTo"]["source"] == "p2"
 
 
 def test_a_batch_past_the_cap_is_refused_at_the_door_in_milliseconds(server):
@@ -124,13 +133,13 @@ def test_changes_apply_in_order_and_a_gap_is_asked_for(server):
     assert post(server, change(1, change={"nodes": [place(0, x=-5.0)]})).json()["seq"] == 1
     r = post(server, change(3, add={"nodes": [place(9)]}))
     assert r.status_code == 409 and r.json()["gap"] == [2, 2] and r.json()["expected"] == 2
-    assert "p9" not in server.runtime.authority.ingest.view[0]
+    assert "p9" not in server.runtime.authority.store.view[0]
     assert post(server, change(2, remove={"nodes": ["p3"]})).json()["seq"] == 2
     assert post(server, change(2, remove={"nodes": ["p3"]})).json()["duplicate"]  # a resend changes nothing
     assert post(server, change(3, add={"nodes": [place(9)]})).json()["seq"] == 3
     r = post(server, change(4, add={"nodes": [place(9)]}) | {"version": "old"})
     assert r.status_code == 409 and r.json()["version"] == "b1"
-    nodes, edges = server.runtime.authority.ingest.view
+    nodes, edges = server.runtime.authority.store.view
     assert nodes["p0"]["x"] == -5.0 and "p3" not in nodes and "p9" in nodes
     assert "p2>p3:goTo" not in edges and "p0>p1:goTo" in edges
 
@@ -192,3 +201,51 @@ def test_a_console_click_with_an_external_system_is_sent_to_it_and_its_answer_re
         kinds = [e["kind"] for e in rt.authority.handover.timeline.page(0, 500)[1]]
         assert "job_sent" in kinds and "job_answered" in kinds
         assert rt.authority.handover.state.commander == "autonomy" and rt.authority.handover.state.level == 2
+
+
+def test_a_building_is_kept_out_of_the_servers_collector(server):
+    """5,000 places kept in the server's interpreter are some 100,000 objects that each full
+    pass of the garbage collector walks with the interpreter held; in the store's worker
+    they cost the server only the screens' view, which the collector stops tracking."""
+    from benchmarks.ingest import building as big_building
+
+    nodes, edges = big_building(5000)
+    gc.collect()
+    before = len(gc.get_objects())
+    doc = {"format": FORMAT, "version": "big", "nodes": nodes, "edges": edges}
+    r = put(server, doc)
+    assert r.status_code == 200, r.text
+    assert len(server.runtime.authority.store.view[0]) == len(nodes)
+    gc.collect()
+    grown = len(gc.get_objects()) - before
+    print(f"\nobjects the server's collector tracks after a 5,000-place building: {grown:+,}")
+    assert grown < 5_000, grown
+
+
+def test_a_store_that_dies_takes_its_graph_and_asks_for_it_whole(tmp_path):
+    with ServerThread(local_config(eye_size=240, autonomy="external")) as srv:
+        assert put(srv, building(4)).status_code == 200
+        assert post(srv, change(1, add={"nodes": [place(7)]})).status_code == 200
+        store = srv.runtime.authority.store
+        os.kill(store.worker_pid(), signal.SIGKILL)
+        r = post(srv, change(2, add={"nodes": [place(8)]}))
+        assert r.status_code == 503 and "whole" in r.json()["error"]
+        assert store.view == ({}, {})  # the screens are told the graph is gone
+        r = post(srv, change(2, add={"nodes": [place(8)]}))
+        assert r.status_code == 409 and "whole" in r.json()["error"]
+        assert put(srv, building(4)).status_code == 200  # a new worker takes the graph again
+        assert wait_for(lambda: "p3" in store.view[0], 5)
+        assert post(srv, change(1, add={"nodes": [place(8)]})).status_code == 200
+
+
+def test_the_ingest_benchmark_streams_a_building_to_a_console(tmp_path):
+    from benchmarks import ingest as bench
+
+    figures = bench.run(quick=True, out_dir=tmp_path)
+    for n in bench.QUICK_SIZES:
+        expected = len(bench.building(n)[0])
+        assert figures[f"places_{n}.places_on_the_console"] == expected, figures  # every change applied
+        assert 0 < figures[f"places_{n}.change_to_console_ms_p50"] < 5000, figures  # and reached the console
+        for what in ("health", "ping"):
+            assert figures[f"places_{n}.{what}_ms_during_p99"] > 0, (what, figures)
+    assert (tmp_path / "ingest.png").stat().st_size > 10_000

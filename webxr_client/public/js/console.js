@@ -158,13 +158,18 @@ function draw() {
   const W = canvas.width, H = canvas.height;
   // Edges in one path per style, and only those that can cross the screen: a building
   // of thousands of places draws in a few strokes, not one per edge.
+  // Far out, an edge shorter than its ends' dots is under them: not drawn.
   let edgesDrawn = 0;
   const strokes = new Map();
-  for (const e of Object.values(model.edges)) {
+  const k = view.scale, ox = W / 2 - view.cx * k, oy = H / 2 + view.cy * k;
+  const shortest = view.scale < 6 ? 4 : 0;
+  for (const id in model.edges) {
+    const e = model.edges[id];
     const a = nodes[e.source], b = nodes[e.target];
     if (!a || !b) continue;
-    const [x0, y0] = toScreen(a.x, a.y), [x1, y1] = toScreen(b.x, b.y);
+    const x0 = ox + a.x * k, y0 = oy - a.y * k, x1 = ox + b.x * k, y1 = oy - b.y * k;
     if ((x0 < 0 && x1 < 0) || (y0 < 0 && y1 < 0) || (x0 > W && x1 > W) || (y0 > H && y1 > H)) continue;
+    if (Math.abs(x1 - x0) + Math.abs(y1 - y0) < shortest) continue;
     const key = `${e.behavior}|${e.valid ? 1 : 0}`;
     let p = strokes.get(key);
     if (!p) { p = new Path2D(); strokes.set(key, p); }
@@ -214,7 +219,7 @@ function draw() {
   for (const id in nodes) {
     const n = nodes[id];
     counts[n.kind]++;
-    const [sx, sy] = toScreen(n.x, n.y);
+    const sx = ox + n.x * k, sy = oy - n.y * k;
     if (sx >= -20 && sy >= -20 && sx <= W + 20 && sy <= H + 20) onScreen.push([id, n, sx, sy]);
   }
   const far = view.scale < 6;
