@@ -14,12 +14,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.ratelog import RateLimitedLog
-from hardware import description as desc
 from ik.config import ArmConfig, load
 from ik.retarget import ClutchRetargeter, ControllerSample, validate_sample
 from ik.smoothing import JerkLimitedFilter
 from ik.solver import ArmIK
+from teleop_core.ratelog import RateLimitedLog
+from teleop_hardware import description as desc
 
 log = logging.getLogger(__name__)
 rate_log = RateLimitedLog(log)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from core.stats import percentiles
+from teleop_core.stats import percentiles
 
 
 def scripted_hand(t: float):
@@ -38,9 +38,9 @@ def xr_sample(t, p_robot, r_robot, grip=True, trigger=0.0):
 def run(quick: bool = False, out_dir: Path | None = None) -> dict:
     from tqdm import tqdm
 
-    from hardware import description as desc
     from ik.arm_teleop import ArmTeleop
     from ik.solver import ArmIK, rotation_error
+    from teleop_hardware import description as desc
 
     arm = ArmTeleop(q0=desc.ARM_READY)
     fk = ArmIK(arm.config)  # forward kinematics of what the robot receives

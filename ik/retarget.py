@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hardware.input_device import ControllerSample
 from ik.rotations import XR_TO_ROBOT, exp_so3, log_so3, quat_to_matrix, rot_z
+from teleop_hardware.input_device import ControllerSample
 
 
 def validate_sample(s: ControllerSample) -> str | None:

@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 import placo
 
-from hardware import description as desc
 from ik.config import ArmConfig, load
+from teleop_hardware import description as desc
 
 
 def pose_matrix(position, rotation) -> np.ndarray:

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from core.stats import percentiles
+from teleop_core.stats import percentiles
 
 
 def run(quick: bool = False, out_dir: Path | None = None) -> dict:

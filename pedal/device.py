@@ -7,10 +7,10 @@ import collections
 import time
 from dataclasses import dataclass, field
 
-from hardware.input_device import BaseReading, InputDevice
 from pedal.calibration import calibration_path
 from pedal.mapping import Calibration, MappingConfig, sample_to_velocity
 from pedal.reader import PedalReader
+from teleop_hardware.input_device import BaseReading, InputDevice
 
 
 @dataclass(frozen=True)

@@ -9,12 +9,12 @@ from pathlib import Path
 
 import numpy as np
 
-from core.stats import percentiles
-from hardware.robot import DetectedObject, LocalGrid, PerceptionEvent
 from sgraph_link import planning
 from sgraph_link.graph import SituationalGraph
 from sgraph_link.grid import FREE, OCCUPIED, UNKNOWN
 from sgraph_link.recording import GraphRecorder, RecorderSettings
+from teleop_core.stats import percentiles
+from teleop_hardware.robot import DetectedObject, LocalGrid, PerceptionEvent
 
 SPACING = 2.5  # m between neighbouring places
 

@@ -14,10 +14,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from hardware.robot import PerceptionEvent
 from sgraph_link import affordances
 from sgraph_link.graph import FRONTIER, OBJECT, PLACE, SituationalGraph
 from sgraph_link.grid import Grid, frontiers, near_mask, reachable
+from teleop_hardware.robot import PerceptionEvent
 
 NEW_PLACE_DISTANCE = 2.0
 

@@ -30,7 +30,7 @@ _graph: GraphIngest | None = None  # in the worker only
 
 def _worker_start(server: int) -> None:
     """The worker ends with the server, even one killed without a goodbye."""
-    from core.parent_watch import watch_parent
+    from teleop_core.parent_watch import watch_parent
 
     global _graph
     _graph = GraphIngest()

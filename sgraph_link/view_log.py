@@ -17,6 +17,9 @@ LOG = 512  # diffs kept for screens that fall behind
 
 
 class ViewLog:
+    """The screens' view of an external graph and the diffs that led to it, so that a
+    screen that fell behind catches up from its revision instead of reloading the whole."""
+
     def __init__(self, keep: int = LOG) -> None:
         self._lock = threading.Lock()
         self.view: tuple[dict, dict] = ({}, {})

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from core.stats import percentiles
+from teleop_core.stats import percentiles
 
 
 def run(
@@ -15,10 +15,10 @@ def run(
 ) -> dict:
     from tqdm import tqdm
 
-    from hardware import description as desc
     from sim.camera import SimStereoCamera
     from sim.model import CameraRigConfig
     from sim.robot import SimRobot
+    from teleop_hardware import description as desc
 
     seconds = 4.0 if quick else 20.0
     offline_frames = 10 if quick else 40

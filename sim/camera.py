@@ -8,8 +8,8 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from core.realtime import RealTimeLoop
-from hardware.camera import StereoCamera, StereoFrame
+from teleop_core.realtime import RealTimeLoop
+from teleop_hardware.camera import StereoCamera, StereoFrame
 
 
 @dataclass(frozen=True)

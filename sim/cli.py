@@ -12,9 +12,9 @@ from pathlib import Path
 
 
 def _cmd_sim_run(args) -> int:
-    from hardware import description as desc
     from sim.camera import SimStereoCamera
     from sim.robot import SimRobot
+    from teleop_hardware import description as desc
 
     robot = SimRobot(arm_q=desc.ARM_READY)
     camera = SimStereoCamera(robot, eye_size=args.eye_size, fps=args.fps)
@@ -52,10 +52,10 @@ def _cmd_sim_run(args) -> int:
 def _cmd_sim_snapshot(args) -> int:
     import cv2
 
-    from hardware import description as desc
     from sim.camera import SimStereoCamera
     from sim.lab import ROBOT_START
     from sim.robot import SimRobot
+    from teleop_hardware import description as desc
 
     pose = tuple(args.pose) if args.pose else ROBOT_START
     arm = desc.ARM_READY if args.arm == "ready" else desc.ARM_STOW
@@ -88,8 +88,8 @@ def _pose(text: str) -> tuple[float, float, float]:
 def _cmd_spot_api(args) -> int:
     import os
 
-    from core.parent_watch import watch_parent
     from sim.spot_api import SpotApiServer
+    from teleop_core.parent_watch import watch_parent
 
     server = SpotApiServer(
         port=args.port,

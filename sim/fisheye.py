@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from hardware.camera import LensModel
+from teleop_hardware.camera import LensModel
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from hardware.audio import CHUNK, SAMPLE_RATE, Microphone
+from teleop_hardware.audio import CHUNK, SAMPLE_RATE, Microphone
 
 
 @dataclass(frozen=True)

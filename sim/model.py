@@ -14,10 +14,10 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from hardware import description as desc
-from hardware.camera import CameraMount
 from sim.fisheye import CubeFace, atlas_layout, faces_needed
 from sim.lab import ROBOT_CONAFFINITY, ROBOT_CONTYPE, ROBOT_START, LabObject, add_lab
+from teleop_hardware import description as desc
+from teleop_hardware.camera import CameraMount
 
 PHYSICS_TIMESTEP = 0.002  # 500 Hz
 

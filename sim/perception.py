@@ -14,8 +14,8 @@ import math
 import mujoco
 import numpy as np
 
-from hardware.robot import DetectedObject, LocalGrid, PerceptionEvent
 from sim.model import ROBOT_GEOM_GROUP
+from teleop_hardware.robot import DetectedObject, LocalGrid, PerceptionEvent
 
 #: Geom groups the rays see: everything but the robot.
 RAY_GROUPS = np.array([0 if g == ROBOT_GEOM_GROUP else 1 for g in range(6)], np.uint8)

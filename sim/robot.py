@@ -17,12 +17,12 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from core.realtime import RealTimeLoop
-from hardware import description as desc
-from hardware.robot import ArmTiming, Robot, RobotState
 from sim.base_controller import BaseController, BaseLimits
 from sim.lab import ROBOT_START, LabObject
 from sim.model import BASE_JOINTS, CameraRigConfig, SimModel, build, initial_state
+from teleop_core.realtime import RealTimeLoop
+from teleop_hardware import description as desc
+from teleop_hardware.robot import ArmTiming, Robot, RobotState
 
 log = logging.getLogger(__name__)
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hardware.audio import SAMPLE_RATE, Speaker, dominant_frequency, level_db
+from teleop_hardware.audio import SAMPLE_RATE, Speaker, dominant_frequency, level_db
 
 KEEP_SECONDS = 10.0
 

@@ -520,10 +520,10 @@ class SpotApiServer:
         serial: str = SERIAL,
         clock_skew: float = 0.0,
     ):
-        from hardware import description as desc
         from sim.lab import ROBOT_START
         from sim.robot import SimRobot
         from sim.spot_api_services import build_server
+        from teleop_hardware import description as desc
 
         self.robot = SimRobot(base_pose=start_pose or ROBOT_START, arm_q=desc.ARM_READY)
         self.sim = SpotApiSim(self.robot, username, password, serial=serial, clock_skew=clock_skew)

@@ -11,7 +11,7 @@ import datetime
 import ipaddress
 from pathlib import Path
 
-from core.private_files import write_private
+from teleop_core.private_files import write_private
 
 #: The names the SDK checks on its TLS channels: the fixed authorities, and ours for the rest.
 AUTHORITIES = ("auth.spot.robot", "api.spot.robot", "id.spot.robot")

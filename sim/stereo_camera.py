@@ -15,9 +15,9 @@ import time
 import mujoco
 import numpy as np
 
-from hardware.camera import StereoFrame
 from sim.fisheye import FisheyeRemapper, make_lens
 from sim.model import SimModel, face_camera_name
+from teleop_hardware.camera import StereoFrame
 
 SIDES = ("left", "right")
 

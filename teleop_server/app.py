@@ -28,12 +28,12 @@ from fastapi.responses import JSONResponse, RedirectResponse, Response, Streamin
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field
 
-from teleop_server import ice
 from teleop_server.config import ServerConfig
 from teleop_server.estop import ResetRefused
 from teleop_server.gate import TOKEN_COOKIE, Credentials, GateRules, RequestGate
 from teleop_server.messages import RateLimit, dumps_in_pieces, json_safe
 from teleop_server.runtime import SessionLimit, TeleopRuntime
+from teleop_webrtc import ice
 
 CLIENT_DIR = Path(__file__).resolve().parent.parent / "webxr_client"
 PAGE_DIR = CLIENT_DIR / "public"

@@ -12,12 +12,12 @@ import logging
 import time
 from pathlib import Path
 
-from core.realtime import RealTimeLoop
 from sgraph_link.authority import NOBODY, OPERATOR
 from sgraph_link.handover import Handover
 from sgraph_link.jobs import JobBoard
 from sgraph_link.store import GraphStore
 from sgraph_link.timeline import Timeline
+from teleop_core.realtime import RealTimeLoop
 from teleop_server.config import AUTONOMY_MODES
 
 log = logging.getLogger(__name__)

@@ -20,7 +20,7 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import NameOID
 
-from core.private_files import write_private
+from teleop_core.private_files import write_private
 
 VALID_DAYS = 825  # the longest validity Apple/Android browsers accept for a leaf
 

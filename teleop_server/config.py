@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from pedal.mapping import MappingConfig
-from teleop_server.ice import IceSettings
+from teleop_webrtc.ice import IceSettings
 
 CODECS = ("h264", "vp8")
 PIPELINES = ("low-latency", "aiortc-default")

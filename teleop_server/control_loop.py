@@ -27,13 +27,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.ratelog import RateLimitedLog
-from core.realtime import RealTimeLoop
-from core.stats import percentiles
-from hardware.input_device import ControllerSample, InputDevice
-from hardware.robot import Robot
 from ik.arm_teleop import ArmTeleop
 from ik.config import load as load_arm_config
+from teleop_core.ratelog import RateLimitedLog
+from teleop_core.realtime import RealTimeLoop
+from teleop_core.stats import percentiles
+from teleop_hardware.input_device import ControllerSample, InputDevice
+from teleop_hardware.robot import Robot
 from teleop_server.config import ControlSettings
 from teleop_server.headset_input import HeadsetThumbstick
 from teleop_server.messages import PoseMessage, Rejections

@@ -13,7 +13,7 @@ import math
 import cv2
 import numpy as np
 
-from hardware.camera import LensModel
+from teleop_hardware.camera import LensModel
 
 
 class FlatView:

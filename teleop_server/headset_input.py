@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import threading
 
-from hardware.input_device import BaseReading, InputDevice
 from pedal.mapping import MappingConfig, thumbstick_to_velocity
+from teleop_hardware.input_device import BaseReading, InputDevice
 from teleop_server.messages import PoseMessage
 
 #: The thumbstick of this hand drives the base.

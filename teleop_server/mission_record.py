@@ -27,7 +27,7 @@ import time
 from importlib import metadata
 from pathlib import Path
 
-from recording.session import LiveView, RecordingSettings, SessionRecorder
+from teleop_recording.session import LiveView, RecordingSettings, SessionRecorder
 
 log = logging.getLogger(__name__)
 

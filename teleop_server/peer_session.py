@@ -17,12 +17,10 @@ from typing import Any, Protocol
 
 from aiortc import RTCPeerConnection, RTCRtpSender, RTCSessionDescription
 
-from core.stats import percentiles
-from hardware import description as desc
-from teleop_server import frame_marker, ice, sctp_link, webrtc_compat
+from teleop_core.stats import percentiles
+from teleop_hardware import description as desc
 from teleop_server.config import ServerConfig
 from teleop_server.control_loop import ControlLoop
-from teleop_server.link_adaptation import QualityLadder, RateController, link_quality
 from teleop_server.messages import (
     NOT_A_POSE,
     UNRELIABLE_TYPES,
@@ -34,8 +32,10 @@ from teleop_server.messages import (
     parse_pose,
 )
 from teleop_server.operators import Client
-from teleop_server.transport_feedback import DeliveryReading, DeliveryWatch
-from teleop_server.video_track import FrameSource, PlainAiortcTrack, StereoVideoTrack
+from teleop_webrtc import frame_marker, ice, sctp_link, webrtc_compat
+from teleop_webrtc.link_adaptation import QualityLadder, RateController, link_quality
+from teleop_webrtc.transport_feedback import DeliveryReading, DeliveryWatch
+from teleop_webrtc.video_track import FrameSource, PlainAiortcTrack, StereoVideoTrack
 
 log = logging.getLogger(__name__)
 
@@ -68,7 +68,7 @@ class SessionHost(Protocol):
     frames: FrameSource
     low_latency: bool
     loop: asyncio.AbstractEventLoop | None
-    audio: Any  # teleop_server.audio.MicrophoneTap, with --audio
+    audio: Any  # teleop_webrtc.audio.MicrophoneTap, with --audio
     speaker: Any
 
     def join(self, session: PeerSession) -> bool: ...
@@ -120,7 +120,7 @@ class PeerSession:
         self.voice = None
         self._voice_task: asyncio.Task | None = None
         if runtime.audio is not None:
-            from teleop_server.audio import MicrophoneTrack, VoiceReceiver
+            from teleop_webrtc.audio import MicrophoneTrack, VoiceReceiver
 
             self.audio_track = MicrophoneTrack(runtime.audio)
             self.pc.addTransceiver(self.audio_track, direction="sendrecv")

@@ -12,11 +12,10 @@ import logging
 import sys
 import time
 
-from hardware import registry
-from hardware.camera import StereoCamera
-from hardware.input_device import InputDevice
-from hardware.robot import Robot
-from teleop_server import webrtc_compat
+from teleop_hardware import registry
+from teleop_hardware.camera import StereoCamera
+from teleop_hardware.input_device import InputDevice
+from teleop_hardware.robot import Robot
 from teleop_server.arm_preview import ArmPreview
 from teleop_server.config import ServerConfig
 from teleop_server.console import ConsoleHub
@@ -24,7 +23,8 @@ from teleop_server.control_loop import ControlLoop
 from teleop_server.estop import EStopLatch, ResetRefused
 from teleop_server.operators import ControlArbiter
 from teleop_server.peer_session import PeerSession
-from teleop_server.video_track import FrameSource
+from teleop_webrtc import webrtc_compat
+from teleop_webrtc.video_track import FrameSource
 
 log = logging.getLogger(__name__)
 
@@ -112,7 +112,7 @@ class TeleopRuntime:
         self.robot = robot or make_robot(config)
         self.camera = camera or make_camera(config, self.robot)
         self.frames = FrameSource(self.camera, rgb=not self.low_latency)
-        from teleop_server import encoders
+        from teleop_webrtc import encoders
 
         self.record = None
         if config.foxglove_port is not None and config.record is None:
@@ -133,7 +133,7 @@ class TeleopRuntime:
         self.audio = None  # the microphone's tap, with --audio
         self.speaker = None
         if config.audio:
-            from teleop_server.audio import MicrophoneTap
+            from teleop_webrtc.audio import MicrophoneTap
 
             self.audio = MicrophoneTap(
                 make_audio(registry.MICROPHONE, config.microphone, config.microphone_options, self.robot)

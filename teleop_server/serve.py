@@ -16,8 +16,8 @@ import urllib.request
 
 import uvicorn
 
-from core import collector
-from core.parent_watch import watch_parent
+from teleop_core import collector
+from teleop_core.parent_watch import watch_parent
 from teleop_server.app import create_app
 from teleop_server.certs import ensure_certificate, lan_addresses
 from teleop_server.config import ServerConfig

@@ -26,7 +26,7 @@ def parse_options(text: str) -> tuple[str, dict]:
 
 
 def add_parser(sub) -> None:
-    from hardware import registry
+    from teleop_hardware import registry
     from teleop_server.config import (
         AUTONOMY_MODES,
         CODECS,
@@ -265,8 +265,8 @@ def add_parser(sub) -> None:
 
 
 def config_from_args(args):
-    from teleop_server import ice
     from teleop_server.config import ServerConfig, VideoSettings
+    from teleop_webrtc import ice
 
     inputs = ([("pedal", {"port": args.pedal, "operator": args.pedal_operator})] if args.pedal else []) + args.input
     cfg = ServerConfig(
@@ -335,7 +335,7 @@ def _listen_address(args) -> str:
 
 
 def _camera_arg(value: str) -> tuple[str, str]:
-    from hardware import registry
+    from teleop_hardware import registry
 
     name, _, source = value.partition(":")
     if name not in registry.names(registry.CAMERA):

@@ -13,7 +13,7 @@ import bosdyn.client
 from bosdyn.client.estop import EstopClient, EstopEndpoint, EstopKeepAlive
 from bosdyn.client.lease import LeaseClient, LeaseKeepAlive
 
-from spot.robot import SpotConfig, SpotRobot
+from teleop_spot.robot import SpotConfig, SpotRobot
 
 
 def start_spot_api(tls, port: int = 0):

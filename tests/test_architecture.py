@@ -12,18 +12,21 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = (
-    "core",
-    "hardware",
+    "teleop_core",
+    "teleop_hardware",
     "sim",
-    "spot",
-    "cameras",
+    "teleop_spot",
+    "teleop_cameras",
     "ik",
     "pedal",
     "sgraph_link",
+    "teleop_webrtc",
     "teleop_server",
-    "clients",
-    "rehearsals",
-    "benchmarks",
+    "teleop_clients",
+    "teleop_rehearsals",
+    "teleop_benchmarks",
+    "teleop_recording",
+    "teleop_netlab",
 )
 LINT_IMPORTS = Path(sys.executable).with_name("lint-imports")
 
@@ -54,10 +57,13 @@ def test_the_import_layers_hold():
 @pytest.mark.parametrize(
     "lower, higher",
     [
-        ("core/stats.py", "teleop_server.config"),
-        ("hardware/robot.py", "sim.lab"),
+        ("teleop_core/stats.py", "teleop_server.config"),
+        ("teleop_hardware/robot.py", "sim.lab"),
         ("sim/lab.py", "teleop_server.messages"),
-        ("teleop_server/app.py", "rehearsals.mission"),
+        ("teleop_server/app.py", "teleop_rehearsals.mission"),
+        ("teleop_clients/python_client.py", "teleop_server.config"),
+        ("teleop_webrtc/ice.py", "teleop_server.config"),
+        ("teleop_server/app.py", "teleop_clients.python_client"),
     ],
 )
 def test_an_upward_import_breaks_the_contract(tmp_path, lower, higher):
@@ -145,3 +151,47 @@ def test_teleop_help_loads_no_solver_simulator_or_webrtc():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
+
+
+MOST_FILE_LINES = 600
+MOST_FUNCTION_LINES = 80
+#: The rooms the design names keep their names; every other room carries the project's prefix,
+#: so that nothing installed beside it can shadow it or be shadowed.
+DESIGN_ROOMS = {"teleop_server", "webxr_client", "ik", "pedal", "sgraph_link", "sim", "tests"}
+
+
+def long_functions(source: str, most: int = MOST_FUNCTION_LINES) -> list[tuple[str, int]]:
+    """Every function (nested ones included, each counted whole) longer than `most` lines."""
+    return [
+        (node.name, node.end_lineno - node.lineno + 1)
+        for node in ast.walk(ast.parse(source))
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef) and node.end_lineno - node.lineno + 1 > most
+    ]
+
+
+def _sources() -> list[Path]:
+    return [path for pkg in PACKAGES for path in (ROOT / pkg).rglob("*.py")]
+
+
+def test_no_source_file_is_over_600_lines():
+    long = {str(p.relative_to(ROOT)): n for p in _sources() if (n := len(p.read_text().splitlines())) > MOST_FILE_LINES}
+    assert long == {}
+
+
+def test_no_function_is_over_80_lines():
+    long = {str(p.relative_to(ROOT)): found for p in _sources() if (found := long_functions(p.read_text()))}
+    assert long == {}
+
+
+def test_the_length_check_sees_a_long_function_and_a_nested_one():
+    body = "\n".join(f"    x{i} = {i}" for i in range(MOST_FUNCTION_LINES))
+    assert long_functions(f"def f():\n{body}\n") == [("f", MOST_FUNCTION_LINES + 1)]
+    nested = "def outer():\n    def inner():\n" + body.replace("    ", "        ") + "\n    return inner\n"
+    assert [name for name, _ in long_functions(nested)] == ["outer", "inner"]
+    assert long_functions("def g():\n    return 1\n") == []
+
+
+def test_every_installed_room_has_a_name_of_its_own():
+    rooms = {p.parent.name for p in ROOT.glob("*/__init__.py")}
+    assert sorted(r for r in rooms - DESIGN_ROOMS if not r.startswith("teleop_")) == []
+    assert set(PACKAGES) == rooms - {"tests"}

@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 from helpers import local_config, only_session, wait_for
 
-from clients.browser_operator import BrowserOperator, available
-from hardware.audio import CHUNK, SAMPLE_RATE, Microphone, dominant_frequency, level_db
 from sim.microphone import WALL_LOSS, SimMicrophone
 from sim.robot import SimRobot
-from teleop_server.audio import MicrophoneTap
+from teleop_clients.browser_operator import BrowserOperator, available
+from teleop_hardware.audio import CHUNK, SAMPLE_RATE, Microphone, dominant_frequency, level_db
 from teleop_server.runtime import make_audio
 from teleop_server.serve import ServerThread
+from teleop_webrtc.audio import MicrophoneTap
 
 if available():
     raise RuntimeError(f"the audio browser tests need Chromium and the page's npm packages: {available()}")
@@ -178,7 +178,7 @@ def test_only_the_page_that_holds_control_is_played_on_the_robot():
     import av
 
     from sim.speaker import SimSpeaker
-    from teleop_server.audio import VoiceReceiver
+    from teleop_webrtc.audio import VoiceReceiver
 
     def frame(i):  # 20 ms of a continuous tone
         t = (i * 960 + np.arange(960)) / SAMPLE_RATE

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 from helpers import local_config, until
 
-from clients.python_client import TeleopClient
-from hardware import registry
-from hardware.camera import LensModel, StereoCamera, StereoFrame
-from hardware.input_device import BaseReading, InputDevice
-from hardware.robot import LocalGrid, PerceptionEvent, Robot, RobotState
+from teleop_clients.python_client import TeleopClient
+from teleop_hardware import registry
+from teleop_hardware.camera import LensModel, StereoCamera, StereoFrame
+from teleop_hardware.input_device import BaseReading, InputDevice
+from teleop_hardware.robot import LocalGrid, PerceptionEvent, Robot, RobotState
 from teleop_server.serve import ServerThread
 
 EYE = 240
@@ -223,7 +223,7 @@ def test_an_unknown_backend_or_option_is_a_clear_error(toy_backends):
 
 def test_the_test_pattern_sweeps_its_bar_round_the_image_circle():
     """The bar is where the angle says (0.1 rad a frame, 0.3 rad wide), inside the circle only."""
-    from cameras.test_pattern import TestPatternCamera, TestPatternConfig
+    from teleop_cameras.test_pattern import TestPatternCamera, TestPatternConfig
 
     camera = TestPatternCamera(TestPatternConfig(eye_size=200, fps=200))
     camera.start()

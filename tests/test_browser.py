@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from helpers import grip_until_engaged, local_config, only_session, relaxed_control, wait_for
 
-from clients.browser_operator import BrowserOperator, available
-from teleop_server import webrtc_compat
+from teleop_clients.browser_operator import BrowserOperator, available
 from teleop_server.serve import ServerThread
+from teleop_webrtc import webrtc_compat
 
 HAND0 = [0.2, 1.2, -0.4]
 

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from cameras.calibration import CalibrationError, IdealEyes, StereoCalibration, calibrate_pair, half_rotations
+from teleop_cameras.calibration import CalibrationError, IdealEyes, StereoCalibration, calibrate_pair, half_rotations
 
 SIZE = (1280, 720)
 # Far enough from the calibration's start (a 180-degree circle across the short side,
@@ -199,7 +199,7 @@ def test_the_walkthrough_calibrates_from_rendered_checkerboard_images(tmp_path, 
     through the known lenses, the pair fitted, the file written."""
     import argparse
 
-    from cameras.cli import _cmd_calibrate, add_parser
+    from teleop_cameras.cli import _cmd_calibrate, add_parser
 
     folder = tmp_path / "views"
     folder.mkdir()

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from helpers import local_config, wait_for
 
-from clients.browser_operator import BrowserOperator, available
-from hardware.camera import LensModel
 from sgraph_link import graph_view
 from sgraph_link.graph import SituationalGraph
+from teleop_clients.browser_operator import BrowserOperator, available
+from teleop_hardware.camera import LensModel
 from teleop_server.flat_view import FlatView
 from teleop_server.serve import ServerThread
 
@@ -266,7 +266,7 @@ def test_an_observer_console_has_no_command_controls_and_its_forged_commands_are
 
 
 def test_the_console_benchmark_measures_update_latency_and_frame_rate(tmp_path):
-    from benchmarks import console as bench
+    from teleop_benchmarks import console as bench
 
     doc = bench.building_doc(130)
     assert sum(nd["kind"] == "place" for nd in doc["nodes"]) == 130 and len(doc["edges"]) > 2.5 * 130

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from helpers import grip_until_engaged, local_config, relaxed_control, wait_for
 
-from clients.browser_operator import BrowserOperator, available
-from hardware import description as desc
 from ik.config import load as load_arm_config
+from teleop_clients.browser_operator import BrowserOperator, available
+from teleop_hardware import description as desc
 from teleop_server.serve import ServerThread
 
 HAND0 = [0.2, 1.2, -0.4]

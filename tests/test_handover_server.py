@@ -8,7 +8,7 @@ import httpx
 import numpy as np
 from helpers import local_config, until
 
-from clients.python_client import TeleopClient, hand
+from teleop_clients.python_client import TeleopClient, hand
 from teleop_server.config import ServerConfig
 from teleop_server.serve import ServerThread
 

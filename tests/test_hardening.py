@@ -192,7 +192,7 @@ def test_a_timeline_on_a_full_disk_changes_no_transition_and_every_page_is_told(
 
     from helpers import until
 
-    from clients.python_client import TeleopClient
+    from teleop_clients.python_client import TeleopClient
 
     cfg = local_config(eye_size=240, autonomy="builtin", timeline=Path("/dev/full"))
     with ServerThread(cfg) as srv:
@@ -236,7 +236,7 @@ def test_a_map_click_never_takes_the_robot_from_the_headset_and_the_supervisor_t
     from helpers import until
     from test_console import events
 
-    from clients.python_client import TeleopClient
+    from teleop_clients.python_client import TeleopClient
 
     cfg = local_config(eye_size=240, autonomy="builtin", timeline=tmp_path / "t.jsonl")
     with ServerThread(cfg) as srv:
@@ -291,7 +291,7 @@ def test_a_start_without_a_first_frame_stops_what_it_started_and_exits_with_the_
 
     from test_usb_cameras import record
 
-    from cameras.calibration import EyeCalibration, StereoCalibration
+    from teleop_cameras.calibration import EyeCalibration, StereoCalibration
     from teleop_server.serve import free_port
 
     video = record(tmp_path / "pair.avi", frames=10)
@@ -318,7 +318,7 @@ def test_a_start_without_a_first_frame_stops_what_it_started_and_exits_with_the_
 
 
 def test_the_report_escapes_what_others_wrote(tmp_path):
-    from rehearsals.report import write_html
+    from teleop_rehearsals.report import write_html
 
     evil = '<script>alert("x")</script>'
     report = {
@@ -343,7 +343,7 @@ def test_the_report_escapes_what_others_wrote(tmp_path):
 def test_an_ice_file_with_wrong_types_or_a_long_ttl_is_refused(tmp_path):
     import pytest
 
-    from teleop_server import ice
+    from teleop_webrtc import ice
 
     def settings(text):
         path = tmp_path / "ice.toml"

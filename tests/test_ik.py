@@ -7,7 +7,6 @@ import mujoco
 import numpy as np
 import pytest
 
-from hardware import description as desc
 from ik.arm_teleop import ArmTeleop
 from ik.bench import scripted_hand, xr_sample
 from ik.config import load
@@ -15,6 +14,7 @@ from ik.retarget import ControllerSample
 from ik.rotations import XR_TO_ROBOT, exp_so3, log_so3, matrix_to_quat, quat_to_matrix
 from ik.solver import ArmIK
 from sim.model import build
+from teleop_hardware import description as desc
 
 CFG = load()
 DT = CFG.dt

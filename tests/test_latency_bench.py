@@ -4,7 +4,7 @@ asserts that figures exist and make sense, not how fast anything is)."""
 import json
 import math
 
-from benchmarks import latency as latency_bench
+from teleop_benchmarks import latency as latency_bench
 
 
 def test_latency_bench_smoke(tmp_path):
@@ -95,7 +95,7 @@ def test_the_bandwidth_drop_bench_runs_both_ways_and_plots_them(tmp_path):
     """`teleop bench drop --quick`: one drop with the transport-wide feedback and one
     without, their figures and the plot (what the feedback buys is the remote-link
     tests' to show)."""
-    from benchmarks import bandwidth_drop
+    from teleop_benchmarks import bandwidth_drop
 
     results = bandwidth_drop.run(quick=True, out_dir=tmp_path)
     assert results["runs_each"] == 1

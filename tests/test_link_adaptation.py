@@ -8,10 +8,10 @@ import cv2
 import numpy as np
 import pytest
 
-from teleop_server import frame_marker, webrtc_compat
-from teleop_server.encoders import MIN_KEYFRAME_INTERVAL, LowLatencyH264Encoder
-from teleop_server.link_adaptation import QualityLadder, RateController, link_quality
-from teleop_server.video_track import scaled_i420
+from teleop_webrtc import frame_marker, webrtc_compat
+from teleop_webrtc.encoders import MIN_KEYFRAME_INTERVAL, LowLatencyH264Encoder
+from teleop_webrtc.link_adaptation import QualityLadder, RateController, link_quality
+from teleop_webrtc.video_track import scaled_i420
 
 
 def test_the_target_is_the_lower_of_the_receivers_estimate_and_the_loss_based_rate():
@@ -222,7 +222,7 @@ def test_a_packet_lost_for_good_freezes_the_python_client_only_until_the_next_ke
     import aiortc.rtcrtpreceiver as receiver
     from aiortc.jitterbuffer import JitterBuffer
 
-    from teleop_server import webrtc_compat
+    from teleop_webrtc import webrtc_compat
 
     webrtc_compat.release_video_frames_on_marker()
     buffer = receiver.JitterBuffer(capacity=512, is_video=True)

@@ -6,8 +6,8 @@ autonomy; and the same mission with the sim behind the Spot API."""
 
 import json
 
-from rehearsals.mission import MissionConfig, run
-from rehearsals.report import safety_and_link_holds
+from teleop_rehearsals.mission import MissionConfig, run
+from teleop_rehearsals.report import safety_and_link_holds
 
 
 def test_brief_link_holds_are_told_apart_from_safety_events():
@@ -84,8 +84,8 @@ def test_the_whole_mission(tmp_path):
     assert "Timeline of authority" in (tmp_path / "report.html").read_text()
     assert (tmp_path / "map.png").stat().st_size > 20000
     # The same figures again from the mission's record alone (teleop replay).
-    from recording.manifest import verify
-    from rehearsals.replay import replay
+    from teleop_recording.manifest import verify
+    from teleop_rehearsals.replay import replay
 
     (record,) = (tmp_path / "record").iterdir()
     assert verify(record) == []
@@ -108,7 +108,7 @@ def test_a_person_in_a_headset_answers_the_autonomy_over_https(tmp_path, capsys)
 
     from helpers import until, wait_for
 
-    from clients.python_client import TeleopClient, hand
+    from teleop_clients.python_client import TeleopClient, hand
     from teleop_server.serve import free_port
 
     port, token = free_port(), "officer-1"

@@ -12,8 +12,8 @@ import cv2
 import numpy as np
 import pytest
 
-from hardware.camera import LensModel
-from teleop_server import frame_marker
+from teleop_hardware.camera import LensModel
+from teleop_webrtc import frame_marker
 
 ROOT = Path(__file__).resolve().parent.parent
 VECTORS = Path(__file__).resolve().parent / "vectors"
@@ -72,10 +72,10 @@ def test_the_page_functions_agree_with_the_vectors():
 def test_the_shared_ghost_vectors_are_the_servers_retargeting_and_opencvs_projection():
     """The page predicts the arm with the server's own clutch (ik/retarget.py) and draws it
     where the camera sees it: the vectors it is held to come from those."""
-    from hardware.camera import CameraMount
-    from hardware.input_device import ControllerSample
     from ik.retarget import ClutchRetargeter
     from ik.rotations import XR_TO_ROBOT, rot_z
+    from teleop_hardware.camera import CameraMount
+    from teleop_hardware.input_device import ControllerSample
 
     vectors = json.loads((VECTORS / "ghost.json").read_text())
     clamps = set()

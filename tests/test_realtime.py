@@ -4,9 +4,9 @@ import time
 
 import numpy as np
 
-from core.realtime import RealTimeLoop
 from sim.camera import SimStereoCamera
 from sim.robot import SimRobot
+from teleop_core.realtime import RealTimeLoop
 
 
 def test_loop_ticks_on_absolute_deadlines():

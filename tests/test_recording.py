@@ -17,11 +17,11 @@ from helpers import local_config, until
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from clients.python_client import TeleopClient, hand
-from recording.manifest import verify
-from recording.session import RecordingSettings
-from teleop_server import frame_marker
+from teleop_clients.python_client import TeleopClient, hand
+from teleop_recording.manifest import verify
+from teleop_recording.session import RecordingSettings
 from teleop_server.serve import ServerThread
+from teleop_webrtc import frame_marker
 
 HEAD = {"p": [0.0, 1.6, 0.0], "q": [0.0, 0.0, 0.0, 1.0]}
 HAND0 = np.array([0.2, 1.2, -0.4])
@@ -138,7 +138,7 @@ def test_a_session_through_the_server_is_recorded_and_its_manifest_catches_tampe
     manifest = json.loads((folder / "manifest.json").read_text())
     assert manifest["session"]["operators"] == ["officer"] and manifest["session"]["robot"] == "sim"
     # The report rebuilt from the record alone, and the left eye as MP4.
-    from rehearsals.replay import replay
+    from teleop_rehearsals.replay import replay
 
     rebuilt = replay(folder, tmp_path / "replay", export="left")
     assert [h["event"] for h in rebuilt["handovers"]][:1] == ["take_over"], rebuilt["handovers"]
@@ -321,7 +321,7 @@ def test_a_record_cut_off_mid_session_is_told_from_tampering_recovered_and_repla
     assert verify(cut) == []
     out = subprocess.run([*cli, "verify", str(cut)], capture_output=True, text=True)
     assert out.returncode == 0 and "recovered" in out.stdout, out.stdout
-    from rehearsals.replay import replay
+    from teleop_rehearsals.replay import replay
 
     rebuilt = replay(cut, tmp_path / "replay")
     assert rebuilt["skipped"] == [] and rebuilt["handovers"], rebuilt
@@ -344,7 +344,7 @@ def test_the_newest_files_deleted_with_their_entries_are_caught_by_the_key_and_t
 
     from test_console import events
 
-    from recording.manifest import seal
+    from teleop_recording.manifest import seal
 
     key = tmp_path / "record.key"
     key.write_bytes(os.urandom(32))

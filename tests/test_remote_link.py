@@ -11,15 +11,15 @@ import pytest
 from aiortc import RTCPeerConnection
 from helpers import grip_until_engaged, local_config, only_session, relaxed_control, until, wait_for
 
-from benchmarks.bandwidth_drop import drop_cap, frame_gaps
-from clients.browser_operator import BrowserOperator, available
-from clients.python_client import TeleopClient, hand
-from netlab.impaired_link import ImpairedLink
-from netlab.profiles import profile
-from netlab.turn_server import TurnServer
-from teleop_server import ice, webrtc_compat
+from teleop_benchmarks.bandwidth_drop import drop_cap, frame_gaps
+from teleop_clients.browser_operator import BrowserOperator, available
+from teleop_clients.python_client import TeleopClient, hand
+from teleop_netlab.impaired_link import ImpairedLink
+from teleop_netlab.profiles import profile
+from teleop_netlab.turn_server import TurnServer
 from teleop_server.config import VideoSettings
 from teleop_server.serve import ServerThread
+from teleop_webrtc import ice, webrtc_compat
 
 SECRET = "a-shared-secret-for-the-test-turn-server"
 HEAD = {"p": [0.0, 1.6, 0.0], "q": [0.0, 0.0, 0.0, 1.0]}

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from helpers import local_config, until
 
-from clients.python_client import TeleopClient, hand
+from teleop_clients.python_client import TeleopClient, hand
 from teleop_server.serve import ServerThread
 
 HEAD = {"p": [0.0, 1.6, 0.0], "q": [0.0, 0.0, 0.0, 1.0]}
@@ -369,13 +369,13 @@ def test_a_stopped_control_loop_stops_the_base_and_fails_health():
 
 
 def test_a_failing_loop_logs_its_traceback_once_then_a_count(caplog):
-    from core.realtime import RealTimeLoop
+    from teleop_core.realtime import RealTimeLoop
 
     def broken():
         raise RuntimeError("IK exploded")
 
     loop = RealTimeLoop(broken, 0.002, "broken")
-    with caplog.at_level(logging.ERROR, logger="core.realtime"):
+    with caplog.at_level(logging.ERROR, logger="teleop_core.realtime"):
         loop.start()
         time.sleep(0.5)
         loop.stop()
@@ -386,9 +386,9 @@ def test_a_failing_loop_logs_its_traceback_once_then_a_count(caplog):
 def test_hold_waits_for_a_tick_in_progress_so_the_stop_is_never_overwritten():
     import threading
 
-    from hardware import description as desc
     from ik.arm_teleop import ArmTeleop
     from ik.bench import xr_sample
+    from teleop_hardware import description as desc
 
     arm = ArmTeleop(q0=desc.ARM_READY)
     t = 0.0
@@ -534,7 +534,7 @@ def test_the_tls_key_is_private_from_its_first_byte_and_tls_1_2_gets_no_cbc(tmp_
     import socket
     import ssl
 
-    from core import private_files
+    from teleop_core import private_files
     from teleop_server.serve import TLS_CIPHERS, _uvicorn_config
 
     # The key is owner-only before it gets its name (and so before any other process

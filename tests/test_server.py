@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from helpers import local_config, until
 
-from clients.python_client import TeleopClient, hand
 from sim.base_controller import BaseLimits
 from sim.lab import ROBOT_START
+from teleop_clients.python_client import TeleopClient, hand
 from teleop_server.config import ControlSettings
 from teleop_server.serve import ServerThread
 

@@ -12,11 +12,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from teleop_server import frame_marker, messages, webrtc_compat
+from teleop_server import messages
 from teleop_server.certs import ensure_certificate
 from teleop_server.config import ControlSettings
 from teleop_server.control_loop import ClockMapper, ControlLoop
 from teleop_server.operators import Client, ControlArbiter
+from teleop_webrtc import frame_marker, webrtc_compat
 
 # -- frame marker ---------------------------------------------------------------------
 
@@ -81,7 +82,7 @@ def test_marker_sits_outside_the_lens_circle_and_rejects_noise():
 
 
 def test_a_report_whose_picture_ran_ahead_is_given_to_the_frame_its_rtp_timestamp_names():
-    from teleop_server.video_track import RtpFrameIndex
+    from teleop_webrtc.video_track import RtpFrameIndex
 
     index, origin = RtpFrameIndex(), 4_294_000_000  # near the wrap, as a random origin may be
     for n in range(100, 130):

@@ -5,11 +5,11 @@ import json
 import numpy as np
 import pytest
 
-from hardware.robot import DetectedObject, LocalGrid, PerceptionEvent
 from sgraph_link import affordances, planning
 from sgraph_link.graph import FRONTIER, PLACE, SituationalGraph
 from sgraph_link.grid import FREE, OCCUPIED, UNKNOWN, Grid, frontiers, plan_path
 from sgraph_link.recording import GraphRecorder, RecorderSettings
+from teleop_hardware.robot import DetectedObject, LocalGrid, PerceptionEvent
 
 RES = 0.1
 

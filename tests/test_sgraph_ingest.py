@@ -207,7 +207,7 @@ def test_a_building_is_kept_out_of_the_servers_collector(server):
     """5,000 places kept in the server's interpreter are some 100,000 objects that each full
     pass of the garbage collector walks with the interpreter held; in the store's worker
     they cost the server only the screens' view, which the collector stops tracking."""
-    from benchmarks.ingest import building as big_building
+    from teleop_benchmarks.ingest import building as big_building
 
     nodes, edges = big_building(5000)
     gc.collect()
@@ -239,7 +239,7 @@ def test_a_store_that_dies_takes_its_graph_and_asks_for_it_whole(tmp_path):
 
 
 def test_the_ingest_benchmark_streams_a_building_to_a_console(tmp_path):
-    from benchmarks import ingest as bench
+    from teleop_benchmarks import ingest as bench
 
     figures = bench.run(quick=True, out_dir=tmp_path)
     for n in bench.QUICK_SIZES:

@@ -7,10 +7,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from hardware import description as desc
 from sim.lab import BOTTLE_HALF_HEIGHT
 from sim.model import build
 from sim.robot import SimRobot
+from teleop_hardware import description as desc
 
 
 @pytest.fixture(scope="module")

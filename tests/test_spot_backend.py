@@ -11,7 +11,7 @@ import pytest
 from helpers import wait_for
 from spot_users import connect, spot_server_config, start_spot_api
 
-from spot.robot import SpotConfig, SpotRobot
+from teleop_spot.robot import SpotConfig, SpotRobot
 
 
 def test_the_backend_drives_the_sim_through_the_unmodified_sdk(spot_api):
@@ -126,7 +126,7 @@ def test_the_spot_api_dying_holds_the_robot_and_it_reconnects_unpowered(spot_api
 
 
 def test_credentials_come_from_the_environment_never_the_command_line(monkeypatch):
-    from spot.robot import credentials
+    from teleop_spot.robot import credentials
 
     monkeypatch.setenv("SPOT_USERNAME", "officer")
     monkeypatch.setenv("SPOT_PASSWORD", "s3cret")
@@ -145,7 +145,7 @@ def test_the_server_drives_the_spot_api_sim_from_a_page_and_its_stop_reaches_the
     import httpx
     from helpers import until
 
-    from clients.python_client import TeleopClient, hand
+    from teleop_clients.python_client import TeleopClient, hand
     from teleop_server.serve import ServerThread
 
     cfg = spot_server_config(spot_api, monkeypatch)
@@ -203,7 +203,7 @@ def test_the_headset_page_powers_drives_and_moves_the_arm_through_the_spot_api(s
     headset reaches the robot's own E-Stop."""
     from helpers import relaxed_control
 
-    from clients.browser_operator import BrowserOperator, available
+    from teleop_clients.browser_operator import BrowserOperator, available
     from teleop_server.serve import ServerThread
 
     if available():

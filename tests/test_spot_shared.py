@@ -18,8 +18,8 @@ from bosdyn.api import estop_pb2
 from helpers import wait_for
 from spot_users import Tablet, connect, spot_server_config, start_spot_api
 
-from spot.identity import RobotIdentityError
-from spot.robot import SpotConfig, SpotRobot
+from teleop_spot.identity import RobotIdentityError
+from teleop_spot.robot import SpotConfig, SpotRobot
 
 NONE, SETTLE = estop_pb2.ESTOP_LEVEL_NONE, estop_pb2.ESTOP_LEVEL_SETTLE_THEN_CUT
 
@@ -36,7 +36,7 @@ def test_a_tablet_holding_the_lease_and_an_estop_before_the_server_keeps_both_an
 ):
     from helpers import until
 
-    from clients.python_client import TeleopClient
+    from teleop_clients.python_client import TeleopClient
     from teleop_server.serve import ServerThread
 
     port, ca, _ = spot_api
@@ -361,7 +361,7 @@ def test_the_page_says_who_holds_the_lease_and_takes_it_only_when_confirmed(spot
     """The real page in headless Chromium: the HUD names the tablet that holds the lease,
     the button offers to take it from that client, a declined dialog takes nothing, and
     the confirmed one makes the lease the server's."""
-    from clients.browser_operator import BrowserOperator, available
+    from teleop_clients.browser_operator import BrowserOperator, available
     from teleop_server.serve import ServerThread
 
     if available():

@@ -1,6 +1,6 @@
 """A storm of malformed messages costs the one who sends it only: the operator's own
 session stays open and in control, every malformed message is counted as refused, and
-control answers right after (`teleop_server.sctp_link`)."""
+control answers right after (`teleop_webrtc.sctp_link`)."""
 
 import asyncio
 import json
@@ -8,7 +8,7 @@ import time
 
 from helpers import local_config, until
 
-from clients.python_client import TeleopClient
+from teleop_clients.python_client import TeleopClient
 from teleop_server.serve import ServerThread
 
 STORMS = 20

@@ -6,9 +6,9 @@ from struct import pack
 import pytest
 from aiortc.rtp import RtcpPacket
 
-from teleop_server import transport_feedback as tf
-from teleop_server import webrtc_compat
-from teleop_server.link_adaptation import (
+from teleop_webrtc import transport_feedback as tf
+from teleop_webrtc import webrtc_compat
+from teleop_webrtc.link_adaptation import (
     CAPACITY_HOLD,
     CAPACITY_SHARE,
     DRAIN_MAX,

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from helpers import local_config, until, wait_for
 
-from cameras.calibration import EyeCalibration, StereoCalibration
-from cameras.usb_stereo import FileStereoCamera, UsbStereoConfig, V4L2PairCamera
+from teleop_cameras.calibration import EyeCalibration, StereoCalibration
+from teleop_cameras.usb_stereo import FileStereoCamera, UsbStereoConfig, V4L2PairCamera
 
 RAW = (640, 360)  # one eye, as a USB fisheye gives it (scaled down for the test)
 
@@ -150,8 +150,8 @@ def test_serve_names_the_camera_and_its_source(tmp_path):
 
 
 def test_a_recording_reaches_the_python_client_and_the_page_with_the_marker(tmp_path):
-    from clients.browser_operator import BrowserOperator, available
-    from clients.python_client import TeleopClient
+    from teleop_clients.browser_operator import BrowserOperator, available
+    from teleop_clients.python_client import TeleopClient
     from teleop_server.serve import ServerThread
 
     path = record(tmp_path / "pair.avi", frames=60)

@@ -1,0 +1,124 @@
+"""`teleop bench NAME`: every benchmark by name, each printing p50/p95/p99 figures."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from teleop_netlab.profiles import PROFILES
+
+BENCHMARKS = {
+    "sim": ("physics rate and jitter, stereo camera frame time (render + remap)", "sim.bench"),
+    "ik": ("IK and ruckig time per tick, tracking error, peak joint motion against the limits", "ik.bench"),
+    "pedal": ("pedal frame -> body velocity latency through a pty, parser throughput", "pedal.bench"),
+    "sgraph": ("S-graph update and planning + job selection time against graph size", "sgraph_link.bench"),
+    "camera": (
+        "real stereo cameras: capture -> frame ready per stage at 2x1280x720 and 2x1920x1080 (file source)",
+        "teleop_cameras.bench",
+    ),
+    "record": (
+        "the mission record: a caller's hand-over p50/p95/p99, a 500 Hz loop's lateness beside it, CPU, bytes/min",
+        "teleop_benchmarks.record",
+    ),
+    "console": (
+        "the operator console: graph change -> screen p50/p95/p99 and its frame rate, up to 1,000 places",
+        "teleop_benchmarks.console",
+    ),
+    "ingest": (
+        "an external S-graph system pushing a building as changes, an operator connected: health and "
+        "data-channel ping p99 before and during, robot holds, change -> console; 1,000 to 20,000 places",
+        "teleop_benchmarks.ingest",
+    ),
+    "drop": (
+        "a bandwidth drop over the test network: time under the cap, longest freeze, overflow; "
+        "with the receiver's transport-wide feedback and without",
+        "teleop_benchmarks.bandwidth_drop",
+    ),
+    "latency": (
+        "glass-to-glass and its stages, control, motion-to-photon, pedal, data channel; "
+        "Python and browser clients, beside plain aiortc",
+        "teleop_benchmarks.latency",
+    ),
+}
+
+
+def _cmd_bench(args) -> int:
+    import importlib
+
+    if args.name not in BENCHMARKS:
+        print(f"unknown benchmark {args.name!r}; choose from {', '.join(BENCHMARKS)}", file=sys.stderr)
+        return 2
+    module = importlib.import_module(BENCHMARKS[args.name][1])
+    out_dir = Path(args.out) if args.out else None
+    extra = {}
+    if args.name == "latency":
+        extra = {
+            "matrix": args.matrix,
+            "clients": tuple(args.clients.split(",")),
+            "baseline": not args.no_baseline,
+            "seconds": args.seconds,
+            "playout_compare": args.playout_compare,
+            "robots": ("sim", "spot") if args.robot == "spot" else ("sim",),
+            "record": args.record,
+            "networks": tuple(args.network or ()),
+            "only_networks": args.network_only,
+            "audio": args.audio,
+        }
+    results = module.run(quick=args.quick, out_dir=out_dir, **extra)
+    width = max(len(k) for k in results)
+    print(f"\nteleop bench {args.name}{' (quick)' if args.quick else ''}")
+    for k, v in results.items():
+        print(f"  {k:<{width}}  {v:10.3f}" if isinstance(v, float) else f"  {k:<{width}}  {v:>10}")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
+        print(f"figures written to {args.json}")
+    if out_dir:
+        print(f"plots in {out_dir}/")
+    return 0
+
+
+def add_parser(sub) -> None:
+    names = "; ".join(f"{k}: {v[0]}" for k, v in BENCHMARKS.items())
+    bench = sub.add_parser(
+        "bench", help="benchmarks that print p50/p95/p99 figures", description=f"Benchmarks. {names}."
+    )
+    bench.add_argument("name", choices=sorted(BENCHMARKS), help="which benchmark")
+    bench.add_argument("--quick", action="store_true", help="a short run")
+    bench.add_argument("--json", metavar="PATH", help="write the figures as a flat JSON object")
+    bench.add_argument("--out", metavar="DIR", help="folder for plots (PNG)")
+    lat = bench.add_argument_group("latency only")
+    lat.add_argument("--matrix", action="store_true", help="also compare codecs, sizes and rates (Python client)")
+    lat.add_argument("--clients", default="python,browser", help="python, browser or both")
+    lat.add_argument("--no-baseline", action="store_true", help="skip the plain-aiortc comparison runs")
+    lat.add_argument(
+        "--robot",
+        choices=("sim", "spot"),
+        default="sim",
+        help="spot: also run through the Spot backend against `teleop sim spot-api` in its own process",
+    )
+    lat.add_argument("--seconds", type=float, default=None, help="length of each run")
+    lat.add_argument(
+        "--record", action="store_true", help="also each run with the server recording it (what recording costs)"
+    )
+    lat.add_argument(
+        "--network",
+        action="append",
+        metavar="PROFILE",
+        choices=tuple(PROFILES),
+        help="also run through the test network (coturn, relay-only, the robot's uplink impaired) with this "
+        "link profile, ours beside plain aiortc; repeatable (--matrix runs good-4g, poor-4g and outage)",
+    )
+    lat.add_argument("--network-only", action="store_true", help="with --network: only the runs over the test network")
+    lat.add_argument(
+        "--audio",
+        action="store_true",
+        help="also a browser run with two-way audio: mouth-to-ear each way, glass-to-glass with audio on",
+    )
+    lat.add_argument(
+        "--playout-compare",
+        action="store_true",
+        help="also run ours in the browser without the zero playout-delay extension",
+    )
+    bench.set_defaults(func=_cmd_bench)

@@ -1,0 +1,200 @@
+"""Video encoders for the stream: aiortc's, tuned for latency, and timed.
+
+aiortc's H.264 encoder runs libx264 at its default preset (medium) and level 3.1
+(made for 720p); for a 1920 x 960 stereo frame on two CPU cores that costs tens of
+milliseconds a frame. The low-latency encoder keeps aiortc's packetisation and rate
+control and changes what costs time: preset ultrafast, zero-latency tuning, level
+4.0, two slice threads, and a VBV buffer of about one frame so no frame balloons.
+Every encoder here reports each frame's encode start and end (the latency benchmark's
+"encode" stage); the low-latency one also hands each access unit, as streamed, to the
+run's record, and makes a keyframe when the record asks for one.
+"""
+
+from __future__ import annotations
+
+import fractions
+import time
+from collections.abc import Callable
+
+import av
+from aiortc.codecs import h264
+from aiortc.codecs.h264 import H264Encoder
+
+OnEncoded = Callable[[object, float, float, int], None]  # (frame, start, end, bytes)
+OnAccessUnit = Callable[[int, object, bytes], None]  # (encoder id, frame, Annex B access unit)
+
+
+#: A new bitrate reopens libx264 (a keyframe): at most this often, unless it falls fast.
+REOPEN_EVERY = 1.0  # s
+FAST_FALL = 0.7  # a target below this share of the current one reopens at once
+#: Keyframes asked for by the receiver (PLI, after a loss) come at most this often: a
+#: lossy link asking for one per lost frame would otherwise get nothing but keyframes.
+#: A keyframe of a new bitrate does not count: it may have gone into the very queue
+#: that overflowed, and the receiver's request after it must not wait for it.
+MIN_KEYFRAME_INTERVAL = 0.5  # s
+
+
+class LowLatencyH264Encoder(H264Encoder):
+    """aiortc's H.264 packetisation over libx264 ultrafast/zero-latency, timed per frame.
+
+    With a `rate` controller (teleop_webrtc.link_adaptation) its target bitrate is the
+    controller's: the receiver's REMB, which aiortc writes to `target_bitrate`, goes to
+    the controller as one input beside the loss reports."""
+
+    def __init__(
+        self,
+        fps: float = 30.0,
+        on_access_unit: OnAccessUnit | None = None,
+        keyframe_wanted: Callable[[], bool] | None = None,
+    ):
+        super().__init__()
+        self.fps = fps
+        self.on_access_unit = on_access_unit
+        self.keyframe_wanted = keyframe_wanted
+        self.rate = None  # a RateController once the session attaches one
+        self._bitrate = int(h264.DEFAULT_BITRATE)
+        self._opened_at = -float("inf")
+        self._asked_keyframe_at = -float("inf")
+        self._keyframe_owed = False
+        self.keyframes = 0
+        self.reopened = 0
+        self.skipped = 0  # frames not sent while the link drained
+        self.keyframe_at = -float("inf")  # monotonic time of the last keyframe, whatever its cause
+        self._restart_with_keyframe = False
+
+    @property
+    def target_bitrate(self) -> int:
+        return self.rate.target if self.rate is not None else self._bitrate
+
+    @target_bitrate.setter
+    def target_bitrate(self, bitrate: int) -> None:
+        if self.rate is not None:
+            self.rate.on_estimate(bitrate)
+        else:
+            self._bitrate = max(h264.MIN_BITRATE, min(int(bitrate), h264.MAX_BITRATE))
+
+    def _needs_reopen(self, frame: av.VideoFrame, now: float) -> bool:
+        if frame.width != self.codec.width or frame.height != self.codec.height:
+            return True
+        if int(round(self.fps)) != self.codec.framerate:  # the ladder changed the frame rate
+            return True
+        current = self.codec.bit_rate
+        change = abs(self.target_bitrate - current) / current
+        if self.target_bitrate < current * FAST_FALL:
+            return True
+        return change > 0.1 and now - self._opened_at >= REOPEN_EVERY
+
+    def _encode_frame(self, frame: av.VideoFrame, force_keyframe: bool):
+        now = time.monotonic()
+        if self.rate is not None and self.rate.draining(now + 1.0 / max(self.fps, 1.0)):
+            # The link's queue overflowed and is draining: send nothing into it, and
+            # start again with a keyframe, since what was lost is what frames refer to.
+            # (The frame due as the drain ends goes out: the queue has room for it.)
+            self.skipped += 1
+            self._restart_with_keyframe = True
+            return
+        if self.codec and (self._restart_with_keyframe or self._needs_reopen(frame, now)):
+            # (After a drain the picture starts again at the rate the drain led to.)
+            self.buffer_data = b""
+            self.buffer_pts = None
+            self.codec = None
+            self.reopened += 1
+        if self.keyframe_wanted is not None and self.keyframe_wanted():
+            force_keyframe = True
+        if force_keyframe or self._keyframe_owed:
+            # A receiver's request within the interval is owed, not dropped: it comes due.
+            self._keyframe_owed = now - self._asked_keyframe_at < MIN_KEYFRAME_INTERVAL
+            force_keyframe = not self._keyframe_owed
+            if force_keyframe:
+                self._asked_keyframe_at = now  # the interval is between keyframes asked for
+        restart, self._restart_with_keyframe = self._restart_with_keyframe, False
+        force_keyframe = force_keyframe or restart
+        if force_keyframe or self.codec is None:
+            self.keyframes += 1
+            self.keyframe_at = now
+        frame.pict_type = av.video.frame.PictureType.I if force_keyframe else av.video.frame.PictureType.NONE
+        if self.codec is None:
+            self._opened_at = now
+            rate = int(round(self.fps))
+            # A frame's worth of buffer after a drain: the keyframe that ends the freeze
+            # is then no bigger than a frame, and crosses the link in a frame's time.
+            buffered = 1 if restart else 2
+            self.codec = av.CodecContext.create("libx264", "w")
+            self.codec.width, self.codec.height = frame.width, frame.height
+            self.codec.bit_rate = self.target_bitrate
+            self.codec.pix_fmt = "yuv420p"
+            self.codec.framerate = fractions.Fraction(rate, 1)
+            self.codec.time_base = fractions.Fraction(1, rate)
+            self.codec.thread_count = 2
+            self.codec.options = {
+                "preset": "ultrafast",
+                "tune": "zerolatency",
+                "level": "40",
+                "profile": "baseline",
+                "sliced-threads": "1",
+                "x264-params": f"vbv-maxrate={self.target_bitrate // 1000}:"
+                f"vbv-bufsize={max(1, self.target_bitrate // 1000 // rate * buffered)}:keyint=600",
+            }
+            self.codec.profile = "Baseline"
+        data = b"".join(bytes(p) for p in self.codec.encode(frame))
+        if data and self.on_access_unit is not None:
+            try:
+                self.on_access_unit(id(self), frame, data)
+            except Exception:
+                pass  # the record's trouble is never the stream's
+        if data:
+            yield from self._split_bitstream(data)
+
+
+class TimedEncoder:
+    """Wraps an encoder; calls `on_encoded(frame, start, end, bytes)` for every frame."""
+
+    def __init__(self, inner, on_encoded: OnEncoded):
+        self.inner = inner
+        self.on_encoded = on_encoded
+
+    def encode(self, frame, force_keyframe: bool = False):
+        start = time.time()
+        payloads, timestamp = self.inner.encode(frame, force_keyframe)
+        end = time.time()
+        try:
+            self.on_encoded(frame, start, end, sum(len(p) for p in payloads))
+        except Exception:
+            pass
+        return payloads, timestamp
+
+    def pack(self, packet):
+        return self.inner.pack(packet)
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def __setattr__(self, name, value):
+        if name in ("inner", "on_encoded"):
+            object.__setattr__(self, name, value)
+        else:
+            setattr(self.inner, name, value)
+
+
+def install(
+    low_latency: bool,
+    fps: float,
+    on_encoded: OnEncoded,
+    on_access_unit: OnAccessUnit | None = None,
+    keyframe_wanted: Callable[[], bool] | None = None,
+) -> None:
+    """Make aiortc's senders use these encoders (the factory lives in one place)."""
+    import aiortc.codecs as codecs
+    import aiortc.rtcrtpsender as sender
+
+    original = getattr(codecs, "_teleop_original_get_encoder", codecs.get_encoder)
+    codecs._teleop_original_get_encoder = original
+
+    def get_encoder(codec):
+        if low_latency and codec.mimeType.lower() == "video/h264":
+            inner = LowLatencyH264Encoder(fps, on_access_unit, keyframe_wanted)
+        else:
+            inner = original(codec)
+        return TimedEncoder(inner, on_encoded) if codec.mimeType.lower().startswith("video/") else inner
+
+    sender.get_encoder = get_encoder
