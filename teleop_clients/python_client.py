@@ -21,7 +21,8 @@ import httpx
 from aiortc import RTCPeerConnection, RTCSessionDescription
 from aiortc.mediastreams import MediaStreamError
 
-from teleop_webrtc import frame_marker, ice, sctp_link, webrtc_compat
+from teleop_webrtc import frame_marker, ice, sctp_link
+from teleop_webrtc.patches import PATCHES
 
 IDENTITY = (0.0, 0.0, 0.0, 1.0)
 
@@ -97,9 +98,7 @@ class TeleopClient:
             self._tasks.append(asyncio.ensure_future(self._watch_link()))
 
     async def _open(self, timeout: float) -> None:
-        webrtc_compat.cap_dtls_at_1_2()
-        webrtc_compat.release_video_frames_on_marker()
-        webrtc_compat.send_transport_feedback()
+        PATCHES.for_receiver()
         self.channels, self.welcome = {}, asyncio.Event()
         async with httpx.AsyncClient(verify=self.verify, timeout=timeout) as http:
             r = await http.post(

@@ -32,7 +32,7 @@ from teleop_server.messages import (
     parse_pose,
 )
 from teleop_server.operators import Client
-from teleop_webrtc import frame_marker, ice, sctp_link, webrtc_compat
+from teleop_webrtc import careful_resend, frame_marker, ice, sctp_link, transport_cc
 from teleop_webrtc.link_adaptation import QualityLadder, RateController, link_quality
 from teleop_webrtc.transport_feedback import DeliveryReading, DeliveryWatch
 from teleop_webrtc.video_track import FrameSource, PlainAiortcTrack, StereoVideoTrack
@@ -138,7 +138,7 @@ class PeerSession:
             if video.transport_feedback:
                 self.delivery = DeliveryWatch()
                 self.rate.queue_probe = self.delivery.queue
-                webrtc_compat.watch_delivery(self.sender, self.delivery, self._on_delivery)
+                transport_cc.watch_delivery(self.sender, self.delivery, self._on_delivery)
         self.ladder: QualityLadder | None = None
         self.link: dict = {}
         self._adapt: asyncio.Task | None = None
@@ -413,7 +413,7 @@ class PeerSession:
         try:
             while not self.closed.is_set():
                 await asyncio.sleep(period)
-                encoder = webrtc_compat.sender_encoder(self.sender)
+                encoder = careful_resend.sender_encoder(self.sender)
                 if adaptive and encoder is not None and getattr(encoder, "rate", False) is None:
                     encoder.rate = self.rate  # from now on its target is the controller's
                 try:

@@ -23,7 +23,7 @@ from teleop_server.control_loop import ControlLoop
 from teleop_server.estop import EStopLatch, ResetRefused
 from teleop_server.operators import ControlArbiter
 from teleop_server.peer_session import PeerSession
-from teleop_webrtc import webrtc_compat
+from teleop_webrtc.patches import PATCHES, BitrateLimits, SenderSettings
 from teleop_webrtc.video_track import FrameSource
 
 log = logging.getLogger(__name__)
@@ -82,6 +82,29 @@ def make_inputs(config: ServerConfig) -> list[InputDevice]:
     return devices
 
 
+def configure_transport(config: ServerConfig) -> bool:
+    """The transport's changes for this server's settings; True for the low-latency pipeline."""
+    v = config.video
+    low_latency = v.pipeline == "low-latency"
+    bitrates = (  # the baseline keeps aiortc's own
+        (
+            ("h264", BitrateLimits(v.bitrate_start, v.bitrate_min, v.bitrate_max)),
+            ("vp8", BitrateLimits(min(v.bitrate_start, 1_500_000), min(v.bitrate_min, 250_000), v.bitrate_max)),
+        )
+        if low_latency
+        else ()
+    )
+    PATCHES.for_sender(
+        SenderSettings(
+            loopback_ice=config.loopback_ice,
+            zero_playout_delay=low_latency and v.playout_delay == "zero",
+            transport_feedback=low_latency and v.transport_feedback,
+            bitrates=bitrates,
+        )
+    )
+    return low_latency
+
+
 class TeleopRuntime:
     """The robot, its camera, the input devices, the control loop, the operator
     arbitration, the authority and the pages' sessions, started and stopped in order."""
@@ -94,21 +117,8 @@ class TeleopRuntime:
         inputs: list[InputDevice] | None = None,
     ):
         self.config = config
-        webrtc_compat.apply(loopback=config.loopback_ice)
+        self.low_latency = configure_transport(config)
         v = config.video
-        self.low_latency = v.pipeline == "low-latency"
-        webrtc_compat.ask_for_zero_playout_delay(self.low_latency and v.playout_delay == "zero")
-        webrtc_compat.negotiate_transport_feedback(self.low_latency and v.transport_feedback)
-        if self.low_latency:  # the baseline keeps aiortc's own bitrates
-            webrtc_compat.set_video_bitrate(
-                "h264", webrtc_compat.BitrateLimits(v.bitrate_start, v.bitrate_min, v.bitrate_max)
-            )
-            webrtc_compat.set_video_bitrate(
-                "vp8",
-                webrtc_compat.BitrateLimits(
-                    min(v.bitrate_start, 1_500_000), min(v.bitrate_min, 250_000), v.bitrate_max
-                ),
-            )
         self.robot = robot or make_robot(config)
         self.camera = camera or make_camera(config, self.robot)
         self.frames = FrameSource(self.camera, rgb=not self.low_latency)
@@ -123,12 +133,15 @@ class TeleopRuntime:
             from teleop_server.mission_record import MissionRecord
 
             self.record = MissionRecord(self, config.record)
-        encoders.install(
-            self.low_latency,
-            v.fps,
-            self.frames.on_encoded,
-            on_access_unit=self._recorded_access_unit if self.record else None,
-            keyframe_wanted=self.record.keyframe_wanted if self.record else None,
+        PATCHES.use_encoders(
+            lambda original: encoders.encoder_factory(
+                original,
+                self.low_latency,
+                v.fps,
+                self.frames.on_encoded,
+                on_access_unit=self._recorded_access_unit if self.record else None,
+                keyframe_wanted=self.record.keyframe_wanted if self.record else None,
+            )
         )
         self.audio = None  # the microphone's tap, with --audio
         self.speaker = None

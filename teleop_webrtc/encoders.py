@@ -176,19 +176,16 @@ class TimedEncoder:
             setattr(self.inner, name, value)
 
 
-def install(
+def encoder_factory(
+    original: Callable[[object], object],
     low_latency: bool,
     fps: float,
     on_encoded: OnEncoded,
     on_access_unit: OnAccessUnit | None = None,
     keyframe_wanted: Callable[[], bool] | None = None,
-) -> None:
-    """Make aiortc's senders use these encoders (the factory lives in one place)."""
-    import aiortc.codecs as codecs
-    import aiortc.rtcrtpsender as sender
-
-    original = getattr(codecs, "_teleop_original_get_encoder", codecs.get_encoder)
-    codecs._teleop_original_get_encoder = original
+) -> Callable[[object], object]:
+    """The `get_encoder` aiortc's senders use (installed by `PATCHES.use_encoders`):
+    these encoders, each video one timed, around aiortc's own factory `original`."""
 
     def get_encoder(codec):
         if low_latency and codec.mimeType.lower() == "video/h264":
@@ -197,4 +194,4 @@ def install(
             inner = original(codec)
         return TimedEncoder(inner, on_encoded) if codec.mimeType.lower().startswith("video/") else inner
 
-    sender.get_encoder = get_encoder
+    return get_encoder

@@ -9,7 +9,7 @@ from helpers import grip_until_engaged, local_config, only_session, relaxed_cont
 
 from teleop_clients.browser_operator import BrowserOperator, available
 from teleop_server.serve import ServerThread
-from teleop_webrtc import webrtc_compat
+from teleop_webrtc.aiortc_defaults import PLAYOUT_DELAY_URI
 
 HAND0 = [0.2, 1.2, -0.4]
 
@@ -127,7 +127,7 @@ def test_headset_sees_the_stream_on_both_domes_and_moves_the_arm(server, browser
     assert followed < 0.005 and settled < 0.01, moved
     sess = only_session(server.runtime)
     # Chromium accepted the zero playout delay the server asks for.
-    assert webrtc_compat.PLAYOUT_DELAY_URI in sess.pc.remoteDescription.sdp
+    assert PLAYOUT_DELAY_URI in sess.pc.remoteDescription.sdp
     # Every message the page sent was valid; on a loaded CPU a few arrive too late to use.
     invalid = {k: n for k, n in sess.rejected.items() if k not in ("pose: late", "pose: stale (older than the newest)")}
     assert sess.received["pose"] > 20 and not invalid, invalid

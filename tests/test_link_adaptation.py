@@ -8,9 +8,10 @@ import cv2
 import numpy as np
 import pytest
 
-from teleop_webrtc import frame_marker, webrtc_compat
+from teleop_webrtc import frame_marker, marker_release
 from teleop_webrtc.encoders import MIN_KEYFRAME_INTERVAL, LowLatencyH264Encoder
 from teleop_webrtc.link_adaptation import QualityLadder, RateController, link_quality
+from teleop_webrtc.patches import PATCHES
 from teleop_webrtc.video_track import scaled_i420
 
 
@@ -134,7 +135,7 @@ def _access_unit_sizes(enc, frames, force=False):
         units.clear()
         list(enc._encode_frame(f, force))
         data = b"".join(units)
-        out.append((len(data), bool(data) and webrtc_compat._is_h264_keyframe(data)))
+        out.append((len(data), bool(data) and marker_release._is_h264_keyframe(data)))
     return out
 
 
@@ -222,9 +223,7 @@ def test_a_packet_lost_for_good_freezes_the_python_client_only_until_the_next_ke
     import aiortc.rtcrtpreceiver as receiver
     from aiortc.jitterbuffer import JitterBuffer
 
-    from teleop_webrtc import webrtc_compat
-
-    webrtc_compat.release_video_frames_on_marker()
+    PATCHES.release_on_marker()
     buffer = receiver.JitterBuffer(capacity=512, is_video=True)
     # 20 frames; frame 4's middle packet is lost; the sender's next keyframe is frame 9.
     packets = _video_packets(20, keyframes=(0, 9), lost={4 * 3 + 1})
@@ -249,7 +248,7 @@ def test_the_client_waits_for_a_hole_as_long_as_the_links_resends_take():
     come and waits half as long again for the next, so a filled hole loses nothing."""
     import aiortc.rtcrtpreceiver as receiver
 
-    webrtc_compat.release_video_frames_on_marker()
+    PATCHES.release_on_marker()
 
     def resent_late(packets, frame, frames_late):
         """Frame `frame`'s middle packet arrives after the last of `frames_late` frames on."""
@@ -269,7 +268,7 @@ def test_the_client_waits_for_a_hole_as_long_as_the_links_resends_take():
     assert 20 not in alone and fresh.given_up == 1, alone
     # However late a resend once came, a hole is waited for a second at most.
     fresh.add(_video_packets(1)[0])
-    assert fresh.hole_wait_ticks() <= webrtc_compat.MOST_HOLE_WAIT_TICKS
+    assert fresh.hole_wait_ticks() <= marker_release.MOST_HOLE_WAIT_TICKS
 
 
 def test_a_keyframe_after_a_hole_ends_the_wait_for_it_at_once():
@@ -278,7 +277,7 @@ def test_a_keyframe_after_a_hole_ends_the_wait_for_it_at_once():
     as soon as it is complete, not only once the stream is 300 ms past the hole."""
     import aiortc.rtcrtpreceiver as receiver
 
-    webrtc_compat.release_video_frames_on_marker()
+    PATCHES.release_on_marker()
     buffer = receiver.JitterBuffer(capacity=512, is_video=True)
     # Frame 4's middle packet never comes; the keyframe is frame 6, 133 ms after it.
     packets = _video_packets(20, keyframes=(0, 6), lost={4 * 3 + 1}, sps=True)
@@ -300,7 +299,7 @@ def test_a_link_that_drops_the_tail_of_each_frame_freezes_the_client_only_until_
     and shows it and what follows, instead of dropping it with the broken frames."""
     import aiortc.rtcrtpreceiver as receiver
 
-    webrtc_compat.release_video_frames_on_marker()
+    PATCHES.release_on_marker()
     buffer = receiver.JitterBuffer(capacity=512, is_video=True)
     tails = {f * 3 + 2 for f in range(4, 9)}  # frames 4 to 8 lose their last packet
     shown, plis = _feed(buffer, _video_packets(20, keyframes=(0, 9), lost=tails, sps=True))
@@ -317,7 +316,7 @@ def _sender_with_history(ages):
     from aiortc.rtcrtpsender import RTCRtpSender
     from aiortc.rtp import RTP_HISTORY_SIZE, RtpPacket
 
-    webrtc_compat.resend_with_care()
+    PATCHES.resend_with_care()
     dtls = RTCDtlsTransport(RTCIceTransport(RTCIceGatherer()), [RTCCertificate.generateCertificate()])
     sender = RTCRtpSender("video", dtls)
     sender.careful_resends = True

@@ -19,7 +19,8 @@ from teleop_netlab.profiles import profile
 from teleop_netlab.turn_server import TurnServer
 from teleop_server.config import VideoSettings
 from teleop_server.serve import ServerThread
-from teleop_webrtc import ice, webrtc_compat
+from teleop_webrtc import ice
+from teleop_webrtc.patches import PATCHES
 
 SECRET = "a-shared-secret-for-the-test-turn-server"
 HEAD = {"p": [0.0, 1.6, 0.0], "q": [0.0, 0.0, 0.0, 1.0]}
@@ -72,7 +73,7 @@ def gaps(frames, since: float, until: float) -> list[float]:
 def test_short_lived_credentials_from_the_shared_secret_are_what_coturn_accepts(turn, secret, opens):
     """Two peers relay-only through coturn with credentials derived from a secret: the
     right secret relays a data channel; a wrong one gets no relay at all."""
-    webrtc_compat.cap_dtls_at_1_2()
+    PATCHES.cap_dtls()
 
     async def main():
         settings = relay_settings(turn.url, turn.url, secret)

@@ -17,7 +17,8 @@ from teleop_server.certs import ensure_certificate
 from teleop_server.config import ControlSettings
 from teleop_server.control_loop import ClockMapper, ControlLoop
 from teleop_server.operators import Client, ControlArbiter
-from teleop_webrtc import frame_marker, webrtc_compat
+from teleop_webrtc import frame_marker
+from teleop_webrtc.patches import PATCHES, BitrateLimits
 
 # -- frame marker ---------------------------------------------------------------------
 
@@ -246,14 +247,14 @@ def _client_hello_size() -> int:
 
 def test_dtls_hello_fits_one_datagram():
     """The fix for Chromium dropping aiortc's fragmented DTLS 1.3 hello stays in place."""
-    webrtc_compat.cap_dtls_at_1_2()
+    PATCHES.cap_dtls()
     assert _client_hello_size() < 1200
 
 
 def test_loopback_candidates_are_offered_when_asked():
     import aioice.ice
 
-    webrtc_compat.offer_loopback_candidates()
+    PATCHES.offer_loopback()
     assert "127.0.0.1" in aioice.ice.get_host_addresses(use_ipv4=True, use_ipv6=False)
 
 
@@ -261,7 +262,9 @@ def test_video_packets_ask_for_zero_playout_delay_once_negotiated():
     from aiortc import rtp
     from aiortc.rtcrtpparameters import RTCRtpHeaderExtensionParameters, RTCRtpParameters
 
-    webrtc_compat.ask_for_zero_playout_delay()
+    from teleop_webrtc.aiortc_defaults import PLAYOUT_DELAY_URI
+
+    PATCHES.zero_playout_delay(True)
 
     def packet_extensions(negotiated):
         m = rtp.HeaderExtensionsMap()
@@ -278,17 +281,17 @@ def test_video_packets_ask_for_zero_playout_delay_once_negotiated():
         return dict(rtp.unpack_header_extensions(profile, raw[16 : 16 + 4 * words]))
 
     mid = (1, "urn:ietf:params:rtp-hdrext:sdes:mid")
-    assert packet_extensions([mid, (6, webrtc_compat.PLAYOUT_DELAY_URI)])[6] == b"\x00\x00\x00"
+    assert packet_extensions([mid, (6, PLAYOUT_DELAY_URI)])[6] == b"\x00\x00\x00"
     assert 6 not in packet_extensions([mid])  # a peer that did not accept it gets nothing new
 
 
 def test_bitrate_limits_are_checked_and_applied():
     from aiortc.codecs import h264
 
-    webrtc_compat.set_video_bitrate("h264", webrtc_compat.BitrateLimits(2_000_000, 400_000, 5_000_000))
+    PATCHES.set_bitrate("h264", BitrateLimits(2_000_000, 400_000, 5_000_000))
     assert (h264.MIN_BITRATE, h264.DEFAULT_BITRATE, h264.MAX_BITRATE) == (400_000, 2_000_000, 5_000_000)
     with pytest.raises(ValueError):
-        webrtc_compat.set_video_bitrate("h264", webrtc_compat.BitrateLimits(1, 2, 3))
+        PATCHES.set_bitrate("h264", BitrateLimits(1, 2, 3))
 
 
 # -- certificate ----------------------------------------------------------------------

@@ -7,7 +7,6 @@ import pytest
 from aiortc.rtp import RtcpPacket
 
 from teleop_webrtc import transport_feedback as tf
-from teleop_webrtc import webrtc_compat
 from teleop_webrtc.link_adaptation import (
     CAPACITY_HOLD,
     CAPACITY_SHARE,
@@ -19,6 +18,7 @@ from teleop_webrtc.link_adaptation import (
     RECEIVED_HEADROOM,
     RateController,
 )
+from teleop_webrtc.patches import PATCHES
 
 
 def test_feedback_comes_back_as_it_was_sent_lost_late_and_early_packets_included():
@@ -73,7 +73,7 @@ def test_feedback_is_read_as_feedback_not_as_a_nack():
     resends of packets nobody lost, or, not a multiple of four bytes, drop the whole
     compound packet with the receiver report in it."""
     packet = tf.build_feedback(1, 2, 100, [10_000 + 500 * k for k in range(9)], 0)
-    webrtc_compat.negotiate_transport_feedback(True)
+    PATCHES.transport_feedback(True)
     (parsed,) = RtcpPacket.parse(packet)
     assert parsed.fmt == tf.FMT and parsed.lost == [] and tf.parse_feedback(parsed.fci).base_seq == 100
     assert bytes(parsed) == packet
