@@ -34,6 +34,9 @@ class RateLimitedLog:
     def warning(self, key: str, msg: str, *args) -> bool:
         return self._log(logging.WARNING, key, msg, args)
 
+    def error(self, key: str, msg: str, *args) -> bool:
+        return self._log(logging.ERROR, key, msg, args)
+
     def _log(self, level: int, key: str, msg: str, args: tuple, exc_info: bool = False) -> bool:
         held = self._due(key)
         if held is None:

@@ -222,7 +222,7 @@ def create_app(config: ServerConfig, runtime: TeleopRuntime | None = None) -> Fa
                 429, f"the {credential} credential has {config.max_streams_per_credential} streams open already"
             )
         open_streams[credential] = open_streams.get(credential, 0) + 1
-        done = []
+        done: list[bool] = []
 
         def release() -> None:
             if not done:

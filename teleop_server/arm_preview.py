@@ -60,7 +60,7 @@ class ArmPreview:
             "measured": _pose(measured),
             "gripper": round(float(arm.gripper_target), 3),
             "settled": bool(settled),  # the IK's answer has stopped moving: where the arm stops
-            "why": self.why(intent, goal[:3, 3], commanded, measured[:3, 3], control.hold_reason, settled),
+            "why": self.why(intent, goal[:3, 3], commanded, measured[:3, 3], control.hold_reason, bool(settled)),
         }
 
     @staticmethod

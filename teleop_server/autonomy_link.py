@@ -19,6 +19,7 @@ from sgraph_link.store import GraphStore
 from sgraph_link.timeline import Timeline
 from teleop_core.realtime import RealTimeLoop
 from teleop_server.config import AUTONOMY_MODES
+from teleop_server.hosts import AutonomyHost
 
 log = logging.getLogger(__name__)
 
@@ -30,7 +31,7 @@ class AutonomyLink:
 
     def __init__(
         self,
-        runtime,
+        runtime: AutonomyHost,
         mode: str = "builtin",
         timeline_path: Path | None = None,
         long_loss_after: float = 10.0,
@@ -76,7 +77,8 @@ class AutonomyLink:
         self.handover.timeline.close()
 
     def _tick(self) -> None:
-        self.autonomy.tick()
+        if self.autonomy is not None:
+            self.autonomy.tick()
 
     def tick_clock(self) -> None:
         """Without a built-in autonomy, the comms-loss clock still runs (wall time)."""

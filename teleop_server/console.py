@@ -32,6 +32,7 @@ import numpy as np
 from sgraph_link import graph_view
 from teleop_server.estop import ResetRefused
 from teleop_server.flat_view import FlatView, jpeg, left_eye
+from teleop_server.hosts import ConsoleHost
 from teleop_server.messages import json_safe
 
 log = logging.getLogger(__name__)
@@ -93,7 +94,7 @@ def map_picture(grid) -> dict:
 class ConsoleHub:
     """Gathers the supervision picture off the event loop and pushes what changed to each console."""
 
-    def __init__(self, runtime):
+    def __init__(self, runtime: ConsoleHost):
         self.runtime = runtime
         self.subscribers: set[Subscriber] = set()
         self.issued: OrderedDict[str, str] = OrderedDict()  # console id -> the credential it was issued to
@@ -214,7 +215,7 @@ class ConsoleHub:
         if self._follow_path(x, y):
             out["path_point"] = self._path[-1]
         c = rt.control
-        changed = {
+        changed: dict[str, object] = {
             "estop": rt.estops.snapshot(),
             "control": {
                 "mode": c.commander(),
@@ -283,7 +284,7 @@ class ConsoleHub:
 
     def _follow_path(self, x: float | None = None, y: float | None = None) -> bool:
         """The robot's path, one point every PATH_STEP (halved in density when long)."""
-        if x is None:
+        if x is None or y is None:
             x, y, _ = (float(v) for v in self.runtime.robot.state().base_pose)
         if self._path and np.hypot(x - self._path[-1][0], y - self._path[-1][1]) < PATH_STEP:
             return False
@@ -294,6 +295,8 @@ class ConsoleHub:
 
     def _graph_view(self) -> tuple[dict, dict] | None:
         a = self.runtime.authority
+        if a is None or a.autonomy is None:
+            return None
         with a.autonomy.lock:
             return graph_view.light_view(a.autonomy.graph)
 
@@ -419,7 +422,7 @@ class ConsoleHub:
         the supervisor may, confirmed, and the headset is told before anything changes."""
         rt = self.runtime
         holder = rt.sessions.get(rt.arbiter.holder or "")
-        if holder is None or rt.authority.handover.commander != "operator":
+        if holder is None or rt.authority is None or rt.authority.handover.commander != "operator":
             return  # the autonomy commands, or nobody holds the headset: nothing is taken
         if role != "supervisor":
             raise CommandRefused(

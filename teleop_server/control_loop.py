@@ -12,6 +12,10 @@ Silence is measured against the time the network thread last read its input
 unread in its sockets, and that is not the operator's link failing. A server that
 stops listening for longer than the timeout holds the robot too (it cannot hear a
 stop), and counts it as a stall instead of an operator loss.
+
+Every time the loop's logic uses comes from the clock it is given (`clock`), and a
+tick runs at the time it is handed (`tick(now)`): the server gives the machine's
+clocks, the tests a clock they move themselves.
 """
 
 from __future__ import annotations
@@ -22,13 +26,14 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from ik.arm_teleop import ArmTeleop
+from ik.arm_teleop import ArmCommand, ArmTeleop
 from ik.config import load as load_arm_config
+from teleop_core.clock import SYSTEM_CLOCK, Clock
 from teleop_core.ratelog import RateLimitedLog
 from teleop_core.realtime import RealTimeLoop
 from teleop_core.stats import percentiles
@@ -77,6 +82,22 @@ class ClockMapper:
         return sent + self.offset, d - self.offset
 
 
+@dataclass(frozen=True)
+class _Inputs:
+    """What a tick read of the network thread's inputs."""
+
+    holder: str | None
+    pose: PoseMessage | None
+    fresh: bool
+    arrival: float
+    heartbeat: float
+    heard_until: float
+    live: bool
+    deaf: bool
+    clock_offset: float
+    starved: bool
+
+
 @dataclass
 class ControlTimes:
     """Per applied controller sample: created (client wall), arrived, applied (server wall)."""
@@ -98,11 +119,13 @@ class ControlLoop:
         robot: Robot,
         arm: ArmTeleop | None = None,
         settings: ControlSettings | None = None,
-        inputs: list[InputDevice] = (),
+        inputs: Sequence[InputDevice] = (),
         commander: Callable[[], str] | None = None,
         frame_age: Callable[[], float] | None = None,
+        clock: Clock = SYSTEM_CLOCK,
     ):
         self.robot = robot
+        self.clock = clock
         self.settings = settings or ControlSettings()
         state = robot.state()
         if arm is None:
@@ -118,12 +141,12 @@ class ControlLoop:
         self._lock = threading.Lock()
         self._holder: str | None = None
         self._pose: PoseMessage | None = None
-        self._pose_arrival = 0.0  # wall clock
+        self._pose_arrival = 0.0  # the clock's wall time
         self._pose_arrival_mono = -math.inf
         self._late_at = -math.inf  # when the holder's last sample was dropped as late
         self._pose_fresh = False
         self._last_t: float | None = None
-        self._clock = ClockMapper()
+        self._mapper = ClockMapper()
         self._heartbeat = -float("inf")
         self._heard_until: float | None = None  # input sent before this has been read
         self._listened_at: float | None = None
@@ -131,16 +154,16 @@ class ControlLoop:
         self.estopped = False  # a stop is latched (teleop_server.estop): nothing moves
         self.faulted = False  # the runtime's watchdog saw a loop, the robot or the camera fail
         self.video_stale = False
-        self.hold_reason = "nobody in command"  # why the operator's input is not moving the robot now
+        self.hold_reason: str | None = "nobody in command"  # why the operator's input is not moving the robot now
         self.base_waiting: str | None = None  # a base device seen away from neutral since the last hold
         self._base_armed: str | None = None  # the device seen at neutral since the last hold
-        self.last_tick = time.monotonic()  # the loop's heartbeat, for the runtime's watchdog
+        self.last_tick = clock.monotonic()  # the loop's heartbeat, for the runtime's watchdog
         self.stalls = 0  # times the network thread went quiet for longer than the timeout
         self.pauses = 0  # times the operator's command was paused (stale video, a server too busy)
         self._paused = False
         self.live = False
         self.engaged = False
-        self.arm_command = None
+        self.arm_command: ArmCommand | None = None
         self.arm_sample_page_t: float | None = None  # the page's own `t` (ms) of the newest sample the arm took
         self._measured_at = -math.inf  # when the clutch-out arm was last compared with the robot's
         self.base_velocity = (0.0, 0.0)
@@ -151,7 +174,10 @@ class ControlLoop:
         self.tick_times: collections.deque[float] = collections.deque(maxlen=20000)
         self.on_event: Callable[[dict], None] | None = None
         self._loop = RealTimeLoop(
-            self._tick, 1.0 / self.settings.rate_hz, "control", realtime_priority=self.settings.realtime_priority
+            lambda: self.tick(self.clock.monotonic()),
+            1.0 / self.settings.rate_hz,
+            "control",
+            realtime_priority=self.settings.realtime_priority,
         )
 
     # -- lifecycle -------------------------------------------------------------------
@@ -185,10 +211,10 @@ class ControlLoop:
             self._pose_fresh = False
             self.thumbstick.clear()
             self._last_t = None
-            self._clock = ClockMapper()
+            self._mapper = ClockMapper()
             # A new holder is live only from its first heartbeat or pose, never before.
             self._heartbeat = -float("inf")
-        self.arm.hold(time.monotonic())
+        self.arm.hold(self.clock.monotonic())
 
     def estop(self, engaged: bool) -> None:
         """Latch or clear the e-stop (any thread). Latching stops the base and brakes the
@@ -196,31 +222,32 @@ class ControlLoop:
         self.estopped = engaged
         if engaged:
             self.robot.stop_base()
-            self.arm.hold(time.monotonic())
+            self.arm.hold(self.clock.monotonic())
 
     def heartbeat(self, client_id: str) -> None:
         with self._lock:
             if client_id == self._holder:
-                self._heartbeat = time.monotonic()
+                self._heartbeat = self.clock.monotonic()
 
     def listening(self) -> None:
         """Called by the network thread every few tens of ms: it is running, and what
         reached its sockets before its previous call has been read."""
-        now = time.monotonic()
+        now = self.clock.monotonic()
         with self._lock:
             self._heard_until, self._listened_at = self._listened_at, now
 
     def submit(self, client_id: str, msg: PoseMessage) -> str | None:
         """Offer a pose message; returns why it was dropped, or None. Latest wins."""
-        arrival, arrival_mono = time.time(), time.monotonic()
+        arrival, arrival_mono = self.clock.time(), self.clock.monotonic()
         released_at = None
+        reason: str | None
         with self._lock:
             if client_id != self._holder:
                 reason = "not in control"
             elif self._last_t is not None and msg.t <= self._last_t:
                 reason = "stale (older than the newest)"
             else:
-                made, lateness = self._clock.map(msg.t / 1e3, arrival_mono)
+                made, lateness = self._mapper.map(msg.t / 1e3, arrival_mono)
                 reason = "late" if lateness > self.settings.max_sample_lateness else None
                 if reason is not None:
                     self._late_at = arrival_mono
@@ -258,49 +285,81 @@ class ControlLoop:
             except Exception:
                 log.exception("control event handler failed")
 
-    def _tick(self) -> None:
-        t0 = time.perf_counter()
-        now = time.monotonic()
+    def _read_inputs(self, now: float) -> _Inputs:
+        """What the network thread left for this tick, read under the lock at once."""
         with self._lock:
             holder = self._holder
-            msg, fresh = self._pose, self._pose_fresh
-            self._pose_fresh = False
-            arrival = self._pose_arrival
+            fresh, self._pose_fresh = self._pose_fresh, False
             timeout = self.settings.heartbeat_timeout
             heard_until = now if self._heard_until is None else self._heard_until
-            heartbeat = self._heartbeat
-            live = holder is not None and heard_until - heartbeat <= timeout
-            deaf = self._listened_at is not None and now - self._listened_at > timeout
-            clock_offset = self._clock.offset
-            # The holder's samples come, but too late to steer by (a slow link or a busy
-            # machine): say so rather than leave the arm unmoving with no reason shown.
-            starved = (
-                now - self._late_at < LATE_REASON_FOR
-                and now - self._pose_arrival_mono > self.settings.arm_sample_timeout
+            return _Inputs(
+                holder=holder,
+                pose=self._pose,
+                fresh=fresh,
+                arrival=self._pose_arrival,
+                heartbeat=self._heartbeat,
+                heard_until=heard_until,
+                live=holder is not None and heard_until - self._heartbeat <= timeout,
+                deaf=self._listened_at is not None and now - self._listened_at > timeout,
+                clock_offset=self._mapper.offset or 0.0,
+                # The holder's samples come, but too late to steer by (a slow link or a busy
+                # machine): say so rather than leave the arm unmoving with no reason shown.
+                starved=(
+                    now - self._late_at < LATE_REASON_FOR
+                    and now - self._pose_arrival_mono > self.settings.arm_sample_timeout
+                ),
             )
-        if deaf != self.deaf:
-            self.deaf = deaf
-            if deaf:
+
+    def _follow_link(self, got: _Inputs) -> None:
+        """Note a network thread gone quiet, and the holder's link lost or back."""
+        if got.deaf != self.deaf:
+            self.deaf = got.deaf
+            if got.deaf:
                 self.stalls += 1
+                timeout = self.settings.heartbeat_timeout
                 log.warning("the network thread has not run for %.0f ms: holding the robot", timeout * 1e3)
-        if live != self.live:
-            self.live = live
-            if holder is not None:
-                event = {"type": "operator_back" if live else "operator_lost", "client": holder, "time": time.time()}
-                if not live and math.isfinite(heartbeat):
+        if got.live != self.live:
+            self.live = got.live
+            if got.holder is not None:
+                kind = "operator_back" if got.live else "operator_lost"
+                event: dict = {"type": kind, "client": got.holder, "time": self.clock.time()}
+                if not got.live and math.isfinite(got.heartbeat):
                     # How long the server had heard nothing: the heartbeat timeout and a tick, however late
                     # the last input came in (a link's delay or a backlog is before it).
-                    event["silent_for"] = round(heard_until - heartbeat, 4)
+                    event["silent_for"] = round(got.heard_until - got.heartbeat, 4)
                 self._emit(event)
+
+    def _feed_arm(self, msg: PoseMessage, clock_offset: float) -> bool:
+        """The arm's hand from a fresh pose message; False when the arm refused it."""
+        h = msg.hands[ARM_HAND]
+        sample = ControllerSample(
+            t=msg.t / 1e3 + clock_offset,
+            position=h.pose.position,
+            orientation=h.pose.orientation,
+            grip=h.grip >= GRIP_PRESSED,
+            trigger=h.trigger,
+        )
+        if (reason := self.arm.feed(sample)) is not None:
+            self.rejected.add(reason)
+            return False
+        self.arm_sample_page_t = msg.t
+        return True
+
+    def tick(self, now: float) -> None:
+        """One pass of the loop at monotonic time `now`: the newest input to commands."""
+        t0 = time.perf_counter()  # the tick's own cost, a figure only
+        got = self._read_inputs(now)
+        self._follow_link(got)
         blind = self._check_video(now)
         # The operator may command; stale video or a server too busy to read only pauses them.
-        commanding = live and not self.estopped and not self.faulted and self.commander() == "operator"
-        operating = commanding and not deaf and not blind
+        commanding = got.live and not self.estopped and not self.faulted and self.commander() == "operator"
+        operating = commanding and not got.deaf and not blind
         if commanding and not operating and not self._paused:
             self.pauses += 1
         self._paused = commanding and not operating
+        fresh = got.fresh
         if not operating:
-            self.hold_reason = self._why_holding(holder, live, deaf)
+            self.hold_reason = self._why_holding(got.holder, got.live, got.deaf)
             if commanding:
                 # A pause: the base stops and the arm brakes; what the hand did meanwhile is
                 # dropped, and the same held grip and base input go on once it clears.
@@ -312,21 +371,10 @@ class ControlLoop:
                 self._base_armed = None
             fresh = False
         else:
-            self.hold_reason = LATE_SAMPLES if starved else None
-        if fresh and ARM_HAND in msg.hands:
-            h = msg.hands[ARM_HAND]
-            sample = ControllerSample(
-                t=msg.t / 1e3 + clock_offset,
-                position=h.pose.position,
-                orientation=h.pose.orientation,
-                grip=h.grip >= GRIP_PRESSED,
-                trigger=h.trigger,
-            )
-            if (reason := self.arm.feed(sample)) is not None:
-                self.rejected.add(reason)
-                fresh = False
-            else:
-                self.arm_sample_page_t = msg.t
+            self.hold_reason = LATE_SAMPLES if got.starved else None
+        msg = got.pose
+        if fresh and msg is not None and ARM_HAND in msg.hands:
+            fresh = self._feed_arm(msg, got.clock_offset)
         if not self.engaged and now - self._measured_at >= MEASURED_ARM_EVERY:
             self._measured_at = now
             if self.arm.follow_measured(self.robot.state().arm_q):
@@ -339,8 +387,8 @@ class ControlLoop:
             self.robot.command_gripper(cmd.gripper)
         except Exception:
             rate_log.exception("arm", "arm command refused")
-        if fresh:
-            self.timings.append(ControlTimes(msg.t / 1e3, arrival, time.time()))
+        if fresh and msg is not None:
+            self.timings.append(ControlTimes(msg.t / 1e3, got.arrival, self.clock.time()))
         if operating:
             vx, wz = self._base_command(now)
             self.robot.command_base(vx, 0.0, wz, timeout=self.settings.base_command_timeout)
@@ -362,7 +410,8 @@ class ControlLoop:
         if stale != self.video_stale:
             self.video_stale = stale
             log.warning("video %s (newest frame %.0f ms old)", "stale: holding" if stale else "back", age * 1e3)
-            self._emit({"type": "video_stale" if stale else "video_back", "age_ms": age * 1e3, "time": time.time()})
+            kind = "video_stale" if stale else "video_back"
+            self._emit({"type": kind, "age_ms": age * 1e3, "time": self.clock.time()})
         return stale
 
     def _why_holding(self, holder, live: bool, deaf: bool) -> str:

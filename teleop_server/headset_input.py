@@ -31,7 +31,7 @@ class HeadsetThumbstick(InputDevice):
         """The operator's newest pose message (arrival on time.monotonic())."""
         hand = msg.hands.get(BASE_HAND)
         with self._lock:
-            self._axes = None if hand is None else tuple(hand.thumbstick)
+            self._axes = None if hand is None else (hand.thumbstick[0], hand.thumbstick[1])
             self._arrival = arrival
 
     def clear(self) -> None:

@@ -151,7 +151,7 @@ def _pose(x, what: str) -> Pose:
     norm = math.sqrt(sum(v * v for v in q))
     if not 0.5 < norm < 1.5:
         raise MessageError(f"{what}.q is not a unit quaternion")
-    return Pose(p, tuple(v / norm for v in q))
+    return Pose((p[0], p[1], p[2]), (q[0] / norm, q[1] / norm, q[2] / norm, q[3] / norm))
 
 
 def _hand(x, what: str) -> HandInput:
@@ -307,5 +307,5 @@ class Rejections(Counter):
         self[reason] += 1
 
     @property
-    def total(self) -> int:
+    def total(self) -> int:  # type: ignore[override]  # read as a figure, never called
         return sum(self.values())

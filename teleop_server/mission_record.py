@@ -28,6 +28,7 @@ from importlib import metadata
 from pathlib import Path
 
 from teleop_recording.session import LiveView, RecordingSettings, SessionRecorder
+from teleop_server.hosts import RecordHost
 
 log = logging.getLogger(__name__)
 
@@ -106,7 +107,7 @@ def _operator_messages(t: int, session: str, msg) -> list:
 class MissionRecord:
     """The run's record: started with the server, closed with it."""
 
-    def __init__(self, runtime, root: Path, settings: RecordingSettings | None = None):
+    def __init__(self, runtime: RecordHost, root: Path, settings: RecordingSettings | None = None):
         self.rt = runtime
         cfg = runtime.config
         self._raw_seq: dict[str, object] = {}  # each input device's last recorded sample

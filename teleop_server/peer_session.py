@@ -13,14 +13,12 @@ import collections
 import logging
 import secrets
 import time
-from typing import Any, Protocol
 
 from aiortc import RTCPeerConnection, RTCRtpSender, RTCSessionDescription
 
 from teleop_core.stats import percentiles
 from teleop_hardware import description as desc
-from teleop_server.config import ServerConfig
-from teleop_server.control_loop import ControlLoop
+from teleop_server.hosts import SessionHost
 from teleop_server.messages import (
     NOT_A_POSE,
     UNRELIABLE_TYPES,
@@ -35,7 +33,7 @@ from teleop_server.operators import Client
 from teleop_webrtc import careful_resend, frame_marker, ice, sctp_link, transport_cc
 from teleop_webrtc.link_adaptation import QualityLadder, RateController, link_quality
 from teleop_webrtc.transport_feedback import DeliveryReading, DeliveryWatch
-from teleop_webrtc.video_track import FrameSource, PlainAiortcTrack, StereoVideoTrack
+from teleop_webrtc.video_track import PlainAiortcTrack, StereoVideoTrack
 
 log = logging.getLogger(__name__)
 
@@ -59,31 +57,6 @@ def codec_preferences(preferred: str):
     return media + [c for c in codecs if c.mimeType == "video/rtx"]
 
 
-class SessionHost(Protocol):
-    """What a session needs of the stack that hosts it (the runtime): so this module
-    never imports the runtime, which creates sessions."""
-
-    config: ServerConfig
-    control: ControlLoop
-    frames: FrameSource
-    low_latency: bool
-    loop: asyncio.AbstractEventLoop | None
-    audio: Any  # teleop_webrtc.audio.MicrophoneTap, with --audio
-    speaker: Any
-
-    def join(self, session: PeerSession) -> bool: ...
-
-    def leave(self, session: PeerSession) -> None: ...
-
-    def take_control(self, client_id: str) -> None: ...
-
-    def release_control(self, client_id: str) -> None: ...
-
-    def authority_message(self, session: PeerSession, kind: str, body: dict) -> None: ...
-
-    def telemetry(self, session: PeerSession | None = None) -> dict: ...
-
-
 class PeerSession:
     """One connected page: its peer connection, data channels, rate limits and reports."""
 
@@ -100,7 +73,7 @@ class PeerSession:
         self.endpoint = f"page:{client_key or self.id}"
         self.created = time.time()
         self.rejected = Rejections()
-        self.received = collections.Counter()
+        self.received: collections.Counter[str] = collections.Counter()
         self.frame_latency: collections.deque = collections.deque(maxlen=5000)
         self.pose_oneway: collections.deque = collections.deque(maxlen=5000)
         self._pose_limit = RateLimit(POSE_RATE, POSE_BURST)
@@ -108,7 +81,7 @@ class PeerSession:
         self.closed = asyncio.Event()
         self.pc = RTCPeerConnection(ice.aiortc_configuration(runtime.config.ice))
         if runtime.low_latency:
-            self.track = StereoVideoTrack(runtime.frames, runtime.config.video.fps)
+            self.track: StereoVideoTrack | PlainAiortcTrack = StereoVideoTrack(runtime.frames, runtime.config.video.fps)
         else:
             self.track = PlainAiortcTrack(runtime.frames)
         transceiver = self.pc.addTransceiver(self.track, direction="sendonly")
@@ -132,9 +105,7 @@ class PeerSession:
         self.rate = RateController(video.bitrate_start, video.bitrate_min, video.bitrate_max)
         self.delivery: DeliveryWatch | None = None
         if runtime.low_latency:
-            self.sender.careful_resends = True
-            self.sender.on_nacks = self._on_nacks
-            self.sender.resends_paused = self.rate.draining
+            careful_resend.take_care(self.sender, self._on_nacks, self.rate.draining)
             if video.transport_feedback:
                 self.delivery = DeliveryWatch()
                 self.rate.queue_probe = self.delivery.queue
@@ -241,7 +212,7 @@ class PeerSession:
         reason = self.runtime.control.submit(self.id, msg)
         if reason is not None:
             self.rejected.add(f"pose: {reason}")
-        record = getattr(self.runtime, "record", None)
+        record = self.runtime.record
         if record is not None:  # after the control loop has it
             record.pose(self, msg)
 
@@ -317,6 +288,8 @@ class PeerSession:
     def send(self, event: dict) -> None:
         """Queue an event for the page (safe from any thread)."""
         loop = self.runtime.loop
+        if loop is None:
+            return
         text = dumps(event)
         try:
             loop.call_soon_threadsafe(self._send_now, text)
@@ -438,7 +411,7 @@ class PeerSession:
                     continue  # no frame encoded yet
                 controlled = getattr(encoder, "rate", None) is self.rate
                 target = self.rate.target if controlled else int(getattr(encoder, "target_bitrate", 0))
-                if adaptive:
+                if isinstance(self.track, StereoVideoTrack):
                     size = self.runtime.frames.size
                     if self.ladder is None and size is not None:
                         self.ladder = QualityLadder(self.track.max_fps, size[0] * size[1])

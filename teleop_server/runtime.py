@@ -82,6 +82,16 @@ def make_inputs(config: ServerConfig) -> list[InputDevice]:
     return devices
 
 
+def _log_failure(future, what: str) -> None:
+    if future.exception() is not None:
+        log.error("%s failed: %s", what, future.exception())
+
+
+def _tell_failure(task: asyncio.Future, session: PeerSession, what: str) -> None:
+    if not task.cancelled() and task.exception() is not None:
+        session.send({"type": "error", "message": f"{what}: {task.exception()}"})
+
+
 def configure_transport(config: ServerConfig) -> bool:
     """The transport's changes for this server's settings; True for the low-latency pipeline."""
     v = config.video
@@ -310,7 +320,8 @@ class TeleopRuntime:
             attempt("the record", self.record.close)
 
     def _recorded_access_unit(self, encoder_id: int, video_frame, data: bytes) -> None:
-        self.record.access_unit(encoder_id, self.frames.capture_time_of(video_frame), data)
+        if self.record is not None:
+            self.record.access_unit(encoder_id, self.frames.capture_time_of(video_frame), data)
 
     # -- sessions --------------------------------------------------------------------
     async def open_session(
@@ -417,7 +428,7 @@ class TeleopRuntime:
         if loop is None or not loop.is_running():
             return fn(*args)
         future = loop.run_in_executor(None, fn, *args)
-        future.add_done_callback(lambda f: f.exception() and log.error("%s failed: %s", fn.__name__, f.exception()))
+        future.add_done_callback(lambda f: _log_failure(f, fn.__name__))
         return future
 
     async def take_lease(self, from_owner: str | None, by: str) -> None:
@@ -427,7 +438,8 @@ class TeleopRuntime:
             raise ValueError("this robot has no lease")
         log.warning("lease: %s takes it from %s", by, from_owner or "nobody (free)")
         await asyncio.get_running_loop().run_in_executor(None, self.robot.take_lease, from_owner)
-        self.broadcast({"type": "lease", "by": by} | self.robot.lease().snapshot())
+        lease = self.robot.lease()
+        self.broadcast({"type": "lease", "by": by} | ({} if lease is None else lease.snapshot()))
 
     def stop_robot_behaviour(self, why: str) -> None:
         """The robot's own behaviour (a door) ends before the operator commands."""
@@ -452,17 +464,13 @@ class TeleopRuntime:
             if not self.arbiter.is_holder(session.id):
                 raise PermissionError("take control first: only the operator powers the robot")
             task = asyncio.ensure_future(self.set_power(bool(body["on"]), f"page {session.name}"))
-            task.add_done_callback(
-                lambda t: t.exception() and session.send({"type": "error", "message": f"power: {t.exception()}"})
-            )
+            task.add_done_callback(lambda t: _tell_failure(t, session, "power"))
             return
         if kind == "lease":
             if not self.arbiter.is_holder(session.id):
                 raise PermissionError("take control first: only the operator takes the robot's lease")
             task = asyncio.ensure_future(self.take_lease(body.get("from"), f"page {session.name}"))
-            task.add_done_callback(
-                lambda t: t.exception() and session.send({"type": "error", "message": f"lease: {t.exception()}"})
-            )
+            task.add_done_callback(lambda t: _tell_failure(t, session, "lease"))
             return
         if kind == "estop":
             self.estop(endpoint, f"page {session.name}", f"e-stop by {session.name}")
@@ -549,11 +557,14 @@ class TeleopRuntime:
         holder = self.sessions.get(self.arbiter.holder or "")
         voice = holder.voice if holder is not None else None
         mine = session.voice if session is not None else None
-        direction = self.audio.direction()
+        audio = self.audio
+        if audio is None:
+            return {}
+        direction = audio.direction()
         return {
-            "level_db": round(self.audio.level_db, 1),
+            "level_db": round(audio.level_db, 1),
             "direction": None if direction is None else [round(float(v), 3) for v in direction],
-            "microphone_fault": self.audio.fault,
+            "microphone_fault": audio.fault,
             "speaker_fault": voice.fault if voice is not None else None if self.speaker else "no speaker on this robot",
             "operator_heard": bool(voice is not None and voice.heard),
             "voice_level_db": None if voice is None else round(voice.level_db, 1),

@@ -13,6 +13,7 @@ import ssl
 import threading
 import time
 import urllib.request
+from typing import Any
 
 import uvicorn
 
@@ -30,7 +31,7 @@ TLS_CIPHERS = "ECDHE+AESGCM:ECDHE+CHACHA20"
 
 def _uvicorn_config(config: ServerConfig, log_level: str = "warning", app=None) -> uvicorn.Config:
     app = app if app is not None else create_app(config)
-    kwargs = {}
+    kwargs: dict[str, Any] = {}
     if not config.http:
         cert, key, _ = ensure_certificate(config.state_dir / "tls")
         # AEAD suites with forward secrecy only: TLS 1.2 clients get no CBC-SHA1.

@@ -15,13 +15,14 @@ def parse_options(text: str) -> tuple[str, dict]:
         key, eq, value = item.partition("=")
         if not eq or not key:
             raise argparse.ArgumentTypeError(f"expected key=value in {text!r}, got {item!r}")
+        parsed: object = value
         for convert in (int, float):
             try:
-                value = convert(value)
+                parsed = convert(value)
                 break
             except ValueError:
                 pass
-        options[key.strip().replace("-", "_")] = value
+        options[key.strip().replace("-", "_")] = parsed
     return name.strip(), options
 
 

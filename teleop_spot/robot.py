@@ -25,6 +25,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -106,7 +107,7 @@ class SpotRobot(Robot):
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self.powered = False
-        self.robot = None  # the SDK's robot: one for the backend's life, and one time-sync thread
+        self.robot: Any = None  # the SDK's robot: one for the backend's life, and one time-sync thread
         self.serial = ""
         self.connected = False
         self.lease_holder: SpotLease | None = None

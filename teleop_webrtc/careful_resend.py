@@ -129,6 +129,14 @@ async def _answer_nacks(original, self, packet) -> None:
         hook(newest_age, loss, sent_bps)
 
 
+def take_care(sender, on_nacks, paused) -> None:
+    """Answer `sender`'s NACKs with care, telling `on_nacks(age, loss, sent_bps)` of the
+    first-time ones, and resend nothing while `paused()` (a queue drains)."""
+    sender.careful_resends = True
+    sender.on_nacks = on_nacks
+    sender.resends_paused = paused
+
+
 def resend_with_care() -> None:
     """Every sender answers NACKs through `_answer_nacks` (see the module's docstring)."""
     original = RTCRtpSender._handle_rtcp_packet

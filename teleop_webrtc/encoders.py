@@ -74,11 +74,14 @@ class LowLatencyH264Encoder(H264Encoder):
             self._bitrate = max(h264.MIN_BITRATE, min(int(bitrate), h264.MAX_BITRATE))
 
     def _needs_reopen(self, frame: av.VideoFrame, now: float) -> bool:
-        if frame.width != self.codec.width or frame.height != self.codec.height:
+        codec = self.codec
+        if codec is None or frame.width != codec.width or frame.height != codec.height:
             return True
-        if int(round(self.fps)) != self.codec.framerate:  # the ladder changed the frame rate
+        if int(round(self.fps)) != codec.framerate:  # the ladder changed the frame rate
             return True
-        current = self.codec.bit_rate
+        current = codec.bit_rate
+        if not current:
+            return True
         change = abs(self.target_bitrate - current) / current
         if self.target_bitrate < current * FAST_FALL:
             return True
@@ -188,6 +191,7 @@ def encoder_factory(
     these encoders, each video one timed, around aiortc's own factory `original`."""
 
     def get_encoder(codec):
+        inner: object
         if low_latency and codec.mimeType.lower() == "video/h264":
             inner = LowLatencyH264Encoder(fps, on_access_unit, keyframe_wanted)
         else:

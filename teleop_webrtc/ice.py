@@ -22,6 +22,7 @@ import os
 import stat
 import time
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -177,7 +178,7 @@ def read_file(path: Path) -> dict:
     return data
 
 
-def settings_from(file: Path | None = None, env: dict | None = None, **options) -> IceSettings:
+def settings_from(file: Path | None = None, env: Mapping[str, str] | None = None, **options) -> IceSettings:
     """The file first, then the command line's options (those not None), then credentials
     from the environment (TELEOP_TURN_CREDENTIAL or TELEOP_TURN_SECRET), so none need be
     written on a command line where `ps` would show it."""
@@ -186,6 +187,7 @@ def settings_from(file: Path | None = None, env: dict | None = None, **options) 
         if value not in (None, (), [], False):
             fields[key] = tuple(value) if isinstance(value, list) else value
     env = os.environ if env is None else env
+    assert env is not None
     if env.get("TELEOP_TURN_SECRET") and not fields.get("credential"):
         fields["secret"] = env["TELEOP_TURN_SECRET"]
     elif env.get("TELEOP_TURN_CREDENTIAL") and not fields.get("secret"):

@@ -1,3 +1,5 @@
+# mypy: disable-error-code="operator, attr-defined, misc"
+# (aiortc's jitter buffer keeps its state in loosely typed private attributes.)
 """The receiving side's change to aiortc (the Python client): frames released at their
 marker bit and holes given up in time. Applied through `teleop_webrtc.patches.PATCHES`.
 
@@ -178,4 +180,4 @@ def jitter_buffer(capacity, prefetch=0, is_video=False):
 
 def release_video_frames_on_marker() -> None:
     """Every receiver made from now on buffers video in a `MarkerJitterBuffer`."""
-    receiver.JitterBuffer = jitter_buffer  # type: ignore[assignment]
+    receiver.JitterBuffer = jitter_buffer  # type: ignore[assignment, misc]

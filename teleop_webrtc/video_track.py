@@ -21,7 +21,7 @@ from aiortc import MediaStreamTrack, VideoStreamTrack
 from av import VideoFrame
 
 from teleop_hardware import description as desc
-from teleop_hardware.camera import CameraMount, StereoCamera, StereoFrame
+from teleop_hardware.camera import CameraMount, LensModel, StereoCamera, StereoFrame
 from teleop_webrtc import frame_marker
 
 CLOCK_RATE = 90000
@@ -67,7 +67,7 @@ class FrameSource:
         self.times: collections.OrderedDict[int, FrameTimes] = collections.OrderedDict()
         self._keep = keep
         self.layout: frame_marker.MarkerLayout | None = None
-        self.lens = None
+        self.lens: LensModel | None = None
         self.size: tuple[int, int] | None = None  # width, height of the SBS frame
         self.frames = 0
         camera.add_listener(self._on_frame)
@@ -77,7 +77,7 @@ class FrameSource:
         frame = self.camera.latest()
         if self.lens is None and frame is not None:
             self._prepare(frame)
-        if self.lens is None:
+        if self.lens is None or self.size is None or self.layout is None:
             return {}
         left, right = self.lenses
         return {
@@ -105,12 +105,14 @@ class FrameSource:
         timing = frame.timing
         i420 = cv2.cvtColor(frame.image, cv2.COLOR_RGB2YUV_I420)
         h = frame.image.shape[0]
-        frame_marker.stamp(i420[:h], frame.frame_number, self.layout)
+        layout = self.layout
+        assert layout is not None  # prepared above
+        frame_marker.stamp(i420[:h], frame.frame_number, layout)
         rgb = None
         if self.rgb:
             rgb = frame.image.copy()
             for c in range(3):
-                frame_marker.stamp(rgb[..., c], frame.frame_number, self.layout)
+                frame_marker.stamp(rgb[..., c], frame.frame_number, layout)
         converted = ConvertedFrame(frame.frame_number, frame.capture_time, time.time(), i420, rgb)
         with self._lock:
             self._latest = converted
@@ -248,6 +250,8 @@ class StereoVideoTrack(MediaStreamTrack):
 
     def notify(self) -> None:
         """Called on the camera thread when a new frame is ready."""
+        if self._loop is None:
+            return
         try:
             self._loop.call_soon_threadsafe(self._event.set)
         except RuntimeError:  # the loop has closed: the server is shutting down
@@ -267,7 +271,7 @@ class StereoVideoTrack(MediaStreamTrack):
             wait = self._last_sent + self.min_interval * 0.95 - time.monotonic()
             if wait > 0:  # pacing: a camera faster than the stream's rate
                 await asyncio.sleep(wait)
-                frame = self.source.latest()
+                frame = self.source.latest() or frame
             break
         if self._last_number >= 0:
             self.skipped += max(0, frame.number - self._last_number - 1)
@@ -329,6 +333,7 @@ class PlainAiortcTrack(VideoStreamTrack):
         while frame is None:
             await asyncio.sleep(0.01)
             frame = self.source.latest()
+        assert frame.rgb is not None, "the plain track needs a source that keeps RGB"
         out = VideoFrame.from_ndarray(frame.rgb, format="rgb24")
         out.pts, out.time_base = pts, time_base
         self.rtp_index.sent(frame.number, pts)

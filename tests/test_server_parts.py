@@ -365,14 +365,14 @@ def test_a_server_too_busy_to_read_holds_the_robot_but_does_not_blame_the_operat
             loop.listening()
             if heartbeats:
                 loop.heartbeat("a")
-            loop._tick()
+            loop.tick(time.monotonic())
             time.sleep(0.02)
 
     listen_for(0.1)
     assert loop.live and not loop.deaf and [e["type"] for e in loop.events] == ["operator_back"]
     loop.events.clear()
     time.sleep(0.25)  # the network thread stalls: nothing read, heartbeats wait in the socket
-    loop._tick()
+    loop.tick(time.monotonic())
     assert loop.deaf and loop.stalls == 1 and loop.base_source == "none"
     assert loop.live and list(loop.events) == []  # held, but the operator's link is not called lost
     assert loop.pauses == 1, "a pause (counted once however long), not a hold"
@@ -400,18 +400,18 @@ def test_samples_dropped_as_late_are_given_as_the_reason_the_arm_does_not_move()
 
     loop.listening()
     assert offer(1, 0.0) is None  # the fastest delivery sets the clock
-    loop._tick()
+    loop.tick(time.monotonic())
     time.sleep(0.7)
     for seq in range(2, 12):
         loop.listening()
         assert offer(seq, 600.0) == "late"
-        loop._tick()
+        loop.tick(time.monotonic())
         time.sleep(0.01)
     assert loop.live and not loop.engaged
     assert loop.hold_reason == LATE_SAMPLES
     assert offer(20, 10.0) is None  # on time again: nothing to explain
     loop.listening()
-    loop._tick()
+    loop.tick(time.monotonic())
     assert loop.hold_reason is None
 
 

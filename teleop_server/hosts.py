@@ -1,0 +1,113 @@
+"""What each part the runtime lends itself to may read and call of it, one protocol a
+part: a part names its host's protocol, never the runtime, so that what it reaches is
+written down, checked by mypy, and the runtime (which makes the parts) is imported by
+none of them. Each attribute is read-only here; the runtime alone changes them."""
+
+from __future__ import annotations
+
+import asyncio
+from typing import TYPE_CHECKING, Protocol
+
+if TYPE_CHECKING:
+    from teleop_hardware.audio import Speaker
+    from teleop_hardware.camera import StereoCamera
+    from teleop_hardware.robot import Robot
+    from teleop_server.autonomy_link import AutonomyLink
+    from teleop_server.config import ServerConfig
+    from teleop_server.control_loop import ControlLoop
+    from teleop_server.estop import EStopLatch
+    from teleop_server.mission_record import MissionRecord
+    from teleop_server.operators import ControlArbiter
+    from teleop_server.peer_session import PeerSession
+    from teleop_webrtc.audio import MicrophoneTap
+    from teleop_webrtc.video_track import FrameSource
+
+
+class Broadcaster(Protocol):
+    """Tells every connected page and console of an event."""
+
+    def broadcast(self, event: dict) -> None: ...
+
+
+class AutonomyHost(Broadcaster, Protocol):
+    """What the autonomy's link needs: to hand the commands over and stop what runs."""
+
+    @property
+    def robot(self) -> Robot: ...
+    @property
+    def control(self) -> ControlLoop: ...
+    @property
+    def arbiter(self) -> ControlArbiter: ...
+
+    def stop_robot_behaviour(self, why: str) -> None: ...
+
+
+class SessionHost(Broadcaster, Protocol):
+    """What a page's session needs of the stack that hosts it."""
+
+    @property
+    def config(self) -> ServerConfig: ...
+    @property
+    def control(self) -> ControlLoop: ...
+    @property
+    def frames(self) -> FrameSource: ...
+    @property
+    def low_latency(self) -> bool: ...
+    @property
+    def loop(self) -> asyncio.AbstractEventLoop | None: ...
+    @property
+    def audio(self) -> MicrophoneTap | None: ...
+    @property
+    def speaker(self) -> Speaker | None: ...
+    @property
+    def record(self) -> MissionRecord | None: ...
+
+    def join(self, session: PeerSession) -> bool: ...
+    def leave(self, session: PeerSession) -> None: ...
+    def take_control(self, client_id: str) -> None: ...
+    def release_control(self, client_id: str) -> None: ...
+    def authority_message(self, session: PeerSession, kind: str, body: dict) -> None: ...
+    def telemetry(self, session: PeerSession | None = None) -> dict: ...
+    def preview(self, max_age: float = 0.005) -> dict: ...
+
+
+class _Watched(Broadcaster, Protocol):
+    """What the console and the record both read: the robot, who commands, the stops."""
+
+    @property
+    def robot(self) -> Robot: ...
+    @property
+    def control(self) -> ControlLoop: ...
+    @property
+    def arbiter(self) -> ControlArbiter: ...
+    @property
+    def authority(self) -> AutonomyLink | None: ...
+    @property
+    def estops(self) -> EStopLatch: ...
+    @property
+    def sessions(self) -> dict[str, PeerSession]: ...
+
+
+class ConsoleHost(_Watched, Protocol):
+    """What the supervisor's console reads and may do."""
+
+    @property
+    def camera(self) -> StereoCamera: ...
+    @property
+    def faults(self) -> dict[str, str]: ...
+    @property
+    def record(self) -> MissionRecord | None: ...
+
+    def estop(self, endpoint: str, by: str, reason: str) -> None: ...
+    def reset_estop(self, endpoint: str, by: str, confirm, supervisor: bool = False) -> None: ...
+
+
+class RecordHost(_Watched, Protocol):
+    """What the mission record samples."""
+
+    @property
+    def config(self) -> ServerConfig: ...
+    @property
+    def frames(self) -> FrameSource: ...
+    @property
+    def loop(self) -> asyncio.AbstractEventLoop | None: ...
