@@ -4,7 +4,6 @@ client arbitration, clock mapping, the link watchdog."""
 import json
 import math
 import ssl
-import time
 
 import av
 import numpy as np
@@ -12,6 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from teleop_core.clock import ManualClock
 from teleop_server import messages
 from teleop_server.certs import ensure_certificate
 from teleop_server.config import ControlSettings
@@ -356,23 +356,23 @@ def test_clock_mapper_keeps_spacing_and_measures_lateness():
 def test_a_server_too_busy_to_read_holds_the_robot_but_does_not_blame_the_operator():
     from sim.robot import SimRobot
 
-    loop = ControlLoop(SimRobot(), settings=ControlSettings(heartbeat_timeout=0.1))
+    clock = ManualClock()
+    loop = ControlLoop(SimRobot(), settings=ControlSettings(heartbeat_timeout=0.1), clock=clock)
     loop.set_holder("a")
 
     def listen_for(seconds, heartbeats=True):
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
+        for _ in range(round(seconds / 0.02)):
             loop.listening()
             if heartbeats:
                 loop.heartbeat("a")
-            loop.tick(time.monotonic())
-            time.sleep(0.02)
+            loop.tick(clock.monotonic())
+            clock.advance(0.02)
 
     listen_for(0.1)
     assert loop.live and not loop.deaf and [e["type"] for e in loop.events] == ["operator_back"]
     loop.events.clear()
-    time.sleep(0.25)  # the network thread stalls: nothing read, heartbeats wait in the socket
-    loop.tick(time.monotonic())
+    clock.advance(0.25)  # the network thread stalls: nothing read, heartbeats wait in the socket
+    loop.tick(clock.monotonic())
     assert loop.deaf and loop.stalls == 1 and loop.base_source == "none"
     assert loop.live and list(loop.events) == []  # held, but the operator's link is not called lost
     assert loop.pauses == 1, "a pause (counted once however long), not a hold"
@@ -380,8 +380,9 @@ def test_a_server_too_busy_to_read_holds_the_robot_but_does_not_blame_the_operat
     assert loop.live and not loop.deaf and list(loop.events) == []
     listen_for(0.25, heartbeats=False)  # now the page itself goes quiet while the server listens
     assert not loop.live and [e["type"] for e in loop.events] == ["operator_lost"]
+    assert 0.1 < loop.events[0]["silent_for"] <= 0.1 + 0.02 + 1e-9  # the timeout and a tick
     assert loop.pauses == 1, "a lost operator is held, not paused"
-    listen_for(0.05)
+    listen_for(0.04)
     assert loop.live and [e["type"] for e in loop.events] == ["operator_lost", "operator_back"]
 
 
@@ -391,27 +392,29 @@ def test_samples_dropped_as_late_are_given_as_the_reason_the_arm_does_not_move()
     from sim.robot import SimRobot
     from teleop_server.control_loop import LATE_SAMPLES
 
-    loop = ControlLoop(SimRobot(), settings=ControlSettings(heartbeat_timeout=5.0, arm_sample_timeout=0.1))
+    clock = ManualClock()
+    settings = ControlSettings(heartbeat_timeout=5.0, arm_sample_timeout=0.1)
+    loop = ControlLoop(SimRobot(), settings=settings, clock=clock)
     loop.set_holder("a")
 
     def offer(seq: int, delay_ms: float) -> str | None:
         # a sample that took `delay_ms` to arrive
-        return loop.submit("a", messages.parse_pose(_pose(seq=seq, t=time.time() * 1e3 - delay_ms)))
+        return loop.submit("a", messages.parse_pose(_pose(seq=seq, t=clock.time() * 1e3 - delay_ms)))
 
     loop.listening()
     assert offer(1, 0.0) is None  # the fastest delivery sets the clock
-    loop.tick(time.monotonic())
-    time.sleep(0.7)
+    loop.tick(clock.monotonic())
+    clock.advance(0.7)
     for seq in range(2, 12):
         loop.listening()
         assert offer(seq, 600.0) == "late"
-        loop.tick(time.monotonic())
-        time.sleep(0.01)
+        loop.tick(clock.monotonic())
+        clock.advance(0.01)
     assert loop.live and not loop.engaged
     assert loop.hold_reason == LATE_SAMPLES
     assert offer(20, 10.0) is None  # on time again: nothing to explain
     loop.listening()
-    loop.tick(time.monotonic())
+    loop.tick(clock.monotonic())
     assert loop.hold_reason is None
 
 
@@ -421,20 +424,23 @@ def test_a_late_sample_that_shows_the_grip_released_after_a_hold_makes_the_next_
     A release made before the hold does not count, and a grip held all along never does."""
     from sim.robot import SimRobot
 
-    loop = ControlLoop(SimRobot(), settings=ControlSettings(heartbeat_timeout=5.0, max_sample_lateness=0.2))
+    clock = ManualClock()
+    settings = ControlSettings(heartbeat_timeout=5.0, max_sample_lateness=0.2)
+    loop = ControlLoop(SimRobot(), settings=settings, clock=clock)
     loop.set_holder("a")
     arm = loop.arm
 
     def offer(seq: int, delay_ms: float, grip: float, made_ms: float | None = None) -> str | None:
         right = {"p": [0.1, 1.2, -0.4], "q": [0, 0, 0, 1], "grip": grip, "trigger": 0.0, "buttons": [], "axes": []}
-        made = made_ms if made_ms is not None else time.time() * 1e3 - delay_ms
+        made = made_ms if made_ms is not None else clock.time() * 1e3 - delay_ms
         return loop.submit("a", messages.parse_pose(_pose(seq=seq, t=made, hands={"right": right})))
 
     loop.listening()
     assert offer(1, 0.0, grip=1.0) is None  # the fastest delivery sets the clock
     assert arm.needs_release  # a start is a hold
-    before_hold = time.time() * 1e3
-    time.sleep(0.05)
+    clock.advance(0.01)
+    before_hold = clock.time() * 1e3
+    clock.advance(0.05)
     loop.estop(True)  # a hold
     loop.estop(False)
     assert arm.needs_release
@@ -442,9 +448,9 @@ def test_a_late_sample_that_shows_the_grip_released_after_a_hold_makes_the_next_
     assert offer(2, 0.0, grip=0.0, made_ms=before_hold) in ("late", None)
     assert arm.needs_release
     # Held all along, late: nothing.
-    time.sleep(0.7)
+    clock.advance(0.7)
     assert offer(3, 600.0, grip=1.0) == "late" and arm.needs_release
     # Released after the hold, but late: the next press is a fresh one.
-    time.sleep(0.7)
+    clock.advance(0.7)
     assert offer(4, 600.0, grip=0.0) == "late"
     assert not arm.needs_release
