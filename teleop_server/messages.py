@@ -92,7 +92,8 @@ class ControlMessage:
     body: dict
 
 
-def _decode(raw, limit: int) -> dict:
+def decode(raw, limit: int) -> dict:
+    """The wire's bytes or text as a JSON object, at most `limit` bytes, decoded once."""
     if isinstance(raw, bytes):
         if len(raw) > limit:
             raise MessageError("too large")
@@ -173,7 +174,12 @@ def _hand(x, what: str) -> HandInput:
 
 
 def parse_pose(raw) -> PoseMessage:
-    msg = _decode(raw, MAX_POSE_BYTES)
+    """A pose message from the wire (bytes or text)."""
+    return pose_from(decode(raw, MAX_POSE_BYTES))
+
+
+def pose_from(msg: dict) -> PoseMessage:
+    """A decoded message checked as a pose."""
     if msg.get("type") != "pose":
         raise MessageError(NOT_A_POSE)
     seq = msg.get("seq")
@@ -191,59 +197,96 @@ def parse_pose(raw) -> PoseMessage:
 
 
 def parse_control(raw) -> ControlMessage:
-    msg = _decode(raw, MAX_CONTROL_BYTES)
+    """A control message from the wire (bytes or text)."""
+    return control_from(decode(raw, MAX_CONTROL_BYTES))
+
+
+def control_from(msg: dict) -> ControlMessage:
+    """A decoded message checked as a control message of a known type."""
     kind = msg.get("type")
     if not isinstance(kind, str) or kind not in CONTROL_TYPES:
         raise MessageError("unknown message type")
     if "t" in msg:
         _number(msg["t"], "t", 0.0, 1e14)
-    if kind == "frames":
-        items = msg.get("items")
-        if not isinstance(items, list) or len(items) > 256:
-            raise MessageError("frames.items must be a list of at most 256 reports")
-        for it in items:
-            if not isinstance(it, list) or len(it) not in (3, 6, 7):
-                raise MessageError(
-                    "a frame report is [marker, presented_ms, decoded_ms] "
-                    "(+ [received_ms, processing_ms, presentation_ms] (+ [rtp_timestamp]))"
-                )
-            _number(it[0], "marker", 0, 2**20)
-            _number(it[1], "presented", 0.0, 1e14)
-            _number(it[2], "decoded", 0.0, 1e14)
-            if len(it) == 6:
-                _number(it[3], "received", 0.0, 1e14)
-                _number(it[4], "processing", 0.0, 1e4)
-                _number(it[5], "presentation", 0.0, 1e14)
-            if len(it) == 7:
-                _number(it[6], "rtp_timestamp", 0, 2**32 - 1)
-    elif kind == "release_to_autonomy":
-        _number(msg.get("level"), "level", 1, 3)
-    elif kind == "handover_answer":
-        if msg.get("answer") not in ("accept", "decline"):
-            raise MessageError("answer must be accept or decline")
-        if not isinstance(msg.get("request"), str) or len(msg["request"]) > 64:
-            raise MessageError("request must be an id")
-    elif kind == "ping":
-        ping_id = msg.get("id")
-        if ping_id is not None and not (
-            (isinstance(ping_id, int) and not isinstance(ping_id, bool) and 0 <= ping_id < 2**53)
-            or (isinstance(ping_id, str) and len(ping_id) <= 64)
-        ):
-            raise MessageError("ping id must be a small number or a short string")
-    elif kind == "reset":
-        if not isinstance(msg.get("confirm"), str) or len(msg["confirm"]) > 16:
-            raise MessageError('reset needs its confirmation ("confirm": "reset")')
-    elif kind == "power":
-        if not isinstance(msg.get("on"), bool):
-            raise MessageError('power needs "on": true or false')
-    elif kind == "lease":
-        owner = msg.get("from")
-        if owner is not None and (not isinstance(owner, str) or not 0 < len(owner) <= 128):
-            raise MessageError('lease needs "from": the holder the operator was shown (a name), or null when free')
-    elif kind == "select_job":
-        if not isinstance(msg.get("job"), str) or len(msg["job"]) > 128:
-            raise MessageError("job must be an id")
+    check = _CHECKS.get(kind)
+    if check is not None:
+        check(msg)
     return ControlMessage(kind, msg)
+
+
+def _check_frames(msg: dict) -> None:
+    items = msg.get("items")
+    if not isinstance(items, list) or len(items) > 256:
+        raise MessageError("frames.items must be a list of at most 256 reports")
+    for it in items:
+        if not isinstance(it, list) or len(it) not in (3, 6, 7):
+            raise MessageError(
+                "a frame report is [marker, presented_ms, decoded_ms] "
+                "(+ [received_ms, processing_ms, presentation_ms] (+ [rtp_timestamp]))"
+            )
+        _number(it[0], "marker", 0, 2**20)
+        _number(it[1], "presented", 0.0, 1e14)
+        _number(it[2], "decoded", 0.0, 1e14)
+        if len(it) == 6:
+            _number(it[3], "received", 0.0, 1e14)
+            _number(it[4], "processing", 0.0, 1e4)
+            _number(it[5], "presentation", 0.0, 1e14)
+        if len(it) == 7:
+            _number(it[6], "rtp_timestamp", 0, 2**32 - 1)
+
+
+def _check_release(msg: dict) -> None:
+    _number(msg.get("level"), "level", 1, 3)
+
+
+def _check_answer(msg: dict) -> None:
+    if msg.get("answer") not in ("accept", "decline"):
+        raise MessageError("answer must be accept or decline")
+    if not isinstance(msg.get("request"), str) or len(msg["request"]) > 64:
+        raise MessageError("request must be an id")
+
+
+def _check_ping(msg: dict) -> None:
+    ping_id = msg.get("id")
+    if ping_id is not None and not (
+        (isinstance(ping_id, int) and not isinstance(ping_id, bool) and 0 <= ping_id < 2**53)
+        or (isinstance(ping_id, str) and len(ping_id) <= 64)
+    ):
+        raise MessageError("ping id must be a small number or a short string")
+
+
+def _check_reset(msg: dict) -> None:
+    if not isinstance(msg.get("confirm"), str) or len(msg["confirm"]) > 16:
+        raise MessageError('reset needs its confirmation ("confirm": "reset")')
+
+
+def _check_power(msg: dict) -> None:
+    if not isinstance(msg.get("on"), bool):
+        raise MessageError('power needs "on": true or false')
+
+
+def _check_lease(msg: dict) -> None:
+    owner = msg.get("from")
+    if owner is not None and (not isinstance(owner, str) or not 0 < len(owner) <= 128):
+        raise MessageError('lease needs "from": the holder the operator was shown (a name), or null when free')
+
+
+def _check_job(msg: dict) -> None:
+    if not isinstance(msg.get("job"), str) or len(msg["job"]) > 128:
+        raise MessageError("job must be an id")
+
+
+#: What each control message's type must carry besides its type (and `t`).
+_CHECKS = {
+    "frames": _check_frames,
+    "release_to_autonomy": _check_release,
+    "handover_answer": _check_answer,
+    "ping": _check_ping,
+    "reset": _check_reset,
+    "power": _check_power,
+    "lease": _check_lease,
+    "select_job": _check_job,
+}
 
 
 def json_safe(x):

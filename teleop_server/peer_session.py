@@ -20,14 +20,17 @@ from teleop_core.stats import percentiles
 from teleop_hardware import description as desc
 from teleop_server.hosts import SessionHost
 from teleop_server.messages import (
-    NOT_A_POSE,
+    MAX_POSE_BYTES,
     UNRELIABLE_TYPES,
+    ControlMessage,
     MessageError,
     RateLimit,
     Rejections,
+    control_from,
+    decode,
     dumps,
     parse_control,
-    parse_pose,
+    pose_from,
 )
 from teleop_server.operators import Client
 from teleop_webrtc import careful_resend, frame_marker, ice, sctp_link, transport_cc
@@ -194,18 +197,21 @@ class PeerSession:
             await self.close()
 
     def _on_pose(self, raw) -> None:
+        """The pose channel (unreliable): poses, and the frequent messages the next one
+        replaces (heartbeats, frame reports); each decoded once and dispatched on its type."""
         arrival = time.time()
         self.last_seen = time.monotonic()
         if not self._pose_limit.allow():
             self.rejected.add("pose rate")
             return
         try:
-            msg = parse_pose(raw)
+            data = decode(raw, MAX_POSE_BYTES)
+            if data.get("type") != "pose":
+                self._on_unreliable(control_from(data))
+                return
+            msg = pose_from(data)
         except MessageError as e:
-            if str(e) == NOT_A_POSE:  # a heartbeat or frame report, sent unreliably too
-                self._on_unreliable(raw)
-            else:
-                self.rejected.add(f"pose: {e}")
+            self.rejected.add(f"pose: {e}")
             return
         self.received["pose"] += 1
         self.pose_oneway.append(arrival * 1e3 - msg.t)
@@ -216,12 +222,7 @@ class PeerSession:
         if record is not None:  # after the control loop has it
             record.pose(self, msg)
 
-    def _on_unreliable(self, raw) -> None:
-        try:
-            msg = parse_control(raw)
-        except MessageError as e:
-            self.rejected.add(f"pose: {e}")
-            return
+    def _on_unreliable(self, msg: ControlMessage) -> None:
         if msg.type not in UNRELIABLE_TYPES and msg.type != "estop":
             # A command must come reliably; a stop is never refused for the way it came.
             self.rejected.add(f"pose: {msg.type} belongs on the control channel")
