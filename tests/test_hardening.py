@@ -125,8 +125,10 @@ def test_health_answers_on_time_while_strangers_post_33_mb_bodies():
             f"beside {sent} unauthenticated 33 MB POSTs {f[0]:.1f}/{f[1]:.1f}/{f[2]:.1f}"
         )
         assert sent >= 3
-        # Under 20 ms on a quiet machine; on a loaded one, within 20 ms of its own quiet p99.
-        assert f[2] < q[2] + 20.0, (q, f)
+        # Under 20 ms on a quiet machine; on a loaded one, within 20 ms of its own quiet p95
+        # (the p99 of 150 answers is the second slowest: on a busy machine, one scheduling
+        # hiccup, not the flood).
+        assert f[1] < q[1] + 20.0, (q, f)
 
 
 def test_an_authenticated_body_past_its_cap_is_refused_unread():

@@ -165,8 +165,13 @@ def test_controller_motion_with_grip_moves_the_tool_by_the_same_amount(server):
         steps = np.linspace(0, 1, 60)[:, None]
         path = HAND0 + steps * np.array([0.12, 0.0, -0.08])
         await stream_hand(c, path)
-        await stream_hand(c, [path[-1]] * 60)  # hold still while the arm settles
+        # Hold still until the arm has settled (longer on a busy machine, at most 5 s).
         end = robot.tool_position()
+        for _ in range(30):
+            await stream_hand(c, [path[-1]] * 10)
+            end, before = robot.tool_position(), end
+            if np.linalg.norm(end - before) < 0.0005:
+                break
         # Release the grip and move the hand back: the arm stays.
         await stream_hand(c, [HAND0] * 30, grip=0.0)
         after_release = robot.tool_position()
