@@ -7,7 +7,6 @@ started and stopped here, in order, so Ctrl-C leaves the robot stopped.
 from __future__ import annotations
 
 import asyncio
-import dataclasses
 import logging
 import sys
 import time
@@ -17,13 +16,14 @@ from teleop_hardware.camera import StereoCamera
 from teleop_hardware.input_device import InputDevice
 from teleop_hardware.robot import Robot
 from teleop_server.arm_preview import ArmPreview
+from teleop_server.assembly import configure_transport, make_audio, make_camera, make_inputs, make_robot
 from teleop_server.config import ServerConfig
 from teleop_server.console import ConsoleHub
 from teleop_server.control_loop import ControlLoop
 from teleop_server.estop import EStopLatch, ResetRefused
 from teleop_server.operators import ControlArbiter
 from teleop_server.peer_session import PeerSession
-from teleop_webrtc.patches import PATCHES, BitrateLimits, SenderSettings
+from teleop_webrtc.patches import PATCHES
 from teleop_webrtc.video_track import FrameSource
 
 log = logging.getLogger(__name__)
@@ -46,42 +46,6 @@ class SessionLimit(Exception):
     """Too many sessions (or too many not yet connected): the caller answers 429."""
 
 
-def make_robot(config: ServerConfig) -> Robot:
-    """The configured robot backend (`--robot`), from the registry."""
-    return registry.create(registry.ROBOT, config.robot, config.robot_options)
-
-
-def make_camera(config: ServerConfig, robot: Robot) -> StereoCamera:
-    """The configured camera backend (`--camera`); the stream's eye size and rate are
-    what it is asked for, where it takes them."""
-    cls = registry.load(registry.CAMERA, config.camera)
-    fields = {f.name for f in dataclasses.fields(cls.Config)}
-    asked = {"eye_size": config.video.eye_size, "fps": config.video.fps}
-    options = {k: v for k, v in asked.items() if k in fields} | dict(config.camera_options)
-    return registry.create(registry.CAMERA, config.camera, options, robot=robot)
-
-
-def make_audio(kind: str, name: str, options: dict, robot: Robot):
-    """The robot's microphone or speaker, or None when it cannot be had: audio is
-    reported missing, never fatal to the server."""
-    try:
-        return registry.create(kind, name, options, robot=robot)
-    except Exception as e:
-        log.error("no %s: %s: %s (the rest runs without it)", kind, type(e).__name__, e)
-        return None
-
-
-def make_inputs(config: ServerConfig) -> list[InputDevice]:
-    """The configured base devices (`--pedal`, `--input`), in priority order."""
-    devices = []
-    for name, options in config.inputs:
-        cls = registry.load(registry.INPUT, name)
-        if any(f.name == "mapping" for f in dataclasses.fields(cls.Config)):
-            options = {"mapping": config.control.mapping} | dict(options)
-        devices.append(registry.create(registry.INPUT, name, options))
-    return devices
-
-
 def _log_failure(future, what: str) -> None:
     if future.exception() is not None:
         log.error("%s failed: %s", what, future.exception())
@@ -90,29 +54,6 @@ def _log_failure(future, what: str) -> None:
 def _tell_failure(task: asyncio.Future, session: PeerSession, what: str) -> None:
     if not task.cancelled() and task.exception() is not None:
         session.send({"type": "error", "message": f"{what}: {task.exception()}"})
-
-
-def configure_transport(config: ServerConfig) -> bool:
-    """The transport's changes for this server's settings; True for the low-latency pipeline."""
-    v = config.video
-    low_latency = v.pipeline == "low-latency"
-    bitrates = (  # the baseline keeps aiortc's own
-        (
-            ("h264", BitrateLimits(v.bitrate_start, v.bitrate_min, v.bitrate_max)),
-            ("vp8", BitrateLimits(min(v.bitrate_start, 1_500_000), min(v.bitrate_min, 250_000), v.bitrate_max)),
-        )
-        if low_latency
-        else ()
-    )
-    PATCHES.for_sender(
-        SenderSettings(
-            loopback_ice=config.loopback_ice,
-            zero_playout_delay=low_latency and v.playout_delay == "zero",
-            transport_feedback=low_latency and v.transport_feedback,
-            bitrates=bitrates,
-        )
-    )
-    return low_latency
 
 
 class TeleopRuntime:

@@ -16,13 +16,16 @@ candidates, the encoders' bitrates and a zero playout delay. Applied through
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import aioice.ice
 from aiortc import rtp
 from aiortc.codecs import HEADER_EXTENSIONS, h264, vpx
 from aiortc.rtcdtlstransport import RTCCertificate
 from aiortc.rtcrtpparameters import RTCRtpHeaderExtensionParameters
 
-from teleop_webrtc.patches import BitrateLimits
+if TYPE_CHECKING:
+    from teleop_webrtc.patches import BitrateLimits
 
 DTLS1_2_VERSION = 0xFEFD
 PLAYOUT_DELAY_URI = "http://www.webrtc.org/experiments/rtp-hdrext/playout-delay"

@@ -15,7 +15,7 @@ from sim.microphone import WALL_LOSS, SimMicrophone
 from sim.robot import SimRobot
 from teleop_clients.browser_operator import BrowserOperator, available
 from teleop_hardware.audio import CHUNK, SAMPLE_RATE, Microphone, dominant_frequency, level_db
-from teleop_server.runtime import make_audio
+from teleop_server.assembly import make_audio
 from teleop_server.serve import ServerThread
 from teleop_webrtc.audio import MicrophoneTap
 
