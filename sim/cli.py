@@ -88,7 +88,7 @@ def _pose(text: str) -> tuple[float, float, float]:
 def _cmd_spot_api(args) -> int:
     import os
 
-    from sim.spot_api import SpotApiServer
+    from sim.spot_api.server import SpotApiServer
     from teleop_core.parent_watch import watch_parent
 
     server = SpotApiServer(

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.spot_api_process import SpotApiProcess
+from sim.spot_api.process import SpotApiProcess
 from teleop_core.stats import percentiles
 
 HAND0 = np.array([0.2, 1.2, -0.4])

@@ -13,7 +13,7 @@ import secrets
 from pathlib import Path
 
 from sim.lab_view import RemoteLabView
-from sim.spot_api_process import SpotApiProcess
+from sim.spot_api.process import SpotApiProcess
 from teleop_spot.robot import SpotConfig, SpotRobot
 
 

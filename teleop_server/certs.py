@@ -9,18 +9,15 @@ page is reached over USB through `adb reverse` at https://localhost.
 from __future__ import annotations
 
 import datetime
-import ipaddress
 import json
 import socket
 from pathlib import Path
 
 import ifaddr
 from cryptography import x509
-from cryptography.hazmat.primitives import hashes, serialization
-from cryptography.hazmat.primitives.asymmetric import ec
-from cryptography.x509.oid import NameOID
 
-from teleop_core.private_files import write_private
+from teleop_core import certificates
+from teleop_core.certificates import fingerprint
 
 VALID_DAYS = 825  # the longest validity Apple/Android browsers accept for a leaf
 
@@ -48,34 +45,14 @@ def ensure_certificate(directory: Path, addresses: list[str] | None = None) -> t
             cert = x509.load_pem_x509_certificate(cert_path.read_bytes())
             if cert.not_valid_after_utc > datetime.datetime.now(datetime.UTC) + datetime.timedelta(days=1):
                 return cert_path, key_path, fingerprint(cert)
-    key = ec.generate_private_key(ec.SECP256R1())
-    subject = x509.Name(
-        [
-            x509.NameAttribute(NameOID.COMMON_NAME, "Spot teleop"),
-            x509.NameAttribute(NameOID.ORGANIZATION_NAME, "Spot immersive teleoperation"),
-        ]
+    key = certificates.new_key()
+    cert = certificates.issue(
+        certificates.name("Spot teleop", "Spot immersive teleoperation"),
+        key,
+        VALID_DAYS,
+        sans=certificates.alt_names(dns, addresses),
+        server_auth=True,
     )
-    now = datetime.datetime.now(datetime.UTC)
-    san = [x509.DNSName(d) for d in dns] + [x509.IPAddress(ipaddress.ip_address(a)) for a in addresses]
-    cert = (
-        x509.CertificateBuilder()
-        .subject_name(subject)
-        .issuer_name(subject)
-        .public_key(key.public_key())
-        .serial_number(x509.random_serial_number())
-        .not_valid_before(now - datetime.timedelta(minutes=5))
-        .not_valid_after(now + datetime.timedelta(days=VALID_DAYS))
-        .add_extension(x509.SubjectAlternativeName(san), critical=False)
-        .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
-        .add_extension(x509.ExtendedKeyUsage([x509.oid.ExtendedKeyUsageOID.SERVER_AUTH]), critical=False)
-        .sign(key, hashes.SHA256())
-    )
-    pem = key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption())
-    write_private(key_path, pem)
-    cert_path.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
+    certificates.write_pem(cert, cert_path, key, key_path)
     names_path.write_text(json.dumps(names))
     return cert_path, key_path, fingerprint(cert)
-
-
-def fingerprint(cert: x509.Certificate) -> str:
-    return ":".join(f"{b:02X}" for b in cert.fingerprint(hashes.SHA256()))

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from sim.lab_view import RemoteLabView, key_path
-from sim.spot_api_process import SpotApiProcess
+from sim.spot_api.process import SpotApiProcess
 
 
 def test_the_lab_view_answers_from_the_sim_process_and_refuses_what_it_does_not_know():
@@ -73,7 +73,7 @@ def test_the_sim_process_stops_when_what_started_it_is_killed(tmp_path):
             "-c",
             "import sys, time\n"
             "from pathlib import Path\n"
-            "from sim.spot_api_process import SpotApiProcess\n"
+            "from sim.spot_api.process import SpotApiProcess\n"
             f"api = SpotApiProcess(Path({str(work)!r}), {{'SPOT_USERNAME': 'u', 'SPOT_PASSWORD': 'p'}})\n"
             "print(api.proc.pid, flush=True)\n"
             "time.sleep(300)\n",

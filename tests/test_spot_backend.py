@@ -265,7 +265,7 @@ def test_the_door_behaviour_opens_a_door_through_the_spot_api(tmp_path):
     import math
 
     from sim.lab_view import RemoteLabView
-    from sim.spot_api_process import SpotApiProcess
+    from sim.spot_api.process import SpotApiProcess
 
     creds = {"SPOT_USERNAME": "officer", "SPOT_PASSWORD": "s3cret"}
     work = Path(tempfile.mkdtemp(prefix="teleop-door-"))

@@ -206,7 +206,7 @@ def angle_between(a, b) -> float:
 
 def test_the_door_behaviour_is_not_pre_empted_and_a_take_over_stops_it_first():
     from sim.lab_view import RemoteLabView
-    from sim.spot_api_process import SpotApiProcess
+    from sim.spot_api.process import SpotApiProcess
 
     creds = {"SPOT_USERNAME": "officer", "SPOT_PASSWORD": "s3cret"}
     work = Path(tempfile.mkdtemp(prefix="teleop-door-"))
@@ -257,13 +257,13 @@ def test_the_door_behaviour_is_not_pre_empted_and_a_take_over_stops_it_first():
 
 
 def _start_in_process(tmp_path, **kw):
-    from sim.spot_api import SpotApiServer
+    from sim.spot_api.server import SpotApiServer
 
     return SpotApiServer(tls_folder=tmp_path / "tls", username="officer", password="s3cret", **kw).start()
 
 
 def test_a_certificate_from_another_ca_or_for_another_name_is_named_as_such(tmp_path):
-    from sim.spot_api_tls import make_tls
+    from sim.spot_api.tls import make_tls
 
     other_ca = make_tls(tmp_path / "other")[0]
     make_tls(tmp_path / "wrong-name", names=("robot.example.org",))
@@ -275,7 +275,7 @@ def test_a_certificate_from_another_ca_or_for_another_name_is_named_as_such(tmp_
         assert "--robot-option ca=" in str(e.value) and str(other_ca) in str(e.value)
     finally:
         api.stop()
-    from sim.spot_api import SpotApiServer
+    from sim.spot_api.server import SpotApiServer
 
     api = SpotApiServer(tls_folder=tmp_path / "wrong-name", username="officer", password="s3cret").start()
     try:
