@@ -59,32 +59,45 @@ def make_router(reader_dependency, sgraph_dependency) -> APIRouter:
     def writer(rt=Depends(sgraph_dependency)):
         return _link(rt)
 
+    _authority_routes(router, link, writer)
+    _graph_routes(router, link, writer)
+    return router
+
+
+def _authority_event(a, ev: AuthorityEvent) -> dict:
+    """An autonomy's event on the authority, as the external system may send it."""
+    if ev.event not in EXTERNAL_EVENTS:
+        known = ev.event in EVENTS
+        raise HTTPException(
+            403 if known else 422,
+            f"{ev.event!r} is not an autonomy's to send; it may send {', '.join(EXTERNAL_EVENTS)}"
+            if known
+            else f"unknown event {ev.event!r}; one of {', '.join(EXTERNAL_EVENTS)}",
+        )
+    try:
+        if ev.event == "request_teleop":
+            t = a.handover.request_teleop(
+                str(ev.args.get("reason", ""))[:200], ev.args.get("object"), ev.args.get("node"), EXTERNAL_SOURCE
+            )
+        elif ev.event == "start_autonomy":
+            t = a.handover.event("start_autonomy", EXTERNAL_SOURCE, level=ev.args.get("level", 1), released=True)
+        else:
+            t = a.handover.event(ev.event, EXTERNAL_SOURCE)
+    except (TypeError, ValueError) as e:
+        raise HTTPException(422, str(e)) from None
+    return {"accepted": t.accepted, "reason": t.reason, "state": t.after.to_dict()}
+
+
+def _authority_routes(router: APIRouter, link, writer) -> None:
+    """Who commands, the autonomy's events, and the timeline."""
+
     @router.get("/authority")
     async def authority(a=Depends(link)):
         return a.snapshot()
 
     @router.post("/authority/events")
     async def authority_event(ev: AuthorityEvent, a=Depends(writer)):
-        if ev.event not in EXTERNAL_EVENTS:
-            known = ev.event in EVENTS
-            raise HTTPException(
-                403 if known else 422,
-                f"{ev.event!r} is not an autonomy's to send; it may send {', '.join(EXTERNAL_EVENTS)}"
-                if known
-                else f"unknown event {ev.event!r}; one of {', '.join(EXTERNAL_EVENTS)}",
-            )
-        try:
-            if ev.event == "request_teleop":
-                t = a.handover.request_teleop(
-                    str(ev.args.get("reason", ""))[:200], ev.args.get("object"), ev.args.get("node"), EXTERNAL_SOURCE
-                )
-            elif ev.event == "start_autonomy":
-                t = a.handover.event("start_autonomy", EXTERNAL_SOURCE, level=ev.args.get("level", 1), released=True)
-            else:
-                t = a.handover.event(ev.event, EXTERNAL_SOURCE)
-        except (TypeError, ValueError) as e:
-            raise HTTPException(422, str(e)) from None
-        return {"accepted": t.accepted, "reason": t.reason, "state": t.after.to_dict()}
+        return _authority_event(a, ev)
 
     @router.get("/timeline")
     async def timeline(since: int = 0, wait: float = 0.0, limit: int = MAX_TIMELINE_PAGE, a=Depends(link)):
@@ -97,6 +110,10 @@ def make_router(reader_dependency, sgraph_dependency) -> APIRouter:
             await asyncio.sleep(0.05)
         first, entries = tl.page(since, limit)
         return {"first": first, "next": first + len(entries), "entries": entries}
+
+
+def _graph_routes(router: APIRouter, link, writer) -> None:
+    """The external system's graph, whole and as changes, and the jobs consoles chose for it."""
 
     def ingest_of(a):
         if a.autonomy is not None:
@@ -153,5 +170,3 @@ def make_router(reader_dependency, sgraph_dependency) -> APIRouter:
             raise HTTPException(404, str(e.args[0])) from None
         except ValueError as e:
             raise HTTPException(409, str(e)) from None
-
-    return router
