@@ -74,15 +74,8 @@ def _mat2quat(r: np.ndarray) -> list[float]:
     return q.tolist()
 
 
-def build_spec(rig: CameraRigConfig = CameraRigConfig(), with_lab: bool = True):
-    spec = mujoco.MjSpec.from_file(str(desc.URDF_PATH))
-    spec.modelname = "spot_arm_lab"
-    # The URDF repeats each shape as <visual> and <collision>: keep one geom per shape, and
-    # keep geoms that only show (legs, ceiling), which discardvisual would drop.
-    spec.compiler.discardvisual = False
-    for g in list(spec.geoms):
-        if g.name.endswith("_visual"):
-            spec.delete(g)
+def _set_options(spec, rig: CameraRigConfig) -> None:
+    """Physics (implicit, elliptic cones, no slip for held objects) and rendering on a CPU."""
     spec.option.timestep = PHYSICS_TIMESTEP
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
@@ -103,12 +96,9 @@ def build_spec(rig: CameraRigConfig = CameraRigConfig(), with_lab: bool = True):
     spec.visual.map.znear = 0.0005  # fractions of the model extent (~35 m): near 2 cm, far 35 m
     spec.visual.map.zfar = 1.0
 
-    body = spec.body(desc.BODY_LINK)
-    body.pos = [0.0, 0.0, desc.STANDING_HEIGHT]
-    body.add_joint(name="base_x", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[1, 0, 0])
-    body.add_joint(name="base_y", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 1, 0])
-    body.add_joint(name="base_yaw", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1])
 
+def _dress_robot(spec) -> None:
+    """The robot's geoms (colours, what collides: not the legs), the jaws' grip and the joints' armature."""
     leg_names = set(desc.leg_joint_names())
     arm_bodies = set()
     for b in spec.bodies:
@@ -136,6 +126,10 @@ def build_spec(rig: CameraRigConfig = CameraRigConfig(), with_lab: bool = True):
         elif j.name in leg_names:
             j.armature = 0.05
 
+
+def _add_actuators(spec) -> None:
+    """Position servos for the base (with velocity feed-forward), the legs, the arm and the gripper."""
+
     def position_actuator(joint, kp, kv, force):
         a = spec.add_actuator(name=f"{joint}_pos", target=joint, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         a.set_to_position(kp=kp, kv=kv)
@@ -160,6 +154,9 @@ def build_spec(rig: CameraRigConfig = CameraRigConfig(), with_lab: bool = True):
     g = position_actuator(desc.GRIPPER_JOINT, GRIPPER_KP, GRIPPER_KV, 16.0)
     g.ctrlrange, g.ctrllimited = [desc.GRIPPER_OPEN_ANGLE, 0.0], 1
 
+
+def _add_tool(spec) -> None:
+    """The tool point and the gripper's markers (what the operator's ghost is aligned by)."""
     spec.body(desc.TOOL_FRAME).add_site(name="tool", size=[0.005, 0, 0], rgba=[1, 0, 0, 0.5], group=5)
     for i, pos in enumerate(desc.GRIPPER_MARKERS):
         spec.body(desc.TOOL_FRAME).add_geom(
@@ -174,6 +171,9 @@ def build_spec(rig: CameraRigConfig = CameraRigConfig(), with_lab: bool = True):
             group=ROBOT_GEOM_GROUP,
         )
 
+
+def _add_eyes(spec, body, rig: CameraRigConfig) -> None:
+    """The stereo fisheye pair: a site per eye and one camera per cube face it needs."""
     eye_rot = rig.eye_rotation()
     for side in ("left", "right"):
         pos = rig.eye_position(side)
@@ -193,6 +193,26 @@ def build_spec(rig: CameraRigConfig = CameraRigConfig(), with_lab: bool = True):
         group=ROBOT_GEOM_GROUP,
     )
 
+
+def build_spec(rig: CameraRigConfig = CameraRigConfig(), with_lab: bool = True):
+    spec = mujoco.MjSpec.from_file(str(desc.URDF_PATH))
+    spec.modelname = "spot_arm_lab"
+    # The URDF repeats each shape as <visual> and <collision>: keep one geom per shape, and
+    # keep geoms that only show (legs, ceiling), which discardvisual would drop.
+    spec.compiler.discardvisual = False
+    for g in list(spec.geoms):
+        if g.name.endswith("_visual"):
+            spec.delete(g)
+    _set_options(spec, rig)
+    body = spec.body(desc.BODY_LINK)
+    body.pos = [0.0, 0.0, desc.STANDING_HEIGHT]
+    body.add_joint(name="base_x", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[1, 0, 0])
+    body.add_joint(name="base_y", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 1, 0])
+    body.add_joint(name="base_yaw", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1])
+    _dress_robot(spec)
+    _add_actuators(spec)
+    _add_tool(spec)
+    _add_eyes(spec, body, rig)
     objects, doors = ([], {})
     if with_lab:
         objects, doors = add_lab(spec)

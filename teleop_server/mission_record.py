@@ -246,85 +246,101 @@ class MissionRecord:
 
     # -- the sampler thread ----------------------------------------------------------
     def _sample(self) -> None:
-        from foxglove.messages import FrameTransform, Quaternion, Timestamp, Vector3
-
-        period, last_graph, last_full, last_edges = 1.0 / SAMPLE_HZ, 0.0, 0.0, -1
+        period = 1.0 / SAMPLE_HZ
+        graph = _GraphSampler()
         while not self._stop.wait(period):
             try:
                 now = time.time()
                 t = _ns(now)
-                st = self.rt.robot.state()
-                c = self.rt.control
-                cmd = c.arm_command
-                self.recorder.json(
-                    "/robot/state",
-                    t,
-                    {
-                        "robot_time": st.time,
-                        "base_pose": st.base_pose.tolist(),
-                        "base_velocity": st.base_velocity.tolist(),
-                        "arm_q": st.arm_q.tolist(),
-                        "arm_dq": st.arm_dq.tolist(),
-                        "gripper": st.gripper_opening,
-                        "fault": self.rt.robot.fault(),
-                    },
-                )
-                self.recorder.json(
-                    "/robot/command",
-                    t,
-                    {
-                        "commander": c.commander(),
-                        "engaged": c.engaged,
-                        "hold": c.hold_reason,
-                        "arm_q": None if cmd is None else [float(v) for v in cmd.q],
-                        "gripper": None if cmd is None else float(cmd.gripper),
-                        "base_velocity": list(c.base_velocity),
-                        "base_source": c.base_source,
-                        "estopped": self.rt.estops.engaged,
-                    },
-                )
-                for device in self.rt.control.inputs:
-                    raw = device.raw_reading()
-                    if raw is not None and raw.get("seq") != self._raw_seq.get(device.name):
-                        self._raw_seq[device.name] = raw.get("seq")
-                        self.recorder.json(f"/input/{device.name}", t, raw)
+                st = self._sample_robot(t)
                 x, y, yaw = (float(v) for v in st.base_pose)
-                self.recorder.transform(
-                    "/tf",
-                    t,
-                    FrameTransform(
-                        timestamp=Timestamp(sec=t // 10**9, nsec=t % 10**9),
-                        parent_frame_id="world",
-                        child_frame_id="body",
-                        translation=Vector3(x=x, y=y, z=float(st.base_height)),
-                        rotation=Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)),
-                    ),
-                )
-                if self.rt.authority is not None and now - last_graph >= 1.0:
-                    last_graph = now
-                    auto = self.rt.authority.autonomy
-                    if auto is not None:
-                        with auto.lock:
-                            g = auto.graph
-                            summary = g.summary() | {
-                                "hazards": {
-                                    o: {
-                                        "label": g.node(o)["label"],
-                                        "status": g.node(o)["status"],
-                                        "position": [float(v) for v in g.node(o)["position"]],
-                                    }
-                                    for o in g.nodes("object")
-                                    if g.node(o)["label"] in ("bottle", "person", "chemical_container")
-                                }
-                            }
-                        self.recorder.json("/sgraph", t, summary)
-                        # The whole graph (lossless) when it has grown, at most every 10 s.
-                        if summary["edges"] != last_edges and now - last_full >= 10.0:
-                            with auto.lock:
-                                full = auto.graph.to_dict()
-                            for node in full["nodes"]:  # the places' local grids are the map's, not the graph's
-                                node.pop("grid", None)
-                            self.recorder.json("/sgraph/graph", t, full)
-                            last_full, last_edges = now, summary["edges"]
+                self.recorder.transform("/tf", t, _body_transform(t, x, y, float(st.base_height), yaw))
+                if self.rt.authority is not None and self.rt.authority.autonomy is not None:
+                    graph.sample(self.recorder, self.rt.authority.autonomy, now, t)
             except Exception:
                 log.exception("recording: a sample failed")
+
+    def _sample_robot(self, t: int):
+        """The robot's state, what it was last asked, and each device's new raw reading."""
+        st = self.rt.robot.state()
+        c = self.rt.control
+        cmd = c.arm_command
+        self.recorder.json(
+            "/robot/state",
+            t,
+            {
+                "robot_time": st.time,
+                "base_pose": st.base_pose.tolist(),
+                "base_velocity": st.base_velocity.tolist(),
+                "arm_q": st.arm_q.tolist(),
+                "arm_dq": st.arm_dq.tolist(),
+                "gripper": st.gripper_opening,
+                "fault": self.rt.robot.fault(),
+            },
+        )
+        self.recorder.json(
+            "/robot/command",
+            t,
+            {
+                "commander": c.commander(),
+                "engaged": c.engaged,
+                "hold": c.hold_reason,
+                "arm_q": None if cmd is None else [float(v) for v in cmd.q],
+                "gripper": None if cmd is None else float(cmd.gripper),
+                "base_velocity": list(c.base_velocity),
+                "base_source": c.base_source,
+                "estopped": self.rt.estops.engaged,
+            },
+        )
+        for device in c.inputs:
+            raw = device.raw_reading()
+            if raw is not None and raw.get("seq") != self._raw_seq.get(device.name):
+                self._raw_seq[device.name] = raw.get("seq")
+                self.recorder.json(f"/input/{device.name}", t, raw)
+        return st
+
+
+def _body_transform(t: int, x: float, y: float, z: float, yaw: float):
+    from foxglove.messages import FrameTransform, Quaternion, Timestamp, Vector3
+
+    return FrameTransform(
+        timestamp=Timestamp(sec=t // 10**9, nsec=t % 10**9),
+        parent_frame_id="world",
+        child_frame_id="body",
+        translation=Vector3(x=x, y=y, z=z),
+        rotation=Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)),
+    )
+
+
+class _GraphSampler:
+    """The built-in autonomy's graph in the record: a summary with its hazards each second,
+    and the whole graph (lossless) when it has grown, at most every 10 s."""
+
+    def __init__(self) -> None:
+        self.last_summary, self.last_full, self.last_edges = 0.0, 0.0, -1
+
+    def sample(self, recorder, auto, now: float, t: int) -> None:
+        if now - self.last_summary < 1.0:
+            return
+        self.last_summary = now
+        with auto.lock:
+            g = auto.graph
+            summary = g.summary() | {
+                "hazards": {
+                    o: {
+                        "label": g.node(o)["label"],
+                        "status": g.node(o)["status"],
+                        "position": [float(v) for v in g.node(o)["position"]],
+                    }
+                    for o in g.nodes("object")
+                    if g.node(o)["label"] in ("bottle", "person", "chemical_container")
+                }
+            }
+        recorder.json("/sgraph", t, summary)
+        if summary["edges"] != self.last_edges and now - self.last_full >= 10.0:
+            with auto.lock:
+                full = auto.graph.to_dict()
+            for node in full["nodes"]:  # the places' local grids are the map's, not the graph's
+                node.pop("grid", None)
+            recorder.json("/sgraph/graph", t, full)
+            self.last_full, self.last_edges = now, summary["edges"]
