@@ -209,8 +209,8 @@ def _person(world, name, center, yaw):
     )
 
 
-def add_lab(spec: mujoco.MjSpec) -> tuple[list[LabObject], dict[str, float]]:
-    """Adds the lab to the spec; returns its labelled objects and the initial door targets."""
+def _add_shell(spec: mujoco.MjSpec) -> None:
+    """The floor, the ceiling and the one light besides the headlight."""
     world = spec.worldbody
     tex = spec.add_texture(
         name="floor_tex",
@@ -251,6 +251,13 @@ def add_lab(spec: mujoco.MjSpec) -> tuple[list[LabObject], dict[str, float]]:
         castshadow=False,
     )
     # One light besides the headlight: every extra light costs the CPU renderer per vertex.
+
+
+def add_lab(spec: mujoco.MjSpec) -> tuple[list[LabObject], dict[str, float]]:
+    """Adds the lab to the spec; returns its labelled objects and the initial door targets."""
+    _add_shell(spec)
+    world = spec.worldbody
+    lx, ly = LAB_SIZE
 
     # Outer walls, the partition to the back room (door gap y 6.4..7.6) and the storage room.
     _wall(world, "wall_south", 0, 0, lx, 0)
