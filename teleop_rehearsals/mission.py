@@ -256,17 +256,10 @@ def _supervise(cfg, runtime, robot, mlog, t0, bottle_in_box, stop: threading.Eve
     return "time limit"
 
 
-def _run_scripted(cfg: MissionConfig) -> dict:
-    from teleop_clients.browser_operator import BrowserOperator
-    from teleop_rehearsals.scripted_operator import Feet, ScriptedOperator, bottle_in_box
+def _server_config(cfg: MissionConfig, work: Path, timeline: Path, out: Path):
+    """The server as the mission runs it: on this machine, the built-in autonomy, the pty's pedal."""
     from teleop_server.config import ServerConfig, VideoSettings
-    from teleop_server.runtime import TeleopRuntime
-    from teleop_server.serve import ServerThread
 
-    out, timeline = _mission_folder(cfg)
-    work = Path(tempfile.mkdtemp(prefix="teleop-mission-"))
-    mlog = MissionLog()
-    feet = Feet(work / "pedal")
     spot = cfg.robot == "spot"
     scfg = ServerConfig(
         http=True,
@@ -297,6 +290,21 @@ def _run_scripted(cfg: MissionConfig) -> dict:
     scfg.control.max_sample_lateness = 1.0
     if spot:
         scfg.control.arm_sample_timeout = 1.0  # three processes and a browser on two cores
+    return scfg
+
+
+def _run_scripted(cfg: MissionConfig) -> dict:
+    from teleop_clients.browser_operator import BrowserOperator
+    from teleop_rehearsals.scripted_operator import Feet, ScriptedOperator, bottle_in_box
+    from teleop_server.runtime import TeleopRuntime
+    from teleop_server.serve import ServerThread
+
+    out, timeline = _mission_folder(cfg)
+    work = Path(tempfile.mkdtemp(prefix="teleop-mission-"))
+    mlog = MissionLog()
+    feet = Feet(work / "pedal")
+    spot = cfg.robot == "spot"
+    scfg = _server_config(cfg, work, timeline, out)
     result = {}
     with _robot_and_lab(cfg, work) as (robot, lab):
         runtime = TeleopRuntime(scfg, robot=robot)
