@@ -172,11 +172,67 @@ def _serve(conn, tokens: dict) -> None:
             )
 
 
+async def _operate(url: str, token: str, push) -> dict:
+    """The operator connected throughout, pinging on its data channel while `push` runs."""
+    from teleop_clients.python_client import TeleopClient
+
+    c = TeleopClient(url, token, name="bench")
+    await c.connect()
+    pings, sent = [], {}
+    c.channels["control"].on("message", lambda raw: pong(json.loads(raw), time.perf_counter()))
+
+    def pong(m: dict, at: float) -> None:
+        if m.get("type") == "pong" and m.get("id") in sent:
+            wall, t0 = sent.pop(m["id"])
+            pings.append((wall, (at - t0) * 1e3))
+
+    pusher = asyncio.get_running_loop().run_in_executor(None, push)
+    k, start = 0, time.time()
+    while not pusher.done() or time.time() - start < BEFORE:
+        k += 1
+        sent[k] = (time.time(), time.perf_counter())
+        c.send_control({"type": "ping", "id": k})
+        await asyncio.sleep(0.05)
+    result = await pusher
+    await asyncio.sleep(0.5)
+    await c.close()
+    return result | {"pings": pings}
+
+
+def _push(url: str, token: str, doc: dict, changes: list, bodies: list, ask, bar) -> dict:
+    """The external system: the first graph whole, then the changes at RATE, each answer timed."""
+    time.sleep(BEFORE)
+    before, faults = ask(), 0
+    auth = {"Authorization": f"Bearer {token}"}
+    answers, firsts = [], []
+    with httpx.Client(base_url=url, headers=auth, timeout=60) as http:
+        began = time.time()
+        http.put("/api/sgraph", content=json.dumps(doc)).raise_for_status()
+        for i, (ch, body) in enumerate(zip(changes, bodies)):
+            time.sleep(max(0.0, began + (i + 1) / RATE - time.time()))
+            t0 = time.perf_counter()
+            http.post("/api/sgraph/changes", content=body).raise_for_status()
+            answers.append((time.perf_counter() - t0) * 1e3)
+            firsts.append((ch["add"]["nodes"][0]["id"], time.time()))
+            bar.update(1)
+        ended = time.time()
+    time.sleep(2.0)  # the last change's way to the console
+    after = ask()
+    faults = len(after["faults"])
+    return {
+        "began": began,
+        "ended": ended,
+        "answers": answers,
+        "firsts": firsts,
+        "stalls": after["stalls"] - before["stalls"],
+        "faults": faults,
+        "places": after["places"],
+    }
+
+
 def one_size(n: int, bar) -> dict:
     import multiprocessing
     import secrets
-
-    from teleop_clients.python_client import TeleopClient
 
     tokens = {k: secrets.token_urlsafe(12) for k in ("token", "sgraph_token", "observer_token")}
     doc, changes = batches(n)
@@ -201,59 +257,8 @@ def one_size(n: int, bar) -> dict:
         watch_end.close()
         watch_conn.recv()  # "ready"
 
-        async def operator() -> dict:
-            c = TeleopClient(url, tokens["token"], name="bench")
-            await c.connect()
-            pings, sent = [], {}
-            c.channels["control"].on("message", lambda raw: pong(json.loads(raw), time.perf_counter()))
-
-            def pong(m: dict, at: float) -> None:
-                if m.get("type") == "pong" and m.get("id") in sent:
-                    wall, t0 = sent.pop(m["id"])
-                    pings.append((wall, (at - t0) * 1e3))
-
-            pusher = asyncio.get_running_loop().run_in_executor(None, push)
-            k, start = 0, time.time()
-            while not pusher.done() or time.time() - start < BEFORE:
-                k += 1
-                sent[k] = (time.time(), time.perf_counter())
-                c.send_control({"type": "ping", "id": k})
-                await asyncio.sleep(0.05)
-            result = await pusher
-            await asyncio.sleep(0.5)
-            await c.close()
-            return result | {"pings": pings}
-
-        def push() -> dict:
-            time.sleep(BEFORE)
-            before, faults = ask(), 0
-            auth = {"Authorization": f"Bearer {tokens['sgraph_token']}"}
-            answers, firsts = [], []
-            with httpx.Client(base_url=url, headers=auth, timeout=60) as http:
-                began = time.time()
-                http.put("/api/sgraph", content=json.dumps(doc)).raise_for_status()
-                for i, (ch, body) in enumerate(zip(changes, bodies)):
-                    time.sleep(max(0.0, began + (i + 1) / RATE - time.time()))
-                    t0 = time.perf_counter()
-                    http.post("/api/sgraph/changes", content=body).raise_for_status()
-                    answers.append((time.perf_counter() - t0) * 1e3)
-                    firsts.append((ch["add"]["nodes"][0]["id"], time.time()))
-                    bar.update(1)
-                ended = time.time()
-            time.sleep(2.0)  # the last change's way to the console
-            after = ask()
-            faults = len(after["faults"])
-            return {
-                "began": began,
-                "ended": ended,
-                "answers": answers,
-                "firsts": firsts,
-                "stalls": after["stalls"] - before["stalls"],
-                "faults": faults,
-                "places": after["places"],
-            }
-
-        out = asyncio.run(operator())
+        push = lambda: _push(url, tokens["sgraph_token"], doc, changes, bodies, ask, bar)  # noqa: E731
+        out = asyncio.run(_operate(url, tokens["token"], push))
         watch_conn.send("stop")
         watched = watch_conn.recv()
         watcher.join(10)
