@@ -26,133 +26,6 @@ def parse_options(text: str) -> tuple[str, dict]:
     return name.strip(), options
 
 
-def _flags() -> tuple:
-    """The flags that each set one field of `ServerConfig` (defaults from it)."""
-    from teleop_hardware import registry
-    from teleop_server.cli_flags import Flag
-    from teleop_server.config import AUTONOMY_MODES, CODECS, EXPLORE_MODES, PIPELINES, PLAYOUT_DELAYS, START_LEVELS
-
-    return (
-        Flag("--port", "port", "the port to listen on"),
-        Flag("--token", "token", "operator token (default: a fresh random one, printed)"),
-        Flag("--robot", "robot", "robot backend", choices=tuple(registry.names(registry.ROBOT))),
-        Flag(
-            "--audio",
-            "audio",
-            "two-way audio: the robot's microphone to the headset (placed where it comes from), "
-            "push-to-talk back to the robot's speaker",
-        ),
-        Flag(
-            "--microphone",
-            "microphone",
-            "with --audio: the robot's microphone backend",
-            choices=tuple(registry.names(registry.MICROPHONE)),
-        ),
-        Flag(
-            "--speaker",
-            "speaker",
-            "with --audio: the robot's speaker backend (sim: kept, measured, written with --record)",
-            choices=tuple(registry.names(registry.SPEAKER)),
-        ),
-        Flag("--http", "http", "plain HTTP, for use on this machine only (WebXR needs a secure context elsewhere)"),
-        Flag(
-            "--first-frame-timeout",
-            "first_frame_timeout",
-            "seconds the camera has for its first frame; without one the start fails, the robot stopped",
-            metavar="S",
-        ),
-        Flag("--codec", "video.codec", "preferred video codec", choices=CODECS),
-        Flag("--fps", "video.fps", "video frame rate (camera and stream)"),
-        Flag("--eye-size", "video.eye_size", "pixels per eye; the stream is twice as wide"),
-        Flag("--bitrate", "video.bitrate_start", "start bitrate, Mbit/s", scale=1e6),
-        Flag(
-            "--pipeline",
-            "video.pipeline",
-            "video pipeline: ours, or plain aiortc (its pacing and encoder defaults) for comparison",
-            choices=PIPELINES,
-        ),
-        Flag(
-            "--playout-delay",
-            "video.playout_delay",
-            "zero: the headset shows each frame as soon as it is decoded (RTP playout-delay "
-            "extension); browser: its jitter buffer decides",
-            choices=PLAYOUT_DELAYS,
-        ),
-        Flag(
-            "--heartbeat-timeout",
-            "control.heartbeat_timeout",
-            "seconds without the page's heartbeat before the robot holds",
-        ),
-        Flag(
-            "--max-frame-age",
-            "control.max_frame_age",
-            "seconds: an operator whose newest video frame is older is paused (the robot brakes and holds)",
-        ),
-        Flag(
-            "--arm-sample-timeout",
-            "control.arm_sample_timeout",
-            "seconds without a controller sample before the clutch lets go (re-engaging where the hand is)",
-        ),
-        Flag(
-            "--max-sample-lateness",
-            "control.max_sample_lateness",
-            "seconds: a controller sample this much later than the fastest recent one is dropped as too old",
-        ),
-        Flag(
-            "--loopback-ice",
-            "loopback_ice",
-            "offer 127.0.0.1 to WebRTC (a client on this machine with no other network)",
-        ),
-        # A configuration made in code runs without autonomy unless asked; the command line,
-        # what a person starts, runs the built-in one.
-        Flag(
-            "--autonomy",
-            "autonomy",
-            "the S-graph autonomy beside the operator: built in, an external system through the "
-            "API, or none (teleoperation only)",
-            choices=AUTONOMY_MODES,
-            default="builtin",
-        ),
-        Flag(
-            "--start-level",
-            "start_level",
-            "start the autonomy at this level (default: the robot holds until the operator acts)",
-            choices=START_LEVELS,
-            type=int,
-        ),
-        Flag("--explore", "explore_mode", "exploration mode", choices=EXPLORE_MODES),
-        Flag(
-            "--long-loss",
-            "long_loss_after",
-            "seconds of lost operator link before the autonomy returns to the last good node",
-        ),
-        Flag("--state-dir", "state_dir", "where the certificate is kept"),
-        Flag(
-            "--record",
-            "record",
-            "record the run (video as streamed, robot, operator, authority, S-graph, log) as MCAP files "
-            "with a hash-chained manifest, in a new folder under DIR; check it with teleop record verify",
-            metavar="DIR",
-            type=Path,
-        ),
-        Flag(
-            "--record-key",
-            "record_key",
-            "with --record: HMAC-sign the manifest's seal with this key; keep a copy off the robot and give it "
-            "to teleop record verify --key-file",
-            metavar="FILE",
-            type=Path,
-        ),
-        Flag(
-            "--foxglove",
-            "foxglove_port",
-            "with --record: also serve the recording live to the Foxglove app (WebSocket on 127.0.0.1:PORT)",
-            metavar="PORT",
-            type=int,
-        ),
-    )
-
-
 def _add_backend_flags(p, defaults) -> None:
     """The backends' own options, the camera's source and the base devices."""
     from teleop_hardware import registry
@@ -247,7 +120,9 @@ def add_parser(sub) -> None:
         "control loop. HTTPS with a self-signed certificate unless --http.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    for flag in _flags():
+    from teleop_server.serve_flags import FLAGS
+
+    for flag in FLAGS:
         flag.add(p, defaults)
     _add_backend_flags(p, defaults)
     _add_link_flags(p, defaults.video)
@@ -270,10 +145,11 @@ def config_from_args(args):
 
     from teleop_server.cli_flags import apply_all
     from teleop_server.config import ServerConfig
+    from teleop_server.serve_flags import FLAGS
     from teleop_webrtc import ice
 
     cfg = ServerConfig()
-    apply_all(_flags(), cfg, args)
+    apply_all(FLAGS, cfg, args)
     cfg.host = _listen_address(args)
     cfg.robot_options = _options(args.robot_option)
     cfg.camera, cfg.camera_options = args.camera[0], _camera_options(args)

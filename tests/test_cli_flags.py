@@ -10,6 +10,7 @@ import pytest
 from teleop_server import serve_cli
 from teleop_server.cli_flags import Flag, fields_of
 from teleop_server.config import ServerConfig
+from teleop_server.serve_flags import FLAGS
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -21,14 +22,12 @@ def _parser() -> argparse.ArgumentParser:
 def test_no_flag_given_is_the_configurations_own_default_but_where_a_flag_says_otherwise():
     cfg = serve_cli.config_from_args(_parser().parse_args(["serve"]))
     default = ServerConfig()
-    changed = {
-        f.name: f.field_default(cfg) for f in serve_cli._flags() if f.field_default(cfg) != f.field_default(default)
-    }
+    changed = {f.name: f.field_default(cfg) for f in FLAGS if f.field_default(cfg) != f.field_default(default)}
     assert changed == {"--autonomy": "builtin"}  # the one flag that declares it differs, and why
 
 
 def test_every_flag_names_a_field_there_is():
-    assert {f.path for f in serve_cli._flags()} <= fields_of(ServerConfig())
+    assert {f.path for f in FLAGS} <= fields_of(ServerConfig())
 
 
 @dataclass
@@ -43,7 +42,7 @@ class _Outer:
     inner: _Inner = field(default_factory=_Inner)
 
 
-FLAGS = (
+OWN = (
     Flag("--on", "on", "a yes/no field"),
     Flag("--rate", "inner.rate", "a nested field"),
     Flag("--mbits", "inner.bits", "in other units", scale=1e6),
@@ -52,11 +51,11 @@ FLAGS = (
 
 def _parse(config, *argv):
     p = argparse.ArgumentParser()
-    for f in FLAGS:
+    for f in OWN:
         f.add(p, config)
     args = p.parse_args(list(argv))
     out = dataclasses.replace(config, inner=dataclasses.replace(config.inner))
-    for f in FLAGS:
+    for f in OWN:
         f.apply(out, args)
     return out
 

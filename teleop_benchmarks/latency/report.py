@@ -1,0 +1,157 @@
+"""The runs as the tables of latency.md."""
+
+from __future__ import annotations
+
+from teleop_benchmarks.latency.analyse import FREEZE_S
+from teleop_benchmarks.latency.plots import STAGE_ORDER
+
+
+def _fmt(p: dict) -> str:
+    return f"{p['p50']:.1f} / {p['p95']:.1f} / {p['p99']:.1f} (n={p['n']})" if p["n"] else "-"
+
+
+def _main_table(results: list[dict]) -> list[str]:
+    """Glass-to-glass, control, data channel, pedal, rates and CPU, a row a run."""
+    lines = [
+        "| run | glass-to-glass p50 / p95 / p99 ms | frame ready -> photon p50 | motion-to-photon p50 | "
+        "sample -> actuator p99 | data channel p95 | pedal -> base p50 | fps camera / delivered | CPU % |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in results:
+        cpu = ", ".join(f"{k} {v:.0f}" for k, v in r["cpu_percent"].items())
+        lines.append(
+            f"| {r['name']} | {_fmt(r['glass_to_glass_ms'])} | {r['frame_ready_to_photon_ms']['p50']:.1f} | "
+            f"{r['motion_to_photon_ms']['p50']:.0f} | {r['control_ms']['arrived_to_applied']['p99']:.2f} | "
+            f"{r['data_channel_one_way_ms']['p95']:.1f} | {r['pedal_to_base_command_ms']['p50']:.2f} | "
+            f"{r['camera_fps']:.1f} / {r['delivered_fps']:.1f} | {cpu} |"
+        )
+    return lines
+
+
+def _motion_tables(results: list[dict]) -> list[str]:
+    """Motion-to-photon by its parts, and the ghost beside it where the page drew one."""
+    lines = [
+        "",
+        "Motion-to-photon, its parts (p50 ms): controller step -> arm moving -> next camera frame -> photon",
+        "",
+    ]
+    lines += ["| run | step -> arm moving | -> next capture | -> photon |", "| --- | --- | --- | --- |"]
+    for r in results:
+        m = r.get("motion_to_photon_stages_ms", {})
+        cells = [
+            f"{m[k]['p50']:.0f}" if m.get(k, {}).get("n") else "-"
+            for k in ("step_to_arm_moving", "arm_moving_to_next_capture", "capture_to_photon")
+        ]
+        lines.append(f"| {r['name']} | " + " | ".join(cells) + " |")
+    ghosts = [r for r in results if "motion_to_ghost_ms" in r]
+    if ghosts:
+        lines += [
+            "",
+            "The gripper's ghost in the headset page (p50 / p95 / p99 ms): controller step -> the XR frame "
+            "that drew the ghost there, beside motion-to-photon from the same steps; and the XR frame's "
+            "own time -> its ghost drawn",
+            "",
+            "| run | motion-to-ghost | motion-to-photon | XR frame -> ghost drawn | in the first XR frame "
+            "after the step | XR frames/s |",
+            "| --- | --- | --- | --- | --- | --- |",
+        ]
+        for r in ghosts:
+            first, n = r["ghost_in_next_xr_frame"]
+            lines.append(
+                f"| {r['name']} | {_fmt(r['motion_to_ghost_ms'])} | {_fmt(r['motion_to_photon_ms'])} | "
+                f"{_fmt(r['ghost_frame_to_drawn_ms'])} | {first} of {n} | {r['xr_fps']:.1f} |"
+            )
+    return lines
+
+
+def _arm_table(results: list[dict]) -> list[str]:
+    """The arm's way: step -> moving, arrived -> applied, to the Spot API."""
+    lines = [
+        "",
+        "The arm's way (p50 / p95 / p99 ms): controller step -> the arm setting off in the sim; sample "
+        "arrived -> applied (in-process: in the actuators; over the Spot API: the robot accepted the "
+        "trajectory); commanded -> the Spot API received it",
+        "",
+        "| run | step -> arm moving | arrived -> applied | commanded -> Spot API received | control tick |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for r in results:
+        c = r["control_ms"]
+        spot = _fmt(c["commanded_to_spot_api_received"]) if "commanded_to_spot_api_received" in c else "-"
+        lines.append(
+            f"| {r['name']} | {_fmt(r['motion_to_photon_stages_ms']['step_to_arm_moving'])} | "
+            f"{_fmt(c['arrived_to_applied'])} | {spot} | {_fmt(r['control_tick_ms'])} |"
+        )
+    return lines
+
+
+def _network_table(results: list[dict]) -> list[str]:
+    """Runs over the test network: freezes, holds and what the link adapted to."""
+    lines: list[str] = []
+    networked = [r for r in results if "network" in r]
+    if networked:
+        lines += [
+            "",
+            "Over the test network (relay-only through coturn, the robot's uplink impaired; a freeze is a gap "
+            f"of more than {FREEZE_S * 1e3:.0f} ms between shown frames)",
+            "",
+            "| run | link | g2g p50 / p95 ms | fps delivered | freezes (longest ms) | false holds | "
+            "outage -> hold ms | sample -> actuator p99 | data channel p95 | sent kbit/s | adapted to |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        ]
+        for r in networked:
+            net, g = r["network"], r["glass_to_glass_ms"]
+            a = net.get("adaptation") or {}
+            adapted = f"{a.get('target_kbps', '-')} kbit/s, {a.get('fps', '-')} fps x{a.get('scale', 1)}" if a else "-"
+            hold = f"{net['hold_after_outage_ms']:.0f}" if net["hold_after_outage_ms"] is not None else "-"
+            longest = f"{net['longest_freeze_ms']:.0f}" if net["longest_freeze_ms"] is not None else "-"
+            lines.append(
+                f"| {r['name']} | {net['summary']} | {g['p50']:.0f} / {g['p95']:.0f} | {r['delivered_fps']:.1f} | "
+                f"{net['freezes']} ({longest}) | {net['false_holds']} | {hold} | "
+                f"{r['control_ms']['arrived_to_applied']['p99']:.2f} | {r['data_channel_one_way_ms']['p95']:.0f} | "
+                f"{r['encoded_kbit_per_s']:.0f} | {adapted} |"
+            )
+    return lines
+
+
+def _audio_and_record_tables(results: list[dict]) -> list[str]:
+    """Mouth-to-ear each way, and the record's bytes a minute."""
+    lines: list[str] = []
+    heard = [r for r in results if "mouth_to_ear_ms" in r]
+    if heard:
+        lines += [
+            "",
+            "Two-way audio (`--audio`): mouth-to-ear one way (p50 / p95 / p99 ms), each direction",
+            "",
+            "| run | robot -> page | page -> robot |",
+            "| --- | --- | --- |",
+        ]
+        for r in heard:
+            m = r["mouth_to_ear_ms"]
+            lines.append(f"| {r['name']} | {_fmt(m['robot_to_page'])} | {_fmt(m['page_to_robot'])} |")
+    recorded = [r for r in results if "record_bytes_per_min" in r]
+    if recorded:
+        lines += ["", "The record (`--record`): bytes written per minute", "", "| run | MB / min |", "| --- | --- |"]
+        lines += [f"| {r['name']} | {r['record_bytes_per_min'] / 1e6:.1f} |" for r in recorded]
+    return lines
+
+
+def _stage_table(results: list[dict]) -> list[str]:
+    """Each stage's p50, a column a stage."""
+    lines = ["", "Stages (p50 ms):", ""]
+    names = sorted({k for r in results for k in r["stages_ms"]}, key=lambda k: STAGE_ORDER.index(k))
+    lines.append("| run | " + " | ".join(names) + " |")
+    lines.append("| --- |" + " --- |" * len(names))
+    for r in results:
+        vals = [
+            f"{r['stages_ms'][k]['p50']:.1f}" if k in r["stages_ms"] and r["stages_ms"][k]["n"] else "-" for k in names
+        ]
+        lines.append(f"| {r['name']} | " + " | ".join(vals) + " |")
+    return lines
+
+
+def report(results: list[dict]) -> str:
+    lines = _main_table(results)
+    for part in (_motion_tables, _arm_table, _network_table, _audio_and_record_tables, _stage_table):
+        lines += part(results)
+    return "\n".join(lines) + "\n"

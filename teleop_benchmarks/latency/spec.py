@@ -1,0 +1,98 @@
+"""What a latency run is: its client, pipeline, codec, size, rate, robot and link, the
+scripted motion it drives, the targets it is held to, and the plan of runs."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+HAND0 = np.array([0.2, 1.2, -0.4])
+STEP = np.array([0.0, 0.06, 0.0])  # a 6 cm step up: the arm moves in view
+STEP_PERIOD = 1.5  # s between steps
+POSE_RATE = 72.0  # Hz, a Quest's frame rate
+TARGETS = {
+    "browser_g2g_p50": 35.0,
+    "browser_g2g_p95": 50.0,
+    "python_g2g_p50": 25.0,
+    "camera_fps": 30.0,
+    "control_p99": 2.0,
+    "oneway_p95": 10.0,
+    "mtp_p50": 100.0,
+}
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One latency run: client, pipeline, codec, size, rate, length."""
+
+    client: str = "python"  # python or browser
+    codec: str = "h264"
+    eye_size: int = 960
+    fps: float = 30.0
+    pipeline: str = "low-latency"  # or aiortc-default
+    seconds: float = 20.0
+    playout_delay: str = "zero"  # or "browser" (ours without the playout-delay extension)
+    # "sim": the MuJoCo Spot inside the server; "spot": the server's Spot backend over the
+    # Spot API to `teleop sim spot-api` in its own process (the test pattern as the camera,
+    # since the sim's renderer does not cross processes).
+    robot: str = "sim"
+    record: bool = False  # the server also records the run (`--record`): what recording costs
+    # A link profile (netlab.profiles): the robot relay-only through coturn, its uplink
+    # through the impaired link; None: straight over loopback.
+    network: str | None = None
+    # Two-way audio on (`--audio`, the measuring microphone's bursts; the page speaks
+    # bursts back): mouth-to-ear each way, and what audio costs glass-to-glass.
+    audio: bool = False
+
+    @property
+    def name(self) -> str:
+        ours = "ours" if self.pipeline == "low-latency" else "plain-aiortc"
+        if self.pipeline == "low-latency" and self.playout_delay != "zero":
+            ours += "-browser-playout"
+        where = "" if self.robot == "sim" else "-spot-api"
+        where += "-recording" if self.record else ""
+        where += f"-net-{self.network}" if self.network else ""
+        where += "-audio" if self.audio else ""
+        return f"{self.client}-{ours}-{self.codec}-{2 * self.eye_size}x{self.eye_size}@{self.fps:g}{where}"
+
+
+def plan(
+    quick: bool,
+    matrix: bool,
+    clients,
+    baseline: bool,
+    seconds: float | None,
+    playout_compare: bool = False,
+    robots=("sim",),
+    record: bool = False,
+    networks=(),
+    audio: bool = False,
+) -> list[RunSpec]:
+    secs = seconds or (5.0 if quick else 20.0)
+    specs = []
+    if matrix:
+        for codec in ("h264", "vp8"):
+            for eye in (480, 960):
+                for fps in (30.0, 60.0):
+                    specs.append(RunSpec("python", codec, eye, fps, "low-latency", secs))
+        networks = tuple(networks) or ("good-4g", "poor-4g", "outage")
+    for network in networks:  # ours and plain aiortc through the same link, one after the other
+        for client in clients:
+            specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs, network=network))
+            if baseline:
+                specs.append(RunSpec(client, "h264", 960, 30.0, "aiortc-default", secs, network=network))
+    for client in clients:
+        specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs))
+        if record:  # the same run with the recording on, next to it
+            specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs, record=True))
+        if audio and client == "browser":  # the same run with two-way audio, next to it
+            specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs, audio=True))
+        if playout_compare and client == "browser":
+            specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs, playout_delay="browser"))
+        if baseline:
+            specs.append(RunSpec(client, "h264", 960, 30.0, "aiortc-default", secs))
+        for robot in robots:
+            if robot != "sim":
+                specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs, robot=robot))
+    return specs
