@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from teleop_core.figures import figure
 from teleop_core.stats import percentiles
 
 
@@ -102,22 +103,15 @@ def run(quick: bool = False, out_dir: Path | None = None) -> dict:
 
 
 def _plot(path, ts, pos_err, v_ratio, res):
-    import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
-    ax[0].plot(ts[-len(pos_err) :], pos_err, lw=0.8)
-    ax[0].set_ylabel("tool tracking error (mm)")
-    ax[0].axvspan(20, 28, color="orange", alpha=0.15, label="stretch past reach")
-    ax[0].axvspan(40, 48, color="green", alpha=0.15, label="wrist alignment")
-    ax[0].legend(loc="upper right")
-    ax[1].plot(ts, np.abs(v_ratio), lw=0.6)
-    ax[1].axhline(1.0, color="k", ls="--", lw=0.8)
-    ax[1].set_ylabel("|joint velocity| / limit")
-    ax[1].set_xlabel("time (s)")
-    fig.suptitle(f"IK {res['ik_solve_ms_p50']:.3f} ms p50, ruckig {res['ruckig_update_ms_p50']:.3f} ms p50")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    with figure(path, 2, 1, figsize=(10, 6), sharex=True) as (fig, ax):
+        ax[0].plot(ts[-len(pos_err) :], pos_err, lw=0.8)
+        ax[0].set_ylabel("tool tracking error (mm)")
+        ax[0].axvspan(20, 28, color="orange", alpha=0.15, label="stretch past reach")
+        ax[0].axvspan(40, 48, color="green", alpha=0.15, label="wrist alignment")
+        ax[0].legend(loc="upper right")
+        ax[1].plot(ts, np.abs(v_ratio), lw=0.6)
+        ax[1].axhline(1.0, color="k", ls="--", lw=0.8)
+        ax[1].set_ylabel("|joint velocity| / limit")
+        ax[1].set_xlabel("time (s)")
+        fig.suptitle(f"IK {res['ik_solve_ms_p50']:.3f} ms p50, ruckig {res['ruckig_update_ms_p50']:.3f} ms p50")

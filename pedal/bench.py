@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from teleop_core.figures import figure
 from teleop_core.stats import percentiles
 
 
@@ -63,18 +64,10 @@ def run(quick: bool = False, out_dir: Path | None = None) -> dict:
     res["parser_frames_per_s"] = parser.frames / dt
     res["parser_mb_per_s"] = len(stream) / dt / 1e6
     if out_dir is not None and latencies:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
         out_dir.mkdir(parents=True, exist_ok=True)
-        fig, ax = plt.subplots(figsize=(7, 3.5))
-        ax.hist(latencies, bins=60, color="#3a6ea5")
-        ax.set_xlabel("pedal frame written -> body velocity (ms)")
-        ax.set_ylabel("frames")
-        ax.set_title(f"p50 {res['frame_to_velocity_ms_p50']:.2f} ms, p99 {res['frame_to_velocity_ms_p99']:.2f} ms")
-        fig.tight_layout()
-        fig.savefig(out_dir / "pedal_bench.png", dpi=110)
-        plt.close(fig)
+        with figure(out_dir / "pedal_bench.png", figsize=(7, 3.5)) as (fig, ax):
+            ax.hist(latencies, bins=60, color="#3a6ea5")
+            ax.set_xlabel("pedal frame written -> body velocity (ms)")
+            ax.set_ylabel("frames")
+            ax.set_title(f"p50 {res['frame_to_velocity_ms_p50']:.2f} ms, p99 {res['frame_to_velocity_ms_p99']:.2f} ms")
     return res

@@ -13,6 +13,7 @@ from sgraph_link import planning
 from sgraph_link.graph import SituationalGraph
 from sgraph_link.grid import FREE, OCCUPIED, UNKNOWN
 from sgraph_link.recording import GraphRecorder, RecorderSettings
+from teleop_core.figures import figure
 from teleop_core.stats import percentiles
 from teleop_hardware.robot import DetectedObject, LocalGrid, PerceptionEvent
 
@@ -112,29 +113,22 @@ def run(quick: bool = False, out_dir: Path | None = None) -> dict:
 
 
 def _plot(results: dict, out_dir: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     out_dir.mkdir(parents=True, exist_ok=True)
     n = [r["nodes"] for r in results.values()]
-    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=110)
-    for what, label, colour in (
-        ("update", "graph update (one perception event)", "tab:blue"),
-        ("plan", "planning + job selection", "tab:orange"),
-    ):
-        p50 = [r[what]["p50"] for r in results.values()]
-        p95 = [r[what]["p95"] for r in results.values()]
-        ax.plot(n, p50, "o-", color=colour, label=f"{label}, p50")
-        ax.plot(n, p95, "s--", color=colour, alpha=0.6, label=f"{label}, p95")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("graph size (nodes)")
-    ax.set_ylabel("time (ms)")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title("Situational Graph: update and planning time against size")
-    fig.tight_layout()
-    fig.savefig(out_dir / "sgraph_bench.png")
-    plt.close(fig)
+    with figure(out_dir / "sgraph_bench.png", figsize=(7, 4.5)) as (fig, ax):
+        for what, label, colour in (
+            ("update", "graph update (one perception event)", "tab:blue"),
+            ("plan", "planning + job selection", "tab:orange"),
+        ):
+            p50 = [r[what]["p50"] for r in results.values()]
+            p95 = [r[what]["p95"] for r in results.values()]
+            ax.plot(n, p50, "o-", color=colour, label=f"{label}, p50")
+            ax.plot(n, p95, "s--", color=colour, alpha=0.6, label=f"{label}, p95")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("graph size (nodes)")
+        ax.set_ylabel("time (ms)")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+        ax.set_title("Situational Graph: update and planning time against size")

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from teleop_core.figures import figure
 from teleop_core.stats import percentiles
 
 
@@ -83,19 +84,12 @@ def run(
 
 
 def _plot(path: Path, periods_ms, frame_ms, results) -> None:
-    import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
-    ax[0].hist(periods_ms, bins=80, log=True, color="#3a6ea5")
-    ax[0].set_xlabel("physics tick period (ms)")
-    ax[0].set_ylabel("ticks")
-    ax[0].set_title(f"physics {results['physics_rate_hz']:.0f} Hz (target {results['physics_target_hz']:.0f})")
-    ax[1].hist(frame_ms, bins=30, color="#c77c1e")
-    ax[1].set_xlabel("stereo frame time, render + remap (ms)")
-    ax[1].set_title(f"camera {results['eye_size']:.0f}px/eye, faces {results['face_size']:.0f}px")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    with figure(path, 1, 2, figsize=(11, 4)) as (fig, ax):
+        ax[0].hist(periods_ms, bins=80, log=True, color="#3a6ea5")
+        ax[0].set_xlabel("physics tick period (ms)")
+        ax[0].set_ylabel("ticks")
+        ax[0].set_title(f"physics {results['physics_rate_hz']:.0f} Hz (target {results['physics_target_hz']:.0f})")
+        ax[1].hist(frame_ms, bins=30, color="#c77c1e")
+        ax[1].set_xlabel("stereo frame time, render + remap (ms)")
+        ax[1].set_title(f"camera {results['eye_size']:.0f}px/eye, faces {results['face_size']:.0f}px")

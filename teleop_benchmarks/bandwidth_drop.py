@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from teleop_core.figures import figure
 from teleop_core.stats import percentiles
 
 SECRET = "bandwidth-drop-bench"
@@ -108,33 +109,25 @@ def one_run(turn, feedback: bool, seed: int, steady_s: float = STEADY_S, after_s
 
 
 def _plot(runs: dict[bool, list[dict]], out_dir: Path) -> None:
-    import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-    for feedback, colour in ((True, "tab:blue"), (False, "tab:red")):
-        label = "transport-wide feedback" if feedback else "without it (REMB, NACKs, reports)"
-        r = runs[feedback][0]
-        t = np.array(r["shown"])
-        top.plot(t[1:], np.diff(t) * 1e3, ".-", color=colour, label=label, markersize=4, linewidth=0.8)
-        tt, bps = zip(*r["targets"], strict=True)
-        bottom.plot(tt, np.array(bps) / 1e6, color=colour, label=label)
-        bottom.axhline(r["cap_bps"] / 1e6, color=colour, linestyle=":", linewidth=0.8)
-    top.axhline(500, color="grey", linestyle="--", linewidth=0.8)
-    top.set_ylabel("gap before each shown frame (ms)")
-    top.legend(loc="upper right")
-    bottom.set_ylabel("encoder target (Mbit/s); dotted: the cap")
-    bottom.set_xlabel("s from the drop (8 Mbit/s to the cap)")
-    for ax in (top, bottom):
-        ax.axvline(0, color="black", linewidth=0.8)
-        ax.grid(alpha=0.3)
-    top.set_title("A bandwidth drop: the first run of each")
-    fig.tight_layout()
-    out_dir.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_dir / "bandwidth_drop.png", dpi=110)
-    plt.close(fig)
+    with figure(out_dir / "bandwidth_drop.png", 2, 1, figsize=(9, 6), sharex=True) as (fig, (top, bottom)):
+        for feedback, colour in ((True, "tab:blue"), (False, "tab:red")):
+            label = "transport-wide feedback" if feedback else "without it (REMB, NACKs, reports)"
+            r = runs[feedback][0]
+            t = np.array(r["shown"])
+            top.plot(t[1:], np.diff(t) * 1e3, ".-", color=colour, label=label, markersize=4, linewidth=0.8)
+            tt, bps = zip(*r["targets"], strict=True)
+            bottom.plot(tt, np.array(bps) / 1e6, color=colour, label=label)
+            bottom.axhline(r["cap_bps"] / 1e6, color=colour, linestyle=":", linewidth=0.8)
+        top.axhline(500, color="grey", linestyle="--", linewidth=0.8)
+        top.set_ylabel("gap before each shown frame (ms)")
+        top.legend(loc="upper right")
+        bottom.set_ylabel("encoder target (Mbit/s); dotted: the cap")
+        bottom.set_xlabel("s from the drop (8 Mbit/s to the cap)")
+        for ax in (top, bottom):
+            ax.axvline(0, color="black", linewidth=0.8)
+            ax.grid(alpha=0.3)
+        top.set_title("A bandwidth drop: the first run of each")
 
 
 def run(quick: bool = False, out_dir: Path | None = None) -> dict:

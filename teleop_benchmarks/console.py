@@ -21,7 +21,8 @@ from pathlib import Path
 
 import httpx
 
-from teleop_benchmarks.ingest import building, commit_label
+from teleop_benchmarks.ingest import building
+from teleop_core.figures import commit_label, figure
 from teleop_core.stats import percentiles
 
 SIZES = (1000, 5000, 20000)
@@ -113,29 +114,22 @@ def run(quick: bool = False, out_dir: Path | None = None) -> dict:
 
 
 def _plot(per_size: dict, out_dir: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     out_dir.mkdir(parents=True, exist_ok=True)
     sizes = sorted(per_size)
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
-    for p, style in (("p50", "o-"), ("p95", "s--")):
-        ax1.plot(sizes, [per_size[n]["latency"][p] for n in sizes], style, label=f"change -> screen {p}")
-    ax1.plot(sizes, [per_size[n]["gather"]["p95"] for n in sizes], "^:", label="server gathering p95")
-    ax1.set_xlabel("places in the graph")
-    ax1.set_ylabel("ms")
-    ax1.set_title("console update latency")
-    ax1.legend()
-    ax1.grid(alpha=0.3)
-    ax2.plot(sizes, [per_size[n]["frames"]["fps"] for n in sizes], "o-", label="frames/s while panning")
-    ax2.plot(sizes, [per_size[n]["frames"]["draw_ms_p95"] for n in sizes], "s--", label="draw ms p95")
-    ax2.set_xlabel("places in the graph")
-    ax2.set_title("console frame rate (headless Chromium, software)")
-    ax2.legend()
-    ax2.grid(alpha=0.3)
-    fig.suptitle(f"teleop bench console ({commit_label()})")
-    fig.tight_layout()
-    fig.savefig(out_dir / "console.png", dpi=110)
-    plt.close(fig)
+    with figure(out_dir / "console.png", 1, 2, figsize=(10, 4)) as (fig, (ax1, ax2)):
+        for p, style in (("p50", "o-"), ("p95", "s--")):
+            ax1.plot(sizes, [per_size[n]["latency"][p] for n in sizes], style, label=f"change -> screen {p}")
+        ax1.plot(sizes, [per_size[n]["gather"]["p95"] for n in sizes], "^:", label="server gathering p95")
+        ax1.set_xlabel("places in the graph")
+        ax1.set_ylabel("ms")
+        ax1.set_title("console update latency")
+        ax1.legend()
+        ax1.grid(alpha=0.3)
+        ax2.plot(sizes, [per_size[n]["frames"]["fps"] for n in sizes], "o-", label="frames/s while panning")
+        ax2.plot(sizes, [per_size[n]["frames"]["draw_ms_p95"] for n in sizes], "s--", label="draw ms p95")
+        ax2.set_xlabel("places in the graph")
+        ax2.set_title("console frame rate (headless Chromium, software)")
+        ax2.legend()
+        ax2.grid(alpha=0.3)
+        fig.suptitle(f"teleop bench console ({commit_label()})")

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import httpx
 
+from teleop_core.figures import commit_label, figure
 from teleop_core.stats import percentiles
 
 SIZES = (1000, 5000, 20000)
@@ -302,37 +303,16 @@ def run(quick: bool = False, out_dir: Path | None = None) -> dict:
     return results
 
 
-def commit_label() -> str:
-    """The commit the figures ran on (a figure names it), or 'no commit' outside a clone."""
-    import subprocess
-
-    try:
-        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5)
-        dirty = subprocess.run(["git", "status", "--porcelain", "-uno"], capture_output=True, text=True, timeout=5)
-    except (OSError, subprocess.TimeoutExpired):
-        return "no commit"
-    if head.returncode != 0:
-        return "no commit"
-    return f"commit {head.stdout.strip()}" + (" with changes" if dirty.stdout.strip() else "")
-
-
 def _plot(per: dict, out_dir: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    sizes = sorted(per)
-    for ax, what in zip(axes, ("health", "ping")):
-        for j, (phase, colour) in enumerate((("before", "tab:grey"), ("during", "tab:red"))):
-            vals = [percentiles(per[n][what][j])["p99"] for n in sizes]
-            ax.bar([i + 0.4 * j for i in range(len(sizes))], vals, 0.4, color=colour, label=f"{phase} the ingest")
-        ax.set_xticks([i + 0.2 for i in range(len(sizes))], [f"{n:,} places" for n in sizes])
-        ax.set_ylabel(f"{'/api/health' if what == 'health' else 'data-channel ping'} p99 (ms)")
-        ax.legend()
-    fig.suptitle(f"teleop bench ingest: an S-graph system pushing a building as changes ({commit_label()})")
-    fig.tight_layout()
-    fig.savefig(out_dir / "ingest.png", dpi=110)
-    plt.close(fig)
+    with figure(out_dir / "ingest.png", 1, 2, figsize=(11, 4)) as (fig, axes):
+        sizes = sorted(per)
+        for ax, what in zip(axes, ("health", "ping")):
+            for j, (phase, colour) in enumerate((("before", "tab:grey"), ("during", "tab:red"))):
+                vals = [percentiles(per[n][what][j])["p99"] for n in sizes]
+                ax.bar([i + 0.4 * j for i in range(len(sizes))], vals, 0.4, color=colour, label=f"{phase} the ingest")
+            ax.set_xticks([i + 0.2 for i in range(len(sizes))], [f"{n:,} places" for n in sizes])
+            ax.set_ylabel(f"{'/api/health' if what == 'health' else 'data-channel ping'} p99 (ms)")
+            ax.legend()
+        fig.suptitle(f"teleop bench ingest: an S-graph system pushing a building as changes ({commit_label()})")

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from teleop_core.figures import figure
 from teleop_core.stats import percentiles
 from teleop_recording.session import RecordingSettings, SessionRecorder
 
@@ -113,21 +114,15 @@ def run(quick: bool = False, out_dir: Path | None = None) -> dict:
 
 
 def _plot(results: dict, out_dir: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    names = list(results)
-    p = [[results[n]["tick_lateness_ms"][k] for k in ("p50", "p95", "p99")] for n in names]
-    x = np.arange(3)
-    for j, n in enumerate(names):
-        ax.bar(x + 0.38 * j, p[j], width=0.38, label=n)
-    ax.set_xticks(x + 0.19, ["p50", "p95", "p99"])
-    ax.set_ylabel("500 Hz tick lateness (ms)")
-    ax.set_title("A control-like loop beside the recorder")
-    ax.legend()
-    fig.savefig(out_dir / "record_tick_lateness.png", dpi=100, bbox_inches="tight")
-    plt.close(fig)
+    with figure(out_dir / "record_tick_lateness.png", figsize=(6, 3.5), dpi=100) as (fig, ax):
+        names = list(results)
+        p = [[results[n]["tick_lateness_ms"][k] for k in ("p50", "p95", "p99")] for n in names]
+        x = np.arange(3)
+        for j, n in enumerate(names):
+            ax.bar(x + 0.38 * j, p[j], width=0.38, label=n)
+        ax.set_xticks(x + 0.19, ["p50", "p95", "p99"])
+        ax.set_ylabel("500 Hz tick lateness (ms)")
+        ax.set_title("A control-like loop beside the recorder")
+        ax.legend()

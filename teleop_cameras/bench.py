@@ -15,6 +15,7 @@ import numpy as np
 
 from teleop_cameras.calibration import EyeCalibration, StereoCalibration
 from teleop_cameras.usb_stereo import FileStereoCamera, UsbStereoConfig
+from teleop_core.figures import figure
 from teleop_core.stats import percentiles
 
 SIZES = ((1280, 720), (1920, 1080))
@@ -85,23 +86,16 @@ def run(quick: bool = False, out_dir: Path | None = None) -> dict:
 
 
 def _plot(per_size: dict, out_dir: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    fig, ax = plt.subplots(figsize=(7, 3.5))
-    names = list(per_size)
-    stages = [s for s in STAGES if s != "capture_to_ready_ms"]
-    bottom = np.zeros(len(names))
-    for s in stages:
-        v = np.array([per_size[n][s]["p50"] for n in names])
-        ax.bar(names, v, bottom=bottom, label=s.removesuffix("_ms"))
-        bottom += v
-    ax.set_ylabel("ms (p50)")
-    ax.set_title("capture -> frame ready, per stage (file source, MJPG)")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out_dir / "camera_stages.png", dpi=120)
-    plt.close(fig)
+    with figure(out_dir / "camera_stages.png", figsize=(7, 3.5), dpi=120) as (fig, ax):
+        names = list(per_size)
+        stages = [s for s in STAGES if s != "capture_to_ready_ms"]
+        bottom = np.zeros(len(names))
+        for s in stages:
+            v = np.array([per_size[n][s]["p50"] for n in names])
+            ax.bar(names, v, bottom=bottom, label=s.removesuffix("_ms"))
+            bottom += v
+        ax.set_ylabel("ms (p50)")
+        ax.set_title("capture -> frame ready, per stage (file source, MJPG)")
+        ax.legend(fontsize=8)

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from teleop_benchmarks.latency.analyse import FREEZE_S
+from teleop_core.figures import figure
 
 STAGE_ORDER = [
     "render",
@@ -25,119 +26,100 @@ STAGE_ORDER = [
 def network_plots(results: list[dict], out_dir: Path) -> None:
     """One picture per link profile: glass-to-glass over the run and the gaps between
     shown frames, ours beside plain aiortc, the outage shaded."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     by_profile: dict[str, list[dict]] = {}
     for r in results:
         if "network" in r:
             by_profile.setdefault(r["network"]["profile"], []).append(r)
     for name, runs in by_profile.items():
-        fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6), dpi=110, sharex=True)
-        for r in runs:
-            doc = json.loads((out_dir / "raw" / f"{r['name']}.json").read_text())["raw"]
-            cols = doc["frame_columns"]
-            rows = sorted(
-                (x[cols.index("presented")], (x[cols.index("presented")] - x[cols.index("capture")]) * 1e3)
-                for x in doc["frames"]
-                if x[cols.index("presented")] is not None
-            )
-            if not rows:
-                continue
-            t0 = rows[0][0]
-            label = "ours" if r["spec"]["pipeline"] == "low-latency" else "plain aiortc"
-            label += f" ({r['spec']['client']})"
-            top.plot([t - t0 for t, _ in rows], [g for _, g in rows], ".", ms=2, label=label)
-            gaps = r["network"]["frame_gaps_s"]
-            bottom.plot([t - t0 for t, _ in gaps], [g * 1e3 for _, g in gaps], ".", ms=3, label=label)
-            outage = r["network"]["outage"]
-            if outage:
-                for ax in (top, bottom):
-                    ax.axvspan(outage[0] - t0, outage[1] - t0, color="red", alpha=0.08)
-        top.set_ylabel("glass-to-glass (ms)")
-        top.set_yscale("log")
-        top.set_title(f"Over the test network: {name} ({runs[0]['network']['summary']})")
-        top.legend(fontsize=7)
-        bottom.axhline(FREEZE_S * 1e3, color="grey", lw=0.6, ls="--")
-        bottom.set_ylabel("gap between shown frames (ms)")
-        bottom.set_xlabel("s into the run")
-        for ax in (top, bottom):
-            ax.grid(alpha=0.3)
-        fig.tight_layout()
-        fig.savefig(out_dir / f"network_{name}.png")
-        plt.close(fig)
+        with figure(out_dir / f"network_{name}.png", 2, 1, figsize=(9, 6), sharex=True) as (fig, (top, bottom)):
+            for r in runs:
+                doc = json.loads((out_dir / "raw" / f"{r['name']}.json").read_text())["raw"]
+                cols = doc["frame_columns"]
+                rows = sorted(
+                    (x[cols.index("presented")], (x[cols.index("presented")] - x[cols.index("capture")]) * 1e3)
+                    for x in doc["frames"]
+                    if x[cols.index("presented")] is not None
+                )
+                if not rows:
+                    continue
+                t0 = rows[0][0]
+                label = "ours" if r["spec"]["pipeline"] == "low-latency" else "plain aiortc"
+                label += f" ({r['spec']['client']})"
+                top.plot([t - t0 for t, _ in rows], [g for _, g in rows], ".", ms=2, label=label)
+                gaps = r["network"]["frame_gaps_s"]
+                bottom.plot([t - t0 for t, _ in gaps], [g * 1e3 for _, g in gaps], ".", ms=3, label=label)
+                outage = r["network"]["outage"]
+                if outage:
+                    for ax in (top, bottom):
+                        ax.axvspan(outage[0] - t0, outage[1] - t0, color="red", alpha=0.08)
+            top.set_ylabel("glass-to-glass (ms)")
+            top.set_yscale("log")
+            top.set_title(f"Over the test network: {name} ({runs[0]['network']['summary']})")
+            top.legend(fontsize=7)
+            bottom.axhline(FREEZE_S * 1e3, color="grey", lw=0.6, ls="--")
+            bottom.set_ylabel("gap between shown frames (ms)")
+            bottom.set_xlabel("s into the run")
+            for ax in (top, bottom):
+                ax.grid(alpha=0.3)
 
 
 def stage_plots(results: list[dict], out_dir: Path) -> None:
     import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     raw_dir = out_dir / "raw"
-    fig, ax = plt.subplots(figsize=(9, 4.8), dpi=110)
-    data, labels = [], []
-    for r in results:
-        doc = json.loads((raw_dir / f"{r['name']}.json").read_text())["raw"]
-        cols = doc["frame_columns"]
-        g = [
-            (x[cols.index("presented")] - x[cols.index("capture")]) * 1e3
-            for x in doc["frames"]
-            if x[cols.index("presented")] is not None
-        ]
-        if g:
-            data.append(g)
-            labels.append(r["name"].replace("-h264", "\nh264"))
-    if data:
-        ax.boxplot(data, showfliers=False)
-        ax.set_xticks(range(1, len(labels) + 1), labels, fontsize=7)
-    ax.set_ylabel("glass-to-glass (ms)")
-    ax.set_title("Glass-to-glass latency, sim running (boxes: p25-p75, whiskers 1.5 IQR)")
-    ax.grid(axis="y", alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out_dir / "latency_distribution.png")
-    plt.close(fig)
+    with figure(out_dir / "latency_distribution.png", figsize=(9, 4.8)) as (fig, ax):
+        data, labels = [], []
+        for r in results:
+            doc = json.loads((raw_dir / f"{r['name']}.json").read_text())["raw"]
+            cols = doc["frame_columns"]
+            g = [
+                (x[cols.index("presented")] - x[cols.index("capture")]) * 1e3
+                for x in doc["frames"]
+                if x[cols.index("presented")] is not None
+            ]
+            if g:
+                data.append(g)
+                labels.append(r["name"].replace("-h264", "\nh264"))
+        if data:
+            ax.boxplot(data, showfliers=False)
+            ax.set_xticks(range(1, len(labels) + 1), labels, fontsize=7)
+        ax.set_ylabel("glass-to-glass (ms)")
+        ax.set_title("Glass-to-glass latency, sim running (boxes: p25-p75, whiskers 1.5 IQR)")
+        ax.grid(axis="y", alpha=0.3)
 
-    fig, ax = plt.subplots(figsize=(9, 4.8), dpi=110)
-    bottoms = np.zeros(len(results))
-    colours = plt.get_cmap("tab10")
-    for i, stage in enumerate(STAGE_ORDER):
-        vals = np.array(
-            [
-                r["stages_ms"].get(stage, {}).get("p50", np.nan) if r["stages_ms"].get(stage, {}).get("n") else 0.0
-                for r in results
-            ],
-            float,
-        )
-        vals = np.nan_to_num(vals)
-        if not vals.any():
-            continue
-        ax.bar(range(len(results)), vals, bottom=bottoms, label=stage, color=colours(i % 10))
-        bottoms += vals
-    ax.set_xticks(range(len(results)), [r["name"].replace("-h264", "\nh264") for r in results], fontsize=7)
-    ax.set_ylabel("ms (median per stage)")
-    ax.set_title("Where glass-to-glass goes")
-    ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    fig.savefig(out_dir / "latency_stages.png")
-    plt.close(fig)
+    with figure(out_dir / "latency_stages.png", figsize=(9, 4.8)) as (fig, ax):
+        bottoms = np.zeros(len(results))
+        colours = matplotlib.colormaps["tab10"]
+        for i, stage in enumerate(STAGE_ORDER):
+            vals = np.array(
+                [
+                    r["stages_ms"].get(stage, {}).get("p50", np.nan) if r["stages_ms"].get(stage, {}).get("n") else 0.0
+                    for r in results
+                ],
+                float,
+            )
+            vals = np.nan_to_num(vals)
+            if not vals.any():
+                continue
+            ax.bar(range(len(results)), vals, bottom=bottoms, label=stage, color=colours(i % 10))
+            bottoms += vals
+        ax.set_xticks(range(len(results)), [r["name"].replace("-h264", "\nh264") for r in results], fontsize=7)
+        ax.set_ylabel("ms (median per stage)")
+        ax.set_title("Where glass-to-glass goes")
+        ax.legend(fontsize=7, ncol=2)
 
     ghosts = [r for r in results if r.get("motion_to_ghost_ms", {}).get("n")]
     if ghosts:
-        fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
-        x = np.arange(len(ghosts))
-        for k, (key, label) in enumerate((("motion_to_ghost_ms", "ghost"), ("motion_to_photon_ms", "video"))):
-            p50 = np.array([r[key]["p50"] if r[key]["n"] else np.nan for r in ghosts])
-            p95 = np.array([r[key]["p95"] if r[key]["n"] else np.nan for r in ghosts])
-            ax.bar(x + (k - 0.5) * 0.38, p50, 0.38, yerr=[np.zeros_like(p50), p95 - p50], capsize=4, label=label)
-        ax.axhline(1000 / 72, color="k", ls="--", lw=1, label="one headset frame (72 Hz)")
-        ax.set_xticks(x, [r["name"].replace("-h264", "\nh264") for r in ghosts], fontsize=7)
-        ax.set_ylabel("controller step -> shown (ms): p50, bar to p95")
-        ax.set_title("Motion-to-ghost against motion-to-photon")
-        ax.legend(fontsize=8)
-        ax.grid(axis="y", alpha=0.3)
-        fig.tight_layout()
-        fig.savefig(out_dir / "motion_to_ghost.png")
-        plt.close(fig)
+        with figure(out_dir / "motion_to_ghost.png", figsize=(7, 4.2)) as (fig, ax):
+            x = np.arange(len(ghosts))
+            for k, (key, label) in enumerate((("motion_to_ghost_ms", "ghost"), ("motion_to_photon_ms", "video"))):
+                p50 = np.array([r[key]["p50"] if r[key]["n"] else np.nan for r in ghosts])
+                p95 = np.array([r[key]["p95"] if r[key]["n"] else np.nan for r in ghosts])
+                ax.bar(x + (k - 0.5) * 0.38, p50, 0.38, yerr=[np.zeros_like(p50), p95 - p50], capsize=4, label=label)
+            ax.axhline(1000 / 72, color="k", ls="--", lw=1, label="one headset frame (72 Hz)")
+            ax.set_xticks(x, [r["name"].replace("-h264", "\nh264") for r in ghosts], fontsize=7)
+            ax.set_ylabel("controller step -> shown (ms): p50, bar to p95")
+            ax.set_title("Motion-to-ghost against motion-to-photon")
+            ax.legend(fontsize=8)
+            ax.grid(axis="y", alpha=0.3)
