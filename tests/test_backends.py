@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from helpers import local_config, until
+from helpers import local_config, until, wait_for
 
 from teleop_clients.python_client import TeleopClient
 from teleop_hardware import registry
@@ -228,9 +228,7 @@ def test_the_test_pattern_sweeps_its_bar_round_the_image_circle():
     camera = TestPatternCamera(TestPatternConfig(eye_size=200, fps=200))
     camera.start()
     try:
-        deadline = time.time() + 20
-        while time.time() < deadline and (camera.latest() is None or camera.latest().frame_number < 70):
-            time.sleep(0.05)
+        wait_for(lambda: camera.latest() is not None and camera.latest().frame_number >= 70, 20)
         frame = camera.latest()
     finally:
         camera.stop()

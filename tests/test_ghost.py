@@ -62,7 +62,7 @@ def arm_at_rest(robot, still_for: float = 0.5, timeout: float = 20.0) -> bool:
         old = [p for t, p in seen if t <= seen[-1][0] - still_for]
         if old and np.linalg.norm(seen[-1][1] - old[-1]) < 0.001:
             return True
-        time.sleep(0.05)
+        time.sleep(0.05)  # polled on the sim's own clock, which a busy machine slows
     return False
 
 

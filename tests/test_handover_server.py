@@ -41,7 +41,7 @@ def test_request_accept_teleoperate_release_take_over_and_e_stop(tmp_path):
             p, grip, end = HAND0.copy(), 0.0, time.monotonic() + 30
             for _ in range(5):  # released first: the clutch engages on a fresh press
                 c.send_pose(right=hand(p, grip=0.0), head=HEAD)
-                await asyncio.sleep(1 / 60)
+                await asyncio.sleep(1 / 60)  # a headset sends at its frame rate: the server sees a real peer's pacing
             still = 0
             while time.monotonic() < end and still < 20:
                 control = rt.control
@@ -51,7 +51,7 @@ def test_request_accept_teleoperate_release_take_over_and_e_stop(tmp_path):
                 resting = float(np.abs(rt.robot.state().arm_dq).max()) < 0.01
                 still = still + 1 if p[1] - HAND0[1] >= 0.1 and resting else 0
                 c.send_pose(right=hand(p, grip=grip), head=HEAD)
-                await asyncio.sleep(1 / 60)
+                await asyncio.sleep(1 / 60)  # a headset sends at its frame rate: the server sees a real peer's pacing
             out["lifted"] = rt.robot.tool_position()[2] - start[2]
             # Release at level 2, choosing the next job.
             c.send_control({"type": "release_to_autonomy", "level": 2})

@@ -104,7 +104,7 @@ def test_health_answers_on_time_while_strangers_post_33_mb_bodies():
                     t = time.perf_counter()
                     c.get(f"{srv.url}/api/health")
                     out.append((time.perf_counter() - t) * 1e3)
-                    time.sleep(0.005)
+                    time.sleep(0.005)  # a monitor asks every few ms, as a watchdog would
             return out
 
         quiet = health_times(150)

@@ -4,13 +4,13 @@
 import os
 import stat
 import tempfile
-import time
 from multiprocessing import AuthenticationError
 from multiprocessing.connection import Client
 from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import wait_for
 
 from sim.lab_view import RemoteLabView, key_path
 from sim.spot_api.process import SpotApiProcess
@@ -23,9 +23,7 @@ def test_the_lab_view_answers_from_the_sim_process_and_refuses_what_it_does_not_
         assert stat.S_IMODE(os.stat(key_path(work / "lab.sock")).st_mode) == 0o600
         lab = RemoteLabView(work / "lab.sock")
         t0 = lab.state().time
-        deadline = time.time() + 10
-        while lab.state().time - t0 < 0.2 and time.time() < deadline:
-            time.sleep(0.05)
+        wait_for(lambda: lab.state().time - t0 >= 0.2, 10)
         assert lab.state().time - t0 >= 0.2, "the sim runs in its own process"
         # Placing an object moves it in that process; the view reads it back.
         start = lab.body_position("bottle_1")
@@ -76,7 +74,7 @@ def test_the_sim_process_stops_when_what_started_it_is_killed(tmp_path):
             "from sim.spot_api.process import SpotApiProcess\n"
             f"api = SpotApiProcess(Path({str(work)!r}), {{'SPOT_USERNAME': 'u', 'SPOT_PASSWORD': 'p'}})\n"
             "print(api.proc.pid, flush=True)\n"
-            "time.sleep(300)\n",
+            "time.sleep(300)\n",  # held until the test kills it
         ],
         stdout=subprocess.PIPE,
         text=True,
@@ -86,9 +84,7 @@ def test_the_sim_process_stops_when_what_started_it_is_killed(tmp_path):
         assert _running(sim)
         starter.send_signal(signal.SIGKILL)
         starter.wait(timeout=10)
-        deadline = time.time() + 20
-        while _running(sim) and time.time() < deadline:
-            time.sleep(0.1)
+        wait_for(lambda: not _running(sim), 20)
         gone = not _running(sim)
         if not gone:
             os.kill(sim, signal.SIGKILL)

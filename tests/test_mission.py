@@ -138,7 +138,7 @@ def test_a_person_in_a_headset_answers_the_autonomy_over_https(tmp_path, capsys)
         assert await until(lambda: any(e.get("event") == "accept" for e in c.events_of("authority")), 10)
         for _ in range(90):  # the officer looks around for a second and a half, hands still
             c.send_pose(right=hand([0.2, 1.2, -0.4]), head={"p": [0, 1.6, 0], "q": [0, 0, 0, 1]})
-            await asyncio.sleep(1 / 60)
+            await asyncio.sleep(1 / 60)  # a headset sends at its frame rate: the server sees a real peer's pacing
         c.send_control({"type": "release_to_autonomy", "level": 1})
         assert await until(lambda: any(e.get("event") == "release" for e in c.events_of("authority")), 10)
         decoded = c.decoded

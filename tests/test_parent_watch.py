@@ -15,7 +15,7 @@ from teleop_server.serve import free_port
 MIDDLE = "import subprocess, sys; p = subprocess.Popen(sys.argv[1:]); print(p.pid, flush=True); p.wait()"
 TURN_MIDDLE = (
     "import sys, time; from netlab.turn_server import TurnServer; t = TurnServer(secret='s').start(); "
-    "print(t.proc.pid, flush=True); time.sleep(600)"
+    "print(t.proc.pid, flush=True); time.sleep(600)"  # held until the test kills it
 )
 
 
@@ -78,9 +78,9 @@ if __name__ == "__main__":
     store = GraphStore()
     store.start()
     while store.worker_pid() is None:
-        time.sleep(0.05)
+        time.sleep(0.05)  # the child waits for its worker (no test helpers in a child)
     print(store.worker_pid(), flush=True)
-    time.sleep(600)
+    time.sleep(600)  # held until the test kills it
 """
 
 

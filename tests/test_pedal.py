@@ -5,6 +5,7 @@ import struct
 import time
 
 import pytest
+from helpers import wait_for
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -121,29 +122,20 @@ def test_thumbstick_fallback_uses_the_same_mapping():
     assert thumbstick_to_velocity(0.02, 0.03, CFG) == (0.0, 0.0)
 
 
-def _wait(pred, timeout=3.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return False
-
-
 def test_through_a_real_pty_unplug_stops_and_replug_reconnects(tmp_path):
     link = tmp_path / "pedal"
     emu = PedalEmulator(PROFILES["forward"], rate_hz=100, link=link).start()
     reader = PedalReader(str(link)).start()
     try:
-        assert _wait(lambda: reader.latest()[0] is not None)
+        assert wait_for(lambda: reader.latest()[0] is not None)
         s, age = reader.latest()
         assert sample_to_velocity(s, age, CAL, CFG) == pytest.approx((CFG.max_forward, 0.0))
         emu.close()  # pull the device
         t_pull = time.monotonic()
-        assert _wait(lambda: sample_to_velocity(*reader.latest(), CAL, CFG) == (0.0, 0.0), CFG.timeout + 0.5)
+        assert wait_for(lambda: sample_to_velocity(*reader.latest(), CAL, CFG) == (0.0, 0.0), CFG.timeout + 0.5)
         assert time.monotonic() - t_pull <= CFG.timeout + 0.25  # the timeout plus polling slack
         emu = PedalEmulator(lambda t: stance(-1.0, 0.0), rate_hz=100, link=link).start()  # plug back in
-        assert _wait(lambda: sample_to_velocity(*reader.latest(), CAL, CFG)[0] < 0, 5.0)
+        assert wait_for(lambda: sample_to_velocity(*reader.latest(), CAL, CFG)[0] < 0, 5.0)
         assert reader.stats.connects >= 2 and reader.stats.disconnects >= 1
     finally:
         reader.stop()
@@ -154,12 +146,12 @@ def test_garbage_on_the_line_is_counted_and_survived(tmp_path):
     emu = PedalEmulator(PROFILES["neutral"], rate_hz=100, link=tmp_path / "p").start()
     reader = PedalReader(emu.path).start()
     try:
-        assert _wait(lambda: reader.latest()[0] is not None)
+        assert wait_for(lambda: reader.latest()[0] is not None)
         good = encode_sample(PedalSample(1, 1, 1, 1, 3))
         emu.send_raw(os.urandom(200) + good[:-1] + bytes([good[-1] ^ 0xFF]))
-        assert _wait(lambda: reader.stats.bad_frames + reader.stats.skipped_bytes > 0)
+        assert wait_for(lambda: reader.stats.bad_frames + reader.stats.skipped_bytes > 0)
         n = reader.stats.frames
-        assert _wait(lambda: reader.stats.frames > n + 10)
+        assert wait_for(lambda: reader.stats.frames > n + 10)
     finally:
         reader.stop()
         emu.close()
@@ -168,7 +160,7 @@ def test_garbage_on_the_line_is_counted_and_survived(tmp_path):
 def test_missing_device_is_a_clear_error_not_a_crash(tmp_path):
     reader = PedalReader(str(tmp_path / "nothing-here")).start()
     try:
-        assert _wait(lambda: reader.stats.last_error != "")
+        assert wait_for(lambda: reader.stats.last_error != "")
         assert "nothing-here" in reader.stats.last_error
         assert reader.latest() == (None, float("inf"))
     finally:
@@ -188,7 +180,7 @@ def test_calibration_round_trip(tmp_path):
     emu = PedalEmulator(lambda t: stance(*stances[phase["now"]]), rate_hz=100, link=tmp_path / "p").start()
     reader = PedalReader(emu.path).start()
     try:
-        assert _wait(lambda: reader.latest()[0] is not None)
+        assert wait_for(lambda: reader.latest()[0] is not None)
         cal = calibrate(reader, "officer-a", prompt=lambda p, text: phase.update(now=p), seconds=0.4, settle=0.1)
     finally:
         reader.stop()

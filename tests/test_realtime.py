@@ -3,6 +3,7 @@
 import time
 
 import numpy as np
+from helpers import wait_for
 
 from sim.camera import SimStereoCamera
 from sim.robot import SimRobot
@@ -13,7 +14,7 @@ def test_loop_ticks_on_absolute_deadlines():
     ticks = []
     loop = RealTimeLoop(lambda: ticks.append(time.perf_counter()), 0.01, "test")
     loop.start()
-    time.sleep(0.5)
+    time.sleep(0.5)  # the loop runs for real: its ticks over this time are what is measured
     loop.stop()
     assert 35 <= len(ticks) <= 55  # about 50 ticks: a loose bound, this is no benchmark
 
@@ -24,25 +25,25 @@ def test_a_loop_asks_for_real_time_priority_and_says_what_it_got():
     seen = []
     loop = RealTimeLoop(lambda: seen.append(os.sched_getscheduler(0)), 0.01, "test", realtime_priority=5)
     loop.start()
-    time.sleep(0.1)
+    time.sleep(0.1)  # a few real ticks, each reporting the scheduler it ran under
     loop.stop()
     # What the loop reports is what its thread runs at: FIFO where the OS allows it.
     assert seen and all(p == (os.SCHED_FIFO if loop.scheduling == "fifo 5" else os.SCHED_OTHER) for p in seen)
     assert loop.scheduling in ("fifo 5", "normal")
     if loop.scheduling == "fifo 5":  # one that cannot keep its rate gives the priority back
-        slow = RealTimeLoop(
-            lambda: (seen.append(os.sched_getscheduler(0)), time.sleep(0.15)), 0.01, "slow", realtime_priority=5
-        )
+        # A tick that takes 150 ms of a 10 ms period: a loop that cannot keep its rate.
+        slow_tick = lambda: (seen.append(os.sched_getscheduler(0)), time.sleep(0.15))  # noqa: E731
+        slow = RealTimeLoop(slow_tick, 0.01, "slow", realtime_priority=5)
         seen.clear()
         slow.start()
-        time.sleep(0.5)
+        time.sleep(0.5)  # long enough for the slow loop to fall 100 ms behind and give the priority back
         slow.stop()
         assert slow.scheduling == "normal (gave up fifo)" and seen[0] == os.SCHED_FIFO
         assert seen[-1] == os.SCHED_OTHER
     plain = RealTimeLoop(lambda: seen.append(os.sched_getscheduler(0)), 0.01, "test")
     seen.clear()
     plain.start()
-    time.sleep(0.05)
+    time.sleep(0.05)  # a few real ticks
     plain.stop()
     assert seen and set(seen) == {os.SCHED_OTHER} and plain.scheduling == "normal"
 
@@ -56,7 +57,7 @@ def test_a_tick_that_raises_does_not_stop_the_loop():
 
     loop = RealTimeLoop(tick, 0.01, "test")
     loop.start()
-    time.sleep(0.2)
+    time.sleep(0.2)  # a failing tick, then the ones after it, for real
     loop.stop()
     assert len(calls) > 5
 
@@ -71,7 +72,7 @@ def test_physics_thread_advances_sim_time_and_state_reads_are_safe():
         end = time.time() + 1.0
         while time.time() < end:
             states.append(robot.state())
-            time.sleep(0.005)
+            time.sleep(0.005)  # sampling the sim as it runs in real time
         assert robot.state().time - t0 > 0.5
         times = np.array([s.time for s in states])
         assert np.all(np.diff(times) >= 0)
@@ -89,9 +90,7 @@ def test_camera_thread_delivers_numbered_frames():
     robot.start()
     camera.start()
     try:
-        deadline = time.time() + 20
-        while (camera.latest() is None or camera.latest().frame_number < 3) and time.time() < deadline:
-            time.sleep(0.05)
+        wait_for(lambda: camera.latest() is not None and camera.latest().frame_number >= 3, 20)
         f = camera.latest()
         assert f is not None and f.frame_number >= 3
         assert f.image.shape == (240, 480, 3)

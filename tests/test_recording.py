@@ -52,7 +52,7 @@ async def _operate(server, seconds: float) -> TeleopClient:
     for i in range(n):
         grip = 0.0 if i < 20 else 1.0  # released first, then a fresh grip
         c.send_pose(right=hand(HAND0 + [0.0, 0.05 * i / n, 0.0], grip=grip), head=HEAD)
-        await asyncio.sleep(1 / 60)
+        await asyncio.sleep(1 / 60)  # a headset sends at its frame rate: the server sees a real peer's pacing
     return c
 
 
@@ -194,7 +194,7 @@ def test_a_full_disk_stops_the_recording_with_a_message_and_nothing_else(tmp_pat
                 q0 = rt.robot.state().arm_q.copy()
                 for i in range(120):
                     c.send_pose(right=hand(HAND0 + [0.0, 0.0, -0.08 * i / 120], grip=1.0), head=HEAD)
-                    await asyncio.sleep(1 / 60)
+                    await asyncio.sleep(1 / 60)  # a headset's frame rate
                 moved = float(np.abs(rt.robot.state().arm_q - q0).max())
                 more = len(c.frames) - frames
                 await c.close()

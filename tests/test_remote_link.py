@@ -58,7 +58,7 @@ async def stream_hand(c: TeleopClient, seconds: float, start=HAND0, step=(0.0, 0
     n = int(seconds * rate)
     for k in range(n):
         c.send_pose(right=hand(start + np.asarray(step) * k / max(1, n - 1), grip=grip), head=HEAD)
-        await asyncio.sleep(1.0 / rate)
+        await asyncio.sleep(1.0 / rate)  # a headset sends at its frame rate: the server sees a real peer's pacing
 
 
 def gaps(frames, since: float, until: float) -> list[float]:
@@ -229,7 +229,7 @@ def came_under(session, cap: float, since: float, seconds: float = 8.0) -> float
     while time.time() - since < seconds:
         if under_at is None and session.rate.target <= cap:
             under_at = time.time()
-        time.sleep(0.05)
+        time.sleep(0.05)  # sampling the encoder's target as the link slows
     return under_at
 
 
@@ -278,7 +278,7 @@ def test_a_bandwidth_drop_brings_the_encoder_under_the_cap_without_a_long_freeze
         try:
             session = next(iter(srv.runtime.sessions.values()))
             assert await until(lambda: (session.link or {}).get("adaptive"), 10)
-            await asyncio.sleep(3.0)
+            await asyncio.sleep(3.0)  # three seconds of a steady link before it changes: the figure before
             before = dict(session.link)
             steady = gaps(c.frames, time.time() - 2.5, time.time())
             cap = drop_cap(before["sent_kbps"] * 1e3, video.bitrate_min)
@@ -324,7 +324,7 @@ def test_a_bandwidth_drop_freezes_the_headset_pages_picture_less_than_half_a_sec
         session = only_session(srv.runtime)
         assert "transport-wide-cc" in session.pc.remoteDescription.sdp
         assert wait_for(lambda: (session.link or {}).get("adaptive"), 10)
-        time.sleep(3.0)
+        time.sleep(3.0)  # three seconds of a steady link before it changes: the figure before
         before = dict(session.link)
         presented = lambda since, until: [row[5] for row in list(session.frame_latency) if since <= row[5] <= until]  # noqa: E731
         now = time.time()
@@ -430,7 +430,7 @@ def test_the_reliable_control_channel_does_not_hold_up_the_poses_on_a_lossy_link
                 if k % 30 == 0:
                     c.send_control({"type": "ping", "id": k, "t": time.time() * 1e3})
                     c.send_control({"type": "hello", "t": time.time() * 1e3})
-                await asyncio.sleep(1 / 60)
+                await asyncio.sleep(1 / 60)  # a headset sends at its frame rate: the server sees a real peer's pacing
             lost = [e for e in srv.runtime.control.events if e["type"] == "operator_lost" and e["time"] > t0]
             holder = srv.runtime.arbiter.holder
             # A command on the wrong channel, sent again until one gets through this lossy link.

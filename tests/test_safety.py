@@ -11,7 +11,7 @@ import time
 import httpx
 import numpy as np
 import pytest
-from helpers import local_config, until
+from helpers import local_config, until, wait_for
 
 from teleop_clients.python_client import TeleopClient, hand
 from teleop_server.serve import ServerThread
@@ -41,7 +41,7 @@ async def send_for(c: TeleopClient, seconds: float, grip=0.0, stick=NEUTRAL, rat
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         c.send_pose(right=hand(HAND0, grip=grip, trigger=trigger), left=hand(LEFT, axes=stick), head=HEAD)
-        await asyncio.sleep(1 / rate)
+        await asyncio.sleep(1 / rate)  # a headset sends at its frame rate: the server sees a real peer's pacing
 
 
 def base_speed(rt) -> float:
@@ -145,7 +145,7 @@ def test_a_new_holder_is_not_live_before_its_first_heartbeat():
     with ServerThread(local_config(eye_size=240)) as srv:
         rt = srv.runtime
         rt.control.set_holder("nobody-yet")
-        time.sleep(0.05)
+        assert wait_for(lambda: rt.control.hold_reason == "operator link lost", 5)
         assert not rt.control.live and rt.control.hold_reason == "operator link lost"
         rt.control.set_holder(None)
 
@@ -358,11 +358,9 @@ def test_a_stopped_control_loop_stops_the_base_and_fails_health():
         assert httpx.get(f"{srv.url}/api/health").status_code == 200
         rt.robot.command_base(0.5, 0.0, 0.0, timeout=5.0)
         rt.control._loop.stop()  # the loop's thread is gone
-        deadline = time.monotonic() + 3
-        while time.monotonic() < deadline and httpx.get(f"{srv.url}/api/health").status_code != 503:
-            time.sleep(0.05)
+        wait_for(lambda: httpx.get(f"{srv.url}/api/health").status_code == 503, 3)
         health = httpx.get(f"{srv.url}/api/health")
-        time.sleep(1.0)
+        time.sleep(1.0)  # a second of the real sim with the loop gone: the base must not move
         speed = base_speed(rt)
     assert health.status_code == 503 and "control" in health.json()["faults"]
     assert speed < 1e-3
@@ -377,7 +375,7 @@ def test_a_failing_loop_logs_its_traceback_once_then_a_count(caplog):
     loop = RealTimeLoop(broken, 0.002, "broken")
     with caplog.at_level(logging.ERROR, logger="teleop_core.realtime"):
         loop.start()
-        time.sleep(0.5)
+        time.sleep(0.5)  # the broken loop ticks for real: its errors are logged once, then counted
         loop.stop()
     assert loop.stats.ticks > 100
     assert 1 <= len([r for r in caplog.records if "broken tick failed" in r.getMessage()]) <= 2
@@ -402,7 +400,7 @@ def test_hold_waits_for_a_tick_in_progress_so_the_stop_is_never_overwritten():
 
     def slow_step(target):  # a tick in the middle of its IK when the hold arrives
         inside.set()
-        time.sleep(0.1)
+        time.sleep(0.1)  # a tick stays inside its IK while the hold arrives
         return step(target)
 
     arm.ik.step = slow_step

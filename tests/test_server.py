@@ -45,7 +45,7 @@ async def stream_hand(c: TeleopClient, path, grip=1.0, rate=60.0, left=None):
     """Send hand positions at the headset's rate (one per 1/rate s)."""
     for p in path:
         c.send_pose(right=hand(p, grip=grip), left=left, head=HEAD)
-        await asyncio.sleep(1.0 / rate)
+        await asyncio.sleep(1.0 / rate)  # a headset sends at its frame rate: the server sees a real peer's pacing
 
 
 # -- API and security -----------------------------------------------------------------
@@ -308,7 +308,7 @@ def _losing_the_heartbeat(server):
             left = hand([-0.2, 1.2, -0.4]) if neutral else forward
             c.send_pose(right=hand(HAND0 + [0, 0, -0.0005 * i], grip=1.0), left=left, head=HEAD)
             i += 1
-            await asyncio.sleep(1 / 60)
+            await asyncio.sleep(1 / 60)  # a headset sends at its frame rate: the server sees a real peer's pacing
         # The page freezes: no heartbeats, no poses, the transport still up.
         c.silent = True
         silent = time.monotonic()
@@ -318,13 +318,13 @@ def _losing_the_heartbeat(server):
         first = rt.robot.state()
         trace = [(0.0, first.base_velocity[0])]
         while trace[-1][0] < 0.8 and time.monotonic() - silent < 10.0:
-            await asyncio.sleep(0.005)
+            await asyncio.sleep(0.005)  # sampling the base as it stops, in real time
             s = rt.robot.state()
             trace.append((s.time - first.time, s.base_velocity[0]))
         v_after = rt.robot.state().base_velocity.copy()
         # Held: the arm stays where it braked (a following arm drifts 3 cm/s with the hand).
         q_braked = rt.robot.state().arm_q.copy()
-        await asyncio.sleep(0.5)
+        await asyncio.sleep(0.5)  # half a second held: a following arm would drift
         drift = np.abs(rt.robot.state().arm_q - q_braked).max()
         lost = [e for e in rt.control.events if e["type"] == "operator_lost"]
         c.silent = False
@@ -382,7 +382,7 @@ def test_a_second_client_watches_and_commands_only_after_taking_over(server):
         # Every one of them that arrives is refused (a loaded machine delivers them late,
         # and the unreliable channel may give up on one).
         await until(lambda: first_session.received["pose"] - first_sent >= 5, 5)
-        await asyncio.sleep(0.2)
+        await asyncio.sleep(0.2)  # what was still on its way arrives
         first_arrived = first_session.received["pose"] - first_sent
         first_refused = (server.runtime.control.rejected["not in control"] - first_ignored, first_arrived)
         lost_event = first.events_of("control_lost")
@@ -451,13 +451,13 @@ def test_the_foot_pedal_drives_the_base_and_unplugging_it_stops_the_base(tmp_pat
                 c = await connected(srv)
                 for _ in range(15):
                     c.send_pose(right=hand(HAND0), left=hand([-0.2, 1.2, -0.4]), head=HEAD)
-                    await asyncio.sleep(1 / 60)
+                    await asyncio.sleep(1 / 60)  # a headset's frame rate
                 lean[0] = 1.0  # on the toes
                 x0 = rt.robot.state().base_pose[0]
                 # The pedal drives even though the left thumbstick says nothing.
                 for _ in range(90):
                     c.send_pose(right=hand(HAND0), left=hand([-0.2, 1.2, -0.4]), head=HEAD)
-                    await asyncio.sleep(1 / 60)
+                    await asyncio.sleep(1 / 60)  # a headset's frame rate
                 source, v = rt.control.base_source, rt.robot.state().base_velocity[0]
                 walked = rt.robot.state().base_pose[0] - x0
                 emu.close()  # pull the pedal's cable mid-drive

@@ -21,14 +21,14 @@ def test_the_backend_drives_the_sim_through_the_unmodified_sdk(spot_api):
         assert robot.fault() is None
         assert wait_for(lambda: robot.state().time > 0, 5)
         robot.command_base(0.5, 0.0, 0.0, timeout=0.6)
-        time.sleep(0.5)
+        time.sleep(0.5)  # the command had time to reach the sim (a real gRPC server): nothing moved
         assert robot.state().base_velocity[0] == pytest.approx(0.0, abs=1e-3)  # motors off: nothing moves
         robot.set_power(True)  # the operator's explicit action: power on and stand
         x0 = robot.state().base_pose[0]
         end = time.time() + 1.5
         while time.time() < end:  # the control loop keeps commanding
             robot.command_base(0.5, 0.0, 0.0, timeout=0.3)
-            time.sleep(0.02)
+            time.sleep(0.02)  # as the control loop does, every 20 ms
         moved = robot.state().base_pose[0] - x0
         assert moved > 0.3, f"the base moved {moved:.2f} m"
         # Commands stop: the robot stops by itself at the last command's end time.
@@ -60,7 +60,7 @@ def test_an_estop_endpoint_that_stops_checking_in_cuts_motion(spot_api):
         cut = False
         while time.time() - stopped_at < 5:
             robot.command_base(0.5, 0.0, 0.0, timeout=0.3)
-            time.sleep(0.05)
+            time.sleep(0.05)  # commanding as the loop does until the robot refuses
             if robot.fault() and ("NotPoweredOn" in robot.fault() or "motor power" in robot.fault()):
                 cut = True
                 break
@@ -89,7 +89,7 @@ def test_a_lease_taken_by_another_client_holds_the_robot_and_says_so(spot_api):
         other.ensure_client(LeaseClient.default_service_name).take()
         for _ in range(20):
             robot.command_base(0.5, 0.0, 0.0, timeout=0.3)
-            time.sleep(0.05)
+            time.sleep(0.05)  # commanding as the loop does while another client holds the lease
         assert wait_for(lambda: robot.fault() is not None and "lease" in robot.fault().lower(), 5), robot.fault()
         assert abs(robot.state().base_velocity[0]) < 0.05
     finally:
@@ -116,7 +116,7 @@ def test_the_spot_api_dying_holds_the_robot_and_it_reconnects_unpowered(spot_api
         end = time.time() + 1.0
         while time.time() < end:
             robot.command_base(0.5, 0.0, 0.0, timeout=0.3)
-            time.sleep(0.02)
+            time.sleep(0.02)  # as the control loop does, every 20 ms
         assert wait_for(lambda: robot.state().base_pose[0] - x0 > 0.1, 3)
     finally:
         robot.stop()
@@ -163,7 +163,7 @@ def test_the_server_drives_the_spot_api_sim_from_a_page_and_its_stop_reaches_the
                     head=head,
                 )
                 k += 1
-                await asyncio.sleep(1 / 60)
+                await asyncio.sleep(1 / 60)  # a headset sends at its frame rate: the server sees a real peer's pacing
 
         async def body():
             c = TeleopClient(srv.url, cfg.token)

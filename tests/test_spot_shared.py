@@ -28,7 +28,7 @@ def drive(robot, seconds: float, v: float = 0.5) -> None:
     end = time.time() + seconds
     while time.time() < end:
         robot.command_base(v, 0.0, 0.0, timeout=0.3)  # as the control loop does
-        time.sleep(0.02)
+        time.sleep(0.02)  # as the control loop does, every 20 ms
 
 
 def test_a_tablet_holding_the_lease_and_an_estop_before_the_server_keeps_both_and_the_confirmed_take_works(
@@ -118,7 +118,7 @@ def test_a_lease_taken_mid_motion_holds_and_a_returned_lease_comes_back_by_the_o
             if seen is None and tablet.client_name in (robot.fault() or ""):
                 seen = time.time() - taken_at
             assert time.time() - taken_at < 5, robot.fault()
-            time.sleep(0.02)
+            time.sleep(0.02)  # sampling the robot's speed as the tablet takes the lease
         slow = [v for t, v in speeds if 0.4 <= t]
         stopped = [v for t, v in speeds if 0.9 <= t]
         assert max(slow) < 0.4 and max(abs(v) for v in stopped) < 0.05, speeds
@@ -138,7 +138,7 @@ def test_a_lease_taken_mid_motion_holds_and_a_returned_lease_comes_back_by_the_o
         while time.time() < end:
             robot.command_base(0.5, 0.0, 0.0, timeout=0.3)
             robot.command_gripper(1.0)  # the wish from the loss, asked again: not sent
-            time.sleep(0.02)
+            time.sleep(0.02)  # as the control loop does, every 20 ms
         assert robot.state().base_pose[0] - x0 > 0.2
         # The gripper stayed as it was through the loss.
         assert abs(robot.state().gripper_opening - 0.3) < 0.03, robot.state().gripper_opening
@@ -174,7 +174,7 @@ def test_a_stop_holds_through_a_reconnect_and_a_stop_pressed_while_the_robot_is_
         end = time.time() + 2.0
         while time.time() < end:  # from the first moment the robot knows the server again
             levels.append(observer.endpoint_levels().get("teleop"))
-            time.sleep(0.05)
+            time.sleep(0.05)  # sampling the robot's E-Stop levels from the first moment
         assert levels and all(v == SETTLE for v in levels), levels
         assert observer.stop_level() == SETTLE
         with pytest.raises(Exception, match="(?i)estop"):
@@ -224,7 +224,7 @@ def test_the_door_behaviour_is_not_pre_empted_and_a_take_over_stops_it_first():
                 robot.stop_base()
                 robot.command_arm(robot.state().arm_q)
                 robot.command_gripper(robot.state().gripper_opening)
-                time.sleep(0.02)
+                time.sleep(0.02)  # as the control loop does, every 20 ms
 
         closed = lab.body_axes("door_storage")
         # The operator takes over mid-way: the behaviour is stopped by a command of its own
@@ -385,7 +385,7 @@ def test_the_page_says_who_holds_the_lease_and_takes_it_only_when_confirmed(spot
             assert tablet.client_name in page("document.getElementById('hud-lease').textContent")
             b.screenshot(path=str(tmp_path / "lease.png"))
             assert tablet.client_name in b.click_and_decline(selector="#take-lease")["asked"]
-            time.sleep(1.0)
+            time.sleep(1.0)  # time for a take that should not happen
             assert tablet.still_holds() and not rt.robot.lease().ours
             asked = b.click_and_confirm(selector="#take-lease")["asked"]
             assert tablet.client_name in asked
@@ -424,7 +424,7 @@ def test_an_estop_that_cannot_join_says_why_refuses_power_and_joins_once_it_can(
         tablet.robot.power_on(timeout_sec=10)
         robot = SpotRobot(SpotConfig(hostname="127.0.0.1", port=api.port, ca=str(api.ca)), "officer", "s3cret")
         robot.start()
-        time.sleep(2.0)
+        time.sleep(2.0)  # the backend starts and checks in for two seconds: the tablet's robot must keep running
         assert api.sim.motors_on and tablet.stop_level() == NONE, tablet.endpoint_levels()
         assert "motors are on" in (robot.fault() or "") and not robot.estop_link.registered
         tablet.robot.power_off(cut_immediately=False, timeout_sec=10)

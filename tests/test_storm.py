@@ -55,7 +55,7 @@ async def one_storm(srv) -> dict:
                 c.send_raw_pose(m)
             else:
                 c.send_control(m)
-            await asyncio.sleep(0)
+            await asyncio.sleep(0)  # let the peer's tasks send what was queued
         # Every malformed message on the reliable channel arrives and is refused, unless
         # the session is closed first (what the storm used to do).
         await until(lambda: control_refusals(session) >= on_control or session.closed.is_set(), 90)

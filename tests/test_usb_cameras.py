@@ -113,7 +113,7 @@ def test_a_missing_source_says_so_and_is_opened_when_it_appears(tmp_path):
     cam.start()
     try:
         assert wait_for(lambda: cam.problem is not None and "no such file" in cam.problem, 5), cam.problem
-        time.sleep(1.2)
+        time.sleep(1.2)  # past the one-second reopen: an unplugged device still gives no frame
         assert cam.latest() is None and not got
         record(tmp_path / "tmp.avi", frames=20).rename(path)  # plugged in
         assert wait_for(lambda: len(got) >= 3, 10), cam.problem
