@@ -1,5 +1,5 @@
 // The frame-number marker the server writes into the left eye's bottom-left corner
-// (teleop_server/frame_marker.py): cols x rows cells, 20 bits of number then a
+// (teleop_webrtc/frame_marker.py): cols x rows cells, 20 bits of number then a
 // 4-bit checksum, most significant first. Read from the decoded frame itself.
 
 export function checksum(n) {
