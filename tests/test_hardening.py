@@ -107,7 +107,7 @@ def test_health_answers_on_time_while_strangers_post_33_mb_bodies():
                     time.sleep(0.005)  # a monitor asks every few ms, as a watchdog would
             return out
 
-        quiet = health_times(150)
+        quiet = health_times(400)
         # The strangers are another process, as they would be: their own CPU time is not
         # the server's interpreter's.
         flood = subprocess.Popen(
@@ -116,7 +116,7 @@ def test_health_answers_on_time_while_strangers_post_33_mb_bodies():
         from helpers import wait_for
 
         assert wait_for(lambda: gate_of(srv).refused.get(401, 0) > 0, 20)  # the flood has begun
-        flooded = health_times(150)
+        flooded = health_times(400)
         flood.terminate()
         sent = int((flood.communicate(timeout=30)[0] or "0").split()[-1] or 0)
         q, f = _percentiles(quiet), _percentiles(flooded)
@@ -125,10 +125,9 @@ def test_health_answers_on_time_while_strangers_post_33_mb_bodies():
             f"beside {sent} unauthenticated 33 MB POSTs {f[0]:.1f}/{f[1]:.1f}/{f[2]:.1f}"
         )
         assert sent >= 3
-        # Under 20 ms on a quiet machine; on a loaded one, within 20 ms of its own quiet p95
-        # (the p99 of 150 answers is the second slowest: on a busy machine, one scheduling
-        # hiccup, not the flood).
-        assert f[1] < q[1] + 20.0, (q, f)
+        # Under 20 ms on a quiet machine; on a loaded one, within 20 ms of its own quiet p99
+        # (of 400 answers: the p99 is then the fourth slowest, not one scheduling hiccup).
+        assert f[2] < q[2] + 20.0, (q, f)
 
 
 def test_an_authenticated_body_past_its_cap_is_refused_unread():
