@@ -14,7 +14,7 @@ from teleop_server.serve import free_port
 # with SIGKILL, so it can clean nothing up.
 MIDDLE = "import subprocess, sys; p = subprocess.Popen(sys.argv[1:]); print(p.pid, flush=True); p.wait()"
 TURN_MIDDLE = (
-    "import sys, time; from netlab.turn_server import TurnServer; t = TurnServer(secret='s').start(); "
+    "import sys, time; from teleop_netlab.turn_server import TurnServer; t = TurnServer(secret='s').start(); "
     "print(t.proc.pid, flush=True); time.sleep(600)"  # held until the test kills it
 )
 
