@@ -18,6 +18,7 @@ import time
 
 import cv2
 import httpx
+import numpy as np
 from aiortc import RTCPeerConnection, RTCSessionDescription
 from aiortc.mediastreams import MediaStreamError
 
@@ -25,6 +26,7 @@ from teleop_webrtc import frame_marker, ice, sctp_link
 from teleop_webrtc.patches import PATCHES
 
 IDENTITY = (0.0, 0.0, 0.0, 1.0)
+KEPT_LUMAS = 64  # decoded lumas kept for the quality figures
 
 
 def hand(position, orientation=IDENTITY, grip=0.0, trigger=0.0, axes=(0.0, 0.0, 0.0, 0.0)) -> dict:
@@ -53,6 +55,7 @@ class TeleopClient:
         ice_override: dict | None = None,
         link_timeout: float | None = 5.0,
         reconnect: bool = False,
+        keep_luma_every: int = 0,
     ):
         self.url, self.token, self.name, self.control = url.rstrip("/"), token, name, control
         # What the server says to use, unless this client reaches the TURN server by
@@ -60,6 +63,10 @@ class TeleopClient:
         self.ice: dict | None = None
         self.ice_override = ice_override
         self.client_key = client_key
+        #: Every Nth decoded frame's luma at the full frame's size (as the page would show
+        #: it): the latency bench compares it with the one the server sent.
+        self.keep_luma_every = keep_luma_every
+        self.kept_luma: collections.OrderedDict[int, np.ndarray] = collections.OrderedDict()
         self.heartbeat_period = 1.0 / heartbeat_hz
         self.verify = verify
         self.pc: RTCPeerConnection | None = None
@@ -216,11 +223,20 @@ class TeleopClient:
                 self.unreadable += 1
                 continue
             self.frames.append((marker, now))
+            if self.keep_luma_every and marker % self.keep_luma_every == 0:
+                self._keep_luma(marker, img[: frame.height], full)
             self._reports.append([marker, now * 1e3, now * 1e3])
             self.first_frame.set()
             if len(self._reports) >= 5 and not self.silent:
                 self.send_unreliable({"type": "frames", "items": self._reports})
                 self._reports = []
+
+    def _keep_luma(self, marker: int, luma: np.ndarray, full: tuple) -> None:
+        if full[0] and luma.shape[1] != full[0]:  # smaller on the wire: scaled up as a screen would
+            luma = cv2.resize(luma, (int(full[0]), int(full[1])), interpolation=cv2.INTER_LINEAR)
+        self.kept_luma[marker] = np.ascontiguousarray(luma)
+        while len(self.kept_luma) > KEPT_LUMAS:
+            self.kept_luma.popitem(last=False)
 
     def _layout(self) -> frame_marker.MarkerLayout | None:
         m = (self.video or {}).get("marker")

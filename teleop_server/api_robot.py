@@ -64,6 +64,18 @@ async def latency(rt: TeleopRuntime = Depends(operator)):
     return Response(body, media_type="application/json")
 
 
+@router.get("/api/frames/{number}/luma")
+async def sent_luma(number: int, rt: TeleopRuntime = Depends(operator)):
+    """Frame `number`'s luma as the server sent it (8-bit, width x height in the headers),
+    where it was kept (`--keep-frames-every N`): what the latency bench compares the
+    decoded picture with."""
+    luma = rt.frames.kept_luma(number)
+    if luma is None:
+        raise HTTPException(404, f"frame {number} was not kept (teleop serve --keep-frames-every N keeps every Nth)")
+    size = {"X-Width": str(luma.shape[1]), "X-Height": str(luma.shape[0])}
+    return Response(luma.tobytes(), media_type="application/octet-stream", headers=size)
+
+
 @router.post("/api/stop", status_code=204)
 async def stop_robot(request: Request, rt: TeleopRuntime = Depends(reader)):
     """E-STOP: the base stops and the arm holds now, whoever commands; latched until this

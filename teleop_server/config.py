@@ -50,6 +50,9 @@ class VideoSettings:
     # The receiver's transport-wide feedback read at the sender (teleop_server.
     # transport_feedback): a link that slows is seen in the first frame after.
     transport_feedback: bool = True
+    # Every Nth frame's luma as sent kept (the newest few) for the latency bench's picture
+    # quality, read back through `/api/frames/N/luma`; 0: none kept.
+    keep_frames_every: int = 0
 
     def __post_init__(self):
         if self.playout_delay not in PLAYOUT_DELAYS:

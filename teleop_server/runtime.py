@@ -72,7 +72,7 @@ class TeleopRuntime:
         v = config.video
         self.robot = robot or make_robot(config)
         self.camera = camera or make_camera(config, self.robot)
-        self.frames = FrameSource(self.camera, rgb=not self.low_latency)
+        self.frames = FrameSource(self.camera, rgb=not self.low_latency, keep_luma_every=v.keep_frames_every)
         from teleop_webrtc import encoders
 
         self.record = None

@@ -43,6 +43,12 @@ FLAGS = (
     Flag("--eye-size", "video.eye_size", "pixels per eye; the stream is twice as wide"),
     Flag("--bitrate", "video.bitrate_start", "start bitrate, Mbit/s", scale=1e6),
     Flag(
+        "--keep-frames-every",
+        "video.keep_frames_every",
+        "keep every Nth sent frame's luma for `teleop bench latency`'s picture quality (0: none)",
+        metavar="N",
+    ),
+    Flag(
         "--pipeline",
         "video.pipeline",
         "video pipeline: ours, or plain aiortc (its pacing and encoder defaults) for comparison",

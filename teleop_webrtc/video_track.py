@@ -26,6 +26,7 @@ from teleop_webrtc import frame_marker
 
 CLOCK_RATE = 90000
 TIME_BASE = fractions.Fraction(1, CLOCK_RATE)
+KEPT_LUMAS = 64  # sent lumas kept for the quality figures: a few seconds of every Nth frame
 
 
 @dataclass(frozen=True)
@@ -57,7 +58,7 @@ class FrameTimes:
 class FrameSource:
     """The camera's frames, converted once on its thread, newest first for every track."""
 
-    def __init__(self, camera: StereoCamera, keep: int = 2000, rgb: bool = False):
+    def __init__(self, camera: StereoCamera, keep: int = 2000, rgb: bool = False, keep_luma_every: int = 0):
         self.camera = camera
         self.rgb = rgb  # also keep the stamped RGB frame (the plain-aiortc baseline track wants RGB)
         self._pending: dict[int, int] = {}  # id(VideoFrame) -> frame number, until encoded
@@ -66,6 +67,8 @@ class FrameSource:
         self._subscribers: list[StereoVideoTrack] = []
         self.times: collections.OrderedDict[int, FrameTimes] = collections.OrderedDict()
         self._keep = keep
+        self.keep_luma_every = keep_luma_every  # every Nth frame's luma as sent, kept: the bench's quality
+        self._lumas: collections.OrderedDict[int, np.ndarray] = collections.OrderedDict()
         self.layout: frame_marker.MarkerLayout | None = None
         self.lens: LensModel | None = None
         self.size: tuple[int, int] | None = None  # width, height of the SBS frame
@@ -126,12 +129,21 @@ class FrameSource:
             )
             while len(self.times) > self._keep:
                 self.times.popitem(last=False)
+            if self.keep_luma_every and frame.frame_number % self.keep_luma_every == 0:
+                self._lumas[frame.frame_number] = i420[:h].copy()
+                while len(self._lumas) > KEPT_LUMAS:
+                    self._lumas.popitem(last=False)
             subscribers = list(self._subscribers)
         for track in subscribers:
             track.notify()
 
     def latest(self) -> ConvertedFrame | None:
         return self._latest
+
+    def kept_luma(self, number: int) -> np.ndarray | None:
+        """Frame `number`'s luma as it was sent, where it was kept (`keep_luma_every`)."""
+        with self._lock:
+            return self._lumas.get(number)
 
     def age(self) -> float:
         """Seconds since the newest frame was captured (inf before the first)."""

@@ -33,6 +33,10 @@ def test_latency_bench_smoke(tmp_path):
     for png in ("latency_distribution.png", "latency_stages.png"):
         assert (tmp_path / png).stat().st_size > 5000
     assert "glass-to-glass" in (tmp_path / "latency.md").read_text()
+    # The picture beside its latency: the decoded luma against the one sent.
+    assert 25.0 < figures[f"{name}.psnr_db_p50"] <= 99.0
+    assert 0.5 < figures[f"{name}.ssim_p5"] <= figures[f"{name}.ssim_p50"] <= 1.0
+    assert "The picture" in (tmp_path / "latency.md").read_text()
 
 
 def test_latency_bench_through_the_spot_api_beside_the_in_process_sim(tmp_path):

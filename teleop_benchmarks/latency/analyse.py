@@ -19,6 +19,12 @@ def _ms(values) -> dict:
     return out
 
 
+def _spread(values) -> dict:
+    """The median and the worst twentieth of a quality figure (higher is better)."""
+    v = np.asarray(values, float)
+    return {"p50": float(np.percentile(v, 50)), "p5": float(np.percentile(v, 5)), "n": int(v.size)}
+
+
 def _frame_figures(spec: RunSpec, ok: list[dict]) -> dict:
     """Glass-to-glass and its stages, from the frames that were presented."""
 
@@ -157,6 +163,9 @@ def analyse(spec: RunSpec, raw: dict, client: dict, steps_wall, emulator_sent: d
     out["encoded_kbit_per_s"] = sum(r["bytes"] for r in ok) * 8 / 1e3 / seconds
     out["cpu_percent"] = cpu
     out["control_tick_ms"] = _ms(raw["control_tick_ms"])
+    if client.get("quality", {}).get("frames"):
+        q = client["quality"]
+        out["picture"] = {"psnr_db": _spread(q["psnr_db"]), "ssim": _spread(q["ssim"]), "frames": len(q["frames"])}
     if spec.audio and client.get("audio"):
         heard_ms, sent_ms = client["audio"]["heard"], client["audio"]["sent"]
         out["mouth_to_ear_ms"] = {

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from teleop_benchmarks.latency.processes import Server, cpu_seconds, descendants
-from teleop_benchmarks.latency.spec import HAND0, POSE_RATE, STEP, STEP_PERIOD, RunSpec
+from teleop_benchmarks.latency.spec import HAND0, POSE_RATE, QUALITY_EVERY, STEP, STEP_PERIOD, RunSpec
 
 
 def _regrip_window(now: float, t0: float) -> bool:
@@ -31,7 +31,7 @@ def _hand_at(t: float, t0: float) -> np.ndarray:
 async def python_client(server: Server, spec: RunSpec, progress) -> dict:
     from teleop_clients.python_client import TeleopClient, hand
 
-    c = TeleopClient(server.url, server.token, name="bench")
+    c = TeleopClient(server.url, server.token, name="bench", keep_luma_every=QUALITY_EVERY)
     await c.connect()
     await asyncio.wait_for(c.first_frame.wait(), 30)
     head = {"p": [0.0, 1.6, 0.0], "q": [0.0, 0.0, 0.0, 1.0]}
@@ -56,8 +56,34 @@ async def python_client(server: Server, spec: RunSpec, progress) -> dict:
     decoded = c.decoded
     await asyncio.sleep(0.3)  # the last frame reports
     raw = await asyncio.get_running_loop().run_in_executor(None, server.get, "/api/latency")
+    kept = dict(c.kept_luma)
     await c.close()
-    return {"steps": steps, "decoded": decoded, "client_pids": [os.getpid()], "raw": raw}
+    quality = await asyncio.get_running_loop().run_in_executor(None, picture_quality, server, kept)
+    return {"steps": steps, "decoded": decoded, "client_pids": [os.getpid()], "raw": raw, "quality": quality}
+
+
+def picture_quality(server: Server, decoded: dict) -> dict:
+    """PSNR and SSIM of each kept decoded luma against the one the server sent (the marker
+    names it), inside the image circles."""
+    import httpx
+
+    from teleop_benchmarks.quality import eye_circles, psnr, ssim
+
+    out: dict = {"psnr_db": [], "ssim": [], "frames": []}
+    mask = None
+    for number, luma in sorted(decoded.items()):
+        r = httpx.get(f"{server.url}/api/frames/{number}/luma", headers=server.auth, timeout=10)
+        if r.status_code != 200:
+            continue  # no longer kept there
+        sent = np.frombuffer(r.content, np.uint8).reshape(int(r.headers["X-Height"]), int(r.headers["X-Width"]))
+        if sent.shape != luma.shape:
+            continue
+        if mask is None:
+            mask = eye_circles(sent.shape[1], sent.shape[0])
+        out["frames"].append(number)
+        out["psnr_db"].append(min(psnr(sent, luma, mask), 99.0))  # identical: capped, not inf
+        out["ssim"].append(ssim(sent, luma, mask))
+    return out
 
 
 def browser_client(server: Server, spec: RunSpec, progress, log_dir: Path) -> dict:

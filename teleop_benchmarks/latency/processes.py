@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 from sim.spot_api.process import SpotApiProcess
-from teleop_benchmarks.latency.spec import RunSpec
+from teleop_benchmarks.latency.spec import QUALITY_EVERY, RunSpec
 
 
 def cpu_seconds(pid: int) -> float:
@@ -86,6 +86,9 @@ def _serve_command(spec: RunSpec, port: int, token: str, pedal_path: str, state_
         "1.0",
         "--max-sample-lateness",
         "1.0",
+        # The Python client's runs also measure the picture: every Nth sent luma is kept.
+        "--keep-frames-every",
+        str(QUALITY_EVERY if spec.client == "python" else 0),
     ]
 
 
@@ -143,6 +146,10 @@ class Server:
             if r.status_code != 204:
                 self.stop()
                 raise RuntimeError(f"powering the Spot API sim failed: {r.status_code} {r.text}")
+
+    @property
+    def auth(self) -> dict:
+        return {"Authorization": f"Bearer {self.token}"}
 
     def get(self, path: str) -> dict:
         import httpx

@@ -136,6 +136,27 @@ def _audio_and_record_tables(results: list[dict]) -> list[str]:
     return lines
 
 
+def _picture_table(results: list[dict]) -> list[str]:
+    """How close the decoded picture is to the one sent, beside how late it is."""
+    measured = [r for r in results if "picture" in r]
+    if not measured:
+        return []
+    lines = [
+        "",
+        "The picture (the decoded luma against the one sent, inside the image circles; p50 / p5, the worst twentieth)",
+        "",
+        "| run | PSNR dB | SSIM | frames compared | glass-to-glass p50 ms | sent kbit/s |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in measured:
+        p, s = r["picture"]["psnr_db"], r["picture"]["ssim"]
+        lines.append(
+            f"| {r['name']} | {p['p50']:.1f} / {p['p5']:.1f} | {s['p50']:.3f} / {s['p5']:.3f} | "
+            f"{r['picture']['frames']} | {r['glass_to_glass_ms']['p50']:.0f} | {r['encoded_kbit_per_s']:.0f} |"
+        )
+    return lines
+
+
 def _stage_table(results: list[dict]) -> list[str]:
     """Each stage's p50, a column a stage."""
     lines = ["", "Stages (p50 ms):", ""]
@@ -152,6 +173,6 @@ def _stage_table(results: list[dict]) -> list[str]:
 
 def report(results: list[dict]) -> str:
     lines = _main_table(results)
-    for part in (_motion_tables, _arm_table, _network_table, _audio_and_record_tables, _stage_table):
+    for part in (_picture_table, _motion_tables, _arm_table, _network_table, _audio_and_record_tables, _stage_table):
         lines += part(results)
     return "\n".join(lines) + "\n"

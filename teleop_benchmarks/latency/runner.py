@@ -134,6 +134,10 @@ def flatten(results: list[dict]) -> dict:
             flat[f"{n}.mouth_to_ear_{way}_ms_p50"] = m["p50"]
             flat[f"{n}.mouth_to_ear_{way}_ms_p95"] = m["p95"]
         flat[f"{n}.camera_fps"] = r["camera_fps"]
+        if "picture" in r:
+            flat[f"{n}.psnr_db_p50"] = r["picture"]["psnr_db"]["p50"]
+            flat[f"{n}.ssim_p50"] = r["picture"]["ssim"]["p50"]
+            flat[f"{n}.ssim_p5"] = r["picture"]["ssim"]["p5"]
         if "network" in r:
             net = r["network"]
             flat[f"{n}.freezes"] = net["freezes"]

@@ -11,6 +11,8 @@ HAND0 = np.array([0.2, 1.2, -0.4])
 STEP = np.array([0.0, 0.06, 0.0])  # a 6 cm step up: the arm moves in view
 STEP_PERIOD = 1.5  # s between steps
 POSE_RATE = 72.0  # Hz, a Quest's frame rate
+#: Every Nth frame's decoded luma is compared with the one sent (the Python client's runs).
+QUALITY_EVERY = 10
 TARGETS = {
     "browser_g2g_p50": 35.0,
     "browser_g2g_p95": 50.0,
