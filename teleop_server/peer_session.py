@@ -34,7 +34,7 @@ from teleop_server.messages import (
 )
 from teleop_server.operators import Client
 from teleop_webrtc import careful_resend, frame_marker, ice, sctp_link, transport_cc
-from teleop_webrtc.link_adaptation import QualityLadder, RateController, link_quality
+from teleop_webrtc.link_adaptation import QualityLadder, RateController, link_bound, link_quality
 from teleop_webrtc.transport_feedback import DeliveryReading, DeliveryWatch
 from teleop_webrtc.video_track import PlainAiortcTrack, StereoVideoTrack
 
@@ -417,7 +417,11 @@ class PeerSession:
                     if self.ladder is None and size is not None:
                         self.ladder = QualityLadder(self.track.max_fps, size[0] * size[1])
                     if self.ladder is not None:
-                        rung = self.ladder.update(target, now)
+                        sent = self.link.get("sent_kbps")
+                        bound = link_bound(
+                            target, None if sent is None else sent * 1e3, self.rate.report.fraction_lost, self.rate, now
+                        )
+                        rung = self.ladder.update(target, now, link_bound=bound)
                         self.track.set_quality(rung.fps, rung.scale)
                         if controlled:
                             encoder.fps = min(rung.fps, self.track.max_fps)

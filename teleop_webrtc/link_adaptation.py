@@ -285,10 +285,16 @@ class QualityLadder:
     def rung(self) -> Rung:
         return self.rungs[self.index]
 
-    def update(self, bps: float, now: float | None = None) -> Rung:
+    def update(self, bps: float, now: float | None = None, link_bound: bool = True) -> Rung:
+        """The rung for a target of `bps`. `link_bound`: the link is what holds the target
+        there (the encoder uses what it is given, or the link loses or queues); a target
+        that is low only because the picture needs few bits (a still scene, whose estimate
+        follows what the receiver gets) is not a poor link, and steps nothing down."""
         now = time.monotonic() if now is None else now
         best = next(i for i, r in enumerate(self.rungs) if bps >= r.min_bps)
-        if best > self.index:  # worse: at once
+        if best > self.index and not link_bound:
+            self._above_since = None  # not a reason to step down, nor to step up
+        elif best > self.index:  # worse: at once
             self.index, self._above_since = best, None
             self.steps += 1
         elif best < self.index:
@@ -305,6 +311,19 @@ class QualityLadder:
         else:
             self._above_since = None
         return self.rung
+
+
+#: The encoder is held by its target (not by what the picture needs) once it sends this
+#: share of it.
+TARGET_BINDS = 0.7
+
+
+def link_bound(target: float, sent_bps: float | None, loss: float, rate: RateController, now: float) -> bool:
+    """Whether the link, not the picture, holds the target where it is: the encoder sends
+    about what it may, or the link loses packets, queues them or is being drained."""
+    if sent_bps is None or sent_bps >= TARGET_BINDS * target:
+        return True
+    return loss > 0.02 or rate.capacity_cap is not None or now < rate.drain_until + 1.0
 
 
 def link_quality(loss: float, rtt_ms: float | None, bps: float, minimum: float, sent_bps: float | None = None) -> str:

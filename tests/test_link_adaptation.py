@@ -10,7 +10,7 @@ import pytest
 
 from teleop_webrtc import frame_marker, marker_release
 from teleop_webrtc.encoders import MIN_KEYFRAME_INTERVAL, LowLatencyH264Encoder
-from teleop_webrtc.link_adaptation import QualityLadder, RateController, link_quality
+from teleop_webrtc.link_adaptation import QualityLadder, RateController, link_bound, link_quality
 from teleop_webrtc.patches import PATCHES
 from teleop_webrtc.video_track import scaled_i420
 
@@ -88,6 +88,25 @@ def test_the_ladder_steps_down_at_once_and_up_only_after_holding_above_the_next_
     assert ladder.update(3.0e6, now=6.8).fps == 30
     small = QualityLadder(full_fps=15, pixels=2 * 480 * 480)  # thresholds scale with the picture
     assert small.update(0.6e6).fps == 15 and small.update(0.3e6).scale == 0.75
+
+
+def test_a_still_picture_on_a_good_link_keeps_its_rate_and_size():
+    """A still scene needs few bits, and the estimate follows what the receiver gets: a
+    target that low is the picture's, not the link's, and steps nothing down. The same
+    target with the encoder sending all it may, or with loss, is the link's."""
+    ladder = QualityLadder(full_fps=30, pixels=2 * 960 * 960)
+    for k in range(40):  # ten seconds of a still picture: 0.4 of a 0.6 Mbit/s target used
+        assert ladder.update(0.6e6, now=0.25 * k, link_bound=False) == ladder.rungs[0]
+    assert ladder.steps == 0
+    assert ladder.update(0.6e6, now=10.0, link_bound=True).scale == 0.5  # the link's: at once
+    rate = RateController(2_500_000, 500_000, 6_000_000)
+    assert not link_bound(0.6e6, 0.4e6, 0.0, rate, now=10.0)  # sends two thirds: the picture's
+    assert link_bound(0.6e6, 0.45e6, 0.0, rate, now=10.0)  # three quarters: it binds
+    assert link_bound(0.6e6, 0.1e6, 0.05, rate, now=10.0)  # little sent, but lost: the link's
+    assert link_bound(0.6e6, None, 0.0, rate, now=10.0)  # nothing known of what is sent: as before
+    rate.on_delivery(1.0e6, 0.2, 3.0e6, now=9.0)
+    rate.on_delivery(1.0e6, 0.2, 3.0e6, now=9.02)  # a queue builds behind a slower link
+    assert rate.capacity_cap is not None and link_bound(0.6e6, 0.1e6, 0.0, rate, now=10.0)
 
 
 def test_link_quality_says_poor_on_loss_delay_or_a_starved_encoder():
