@@ -40,6 +40,8 @@ LADDER = (Rung(2.0e6, 30, 1.0), Rung(1.3e6, 20, 1.0), Rung(0.9e6, 15, 0.75), Run
 FULL_PIXELS = 2 * 960 * 960
 UP_MARGIN = 1.25  # the rate must exceed the next rung's threshold by this much ...
 UP_HOLD = 2.0  # ... for this many seconds before the picture steps up
+PROBE_REFUSED = 5.0  # s: a rung tried on room the target did not show, given up this soon, was refused
+PROBE_HOLD_MAX = 32.0  # s: the longest wait before trying again
 #: s between cuts on NACKed loss: the NACKs for what was queued before a cut go on
 #: coming for a queue's length and a round trip after it; cutting on them again would
 #: take the rate far under the cap.
@@ -280,6 +282,8 @@ class QualityLadder:
         self.index = 0  # the best rung: the start bitrate is trusted until told otherwise
         self._above_since: float | None = None
         self.steps = 0
+        self.probe_hold = UP_HOLD  # how long a picture with room waits before trying the rung above
+        self._probed_at: float | None = None
 
     @property
     def rung(self) -> Rung:
@@ -287,30 +291,47 @@ class QualityLadder:
 
     def update(self, bps: float, now: float | None = None, link_bound: bool = True) -> Rung:
         """The rung for a target of `bps`. `link_bound`: the link is what holds the target
-        there (the encoder uses what it is given, or the link loses or queues); a target
-        that is low only because the picture needs few bits (a still scene, whose estimate
-        follows what the receiver gets) is not a poor link, and steps nothing down."""
+        there (the encoder uses what it is given, or the link loses or queues). A target
+        that is low only because the picture needs few bits (a still scene, or a picture
+        the ladder already made small and slow: the estimate follows what the receiver
+        gets) is not a poor link: it steps nothing down, and after `probe_hold` of it the
+        picture tries the rung above; a try the link then refuses within `PROBE_REFUSED`
+        doubles the wait before the next (up to `PROBE_HOLD_MAX`)."""
         now = time.monotonic() if now is None else now
         best = next(i for i, r in enumerate(self.rungs) if bps >= r.min_bps)
-        if best > self.index and not link_bound:
-            self._above_since = None  # not a reason to step down, nor to step up
-        elif best > self.index:  # worse: at once
-            self.index, self._above_since = best, None
-            self.steps += 1
-        elif best < self.index:
-            up = self.rungs[self.index - 1]
-            if bps >= up.min_bps * UP_MARGIN:
-                if self._above_since is None:
-                    self._above_since = now
-                elif now - self._above_since >= UP_HOLD:
-                    self.index -= 1
-                    self._above_since = now  # the next rung's wait starts now
-                    self.steps += 1
+        if not link_bound:
+            if self.index > 0 and best >= self.index:  # room the target does not show: try it
+                self._above_since = now if self._above_since is None else self._above_since
+                if now - self._above_since >= self.probe_hold:
+                    self._step_up(now, probe=True)
             else:
-                self._above_since = None
+                self._climb(bps, best, now)
+        elif best > self.index:  # worse: at once
+            if self._probed_at is not None and now - self._probed_at < PROBE_REFUSED:
+                self.probe_hold = min(2 * self.probe_hold, PROBE_HOLD_MAX)
+            self.index, self._above_since, self._probed_at = best, None, None
+            self.steps += 1
+        else:
+            self._climb(bps, best, now)
+        if self._probed_at is not None and now - self._probed_at >= PROBE_REFUSED:
+            self._probed_at = None  # the link took it
+        return self.rung
+
+    def _climb(self, bps: float, best: int, now: float) -> None:
+        """Up one rung once the target has stayed above it, with margin, for `UP_HOLD`."""
+        if best < self.index and bps >= self.rungs[self.index - 1].min_bps * UP_MARGIN:
+            if self._above_since is None:
+                self._above_since = now
+            elif now - self._above_since >= UP_HOLD:
+                self._step_up(now, probe=False)
         else:
             self._above_since = None
-        return self.rung
+
+    def _step_up(self, now: float, probe: bool) -> None:
+        self.index -= 1
+        self._above_since = now  # the next rung's wait starts now
+        self.steps += 1
+        self._probed_at = now if probe else None
 
 
 #: The encoder is held by its target (not by what the picture needs) once it sends this
@@ -320,8 +341,9 @@ TARGET_BINDS = 0.7
 
 def link_bound(target: float, sent_bps: float | None, loss: float, rate: RateController, now: float) -> bool:
     """Whether the link, not the picture, holds the target where it is: the encoder sends
-    about what it may, or the link loses packets, queues them or is being drained."""
-    if sent_bps is None or sent_bps >= TARGET_BINDS * target:
+    about what it may, or the link loses packets, queues them or is being drained. Before
+    anything is known of what is sent, nothing says the link is poor."""
+    if sent_bps is not None and sent_bps >= TARGET_BINDS * target:
         return True
     return loss > 0.02 or rate.capacity_cap is not None or now < rate.drain_until + 1.0
 

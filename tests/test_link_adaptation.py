@@ -103,10 +103,34 @@ def test_a_still_picture_on_a_good_link_keeps_its_rate_and_size():
     assert not link_bound(0.6e6, 0.4e6, 0.0, rate, now=10.0)  # sends two thirds: the picture's
     assert link_bound(0.6e6, 0.45e6, 0.0, rate, now=10.0)  # three quarters: it binds
     assert link_bound(0.6e6, 0.1e6, 0.05, rate, now=10.0)  # little sent, but lost: the link's
-    assert link_bound(0.6e6, None, 0.0, rate, now=10.0)  # nothing known of what is sent: as before
+    assert not link_bound(0.6e6, None, 0.0, rate, now=10.0)  # nothing known of what is sent yet
     rate.on_delivery(1.0e6, 0.2, 3.0e6, now=9.0)
     rate.on_delivery(1.0e6, 0.2, 3.0e6, now=9.02)  # a queue builds behind a slower link
     assert rate.capacity_cap is not None and link_bound(0.6e6, 0.1e6, 0.0, rate, now=10.0)
+
+
+def test_a_small_picture_with_room_climbs_back_and_a_refused_try_waits_longer():
+    """Once the ladder has made the picture small and slow it needs few bits, so the
+    estimate (what the receiver gets, and half again) never shows the room the link has:
+    with the encoder using less than its target and nothing lost, the rung above is tried
+    after a hold; a try the link refuses at once makes the next wait twice as long."""
+    from teleop_webrtc.link_adaptation import PROBE_HOLD_MAX, UP_HOLD
+
+    ladder = QualityLadder(full_fps=30, pixels=2 * 960 * 960)
+    assert ladder.update(0.3e6, now=0.0, link_bound=True).scale == 0.5  # a real squeeze: down at once
+    t, seen = 0.0, []
+    while t < 3 * UP_HOLD + 1.0:  # the link is back; the small picture uses a third of its target
+        t += 0.25
+        seen.append(ladder.update(0.6e6, now=t, link_bound=False))
+    assert seen[-1] == ladder.rungs[0], "climbed back, one rung a hold"
+    assert len({r.fps for r in seen}) == 4
+    ladder.update(0.3e6, now=t + 1.0, link_bound=True)  # the full picture is too much: refused at once
+    assert ladder.probe_hold == 2 * UP_HOLD
+    for k in range(1, 400):  # refused each time: the wait grows, up to its longest
+        ladder.update(0.6e6, now=t + 1.0 + 0.25 * k, link_bound=False)
+        if ladder.index < len(ladder.rungs) - 1:
+            ladder.update(0.3e6, now=t + 1.0 + 0.25 * k + 0.01, link_bound=True)
+    assert ladder.probe_hold == PROBE_HOLD_MAX
 
 
 def test_link_quality_says_poor_on_loss_delay_or_a_starved_encoder():
