@@ -419,7 +419,12 @@ class PeerSession:
                     if self.ladder is not None:
                         sent = self.link.get("sent_kbps")
                         bound = link_bound(
-                            target, None if sent is None else sent * 1e3, self.rate.report.fraction_lost, self.rate, now
+                            target,
+                            None if sent is None else sent * 1e3,
+                            self.rate.report.fraction_lost,
+                            self.rate,
+                            now,
+                            since_start=now - self.opened,
                         )
                         rung = self.ladder.update(target, now, link_bound=bound)
                         self.track.set_quality(rung.fps, rung.scale)

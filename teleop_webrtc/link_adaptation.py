@@ -339,13 +339,21 @@ class QualityLadder:
 TARGET_BINDS = 0.7
 
 
-def link_bound(target: float, sent_bps: float | None, loss: float, rate: RateController, now: float) -> bool:
+#: s from a stream's first frame in which only loss or a queue says the link is poor: the
+#: receiver's estimate starts from nothing, and the first keyframe alone fills any target.
+SETTLING = 3.0
+
+
+def link_bound(
+    target: float, sent_bps: float | None, loss: float, rate: RateController, now: float, since_start: float = 1e9
+) -> bool:
     """Whether the link, not the picture, holds the target where it is: the encoder sends
     about what it may, or the link loses packets, queues them or is being drained. Before
-    anything is known of what is sent, nothing says the link is poor."""
-    if sent_bps is not None and sent_bps >= TARGET_BINDS * target:
+    anything is known of what is sent, or while the stream settles, only the loss and the
+    queue say so."""
+    if loss > 0.02 or rate.capacity_cap is not None or now < rate.drain_until + 1.0:
         return True
-    return loss > 0.02 or rate.capacity_cap is not None or now < rate.drain_until + 1.0
+    return since_start >= SETTLING and sent_bps is not None and sent_bps >= TARGET_BINDS * target
 
 
 def link_quality(loss: float, rtt_ms: float | None, bps: float, minimum: float, sent_bps: float | None = None) -> str:

@@ -437,3 +437,14 @@ def test_a_lost_packet_is_resent_once_a_round_trip_and_never_once_too_old(loop):
     sender._RTCRtpSender__rtt = 0.0  # a round trip later
     nack(60)
     assert sender.went_out == [60, 61, 62, 60]
+
+
+def test_while_a_stream_settles_only_loss_or_a_queue_says_the_link_is_poor():
+    """The receiver's estimate starts from nothing and the first keyframe fills any target:
+    in the first seconds a target the encoder fills is not yet the link's word."""
+    from teleop_webrtc.link_adaptation import SETTLING
+
+    rate = RateController(2_500_000, 500_000, 6_000_000)
+    assert not link_bound(0.6e6, 0.9e6, 0.0, rate, now=1.0, since_start=1.0)
+    assert link_bound(0.6e6, 0.9e6, 0.0, rate, now=1.0 + SETTLING, since_start=SETTLING)
+    assert link_bound(0.6e6, 0.9e6, 0.05, rate, now=1.0, since_start=1.0)  # loss speaks at once
