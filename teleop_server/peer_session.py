@@ -408,6 +408,8 @@ class PeerSession:
                                 0.8 * self.link.get("sent_kbps", sent_bps / 1e3) + 0.2 * sent_bps / 1e3
                             )
                         last_sent = (now, s.bytesSent)
+                        if sent_bps is not None:
+                            self.rate.on_sent(self.link["sent_kbps"] * 1e3)
                 if encoder is None:
                     continue  # no frame encoded yet
                 controlled = getattr(encoder, "rate", None) is self.rate

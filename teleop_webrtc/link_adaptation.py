@@ -65,6 +65,9 @@ ESTIMATE_GROWTH = 1.08
 RECEIVED_HEADROOM = 1.5  # ... to at most this times what the receiver got, and 10 kbit/s,
 OVERUSE_BACKOFF = 0.85  # ... and falls to this share of it when a queue builds,
 OVERUSE_EVERY = 0.5  # at most this often (s).
+#: Sending under this share of its target, with nothing lost or queued, the encoder is
+#: limited by the picture, not by the link.
+APP_LIMITED_SHARE = 0.6
 RECEIVED_WINDOW_AFTER_DRAIN = 0.5  # s after a drain before what arrives tells the rate again
 
 
@@ -106,6 +109,7 @@ class RateController:
         self._held_since: float | None = None
         self._estimated_at: float | None = None
         self._overuse_at = -float("inf")
+        self.sent_bps: float | None = None  # what the encoder has lately sent (on_sent)
 
     @property
     def target(self) -> int:
@@ -113,11 +117,28 @@ class RateController:
         return int(max(self.minimum, min(self.estimate, self.loss_based, cap, self.maximum)))
 
     def on_estimate(self, bps: float) -> None:
-        """The receiver's delay-based estimate (aiortc sets it from REMB)."""
+        """The receiver's delay-based estimate (aiortc sets it from REMB). A receiver's
+        estimate follows what it gets, so while the encoder sends well under its target
+        and nothing is lost (the picture needs few bits) a lower one says nothing of the
+        link, and the estimate stays where it is: a still scene keeps the rate it may use
+        the moment it moves."""
         before = self.target
         self.remb_seen = True
-        self.estimate = int(max(self.minimum, min(bps, self.maximum)))
+        bps = int(max(self.minimum, min(bps, self.maximum)))
+        if bps >= self.estimate or not self.app_limited():
+            self.estimate = bps
         self.changes += self.target != before
+
+    def on_sent(self, bps: float) -> None:
+        """What the encoder has lately sent, bits a second (the session's statistics)."""
+        self.sent_bps = float(bps)
+
+    def app_limited(self) -> bool:
+        """The encoder sends well under its target and the link shows no loss nor queue:
+        what the receiver gets is what the picture needs, not what the link carries."""
+        if self.sent_bps is None or self.sent_bps >= APP_LIMITED_SHARE * self.target:
+            return False
+        return self.report.fraction_lost <= 0.02 and self.capacity_cap is None
 
     def on_delivery(
         self,
@@ -184,6 +205,8 @@ class RateController:
             return
         grown = self.estimate * ESTIMATE_GROWTH ** min(now - last, 1.0)
         bound = RECEIVED_HEADROOM * received_bps + 10_000
+        if bound < self.estimate and received_bps < APP_LIMITED_SHARE * self.estimate:
+            return  # the picture needs less than it may send: that says nothing of the link
         self.estimate = int(max(self.minimum, min(grown, bound, self.maximum)))
 
     def on_report(self, fraction_lost: float, rtt_ms: float | None, packets_lost: int = 0, now: float | None = None):

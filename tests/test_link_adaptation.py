@@ -448,3 +448,22 @@ def test_while_a_stream_settles_only_loss_or_a_queue_says_the_link_is_poor():
     assert not link_bound(0.6e6, 0.9e6, 0.0, rate, now=1.0, since_start=1.0)
     assert link_bound(0.6e6, 0.9e6, 0.0, rate, now=1.0 + SETTLING, since_start=SETTLING)
     assert link_bound(0.6e6, 0.9e6, 0.05, rate, now=1.0, since_start=1.0)  # loss speaks at once
+
+
+def test_a_receivers_lower_estimate_is_followed_only_where_the_link_binds():
+    """aiortc's receiver estimates from what it gets, so a still picture's REMB falls to
+    what the picture needs: heard as the link only where the encoder sends about its
+    target, or the link loses packets."""
+    rate = RateController(2_500_000, 500_000, 6_000_000)
+    rate.on_sent(0.3e6)  # a still picture: a fraction of its target
+    rate.on_estimate(0.5e6)
+    assert rate.estimate == 2_500_000
+    rate.on_estimate(3.0e6)  # a higher one is always heard
+    assert rate.estimate == 3_000_000
+    rate.on_sent(2.8e6)  # the picture moves and fills its target: the link's word now
+    rate.on_estimate(1.2e6)
+    assert rate.estimate == 1_200_000
+    rate.on_sent(0.2e6)
+    rate.on_report(0.06, 20.0)  # little sent, but lost: the link's word too
+    rate.on_estimate(0.7e6)
+    assert rate.estimate == 700_000

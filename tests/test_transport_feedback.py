@@ -232,15 +232,16 @@ def test_a_queue_while_sending_less_than_the_link_carries_is_not_a_squeeze():
 
 def test_without_remb_the_estimate_follows_what_the_receiver_gets_as_remb_would():
     """Chromium sends no REMB once the feedback is negotiated; the sender keeps the
-    estimate from the feedback instead: never far past what the receiver takes in (an
-    encoder with little to say gets few bits, not the maximum's worth to decode on a busy
-    receiver), growing slowly while it takes more, falling under it when a queue
-    builds, and heard from REMB where a receiver sends one."""
+    estimate from the feedback instead: growing slowly while the receiver takes all it is
+    sent, never far past it, falling under it when a queue builds, and heard from REMB
+    where a receiver sends one. A picture that needs few bits (a still scene) says nothing
+    of the link: the estimate stays where it was, so the picture keeps the rate it may
+    use the moment it moves, instead of sitting at the minimum, blocky."""
     rate = RateController(2_500_000, 500_000, 6_000_000)
     for k in range(20):  # a still picture: the encoder sends 400 kbit/s of its 2.5 Mbit/s
         rate.on_delivery(None, 0.0, 0.4e6, now=1.0 + 0.05 * k, received_bps=0.4e6)
         rate.on_report(0.0, 5.0, now=1.0 + 0.05 * k)  # no loss: the loss-based rate grows
-    assert rate.target == int(RECEIVED_HEADROOM * 0.4e6 + 10_000)
+    assert rate.target == 2_500_000
     start, now = rate.target, 2.0
     for _ in range(100):  # the picture moves: the receiver takes all it is sent
         now += 0.05
@@ -265,8 +266,10 @@ def test_without_remb_a_drain_does_not_pass_for_a_receiver_that_wants_less():
     rate.drain_until = 1.4
     rate.on_delivery(None, 0.0, 0.5e6, now=1.5, received_bps=0.6e6)
     assert rate.estimate == 2_500_000
-    rate.on_delivery(None, 0.0, 0.5e6, now=2.0, received_bps=0.6e6)  # long after: it does
-    assert rate.estimate == int(RECEIVED_HEADROOM * 0.6e6 + 10_000)
+    rate.on_delivery(None, 0.0, 0.5e6, now=2.0, received_bps=0.6e6)  # long after, a picture that needs less
+    assert rate.estimate == 2_500_000
+    rate.on_delivery(None, 0.0, 2.0e6, now=2.5, received_bps=1.6e6)  # the picture wants it all: REMB's rule
+    assert rate.estimate == int(RECEIVED_HEADROOM * 1.6e6 + 10_000)
 
 
 def test_what_the_receiver_got_counts_a_packet_reported_twice_once():
