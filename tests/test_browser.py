@@ -133,11 +133,14 @@ def test_headset_sees_the_stream_on_both_domes_and_moves_the_arm(server, browser
     assert sess.received["pose"] > 20 and not invalid, invalid
     assert sess.rejected.total < 0.1 * sess.received["pose"]
     # Chromium sends transport-wide feedback and no REMB: the sender keeps the estimate
-    # from it, and the page gets not much more than the picture needs (the maximum's worth
-    # would be several times as many bits to decode on the same two cores).
+    # from it. What arrives of a picture that needs few bits is the picture's, not the
+    # link's: the rate is kept for the moment it moves (it falls only where the encoder
+    # fills it), and the page decodes what the picture needs, not the target's worth.
     assert sess.rate.queue_probe is not None and not sess.rate.remb_seen
     sent_bps, video = sess.link["sent_kbps"] * 1e3, server.config.video
-    assert sess.rate.target <= max(1.05 * video.bitrate_min, 2.0 * sent_bps + 50_000), (sess.rate.target, sess.link)
+    target = sess.rate.target
+    assert target >= video.bitrate_start or sent_bps >= 0.6 * target, (target, sess.link)
+    assert sess.link["fps"] == video.fps and sess.link["scale"] == 1.0, sess.link  # a perfect link: the full picture
 
 
 def test_desktop_fallback_shows_the_video_and_drives_arm_and_base(server, browser):

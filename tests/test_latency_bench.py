@@ -30,7 +30,7 @@ def test_latency_bench_smoke(tmp_path):
     assert {"render", "remap", "encode", "network_decode"} <= set(stages)
     assert all(stages[s]["n"] > 0 and stages[s]["p50"] >= 0 for s in ("render", "remap", "encode"))
     assert result["cpu_percent"]["server"] > 0
-    for png in ("latency_distribution.png", "latency_stages.png"):
+    for png in ("latency_distribution.png", "latency_stages.png", "latency_picture.png"):
         assert (tmp_path / png).stat().st_size > 5000
     assert "glass-to-glass" in (tmp_path / "latency.md").read_text()
     # The picture beside its latency: the decoded luma against the one sent.

@@ -123,3 +123,26 @@ def stage_plots(results: list[dict], out_dir: Path) -> None:
             ax.set_title("Motion-to-ghost against motion-to-photon")
             ax.legend(fontsize=8)
             ax.grid(axis="y", alpha=0.3)
+
+
+def picture_plot(results: list[dict], out_dir: Path) -> None:
+    """The picture against what it cost and how late it was: SSIM p50 (the bar down to its
+    p5) against the bitrate sent, and against glass-to-glass p50, a point a run."""
+    measured = [r for r in results if "picture" in r]
+    if not measured:
+        return
+    with figure(out_dir / "latency_picture.png", 1, 2, figsize=(10, 4)) as (fig, (by_rate, by_delay)):
+        for r in measured:
+            s = r["picture"]["ssim"]
+            below = [[s["p50"] - s["p5"]], [0.0]]
+            x_rate, x_delay = r["encoded_kbit_per_s"], r["glass_to_glass_ms"]["p50"]
+            label = r["name"].split("-h264")[0]
+            by_rate.errorbar([x_rate], [s["p50"]], yerr=below, fmt="o", capsize=3, label=label)
+            by_delay.errorbar([x_delay], [s["p50"]], yerr=below, fmt="o", capsize=3, label=label)
+        by_rate.set_xlabel("sent (kbit/s)")
+        by_delay.set_xlabel("glass-to-glass p50 (ms)")
+        for ax in (by_rate, by_delay):
+            ax.set_ylabel("SSIM p50 (bar: to p5)")
+            ax.grid(alpha=0.3)
+        by_rate.legend(fontsize=8)
+        fig.suptitle("The picture the operator reads: decoded luma against the one sent")

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from teleop_benchmarks.latency.analyse import analyse, network_figures
 from teleop_benchmarks.latency.clients import browser_client, python_client
-from teleop_benchmarks.latency.plots import network_plots, stage_plots
+from teleop_benchmarks.latency.plots import network_plots, picture_plot, stage_plots
 from teleop_benchmarks.latency.processes import Server, TestNetwork, cpu_seconds
 from teleop_benchmarks.latency.report import report
 from teleop_benchmarks.latency.spec import RunSpec, plan
@@ -105,6 +105,7 @@ def run(
     (out_dir / "latency.md").write_text(report(results))
     stage_plots(results, out_dir)
     network_plots(results, out_dir)
+    picture_plot(results, out_dir)
     return flatten(results)
 
 
