@@ -27,6 +27,7 @@ from teleop_webrtc.patches import PATCHES
 
 IDENTITY = (0.0, 0.0, 0.0, 1.0)
 KEPT_LUMAS = 64  # decoded lumas kept for the quality figures
+DROP_CLOSE_WAIT = 5.0  # s a close waits for a peer being given up to finish closing
 
 
 def hand(position, orientation=IDENTITY, grip=0.0, trigger=0.0, axes=(0.0, 0.0, 0.0, 0.0)) -> dict:
@@ -93,6 +94,7 @@ class TeleopClient:
         self._backoff = 0.5
         self._dropping = self._closing = False
         self._link_tasks: list[asyncio.Task] = []
+        self._drop_tasks: list[asyncio.Task] = []  # peers being given up (and reconnects)
 
     @property
     def headers(self) -> dict:
@@ -157,7 +159,8 @@ class TeleopClient:
         for t in self._link_tasks:
             t.cancel()
         self._link_tasks = []
-        self._tasks.append(asyncio.ensure_future(self._after_drop(old)))
+        self._drop_tasks = [t for t in self._drop_tasks if not t.done()]
+        self._drop_tasks.append(asyncio.ensure_future(self._after_drop(old)))
 
     async def _after_drop(self, old) -> None:
         await old.close()
@@ -285,5 +288,12 @@ class TeleopClient:
         self.reconnect, self._closing = False, True
         for t in self._tasks + self._link_tasks:
             t.cancel()
+        # A peer being given up finishes its close first: cancelled there, it would cancel
+        # the future aiortc's close hands every other caller (this one included).
+        pending = [t for t in self._drop_tasks if not t.done()]
+        if pending:
+            _, still = await asyncio.wait(pending, timeout=DROP_CLOSE_WAIT)
+            for t in still:  # a reconnect under way: its old peer is closed already
+                t.cancel()
         if self.pc is not None:
             await self.pc.close()

@@ -436,6 +436,25 @@ def test_a_reconnecting_page_resumes_control_and_a_silent_one_is_closed():
     assert reaped and still_there
 
 
+def test_a_client_closes_cleanly_while_its_dropped_peer_is_still_closing():
+    """The client gives a silent peer up in a task of its own; a close in the middle of
+    that (the server reaped the session meanwhile) must not fail on the cancelled task's
+    half of aiortc's close."""
+    with ServerThread(local_config(eye_size=240)) as srv:
+
+        async def body():
+            c = await connected(srv)
+            closing = asyncio.ensure_future(c.pc.close())  # aiortc closing the peer already
+            await asyncio.sleep(0)
+            c._drop("silent")  # the client's own drop then waits on that close ...
+            await asyncio.sleep(0)
+            await c.close()  # ... and is cancelled by this one
+            await closing
+            return c.pc.connectionState
+
+        assert run(body()) == "closed"
+
+
 def test_the_foot_pedal_drives_the_base_and_unplugging_it_stops_the_base(tmp_path):
     from pedal.emulator import PedalEmulator, stance
 
