@@ -64,7 +64,6 @@ def run(quick: bool = False, out_dir: Path | None = None) -> dict:
     res["parser_frames_per_s"] = parser.frames / dt
     res["parser_mb_per_s"] = len(stream) / dt / 1e6
     if out_dir is not None and latencies:
-        out_dir.mkdir(parents=True, exist_ok=True)
         with figure(out_dir / "pedal_bench.png", figsize=(7, 3.5)) as (fig, ax):
             ax.hist(latencies, bins=60, color="#3a6ea5")
             ax.set_xlabel("pedal frame written -> body velocity (ms)")

@@ -113,8 +113,6 @@ def run(quick: bool = False, out_dir: Path | None = None) -> dict:
 
 
 def _plot(results: dict, out_dir: Path) -> None:
-
-    out_dir.mkdir(parents=True, exist_ok=True)
     n = [r["nodes"] for r in results.values()]
     with figure(out_dir / "sgraph_bench.png", figsize=(7, 4.5)) as (fig, ax):
         for what, label, colour in (

@@ -114,8 +114,6 @@ def run(quick: bool = False, out_dir: Path | None = None) -> dict:
 
 
 def _plot(per_size: dict, out_dir: Path) -> None:
-
-    out_dir.mkdir(parents=True, exist_ok=True)
     sizes = sorted(per_size)
     with figure(out_dir / "console.png", 1, 2, figsize=(10, 4)) as (fig, (ax1, ax2)):
         for p, style in (("p50", "o-"), ("p95", "s--")):

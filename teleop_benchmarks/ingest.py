@@ -304,8 +304,6 @@ def run(quick: bool = False, out_dir: Path | None = None) -> dict:
 
 
 def _plot(per: dict, out_dir: Path) -> None:
-
-    out_dir.mkdir(parents=True, exist_ok=True)
     with figure(out_dir / "ingest.png", 1, 2, figsize=(11, 4)) as (fig, axes):
         sizes = sorted(per)
         for ax, what in zip(axes, ("health", "ping")):

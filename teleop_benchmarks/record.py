@@ -114,8 +114,6 @@ def run(quick: bool = False, out_dir: Path | None = None) -> dict:
 
 
 def _plot(results: dict, out_dir: Path) -> None:
-
-    out_dir.mkdir(parents=True, exist_ok=True)
     with figure(out_dir / "record_tick_lateness.png", figsize=(6, 3.5), dpi=100) as (fig, ax):
         names = list(results)
         p = [[results[n]["tick_lateness_ms"][k] for k in ("p50", "p95", "p99")] for n in names]

@@ -86,8 +86,6 @@ def run(quick: bool = False, out_dir: Path | None = None) -> dict:
 
 
 def _plot(per_size: dict, out_dir: Path) -> None:
-
-    out_dir.mkdir(parents=True, exist_ok=True)
     with figure(out_dir / "camera_stages.png", figsize=(7, 3.5), dpi=120) as (fig, ax):
         names = list(per_size)
         stages = [s for s in STAGES if s != "capture_to_ready_ms"]
