@@ -36,8 +36,9 @@ class Flag:
     def add(self, parser: argparse.ArgumentParser, config: object) -> None:
         default = self.field_default(config) if self.default is _UNSET else self.default
         dest = self.name.removeprefix("--").replace("-", "_")
-        if isinstance(default, bool):
-            parser.add_argument(self.name, dest=dest, action="store_true", default=default, help=self.help)
+        if isinstance(default, bool):  # on by default: --no-NAME turns it off
+            action = argparse.BooleanOptionalAction if default else "store_true"
+            parser.add_argument(self.name, dest=dest, action=action, default=default, help=self.help)
             return
         kind = self.type or (type(default) if default is not None else str)
         if self.scale != 1.0 and default is not None:

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from pedal.mapping import MappingConfig
+from teleop_webrtc.encoder_backends import CHOICES as ENCODER_CHOICES
 from teleop_webrtc.ice import IceSettings
 
 CODECS = ("h264", "vp8")
@@ -53,6 +54,11 @@ class VideoSettings:
     # Every Nth frame's luma as sent kept (the newest few) for the latency bench's picture
     # quality, read back through `/api/frames/N/luma`; 0: none kept.
     keep_frames_every: int = 0
+    # The H.264 encoder: "auto" (the first hardware encoder that opens, else libx264) or
+    # one by name (teleop_webrtc.encoder_backends); one that does not open falls back.
+    encoder: str = "auto"
+    # Periodic intra refresh instead of keyframes: no frame many times the others' size.
+    intra_refresh: bool = True
 
     def __post_init__(self):
         if self.playout_delay not in PLAYOUT_DELAYS:
@@ -61,6 +67,8 @@ class VideoSettings:
             raise ValueError(f"pipeline must be one of {PIPELINES}")
         if self.codec not in CODECS:
             raise ValueError(f"codec must be one of {CODECS}, got {self.codec!r}")
+        if self.encoder not in ENCODER_CHOICES:
+            raise ValueError(f"encoder must be one of {ENCODER_CHOICES}, got {self.encoder!r}")
         if not 1 <= self.fps <= 120:
             raise ValueError("fps must be within 1..120")
 

@@ -73,8 +73,12 @@ class TeleopRuntime:
         self.robot = robot or make_robot(config)
         self.camera = camera or make_camera(config, self.robot)
         self.frames = FrameSource(self.camera, rgb=not self.low_latency, keep_luma_every=v.keep_frames_every)
-        from teleop_webrtc import encoders
+        from teleop_webrtc import encoder_backends, encoders
 
+        self.encoder = encoder_backends.choose(v.encoder) if self.low_latency else None
+        if self.encoder is not None:
+            fell_back = self.encoder.asked not in ("auto", self.encoder.name)
+            (log.warning if fell_back else log.info)("%s", self.encoder.message)
         self.record = None
         if config.foxglove_port is not None and config.record is None:
             raise ValueError("--foxglove shows the recording live: it needs --record DIR")
@@ -92,6 +96,8 @@ class TeleopRuntime:
                 self.frames.on_encoded,
                 on_access_unit=self._recorded_access_unit if self.record else None,
                 keyframe_wanted=self.record.keyframe_wanted if self.record else None,
+                backend=self.encoder.backend if self.encoder else encoder_backends.BACKENDS["libx264"],
+                intra_refresh=v.intra_refresh,
             )
         )
         self.audio = None  # the microphone's tap, with --audio
@@ -525,7 +531,8 @@ class TeleopRuntime:
             "uptime_s": time.time() - self.started,
             "clients": self.arbiter.clients(),
             "video": self.frames.describe()
-            | {"codec": self.config.video.codec, "fps": self.config.video.fps, "frames": self.frames.frames},
+            | {"codec": self.config.video.codec, "fps": self.config.video.fps, "frames": self.frames.frames}
+            | ({} if self.encoder is None else {"encoder": self.encoder.name, "encoder_note": self.encoder.message}),
             "control": {
                 "rate_hz": self.config.control.rate_hz,
                 "ticks": c_stats(self.control),

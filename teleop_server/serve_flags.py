@@ -7,7 +7,15 @@ from pathlib import Path
 
 from teleop_hardware import registry
 from teleop_server.cli_flags import Flag
-from teleop_server.config import AUTONOMY_MODES, CODECS, EXPLORE_MODES, PIPELINES, PLAYOUT_DELAYS, START_LEVELS
+from teleop_server.config import (
+    AUTONOMY_MODES,
+    CODECS,
+    ENCODER_CHOICES,
+    EXPLORE_MODES,
+    PIPELINES,
+    PLAYOUT_DELAYS,
+    START_LEVELS,
+)
 
 FLAGS = (
     Flag("--port", "port", "the port to listen on"),
@@ -47,6 +55,18 @@ FLAGS = (
         "video.keep_frames_every",
         "keep every Nth sent frame's luma for `teleop bench latency`'s picture quality (0: none)",
         metavar="N",
+    ),
+    Flag(
+        "--encoder",
+        "video.encoder",
+        "H.264 encoder: auto (the first hardware one that opens: NVENC, Quick Sync, AMF, V4L2 mem2mem), "
+        "or one by name; one that does not open here falls back to libx264 with a message",
+        choices=ENCODER_CHOICES,
+    ),
+    Flag(
+        "--intra-refresh",
+        "video.intra_refresh",
+        "periodic intra refresh instead of keyframes (a keyframe only when a receiver asks)",
     ),
     Flag(
         "--pipeline",

@@ -12,13 +12,14 @@ run's record, and makes a keyframe when the record asks for one.
 
 from __future__ import annotations
 
-import fractions
 import time
 from collections.abc import Callable
 
 import av
 from aiortc.codecs import h264
 from aiortc.codecs.h264 import H264Encoder
+
+from teleop_webrtc.encoder_backends import BACKENDS, SOFTWARE, EncoderBackend, open_context
 
 OnEncoded = Callable[[object, float, float, int], None]  # (frame, start, end, bytes)
 OnAccessUnit = Callable[[int, object, bytes], None]  # (encoder id, frame, Annex B access unit)
@@ -35,7 +36,8 @@ MIN_KEYFRAME_INTERVAL = 0.5  # s
 
 
 class LowLatencyH264Encoder(H264Encoder):
-    """aiortc's H.264 packetisation over libx264 ultrafast/zero-latency, timed per frame.
+    """aiortc's H.264 packetisation over libx264 ultrafast/zero-latency (or a hardware
+    encoder, teleop_webrtc.encoder_backends), with intra refresh, timed per frame.
 
     With a `rate` controller (teleop_webrtc.link_adaptation) its target bitrate is the
     controller's: the receiver's REMB, which aiortc writes to `target_bitrate`, goes to
@@ -46,9 +48,13 @@ class LowLatencyH264Encoder(H264Encoder):
         fps: float = 30.0,
         on_access_unit: OnAccessUnit | None = None,
         keyframe_wanted: Callable[[], bool] | None = None,
+        backend: EncoderBackend = BACKENDS[SOFTWARE],
+        intra_refresh: bool = True,
     ):
         super().__init__()
         self.fps = fps
+        self.backend = backend
+        self.intra_refresh = intra_refresh
         self.on_access_unit = on_access_unit
         self.keyframe_wanted = keyframe_wanted
         self.rate = None  # a RateController once the session attaches one
@@ -115,34 +121,28 @@ class LowLatencyH264Encoder(H264Encoder):
         if force_keyframe or self.codec is None:
             self.keyframes += 1
             self.keyframe_at = now
-        frame.pict_type = av.video.frame.PictureType.I if force_keyframe else av.video.frame.PictureType.NONE
         if self.codec is None:
             self._opened_at = now
-            rate = int(round(self.fps))
             # A frame's worth of buffer after a drain: the keyframe that ends the freeze
             # is then no bigger than a frame, and crosses the link in a frame's time.
-            buffered = 1 if restart else 2
-            self.codec = av.CodecContext.create("libx264", "w")
-            self.codec.width, self.codec.height = frame.width, frame.height
-            self.codec.bit_rate = self.target_bitrate
-            self.codec.pix_fmt = "yuv420p"
-            self.codec.framerate = fractions.Fraction(rate, 1)
-            self.codec.time_base = fractions.Fraction(1, rate)
-            self.codec.thread_count = 2
-            self.codec.options = {
-                "preset": "ultrafast",
-                "tune": "zerolatency",
-                "level": "40",
-                "profile": "baseline",
-                "sliced-threads": "1",
-                "x264-params": f"vbv-maxrate={self.target_bitrate // 1000}:"
-                f"vbv-bufsize={max(1, self.target_bitrate // 1000 // rate * buffered)}:keyint=600",
-            }
-            self.codec.profile = "Baseline"
+            self.codec = open_context(
+                self.backend,
+                frame.width,
+                frame.height,
+                self.target_bitrate,
+                int(round(self.fps)),
+                1 if restart else 2,
+                self.intra_refresh,
+            )
+        given = frame
+        if frame.format.name != self.backend.pix_fmt:  # (a hardware encoder's own layout)
+            frame = frame.reformat(format=self.backend.pix_fmt)
+            frame.pts, frame.time_base = given.pts, given.time_base
+        frame.pict_type = av.video.frame.PictureType.I if force_keyframe else av.video.frame.PictureType.NONE
         data = b"".join(bytes(p) for p in self.codec.encode(frame))
         if data and self.on_access_unit is not None:
             try:
-                self.on_access_unit(id(self), frame, data)
+                self.on_access_unit(id(self), given, data)
             except Exception:
                 pass  # the record's trouble is never the stream's
         if data:
@@ -186,14 +186,17 @@ def encoder_factory(
     on_encoded: OnEncoded,
     on_access_unit: OnAccessUnit | None = None,
     keyframe_wanted: Callable[[], bool] | None = None,
+    backend: EncoderBackend = BACKENDS[SOFTWARE],
+    intra_refresh: bool = True,
 ) -> Callable[[object], object]:
     """The `get_encoder` aiortc's senders use (installed by `PATCHES.use_encoders`):
-    these encoders, each video one timed, around aiortc's own factory `original`."""
+    these encoders, each video one timed, around aiortc's own factory `original`;
+    H.264 on `backend` (chosen at start by `encoder_backends.choose`)."""
 
     def get_encoder(codec):
         inner: object
         if low_latency and codec.mimeType.lower() == "video/h264":
-            inner = LowLatencyH264Encoder(fps, on_access_unit, keyframe_wanted)
+            inner = LowLatencyH264Encoder(fps, on_access_unit, keyframe_wanted, backend, intra_refresh)
         else:
             inner = original(codec)
         return TimedEncoder(inner, on_encoded) if codec.mimeType.lower().startswith("video/") else inner
