@@ -14,7 +14,8 @@ from pathlib import Path
 
 from sim.lab_view import RemoteLabView
 from sim.spot_api.process import SpotApiProcess
-from teleop_spot.robot import SpotConfig, SpotRobot
+from teleop_spot.config import SpotConfig
+from teleop_spot.robot import SpotRobot
 
 
 class RehearsedSpot(SpotRobot):

@@ -18,13 +18,9 @@ robot is who it should be and its certificate is explained when it is not
 from __future__ import annotations
 
 import collections
-import getpass
 import logging
-import os
-import sys
 import threading
 import time
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -32,6 +28,7 @@ import numpy as np
 from teleop_core.ratelog import RateLimitedLog
 from teleop_hardware import description as desc
 from teleop_hardware.robot import ArmTiming, LeaseStatus, LocalGrid, PerceptionEvent, Robot, RobotState
+from teleop_spot.config import SpotConfig, credentials
 from teleop_spot.estop import EstopNotRegistered, SpotEstop
 from teleop_spot.identity import RobotIdentityError, check_serial, explain_connect_error
 from teleop_spot.lease import SpotLease
@@ -42,38 +39,11 @@ rate_log = RateLimitedLog(log)
 ARM_JOINTS = ("arm0.sh0", "arm0.sh1", "arm0.el0", "arm0.el1", "arm0.wr0", "arm0.wr1")
 GRIPPER_JOINT = "arm0.f1x"
 GRIPPER_OPEN_RAD = 1.5708
-USERNAME_VAR, PASSWORD_VAR = "SPOT_USERNAME", "SPOT_PASSWORD"
+ARM_CHANGED = 1e-4  # rad: a target this close to the last one is the same wish
 RECONNECT_AFTER = 1.0  # s of failing state reads: the connection is gone
 RECONNECT_EVERY = 2.0  # s between reconnection attempts
 DOOR_TIMEOUT = 45.0  # s for the door behaviour to report the door open
 LEASE_LOOK_EVERY = 1.0  # s between looks at who holds a lease that is not ours
-
-
-@dataclass(frozen=True)
-class SpotConfig:
-    """`teleop serve --robot spot --robot-option hostname=...`; credentials come from
-    SPOT_USERNAME / SPOT_PASSWORD or a prompt, never from here."""
-
-    hostname: str = ""
-    port: int = 0  # 0: the robot's standard secure port
-    ca: str = ""  # a CA to trust besides Boston Dynamics' own (the sim's, say)
-    client_name: str = "teleop"
-    serial: str = ""  # the robot's serial number, pinned: another robot at this address is refused
-    estop_timeout: float = 5.0  # s without a check-in: the robot settles, then cuts power
-    time_sync_every: float = 1.0  # s between time-sync updates: a robot clock that jumps is caught in seconds
-    command_rate_hz: float = 25.0  # base and arm commands sent to the robot
-    state_rate_hz: float = 50.0
-    arm_lookahead: float = 0.12  # s: each arm trajectory reaches the newest target in this time
-
-
-def credentials() -> tuple[str, str]:
-    """From the environment, else asked for on the terminal; never logged."""
-    user, password = os.environ.get(USERNAME_VAR), os.environ.get(PASSWORD_VAR)
-    if user and password:
-        return user, password
-    if not sys.stdin.isatty():
-        raise ValueError(f"set {USERNAME_VAR} and {PASSWORD_VAR} for the Spot (no terminal to ask on)")
-    return input("Spot username: "), getpass.getpass("Spot password: ")
 
 
 class SpotRobot(Robot):
@@ -105,6 +75,7 @@ class SpotRobot(Robot):
         )
         self._fault: str | None = "not connected"
         self._stop = threading.Event()
+        self._wake = threading.Event()  # a new arm target or a stop: send now
         self._threads: list[threading.Thread] = []
         self.powered = False
         self.robot: Any = None  # the SDK's robot: one for the backend's life, and one time-sync thread
@@ -217,6 +188,7 @@ class SpotRobot(Robot):
             except Exception as e:
                 log.warning("could not sit and power off: %s", e)
         self._stop.set()
+        self._wake.set()
         for t in self._threads:
             t.join(timeout=2)
         self._threads = []
@@ -303,13 +275,17 @@ class SpotRobot(Robot):
     def stop_base(self) -> None:
         with self._lock:
             self._base, self._base_stop = None, True
+        self._wake.set()
 
     def command_arm(self, q) -> None:
         q = np.asarray(q, dtype=float)
         if q.shape != (6,) or not np.all(np.isfinite(q)):
             raise ValueError(f"arm target must be 6 finite joint angles, got {q!r}")
         with self._lock:
+            changed = self._arm_q is None or np.abs(q - self._arm_q).max() > ARM_CHANGED
             self._arm_q, self._arm_q_at = q.copy(), time.time()
+        if changed:
+            self._wake.set()
 
     def command_gripper(self, opening: float) -> None:
         opening = float(opening)
@@ -427,9 +403,16 @@ class SpotRobot(Robot):
     def _send_loop(self) -> None:
         from bosdyn.client.robot_command import ExpiredError, RobotCommandBuilder, RobotCommandClient
 
-        period = 1.0 / self.config.command_rate_hz
+        period, arm_period = 1.0 / self.config.command_rate_hz, 1.0 / self.config.arm_rate_hz
         limits = _arm_limits()
-        while not self._stop.wait(period):
+        last = time.monotonic()
+        while not self._stop.is_set():
+            # A new target or a stop wakes the loop; the base's renewal comes each period.
+            self._wake.wait(max(0.0, last + period - time.monotonic()))
+            self._wake.clear()
+            if self._stop.is_set():
+                break
+            last = time.monotonic()
             with self._lock:
                 base, base_stop, arm, grip = self._base, self._base_stop, self._arm_q, self._gripper
                 arm_at = self._arm_q_at
@@ -458,7 +441,7 @@ class SpotRobot(Robot):
                     # a busy machine): the robot refused it and stands; the next one is fresh.
                     self.expired_commands += 1
                     rate_log.warning("expired", "a base command reached the robot after its end time; it stands")
-                if arm is not None and (self._arm_sent is None or np.abs(arm - self._arm_sent).max() > 1e-4):
+                if arm is not None and (self._arm_sent is None or np.abs(arm - self._arm_sent).max() > ARM_CHANGED):
                     cmd = RobotCommandBuilder.arm_joint_move_helper(
                         joint_positions=[arm.tolist()],
                         times=[self.config.arm_lookahead],
@@ -468,6 +451,7 @@ class SpotRobot(Robot):
                     client.robot_command(cmd)
                     self._arm_sent = arm
                     self.arm_applied.append((arm_at, time.time()))
+                    self._stop.wait(arm_period)  # the next target after the cap, coalesced
                 held, held_wish = self._gripper_hold
                 if grip is not None and held and grip == held_wish:
                     grip = None  # the wish from before the loss: the gripper stays as it is

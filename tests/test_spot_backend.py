@@ -125,8 +125,28 @@ def test_the_spot_api_dying_holds_the_robot_and_it_reconnects_unpowered(spot_api
             restarted.wait(timeout=10)
 
 
+def test_an_arm_target_goes_to_the_robot_when_it_comes_not_at_the_next_command_period(spot_api):
+    """The IK's new target wakes the sender: with base renewals only every 5 s, each new
+    arm target still reaches the robot (the Spot API accepts its trajectory) at once."""
+    port, ca, _ = spot_api
+    robot = connect(port, ca, command_rate_hz=0.2)
+    try:
+        assert wait_for(lambda: robot.state().time > 0, 5)
+        robot.set_power(True)
+        for q in ([0.2, -1.0, 2.0, 0.0, -0.8, 0.1], [0.3, -1.1, 2.1, 0.1, -0.9, 0.2]):
+            sent = len(robot.arm_applied)
+            robot.command_arm(np.array(q))
+            assert wait_for(lambda n=sent: len(robot.arm_applied) > n, 2.0), "the target waited for the period"
+        sent = len(robot.arm_applied)
+        robot.command_arm(np.array(q))  # the same wish again: nothing new to send
+        time.sleep(0.3)  # the sender had time to send it, were it to
+        assert len(robot.arm_applied) == sent
+    finally:
+        robot.stop()
+
+
 def test_credentials_come_from_the_environment_never_the_command_line(monkeypatch):
-    from teleop_spot.robot import credentials
+    from teleop_spot.config import credentials
 
     monkeypatch.setenv("SPOT_USERNAME", "officer")
     monkeypatch.setenv("SPOT_PASSWORD", "s3cret")
