@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from sim import label_board
+
 LAB_SIZE = (20.0, 15.0)  # x, y extent in metres
 WALL_HEIGHT = 2.5
 WALL_THICKNESS = 0.2
@@ -298,6 +300,7 @@ def add_lab(spec: mujoco.MjSpec) -> tuple[list[LabObject], dict[str, float]]:
     _bottle(world, "bottle_2", (17.5 - 0.55, 3.0 + 0.2, TABLE_HEIGHT))
     _waste_box(world, "waste_box", (5.0, 7.5 - 1.6))
     _person(world, "person_1", (18.0, 9.0), np.pi)
+    label_board.add_to(spec, world)  # the readability probe's bars, in view at the start
 
     objects = [
         LabObject("bottle_1", "bottle", "bottle_1", hazard=True, graspable=True),
