@@ -37,6 +37,15 @@ def test_the_shared_marker_vectors_are_what_the_server_writes():
         assert cells == v["bits"]
 
 
+def test_the_shared_luma_vectors_are_how_the_server_converts_its_frames():
+    """The page turns its decoded RGB back into luma as the server made it (BT.601,
+    limited range, OpenCV's conversion): the picture's quality compares like with like."""
+    for v in json.loads((VECTORS / "luma.json").read_text())["luma"]:
+        rgb = np.zeros((2, 2, 3), np.uint8)
+        rgb[:] = v["rgb"]
+        assert int(cv2.cvtColor(rgb, cv2.COLOR_RGB2YUV_I420)[0, 0]) == v["luma"], v
+
+
 def test_the_shared_lens_vectors_match_opencvs_fisheye_projection():
     cases = json.loads((VECTORS / "lens_uv.json").read_text())["lens_uv"]
     checked = 0

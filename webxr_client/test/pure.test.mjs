@@ -5,6 +5,7 @@ import assert from 'node:assert/strict';
 import { readFileSync } from 'node:fs';
 import { checksum } from '../public/js/marker.js';
 import { lensUV } from '../public/js/domes.js';
+import { rgbaToLuma } from '../public/js/luma.js';
 
 const vectors = (name) => JSON.parse(readFileSync(new URL(`../../tests/vectors/${name}`, import.meta.url)));
 
@@ -145,4 +146,11 @@ test('the ghost predicts from the hand, takes the server correction, and shows a
   saveGhostOn(storage, 'ana', false);
   assert.equal(loadGhostOn(storage, 'ana'), false);
   assert.equal(loadGhostOn(storage, 'ben'), true, 'kept per operator');
+});
+
+test('the decoded RGB goes back to the luma the server sent, within a level', () => {
+  const { luma } = vectors('luma.json');
+  const px = new Uint8ClampedArray(luma.flatMap((v) => [...v.rgb, 255]));
+  const got = rgbaToLuma(px);
+  luma.forEach((v, i) => assert.ok(Math.abs(got[i] - v.luma) <= 1, `${v.rgb}: ${got[i]} vs ${v.luma}`));
 });

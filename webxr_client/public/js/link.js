@@ -2,6 +2,7 @@
 // stereo video and two data channels, heartbeats, clock sync, frame reports, and
 // reconnection with backoff whenever any of it drops.
 import { MarkerReader } from './marker.js';
+import { LumaKeeper } from './luma.js';
 
 const HEARTBEAT_MS = 100;
 const PING_MS = 500;
@@ -164,6 +165,7 @@ export class Link extends EventTarget {
     if (info && info.marker) {
       this.videoInfo = info;
       this.marker = new MarkerReader(info.marker, info.width);
+      this.lumas = new LumaKeeper(this.keepLumaEvery || 0, info.width, info.height);
       this.dispatchEvent(new CustomEvent('video-info', { detail: info }));
     }
   }
@@ -207,6 +209,7 @@ export class Link extends EventTarget {
     if (n === null) return;
     this.stats.markersRead += 1;
     this.stats.lastMarker = n;
+    if (this.lumas) this.lumas.offer(this.video, n);
     const base = performance.timeOrigin + this.clockOffset;
     // Never before the frame went to the compositor (Chromium's expected display time
     // can lag behind it when frames are shown at once).

@@ -28,6 +28,8 @@ const video = document.getElementById('video');
 const hud = new Hud();
 const link = new Link({ token, name, video, wantControl: params.get('watch') === null,
                         sharedClock: params.get('clock') === 'shared' });
+// The latency bench's picture quality: every Nth decoded frame's luma kept (`keepluma=N`).
+link.keepLumaEvery = Number(params.get('keepluma')) || 0;
 const sender = new PoseSender(link);
 const desktop = new DesktopController();
 const edges = new ButtonEdges();
@@ -460,6 +462,8 @@ window.teleop = {
   link, hud, events: [], enterVR, audio: robotAudio, talk,
   audioBench: new AudioBench(robotAudio, link),
   get xrFrames() { return xrFrames; },
+  get keptLumas() { return link.lumas ? [...link.lumas.kept.keys()] : []; },
+  keptLuma(n) { return link.lumas ? link.lumas.base64(n) : null; },
   get inXR() { return !!xrSession; },
   get telemetry() { return lastTelemetry; },
   get comfort() { return { ...comfort }; },
