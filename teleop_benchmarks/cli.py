@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from teleop_netlab.profiles import PROFILES
+from teleop_webrtc.encoder_backends import CHOICES as ENCODER_CHOICES
 
 BENCHMARKS = {
     "sim": ("physics rate and jitter, stereo camera frame time (render + remap)", "sim.bench"),
@@ -49,8 +50,16 @@ def _cmd_bench(args) -> int:
     if args.name not in BENCHMARKS:
         print(f"unknown benchmark {args.name!r}; choose from {', '.join(BENCHMARKS)}", file=sys.stderr)
         return 2
-    module = importlib.import_module(BENCHMARKS[args.name][1])
     out_dir = Path(args.out) if args.out else None
+    if getattr(args, "compare", None):
+        if args.name != "latency":
+            print("--compare is for the latency bench", file=sys.stderr)
+            return 2
+        from teleop_benchmarks.latency.compare import compare
+
+        grown = compare(args.compare, args.argv[args.argv.index("latency") + 1 :], args.rounds, out_dir)["grown"]
+        return 1 if grown else 0
+    module = importlib.import_module(BENCHMARKS[args.name][1])
     extra = {}
     if args.name == "latency":
         extra = {
@@ -64,6 +73,10 @@ def _cmd_bench(args) -> int:
             "networks": tuple(args.network or ()),
             "only_networks": args.network_only,
             "audio": args.audio,
+            "camera": args.camera,
+            "encoder": args.encoder,
+            "still": not args.no_still,
+            "fps60": args.fps60,
         }
     results = module.run(quick=args.quick, out_dir=out_dir, **extra)
     width = max(len(k) for k in results)
@@ -93,6 +106,17 @@ def add_parser(sub) -> None:
     lat.add_argument("--clients", default="python,browser", help="python, browser or both")
     lat.add_argument("--no-baseline", action="store_true", help="skip the plain-aiortc comparison runs")
     lat.add_argument(
+        "--60fps",
+        dest="fps60",
+        action="store_true",
+        help="also the main run at 60 fps capture and stream, beside the 30 fps one",
+    )
+    lat.add_argument(
+        "--no-still",
+        action="store_true",
+        help="skip the still runs (how soon a still picture is sharp; the label board's smallest legible stroke)",
+    )
+    lat.add_argument(
         "--robot",
         choices=("sim", "spot"),
         default="sim",
@@ -116,6 +140,26 @@ def add_parser(sub) -> None:
         action="store_true",
         help="also a browser run with two-way audio: mouth-to-ear each way, glass-to-glass with audio on",
     )
+    lat.add_argument(
+        "--camera",
+        default="sim",
+        metavar="sim|file[:CLIP]",
+        help="file:CLIP: the file camera plays a recorded side-by-side clip at its rate instead of the sim "
+        "rendering (the stack alone); file: the sim's own clip, rendered once into the results folder",
+    )
+    lat.add_argument(
+        "--encoder",
+        default="auto",
+        choices=ENCODER_CHOICES,
+        help="the server's H.264 encoder (auto: a hardware one where it opens, else libx264)",
+    )
+    lat.add_argument(
+        "--compare",
+        metavar="REV",
+        help="run the same bench at commit REV and on the working tree, alternately in this session, and "
+        "print each figure side by side (exit status 1 where one got worse)",
+    )
+    lat.add_argument("--rounds", type=int, default=2, help="with --compare: rounds of each side")
     lat.add_argument(
         "--playout-compare",
         action="store_true",

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from importlib.metadata import entry_points
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -31,7 +32,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
+    args.argv = argv  # the command as given (a bench that runs itself again passes it on)
     return args.func(args)
 
 

@@ -10,6 +10,12 @@ from teleop_benchmarks import latency as latency_bench
 def test_latency_bench_smoke(tmp_path):
     figures = latency_bench.run(quick=True, out_dir=tmp_path, clients=("python",), baseline=False, seconds=5.0)
     name = "python-ours-h264-1920x960@30"
+    # Standing still first: the picture sharp within seconds, the label board legible.
+    still = f"{name}-still"
+    assert 0.0 <= figures[f"{still}.sharp_after_s"] < 5.0
+    assert 3.0 <= figures[f"{still}.legible_stroke_mm"] <= 16.0
+    assert figures[f"{still}.ssim_p50"] >= 0.97
+    assert "legible stroke" in (tmp_path / "latency.md").read_text()
     assert figures[f"{name}.g2g_ms_n"] > 10
     for key in (
         "g2g_ms_p50",
@@ -43,7 +49,13 @@ def test_latency_bench_through_the_spot_api_beside_the_in_process_sim(tmp_path):
     """`teleop bench latency --robot spot`: the same controller steps through the Spot
     backend to `teleop sim spot-api` in its own process, beside the in-process sim, in one run."""
     figures = latency_bench.run(
-        quick=True, out_dir=tmp_path, clients=("python",), baseline=False, seconds=10.0, robots=("sim", "spot")
+        still=False,
+        quick=True,
+        out_dir=tmp_path,
+        clients=("python",),
+        baseline=False,
+        seconds=10.0,
+        robots=("sim", "spot"),
     )
     sim, spot = "python-ours-h264-1920x960@30", "python-ours-h264-1920x960@30-spot-api"
     for name in (sim, spot):
@@ -60,7 +72,13 @@ def test_latency_bench_over_the_test_network_beside_plain_aiortc(tmp_path):
     coturn, the robot's uplink through the impaired link with a 2 s outage mid-run: the
     outage is seen as a hold, and freezes, false holds and a plot come out."""
     figures = latency_bench.run(
-        quick=True, out_dir=tmp_path, clients=("python",), seconds=8.0, networks=("outage",), only_networks=True
+        still=False,
+        quick=True,
+        out_dir=tmp_path,
+        clients=("python",),
+        seconds=8.0,
+        networks=("outage",),
+        only_networks=True,
     )
     for name in ("python-ours-h264-1920x960@30-net-outage", "python-plain-aiortc-h264-1920x960@30-net-outage"):
         assert figures[f"{name}.g2g_ms_n"] > 5, name
@@ -78,7 +96,7 @@ def test_latency_bench_with_two_way_audio_beside_the_same_run_without(tmp_path):
     """`teleop bench latency --audio`: the page in Chromium hears the robot's bursts and
     speaks its own back; mouth-to-ear each way, and glass-to-glass with audio on and off."""
     figures = latency_bench.run(
-        quick=True, out_dir=tmp_path, clients=("browser",), baseline=False, seconds=8.0, audio=True
+        still=False, quick=True, out_dir=tmp_path, clients=("browser",), baseline=False, seconds=8.0, audio=True
     )
     plain, audio = "browser-ours-h264-1920x960@30", "browser-ours-h264-1920x960@30-audio"
     for way in ("robot_to_page", "page_to_robot"):
@@ -86,6 +104,9 @@ def test_latency_bench_with_two_way_audio_beside_the_same_run_without(tmp_path):
         assert math.isfinite(p50) and 0 < p50 <= p95 < 800, (way, p50, p95)
     for name in (plain, audio):
         assert figures[f"{name}.g2g_ms_n"] > 10 and math.isfinite(figures[f"{name}.g2g_ms_p50"])
+        # The page's own decoded picture against the one sent, as for the Python client.
+        assert 25.0 < figures[f"{name}.psnr_db_p50"] <= 99.0, name
+        assert 0.5 < figures[f"{name}.ssim_p5"] <= figures[f"{name}.ssim_p50"] <= 1.0, name
     assert "mouth-to-ear" in (tmp_path / "latency.md").read_text()
     # The gripper's ghost, from the same controller steps: drawn long before the video shows the arm.
     ghost, photon = figures[f"{plain}.motion_to_ghost_ms_p50"], figures[f"{plain}.motion_to_photon_ms_p50"]
@@ -107,3 +128,27 @@ def test_the_bandwidth_drop_bench_runs_both_ways_and_plots_them(tmp_path):
         assert math.isfinite(results[f"{name}.longest_gap_ms_p50"]), results
         assert results[f"{name}.never_under_cap"] == 0, results
     assert (tmp_path / "bandwidth_drop.png").stat().st_size > 10_000
+
+
+def test_latency_bench_with_the_file_camera_playing_a_clip_of_the_sim(tmp_path):
+    """`teleop bench latency --camera file:CLIP`: the stack alone, the renderer out of the
+    run: the file camera plays the clip at its rate, and the picture still measures."""
+    from teleop_benchmarks.latency.clip import make_clip
+
+    clip = make_clip(tmp_path / "clip.mp4", seconds=1.5)
+    figures = latency_bench.run(
+        still=False,
+        quick=True,
+        out_dir=tmp_path,
+        clients=("python",),
+        baseline=False,
+        seconds=5.0,
+        camera=f"file:{clip}",
+    )
+    name = "python-ours-h264-1920x960@30-file-camera"
+    assert figures[f"{name}.g2g_ms_n"] > 10
+    assert 20.0 < figures[f"{name}.camera_fps"] < 40.0, "played at the clip's rate"
+    assert figures[f"{name}.stage_render_ms_p50"] == 0.0, "nothing rendered in the run"
+    assert math.isnan(figures[f"{name}.motion_to_photon_ms_p50"]), "a recorded clip does not show the arm move now"
+    assert 25.0 < figures[f"{name}.psnr_db_p50"] <= 99.0
+    assert figures[f"{name}.frame_ready_to_photon_ms_p50"] <= figures[f"{name}.frame_ready_to_photon_ms_p99"]

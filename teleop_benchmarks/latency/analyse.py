@@ -8,7 +8,7 @@ from dataclasses import asdict
 import numpy as np
 
 from teleop_benchmarks.latency.processes import TestNetwork
-from teleop_benchmarks.latency.spec import RunSpec
+from teleop_benchmarks.latency.spec import SHARP_SSIM, RunSpec
 from teleop_core.stats import percentiles
 
 
@@ -103,7 +103,8 @@ def _motion_figures(spec: RunSpec, raw: dict, ok: list[dict], steps_wall) -> dic
             continue
         to_moving.append((later[0] - ts) * 1e3)
         k = int(np.searchsorted(caps, later[0]))
-        if k < len(by_capture) and spec.robot == "sim":  # the test pattern does not show the arm
+        # Neither the test pattern nor a recorded clip shows the arm as it moves now.
+        if k < len(by_capture) and spec.robot == "sim" and spec.camera == "sim":
             frame = by_capture[k]
             mtp.append((frame["presented"] - ts) * 1e3)
             to_capture.append((frame["capture"] - later[0]) * 1e3)
@@ -137,6 +138,26 @@ def _ghost_figures(client: dict, steps_wall, seconds: float) -> dict:
     }
 
 
+def _still_figures(q: dict, ok: list[dict]) -> dict:
+    """A still picture: how long after the first frame it is sharp (every kept frame from
+    then on at SHARP_SSIM or better), and the label board's smallest legible stroke."""
+    from teleop_benchmarks import readability
+
+    captured = {r["number"]: r["capture"] for r in ok}
+    first = min(captured.values()) if captured else None
+    kept = [(captured[n], v) for n, v in zip(q["frames"], q["ssim"]) if n in captured]
+    sharp_from = None
+    for t, v in reversed(kept):
+        if v < SHARP_SSIM:
+            break
+        sharp_from = t
+    return {
+        "sharp_after_s": None if sharp_from is None or first is None else sharp_from - first,
+        "sharp_ssim": SHARP_SSIM,
+        "readability": readability.summary(q.get("readability", [])),
+    }
+
+
 def analyse(spec: RunSpec, raw: dict, client: dict, steps_wall, emulator_sent: dict, cpu: dict, seconds: float) -> dict:
     cols = raw["frame_columns"]
     rows = [dict(zip(cols, r)) for r in raw["frames"]]
@@ -166,6 +187,8 @@ def analyse(spec: RunSpec, raw: dict, client: dict, steps_wall, emulator_sent: d
     if client.get("quality", {}).get("frames"):
         q = client["quality"]
         out["picture"] = {"psnr_db": _spread(q["psnr_db"]), "ssim": _spread(q["ssim"]), "frames": len(q["frames"])}
+        if spec.scene == "still":
+            out["picture"] |= _still_figures(q, ok)
     if spec.audio and client.get("audio"):
         heard_ms, sent_ms = client["audio"]["heard"], client["audio"]["sent"]
         out["mouth_to_ear_ms"] = {

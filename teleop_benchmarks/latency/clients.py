@@ -4,6 +4,7 @@ Chromium with IWER, each stepping the hand and counting what it was shown."""
 from __future__ import annotations
 
 import asyncio
+import base64
 import os
 import time
 from pathlib import Path
@@ -44,12 +45,12 @@ async def python_client(server: Server, spec: RunSpec, progress) -> dict:
         now = time.time()
         if now >= end:
             break
-        phase = int((now - t0) / STEP_PERIOD) if now >= t0 else 0
+        phase = int((now - t0) / STEP_PERIOD) if now >= t0 and spec.scene == "moving" else 0
         if now >= t0 and phase != last_phase:
             steps.append(now)
             last_phase = phase
-        grip = 0.0 if _regrip_window(now, t0) else 1.0
-        c.send_pose(right=hand(_hand_at(now, t0) if now >= t0 else HAND0, grip=grip), head=head)
+        grip = 0.0 if _regrip_window(now, t0) or spec.scene == "still" else 1.0
+        c.send_pose(right=hand(_hand_at(now, t0) if phase else HAND0, grip=grip), head=head)
         progress(now - t0)
         next_t += period
         await asyncio.sleep(max(0.0, next_t - time.time()))
@@ -58,19 +59,28 @@ async def python_client(server: Server, spec: RunSpec, progress) -> dict:
     raw = await asyncio.get_running_loop().run_in_executor(None, server.get, "/api/latency")
     kept = dict(c.kept_luma)
     await c.close()
-    quality = await asyncio.get_running_loop().run_in_executor(None, picture_quality, server, kept)
+    quality = await asyncio.get_running_loop().run_in_executor(
+        None, picture_quality, server, kept, spec.scene == "still"
+    )
     return {"steps": steps, "decoded": decoded, "client_pids": [os.getpid()], "raw": raw, "quality": quality}
 
 
-def picture_quality(server: Server, decoded: dict) -> dict:
+def picture_quality(server: Server, decoded: dict, still: bool = False) -> dict:
     """PSNR and SSIM of each kept decoded luma against the one the server sent (the marker
-    names it), inside the image circles."""
+    names it), inside the image circles; standing still, the label board's legibility too."""
     import httpx
 
+    from teleop_benchmarks import readability
     from teleop_benchmarks.quality import eye_circles, psnr, ssim
+    from teleop_hardware.camera import LensModel
 
-    out: dict = {"psnr_db": [], "ssim": [], "frames": []}
-    mask = None
+    out: dict = {"psnr_db": [], "ssim": [], "frames": [], "readability": []}
+    mask = boxes = None
+    if still:
+        lens = server.get("/api/status")["video"]["lens"]
+        boxes = readability.patch_boxes(
+            LensModel(lens["fov_deg"], lens["width"], lens["height"], lens["cx"], lens["cy"], lens["radius"])
+        )
     for number, luma in sorted(decoded.items()):
         r = httpx.get(f"{server.url}/api/frames/{number}/luma", headers=server.auth, timeout=10)
         if r.status_code != 200:
@@ -83,6 +93,19 @@ def picture_quality(server: Server, decoded: dict) -> dict:
         out["frames"].append(number)
         out["psnr_db"].append(min(psnr(sent, luma, mask), 99.0))  # identical: capped, not inf
         out["ssim"].append(ssim(sent, luma, mask))
+        if boxes is not None:
+            out["readability"].append(readability.probe(sent, luma, boxes))
+    return out
+
+
+def _page_lumas(b) -> dict:
+    """The lumas the page kept (its LumaKeeper), by frame number, shaped as the frame."""
+    info = b.eval(expr="teleop.link.videoInfo")["value"] or {}
+    out = {}
+    for n in b.eval(expr="teleop.keptLumas")["value"] or []:
+        data = b.eval(expr=f"teleop.keptLuma({int(n)})")["value"]
+        if data and info.get("width"):
+            out[int(n)] = np.frombuffer(base64.b64decode(data), np.uint8).reshape(info["height"], info["width"])
     return out
 
 
@@ -93,7 +116,9 @@ def browser_client(server: Server, spec: RunSpec, progress, log_dir: Path) -> di
         # A small window: the emulated headset renders on the CPU (SwiftShader) and would
         # otherwise take the cores the server needs; a real headset decodes and draws on its own.
         # One machine, one wall clock: the page need not estimate the server's over the link.
-        b.open(url=f"{server.url}/?token={server.token}&clock=shared", xr=True, width=640, height=360)
+        # Every Nth decoded frame's luma kept by the page, for the picture's quality.
+        url = f"{server.url}/?token={server.token}&clock=shared&keepluma={QUALITY_EVERY}"
+        b.open(url=url, xr=True, width=640, height=360)
         b.wait_video(frames=10, timeout_ms=60000)
         b.enter_vr(timeout_ms=60000)
         b.controller(hand="right", position=HAND0.tolist(), quaternion=[0, 0, 0, 1], buttons={"squeeze": 0})
@@ -109,7 +134,10 @@ def browser_client(server: Server, spec: RunSpec, progress, log_dir: Path) -> di
         end = t0 + spec.seconds
         phase_done = 0
         squeeze = 0
-        while time.time() < end:
+        while spec.scene == "still" and time.time() < end:  # the hand at rest, nothing pressed
+            progress(time.time() - t0)
+            time.sleep(0.1)
+        while time.time() < end and spec.scene == "moving":
             now = time.time()
             want = 0 if _regrip_window(now, t0) else 1
             if want != squeeze:
@@ -131,7 +159,9 @@ def browser_client(server: Server, spec: RunSpec, progress, log_dir: Path) -> di
         )["value"]
         time.sleep(0.3)  # the last frame reports
         raw = server.get("/api/latency")
+        quality = picture_quality(server, _page_lumas(b), spec.scene == "still")
     return {
+        "quality": quality,
         "audio": audio,
         "ghost_steps": ghost_steps,
         "ghost_picture": picture,

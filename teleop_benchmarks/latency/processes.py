@@ -86,10 +86,12 @@ def _serve_command(spec: RunSpec, port: int, token: str, pedal_path: str, state_
         "1.0",
         "--max-sample-lateness",
         "1.0",
-        # The Python client's runs also measure the picture: every Nth sent luma is kept.
+        # The runs also measure the picture: every Nth sent luma is kept.
         "--keep-frames-every",
-        str(QUALITY_EVERY if spec.client == "python" else 0),
-    ]
+        str(QUALITY_EVERY),
+        "--encoder",
+        spec.encoder,
+    ] + (["--camera", spec.camera] if spec.robot == "sim" and spec.camera != "sim" else [])
 
 
 class Server:

@@ -154,7 +154,29 @@ def _picture_table(results: list[dict]) -> list[str]:
             f"| {r['name']} | {p['p50']:.1f} / {p['p5']:.1f} | {s['p50']:.3f} / {s['p5']:.3f} | "
             f"{r['picture']['frames']} | {r['glass_to_glass_ms']['p50']:.0f} | {r['encoded_kbit_per_s']:.0f} |"
         )
+    still = [r for r in measured if "readability" in r["picture"]]
+    if still:
+        lines += [
+            "",
+            "Standing still (the label board 1 m from the left eye): how soon the picture is sharp (every "
+            "kept frame from then on at SSIM >= 0.97), and the smallest stroke on the board the decoded "
+            "picture keeps legible (letters about 7 strokes tall), beside the smallest the render shows",
+            "",
+            "| run | sharp after s | legible stroke mm | letters mm | rendered stroke mm | frames |",
+            "| --- | --- | --- | --- | --- | --- |",
+        ]
+        for r in still:
+            p, rd = r["picture"], r["picture"]["readability"]
+            lines.append(
+                f"| {r['name']} | {_num(p['sharp_after_s'], 2)} | {_num(rd['smallest_legible_stroke_mm'], 0)} | "
+                f"{_num(rd['smallest_legible_letter_mm'], 0)} | {_num(rd['smallest_rendered_stroke_mm'], 0)} | "
+                f"{rd['frames']} |"
+            )
     return lines
+
+
+def _num(v, digits: int) -> str:
+    return "never" if v is None else f"{v:.{digits}f}"
 
 
 def _stage_table(results: list[dict]) -> list[str]:

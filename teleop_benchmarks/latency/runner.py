@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import base64
+import dataclasses
 import json
 import os
 import tempfile
@@ -22,7 +23,8 @@ def run_one(spec: RunSpec, out_dir: Path, progress_bar=None) -> dict:
     from pedal.emulator import PROFILES, PedalEmulator
 
     work = Path(tempfile.mkdtemp(prefix="teleop-latency-"))
-    emu = PedalEmulator(PROFILES["sweep"], rate_hz=100.0, link=work / "pedal").start()
+    pedal = PROFILES["sweep" if spec.scene == "moving" else "neutral"]
+    emu = PedalEmulator(pedal, rate_hz=100.0, link=work / "pedal").start()
     network = TestNetwork(spec.network) if spec.network else None
     try:
         server = Server(spec, str(work / "pedal"), work, network)
@@ -89,15 +91,23 @@ def run(
     networks=(),
     only_networks: bool = False,
     audio: bool = False,
+    camera: str = "sim",
+    encoder: str = "auto",
+    still: bool = True,
+    fps60: bool = False,
 ) -> dict:
     from tqdm import tqdm
 
     out_dir = Path(out_dir or "results/latency")
     out_dir.mkdir(parents=True, exist_ok=True)
     results = []
-    specs = plan(quick, matrix, clients, baseline, seconds, playout_compare, robots, record, networks, audio)
+    specs = plan(
+        quick, matrix, clients, baseline, seconds, playout_compare, robots, record, networks, audio, still, fps60
+    )
     if only_networks:
         specs = [s for s in specs if s.network]
+    camera = _camera(camera, out_dir)
+    specs = [dataclasses.replace(s, camera=camera, encoder=encoder) for s in specs]
     for spec in specs:
         with tqdm(total=int(spec.seconds), desc=spec.name, unit="s", mininterval=1.0) as bar:
             results.append(run_one(spec, out_dir, bar))
@@ -109,6 +119,34 @@ def run(
     return flatten(results)
 
 
+def _camera(camera: str, out_dir: Path) -> str:
+    """The runs' camera: the sim's renderer, or the file camera playing CLIP ("file"
+    alone: the sim's clip, rendered into the results folder once)."""
+    if camera == "sim":
+        return camera
+    kind, _, clip = camera.partition(":")
+    if kind != "file":
+        raise ValueError(f"--camera is sim, file or file:CLIP (got {camera!r})")
+    if clip:
+        if not Path(clip).exists():
+            raise ValueError(f"no clip at {clip}")
+        return f"file:{Path(clip).resolve()}"
+    path = out_dir / "sim_clip.mp4"
+    if not path.exists():
+        from tqdm import tqdm
+
+        from teleop_benchmarks.latency.clip import make_clip
+
+        with tqdm(desc="rendering the clip", unit="frame", mininterval=1.0) as bar:
+
+            def progress(done: int, total: int) -> None:
+                bar.total = total
+                bar.update(done - bar.n)
+
+            make_clip(path, progress=progress)
+    return f"file:{path.resolve()}"
+
+
 def flatten(results: list[dict]) -> dict:
     flat = {}
     for r in results:
@@ -116,6 +154,10 @@ def flatten(results: list[dict]) -> dict:
         for k in ("p50", "p95", "p99", "n"):
             flat[f"{n}.g2g_ms_{k}"] = r["glass_to_glass_ms"][k]
         flat[f"{n}.frame_ready_to_photon_ms_p50"] = r["frame_ready_to_photon_ms"]["p50"]
+        flat[f"{n}.frame_ready_to_photon_ms_p99"] = r["frame_ready_to_photon_ms"]["p99"]
+        for stage, p in r["stages_ms"].items():
+            if p.get("n"):
+                flat[f"{n}.stage_{stage}_ms_p50"] = p["p50"]
         flat[f"{n}.control_arrived_to_applied_ms_p99"] = r["control_ms"]["arrived_to_applied"]["p99"]
         flat[f"{n}.data_channel_one_way_ms_p95"] = r["data_channel_one_way_ms"]["p95"]
         flat[f"{n}.motion_to_photon_ms_p50"] = r["motion_to_photon_ms"]["p50"]
@@ -139,6 +181,11 @@ def flatten(results: list[dict]) -> dict:
             flat[f"{n}.psnr_db_p50"] = r["picture"]["psnr_db"]["p50"]
             flat[f"{n}.ssim_p50"] = r["picture"]["ssim"]["p50"]
             flat[f"{n}.ssim_p5"] = r["picture"]["ssim"]["p5"]
+            if "readability" in r["picture"]:
+                sharp, rd = r["picture"]["sharp_after_s"], r["picture"]["readability"]
+                flat[f"{n}.sharp_after_s"] = float("nan") if sharp is None else sharp
+                stroke = rd["smallest_legible_stroke_mm"]
+                flat[f"{n}.legible_stroke_mm"] = float("nan") if stroke is None else stroke
         if "network" in r:
             net = r["network"]
             flat[f"{n}.freezes"] = net["freezes"]

@@ -11,8 +11,10 @@ HAND0 = np.array([0.2, 1.2, -0.4])
 STEP = np.array([0.0, 0.06, 0.0])  # a 6 cm step up: the arm moves in view
 STEP_PERIOD = 1.5  # s between steps
 POSE_RATE = 72.0  # Hz, a Quest's frame rate
-#: Every Nth frame's decoded luma is compared with the one sent (the Python client's runs).
+#: Every Nth frame's decoded luma is compared with the one sent.
 QUALITY_EVERY = 10
+STILL_SECONDS = 8.0  # a still run: long enough to settle and be read
+SHARP_SSIM = 0.97  # a still picture is sharp from when every kept frame is at least this
 TARGETS = {
     "browser_g2g_p50": 35.0,
     "browser_g2g_p95": 50.0,
@@ -46,6 +48,14 @@ class RunSpec:
     # Two-way audio on (`--audio`, the measuring microphone's bursts; the page speaks
     # bursts back): mouth-to-ear each way, and what audio costs glass-to-glass.
     audio: bool = False
+    # "sim": the sim's renderer; "file:CLIP": a recorded clip played by the file camera at
+    # its rate (the stack's own latency, without the renderer taking a core).
+    camera: str = "sim"
+    encoder: str = "auto"  # the server's --encoder
+    # "moving": the arm steps in view and the pedal sweeps the base; "still": nothing moves
+    # (the robot stands where it started, the label board in view): how soon the picture
+    # is sharp, and the smallest stroke on the board that stays legible.
+    scene: str = "moving"
 
     @property
     def name(self) -> str:
@@ -56,6 +66,9 @@ class RunSpec:
         where += "-recording" if self.record else ""
         where += f"-net-{self.network}" if self.network else ""
         where += "-audio" if self.audio else ""
+        where += "-file-camera" if self.camera.startswith("file") else ""
+        where += "" if self.encoder == "auto" else f"-{self.encoder}"
+        where += "-still" if self.scene == "still" else ""
         return f"{self.client}-{ours}-{self.codec}-{2 * self.eye_size}x{self.eye_size}@{self.fps:g}{where}"
 
 
@@ -70,6 +83,8 @@ def plan(
     record: bool = False,
     networks=(),
     audio: bool = False,
+    still: bool = True,
+    fps60: bool = False,
 ) -> list[RunSpec]:
     secs = seconds or (5.0 if quick else 20.0)
     specs = []
@@ -85,7 +100,13 @@ def plan(
             if baseline:
                 specs.append(RunSpec(client, "h264", 960, 30.0, "aiortc-default", secs, network=network))
     for client in clients:
+        if still:  # the picture standing still: how soon it is sharp, and how legible
+            specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", STILL_SECONDS, scene="still"))
+            if baseline:
+                specs.append(RunSpec(client, "h264", 960, 30.0, "aiortc-default", STILL_SECONDS, scene="still"))
         specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs))
+        if fps60:  # the same run at 60 fps, next to it: the frame interval's share of the figures
+            specs.append(RunSpec(client, "h264", 960, 60.0, "low-latency", secs))
         if record:  # the same run with the recording on, next to it
             specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs, record=True))
         if audio and client == "browser":  # the same run with two-way audio, next to it
