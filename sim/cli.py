@@ -206,3 +206,6 @@ def add_parser(sub) -> None:
         "(its folder should be private)",
     )
     api.set_defaults(func=_cmd_spot_api)
+    from sim.ros2_robot.cli import add_parser as add_ros2
+
+    add_ros2(sim_sub, _pose)

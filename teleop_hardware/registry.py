@@ -20,6 +20,7 @@ _BACKENDS: dict[str, dict[str, Any]] = {
     ROBOT: {
         "sim": "sim.robot:SimRobot",
         "spot": "teleop_spot.robot:SpotRobot",
+        "ros2": "teleop_ros2.robot:Ros2Robot",
     },
     CAMERA: {
         "sim": "sim.camera:SimStereoCamera",

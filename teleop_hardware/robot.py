@@ -78,8 +78,25 @@ class LeaseStatus:
         return {"ours": self.ours, "owner": self.owner, "lost": self.lost or None}
 
 
+@dataclass(frozen=True)
+class Capabilities:
+    """What a robot can do, so that the server, the autonomy and the page offer only that
+    (a base without an arm takes no arm command; a robot without doors is never sent to one)."""
+
+    arm: bool = True
+    gripper: bool = True
+    doors: bool = True
+
+    def snapshot(self) -> dict:
+        return {"arm": self.arm, "gripper": self.gripper, "doors": self.doors}
+
+
 class Robot(abc.ABC):
     """What the teleop server and the autonomy may ask of a robot."""
+
+    def capabilities(self) -> Capabilities:
+        """What this robot can do (the Spot with arm: all of it)."""
+        return Capabilities()
 
     @abc.abstractmethod
     def start(self) -> None:

@@ -125,6 +125,7 @@ class ControlLoop:
         clock: Clock = SYSTEM_CLOCK,
     ):
         self.robot = robot
+        self.capabilities = robot.capabilities()
         self.clock = clock
         self.settings = settings or ControlSettings()
         state = robot.state()
@@ -383,8 +384,10 @@ class ControlLoop:
         self.engaged = cmd.engaged
         self.arm_command = cmd  # what the robot was last asked (the record samples it)
         try:
-            self.robot.command_arm(cmd.q)
-            self.robot.command_gripper(cmd.gripper)
+            if self.capabilities.arm:  # a robot without an arm is never sent one's joints
+                self.robot.command_arm(cmd.q)
+            if self.capabilities.gripper:
+                self.robot.command_gripper(cmd.gripper)
         except Exception:
             rate_log.exception("arm", "arm command refused")
         if fresh and msg is not None:

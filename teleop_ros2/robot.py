@@ -1,0 +1,287 @@
+"""Any ROS 2 robot as a robot backend: DDS on the wire (teleop_dds), no ROS installed.
+
+The control loop calls this backend at 500 Hz and must never wait on the network: a
+command only replaces the newest wish, and one I/O thread sends it (the base's Twist
+again at the command rate while the command lasts, then zero once it ends, so that a
+robot without a timeout of its own stops too; a new arm target as a one-point joint
+trajectory when it comes, at most 100 Hz; the gripper on change) and reads the robot's
+odometry and joint states. A robot silent for `state_timeout` is a fault: the server
+holds, and the fault clears by itself when the robot speaks again (its participant
+back on the network), the operator gripping afresh.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+import xml.etree.ElementTree as ET
+from typing import Any
+
+import numpy as np
+
+from teleop_core.ratelog import RateLimitedLog
+from teleop_hardware.robot import Capabilities, LocalGrid, PerceptionEvent, Robot, RobotState
+from teleop_ros2.config import Ros2Config
+
+log = logging.getLogger(__name__)
+rate_log = RateLimitedLog(log)
+
+ARM_CHANGED = 1e-4  # rad: a target this close to the last one is the same wish
+ARM_RATE_HZ = 100.0
+DESCRIPTION_WAIT = 3.0  # s at start for the robot's URDF, where an arm needs it
+ZERO_REPEATS = 3  # a stopped base is told zero this many times (a sample may be lost)
+
+
+class Ros2Robot(Robot):
+    """A robot that speaks ROS 2: `cmd_vel`, `odom`, `joint_states`, a joint trajectory
+    controller, a forward-command gripper, its URDF on `robot_description`."""
+
+    Config = Ros2Config
+
+    def __init__(self, config: Ros2Config):
+        self.config = config
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._base: tuple[float, float, float, float] | None = None  # v_x, v_y, yaw rate, until (monotonic)
+        self._zeros_owed = 0
+        self._arm_q: np.ndarray | None = None
+        self._arm_sent: np.ndarray | None = None
+        self._gripper: float | None = None
+        self._gripper_sent: float | None = None
+        n = max(6, len(config.arm_joints))
+        self._state = RobotState(0.0, np.zeros(3), 0.0, np.zeros(3), np.zeros(n), np.zeros(n), 0.0)
+        self._heard = {"odom": -float("inf"), "joint_states": -float("inf")}
+        self._started_at = -float("inf")
+        self.description: str | None = None  # the robot's URDF, once read
+        self.node: Any = None
+        self.sent = {"cmd_vel": 0, "trajectories": 0, "gripper": 0}
+
+    @classmethod
+    def from_config(cls, config: Ros2Config) -> Ros2Robot:
+        return cls(Ros2Config.load(config))
+
+    def capabilities(self) -> Capabilities:
+        arm = bool(self.config.arm_joints) and self.config.arm_ik == "spot"
+        return Capabilities(arm=arm, gripper=arm and bool(self.config.gripper_command), doors=False)
+
+    # -- lifecycle -------------------------------------------------------------------
+    def start(self) -> None:
+        from teleop_dds import messages as m
+        from teleop_dds.domain import LATCHED, RELIABLE, SENSOR_DATA, DdsSettings, Node
+
+        c = self.config
+        self.node = node = Node(DdsSettings(c.domain_id, c.loopback))
+        self._cmd_vel = node.writer(c.cmd_vel, m.TwistStamped if c.twist_stamped else m.Twist, RELIABLE)
+        self._trajectory = node.writer(c.arm_trajectory, m.JointTrajectory, RELIABLE) if c.arm_joints else None
+        self._gripper_writer = node.writer(c.gripper_command, m.Float64MultiArray) if c.gripper_command else None
+        # Best-effort readers match a robot's reliable and best-effort writers alike.
+        self._odom = node.reader(c.odom, m.Odometry, SENSOR_DATA)
+        self._joints = node.reader(c.joint_states, m.JointState, SENSOR_DATA)
+        self._description = node.reader(c.robot_description, m.String, LATCHED)
+        self._started_at = time.monotonic()
+        if c.arm_joints:
+            self._check_description(self._wait_description())
+        self._thread = threading.Thread(target=self._run, name="ros2-robot", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self.stop_base()
+        self._stop.set()
+        self._wake.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2)
+            self._thread = None
+        if self.node is not None:
+            self._send_base(0.0, 0.0, 0.0)  # the last word: stand still
+
+    # -- commands --------------------------------------------------------------------
+    def command_base(self, v_x: float, v_y: float, yaw_rate: float, timeout: float | None = None) -> None:
+        v = np.array([v_x, v_y, yaw_rate], dtype=float)
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"base command must be finite, got {v!r}")
+        with self._lock:
+            self._base = (*v.tolist(), time.monotonic() + (0.6 if timeout is None else timeout))
+
+    def stop_base(self) -> None:
+        with self._lock:
+            self._base, self._zeros_owed = None, ZERO_REPEATS
+        self._wake.set()
+
+    def command_arm(self, q) -> None:
+        q = np.asarray(q, dtype=float)
+        n = len(self.config.arm_joints)
+        if not self.capabilities().arm:
+            raise ValueError("this robot's arm has no IK here: it takes no arm command")
+        if q.shape != (n,) or not np.all(np.isfinite(q)):
+            raise ValueError(f"arm target must be {n} finite joint angles, got {q!r}")
+        with self._lock:
+            changed = self._arm_q is None or np.abs(q - self._arm_q).max() > ARM_CHANGED
+            self._arm_q = q.copy()
+        if changed:
+            self._wake.set()
+
+    def command_gripper(self, opening: float) -> None:
+        opening = float(opening)
+        if not np.isfinite(opening):
+            raise ValueError(f"gripper opening must be finite, got {opening}")
+        with self._lock:
+            self._gripper = float(np.clip(opening, 0.0, 1.0))
+        self._wake.set()
+
+    def state(self) -> RobotState:
+        return self._state
+
+    def perceive(self) -> PerceptionEvent:
+        """Perception comes from the robot's own stack (the external S-graph system)."""
+        s = self._state
+        grid = LocalGrid(float(s.base_pose[0]), float(s.base_pose[1]), 0.1, np.full((1, 1), -1, np.int8))
+        return PerceptionEvent(s.time, s.base_pose.copy(), [], grid)
+
+    def open_door(self, door_id: str, position=None) -> None:
+        raise ValueError("this robot has no door behaviour")
+
+    def door_progress(self, door_id: str) -> str:
+        return "failed: this robot has no door behaviour"
+
+    def fault(self) -> str | None:
+        """The robot silent (its participant gone, or never heard): the server holds."""
+        now = time.monotonic()
+        if self.node is None:
+            return "not started"
+        wanted = ["odom"] + (["joint_states"] if self.config.arm_joints else [])
+        for what in wanted:
+            age = now - self._heard[what]
+            if age > self.config.state_timeout:
+                topic = getattr(self.config, what)
+                if self._heard[what] == -float("inf"):
+                    return f"waiting for the robot's {what} on {topic}"
+                return f"the robot is silent: no {what} on {topic} for {age:.1f} s"
+        return None
+
+    # -- the I/O thread ----------------------------------------------------------------
+    def _run(self) -> None:
+        period, arm_period = 1.0 / self.config.command_rate_hz, 1.0 / ARM_RATE_HZ
+        last_base = -float("inf")
+        while not self._stop.is_set():
+            self._wake.wait(min(period, 0.02))
+            self._wake.clear()
+            try:
+                self._read()
+                now = time.monotonic()
+                with self._lock:
+                    base, zeros, arm, grip = self._base, self._zeros_owed, self._arm_q, self._gripper
+                if base is not None and base[3] <= now:
+                    with self._lock:  # the command ran out: stop, as the robot's own timeout would
+                        self._base, self._zeros_owed = None, ZERO_REPEATS
+                    base, zeros = None, ZERO_REPEATS
+                if base is not None and now - last_base >= period:
+                    self._send_base(*base[:3])
+                    last_base = now
+                elif base is None and zeros and now - last_base >= period:
+                    self._send_base(0.0, 0.0, 0.0)
+                    last_base = now
+                    with self._lock:
+                        self._zeros_owed = max(0, self._zeros_owed - 1)
+                if arm is not None and (self._arm_sent is None or np.abs(arm - self._arm_sent).max() > ARM_CHANGED):
+                    self._send_arm(arm)
+                    self._stop.wait(arm_period)  # the next target after the cap, coalesced
+                if grip is not None and grip != self._gripper_sent:
+                    self._send_gripper(grip)
+            except Exception as e:  # a DDS error is the link's, never the server's: hold
+                rate_log.warning("ros2-io", "ROS 2 robot: %s", e)
+
+    def _send_base(self, v_x: float, v_y: float, yaw_rate: float) -> None:
+        from teleop_dds import messages as m
+
+        twist = m.Twist(m.Vector3(v_x, v_y, 0.0), m.Vector3(0.0, 0.0, yaw_rate))
+        if self.config.twist_stamped:
+            self._cmd_vel.write(m.TwistStamped(m.Header(m.Time.of(time.time()), "base_link"), twist))
+        else:
+            self._cmd_vel.write(twist)
+        self.sent["cmd_vel"] += 1
+
+    def _send_arm(self, q: np.ndarray) -> None:
+        m = _messages()
+        point = m.JointTrajectoryPoint(positions=q.tolist(), time_from_start=m.Duration.of(self.config.arm_lookahead))
+        assert self._trajectory is not None  # an arm is configured
+        self._trajectory.write(m.JointTrajectory(m.Header(), list(self.config.arm_joints), [point]))
+        self._arm_sent = q
+        self.sent["trajectories"] += 1
+
+    def _send_gripper(self, opening: float) -> None:
+        m = _messages()
+        if self._gripper_writer is not None:
+            c = self.config
+            self._gripper_writer.write(
+                m.Float64MultiArray(data=[c.gripper_closed + opening * (c.gripper_open - c.gripper_closed)])
+            )
+            self.sent["gripper"] += 1
+        self._gripper_sent = opening
+
+    def _read(self) -> None:
+        from teleop_dds.messages import JointState, Odometry, yaw_of
+
+        s = self._state
+        pose, vel, t = s.base_pose, s.base_velocity, s.time
+        for odom in self._odom.take(16):
+            if not isinstance(odom, Odometry):
+                continue  # a writer's coming or going (the robot's participant gone), not a state
+            p, tw = odom.pose.pose, odom.twist.twist
+            pose = np.array([p.position.x, p.position.y, yaw_of(p.orientation)])
+            vel = np.array([tw.linear.x, tw.linear.y, tw.angular.z])
+            t = odom.header.stamp.seconds()
+            self._heard["odom"] = time.monotonic()
+        q, dq, grip = s.arm_q, s.arm_dq, s.gripper_opening
+        for js in self._joints.take(16):
+            if not isinstance(js, JointState):
+                continue
+            q, dq = self._arm_from(js, q, dq)
+            self._heard["joint_states"] = time.monotonic()
+        self._state = RobotState(t, pose, 0.0, vel, q, dq, grip)
+
+    def _arm_from(self, js, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The arm's joints from one JointState (which may carry only some joints)."""
+        q, dq = q.copy(), dq.copy()
+        index = {name: i for i, name in enumerate(js.name)}
+        for k, joint in enumerate(self.config.arm_joints):
+            i = index.get(joint)
+            if i is not None and i < len(js.position) and np.isfinite(js.position[i]):
+                q[k] = js.position[i]
+                if i < len(js.velocity) and np.isfinite(js.velocity[i]):
+                    dq[k] = js.velocity[i]
+        return q, dq
+
+    def _wait_description(self) -> str:
+        deadline = time.monotonic() + DESCRIPTION_WAIT
+        while time.monotonic() < deadline:
+            for sample in self._description.take(1):
+                if not hasattr(sample, "data"):
+                    continue
+                self.description = sample.data
+                return sample.data
+            time.sleep(0.05)
+        raise ValueError(
+            f"no URDF on {self.config.robot_description} within {DESCRIPTION_WAIT:.0f} s: the arm's joints "
+            "and limits come from it (is the robot's robot_state_publisher running, on this domain?)"
+        )
+
+    def _check_description(self, urdf: str) -> None:
+        """A URDF that parses and has every arm joint: a clear error at start, not a stray arm."""
+        try:
+            root = ET.fromstring(urdf)
+        except ET.ParseError as e:
+            raise ValueError(f"the robot's URDF on {self.config.robot_description} does not parse: {e}") from e
+        joints = {j.get("name") for j in root.iter("joint")}
+        missing = [j for j in self.config.arm_joints if j not in joints]
+        if missing:
+            raise ValueError(f"the robot's URDF has no joint {', '.join(missing)} (arm_joints in its configuration)")
+
+
+def _messages() -> Any:
+    """The DDS message types (their sequence fields take lists; typed loosely here)."""
+    from teleop_dds import messages
+
+    return messages
