@@ -3,7 +3,7 @@ where the robot starts, so the picture's readability can be measured in every ru
 
 A label is read by its strokes: a letter's stroke is about a seventh of its height, so a
 picture that still shows bars of stroke w apart shows letters about 7 w tall. Each patch
-is four line pairs of one stroke width, black on white, side by side in two rows.
+is four line pairs of one stroke width, black on white, side by side in rows.
 """
 
 from __future__ import annotations
@@ -12,7 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-STROKES_MM = (3.0, 4.0, 5.0, 6.0, 8.0, 10.0, 12.0, 16.0)
+#: The patches' stroke widths, a row each on the board (the smallest on top).
+ROWS_MM = ((1.5, 2.0, 2.5, 3.0), (4.0, 5.0, 6.0, 8.0), (10.0, 12.0, 16.0))
+STROKES_MM = tuple(s for row in ROWS_MM for s in row)
 LETTER_PER_STROKE = 7.0  # a sans letter's height in strokes
 PX_PER_MM = 4  # the texture's resolution
 PATCH_H_MM = 50.0
@@ -37,9 +39,8 @@ class Patch:
 
 
 def layout() -> tuple[list[Patch], tuple[float, float]]:
-    """The patches in two rows, and the board's size (mm)."""
-    per_row = (len(STROKES_MM) + 1) // 2
-    patches, rows = [], [STROKES_MM[:per_row], STROKES_MM[per_row:]]
+    """The patches in their rows, and the board's size (mm)."""
+    patches, rows = [], ROWS_MM
     width = 0.0
     for r, row in enumerate(rows):
         x = GAP_MM

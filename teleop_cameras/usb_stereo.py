@@ -57,7 +57,10 @@ class UsbStereoConfig:
 
 
 @dataclass
-class _Capture:
+class Capture:
+    """One eye's exposure as a reader hands it to the pairing: the image, when it was
+    captured and decoded, and what reading it cost."""
+
     image: np.ndarray  # BGR, as decoded
     time: float  # wall clock at capture
     number: int
@@ -71,8 +74,8 @@ class _Reader:
 
     def __init__(self, source: str, config: UsbStereoConfig, on_frame, is_file: bool = False):
         self.source, self.config, self.on_frame, self.is_file = source, config, on_frame, is_file
-        self.latest: _Capture | None = None
-        self.recent: collections.deque[_Capture] = collections.deque(maxlen=4)  # for pairing
+        self.latest: Capture | None = None
+        self.recent: collections.deque[Capture] = collections.deque(maxlen=4)  # for pairing
         self.problem: str | None = "not opened yet"
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"camera {source}", daemon=True)
@@ -142,7 +145,7 @@ class _Reader:
                 self._stop.wait(REOPEN_EVERY)
                 continue
             self._count += 1
-            self.latest = _Capture(img, t, self._count, grab_ms, retrieve_ms, time.time())
+            self.latest = Capture(img, t, self._count, grab_ms, retrieve_ms, time.time())
             self.recent.append(self.latest)
             self.on_frame()
         if cap is not None:
@@ -178,7 +181,7 @@ class OpenCVStereoCamera(StereoCamera):
         self.calibration = StereoCalibration.load(Path(config.calibration)) if config.calibration else None
         self._eyes = IdealEyes(self.calibration, config.eye_size) if self.calibration else None
         self.lens = LensModel.ideal(config.eye_size)
-        self.readers = [_Reader(s, config, self._wake, self.is_file) for s in self.sources()]
+        self.readers = [self._make_reader(s) for s in self.sources()]
         self._pair_problem: str | None = None
         self._latest: StereoFrame | None = None
         self._wakeup = threading.Event()
@@ -195,6 +198,12 @@ class OpenCVStereoCamera(StereoCamera):
     @abc.abstractmethod
     def sources(self) -> list[str]:
         """The devices or files this camera reads, in eye order."""
+
+    def _make_reader(self, source: str):
+        """The reader of one source: an OpenCV capture on its own thread. A backend with
+        frames from elsewhere (a robot's image topics) gives its own, with the same
+        `latest`, `recent`, `problem`, `start()` and `stop()`."""
+        return _Reader(source, self.config, self._wake, self.is_file)
 
     @property
     def problem(self) -> str | None:
@@ -243,7 +252,7 @@ class OpenCVStereoCamera(StereoCamera):
                 self._pair_problem = f"could not make a stereo frame: {e}"
                 rate_log.exception("pair", "could not make a stereo frame")
 
-    def _pair(self) -> list[_Capture] | None:
+    def _pair(self) -> list[Capture] | None:
         """The eyes' exposures that belong together: the newest of the eye that is behind,
         and the other eye's capture nearest it in time. Two free-running cameras at one
         rate are never more than half a frame from their nearest; a pair further apart
@@ -266,7 +275,7 @@ class OpenCVStereoCamera(StereoCamera):
             return None
         return caps
 
-    def _publish_pair(self, caps: list[_Capture]) -> None:
+    def _publish_pair(self, caps: list[Capture]) -> None:
         paired = time.time()  # the newest eye's decode done and its partner found
         t0 = time.perf_counter()
         if self.side_by_side:

@@ -11,7 +11,7 @@ here: Cyclone DDS reads the field types from the class itself.)
 from dataclasses import dataclass, field
 
 from cyclonedds.idl import IdlStruct
-from cyclonedds.idl.types import array, float64, int32, sequence, uint32
+from cyclonedds.idl.types import array, float64, int32, sequence, uint8, uint32
 
 
 def _covariance() -> list[float]:
@@ -234,3 +234,27 @@ def quaternion_of_yaw(yaw: float) -> Quaternion:
     import math
 
     return Quaternion(0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0))
+
+
+# Images: sequence<uint8>, as ROS 2 declares them (Cyclone's Python binding reads it as
+# a list of ints: about 5 ms for a 150 KB JPEG here, paid on the camera's reader thread).
+@dataclass
+class CompressedImage(IdlStruct, typename="sensor_msgs::msg::dds_::CompressedImage_"):
+    """ROS 2's sensor_msgs/CompressedImage."""
+
+    header: Header = field(default_factory=Header)
+    format: str = ""
+    data: sequence[uint8] = field(default_factory=list)
+
+
+@dataclass
+class Image(IdlStruct, typename="sensor_msgs::msg::dds_::Image_"):
+    """ROS 2's sensor_msgs/Image."""
+
+    header: Header = field(default_factory=Header)
+    height: uint32 = 0
+    width: uint32 = 0
+    encoding: str = ""
+    is_bigendian: uint8 = 0
+    step: uint32 = 0
+    data: sequence[uint8] = field(default_factory=list)

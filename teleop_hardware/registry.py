@@ -28,6 +28,7 @@ _BACKENDS: dict[str, dict[str, Any]] = {
         "v4l2": "teleop_cameras.usb_stereo:V4L2PairCamera",
         "sbs": "teleop_cameras.usb_stereo:SideBySideCamera",
         "file": "teleop_cameras.usb_stereo:FileStereoCamera",
+        "ros2": "teleop_ros2.camera:Ros2StereoCamera",
     },
     INPUT: {
         "pedal": "pedal.device:PedalDevice",

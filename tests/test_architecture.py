@@ -27,6 +27,8 @@ PACKAGES = (
     "teleop_benchmarks",
     "teleop_recording",
     "teleop_netlab",
+    "teleop_ros2",
+    "teleop_dds",
 )
 LINT_IMPORTS = Path(sys.executable).with_name("lint-imports")
 

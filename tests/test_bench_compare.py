@@ -28,3 +28,17 @@ def test_a_stage_that_grew_and_a_rate_that_fell_are_worse_and_noise_is_not():
     assert "worse" in format_table(list(rows.values()), "abc1234")
     better = side_by_side(after, before)
     assert not any(r["grown"] for r in better)
+
+
+def test_each_side_gets_its_stages_from_its_full_results_even_from_an_older_commit(tmp_path):
+    import json
+
+    from teleop_benchmarks.latency.compare import with_stages
+
+    results = tmp_path / "latency.json"
+    stages = {"queue": {"p50": 3.3, "n": 40}, "decode": {"p50": 0.0, "n": 0}}
+    results.write_text(json.dumps([{"name": "python-ours", "stages_ms": stages, "encoded_kbit_per_s": 480.0}]))
+    flat = with_stages({"python-ours.g2g_ms_p50": 100.0}, results)
+    assert flat["python-ours.stage_queue_ms_p50"] == 3.3 and "python-ours.stage_decode_ms_p50" not in flat
+    assert flat["python-ours.sent_kbit_per_s"] == 480.0 and flat["python-ours.g2g_ms_p50"] == 100.0
+    assert with_stages({"a": 1.0}, tmp_path / "missing.json") == {"a": 1.0}

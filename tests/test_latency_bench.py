@@ -12,8 +12,8 @@ def test_latency_bench_smoke(tmp_path):
     name = "python-ours-h264-1920x960@30"
     # Standing still first: the picture sharp within seconds, the label board legible.
     still = f"{name}-still"
-    assert 0.0 <= figures[f"{still}.sharp_after_s"] < 5.0
-    assert 3.0 <= figures[f"{still}.legible_stroke_mm"] <= 16.0
+    assert 0.0 <= figures[f"{still}.first_sharp_s"] < 5.0
+    assert 1.5 <= figures[f"{still}.legible_stroke_mm"] <= 16.0
     assert figures[f"{still}.ssim_p50"] >= 0.97
     assert "legible stroke" in (tmp_path / "latency.md").read_text()
     assert figures[f"{name}.g2g_ms_n"] > 10

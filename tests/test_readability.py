@@ -33,8 +33,9 @@ def test_the_board_is_where_the_probe_looks_for_it(start_picture):
     assert len(boxes) == len(label_board.STROKES_MM)
     big = [readability.contrast(luma[y0:y1, x0:x1]) for s, (x0, y0, x1, y1) in boxes if s >= 8.0]
     assert min(big) > 0.5, f"the bars stand out where the probe looks ({big})"
-    beside = [readability.contrast(luma[y0 + 40 : y1 + 40, x0:x1]) for s, (x0, y0, x1, y1) in boxes if s >= 8.0]
-    assert max(beside) < min(big) / 2, "and not where it does not (below the board: the floor)"
+    below = max(y1 for _, (_, _, _, y1) in boxes) + 12  # under the board: the floor
+    beside = [readability.contrast(luma[below : below + y1 - y0, x0:x1]) for s, (x0, y0, x1, y1) in boxes if s >= 8.0]
+    assert max(beside) < min(big) / 2, "and not where it does not"
     same = readability.probe(luma, luma, boxes)
     assert same["smallest_legible_mm"] == same["smallest_rendered_mm"] <= 6.0
 

@@ -189,3 +189,48 @@ def test_the_server_drives_teleop_sim_ros2_the_base_moves_and_stops(domain, tmp_
     # The backend's last word, once the operator was gone: stand still (not the robot's own
     # timeout alone).
     assert max(v for _, v, _ in received) > 0.1 and received[-1][1] == 0.0, received[-5:]
+
+
+def _eyes(size: int = 320) -> tuple[np.ndarray, np.ndarray]:
+    left = np.full((size, size, 3), 60, np.uint8)
+    left[100:220, 100:220] = 250  # a bright square in the left eye only
+    right = np.full((size, size, 3), 180, np.uint8)
+    return left, right
+
+
+def test_a_robots_image_topics_are_its_stereo_camera(domain):
+    """Side by side as JPEG on one topic, or raw BGR on one topic per eye, paired by stamp;
+    an image that does not decode is a fault, not a frame."""
+    import cv2
+
+    from teleop_ros2.camera import Ros2CameraConfig, Ros2StereoCamera
+
+    node = Node(DdsSettings(domain, loopback=True))
+    sbs = node.writer("stereo/image/compressed", m.CompressedImage, RELIABLE)
+    eyes = [node.writer(f"{side}/image_raw", m.Image, RELIABLE) for side in ("left", "right")]
+    one = Ros2StereoCamera(Ros2CameraConfig("stereo/image/compressed", domain, True, eye_size=240))
+    two = Ros2StereoCamera(Ros2CameraConfig("left/image_raw,right/image_raw", domain, True, raw=True, eye_size=240))
+    one.start()
+    two.start()
+    try:
+        left, right = _eyes()
+        jpeg = cv2.imencode(".jpg", np.hstack([left, right]))[1].tobytes()
+
+        def publish():
+            stamp = m.Time.of(time.time())
+            sbs.write(m.CompressedImage(m.Header(stamp, "stereo"), "jpeg", jpeg))
+            for w, img in zip(eyes, (left, right)):
+                w.write(m.Image(m.Header(stamp, "eye"), 320, 320, "bgr8", 0, 960, img.tobytes()))
+
+        for cam in (one, two):
+            assert wait_for(lambda c=cam: (publish(), c.latest() is not None)[1], 10), cam.fault()
+            frame = cam.latest()
+            assert frame.image.shape == (240, 480, 3)
+            l_eye, r_eye = frame.image[:, :240], frame.image[:, 240:]
+            assert l_eye[120, 120].mean() > 200 and abs(r_eye.mean() - 180) < 10, "each eye where it belongs"
+            assert abs(time.time() - frame.capture_time) < 2.0
+        sbs.write(m.CompressedImage(m.Header(m.Time.of(time.time()), "stereo"), "jpeg", b"not a jpeg"))
+        assert wait_for(lambda: one.fault() is not None and "does not decode" in one.fault(), 5), one.fault()
+    finally:
+        one.stop()
+        two.stop()

@@ -139,8 +139,9 @@ def _ghost_figures(client: dict, steps_wall, seconds: float) -> dict:
 
 
 def _still_figures(q: dict, ok: list[dict]) -> dict:
-    """A still picture: how long after the first frame it is sharp (every kept frame from
-    then on at SHARP_SSIM or better), and the label board's smallest legible stroke."""
+    """A still picture: how long after the first frame it is first sharp (a kept frame at
+    SHARP_SSIM or better) and sharp for good (every kept frame from then on), and the label
+    board's smallest legible stroke."""
     from teleop_benchmarks import readability
 
     captured = {r["number"]: r["capture"] for r in ok}
@@ -151,7 +152,9 @@ def _still_figures(q: dict, ok: list[dict]) -> dict:
         if v < SHARP_SSIM:
             break
         sharp_from = t
+    first_sharp = next((t for t, v in kept if v >= SHARP_SSIM), None)
     return {
+        "first_sharp_s": None if first_sharp is None or first is None else first_sharp - first,
         "sharp_after_s": None if sharp_from is None or first is None else sharp_from - first,
         "sharp_ssim": SHARP_SSIM,
         "readability": readability.summary(q.get("readability", [])),

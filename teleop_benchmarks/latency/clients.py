@@ -12,7 +12,15 @@ from pathlib import Path
 import numpy as np
 
 from teleop_benchmarks.latency.processes import Server, cpu_seconds, descendants
-from teleop_benchmarks.latency.spec import HAND0, POSE_RATE, QUALITY_EVERY, STEP, STEP_PERIOD, RunSpec
+from teleop_benchmarks.latency.spec import (
+    HAND0,
+    POSE_RATE,
+    QUALITY_EVERY,
+    QUALITY_EVERY_PAGE,
+    STEP,
+    STEP_PERIOD,
+    RunSpec,
+)
 
 
 def _regrip_window(now: float, t0: float) -> bool:
@@ -29,7 +37,7 @@ def _hand_at(t: float, t0: float) -> np.ndarray:
     return HAND0 + (STEP if int((t - t0) / STEP_PERIOD) % 2 else 0.0)
 
 
-async def python_client(server: Server, spec: RunSpec, progress) -> dict:
+async def python_client(server: Server, spec: RunSpec, progress, ended=lambda: None) -> dict:
     from teleop_clients.python_client import TeleopClient, hand
 
     c = TeleopClient(server.url, server.token, name="bench", keep_luma_every=QUALITY_EVERY)
@@ -56,13 +64,11 @@ async def python_client(server: Server, spec: RunSpec, progress) -> dict:
         await asyncio.sleep(max(0.0, next_t - time.time()))
     decoded = c.decoded
     await asyncio.sleep(0.3)  # the last frame reports
+    ended()  # the run's end: what follows (reading back, the picture's figures) is not the run's
     raw = await asyncio.get_running_loop().run_in_executor(None, server.get, "/api/latency")
     kept = dict(c.kept_luma)
     await c.close()
-    quality = await asyncio.get_running_loop().run_in_executor(
-        None, picture_quality, server, kept, spec.scene == "still"
-    )
-    return {"steps": steps, "decoded": decoded, "client_pids": [os.getpid()], "raw": raw, "quality": quality}
+    return {"steps": steps, "decoded": decoded, "client_pids": [os.getpid()], "raw": raw, "kept_lumas": kept}
 
 
 def picture_quality(server: Server, decoded: dict, still: bool = False) -> dict:
@@ -99,17 +105,24 @@ def picture_quality(server: Server, decoded: dict, still: bool = False) -> dict:
 
 
 def _page_lumas(b) -> dict:
-    """The lumas the page kept (its LumaKeeper), by frame number, shaped as the frame."""
+    """The lumas the page kept (its LumaKeeper), by frame number, at the frame's size (a
+    smaller picture of the ladder scaled up, as the Python client and a screen do)."""
+    import cv2
+
     info = b.eval(expr="teleop.link.videoInfo")["value"] or {}
     out = {}
     for n in b.eval(expr="teleop.keptLumas")["value"] or []:
-        data = b.eval(expr=f"teleop.keptLuma({int(n)})")["value"]
-        if data and info.get("width"):
-            out[int(n)] = np.frombuffer(base64.b64decode(data), np.uint8).reshape(info["height"], info["width"])
+        kept = b.eval(expr=f"teleop.keptLuma({int(n)})")["value"]
+        if not kept or not info.get("width"):
+            continue
+        y = np.frombuffer(base64.b64decode(kept["data"]), np.uint8).reshape(kept["height"], kept["width"])
+        if y.shape != (info["height"], info["width"]):
+            y = cv2.resize(y, (info["width"], info["height"]), interpolation=cv2.INTER_LINEAR)
+        out[int(n)] = y
     return out
 
 
-def browser_client(server: Server, spec: RunSpec, progress, log_dir: Path) -> dict:
+def browser_client(server: Server, spec: RunSpec, progress, log_dir: Path, ended=lambda: None) -> dict:
     from teleop_clients.browser_operator import BrowserOperator
 
     with BrowserOperator(log_path=log_dir / "browser.log") as b:
@@ -117,7 +130,7 @@ def browser_client(server: Server, spec: RunSpec, progress, log_dir: Path) -> di
         # otherwise take the cores the server needs; a real headset decodes and draws on its own.
         # One machine, one wall clock: the page need not estimate the server's over the link.
         # Every Nth decoded frame's luma kept by the page, for the picture's quality.
-        url = f"{server.url}/?token={server.token}&clock=shared&keepluma={QUALITY_EVERY}"
+        url = f"{server.url}/?token={server.token}&clock=shared&keepluma={QUALITY_EVERY_PAGE}"
         b.open(url=url, xr=True, width=640, height=360)
         b.wait_video(frames=10, timeout_ms=60000)
         b.enter_vr(timeout_ms=60000)
@@ -158,10 +171,11 @@ def browser_client(server: Server, spec: RunSpec, progress, log_dir: Path) -> di
             expr="Promise.race([window.__ghostPicture, new Promise((r) => setTimeout(() => r(null), 2000))])"
         )["value"]
         time.sleep(0.3)  # the last frame reports
+        ended()
         raw = server.get("/api/latency")
-        quality = picture_quality(server, _page_lumas(b), spec.scene == "still")
+        kept = _page_lumas(b)
     return {
-        "quality": quality,
+        "kept_lumas": kept,
         "audio": audio,
         "ghost_steps": ghost_steps,
         "ghost_picture": picture,

@@ -24,6 +24,7 @@ from pathlib import Path
 GREW_SHARE = 0.10
 GREW_MS = 1.0
 HIGHER_IS_BETTER = ("fps", "psnr", "ssim")
+NEITHER = ("kbit",)  # the rate sent is shown, never called better or worse by itself
 NOT_IN_GIT = ("webxr_client/node_modules",)
 
 
@@ -56,7 +57,21 @@ def _run_side(root: Path, args: list[str], work: Path, label: str) -> dict:
     env = dict(os.environ, PYTHONPATH=str(root))  # that tree's modules before the installed ones
     print(f"\n== {label} ({root})", flush=True)
     subprocess.run(cmd, cwd=root, env=env, check=True)
-    return json.loads(figures.read_text())
+    return with_stages(json.loads(figures.read_text()), work / label / "latency.json")
+
+
+def with_stages(flat: dict, results_path: Path) -> dict:
+    """Each run's stage p50s and sent rate from its full results, which older commits
+    write too (their flat figures may not carry them), so that every stage compares."""
+    if not results_path.exists():
+        return flat
+    for r in json.loads(results_path.read_text()):
+        for stage, p in r.get("stages_ms", {}).items():
+            if p.get("n"):
+                flat.setdefault(f"{r['name']}.stage_{stage}_ms_p50", p["p50"])
+        if "encoded_kbit_per_s" in r:
+            flat.setdefault(f"{r['name']}.sent_kbit_per_s", r["encoded_kbit_per_s"])
+    return flat
 
 
 def compare(rev: str, argv: list[str], rounds: int = 2, out_dir: Path | None = None) -> dict:
@@ -102,7 +117,9 @@ def side_by_side(before: list[dict], after: list[dict]) -> list[dict]:
             continue
         better_high = any(w in key.rsplit(".", 1)[-1] for w in HIGHER_IS_BETTER)
         change = (mb - ma) / abs(ma) if ma else 0.0
-        if better_high:
+        if any(w in key for w in NEITHER):
+            grown = False
+        elif better_high:
             grown = change < -GREW_SHARE
         else:
             grown = change > GREW_SHARE and ("_ms" not in key or mb - ma > GREW_MS)

@@ -136,7 +136,9 @@ def picture_plot(results: list[dict], out_dir: Path) -> None:
             s = r["picture"]["ssim"]
             below = [[s["p50"] - s["p5"]], [0.0]]
             x_rate, x_delay = r["encoded_kbit_per_s"], r["glass_to_glass_ms"]["p50"]
-            label = r["name"].split("-h264")[0]
+            head, _, tail = r["name"].partition("-h264")
+            extra = tail.split("@", 1)[-1].split("-", 1)[1:]  # what follows the rate: -still, -net-..., -spot-api
+            label = head + ("-" + extra[0] if extra else "")
             by_rate.errorbar([x_rate], [s["p50"]], yerr=below, fmt="o", capsize=3, label=label)
             by_delay.errorbar([x_delay], [s["p50"]], yerr=below, fmt="o", capsize=3, label=label)
         by_rate.set_xlabel("sent (kbit/s)")

@@ -158,18 +158,20 @@ def _picture_table(results: list[dict]) -> list[str]:
     if still:
         lines += [
             "",
-            "Standing still (the label board 1 m from the left eye): how soon the picture is sharp (every "
-            "kept frame from then on at SSIM >= 0.97), and the smallest stroke on the board the decoded "
-            "picture keeps legible (letters about 7 strokes tall), beside the smallest the render shows",
+            "Standing still (the label board 1 m from the left eye): how soon the picture is first sharp "
+            "(a kept frame at SSIM >= 0.97) and sharp for good (every kept frame from then on), and the "
+            "smallest stroke on the board the decoded picture keeps legible (letters about 7 strokes tall), "
+            "beside the smallest the render shows",
             "",
-            "| run | sharp after s | legible stroke mm | letters mm | rendered stroke mm | frames |",
-            "| --- | --- | --- | --- | --- | --- |",
+            "| run | first sharp s | sharp for good s | legible stroke mm | letters mm | rendered stroke mm | frames |",
+            "| --- | --- | --- | --- | --- | --- | --- |",
         ]
         for r in still:
             p, rd = r["picture"], r["picture"]["readability"]
             lines.append(
-                f"| {r['name']} | {_num(p['sharp_after_s'], 2)} | {_num(rd['smallest_legible_stroke_mm'], 0)} | "
-                f"{_num(rd['smallest_legible_letter_mm'], 0)} | {_num(rd['smallest_rendered_stroke_mm'], 0)} | "
+                f"| {r['name']} | {_num(p['first_sharp_s'], 2)} | {_num(p['sharp_after_s'], 2)} | "
+                f"{_num(rd['smallest_legible_stroke_mm'], 1)} | {_num(rd['smallest_legible_letter_mm'], 0)} | "
+                f"{_num(rd['smallest_rendered_stroke_mm'], 1)} | "
                 f"{rd['frames']} |"
             )
     return lines

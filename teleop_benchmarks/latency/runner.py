@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from teleop_benchmarks.latency.analyse import analyse, network_figures
-from teleop_benchmarks.latency.clients import browser_client, python_client
+from teleop_benchmarks.latency.clients import browser_client, picture_quality, python_client
 from teleop_benchmarks.latency.plots import network_plots, picture_plot, stage_plots
 from teleop_benchmarks.latency.processes import Server, TestNetwork, cpu_seconds
 from teleop_benchmarks.latency.report import report
@@ -44,18 +44,26 @@ def run_one(spec: RunSpec, out_dir: Path, progress_bar=None) -> dict:
             if progress_bar is not None and whole != progress_bar.n:
                 progress_bar.update(whole - progress_bar.n)
 
+        marks: dict = {}
+
+        def ended() -> None:  # the run's end, before anything is read back or computed
+            marks.update(time=time.time(), server=cpu_seconds(server.proc.pid), client=cpu_seconds(os.getpid()))
+            marks["frames"] = server.get("/api/status")["video"]["frames"]
+
         if spec.client == "python":
-            client = asyncio.run(python_client(server, spec, progress))
+            client = asyncio.run(python_client(server, spec, progress, ended))
         else:
-            client = browser_client(server, spec, progress, work)
-        wall = time.time() - t_start
+            client = browser_client(server, spec, progress, work, ended)
+        wall = marks.get("time", time.time()) - t_start
         raw = client.pop("raw")
-        raw["camera_frames_in_run"] = server.get("/api/status")["video"]["frames"] - frames0
-        cpu = {"server": 100 * (cpu_seconds(server.proc.pid) - cpu0["server"]) / wall}
+        raw["camera_frames_in_run"] = marks.get("frames", frames0) - frames0
+        cpu = {"server": 100 * (marks.get("server", cpu0["server"]) - cpu0["server"]) / wall}
         if spec.client == "python":
-            cpu["client (python)"] = 100 * (cpu_seconds(os.getpid()) - cpu0["client"]) / wall
+            cpu["client (python)"] = 100 * (marks.get("client", cpu0["client"]) - cpu0["client"]) / wall
         else:
             cpu["client (node + chromium)"] = 100 * client["client_cpu_s"] / wall
+        # The picture's figures, after the run's end and before the server stops (it keeps what it sent).
+        client["quality"] = picture_quality(server, client.pop("kept_lumas"), spec.scene == "still")
         sent = dict(emu.sent_at)
     finally:
         robot_timing = server.stop()
@@ -184,6 +192,8 @@ def flatten(results: list[dict]) -> dict:
             if "readability" in r["picture"]:
                 sharp, rd = r["picture"]["sharp_after_s"], r["picture"]["readability"]
                 flat[f"{n}.sharp_after_s"] = float("nan") if sharp is None else sharp
+                first = r["picture"]["first_sharp_s"]
+                flat[f"{n}.first_sharp_s"] = float("nan") if first is None else first
                 stroke = rd["smallest_legible_stroke_mm"]
                 flat[f"{n}.legible_stroke_mm"] = float("nan") if stroke is None else stroke
         if "network" in r:

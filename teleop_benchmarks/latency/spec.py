@@ -11,8 +11,11 @@ HAND0 = np.array([0.2, 1.2, -0.4])
 STEP = np.array([0.0, 0.06, 0.0])  # a 6 cm step up: the arm moves in view
 STEP_PERIOD = 1.5  # s between steps
 POSE_RATE = 72.0  # Hz, a Quest's frame rate
-#: Every Nth frame's decoded luma is compared with the one sent.
+#: Every Nth frame's decoded luma is compared with the one sent ...
 QUALITY_EVERY = 10
+#: ... and every Nth in the page: keeping one costs the emulated headset's CPU (every 10th
+#: frame added 16-30 ms to its glass-to-glass p50 here), so it keeps a third as many.
+QUALITY_EVERY_PAGE = 30
 STILL_SECONDS = 8.0  # a still run: long enough to settle and be read
 SHARP_SSIM = 0.97  # a still picture is sharp from when every kept frame is at least this
 TARGETS = {

@@ -5,7 +5,7 @@ import assert from 'node:assert/strict';
 import { readFileSync } from 'node:fs';
 import { checksum } from '../public/js/marker.js';
 import { lensUV } from '../public/js/domes.js';
-import { rgbaToLuma } from '../public/js/luma.js';
+import { rgbaToLuma, yPlane } from '../public/js/luma.js';
 
 const vectors = (name) => JSON.parse(readFileSync(new URL(`../../tests/vectors/${name}`, import.meta.url)));
 
@@ -153,4 +153,10 @@ test('the decoded RGB goes back to the luma the server sent, within a level', ()
   const px = new Uint8ClampedArray(luma.flatMap((v) => [...v.rgb, 255]));
   const got = rgbaToLuma(px);
   luma.forEach((v, i) => assert.ok(Math.abs(got[i] - v.luma) <= 1, `${v.rgb}: ${got[i]} vs ${v.luma}`));
+});
+
+test('the Y plane of a decoded frame is packed from its layout, rows at their stride', () => {
+  const width = 3, height = 2, stride = 5;
+  const data = new Uint8Array([9, 1, 2, 3, 7, 7, 4, 5, 6, 7, 7, 128, 128]); // a leading byte, padded rows, then chroma
+  assert.deepEqual([...yPlane(data, [{ offset: 1, stride }], width, height)], [1, 2, 3, 4, 5, 6]);
 });
