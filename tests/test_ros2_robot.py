@@ -234,3 +234,48 @@ def test_a_robots_image_topics_are_its_stereo_camera(domain):
     finally:
         one.stop()
         two.stop()
+
+
+def test_the_headset_page_and_the_foot_pedal_drive_teleop_sim_ros2(domain, tmp_path):
+    """The real page in headless Chromium holds control and the pedal on a pty drives the
+    wheeled base through DDS: on the toes it moves, back at neutral it stops, and with
+    the page gone the last word the robot hears is zero."""
+    from helpers import local_config, relaxed_control
+
+    from pedal.emulator import PedalEmulator, stance
+    from teleop_clients.browser_operator import BrowserOperator
+    from teleop_server.serve import ServerThread
+
+    sim = _start_sim(domain, tmp_path / "received.json")
+    lean = [0.0]  # at neutral until the page is in control: the base moves only after that
+    emu = PedalEmulator(lambda t: stance(lean[0], 0.0), rate_hz=100, link=tmp_path / "pedal").start()
+    try:
+        cfg = local_config(
+            eye_size=240,
+            robot="ros2",
+            robot_options={"domain_id": domain, "loopback": True},
+            camera="test-pattern",
+            inputs=[("pedal", {"port": str(tmp_path / "pedal")})],
+            # The emulated headset shares the two cores: its heartbeats come late more often.
+            control=relaxed_control(heartbeat_timeout=1.5),
+            state_dir=tmp_path,
+        )
+        with ServerThread(cfg) as srv, BrowserOperator(log_path=tmp_path / "browser.log") as b:
+            rt = srv.runtime
+            b.open(url=f"{srv.url}/?token={cfg.token}", xr=False, width=640, height=360)
+            b.wait_video(frames=5, timeout_ms=60000)
+            assert wait_for(lambda: rt.control.live and rt.robot.fault() is None, 30), rt.control.hold_reason
+            x0 = rt.robot.state().base_pose.copy()
+            lean[0] = 1.0  # on the toes
+            moved = wait_for(lambda: np.hypot(*(rt.robot.state().base_pose[:2] - x0[:2])) > 0.3, 15)
+            source = rt.control.base_source
+            lean[0] = 0.0  # back to neutral
+            stopped = wait_for(lambda: abs(rt.robot.state().base_velocity[0]) < 0.02, 5)
+    finally:
+        emu.close()
+        sim.terminate()
+        sim.wait(timeout=10)
+    received = json.loads((tmp_path / "received.json").read_text())["cmd_vel"]
+    assert moved and source == "pedal", (moved, source)
+    assert stopped
+    assert max(v for _, v, _ in received) > 0.3 and received[-1][1] == 0.0, received[-5:]
