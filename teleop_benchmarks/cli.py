@@ -68,7 +68,7 @@ def _cmd_bench(args) -> int:
             "baseline": not args.no_baseline,
             "seconds": args.seconds,
             "playout_compare": args.playout_compare,
-            "robots": ("sim", "spot") if args.robot == "spot" else ("sim",),
+            "robots": ("sim",) if args.robot == "sim" else ("sim", args.robot),
             "record": args.record,
             "networks": tuple(args.network or ()),
             "only_networks": args.network_only,
@@ -118,9 +118,10 @@ def add_parser(sub) -> None:
     )
     lat.add_argument(
         "--robot",
-        choices=("sim", "spot"),
+        choices=("sim", "spot", "ros2"),
         default="sim",
-        help="spot: also run through the Spot backend against `teleop sim spot-api` in its own process",
+        help="spot: also run through the Spot backend against `teleop sim spot-api` in its own process; "
+        "ros2: through the ROS 2 backend over DDS against `teleop sim ros2` (a wheeled base)",
     )
     lat.add_argument("--seconds", type=float, default=None, help="length of each run")
     lat.add_argument(

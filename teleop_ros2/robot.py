@@ -1,9 +1,9 @@
 """Any ROS 2 robot as a robot backend: DDS on the wire (teleop_dds), no ROS installed.
 
 The control loop calls this backend at 500 Hz and must never wait on the network: a
-command only replaces the newest wish, and one I/O thread sends it (the base's Twist
-again at the command rate while the command lasts, then zero once it ends, so that a
-robot without a timeout of its own stops too; a new arm target as a one-point joint
+command only replaces the newest wish, and one I/O thread sends it (a new base velocity
+at once and the same again at the command rate while it lasts, then zero once it ends,
+so that a robot without a timeout of its own stops too; a new arm target as a one-point joint
 trajectory when it comes, at most 100 Hz; the gripper on change) and reads the robot's
 odometry and joint states. A robot silent for `state_timeout` is a fault: the server
 holds, and the fault clears by itself when the robot speaks again (its participant
@@ -29,6 +29,7 @@ rate_log = RateLimitedLog(log)
 
 ARM_CHANGED = 1e-4  # rad: a target this close to the last one is the same wish
 ARM_RATE_HZ = 100.0
+BASE_CHANGED = 1e-3  # m/s or rad/s: a velocity this close to the last one is the same wish
 DESCRIPTION_WAIT = 3.0  # s at start for the robot's URDF, where an arm needs it
 ZERO_REPEATS = 3  # a stopped base is told zero this many times (a sample may be lost)
 
@@ -49,6 +50,7 @@ class Ros2Robot(Robot):
         self._zeros_owed = 0
         self._arm_q: np.ndarray | None = None
         self._arm_sent: np.ndarray | None = None
+        self._base_sent: np.ndarray | None = None
         self._gripper: float | None = None
         self._gripper_sent: float | None = None
         n = max(6, len(config.arm_joints))
@@ -103,7 +105,10 @@ class Ros2Robot(Robot):
         if not np.all(np.isfinite(v)):
             raise ValueError(f"base command must be finite, got {v!r}")
         with self._lock:
+            changed = self._base is None or np.abs(v - np.array(self._base[:3])).max() > BASE_CHANGED
             self._base = (*v.tolist(), time.monotonic() + (0.6 if timeout is None else timeout))
+        if changed:  # a new velocity goes at once; the same one again at the command rate
+            self._wake.set()
 
     def stop_base(self) -> None:
         with self._lock:
@@ -177,17 +182,25 @@ class Ros2Robot(Robot):
                     with self._lock:  # the command ran out: stop, as the robot's own timeout would
                         self._base, self._zeros_owed = None, ZERO_REPEATS
                     base, zeros = None, ZERO_REPEATS
-                if base is not None and now - last_base >= period:
-                    self._send_base(*base[:3])
-                    last_base = now
-                elif base is None and zeros and now - last_base >= period:
-                    self._send_base(0.0, 0.0, 0.0)
-                    last_base = now
-                    with self._lock:
-                        self._zeros_owed = max(0, self._zeros_owed - 1)
+                sent = False
+                if base is not None:
+                    v = np.array(base[:3])
+                    new = self._base_sent is None or np.abs(v - self._base_sent).max() > BASE_CHANGED
+                    if new or now - last_base >= period:  # a new velocity at once, the same again each period
+                        self._send_base(*base[:3])
+                        last_base, self._base_sent, sent = now, v, True
+                elif zeros:
+                    moving = self._base_sent is not None and np.abs(self._base_sent).max() > BASE_CHANGED
+                    if moving or now - last_base >= period:  # the first zero at once
+                        self._send_base(0.0, 0.0, 0.0)
+                        last_base, self._base_sent, sent = now, np.zeros(3), True
+                        with self._lock:
+                            self._zeros_owed = max(0, self._zeros_owed - 1)
                 if arm is not None and (self._arm_sent is None or np.abs(arm - self._arm_sent).max() > ARM_CHANGED):
                     self._send_arm(arm)
-                    self._stop.wait(arm_period)  # the next target after the cap, coalesced
+                    sent = True
+                if sent:
+                    self._stop.wait(arm_period)  # what comes next after the cap (100 Hz), coalesced
                 if grip is not None and grip != self._gripper_sent:
                     self._send_gripper(grip)
             except Exception as e:  # a DDS error is the link's, never the server's: hold

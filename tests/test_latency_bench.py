@@ -152,3 +152,27 @@ def test_latency_bench_with_the_file_camera_playing_a_clip_of_the_sim(tmp_path):
     assert math.isnan(figures[f"{name}.motion_to_photon_ms_p50"]), "a recorded clip does not show the arm move now"
     assert 25.0 < figures[f"{name}.psnr_db_p50"] <= 99.0
     assert figures[f"{name}.frame_ready_to_photon_ms_p50"] <= figures[f"{name}.frame_ready_to_photon_ms_p99"]
+
+
+def test_latency_bench_through_ros2_beside_the_in_process_sim(tmp_path):
+    """`teleop bench latency --robot ros2`: the same run through the ROS 2 backend over DDS
+    to `teleop sim ros2` in its own process: each pedal frame's base command to the first
+    cmd_vel the robot got after it."""
+    figures = latency_bench.run(
+        still=False,
+        quick=True,
+        out_dir=tmp_path,
+        clients=("python",),
+        baseline=False,
+        seconds=6.0,
+        robots=("sim", "ros2"),
+    )
+    ros2 = "python-ours-h264-1920x960@30-ros2"
+    received = figures[f"{ros2}.base_commanded_to_robot_received_ms_p50"]
+    assert math.isfinite(received) and 0 < received < 200, received
+    assert (
+        figures[f"{ros2}.base_commanded_to_robot_received_ms_p50"]
+        <= figures[f"{ros2}.base_commanded_to_robot_received_ms_p99"]
+    )
+    assert math.isnan(figures[f"{ros2}.motion_to_photon_ms_p50"])  # a base of another make, and the test pattern
+    assert "The base over DDS" in (tmp_path / "latency.md").read_text()

@@ -188,7 +188,7 @@ def test_the_server_drives_teleop_sim_ros2_the_base_moves_and_stops(domain, tmp_
     assert out["arm_sent"] == 0, "a base without an arm is never sent a trajectory"
     # The backend's last word, once the operator was gone: stand still (not the robot's own
     # timeout alone).
-    assert max(v for _, v, _ in received) > 0.1 and received[-1][1] == 0.0, received[-5:]
+    assert max(r[1] for r in received) > 0.1 and received[-1][1] == 0.0, received[-5:]
 
 
 def _eyes(size: int = 320) -> tuple[np.ndarray, np.ndarray]:
@@ -278,4 +278,4 @@ def test_the_headset_page_and_the_foot_pedal_drive_teleop_sim_ros2(domain, tmp_p
     received = json.loads((tmp_path / "received.json").read_text())["cmd_vel"]
     assert moved and source == "pedal", (moved, source)
     assert stopped
-    assert max(v for _, v, _ in received) > 0.3 and received[-1][1] == 0.0, received[-5:]
+    assert max(r[1] for r in received) > 0.3 and received[-1][1] == 0.0, received[-5:]

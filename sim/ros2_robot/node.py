@@ -41,7 +41,8 @@ class WheeledBaseSim:
         self._cmd_at = -math.inf
         self._velocity = np.zeros(2)  # v_x, yaw rate as executed
         self._steps = 0
-        self.received: collections.deque = collections.deque(maxlen=10000)  # (wall, v_x, yaw rate)
+        # (wall, v_x, yaw rate, monotonic: the same clock as the server's on one machine)
+        self.received: collections.deque = collections.deque(maxlen=10000)
         self.lock = threading.Lock()
         self.node: Node | None = None
         self._loop = RealTimeLoop(self._tick, self.model.opt.timestep, "ros2-sim")
@@ -72,7 +73,7 @@ class WheeledBaseSim:
             v, w = twist.linear.x, twist.angular.z
             if math.isfinite(v) and math.isfinite(w):  # a garbled command is no command
                 self._cmd, self._cmd_at = (v, w), now
-                self.received.append((self.clock.time(), v, w))
+                self.received.append((self.clock.time(), v, w, now))
         wanted = np.array(self._cmd if now - self._cmd_at <= self.cmd_timeout else (0.0, 0.0))
         lim = self.limits
         wanted = np.clip(wanted, [-lim.max_speed, -lim.max_turn], [lim.max_speed, lim.max_turn])

@@ -86,6 +86,16 @@ def _control_figures(spec: RunSpec, raw: dict) -> dict:
             if k < len(received) and received[k] <= accepted:
                 to_received.append((received[k] - asked) * 1e3)
         out["commanded_to_spot_api_received"] = _ms(to_received)
+    if spec.robot == "ros2":
+        # The base over DDS: each pedal frame's base command -> the first cmd_vel the robot
+        # got after it (the backend sends a changed velocity at once, else at 20 Hz).
+        got = np.array(sorted(r[3] for r in raw.get("ros2_cmd_vel", [])))  # monotonic, as pedal_used
+        delays = []
+        for _, used in raw.get("pedal_used", []):
+            k = int(np.searchsorted(got, used))
+            if k < len(got) and got[k] - used < 1.0:
+                delays.append((got[k] - used) * 1e3)
+        out["base_commanded_to_robot_received"] = _ms(delays)
     return out
 
 

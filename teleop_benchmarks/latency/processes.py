@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+from sim.ros2_robot.process import Ros2SimProcess
 from sim.spot_api.process import SpotApiProcess
 from teleop_benchmarks.latency.spec import QUALITY_EVERY, RunSpec
 
@@ -102,6 +103,7 @@ class Server:
         from teleop_server.serve import free_port
 
         self.spot_api = SpotApiProcess(state_dir, SPOT_CREDENTIALS) if spec.robot == "spot" else None
+        self.ros2 = Ros2SimProcess(state_dir, 150 + secrets.randbelow(80)) if spec.robot == "ros2" else None
         self.port = free_port()
         self.token = secrets.token_urlsafe(8)
         self.url = f"http://127.0.0.1:{self.port}"
@@ -115,6 +117,9 @@ class Server:
         if network is not None:  # relay-only: the robot through the impaired link, pages straight to TURN
             cmd += ["--relay-only", "--turn", network.robot_turn, "--page-turn", network.turn.url]
             env["TELEOP_TURN_SECRET"] = network.turn.secret
+        if self.ros2 is not None:  # the wheeled base over DDS on this machine, the test pattern as camera
+            cmd += ["--robot", "ros2", "--camera", "test-pattern", "--robot-option", f"domain_id={self.ros2.domain_id}"]
+            cmd += ["--robot-option", "loopback=1"]
         if self.spot_api is not None:
             cmd += ["--robot", "spot", "--camera", "test-pattern", "--robot-option", "hostname=127.0.0.1"]
             cmd += ["--robot-option", f"port={self.spot_api.port}", "--robot-option", f"ca={self.spot_api.ca}"]
@@ -159,7 +164,8 @@ class Server:
         return httpx.get(f"{self.url}{path}", headers={"Authorization": f"Bearer {self.token}"}, timeout=30).json()
 
     def stop(self) -> dict:
-        """Stop the server (and the Spot API sim); the sim's arm timing, if there was one."""
+        """Stop the server (and the robot's own process); the Spot API sim's arm timing, or
+        the cmd_vel the ROS 2 sim got, if there was one."""
         if self.proc.poll() is None:
             self.proc.terminate()  # uvicorn stops as gracefully on SIGTERM as on Ctrl-C
             try:
@@ -167,6 +173,8 @@ class Server:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
         self.log.close()
+        if self.ros2 is not None:
+            return self.ros2.stop()
         return self.spot_api.stop() if self.spot_api is not None else {}
 
 

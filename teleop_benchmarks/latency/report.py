@@ -82,6 +82,21 @@ def _arm_table(results: list[dict]) -> list[str]:
             f"| {r['name']} | {_fmt(r['motion_to_photon_stages_ms']['step_to_arm_moving'])} | "
             f"{_fmt(c['arrived_to_applied'])} | {spot} | {_fmt(r['control_tick_ms'])} |"
         )
+    over_dds = [r for r in results if "base_commanded_to_robot_received" in r["control_ms"]]
+    if over_dds:
+        lines += [
+            "",
+            "The base over DDS (p50 / p95 / p99 ms): a pedal frame -> its base command -> the first cmd_vel "
+            "`teleop sim ros2` got after it",
+            "",
+            "| run | pedal -> base command | base command -> robot received |",
+            "| --- | --- | --- |",
+        ]
+        for r in over_dds:
+            lines.append(
+                f"| {r['name']} | {_fmt(r['pedal_to_base_command_ms'])} | "
+                f"{_fmt(r['control_ms']['base_commanded_to_robot_received'])} |"
+            )
     return lines
 
 

@@ -42,7 +42,8 @@ class RunSpec:
     playout_delay: str = "zero"  # or "browser" (ours without the playout-delay extension)
     # "sim": the MuJoCo Spot inside the server; "spot": the server's Spot backend over the
     # Spot API to `teleop sim spot-api` in its own process (the test pattern as the camera,
-    # since the sim's renderer does not cross processes).
+    # since the sim's renderer does not cross processes); "ros2": the ROS 2 backend over DDS
+    # to `teleop sim ros2` (a wheeled base) in its own process, the test pattern again.
     robot: str = "sim"
     record: bool = False  # the server also records the run (`--record`): what recording costs
     # A link profile (netlab.profiles): the robot relay-only through coturn, its uplink
@@ -65,7 +66,7 @@ class RunSpec:
         ours = "ours" if self.pipeline == "low-latency" else "plain-aiortc"
         if self.pipeline == "low-latency" and self.playout_delay != "zero":
             ours += "-browser-playout"
-        where = "" if self.robot == "sim" else "-spot-api"
+        where = {"sim": "", "spot": "-spot-api", "ros2": "-ros2"}[self.robot]
         where += "-recording" if self.record else ""
         where += f"-net-{self.network}" if self.network else ""
         where += "-audio" if self.audio else ""
