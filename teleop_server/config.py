@@ -57,8 +57,11 @@ class VideoSettings:
     # The H.264 encoder: "auto" (the first hardware encoder that opens, else libx264) or
     # one by name (teleop_webrtc.encoder_backends); one that does not open falls back.
     encoder: str = "auto"
-    # Periodic intra refresh instead of keyframes: no frame many times the others' size.
-    intra_refresh: bool = True
+    # Periodic intra refresh instead of keyframes: no frame many times the others' size, and
+    # a picture that lost a frame heals without asking. Off by default for now: with it, the
+    # sender's estimate from the page's feedback fell below the start rate on a still
+    # picture (test_browser.py's headset run), which the rate controller must first learn.
+    intra_refresh: bool = False
 
     def __post_init__(self):
         if self.playout_delay not in PLAYOUT_DELAYS:

@@ -485,6 +485,7 @@ class TeleopRuntime:
             "frame_age_ms": self.frames.age() * 1e3,
             "faults": self.faults,
             "recording": None if self.record is None else self.record.recorder.status(),
+            "capabilities": c.capabilities.snapshot(),  # the page offers only what the robot can do
             "arm_engaged": c.engaged,
             "grip_again": c.arm.needs_release,
             "gripper_follows": c.arm.gripper_follows,

@@ -66,7 +66,7 @@ FLAGS = (
     Flag(
         "--intra-refresh",
         "video.intra_refresh",
-        "periodic intra refresh instead of keyframes (a keyframe only when a receiver asks)",
+        "periodic intra refresh instead of keyframes (a keyframe only when a receiver asks or the rate changes)",
     ),
     Flag(
         "--pipeline",

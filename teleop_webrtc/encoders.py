@@ -37,7 +37,7 @@ MIN_KEYFRAME_INTERVAL = 0.5  # s
 
 class LowLatencyH264Encoder(H264Encoder):
     """aiortc's H.264 packetisation over libx264 ultrafast/zero-latency (or a hardware
-    encoder, teleop_webrtc.encoder_backends), with intra refresh, timed per frame.
+    encoder, teleop_webrtc.encoder_backends), with intra refresh where asked, timed per frame.
 
     With a `rate` controller (teleop_webrtc.link_adaptation) its target bitrate is the
     controller's: the receiver's REMB, which aiortc writes to `target_bitrate`, goes to
@@ -49,7 +49,7 @@ class LowLatencyH264Encoder(H264Encoder):
         on_access_unit: OnAccessUnit | None = None,
         keyframe_wanted: Callable[[], bool] | None = None,
         backend: EncoderBackend = BACKENDS[SOFTWARE],
-        intra_refresh: bool = True,
+        intra_refresh: bool = False,
     ):
         super().__init__()
         self.fps = fps
@@ -187,7 +187,7 @@ def encoder_factory(
     on_access_unit: OnAccessUnit | None = None,
     keyframe_wanted: Callable[[], bool] | None = None,
     backend: EncoderBackend = BACKENDS[SOFTWARE],
-    intra_refresh: bool = True,
+    intra_refresh: bool = False,
 ) -> Callable[[object], object]:
     """The `get_encoder` aiortc's senders use (installed by `PATCHES.use_encoders`):
     these encoders, each video one timed, around aiortc's own factory `original`;

@@ -64,6 +64,10 @@ def test_headset_sees_the_stream_on_both_domes_and_moves_the_arm(server, browser
     s = browser.wait_video(frames=15)
     assert s["link"] == "connected"
     first = s["stats"]["lastMarker"]
+    # The Spot with arm can do it all: the page offers the arm (a ROS 2 base without one is
+    # test_ros2_robot.py's).
+    assert wait_for(lambda: browser.eval(expr="teleop.capabilities")["value"] is not None, 10)
+    assert browser.eval(expr="teleop.capabilities")["value"] == {"arm": True, "gripper": True, "doors": True}
     s = browser.enter_vr()
     assert s["inXR"] and s["xrFrames"] > 5
     # Decoded video content, per eye: the lab, not a blank or frozen frame.

@@ -62,7 +62,10 @@ def test_the_dds_tools_see_the_backends_commands_under_ros2s_names_and_types(dom
         assert "rt/arm_controller/joint_trajectory" in listing, listing
         assert "trajectory_msgs::msg::dds_::JointTrajectory_" in listing, listing
         assert "rt/joint_states" in listing and "sensor_msgs::msg::dds_::JointState_" in listing
-        # The command itself, read by a peer of its own (it learns the type over the wire).
+        # The command itself, read by a peer of its own (it learns the type over the wire);
+        # the tool takes seconds to start on a loaded machine: commands go on until it prints one.
+        import threading
+
         sub = subprocess.Popen(
             [TOOL, "subscribe", "rt/cmd_vel", "-i", str(domain), "-r", "2s", "--suppress-progress-bar"],
             stdout=subprocess.PIPE,
@@ -70,12 +73,19 @@ def test_the_dds_tools_see_the_backends_commands_under_ros2s_names_and_types(dom
             text=True,
             env=CLI_ENV,
         )
-        end = time.monotonic() + 6
-        while time.monotonic() < end:
-            robot.command_base(0.4, 0.0, 0.1, timeout=0.5)
-            time.sleep(0.05)  # the control loop's pace, roughly: the subscriber gets a stream
-        sub.send_signal(2)
-        seen = sub.communicate(timeout=20)[0]
+        lines: list[str] = []
+        reader = threading.Thread(target=lambda: lines.extend(sub.stdout), daemon=True)
+        reader.start()
+        end = time.monotonic() + 60
+        try:
+            while time.monotonic() < end and not any("x=0.4" in ln.replace(" ", "") for ln in lines):
+                robot.command_base(0.4, 0.0, 0.1, timeout=0.5)
+                time.sleep(0.05)  # the control loop's pace, roughly: the subscriber gets a stream
+        finally:
+            sub.kill()
+            sub.wait(timeout=10)
+            reader.join(timeout=5)
+        seen = "".join(lines)
         assert "Twist_(" in seen and "x=0.4" in seen.replace(" ", ""), seen
     finally:
         robot.stop()
@@ -265,6 +275,10 @@ def test_the_headset_page_and_the_foot_pedal_drive_teleop_sim_ros2(domain, tmp_p
             b.open(url=f"{srv.url}/?token={cfg.token}", xr=False, width=640, height=360)
             b.wait_video(frames=5, timeout_ms=60000)
             assert wait_for(lambda: rt.control.live and rt.robot.fault() is None, 30), rt.control.hold_reason
+            # The page offers only what the robot can do: no arm, so no ghost and no arm state.
+            caps = b.eval(expr="teleop.capabilities")["value"]
+            assert caps == {"arm": False, "gripper": False, "doors": False}, caps
+            assert b.eval(expr="teleop.ghost.opacity")["value"] == 0
             x0 = rt.robot.state().base_pose.copy()
             lean[0] = 1.0  # on the toes
             moved = wait_for(lambda: np.hypot(*(rt.robot.state().base_pose[:2] - x0[:2])) > 0.3, 15)

@@ -105,9 +105,9 @@ function updateGhost(hand, t) {
   ghost = predictor.update(hand, t, !!hud.state.you);
   if (!ghost) return null;
   const onScreen = measuredOnScreen();
-  ghostOpacityNow = ghostOpacity(ghost.p, onScreen, ghostOn);
+  ghostOpacityNow = ghostOpacity(ghost.p, onScreen, ghostOn && hasArm());
   const behind = onScreen ? norm(sub(ghost.p, onScreen)) : 0;
-  const text = ghostText(ghostOn, ghost, lastArmPose, behind);
+  const text = hasArm() ? ghostText(ghostOn, ghost, lastArmPose, behind) : 'no arm on this robot';
   if (text !== hud.state.ghost) hud.update({ ghost: text });
   return before;
 }
@@ -212,7 +212,12 @@ link.addEventListener('state', (e) => hud.update({ link: e.detail.state,
   notice: e.detail.state === 'error' ? e.detail.detail : hud.state.notice }));
 setInterval(() => hud.update({ rtt: link.rtt, fps: link.stats.fps }), 500);
 
+// What the robot can do (its capabilities in the telemetry); a robot without an arm
+// gets no ghost and no arm state beyond saying so.
+const hasArm = () => !(lastTelemetry && lastTelemetry.capabilities && lastTelemetry.capabilities.arm === false);
+
 function armState(m) {
+  if (m.capabilities && m.capabilities.arm === false) return 'this robot has no arm';
   if (m.arm_engaged) return 'following the controller';
   if (m.hold) return `holding (${m.hold})`;
   if (m.you && m.grip_again) return 'holding: release the grip, then grip again';
@@ -466,6 +471,7 @@ window.teleop = {
   keptLuma(n) { return link.lumas ? link.lumas.base64(n) : null; },
   get inXR() { return !!xrSession; },
   get telemetry() { return lastTelemetry; },
+  get capabilities() { return lastTelemetry ? lastTelemetry.capabilities : null; },
   get comfort() { return { ...comfort }; },
   // The ghost now: its body-frame pose, how visible, what the HUD says, each eye's copy in
   // the scene and where the marker lands in the video's pixels; recent frames and steps.
