@@ -18,6 +18,13 @@ def _covariance() -> list[float]:
     return [0.0] * 36
 
 
+def _split(seconds: float) -> tuple[int, int]:
+    """Seconds as ROS 2's (sec, nanosec), for Time and Duration alike (a base class of
+    theirs would be inheritance in the DDS types, which ROS 2's are not)."""
+    whole = int(seconds // 1)
+    return whole, min(999_999_999, int(round((seconds - whole) * 1e9)))
+
+
 @dataclass
 class Time(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
     """ROS 2's builtin_interfaces/Time."""
@@ -27,8 +34,7 @@ class Time(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
 
     @classmethod
     def of(cls, seconds: float) -> "Time":
-        whole = int(seconds // 1)
-        return cls(whole, min(999_999_999, int(round((seconds - whole) * 1e9))))
+        return cls(*_split(seconds))
 
     def seconds(self) -> float:
         return self.sec + self.nanosec * 1e-9
@@ -43,8 +49,7 @@ class Duration(IdlStruct, typename="builtin_interfaces::msg::dds_::Duration_"):
 
     @classmethod
     def of(cls, seconds: float) -> "Duration":
-        whole = int(seconds // 1)
-        return cls(whole, min(999_999_999, int(round((seconds - whole) * 1e9))))
+        return cls(*_split(seconds))
 
     def seconds(self) -> float:
         return self.sec + self.nanosec * 1e-9

@@ -91,6 +91,30 @@ class Capabilities:
         return {"arm": self.arm, "gripper": self.gripper, "doors": self.doors}
 
 
+#: rad: an arm target this close to the last one is the same wish (nothing new to send).
+SAME_ARM_TARGET = 1e-4
+
+
+def checked_arm_target(q, joints: int = 6) -> np.ndarray:
+    """A backend's arm target as given: `joints` finite angles, or a clear error."""
+    q = np.asarray(q, dtype=float)
+    if q.shape != (joints,) or not np.all(np.isfinite(q)):
+        raise ValueError(f"arm target must be {joints} finite joint angles, got {q!r}")
+    return q
+
+
+def checked_opening(opening) -> float:
+    """A gripper opening in [0, 1] (clipped), or a clear error for one that is not finite."""
+    opening = float(opening)
+    if not np.isfinite(opening):
+        raise ValueError(f"gripper opening must be finite, got {opening}")
+    return float(np.clip(opening, 0.0, 1.0))
+
+
+def arm_target_changed(new: np.ndarray, old: np.ndarray | None) -> bool:
+    return old is None or float(np.abs(new - old).max()) > SAME_ARM_TARGET
+
+
 class Robot(abc.ABC):
     """What the teleop server and the autonomy may ask of a robot."""
 

@@ -21,13 +21,21 @@ from typing import Any
 import numpy as np
 
 from teleop_core.ratelog import RateLimitedLog
-from teleop_hardware.robot import Capabilities, LocalGrid, PerceptionEvent, Robot, RobotState
+from teleop_hardware.robot import (
+    Capabilities,
+    LocalGrid,
+    PerceptionEvent,
+    Robot,
+    RobotState,
+    arm_target_changed,
+    checked_arm_target,
+    checked_opening,
+)
 from teleop_ros2.config import Ros2Config
 
 log = logging.getLogger(__name__)
 rate_log = RateLimitedLog(log)
 
-ARM_CHANGED = 1e-4  # rad: a target this close to the last one is the same wish
 ARM_RATE_HZ = 100.0
 BASE_CHANGED = 1e-3  # m/s or rad/s: a velocity this close to the last one is the same wish
 DESCRIPTION_WAIT = 3.0  # s at start for the robot's URDF, where an arm needs it
@@ -116,24 +124,19 @@ class Ros2Robot(Robot):
         self._wake.set()
 
     def command_arm(self, q) -> None:
-        q = np.asarray(q, dtype=float)
-        n = len(self.config.arm_joints)
         if not self.capabilities().arm:
             raise ValueError("this robot's arm has no IK here: it takes no arm command")
-        if q.shape != (n,) or not np.all(np.isfinite(q)):
-            raise ValueError(f"arm target must be {n} finite joint angles, got {q!r}")
+        q = checked_arm_target(q, len(self.config.arm_joints))
         with self._lock:
-            changed = self._arm_q is None or np.abs(q - self._arm_q).max() > ARM_CHANGED
+            changed = arm_target_changed(q, self._arm_q)
             self._arm_q = q.copy()
         if changed:
             self._wake.set()
 
     def command_gripper(self, opening: float) -> None:
-        opening = float(opening)
-        if not np.isfinite(opening):
-            raise ValueError(f"gripper opening must be finite, got {opening}")
+        opening = checked_opening(opening)
         with self._lock:
-            self._gripper = float(np.clip(opening, 0.0, 1.0))
+            self._gripper = opening
         self._wake.set()
 
     def state(self) -> RobotState:
@@ -150,6 +153,10 @@ class Ros2Robot(Robot):
 
     def door_progress(self, door_id: str) -> str:
         return "failed: this robot has no door behaviour"
+
+    def heard_at(self, what: str) -> float:
+        """When the robot was last heard on `odom` or `joint_states` (monotonic; -inf: never)."""
+        return self._heard[what]
 
     def fault(self) -> str | None:
         """The robot silent (its participant gone, or never heard): the server holds."""
@@ -196,7 +203,7 @@ class Ros2Robot(Robot):
                         last_base, self._base_sent, sent = now, np.zeros(3), True
                         with self._lock:
                             self._zeros_owed = max(0, self._zeros_owed - 1)
-                if arm is not None and (self._arm_sent is None or np.abs(arm - self._arm_sent).max() > ARM_CHANGED):
+                if arm is not None and arm_target_changed(arm, self._arm_sent):
                     self._send_arm(arm)
                     sent = True
                 if sent:

@@ -27,7 +27,17 @@ import numpy as np
 
 from teleop_core.ratelog import RateLimitedLog
 from teleop_hardware import description as desc
-from teleop_hardware.robot import ArmTiming, LeaseStatus, LocalGrid, PerceptionEvent, Robot, RobotState
+from teleop_hardware.robot import (
+    ArmTiming,
+    LeaseStatus,
+    LocalGrid,
+    PerceptionEvent,
+    Robot,
+    RobotState,
+    arm_target_changed,
+    checked_arm_target,
+    checked_opening,
+)
 from teleop_spot.config import SpotConfig, credentials
 from teleop_spot.estop import EstopNotRegistered, SpotEstop
 from teleop_spot.identity import RobotIdentityError, check_serial, explain_connect_error
@@ -39,7 +49,6 @@ rate_log = RateLimitedLog(log)
 ARM_JOINTS = ("arm0.sh0", "arm0.sh1", "arm0.el0", "arm0.el1", "arm0.wr0", "arm0.wr1")
 GRIPPER_JOINT = "arm0.f1x"
 GRIPPER_OPEN_RAD = 1.5708
-ARM_CHANGED = 1e-4  # rad: a target this close to the last one is the same wish
 RECONNECT_AFTER = 1.0  # s of failing state reads: the connection is gone
 RECONNECT_EVERY = 2.0  # s between reconnection attempts
 DOOR_TIMEOUT = 45.0  # s for the door behaviour to report the door open
@@ -76,6 +85,7 @@ class SpotRobot(Robot):
         self._fault: str | None = "not connected"
         self._stop = threading.Event()
         self._wake = threading.Event()  # a new arm target or a stop: send now
+        self._sending = threading.Lock()  # the send loop's commands, and the door behaviour's start
         self._threads: list[threading.Thread] = []
         self.powered = False
         self.robot: Any = None  # the SDK's robot: one for the backend's life, and one time-sync thread
@@ -278,21 +288,17 @@ class SpotRobot(Robot):
         self._wake.set()
 
     def command_arm(self, q) -> None:
-        q = np.asarray(q, dtype=float)
-        if q.shape != (6,) or not np.all(np.isfinite(q)):
-            raise ValueError(f"arm target must be 6 finite joint angles, got {q!r}")
+        q = checked_arm_target(q)
         with self._lock:
-            changed = self._arm_q is None or np.abs(q - self._arm_q).max() > ARM_CHANGED
+            changed = arm_target_changed(q, self._arm_q)
             self._arm_q, self._arm_q_at = q.copy(), time.time()
         if changed:
             self._wake.set()
 
     def command_gripper(self, opening: float) -> None:
-        opening = float(opening)
-        if not np.isfinite(opening):
-            raise ValueError(f"gripper opening must be finite, got {opening}")
+        opening = checked_opening(opening)
         with self._lock:
-            self._gripper = float(np.clip(opening, 0.0, 1.0))
+            self._gripper = opening
 
     def state(self) -> RobotState:
         return self._state
@@ -368,7 +374,8 @@ class SpotRobot(Robot):
             end.x, end.y, end.z = position[0], position[1], position[2]
             grasp.hinge_side = door_pb2.DoorCommand.HINGE_SIDE_UNKNOWN
             grasp.swing_direction = door_pb2.DoorCommand.SWING_DIRECTION_UNKNOWN
-            response = client.open_door(request)
+            with self._sending:  # no command of the loop's is on its way meanwhile
+                response = client.open_door(request)
         except Exception as e:  # the lease refused, or the link
             done(f"failed: {type(e).__name__}: {e}")
             return
@@ -421,51 +428,57 @@ class SpotRobot(Robot):
                 continue
             if self.lease_holder is None or not self.lease_holder.ours:
                 continue  # another client's robot now: nothing from here
-            if self.behaviour_running():
-                continue  # the robot's own door behaviour: a command would pre-empt it
-            if not self._state_known:
-                arm = grip = None
-            try:
-                client = self.robot.ensure_client(RobotCommandClient.default_service_name)
-                now = time.time()
+            capped = False
+            # Checked and sent under one lock with the door behaviour's start: a command
+            # from here never reaches the robot after the behaviour's and pre-empts it.
+            with self._sending:
+                if self.behaviour_running():
+                    continue  # the robot's own door behaviour: a command would pre-empt it
+                if not self._state_known:
+                    arm = grip = None
                 try:
-                    if base is not None and base[3] > now:
-                        cmd = RobotCommandBuilder.synchro_velocity_command(base[0], base[1], base[2])
-                        client.robot_command(cmd, end_time_secs=min(base[3], now + 1.0))
-                    elif base_stop:
-                        client.robot_command(
-                            RobotCommandBuilder.synchro_velocity_command(0.0, 0.0, 0.0), end_time_secs=now + 0.3
+                    client = self.robot.ensure_client(RobotCommandClient.default_service_name)
+                    now = time.time()
+                    try:
+                        if base is not None and base[3] > now:
+                            cmd = RobotCommandBuilder.synchro_velocity_command(base[0], base[1], base[2])
+                            client.robot_command(cmd, end_time_secs=min(base[3], now + 1.0))
+                        elif base_stop:
+                            client.robot_command(
+                                RobotCommandBuilder.synchro_velocity_command(0.0, 0.0, 0.0), end_time_secs=now + 0.3
+                            )
+                    except ExpiredError:
+                        # A velocity command that reached the robot after its end time (a slow link,
+                        # a busy machine): the robot refused it and stands; the next one is fresh.
+                        self.expired_commands += 1
+                        rate_log.warning("expired", "a base command reached the robot after its end time; it stands")
+                    if arm is not None and arm_target_changed(arm, self._arm_sent):
+                        cmd = RobotCommandBuilder.arm_joint_move_helper(
+                            joint_positions=[arm.tolist()],
+                            times=[self.config.arm_lookahead],
+                            max_vel=limits[0],
+                            max_acc=limits[1],
                         )
-                except ExpiredError:
-                    # A velocity command that reached the robot after its end time (a slow link,
-                    # a busy machine): the robot refused it and stands; the next one is fresh.
-                    self.expired_commands += 1
-                    rate_log.warning("expired", "a base command reached the robot after its end time; it stands")
-                if arm is not None and (self._arm_sent is None or np.abs(arm - self._arm_sent).max() > ARM_CHANGED):
-                    cmd = RobotCommandBuilder.arm_joint_move_helper(
-                        joint_positions=[arm.tolist()],
-                        times=[self.config.arm_lookahead],
-                        max_vel=limits[0],
-                        max_acc=limits[1],
-                    )
-                    client.robot_command(cmd)
-                    self._arm_sent = arm
-                    self.arm_applied.append((arm_at, time.time()))
-                    self._stop.wait(arm_period)  # the next target after the cap, coalesced
-                held, held_wish = self._gripper_hold
-                if grip is not None and held and grip == held_wish:
-                    grip = None  # the wish from before the loss: the gripper stays as it is
-                elif grip is not None and held:
-                    self._gripper_hold = (False, None)
-                if grip is not None and grip != self._gripper_sent:
-                    client.robot_command(RobotCommandBuilder.claw_gripper_open_fraction_command(grip))
-                    self._gripper_sent = grip
-                if self._fault and self._fault.startswith("command"):
-                    self._fault = None
-            except Exception as e:  # a refused or lost command: hold, and say why
-                self._fault = f"command refused: {type(e).__name__}: {e}"
-                self._arm_sent = None
-                rate_log.warning("command", "Spot command failed: %s", e)
+                        client.robot_command(cmd)
+                        self._arm_sent = arm
+                        self.arm_applied.append((arm_at, time.time()))
+                        capped = True
+                    held, held_wish = self._gripper_hold
+                    if grip is not None and held and grip == held_wish:
+                        grip = None  # the wish from before the loss: the gripper stays as it is
+                    elif grip is not None and held:
+                        self._gripper_hold = (False, None)
+                    if grip is not None and grip != self._gripper_sent:
+                        client.robot_command(RobotCommandBuilder.claw_gripper_open_fraction_command(grip))
+                        self._gripper_sent = grip
+                    if self._fault and self._fault.startswith("command"):
+                        self._fault = None
+                except Exception as e:  # a refused or lost command: hold, and say why
+                    self._fault = f"command refused: {type(e).__name__}: {e}"
+                    self._arm_sent = None
+                    rate_log.warning("command", "Spot command failed: %s", e)
+            if capped:
+                self._stop.wait(arm_period)  # the next target after the cap, coalesced
 
     def _read_state(self) -> None:
         from bosdyn.api import robot_state_pb2

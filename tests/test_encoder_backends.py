@@ -27,20 +27,24 @@ def test_libx264_opens_here_and_an_unknown_backend_is_refused():
 
 def test_a_hardware_encoder_that_does_not_open_here_falls_back_to_libx264_saying_why():
     """The real probe, through this machine's FFmpeg: each hardware encoder that does not
-    open (no driver, no device) falls back, and the message carries FFmpeg's reason."""
-    absent = {name: probe(name) for name, b in BACKENDS.items() if b.hardware}
-    absent = {name: why for name, why in absent.items() if why is not None}
-    if not absent:
-        pytest.skip("every hardware encoder opens on this machine")
-    for name, why in absent.items():
+    open (no driver, no device) falls back, and the message carries FFmpeg's reason; one
+    that opens is taken."""
+    probed = {name: probe(name) for name, b in BACKENDS.items() if b.hardware}
+    for name, why in probed.items():
         chosen = choose(name)
-        assert chosen.name == SOFTWARE and chosen.asked == name
-        assert f"{name} does not open here" in chosen.message and why in chosen.message
-        assert "falling back to libx264" in chosen.message
-    if len(absent) == sum(b.hardware for b in BACKENDS.values()):
-        auto = choose("auto")
-        assert auto.name == SOFTWARE and "no hardware H.264 encoder opens here" in auto.message
-        assert all(name in auto.message for name in absent)
+        assert chosen.asked == name
+        if why is None:
+            assert chosen.name == name and "falling back" not in chosen.message
+        else:
+            assert chosen.name == SOFTWARE
+            assert f"{name} does not open here" in chosen.message and why in chosen.message
+            assert "falling back to libx264" in chosen.message
+    auto = choose("auto")
+    opened = [name for name, why in probed.items() if why is None]
+    assert auto.name == (opened[0] if opened else SOFTWARE)
+    if not opened:
+        assert "no hardware H.264 encoder opens here" in auto.message
+        assert all(name in auto.message for name in probed)
 
 
 def test_auto_takes_the_first_hardware_encoder_that_opens_and_stops_probing():

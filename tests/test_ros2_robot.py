@@ -112,8 +112,9 @@ def test_joint_states_published_by_hand_move_the_servers_view_and_silence_holds(
         assert "silent" in robot.fault()
         # ... and it clears when the robot speaks again.
         assert wait_for(lambda: (publish(), robot.fault() is None)[1], 5)
+        written = time.monotonic()
         joints.write(m.JointState(m.Header(), list(ARM), [float("nan")] * 6, [], []))  # garbage: kept out
-        time.sleep(0.2)  # the backend's reader had its turn
+        assert wait_for(lambda: robot.heard_at("joint_states") > written, 5), "the backend read it"
         assert np.allclose(robot.state().arm_q, q)
     finally:
         robot.stop()

@@ -445,9 +445,9 @@ def test_a_client_closes_cleanly_while_its_dropped_peer_is_still_closing():
         async def body():
             c = await connected(srv)
             closing = asyncio.ensure_future(c.pc.close())  # aiortc closing the peer already
-            await asyncio.sleep(0)
+            await asyncio.sleep(0)  # one turn of the loop: that close has begun (no time passes)
             c._drop("silent")  # the client's own drop then waits on that close ...
-            await asyncio.sleep(0)
+            await asyncio.sleep(0)  # one turn: the drop's task is waiting on it
             await c.close()  # ... and is cancelled by this one
             await closing
             return c.pc.connectionState

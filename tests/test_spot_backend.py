@@ -138,9 +138,11 @@ def test_an_arm_target_goes_to_the_robot_when_it_comes_not_at_the_next_command_p
             robot.command_arm(np.array(q))
             assert wait_for(lambda n=sent: len(robot.arm_applied) > n, 2.0), "the target waited for the period"
         sent = len(robot.arm_applied)
-        robot.command_arm(np.array(q))  # the same wish again: nothing new to send
-        time.sleep(0.3)  # the sender had time to send it, were it to
-        assert len(robot.arm_applied) == sent
+        robot.command_arm(np.array(q))  # the same wish again: nothing new to send ...
+        new_at = time.time()
+        robot.command_arm(np.array(q) + 0.05)  # ... and a new one after it: only that one goes
+        assert wait_for(lambda: len(robot.arm_applied) > sent, 2.0)
+        assert len(robot.arm_applied) == sent + 1 and robot.arm_applied[-1][0] >= new_at, list(robot.arm_applied)[sent:]
     finally:
         robot.stop()
 
