@@ -19,7 +19,6 @@ from ik.retarget import ClutchRetargeter, ControllerSample, validate_sample
 from ik.smoothing import JerkLimitedFilter
 from ik.solver import ArmIK
 from teleop_core.ratelog import RateLimitedLog
-from teleop_hardware import description as desc
 
 log = logging.getLogger(__name__)
 rate_log = RateLimitedLog(log)
@@ -31,7 +30,7 @@ GRIPPER_PICKUP = 0.05
 class ArmCommand:
     """One control tick's output for the robot: smoothed joint targets and gripper opening."""
 
-    q: np.ndarray  # six joint targets for the robot, already smoothed
+    q: np.ndarray  # the arm's joint targets for the robot, already smoothed
     gripper: float  # opening 0 closed .. 1 open, smoothed
     engaged: bool
     clamp: str | None  # why the target was moved into the workspace, if it was
@@ -52,14 +51,13 @@ class ArmIntent:
 class ArmTeleop:
     """Controller samples in, jerk-limited joint targets out: the arm's part of the control loop."""
 
-    def __init__(
-        self, config: ArmConfig | None = None, q0=desc.ARM_STOW, gripper0: float = 0.0, sample_timeout: float = 0.3
-    ):
+    def __init__(self, config: ArmConfig | None = None, q0=None, gripper0: float = 0.0, sample_timeout: float = 0.3):
         self.config = config or load()
         cfg = self.config
+        q0 = cfg.arm.stow if q0 is None else q0
         self.ik = ArmIK(cfg)
-        lo = np.array([self.ik.robot.get_joint_limits(n)[0] for n in desc.ARM_JOINTS])
-        hi = np.array([self.ik.robot.get_joint_limits(n)[1] for n in desc.ARM_JOINTS])
+        lo = np.array([self.ik.robot.get_joint_limits(n)[0] for n in cfg.arm.joints])
+        hi = np.array([self.ik.robot.get_joint_limits(n)[1] for n in cfg.arm.joints])
         self.joints = JerkLimitedFilter(
             cfg.dt, cfg.max_velocity, cfg.max_acceleration, cfg.max_jerk, position=q0, min_position=lo, max_position=hi
         )
@@ -237,7 +235,7 @@ class ArmTeleop:
         the start, at rest, so that neither holding nor the next engage drives it back."""
         q = np.asarray(q, dtype=float)
         with self._state:
-            if self.retarget.engaged or q.shape != (6,) or not np.all(np.isfinite(q)):
+            if self.retarget.engaged or q.shape != (self.config.arm.dof,) or not np.all(np.isfinite(q)):
                 return False
             if np.abs(q - self.joints.position).max() <= tol:
                 return False

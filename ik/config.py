@@ -1,4 +1,5 @@
-"""Limits and tuning for arm teleoperation, read from `limits.toml` (or a given file)."""
+"""Limits and tuning for arm teleoperation, read from `limits.toml` (or a given file),
+for the Spot's arm or, from its URDF, an arm of another make."""
 
 from __future__ import annotations
 
@@ -8,12 +9,14 @@ from pathlib import Path
 
 import numpy as np
 
+from teleop_hardware.arm import ArmModel, spot_arm
+
 DEFAULT_PATH = Path(__file__).resolve().parent / "limits.toml"
 
 
 @dataclass(frozen=True)
 class ArmConfig:
-    """The arm's limits and tuning from limits.toml: rates, joint limits, retargeting, IK weights."""
+    """The arm and its limits and tuning: rates, joint limits, retargeting, IK weights."""
 
     control_rate_hz: float
     max_velocity: np.ndarray
@@ -24,25 +27,44 @@ class ArmConfig:
     retarget: dict
     workspace: dict
     ik: dict
+    arm: ArmModel
 
     @property
     def dt(self) -> float:
         return 1.0 / self.control_rate_hz
 
 
-def load(path: Path | str | None = None) -> ArmConfig:
+def _other_arm(arm: ArmModel, raw: dict) -> dict[str, np.ndarray]:
+    """An arm of another make: its URDF's speeds, slowed and capped for teleoperation."""
+    o = raw["other_arms"]
+    velocity = np.minimum(arm.velocity() * float(o["velocity_fraction"]), float(o["max_velocity"]))
+    acceleration = velocity * float(o["acceleration_per_velocity"])
+    return {
+        "max_velocity": velocity,
+        "max_acceleration": acceleration,
+        "max_jerk": acceleration * float(o["jerk_per_acceleration"]),
+    }
+
+
+def load(path: Path | str | None = None, arm: ArmModel | None = None) -> ArmConfig:
+    """The tuning for `arm` (the Spot's when none is given)."""
     raw = tomllib.loads(Path(path or DEFAULT_PATH).read_text())
+    arm = arm or spot_arm()
     j = raw["joints"]
-    arrays = {k: np.asarray(j[k], float) for k in ("max_velocity", "max_acceleration", "max_jerk")}
+    if arm.name == "spot_arm":
+        arrays = {k: np.asarray(j[k], float) for k in ("max_velocity", "max_acceleration", "max_jerk")}
+    else:
+        arrays = _other_arm(arm, raw)
     for k, v in arrays.items():
-        if v.shape != (6,) or np.any(v <= 0):
-            raise ValueError(f"joints.{k} must be six positive numbers, got {j[k]}")
+        if v.shape != (arm.dof,) or np.any(v <= 0):
+            raise ValueError(f"joints.{k} must be {arm.dof} positive numbers, got {v.tolist()}")
     return ArmConfig(
         control_rate_hz=float(raw["control_rate_hz"]),
         limit_margin=float(j["limit_margin"]),
         gripper=raw["gripper"],
         retarget=raw["retarget"],
-        workspace=raw["workspace"],
+        workspace=arm.workspace(),
         ik=raw["ik"],
+        arm=arm,
         **arrays,
     )

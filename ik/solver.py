@@ -1,4 +1,4 @@
-"""Arm IK: the project's URDF in Pinocchio through placo, base fixed, tool frame task.
+"""Arm IK: the arm's chain from its URDF in Pinocchio through placo, body fixed, tool frame task.
 
 Why placo: a weighted QP over tasks with joint and velocity limits as constraints, so
 the limits hold by construction. Near singular poses (stretched arm, aligned wrist) the
@@ -12,7 +12,6 @@ import numpy as np
 import placo
 
 from ik.config import ArmConfig, load
-from teleop_hardware import description as desc
 
 
 def pose_matrix(position, rotation) -> np.ndarray:
@@ -34,53 +33,50 @@ class ArmIK:
     def __init__(self, config: ArmConfig | None = None):
         self.config = config or load()
         cfg = self.config.ik
-        self.robot = placo.RobotWrapper(str(desc.URDF_PATH), placo.Flags.ignore_collisions)
+        arm = self.arm = self.config.arm
+        self.joint_names = arm.joints
+        # The chain alone (body to tool): the rest of the robot does not move the tool.
+        self.robot = placo.RobotWrapper("", placo.Flags.ignore_collisions, arm.chain_urdf)
         m = self.config.limit_margin
-        limits = [self.robot.get_joint_limits(name) for name in desc.ARM_JOINTS]
-        self.lower_limits = np.array([lo + m for lo, _ in limits])
-        self.upper_limits = np.array([hi - m for _, hi in limits])
+        self.lower_limits = arm.lower() + m
+        self.upper_limits = arm.upper() - m
         self._found_lower = self._found_upper = None
         self._apply_limits(self.lower_limits, self.upper_limits)
-        for name, v in zip(desc.ARM_JOINTS, self.config.max_velocity):
+        for name, v in zip(arm.joints, self.config.max_velocity):
             self.robot.set_velocity_limit(name, float(v))
-        for leg in desc.LEGS:
-            for j, v in desc.LEG_STANDING.items():
-                self.robot.set_joint(f"{leg}_{j}", v)
         self.solver = placo.KinematicsSolver(self.robot)
         self.solver.mask_fbase(True)
-        for name in desc.leg_joint_names() + [desc.GRIPPER_JOINT]:
-            self.solver.mask_dof(name)
         self.solver.enable_joint_limits(True)
         self.solver.dt = self.config.dt
         self.robot.update_kinematics()
-        self.frame_task = self.solver.add_frame_task(desc.TOOL_FRAME, self.robot.get_T_world_frame(desc.TOOL_FRAME))
+        self.frame_task = self.solver.add_frame_task(arm.tool_frame, self.robot.get_T_world_frame(arm.tool_frame))
         self.frame_task.configure("tool", "soft", float(cfg["position_weight"]), float(cfg["orientation_weight"]))
         self.posture = self.solver.add_joints_task()
-        self.posture.set_joints({n: float(v) for n, v in zip(desc.ARM_JOINTS, desc.ARM_READY)})
+        self.posture.set_joints({n: float(v) for n, v in zip(arm.joints, arm.ready)})
         self.posture.configure("posture", "soft", float(cfg["posture_weight"]))
         self.regularization = self.solver.add_regularization_task(float(cfg["regularization"]))
-        self._v_offsets = [self.robot.get_joint_v_offset(n) for n in desc.ARM_JOINTS]
+        self._v_offsets = [self.robot.get_joint_v_offset(n) for n in arm.joints]
         self.manipulability = 1.0
-        self.set_q(desc.ARM_STOW)
+        self.set_q(arm.stow)
 
     # -- state -----------------------------------------------------------------------
     def set_q(self, q) -> None:
-        for name, v in zip(desc.ARM_JOINTS, q):
+        for name, v in zip(self.joint_names, q):
             self.robot.set_joint(name, float(v))
         self.robot.update_kinematics()
         self._limits_around(self.q())
 
     def q(self) -> np.ndarray:
-        return np.array([self.robot.get_joint(n) for n in desc.ARM_JOINTS])
+        return np.array([self.robot.get_joint(n) for n in self.joint_names])
 
     def tool_pose(self, q=None) -> np.ndarray:
         """4x4 tool pose in the body frame, at q (or the current state)."""
         if q is not None:
             self.set_q(q)
-        return np.array(self.robot.get_T_world_frame(desc.TOOL_FRAME))
+        return np.array(self.robot.get_T_world_frame(self.arm.tool_frame))
 
     def arm_jacobian(self) -> np.ndarray:
-        j = self.robot.frame_jacobian(desc.TOOL_FRAME, "local_world_aligned")
+        j = self.robot.frame_jacobian(self.arm.tool_frame, "local_world_aligned")
         return j[:, self._v_offsets]
 
     # -- solving ---------------------------------------------------------------------
@@ -102,7 +98,7 @@ class ArmIK:
         if np.array_equal(lower, self._found_lower) and np.array_equal(upper, self._found_upper):
             return
         self._found_lower, self._found_upper = lower, upper
-        for name, lo, hi in zip(desc.ARM_JOINTS, lower, upper):
+        for name, lo, hi in zip(self.joint_names, lower, upper):
             self.robot.set_joint_limits(name, float(lo), float(hi))
 
     def _update_damping(self) -> None:
@@ -135,19 +131,19 @@ class ArmIK:
         return self.q(), *self.errors(target)
 
     def seeds(self, target: np.ndarray) -> list[np.ndarray]:
-        """Starting poses for a global solve: shoulder yawed toward the target, arm bent
-        a few ways. A local solver from one far seed can stall on a joint limit."""
-        x, y = target[0, 3] - 0.292, target[1, 3]
+        """Starting poses for a global solve: the arm's seeds with the first joint (a
+        shoulder's yaw) turned toward the target, then turned away from it (the arm
+        leaning back over itself). A local solver from one far seed can stall on a joint
+        limit."""
+        x, y = target[0, 3] - self.arm.shoulder[0], target[1, 3] - self.arm.shoulder[1]
         yaw = float(np.arctan2(y, x)) if np.hypot(x, y) > 0.05 else 0.0
+        back = yaw - np.pi if yaw > 0 else yaw + np.pi
         out = []
-        for sh1, el0, wr0 in (
-            (-1.0, 2.0, -1.0),
-            (-1.6, 1.6, 0.0),
-            (-0.5, 1.0, -0.5),
-            (-0.6, 2.3, -1.2),
-            (-1.4, 2.4, 0.5),
-        ):
-            out.append(np.array([yaw, sh1, el0, 0.0, wr0, 0.0]))
+        for first in (yaw, back):
+            for seed in self.arm.seeds:
+                q = np.array(seed, float)
+                q[0] = np.clip(first, self.lower_limits[0], self.upper_limits[0])
+                out.append(q)
         return out
 
     def solve(self, target: np.ndarray, q0=None, tol_pos=1e-5, tol_rot=1e-4, max_iterations=300):

@@ -15,6 +15,8 @@ from pathlib import Path
 from sgraph_link.graph import FRONTIER, OBJECT, SituationalGraph
 
 DEFAULT_RULES = Path(__file__).with_name("affordances.toml")
+#: What a rule may need of the robot (teleop_hardware's Capabilities).
+CAPABILITIES = frozenset({"arm", "gripper", "doors"})
 
 
 @dataclass(frozen=True)
@@ -31,6 +33,7 @@ class Affordance:
     labels: frozenset = frozenset()
     when: dict = field(default_factory=dict)
     description: str = ""
+    needs: frozenset = frozenset()  # what the robot must be able to do: "arm", "gripper", "doors"
 
     def matches(self, node: dict) -> bool:
         if self.labels and node.get("label") not in self.labels:
@@ -50,8 +53,19 @@ def load(path: Path | None = None) -> list[Affordance]:
         if r.get("target") not in (OBJECT, FRONTIER):
             raise ValueError(f"rule {r.get('name')}: target must be 'object' or 'frontier'")
         r["labels"] = frozenset(r.get("labels", ()))
+        r["needs"] = frozenset(r.get("needs", ()))
+        unknown = r["needs"] - CAPABILITIES
+        if unknown:
+            raise ValueError(f"rule {r.get('name')}: needs {sorted(unknown)}: a robot can have {sorted(CAPABILITIES)}")
         rules.append(Affordance(**r))
     return rules
+
+
+def for_robot(rules: list[Affordance], capabilities: dict) -> list[Affordance]:
+    """The rules a robot with these capabilities ({"arm": bool, ...}) can act on: a base
+    without an arm asks for no operator to grasp, a robot without doors opens none."""
+    can = {name for name, yes in capabilities.items() if yes}
+    return [r for r in rules if r.needs <= can]
 
 
 @dataclass(frozen=True)

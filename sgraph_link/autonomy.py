@@ -15,7 +15,7 @@ import logging
 import math
 import threading
 
-from sgraph_link import planning
+from sgraph_link import affordances, planning
 from sgraph_link.authority import AUTONOMY
 from sgraph_link.behaviors import FAILED, RUNNING, GoTo, OpenDoor, RequestTeleop, Sequence
 from sgraph_link.graph import FRONTIER, OBJECT, PLACE
@@ -59,7 +59,9 @@ class Autonomy:
         self.lock = threading.RLock()
         self.robot = robot
         self.handover = handover
-        self.recorder = recorder or GraphRecorder()
+        # Only what this robot can do: no request to grasp for a base without an arm.
+        caps = robot.capabilities().snapshot()
+        self.recorder = recorder or GraphRecorder(rules=affordances.for_robot(affordances.load(), caps))
         self.graph = self.recorder.graph
         self.mode = mode
         self.perceive_every = perceive_every

@@ -81,6 +81,11 @@ def _set_options(spec, rig: CameraRigConfig) -> None:
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     spec.option.impratio = 10.0
     spec.option.noslip_iterations = 4  # held objects must not creep out of the jaws (soft contacts slip)
+    set_render_options(spec, rig)
+
+
+def set_render_options(spec, rig: CameraRigConfig) -> None:
+    """Rendering the rig's cube faces on a CPU, for any robot that carries the rig."""
     # Rendering cost on a CPU rasteriser: no shadows, no multisampling, coarse tessellation
     # of round shapes (the camera renders ten windows a frame).
     spec.visual.quality.shadowsize = 0
@@ -172,7 +177,7 @@ def _add_tool(spec) -> None:
         )
 
 
-def _add_eyes(spec, body, rig: CameraRigConfig) -> None:
+def add_eyes(spec, body, rig: CameraRigConfig) -> None:
     """The stereo fisheye pair: a site per eye and one camera per cube face it needs."""
     eye_rot = rig.eye_rotation()
     for side in ("left", "right"):
@@ -212,7 +217,7 @@ def build_spec(rig: CameraRigConfig = CameraRigConfig(), with_lab: bool = True):
     _dress_robot(spec)
     _add_actuators(spec)
     _add_tool(spec)
-    _add_eyes(spec, body, rig)
+    add_eyes(spec, body, rig)
     objects, doors = ([], {})
     if with_lab:
         objects, doors = add_lab(spec)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
@@ -68,7 +69,7 @@ def _cmd_bench(args) -> int:
             "baseline": not args.no_baseline,
             "seconds": args.seconds,
             "playout_compare": args.playout_compare,
-            "robots": ("sim",) if args.robot == "sim" else ("sim", args.robot),
+            "robots": ("sim", *[r for r in args.robot.split(",") if r != "sim"]),
             "record": args.record,
             "networks": tuple(args.network or ()),
             "only_networks": args.network_only,
@@ -90,6 +91,14 @@ def _cmd_bench(args) -> int:
     if out_dir:
         print(f"plots in {out_dir}/")
     return 0
+
+
+def _robots(text: str) -> str:
+    robots = [r for r in text.split(",") if r]
+    bad = [r for r in robots if r not in ("sim", "spot", "ros2")]
+    if bad or not robots:
+        raise argparse.ArgumentTypeError(f"robots are sim, spot and ros2 (comma-separated), not {text!r}")
+    return ",".join(robots)
 
 
 def add_parser(sub) -> None:
@@ -118,10 +127,12 @@ def add_parser(sub) -> None:
     )
     lat.add_argument(
         "--robot",
-        choices=("sim", "spot", "ros2"),
+        type=_robots,
         default="sim",
+        metavar="sim|spot|ros2[,...]",
         help="spot: also run through the Spot backend against `teleop sim spot-api` in its own process; "
-        "ros2: through the ROS 2 backend over DDS against `teleop sim ros2` (a wheeled base)",
+        "ros2: through the ROS 2 backend over DDS against `teleop sim ros2` (a wheeled base with its arm); "
+        "spot,ros2: both, beside the in-process sim, in one run",
     )
     lat.add_argument("--seconds", type=float, default=None, help="length of each run")
     lat.add_argument(

@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from teleop_hardware.arm import ArmModel, spot_arm
+
 
 @dataclass(frozen=True)
 class RobotState:
@@ -20,7 +22,7 @@ class RobotState:
     base_pose: np.ndarray  # x, y, yaw in the world (odometry) frame
     base_height: float
     base_velocity: np.ndarray  # v_x, v_y, yaw rate in the body frame, as executed
-    arm_q: np.ndarray  # six arm joints
+    arm_q: np.ndarray  # the arm's joints (the Spot's six)
     arm_dq: np.ndarray
     gripper_opening: float  # 0 closed .. 1 open
 
@@ -121,6 +123,11 @@ class Robot(abc.ABC):
     def capabilities(self) -> Capabilities:
         """What this robot can do (the Spot with arm: all of it)."""
         return Capabilities()
+
+    def arm_model(self) -> ArmModel | None:
+        """The arm the IK drives (its chain, limits, poses; the Spot's unless a backend
+        reads its own from the robot's URDF), or None for a robot without one."""
+        return spot_arm() if self.capabilities().arm else None
 
     @abc.abstractmethod
     def start(self) -> None:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+BOTTLES = ("bottle_1", "bottle_2")
+
 
 def _cmd_mission(args) -> int:
     import logging
@@ -18,7 +20,7 @@ def _cmd_mission(args) -> int:
         out_dir=Path(args.out),
         eye_size=args.eye_size,
         faults=tuple(args.fault or ()),
-        bottles=tuple(args.bottles.split(",")),
+        bottles=tuple(args.bottles.split(",")) if args.bottles else (() if args.robot == "ros2" else BOTTLES),
         until=args.until,
         time_limit=args.time_limit,
         operator=args.operator,
@@ -69,10 +71,12 @@ def add_mission_parser(sub) -> None:
     )
     mis.add_argument(
         "--robot",
-        choices=("sim", "spot"),
+        choices=("sim", "spot", "ros2"),
         default="sim",
         help="sim: the MuJoCo Spot in the server's process; spot: the same sim in its own process behind "
-        "the Spot API, the server on the Spot backend (scripted operator only)",
+        "the Spot API, the server on the Spot backend; ros2: a wheeled base of another make without an arm "
+        "(teleop sim ros2 in the lab) over DDS, exploring and asking only what it can act on "
+        "(scripted operator only)",
     )
     mis.add_argument("--out", default="results/mission", help="report folder")
     mis.add_argument("--record", action="store_true", help="also record the run (MCAP, manifest) in OUT/record")
@@ -87,7 +91,11 @@ def add_mission_parser(sub) -> None:
         choices=("drop-link", "unplug-pedal"),
         help="inject a fault during the first carry (repeatable)",
     )
-    mis.add_argument("--bottles", default="bottle_1,bottle_2", help="the bottles the operator brings to the box")
+    mis.add_argument(
+        "--bottles",
+        default=None,
+        help="the bottles the operator brings to the box (default: both; none on the ROS 2 base, without an arm)",
+    )
     mis.add_argument(
         "--until",
         choices=("bottles", "hazards", "explored"),

@@ -40,6 +40,7 @@ DISPLAY_HZ = 30
 # The test pattern's eyes (px a side) and rate in the rehearsal through the Spot API.
 SPOT_PATTERN_EYE, SPOT_PATTERN_FPS = 320, 15
 OPERATORS = ("scripted", "person")
+ROBOTS = ("sim", "spot", "ros2")
 ENDS = ("bottles", "hazards", "explored")
 
 
@@ -49,7 +50,8 @@ class MissionConfig:
 
     out_dir: Path = Path("results/mission")
     # "sim": the MuJoCo Spot in the server's process; "spot": the same sim in its own
-    # process behind the Spot API, the server on the Spot backend (as with a real robot).
+    # process behind the Spot API, the server on the Spot backend (as with a real robot);
+    # "ros2": `teleop sim ros2`'s base without an arm in the lab, over DDS (no bottle to carry).
     robot: str = "sim"
     record: bool = False  # also record the run (MCAP and manifest) in out_dir/record
     console: bool = False  # a supervisor's console in a second browser, screenshot at each request and the end
@@ -83,6 +85,10 @@ class MissionConfig:
             raise ValueError(f"operator must be one of {OPERATORS}, got {self.operator!r}")
         if self.until not in ENDS:
             raise ValueError(f"until must be one of {ENDS}, got {self.until!r}")
+        if self.robot == "ros2" and (self.bottles or self.until == "bottles" or self.faults):
+            raise ValueError(
+                "the ROS 2 base has no arm: no bottle to carry (bottles=(), until explored or hazards, no faults)"
+            )
 
 
 @dataclass
@@ -120,11 +126,17 @@ def _setup_robot(cfg: MissionConfig):
 @contextlib.contextmanager
 def _robot_and_lab(cfg: MissionConfig, work: Path):
     """The robot the server drives and the lab's ground truth: the sim in this process, or
-    (`robot="spot"`) the sim behind its Spot API in its own and the Spot backend here."""
+    (`robot="spot"`) the sim behind its Spot API in its own and the Spot backend here, or
+    (`robot="ros2"`) the wheeled base of another make over DDS in its own."""
     if cfg.robot == "spot":
         from teleop_rehearsals.spot_link import spot_in_its_own_process
 
         with spot_in_its_own_process(work, _placed()) as (robot, lab):
+            yield robot, lab
+    elif cfg.robot == "ros2":
+        from teleop_rehearsals.ros2_link import ros2_in_its_own_process
+
+        with ros2_in_its_own_process(work, _placed()) as (robot, lab):
             yield robot, lab
     else:
         from sim.lab_view import LocalLabView
@@ -136,8 +148,8 @@ def _robot_and_lab(cfg: MissionConfig, work: Path):
 def run(cfg: MissionConfig, stop: threading.Event | None = None) -> dict:
     """The mission with the configured operator; returns the report (also written to out_dir).
     With a person, `stop` set by the caller ends the mission as Ctrl-C does."""
-    if cfg.robot not in ("sim", "spot"):
-        raise ValueError(f"robot must be sim or spot, not {cfg.robot!r}")
+    if cfg.robot not in ROBOTS:
+        raise ValueError(f"robot must be one of {ROBOTS}, not {cfg.robot!r}")
     if cfg.operator == "person":
         if cfg.robot != "sim":
             raise ValueError("a person rehearses on the sim; for a Spot run teleop serve --robot spot")
@@ -212,9 +224,12 @@ def _run_with_person(cfg: MissionConfig, stop: threading.Event) -> dict:
 
 
 def _hazards_handled(auto) -> bool:
-    """Every hazard is in the graph and was answered (not new, not waiting for the operator)."""
+    """Every hazard is in the graph, and each the autonomy asks about (what this robot can
+    act on: no bottle for a base without an arm) was answered, not new, not waiting."""
+    asking = {label for r in auto.recorder.rules if r.behavior == "requestTeleop" for label in r.labels}
     with auto.lock:
-        return all(o in auto.graph.g and auto.graph.node(o)["status"] not in ("new", "requested") for o in HAZARDS)
+        nodes = [auto.graph.node(o) if o in auto.graph.g else None for o in HAZARDS]
+    return all(n is not None and (n["label"] not in asking or n["status"] not in ("new", "requested")) for n in nodes)
 
 
 def _over(cfg: MissionConfig, s, auto) -> str | None:
@@ -261,6 +276,7 @@ def _server_config(cfg: MissionConfig, work: Path, timeline: Path, out: Path):
     from teleop_server.config import ServerConfig, VideoSettings
 
     spot = cfg.robot == "spot"
+    remote = cfg.robot != "sim"  # the robot in a process of its own
     scfg = ServerConfig(
         http=True,
         host="127.0.0.1",
@@ -278,9 +294,9 @@ def _server_config(cfg: MissionConfig, work: Path, timeline: Path, out: Path):
         # the operator steers by the lab's ground truth and every pixel encoded, decoded
         # and drawn costs the same two cores as the three processes and the browser.
         video=VideoSettings(eye_size=SPOT_PATTERN_EYE, fps=SPOT_PATTERN_FPS)
-        if spot
+        if remote
         else VideoSettings(eye_size=cfg.eye_size),
-        camera="test-pattern" if spot else "sim",
+        camera="test-pattern" if remote else "sim",
         record=out / "record" if cfg.record else None,
     )
     scfg.control.heartbeat_timeout = cfg.heartbeat_timeout
@@ -288,7 +304,7 @@ def _server_config(cfg: MissionConfig, work: Path, timeline: Path, out: Path):
     # The page's poses on a loaded 2-core machine come up to a second late (pose one-way
     # p99 near 1 s through the Spot API): later than that is dropped.
     scfg.control.max_sample_lateness = 1.0
-    if spot:
+    if remote:
         scfg.control.arm_sample_timeout = 1.0  # three processes and a browser on two cores
     return scfg
 

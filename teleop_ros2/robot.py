@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from teleop_core.ratelog import RateLimitedLog
+from teleop_hardware.arm import ArmModel, arm_from_urdf, spot_arm
 from teleop_hardware.robot import (
     Capabilities,
     LocalGrid,
@@ -38,7 +39,10 @@ rate_log = RateLimitedLog(log)
 
 ARM_RATE_HZ = 100.0
 BASE_CHANGED = 1e-3  # m/s or rad/s: a velocity this close to the last one is the same wish
-DESCRIPTION_WAIT = 3.0  # s at start for the robot's URDF, where an arm needs it
+DESCRIPTION_WAIT = 3.0  # s at start for the robot's URDF and first joint states, where an arm needs them
+#: The arm counts as not following its trajectories (its controller refused them, or it is
+#: blocked) once it has stayed this far (rad) from the target sent for this long (s).
+FOLLOW_TOLERANCE, FOLLOW_TIMEOUT = 0.3, 1.5
 ZERO_REPEATS = 3  # a stopped base is told zero this many times (a sample may be lost)
 
 
@@ -61,11 +65,13 @@ class Ros2Robot(Robot):
         self._base_sent: np.ndarray | None = None
         self._gripper: float | None = None
         self._gripper_sent: float | None = None
-        n = max(6, len(config.arm_joints))
+        n = len(config.arm_joints) or 6
         self._state = RobotState(0.0, np.zeros(3), 0.0, np.zeros(3), np.zeros(n), np.zeros(n), 0.0)
         self._heard = {"odom": -float("inf"), "joint_states": -float("inf")}
         self._started_at = -float("inf")
         self.description: str | None = None  # the robot's URDF, once read
+        self._arm: ArmModel | None = None  # built from it at start
+        self._off_since: float | None = None  # since when the arm has been away from its target
         self.node: Any = None
         self.sent = {"cmd_vel": 0, "trajectories": 0, "gripper": 0}
 
@@ -74,11 +80,31 @@ class Ros2Robot(Robot):
         return cls(Ros2Config.load(config))
 
     def capabilities(self) -> Capabilities:
-        arm = bool(self.config.arm_joints) and self.config.arm_ik == "spot"
+        arm = bool(self.config.arm_joints)
         return Capabilities(arm=arm, gripper=arm and bool(self.config.gripper_command), doors=False)
+
+    def arm_model(self) -> ArmModel | None:
+        """The arm from the robot's URDF (read at start), or the Spot's for a Spot behind a driver."""
+        if not self.config.arm_joints:
+            return None
+        if self.config.arm_ik == "spot":
+            return spot_arm()
+        self._connect()
+        assert self._arm is not None  # read at connect, or it raised
+        return self._arm
 
     # -- lifecycle -------------------------------------------------------------------
     def start(self) -> None:
+        self._connect()
+        self._thread = threading.Thread(target=self._run, name="ros2-robot", daemon=True)
+        self._thread.start()
+
+    def _connect(self) -> None:
+        """Join the robot's domain and read its URDF and where its arm is, once: at start,
+        or before it where the arm's model is asked for first (the control loop's arm
+        starts from it)."""
+        if self.node is not None:
+            return
         from teleop_dds import messages as m
         from teleop_dds.domain import LATCHED, RELIABLE, SENSOR_DATA, DdsSettings, Node
 
@@ -93,9 +119,8 @@ class Ros2Robot(Robot):
         self._description = node.reader(c.robot_description, m.String, LATCHED)
         self._started_at = time.monotonic()
         if c.arm_joints:
-            self._check_description(self._wait_description())
-        self._thread = threading.Thread(target=self._run, name="ros2-robot", daemon=True)
-        self._thread.start()
+            self._arm = self._arm_from(self._wait_description())
+            self._wait_joint_states()
 
     def stop(self) -> None:
         self.stop_base()
@@ -125,7 +150,7 @@ class Ros2Robot(Robot):
 
     def command_arm(self, q) -> None:
         if not self.capabilities().arm:
-            raise ValueError("this robot's arm has no IK here: it takes no arm command")
+            raise ValueError("this robot has no arm: it takes no arm command")
         q = checked_arm_target(q, len(self.config.arm_joints))
         with self._lock:
             changed = arm_target_changed(q, self._arm_q)
@@ -171,7 +196,7 @@ class Ros2Robot(Robot):
                 if self._heard[what] == -float("inf"):
                     return f"waiting for the robot's {what} on {topic}"
                 return f"the robot is silent: no {what} on {topic} for {age:.1f} s"
-        return None
+        return self._follow_fault(now) if self.config.arm_joints else None
 
     # -- the I/O thread ----------------------------------------------------------------
     def _run(self) -> None:
@@ -258,11 +283,26 @@ class Ros2Robot(Robot):
         for js in self._joints.take(16):
             if not isinstance(js, JointState):
                 continue
-            q, dq = self._arm_from(js, q, dq)
+            q, dq = self._joints_from(js, q, dq)
+            grip = self._opening_from(js, grip)
             self._heard["joint_states"] = time.monotonic()
         self._state = RobotState(t, pose, 0.0, vel, q, dq, grip)
+        sent = self._arm_sent
+        if sent is None or float(np.abs(q - sent).max()) <= FOLLOW_TOLERANCE:
+            self._off_since = None
+        elif self._off_since is None:
+            self._off_since = time.monotonic()
 
-    def _arm_from(self, js, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _opening_from(self, js, opening: float) -> float:
+        c = self.config
+        if not c.gripper_joint or c.gripper_joint not in js.name or c.gripper_open == c.gripper_closed:
+            return opening
+        i = list(js.name).index(c.gripper_joint)
+        if i >= len(js.position) or not np.isfinite(js.position[i]):
+            return opening
+        return float(np.clip((js.position[i] - c.gripper_closed) / (c.gripper_open - c.gripper_closed), 0.0, 1.0))
+
+    def _joints_from(self, js, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The arm's joints from one JointState (which may carry only some joints)."""
         q, dq = q.copy(), dq.copy()
         index = {name: i for i, name in enumerate(js.name)}
@@ -288,16 +328,60 @@ class Ros2Robot(Robot):
             "and limits come from it (is the robot's robot_state_publisher running, on this domain?)"
         )
 
-    def _check_description(self, urdf: str) -> None:
-        """A URDF that parses and has every arm joint: a clear error at start, not a stray arm."""
+    def _wait_joint_states(self) -> None:
+        """The arm's measured joints before any command: the control loop starts from them,
+        never from a guess the arm would be driven to."""
+        deadline = time.monotonic() + DESCRIPTION_WAIT
+        while time.monotonic() < deadline:
+            self._read()
+            if self._heard["joint_states"] > -float("inf"):
+                return
+            time.sleep(0.02)
+        raise ValueError(
+            f"no joint states on {self.config.joint_states} within {DESCRIPTION_WAIT:.0f} s: the arm starts "
+            "from where it is (is the robot's joint_state_broadcaster running, on this domain?)"
+        )
+
+    def _arm_from(self, urdf: str) -> ArmModel:
+        """The arm's chain, ranges and speeds from the URDF: a clear error at start for one
+        that does not parse or has no chain to the tool, never a stray arm."""
+        c = self.config
         try:
-            root = ET.fromstring(urdf)
+            ET.fromstring(urdf)
         except ET.ParseError as e:
-            raise ValueError(f"the robot's URDF on {self.config.robot_description} does not parse: {e}") from e
-        joints = {j.get("name") for j in root.iter("joint")}
-        missing = [j for j in self.config.arm_joints if j not in joints]
-        if missing:
-            raise ValueError(f"the robot's URDF has no joint {', '.join(missing)} (arm_joints in its configuration)")
+            raise ValueError(f"the robot's URDF on {c.robot_description} does not parse: {e}") from e
+        if c.arm_ik == "spot":
+            joints = {j.get("name") for j in ET.fromstring(urdf).iter("joint")}
+            missing = [j for j in c.arm_joints if j not in joints]
+            if missing:
+                raise ValueError(
+                    f"the robot's URDF has no joint {', '.join(missing)} (arm_joints in its configuration)"
+                )
+            return spot_arm()
+        keepout = (c.arm_keepout[:3], c.arm_keepout[3:]) if c.arm_keepout else None
+        try:
+            return arm_from_urdf(
+                urdf,
+                c.arm_joints,
+                c.arm_tool_frame,
+                c.arm_body_frame,
+                floor_z=None if np.isnan(c.arm_floor_z) else c.arm_floor_z,
+                keepout=keepout,
+                stow=c.arm_stow or None,
+                ready=c.arm_ready or None,
+                name="ros2_arm",
+            )
+        except ValueError as e:
+            raise ValueError(f"the robot's URDF on {c.robot_description}: {e} (arm_joints in its configuration)") from e
+
+    def _follow_fault(self, now: float) -> str | None:
+        """The arm away from the target it was sent for FOLLOW_TIMEOUT: its controller
+        refused the trajectories (a range or a name it does not take) or it is blocked."""
+        sent = self._arm_sent
+        if sent is None or self._off_since is None or now - self._off_since < FOLLOW_TIMEOUT:
+            return None
+        off = float(np.abs(self._state.arm_q - sent).max())
+        return f"the arm does not follow its trajectories on {self.config.arm_trajectory} ({off:.2f} rad away)"
 
 
 def _messages() -> Any:

@@ -128,9 +128,12 @@ class ControlLoop:
         self.capabilities = robot.capabilities()
         self.clock = clock
         self.settings = settings or ControlSettings()
+        # The arm's model first: a robot may read it, and where its arm is, from the robot.
+        # A robot without an arm is never sent one's joints; the Spot's stands in for the clutch.
+        model = robot.arm_model() if self.capabilities.arm and arm is None else None
         state = robot.state()
         if arm is None:
-            config = dataclasses.replace(load_arm_config(), control_rate_hz=self.settings.rate_hz)
+            config = dataclasses.replace(load_arm_config(arm=model), control_rate_hz=self.settings.rate_hz)
             arm = ArmTeleop(
                 config, q0=state.arm_q, gripper0=state.gripper_opening, sample_timeout=self.settings.arm_sample_timeout
             )

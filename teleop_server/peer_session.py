@@ -17,7 +17,6 @@ import time
 from aiortc import RTCPeerConnection, RTCRtpSender, RTCSessionDescription
 
 from teleop_core.stats import percentiles
-from teleop_hardware import description as desc
 from teleop_server.hosts import SessionHost
 from teleop_server.messages import (
     MAX_POSE_BYTES,
@@ -183,7 +182,10 @@ class PeerSession:
                 "server_time": time.time() * 1e3,
                 "heartbeat_timeout": self.runtime.config.control.heartbeat_timeout,
                 # What the page needs to predict the arm: the clutch's numbers and the gripper.
-                "arm": {"retarget": self.runtime.control.arm.retarget.definition(), "gripper": desc.gripper_shape()},
+                "arm": {
+                    "retarget": self.runtime.control.arm.retarget.definition(),
+                    "gripper": self.runtime.control.arm.config.arm.gripper_shape,
+                },
             }
         )
         self._telemetry = asyncio.ensure_future(self._telemetry_loop())

@@ -157,7 +157,8 @@ def test_latency_bench_with_the_file_camera_playing_a_clip_of_the_sim(tmp_path):
 def test_latency_bench_through_ros2_beside_the_in_process_sim(tmp_path):
     """`teleop bench latency --robot ros2`: the same run through the ROS 2 backend over DDS
     to `teleop sim ros2` in its own process: each pedal frame's base command to the first
-    cmd_vel the robot got after it."""
+    cmd_vel the robot got after it, each controller sample's arm command to the first
+    trajectory the robot's controller took after it."""
     figures = latency_bench.run(
         still=False,
         quick=True,
@@ -174,5 +175,7 @@ def test_latency_bench_through_ros2_beside_the_in_process_sim(tmp_path):
         figures[f"{ros2}.base_commanded_to_robot_received_ms_p50"]
         <= figures[f"{ros2}.base_commanded_to_robot_received_ms_p99"]
     )
-    assert math.isnan(figures[f"{ros2}.motion_to_photon_ms_p50"])  # a base of another make, and the test pattern
-    assert "The base over DDS" in (tmp_path / "latency.md").read_text()
+    arm = figures[f"{ros2}.arm_commanded_to_robot_received_ms_p50"]
+    assert math.isfinite(arm) and 0 < arm < 200, arm
+    assert math.isnan(figures[f"{ros2}.motion_to_photon_ms_p50"])  # a robot of another make, and the test pattern
+    assert "arm command -> robot received" in (tmp_path / "latency.md").read_text()

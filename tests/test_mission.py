@@ -6,6 +6,8 @@ autonomy; and the same mission with the sim behind the Spot API."""
 
 import json
 
+import pytest
+
 from teleop_rehearsals.mission import MissionConfig, run
 from teleop_rehearsals.report import safety_and_link_holds
 
@@ -189,3 +191,24 @@ def test_the_mission_through_the_spot_api(tmp_path):
     spot = report["spot_api"]
     assert spot["arm_trajectories_taken"] > 50 and spot["fault"] is None, spot
     assert "powers the Spot on" in " ".join(e["text"] for e in report["narrative"])
+
+
+def test_the_mission_on_a_robot_of_another_make_without_an_arm(tmp_path):
+    """`teleop mission drug-lab --robot ros2`: `teleop sim ros2`'s wheeled base (no arm) in
+    the lab in its own process, the server on the ROS 2 backend over DDS. The autonomy
+    explores with it; the person it finds is asked about, the bottles it sees are not
+    (nothing to grasp with), and no door is opened (it has no door behaviour)."""
+    report = run(MissionConfig(out_dir=tmp_path, robot="ros2", bottles=(), until="explored", time_limit=600))
+    assert "error" not in report, report.get("error")
+    assert report["robot"] == "ros2"
+    events = [h["event"] for h in report["handovers"]]
+    found = report["hazards_found"]
+    assert "person_1" in found and found["person_1"]["status"] == "declined", found
+    bottles = [o for o, h in found.items() if h["label"] == "bottle"]
+    assert bottles, "it saw a bottle on its way"
+    assert all(found[b]["status"] == "new" for b in bottles), "and was not asked to carry it"
+    assert events.count("request_teleop") == 1, events  # the person's, only
+    assert report["distance_driven_m"] > 5.0
+    assert "nothing worth doing" in " ".join(e["text"] for e in report["narrative"]) or report["graph"]
+    with pytest.raises(ValueError, match="no arm"):
+        MissionConfig(robot="ros2")  # the bottles by default: nothing to carry them with

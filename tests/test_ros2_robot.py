@@ -36,19 +36,53 @@ def _cli(*args, seconds: float = 3.0) -> str:
     return out.stdout + out.stderr
 
 
-def _robot_side(domain: int, urdf: str | None = URDF) -> tuple[Node, object, object]:
-    """What a ROS 2 robot publishes: its URDF (latched) and joint states."""
-    node = Node(DdsSettings(domain, loopback=True))
-    if urdf is not None:
-        node.description = node.writer("robot_description", m.String, LATCHED)  # kept, for a late joiner
-        node.description.write(m.String(urdf))
-    joints = node.writer("joint_states", m.JointState, RELIABLE)
-    odom = node.writer("odom", m.Odometry, RELIABLE)
-    return node, joints, odom
+class RobotSide:
+    """What a ROS 2 robot publishes: its URDF (latched), and joint states and odometry at
+    50 Hz from a thread of its own while `speaking` (a robot's broadcasters)."""
+
+    def __init__(self, domain: int, urdf: str | None = URDF, names=ARM, q=(0.0,) * 6):
+        import threading
+
+        self.node = Node(DdsSettings(domain, loopback=True))
+        if urdf is not None:
+            self.description = self.node.writer("robot_description", m.String, LATCHED)  # kept, for a late joiner
+            self.description.write(m.String(urdf))
+        self.joints = self.node.writer("joint_states", m.JointState, RELIABLE)
+        self.odom_writer = self.node.writer("odom", m.Odometry, RELIABLE)
+        self.names, self.q = list(names), list(q)
+        self.odom = m.Odometry(m.Header(m.Time.of(12.5), "odom"), "base_link")
+        self.speaking = threading.Event()
+        self.speaking.set()
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._done.wait(0.02):  # the broadcasters' 50 Hz
+            if self.speaking.is_set():
+                self.joints.write(m.JointState(m.Header(), self.names, list(self.q), [], []))
+                self.odom_writer.write(self.odom)
+
+    def close(self) -> None:
+        self._done.set()
+        self._thread.join(timeout=2)
 
 
-def test_the_dds_tools_see_the_backends_commands_under_ros2s_names_and_types(domain):
-    node, joints, odom = _robot_side(domain)
+@pytest.fixture
+def robot_side(domain):
+    sides: list[RobotSide] = []
+
+    def make(*args, **kwargs) -> RobotSide:
+        sides.append(RobotSide(domain, *args, **kwargs))
+        return sides[-1]
+
+    yield make
+    for side in sides:
+        side.close()
+
+
+def test_the_dds_tools_see_the_backends_commands_under_ros2s_names_and_types(domain, robot_side):
+    robot_side()
     robot = Ros2Robot(Ros2Config(domain_id=domain, loopback=True, arm_joints=ARM, arm_ik="spot"))
     robot.start()
     try:
@@ -91,29 +125,26 @@ def test_the_dds_tools_see_the_backends_commands_under_ros2s_names_and_types(dom
         robot.stop()
 
 
-def test_joint_states_published_by_hand_move_the_servers_view_and_silence_holds(domain):
-    node, joints, odom = _robot_side(domain)
+def test_joint_states_published_by_hand_move_the_servers_view_and_silence_holds(domain, robot_side):
+    q = [0.3, -0.2, 1.1, 0.0, 0.5, -0.4]
+    # Any order, other joints beside.
+    side = robot_side(names=list(reversed(ARM)) + ["a_wheel"], q=list(reversed(q)) + [9.0])
+    side.odom.pose.pose = m.Pose(m.Point(1.0, 2.0, 0.0), m.quaternion_of_yaw(0.7))
     robot = Ros2Robot(Ros2Config(domain_id=domain, loopback=True, arm_joints=ARM, arm_ik="spot", state_timeout=0.4))
     robot.start()
     try:
-        q = [0.3, -0.2, 1.1, 0.0, 0.5, -0.4]
-        names = list(reversed(ARM)) + ["a_wheel"]  # any order, other joints beside
-        odom_msg = m.Odometry(m.Header(m.Time.of(12.5), "odom"), "base_link")
-        odom_msg.pose.pose = m.Pose(m.Point(1.0, 2.0, 0.0), m.quaternion_of_yaw(0.7))
-
-        def publish():
-            joints.write(m.JointState(m.Header(), names, list(reversed(q)) + [9.0], [], []))
-            odom.write(odom_msg)
-
-        assert wait_for(lambda: (publish(), robot.fault() is None)[1], 5), robot.fault()
+        assert wait_for(lambda: robot.fault() is None, 5), robot.fault()
         assert np.allclose(robot.state().arm_q, q) and np.allclose(robot.state().base_pose, [1.0, 2.0, 0.7])
         # The robot falls silent (its participant gone): a fault, so the server holds ...
+        side.speaking.clear()
         assert wait_for(lambda: robot.fault() is not None, 3)
         assert "silent" in robot.fault()
         # ... and it clears when the robot speaks again.
-        assert wait_for(lambda: (publish(), robot.fault() is None)[1], 5)
+        side.speaking.set()
+        assert wait_for(lambda: robot.fault() is None, 5)
+        side.speaking.clear()
         written = time.monotonic()
-        joints.write(m.JointState(m.Header(), list(ARM), [float("nan")] * 6, [], []))  # garbage: kept out
+        side.joints.write(m.JointState(m.Header(), list(ARM), [float("nan")] * 6, [], []))  # garbage: kept out
         assert wait_for(lambda: robot.heard_at("joint_states") > written, 5), "the backend read it"
         assert np.allclose(robot.state().arm_q, q)
     finally:
@@ -121,14 +152,26 @@ def test_joint_states_published_by_hand_move_the_servers_view_and_silence_holds(
 
 
 def test_a_urdf_that_does_not_parse_or_lacks_the_arm_is_a_clear_error_at_start(domain):
-    for urdf, why in (("<robot name='x'><joint", "does not parse"), ("<robot name='x'/>", "has no joint")):
-        node, _, _ = _robot_side(domain, urdf)
-        robot = Ros2Robot(Ros2Config(domain_id=domain, loopback=True, arm_joints=ARM, arm_ik="spot"))
-        with pytest.raises(ValueError, match=why):
-            robot.start()
-        robot.stop()
-        del node
-        domain += 1
+    from sim.ros2_robot import model
+
+    chain = model.ARM_JOINTS
+    for urdf, joints, options, why in (
+        ("<robot name='x'><joint", ARM, {}, "does not parse"),
+        ("<robot name='x'/>", ARM, {}, "has no joint"),
+        (model.urdf(), chain[::-1], {}, "not the arm joints"),  # out of the chain's order
+        (model.urdf(), chain, {"arm_body_frame": "tool0", "arm_tool_frame": "link1"}, "no chain"),
+        (model.urdf(), chain, {"arm_tool_frame": "camera_link"}, "no link 'camera_link'"),
+        (model.urdf().replace(' velocity="3.5"', ""), chain, {}, "no speed limit"),
+    ):
+        side = RobotSide(domain, urdf, names=joints, q=[0.0] * len(joints))
+        robot = Ros2Robot(Ros2Config(domain_id=domain, loopback=True, arm_joints=joints, **options))
+        try:
+            with pytest.raises(ValueError, match=why):
+                robot.start()
+        finally:
+            robot.stop()
+            side.close()
+        domain += 1  # each robot on a domain of its own: no URDF left latched from the last
     with pytest.raises(ValueError, match="six joints"):
         Ros2Config(arm_joints=ARM[:5], arm_ik="spot")
 
@@ -146,9 +189,9 @@ def test_a_base_without_an_arm_takes_no_arm_command(domain, tmp_path):
         Ros2Robot.from_config(Ros2Config(config=str(tmp_path / "bad.toml")))
 
 
-def _start_sim(domain: int, out) -> subprocess.Popen:
+def _start_sim(domain: int, out, *extra: str) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "teleop_server.cli", "sim", "ros2", "--domain-id", str(domain), "--loopback"]
-    return subprocess.Popen([*cmd, "--exit-with-parent", "--received-out", str(out)], stdout=subprocess.DEVNULL)
+    return subprocess.Popen([*cmd, "--exit-with-parent", "--received-out", str(out), *extra], stdout=subprocess.DEVNULL)
 
 
 def test_the_server_drives_teleop_sim_ros2_the_base_moves_and_stops(domain, tmp_path):
@@ -294,3 +337,231 @@ def test_the_headset_page_and_the_foot_pedal_drive_teleop_sim_ros2(domain, tmp_p
     assert moved and source == "pedal", (moved, source)
     assert stopped
     assert max(r[1] for r in received) > 0.3 and received[-1][1] == 0.0, received[-5:]
+
+
+def _arm_options(domain: int) -> dict:
+    """The backend's configuration for `teleop sim ros2`'s arm, as its robot.toml gives it."""
+    import tomllib
+
+    from sim.ros2_robot import model
+
+    options = model.backend_options(domain)
+    parsed = tomllib.loads(model.backend_toml(options))  # the file says the same
+    assert {k: tuple(v) if isinstance(v, list) else v for k, v in parsed.items()} == options
+    return options
+
+
+def test_the_arm_of_another_make_follows_the_controller_through_its_own_ik(domain, tmp_path):
+    """`teleop sim ros2`'s six-joint arm, known to the server only from the URDF on
+    robot_description: a grip and a hand's motion move its tool as much through the
+    robot's own joint trajectory controller, within the arm's own speeds; the ghost's
+    message draws that arm; the trigger opens its gripper; a let-go holds it."""
+    import asyncio
+
+    from helpers import local_config, until
+
+    from ik.config import load
+    from ik.solver import ArmIK
+    from teleop_clients.python_client import TeleopClient, hand
+    from teleop_server.serve import ServerThread
+
+    sim = _start_sim(domain, tmp_path / "received.json")
+    try:
+        cfg = local_config(eye_size=240, robot="ros2", robot_options=_arm_options(domain), camera="test-pattern")
+        head = {"p": [0.0, 1.6, 0.0], "q": [0.0, 0.0, 0.0, 1.0]}
+        with ServerThread(cfg) as srv:
+            rt = srv.runtime
+            arm_config = rt.control.arm.config
+            fk = ArmIK(arm_config)
+
+            def tool() -> np.ndarray:
+                return fk.tool_pose(rt.robot.state().arm_q)[:3, 3]
+
+            async def hold_hand(c, seconds, p, grip, trigger=0.0):
+                end = time.monotonic() + seconds
+                while time.monotonic() < end:
+                    c.send_pose(right=hand(p, grip=grip, trigger=trigger), head=head)
+                    await asyncio.sleep(1 / 60)  # a headset sends at its frame rate: a real peer's pacing
+
+            async def body():
+                c = TeleopClient(srv.url, cfg.token)
+                await c.connect()
+                out: dict = {"frames": await until(lambda: len(c.frames) >= 5, 20)}
+                out["welcome"] = next(e for e in c.events if e.get("type") == "welcome")
+                await until(lambda: rt.robot.fault() is None, 10)
+                p0 = np.array([0.2, 1.2, -0.4])
+                await hold_hand(c, 0.5, p0, grip=0.0)  # released first: a press must be fresh
+                await hold_hand(c, 0.3, p0, grip=1.0)
+                out["engaged"] = rt.control.engaged
+                start = tool()
+                # Forward 15 cm and up 10 cm over 1.5 s (WebXR: forward is -z, up is +y).
+                for k in range(90):
+                    a = min(1.0, k / 80)
+                    await hold_hand(c, 1 / 60, p0 + a * np.array([0.0, 0.10, -0.15]), grip=1.0)
+                await hold_hand(c, 1.5, p0 + np.array([0.0, 0.10, -0.15]), grip=1.0)
+                out["moved"] = tool() - start
+                out["preview"] = rt.arm_preview.message(rt.control, rt.robot.state())
+                out["tool"] = tool()
+                # The trigger to the gripper's opening (closed), then let go: it opens.
+                await hold_hand(c, 0.5, p0 + np.array([0.0, 0.10, -0.15]), grip=1.0, trigger=1.0)
+                await hold_hand(c, 1.5, p0 + np.array([0.0, 0.10, -0.15]), grip=1.0, trigger=0.0)
+                out["opening"] = rt.robot.state().gripper_opening
+                # Let go of the grip and move the hand: the arm holds where it is.
+                held = tool()
+                await hold_hand(c, 1.0, p0, grip=0.0)
+                out["held_drift"] = float(np.linalg.norm(tool() - held))
+                out["sent"] = dict(rt.robot.sent)
+                await c.close()
+                return out
+
+            out = asyncio.run(body())
+    finally:
+        sim.terminate()
+        sim.wait(timeout=10)
+    report = json.loads((tmp_path / "received.json").read_text())
+    assert out["frames"] and out["engaged"], out
+    assert out["welcome"]["arm"]["gripper"]["finger_open_angle"] == -0.8  # this arm's gripper, not the Spot's
+    # The tool moved as the hand did (robot axes: forward is +x, up is +z), within 2 cm.
+    assert np.linalg.norm(out["moved"] - [0.15, 0.0, 0.10]) < 0.02, out["moved"]
+    # The ghost's message is this arm's forward kinematics of its measured joints.
+    assert np.linalg.norm(np.array(out["preview"]["measured"]["p"]) - out["tool"]) < 0.01
+    assert out["opening"] > 0.9, out["opening"]
+    assert out["held_drift"] < 0.01, out["held_drift"]
+    assert out["sent"]["trajectories"] > 50 and out["sent"]["gripper"] > 0 and not report["refused"], out["sent"]
+    # Its joints, measured by the sim at 50 Hz, never faster than this arm's own limits (with
+    # the servo's following), nor outside its ranges.
+    path = np.array(report["arm_path"])
+    t, q = path[:, 0], path[:, 1:]
+    speed = np.abs(np.diff(q, axis=0)) / np.diff(t)[:, None]
+    limit = load(arm=arm_config.arm).max_velocity
+    assert np.all(speed.max(axis=0) <= limit * 1.1), (speed.max(axis=0), limit)
+    assert speed.max() > 0.05, "the arm did move"
+    assert np.all(q >= arm_config.arm.lower()) and np.all(q <= arm_config.arm.upper())
+
+
+def test_trajectories_the_controller_refuses_are_a_fault_that_clears_when_the_arm_follows_again(domain):
+    """A controller whose range is narrower than the URDF's (a mismatch a real robot can
+    have) refuses the trajectory: the arm stays, and the backend says so (the server holds);
+    sent where the arm is, it follows again and the fault clears."""
+    from sim.ros2_robot import model
+    from sim.ros2_robot.node import WheeledBaseSim
+
+    sim = WheeledBaseSim(DdsSettings(domain, loopback=True)).start()
+    assert sim.controller is not None
+    sim.controller.upper[0] = 0.05  # joint1's controller stops at 0.05 rad; the URDF allows 3.05
+    robot = Ros2Robot(Ros2Config(**_arm_options(domain)))
+    robot.start()
+    try:
+        assert wait_for(lambda: robot.fault() is None, 5), robot.fault()
+        q = np.array(model.ARM_STOW)
+        target = q.copy()
+        target[0] = 0.6  # beyond what a following arm lags by
+        robot.command_arm(target)
+        assert wait_for(lambda: robot.fault() is not None, 5)
+        assert "does not follow its trajectories" in robot.fault(), robot.fault()
+        assert "outside the joints' range" in " ".join(sim.controller.refused)
+        assert abs(robot.state().arm_q[0] - q[0]) < 0.01, "the refused trajectory did not move it"
+        robot.command_arm(q)  # where it is (what the server's hold sends)
+        assert wait_for(lambda: robot.fault() is None, 5), robot.fault()
+        inside = q.copy()
+        inside[0] = 0.04
+        robot.command_arm(inside)  # a trajectory it takes: it moves there
+        assert wait_for(lambda: abs(robot.state().arm_q[0] - 0.04) < 0.005, 5), robot.state().arm_q
+        assert robot.fault() is None
+    finally:
+        robot.stop()
+        sim.stop()
+
+
+def test_the_headset_page_drives_the_arm_of_another_make_and_draws_its_ghost(domain, tmp_path):
+    """The real page (headless Chromium, IWER's emulated headset): the grip engages the
+    ROS 2 sim's arm, the page's ghost takes that arm's gripper from the server and leads
+    a controller step, and the arm's tool follows it through DDS."""
+    from helpers import grip_until_engaged, local_config, relaxed_control
+
+    from ik.solver import ArmIK
+    from teleop_clients.browser_operator import BrowserOperator
+    from teleop_server.serve import ServerThread
+
+    hand0 = [0.2, 1.2, -0.4]
+    sim = _start_sim(domain, tmp_path / "received.json")
+    try:
+        cfg = local_config(
+            eye_size=240,
+            robot="ros2",
+            robot_options=_arm_options(domain),
+            camera="test-pattern",
+            control=relaxed_control(heartbeat_timeout=1.5),  # the emulated headset shares the two cores
+            state_dir=tmp_path,
+        )
+        with ServerThread(cfg) as srv, BrowserOperator(log_path=tmp_path / "browser.log") as b:
+            rt = srv.runtime
+            fk = ArmIK(rt.control.arm.config)
+
+            def tool() -> np.ndarray:
+                return fk.tool_pose(rt.robot.state().arm_q)[:3, 3]
+
+            b.open(url=f"{srv.url}/?token={cfg.token}")
+            b.wait_video(frames=5, timeout_ms=60000)
+            assert wait_for(lambda: rt.robot.fault() is None, 20), rt.robot.fault()
+            caps = b.eval(expr="teleop.capabilities")["value"]
+            assert caps == {"arm": True, "gripper": True, "doors": False}, caps
+            b.enter_vr()
+            b.controller(hand="right", position=hand0, quaternion=[0, 0, 0, 1])
+            b.sleep(ms=500)
+            grip_until_engaged(b, srv)
+            shape = b.eval(expr="teleop.ghost.shape")["value"]
+            start = tool()
+            b.controller(hand="right", position=[hand0[0], hand0[1] + 0.1, hand0[2]])  # up 10 cm
+            on = wait_for(lambda: b.eval(expr="teleop.ghost.on")["value"], 5, period=0.2)
+            followed = wait_for(lambda: np.linalg.norm(tool() - start - [0.0, 0.0, 0.1]) < 0.02, 15)
+            moved = tool() - start
+    finally:
+        sim.terminate()
+        sim.wait(timeout=10)
+    assert shape is not None and shape["finger_open_angle"] == -0.8, shape  # this arm's, not the Spot's
+    assert on, "the ghost is drawn while the arm is engaged"
+    assert followed, moved
+
+
+def test_teleop_sim_ros2s_camera_topic_is_the_servers_stereo_camera(domain, tmp_path):
+    """`teleop sim ros2 --lab --camera-fps`: its stereo fisheye pair rendered in the lab and
+    published as a camera driver does (side-by-side JPEG on stereo/image/compressed); the
+    server's ROS 2 camera backend shows it to a client: the lab, not a blank picture."""
+    import asyncio
+
+    from helpers import local_config, until
+
+    from teleop_clients.python_client import TeleopClient
+    from teleop_server.serve import ServerThread
+
+    sim = _start_sim(domain, tmp_path / "received.json", "--lab", "--no-arm", "--camera-fps", "4", "--eye-size", "240")
+    try:
+        cfg = local_config(
+            eye_size=240,
+            robot="ros2",
+            robot_options={"domain_id": domain, "loopback": True},
+            camera="ros2",  # --camera ros2:stereo/image/compressed
+            camera_options={"source": "stereo/image/compressed", "domain_id": domain, "loopback": True, "fps": 4.0},
+        )
+        with ServerThread(cfg) as srv:
+            rt = srv.runtime
+
+            async def body():
+                c = TeleopClient(srv.url, cfg.token)
+                await c.connect(timeout=60)
+                got = await until(lambda: len(c.frames) >= 3, 60)
+                await c.close()
+                return got, None
+
+            got, _ = asyncio.run(body())
+            fault = rt.camera.fault()
+            latest = rt.camera.latest()
+    finally:
+        sim.terminate()
+        sim.wait(timeout=10)
+    assert got and fault is None, fault
+    image = latest.image
+    assert image.shape == (240, 480, 3)
+    left, right = image[:, :240], image[:, 240:]
+    assert left.std() > 10 and right.std() > 10, "each eye shows the lab"

@@ -215,3 +215,31 @@ def test_frontiers_and_paths_on_a_grid():
     w.cells[w.index(np.full(20, 4.0), np.linspace(8.0, 9.0, 20))] = OCCUPIED  # closed
     assert plan_path(w, (0.0, 0.0), (8.0, 8.0)) is None
     assert (w.cells == UNKNOWN).any()
+
+
+@pytest.mark.parametrize(
+    "capabilities, requests",
+    [
+        ({"arm": True, "gripper": True, "doors": True}, {"bottle_1", "person_1"}),
+        ({"arm": False, "gripper": False, "doors": False}, {"person_1"}),
+    ],
+)
+def test_a_robot_is_offered_only_the_jobs_it_can_do(capabilities, requests):
+    """A chemical container asks for the operator to carry it with the arm: a base without
+    one asks only for the person; a robot without doors gets no job to open one."""
+    from sgraph_link import affordances
+    from sgraph_link.graph import SituationalGraph
+
+    sg = SituationalGraph()
+    place = sg.add_place(1.0, 1.0)
+    for obj, label, extra in (
+        ("bottle_1", "bottle", {}),
+        ("person_1", "person", {}),
+        ("door_1", "door", {"open": False}),
+    ):
+        sg.add_object(obj, label, (1.5, 1.5, 0.0), extra, seen_from=place)
+    rules = affordances.for_robot(affordances.load(), capabilities)
+    afforded = affordances.evaluate(sg, place, rules)
+    asked = {a.target for a in afforded if a.behavior == "requestTeleop"}
+    assert asked == requests
+    assert any(a.behavior == "openDoor" for a in afforded) == capabilities["doors"]

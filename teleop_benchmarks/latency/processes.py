@@ -117,9 +117,8 @@ class Server:
         if network is not None:  # relay-only: the robot through the impaired link, pages straight to TURN
             cmd += ["--relay-only", "--turn", network.robot_turn, "--page-turn", network.turn.url]
             env["TELEOP_TURN_SECRET"] = network.turn.secret
-        if self.ros2 is not None:  # the wheeled base over DDS on this machine, the test pattern as camera
-            cmd += ["--robot", "ros2", "--camera", "test-pattern", "--robot-option", f"domain_id={self.ros2.domain_id}"]
-            cmd += ["--robot-option", "loopback=1"]
+        if self.ros2 is not None:  # the wheeled base and its arm over DDS on this machine, the test pattern as camera
+            cmd += ["--robot", "ros2", "--camera", "test-pattern", "--robot-option", f"config={self.ros2.config_path}"]
         if self.spot_api is not None:
             cmd += ["--robot", "spot", "--camera", "test-pattern", "--robot-option", "hostname=127.0.0.1"]
             cmd += ["--robot-option", f"port={self.spot_api.port}", "--robot-option", f"ca={self.spot_api.ca}"]

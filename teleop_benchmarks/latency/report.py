@@ -86,16 +86,18 @@ def _arm_table(results: list[dict]) -> list[str]:
     if over_dds:
         lines += [
             "",
-            "The base over DDS (p50 / p95 / p99 ms): a pedal frame -> its base command -> the first cmd_vel "
-            "`teleop sim ros2` got after it",
+            "Over DDS (p50 / p95 / p99 ms): a pedal frame -> its base command -> the first cmd_vel "
+            "`teleop sim ros2` got after it; a controller sample's arm command -> the first trajectory its "
+            "controller took after it",
             "",
-            "| run | pedal -> base command | base command -> robot received |",
-            "| --- | --- | --- |",
+            "| run | pedal -> base command | base command -> robot received | arm command -> robot received |",
+            "| --- | --- | --- | --- |",
         ]
         for r in over_dds:
+            c = r["control_ms"]
             lines.append(
                 f"| {r['name']} | {_fmt(r['pedal_to_base_command_ms'])} | "
-                f"{_fmt(r['control_ms']['base_commanded_to_robot_received'])} |"
+                f"{_fmt(c['base_commanded_to_robot_received'])} | {_fmt(c['arm_commanded_to_robot_received'])} |"
             )
     return lines
 

@@ -74,6 +74,7 @@ def run_one(spec: RunSpec, out_dir: Path, progress_bar=None) -> dict:
         raw["spot_api_arm_received"] = robot_timing.get("arm_received", [])
     if spec.robot == "ros2":  # the base's commands as the robot got them, on this machine's clock
         raw["ros2_cmd_vel"] = robot_timing.get("cmd_vel", [])
+        raw["ros2_trajectories"] = robot_timing.get("trajectory_received", [])
     result = analyse(spec, raw, client, client["steps"], sent, cpu, wall)
     if network is not None:
         result["network"] = network_figures(raw, network, link_summary, t_start, wall)
@@ -183,6 +184,9 @@ def flatten(results: list[dict]) -> dict:
             received = r["control_ms"]["base_commanded_to_robot_received"]
             for k in ("p50", "p95", "p99"):
                 flat[f"{n}.base_commanded_to_robot_received_ms_{k}"] = received[k]
+            arm = r["control_ms"]["arm_commanded_to_robot_received"]
+            for k in ("p50", "p95", "p99"):
+                flat[f"{n}.arm_commanded_to_robot_received_ms_{k}"] = arm[k]
         flat[f"{n}.pedal_to_base_ms_p50"] = r["pedal_to_base_command_ms"]["p50"]
         flat[f"{n}.delivered_fps"] = r["delivered_fps"]
         if "record_bytes_per_min" in r:

@@ -479,6 +479,7 @@ window.teleop = {
     const info = link.videoInfo;
     return {
       on: ghostOn, opacity: ghostOpacityNow, pose: ghost, text: hud.state.ghost, server: lastArmPose,
+      shape: armShape,  // the robot's gripper as the server described it
       world: armShape ? ghostView.worldPoints() : null,
       markers_px: ghost && info && info.mount && armShape
         ? armShape.markers.map((m) => ghostPixels(ghost, info.mount, info, m)) : null,
