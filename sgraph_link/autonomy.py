@@ -74,6 +74,9 @@ class Autonomy:
         self.failed: dict[str, tuple[int, float]] = {}  # target -> (failures, robot time of the last)
         self.last_good_place: str | None = None
         self.selected_job: str | None = None  # level 2: the operator's choice of target
+        # In a fleet: the job the station gave this robot, and the targets other robots hold.
+        self.fleet_job: str | None = None
+        self.fleet_leave: set[str] = set()
         self.selected_behavior: tuple[str, str] | None = None  # level 3: (target, behavior) at the current place
         self.idle_reason = "not started"
         self.distance = 0.0
@@ -166,7 +169,10 @@ class Autonomy:
             return
         job = None
         if s.level == 1:
-            job = planning.select_job(self.graph, here, self.mode, exclude=self._set_aside(now))
+            exclude = self._set_aside(now) | self.fleet_leave
+            if self.fleet_job is not None and self.fleet_job not in exclude:
+                job = self._job_for(here, self.fleet_job)
+            job = job or planning.select_job(self.graph, here, self.mode, exclude=exclude)
         elif s.level == 2 and self.selected_job:
             job = self._job_for(here, self.selected_job)
             self.selected_job = None

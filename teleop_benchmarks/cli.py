@@ -37,6 +37,11 @@ BENCHMARKS = {
         "with the receiver's transport-wide feedback and without",
         "teleop_benchmarks.bandwidth_drop",
     ),
+    "fleet": (
+        "the control station: allocation time against robots x places, a robot's change -> the station "
+        "p50/p95/p99, the station's CPU and memory with 20 robots, bytes a minute per robot",
+        "teleop_benchmarks.fleet",
+    ),
     "latency": (
         "glass-to-glass and its stages, control, motion-to-photon, pedal, data channel; "
         "Python and browser clients, beside plain aiortc",

@@ -110,6 +110,12 @@ class ServerConfig:
     explore_mode: str = "fast"  # fast (wide frontiers first) or thorough
     long_loss_after: float = 10.0  # s of lost operator link before the autonomy brings the robot back
     timeline: Path | None = None  # the mission timeline file (JSON lines), appended
+    # A control station to join (Zenoh: tcp/HOST:PORT on loopback, tls/HOST:PORT with station_ca),
+    # as robot_name; its password comes from TELEOP_STATION_PASSWORD.
+    station: str | None = None
+    robot_name: str = "robot"
+    station_ca: Path | None = None
+    station_password: str | None = None
     record: Path | None = None  # record each run into a folder of its own here (MCAP, manifest)
     record_key: Path | None = None  # a key file: the manifest's seal HMAC-signed with it (keep a copy off the robot)
     foxglove_port: int | None = None  # with record: also the live Foxglove WebSocket server on loopback

@@ -21,6 +21,7 @@ from teleop_server.config import ServerConfig
 from teleop_server.console import ConsoleHub
 from teleop_server.control_loop import ControlLoop
 from teleop_server.estop import EStopLatch, ResetRefused
+from teleop_server.fleet_host import make_fleet_link
 from teleop_server.operators import ControlArbiter
 from teleop_server.peer_session import PeerSession
 from teleop_webrtc.patches import PATCHES
@@ -138,6 +139,8 @@ class TeleopRuntime:
                 explore_mode=config.explore_mode,
             )
 
+        self.fleet = make_fleet_link(self)  # the control station's link, with --station
+
     # -- lifecycle -------------------------------------------------------------------
     def start(self) -> None:
         # Physics, camera, control and the network share one interpreter: a short GIL
@@ -153,6 +156,8 @@ class TeleopRuntime:
             self.record.start()
         if self.authority is not None:
             self.authority.start()
+        if self.fleet is not None:
+            self.fleet.start()
         self.started = time.time()
         self.console.start()
         if self.audio is not None:
@@ -251,6 +256,8 @@ class TeleopRuntime:
                 await asyncio.wait_for(s.close(), SESSION_CLOSE_TIMEOUT)
             except Exception:
                 log.exception("closing session %s failed; stopping the rest", s.name)
+        if self.fleet is not None:
+            attempt("the station's link", self.fleet.stop)
         if self.authority is not None:
             attempt("the autonomy", self.authority.stop)
         attempt("the control loop", self.control.stop)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 from pathlib import Path
 
 
@@ -169,6 +170,7 @@ def config_from_args(args):
     except ice.IceConfigError as e:
         raise SystemExit(f"teleop serve: {e}") from None
     cfg.timeline = args.timeline or (args.state_dir / "timeline.jsonl" if args.autonomy != "none" else None)
+    cfg.station_password = os.environ.get("TELEOP_STATION_PASSWORD") or None
     return cfg
 
 

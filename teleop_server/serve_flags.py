@@ -18,6 +18,16 @@ from teleop_server.config import (
 )
 
 FLAGS = (
+    Flag(
+        "--station",
+        "station",
+        "join a control station (its Zenoh endpoint: tcp/127.0.0.1:PORT, or tls/HOST:PORT with --station-ca); "
+        "the password from TELEOP_STATION_PASSWORD",
+        metavar="ENDPOINT",
+        type=str,
+    ),
+    Flag("--robot-name", "robot_name", "this robot's name in the fleet (its credential's name at the station)"),
+    Flag("--station-ca", "station_ca", "the CA that signed the station's certificate", metavar="PEM", type=Path),
     Flag("--port", "port", "the port to listen on"),
     Flag("--token", "token", "operator token (default: a fresh random one, printed)"),
     Flag("--robot", "robot", "robot backend", choices=tuple(registry.names(registry.ROBOT))),

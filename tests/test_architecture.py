@@ -28,6 +28,7 @@ PACKAGES = (
     "teleop_recording",
     "teleop_netlab",
     "teleop_ros2",
+    "teleop_fleet",
     "teleop_dds",
 )
 LINT_IMPORTS = Path(sys.executable).with_name("lint-imports")

@@ -9,6 +9,7 @@ import time
 from helpers import local_config, until
 
 from teleop_clients.python_client import TeleopClient
+from teleop_server.peer_session import CONTROL_BURST, CONTROL_RATE
 from teleop_server.serve import ServerThread
 
 STORMS = 20
@@ -60,6 +61,10 @@ async def one_storm(srv) -> dict:
         # the session is closed first (what the storm used to do).
         await until(lambda: control_refusals(session) >= on_control or session.closed.is_set(), 90)
         drained = time.monotonic() - t0
+        # The storm spent its sender's control budget (the session's rate limit): a
+        # message right after it may be refused as over the rate, as any sender's would.
+        # Once the budget is back (its burst at its rate), control answers at once.
+        await asyncio.sleep(CONTROL_BURST / CONTROL_RATE)
         c.send_control({"type": "ping", "id": 7})
         pong = await until(lambda: c.events_of("pong"), 10)
         return {
