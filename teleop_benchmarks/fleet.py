@@ -6,7 +6,8 @@
 - `teleop station` in its own process with simulated robots publishing at the real rates
   (a state every 0.5 s, its 50 jobs with every fifth, a new place every 2 s, an object now and then):
   a robot's change -> the station's state p50/p95/p99, the station's CPU and memory,
-  bytes a minute per robot.
+  bytes a minute per robot; on loopback, and over UDP through the test network's good-4G
+  profile.
 """
 
 from __future__ import annotations
@@ -135,7 +136,17 @@ def _wait_up(hport: int, timeout: float = 30.0) -> None:
     raise RuntimeError("teleop station did not come up")
 
 
-def station_under_load(robots: int, seconds: float) -> dict:
+def station_under_load(robots: int, seconds: float, network: str | None = None) -> dict:
+    """`network`: the robots' links over UDP through the test network's profile of that name."""
+    import contextlib
+
+    from teleop_netlab.impaired_link import ImpairedLink
+
+    with contextlib.ExitStack() as stack:
+        return _station_run(robots, seconds, network, stack, ImpairedLink)
+
+
+def _station_run(robots: int, seconds: float, network, stack, impaired) -> dict:
     import httpx
     from tqdm import tqdm
 
@@ -144,13 +155,17 @@ def station_under_load(robots: int, seconds: float) -> dict:
 
     zport, hport = free_port(), free_port()
     env = dict(os.environ, TELEOP_STATION_TOKEN=TOKEN)
-    cmd = [sys.executable, "-m", "teleop_server.cli", "station", "--listen", f"tcp/127.0.0.1:{zport}"]
+    proto = "udp" if network else "tcp"
+    cmd = [sys.executable, "-m", "teleop_server.cli", "station", "--listen", f"{proto}/127.0.0.1:{zport}"]
     proc = subprocess.Popen([*cmd, "--http-port", str(hport), "--exit-with-parent"], env=env, stdout=subprocess.DEVNULL)
     sims = [SimulatedRobot(f"r{i}", i) for i in range(robots)]
     links = []
     try:
         _wait_up(hport)  # the station's router and API up before the robots dial it
-        links = [FleetLink(s, FleetSettings(f"tcp/127.0.0.1:{zport}", s.name)) for s in sims]
+        dial = zport
+        if network:
+            dial = stack.enter_context(impaired(("127.0.0.1", zport), network)).port
+        links = [FleetLink(s, FleetSettings(f"{proto}/127.0.0.1:{dial}", s.name)) for s in sims]
         for link in links:
             link.start()
         cpu0, t0, rss = _cpu_seconds(proc.pid), time.monotonic(), []
@@ -176,12 +191,13 @@ def station_under_load(robots: int, seconds: float) -> dict:
         proc.terminate()
         proc.wait(timeout=20)
     lag = {p: (float("nan") if v is None else v) for p, v in stats["lag_ms"].items()}
+    name = f"station_{robots}_robots" + (f"_{network}" if network else "")
     return {
-        f"station_{robots}_robots.change_to_station_ms": lag,
-        f"station_{robots}_robots.cpu_percent": 100.0 * cpu / wall,
-        f"station_{robots}_robots.rss_mb_max": float(np.max(rss)) if rss else float("nan"),
-        f"station_{robots}_robots.bytes_per_minute_per_robot": float(np.mean(sent)) * 60.0 / wall,
-        f"station_{robots}_robots.changes_applied": float(stats["applied"]),
+        f"{name}.change_to_station_ms": lag,
+        f"{name}.cpu_percent": 100.0 * cpu / wall,
+        f"{name}.rss_mb_max": float(np.max(rss)) if rss else float("nan"),
+        f"{name}.bytes_per_minute_per_robot": float(np.mean(sent)) * 60.0 / wall,
+        f"{name}.changes_applied": float(stats["applied"]),
     }
 
 
@@ -189,6 +205,7 @@ def run(quick: bool = False, out_dir: Path | None = None) -> dict:
     nested = allocation_times(places_list=(500, 5000) if quick else (500, 2000, 5000), repeats=3 if quick else 5)
     for robots in (5,) if quick else (2, 20):
         nested |= station_under_load(robots, 10.0 if quick else 40.0)
+    nested |= station_under_load(2, 10.0 if quick else 40.0, network="good-4g")
     flat: dict = {}
     for key, v in nested.items():
         if isinstance(v, dict):

@@ -177,6 +177,7 @@ class FleetState:
         slots, offers, local = self.offers(now)
         self.allocation = allocate(slots, offers, keep=self.allocation)
         held_by = {job: robot for robot, job in self.allocation.items()}
+        fleet = self.roster(now)
         commands = {}
         for slot in slots:
             mine = self.allocation.get(slot.name)
@@ -185,8 +186,22 @@ class FleetState:
                 "type": "allocation",
                 "job": local.get((slot.name, mine)) if mine else None,
                 "leave": sorted(others),
+                "fleet": fleet,  # for its operators' pages: the robots they may switch to
             }
         return commands
+
+    def roster(self, now: float) -> list[dict]:
+        """Every robot an operator's page may switch to: name, address, who commands it."""
+        return [
+            {
+                "name": name,
+                "url": rec.state.get("url"),
+                "level": rec.state.get("level"),
+                "commander": rec.state.get("commander"),
+                "lost": rec.lost(now),
+            }
+            for name, rec in sorted(self.robots.items())
+        ]
 
     def document(self, now: float) -> dict:
         """The fleet for a console: robots on the one map, the merged graph, the requests."""

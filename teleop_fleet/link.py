@@ -74,6 +74,7 @@ class FleetLink:
         self._keep: list[Any] = []  # declared entities, kept alive
         self.commands: list[dict] = []
         self.connected = False
+        self.peers: list[dict] = []  # the fleet's other robots, as the station last said
         self.bytes_sent = 0  # payloads put (changes and states), for the bench's bytes a minute
         self._states = 0
         self._job_targets: list[str] | None = None
@@ -113,10 +114,12 @@ class FleetLink:
         return True
 
     def _run(self) -> None:
+        """Every period: the log grows whether or not the station is there (it is sent
+        when it is); a station not there yet is tried again every 2 s."""
+        next_try = -float("inf")
         while not self._stop.is_set():
-            if self._session is None and not self._open():
-                self._stop.wait(2.0)
-                continue
+            if self._session is None and self.clock.monotonic() >= next_try and not self._open():
+                next_try = self.clock.monotonic() + 2.0
             try:
                 self.tick()
             except Exception:
@@ -173,4 +176,6 @@ class FleetLink:
             rate_log.warning("cmd", "fleet: a command that is not one: %s", e)
             return
         self.commands.append(command)
+        if "fleet" in command:
+            self.peers = [dict(r) for r in command["fleet"] if r.get("name") != self.name]
         self.host.fleet_command(command)

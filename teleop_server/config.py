@@ -116,6 +116,9 @@ class ServerConfig:
     robot_name: str = "robot"
     station_ca: Path | None = None
     station_password: str | None = None
+    # Where pages reach this server (https://HOST:PORT), told to the fleet so an operator's
+    # page can switch to this robot; None: not offered to other robots' operators.
+    public_url: str | None = None
     record: Path | None = None  # record each run into a folder of its own here (MCAP, manifest)
     record_key: Path | None = None  # a key file: the manifest's seal HMAC-signed with it (keep a copy off the robot)
     foxglove_port: int | None = None  # with record: also the live Foxglove WebSocket server on loopback

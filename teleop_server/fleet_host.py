@@ -23,7 +23,13 @@ class FleetAdapter:
         rt = self.rt
         s = rt.robot.state()
         caps = [name for name, yes in rt.control.capabilities.snapshot().items() if yes]
-        out: dict = {"pose": [float(v) for v in s.base_pose], "capabilities": caps, "battery": None, "jobs": []}
+        out: dict = {
+            "pose": [float(v) for v in s.base_pose],
+            "capabilities": caps,
+            "battery": None,
+            "jobs": [],
+            "url": rt.config.public_url,
+        }
         if rt.authority is not None:
             a = rt.authority.handover.state
             out |= {"level": a.level, "commander": a.commander, "link": a.link}

@@ -493,6 +493,7 @@ class TeleopRuntime:
             "faults": self.faults,
             "recording": None if self.record is None else self.record.recorder.status(),
             "capabilities": c.capabilities.snapshot(),  # the page offers only what the robot can do
+            "fleet": [] if self.fleet is None else self.fleet.peers,  # robots the page may switch to
             "arm_engaged": c.engaged,
             "grip_again": c.arm.needs_release,
             "gripper_follows": c.arm.gripper_follows,

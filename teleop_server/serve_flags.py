@@ -26,6 +26,13 @@ FLAGS = (
         metavar="ENDPOINT",
         type=str,
     ),
+    Flag(
+        "--public-url",
+        "public_url",
+        "where pages reach this server (https://HOST:PORT): a fleet's operators may switch to this robot",
+        metavar="URL",
+        type=str,
+    ),
     Flag("--robot-name", "robot_name", "this robot's name in the fleet (its credential's name at the station)"),
     Flag("--station-ca", "station_ca", "the CA that signed the station's certificate", metavar="PEM", type=Path),
     Flag("--port", "port", "the port to listen on"),

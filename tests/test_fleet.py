@@ -115,8 +115,8 @@ class Robot:
         self.commands.append(command)
 
 
-def _link(robot: Robot, port: int, password=None, period=0.1) -> FleetLink:
-    link = FleetLink(robot, FleetSettings(f"tcp/127.0.0.1:{port}", robot.name, password, period=period))
+def _link(robot: Robot, port: int, password=None, period=0.1, proto="tcp") -> FleetLink:
+    link = FleetLink(robot, FleetSettings(f"{proto}/127.0.0.1:{port}", robot.name, password, period=period))
     link.start()
     return link
 
@@ -266,3 +266,45 @@ def test_over_tls_a_robot_talks_to_its_station_and_no_other(tmp_path):
         station.stop()
     with pytest.raises(ValueError, match="loopback only"):
         Station("tcp/0.0.0.0:7447")  # without TLS, never beyond this machine
+
+
+def test_over_the_good_4g_profile_every_change_arrives_once_in_order():
+    """The robot's link to the station over UDP through the test network's good-4G
+    profile (30 ms each way, jitter, 0.5 % loss): a change the link loses is asked for
+    again from the robot's log; each arrives once, in order, and late by the link."""
+    from teleop_netlab.impaired_link import ImpairedLink
+
+    port = free_port()
+    station = Station(f"udp/127.0.0.1:{port}").start()
+    with ImpairedLink(("127.0.0.1", port), "good-4g", seed=3) as net:
+        spot = Robot("spot")
+        link = _link(spot, net.port, proto="udp")
+        try:
+            for i in range(200):
+                spot.add_place(i, i * 0.1, 0.0)
+                if i % 20 == 0:  # the graph grows as the robot explores, not all at once
+                    assert wait_for(lambda n=i: link.log.last >= n + 1, 5)
+            assert wait_for(lambda: len(_applied(station, "spot")) == 200, 30), len(_applied(station, "spot"))
+            assert _applied(station, "spot") == list(range(1, 201))
+            lag = station.stats()["lag_ms"]
+            assert lag["p50"] >= 25.0, ("the link's delay is in the path", lag)
+            assert net.up.packets > 0 and net.down.packets > 0
+        finally:
+            link.stop()
+    station.stop()
+
+
+def test_the_fleet_bench_measures_a_station_in_its_own_process():
+    """`teleop bench fleet`'s parts, short: the figures come from a real station process
+    and real links (every change the robots made applied there), and the allocation runs."""
+    import math
+
+    from teleop_benchmarks import fleet
+
+    times = fleet.allocation_times(robots_list=(2, 20), places_list=(500,), repeats=1)
+    assert set(times) == {"allocate_2x500_ms", "allocate_all_2x500_ms", "allocate_20x500_ms", "allocate_all_20x500_ms"}
+    run = fleet.station_under_load(3, 4.0)
+    # Three robots, a place every 2 s each (and an object with the first): all of it applied.
+    assert run["station_3_robots.changes_applied"] >= 3 * 3, run
+    assert math.isfinite(run["station_3_robots.change_to_station_ms"]["p50"])
+    assert run["station_3_robots.bytes_per_minute_per_robot"] > 0

@@ -9,6 +9,7 @@ import { RADIUS as DOME_RADIUS, makeDome } from './domes.js';
 import { Hud, leaseAction } from './hud.js';
 import { ButtonEdges, DesktopController, PoseSender, readXRFrame } from './input.js';
 import { Link } from './link.js';
+import { renderFleet, switchTarget } from './fleet_switch.js';
 import { AudioBench, PushToTalk, RobotAudio } from './audio.js';
 import { GhostOverlay, GhostView, ghostPixels } from './ghost.js';
 import { GhostPredictor, ghostOpacity, ghostText, loadGhostOn, norm, saveGhostOn, sub } from './ghost_model.js';
@@ -157,12 +158,21 @@ setInterval(() => {
 window.addEventListener('keydown', (e) => { if (e.key.toLowerCase() === 'v' && !e.repeat) { talkBlocked = false; pushToTalk(true); } });
 window.addEventListener('keyup', (e) => { if (e.key.toLowerCase() === 'v' && !talkLatched) pushToTalk(false); });
 
+// --- another robot of the fleet ---------------------------------------------------
+function switchRobot(name) {
+  const target = switchTarget(lastTelemetry && lastTelemetry.fleet, name, location.href);
+  link.close();  // this robot holds: its operator gone
+  setTimeout(() => { location.href = target; }, 0);  // once the caller has its answer
+  return target;
+}
+
 // --- messages from the server ----------------------------------------------------
 let lastTelemetry = null;
 link.addEventListener('message', (e) => {
   const m = e.detail;
   if (m.type === 'telemetry') {
     lastTelemetry = m;
+    renderFleet(document.getElementById('fleet-robots'), m.fleet, switchRobot);
     const a = m.authority;
     hud.update({
       mode: a ? `${a.commander}${a.commander === 'autonomy' ? ` L${a.level}` : ''}${a.estopped ? ' (E-STOP)' : ''}`
@@ -472,6 +482,8 @@ window.teleop = {
   get inXR() { return !!xrSession; },
   get telemetry() { return lastTelemetry; },
   get capabilities() { return lastTelemetry ? lastTelemetry.capabilities : null; },
+  get fleet() { return lastTelemetry ? lastTelemetry.fleet : null; },
+  switchRobot,
   get comfort() { return { ...comfort }; },
   // The ghost now: its body-frame pose, how visible, what the HUD says, each eye's copy in
   // the scene and where the marker lands in the video's pixels; recent frames and steps.
