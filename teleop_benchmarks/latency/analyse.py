@@ -96,14 +96,15 @@ def _control_figures(spec: RunSpec, raw: dict) -> dict:
             if k < len(got) and got[k] - used < 1.0:
                 delays.append((got[k] - used) * 1e3)
         out["base_commanded_to_robot_received"] = _ms(delays)
-        # The arm over DDS: each controller sample's arm command -> the first trajectory
-        # the robot's controller took after it (sent on change, at most 100 Hz).
-        taken = np.array(sorted(r[0] for r in raw.get("ros2_trajectories", [])))  # wall, as "control"
+        # The arm over DDS: each trajectory the robot's controller took -> the newest
+        # controller sample commanded before it (a trajectory goes only when the target
+        # changes, at most 100 Hz: an arm at rest sends none, and is not counted).
+        commanded = np.array(sorted(c for _, _, c in raw["control"]))  # wall, as the sim's
         arm = []
-        for _, _, commanded in raw["control"]:
-            k = int(np.searchsorted(taken, commanded))
-            if k < len(taken) and taken[k] - commanded < 0.5:
-                arm.append((taken[k] - commanded) * 1e3)
+        for taken, _ in raw.get("ros2_trajectories", []):
+            k = int(np.searchsorted(commanded, taken)) - 1
+            if k >= 0 and taken - commanded[k] < 0.5:
+                arm.append((taken - commanded[k]) * 1e3)
         out["arm_commanded_to_robot_received"] = _ms(arm)
     return out
 

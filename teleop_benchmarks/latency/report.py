@@ -87,8 +87,8 @@ def _arm_table(results: list[dict]) -> list[str]:
         lines += [
             "",
             "Over DDS (p50 / p95 / p99 ms): a pedal frame -> its base command -> the first cmd_vel "
-            "`teleop sim ros2` got after it; a controller sample's arm command -> the first trajectory its "
-            "controller took after it",
+            "`teleop sim ros2` got after it; each trajectory its arm's controller took <- the newest "
+            "controller sample commanded before it",
             "",
             "| run | pedal -> base command | base command -> robot received | arm command -> robot received |",
             "| --- | --- | --- | --- |",
