@@ -508,8 +508,7 @@ def test_the_headset_page_drives_the_arm_of_another_make_and_draws_its_ghost(dom
             assert caps == {"arm": True, "gripper": True, "doors": False}, caps
             b.enter_vr()
             b.controller(hand="right", position=hand0, quaternion=[0, 0, 0, 1])
-            b.sleep(ms=500)
-            grip_until_engaged(b, srv)
+            grip_until_engaged(b, srv)  # presses again until the server engages the arm
             shape = b.eval(expr="teleop.ghost.shape")["value"]
             start = tool()
             b.controller(hand="right", position=[hand0[0], hand0[1] + 0.1, hand0[2]])  # up 10 cm

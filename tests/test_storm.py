@@ -9,7 +9,6 @@ import time
 from helpers import local_config, until
 
 from teleop_clients.python_client import TeleopClient
-from teleop_server.peer_session import CONTROL_BURST, CONTROL_RATE
 from teleop_server.serve import ServerThread
 
 STORMS = 20
@@ -61,17 +60,20 @@ async def one_storm(srv) -> dict:
         # the session is closed first (what the storm used to do).
         await until(lambda: control_refusals(session) >= on_control or session.closed.is_set(), 90)
         drained = time.monotonic() - t0
-        # The storm spent its sender's control budget (the session's rate limit): a
-        # message right after it may be refused as over the rate, as any sender's would.
-        # Once the budget is back (its burst at its rate), control answers at once.
-        await asyncio.sleep(CONTROL_BURST / CONTROL_RATE)
-        c.send_control({"type": "ping", "id": 7})
-        pong = await until(lambda: c.events_of("pong"), 10)
+        refused = control_refusals(session)
+        # The storm spent its sender's control budget (the session's rate limit): a ping
+        # right after it may be refused as over the rate, as any sender's would; the
+        # client asks again, as a client whose ping went unanswered does.
+        pong = False
+        for _ in range(10):
+            c.send_control({"type": "ping", "id": 7})
+            if pong := await until(lambda: c.events_of("pong"), 1.0):
+                break
         return {
             "held": held,
             "open": not session.closed.is_set() and c.session_id in rt.sessions,
             "in_control": rt.arbiter.holder == c.session_id,
-            "refused": control_refusals(session),
+            "refused": refused,
             "on_control": on_control,
             "pong": pong,
             "seconds": drained,
