@@ -20,6 +20,10 @@ from sgraph_link.grid import Grid, frontiers, near_mask, reachable
 from teleop_hardware.robot import PerceptionEvent
 
 NEW_PLACE_DISTANCE = 2.0
+#: How far an object's status has gone (new, asked about, answered): a report from
+#: another robot only ever takes it further.
+STATUS_RANK = {"new": 0, "requested": 1, "handled": 2, "declined": 2}
+REPORTED_REACH = 3.0  # m from this robot's nearest place to an object another robot found
 
 
 @dataclass
@@ -145,6 +149,35 @@ class GraphRecorder:
         cells = self.map.cells[r0 : r0 + h, c0 : c0 + w].copy()
         x0, y0 = self.map.x0 + c0 * self.map.resolution, self.map.y0 + r0 * self.map.resolution
         return Grid(x0, y0, self.map.resolution, cells)
+
+    def add_reported(self, reported: list[dict]) -> list[str]:
+        """Objects another robot found ({id, label, x, y, z, status, by}), in this robot's
+        frame: one not yet seen here hangs from the nearest place within `REPORTED_REACH`
+        (none: it waits for a report once this robot's graph reaches it, as its map does,
+        so that the approach is planned on what this robot knows), and a status another
+        robot took further (a person declined, a bottle handled) is taken here too, so this
+        robot does not ask again. The rules are applied again where anything changed;
+        returns the objects added."""
+        sg, added, places = self.graph, [], set()
+        for o in reported:
+            oid, status = str(o["id"]), o.get("status") or "new"
+            if oid in sg.g:
+                node = sg.node(oid)
+                if node["kind"] == OBJECT and STATUS_RANK.get(status, 0) > STATUS_RANK.get(node.get("status"), 0):
+                    node["status"] = status
+                    places.update(node["seen_from"][:1])
+                continue
+            place, dist = sg.nearest_place(float(o["x"]), float(o["y"]))
+            if place is None or dist > REPORTED_REACH:
+                continue
+            position = (float(o["x"]), float(o["y"]), float(o.get("z", 0.0)))
+            sg.add_object(oid, str(o["label"]), position, {"reported_by": list(o.get("by", ()))}, seen_from=place)
+            sg.node(oid)["status"] = status
+            added.append(oid)
+            places.add(place)
+        for p in places:
+            affordances.apply(sg, p, self.rules)
+        return added
 
     def objects(self, label: str | None = None) -> list[str]:
         return [o for o in self.graph.nodes(OBJECT) if label is None or self.graph.node(o)["label"] == label]

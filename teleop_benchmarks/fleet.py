@@ -136,17 +136,32 @@ def _wait_up(hport: int, timeout: float = 30.0) -> None:
     raise RuntimeError("teleop station did not come up")
 
 
-def station_under_load(robots: int, seconds: float, network: str | None = None) -> dict:
-    """`network`: the robots' links over UDP through the test network's profile of that name."""
+def station_under_load(robots: int, seconds: float, network: str | None = None, relay: bool = False) -> dict:
+    """`network`: the robots' links over UDP through the test network's profile of that name;
+    `relay`: the robots join a region's router (`teleop station --relay-to`), which joins
+    the station's (federation, one hop more)."""
     import contextlib
 
     from teleop_netlab.impaired_link import ImpairedLink
 
     with contextlib.ExitStack() as stack:
-        return _station_run(robots, seconds, network, stack, ImpairedLink)
+        return _station_run(robots, seconds, network, stack, ImpairedLink, relay)
 
 
-def _station_run(robots: int, seconds: float, network, stack, impaired) -> dict:
+def _start_relay(zport: int, stack) -> tuple[int, subprocess.Popen]:
+    from teleop_server.serve import free_port
+
+    rport = free_port()
+    cmd = [sys.executable, "-m", "teleop_server.cli", "station", "--relay-to", f"tcp/127.0.0.1:{zport}"]
+    proc = subprocess.Popen(
+        [*cmd, "--listen", f"tcp/127.0.0.1:{rport}", "--exit-with-parent"], stdout=subprocess.PIPE, text=True
+    )
+    stack.callback(lambda: (proc.terminate(), proc.wait(timeout=20)))
+    proc.stdout.readline()  # it says so once its router listens
+    return rport, proc
+
+
+def _station_run(robots: int, seconds: float, network, stack, impaired, relay: bool = False) -> dict:
     import httpx
     from tqdm import tqdm
 
@@ -162,16 +177,24 @@ def _station_run(robots: int, seconds: float, network, stack, impaired) -> dict:
     links = []
     try:
         _wait_up(hport)  # the station's router and API up before the robots dial it
-        dial = zport
+        dial, relay_proc = zport, None
         if network:
             dial = stack.enter_context(impaired(("127.0.0.1", zport), network)).port
+        elif relay:
+            dial, relay_proc = _start_relay(zport, stack)
         links = [FleetLink(s, FleetSettings(f"{proto}/127.0.0.1:{dial}", s.name)) for s in sims]
         for link in links:
             link.start()
         cpu0, t0, rss = _cpu_seconds(proc.pid), time.monotonic(), []
+        relay_cpu0 = _cpu_seconds(relay_proc.pid) if relay_proc else 0.0
         bytes0 = [link.bytes_sent for link in links]
         k = 0
-        with tqdm(total=seconds, desc=f"station with {robots} robots", unit="s", mininterval=1.0) as bar:
+        with tqdm(
+            total=seconds,
+            desc=f"station with {robots} robots" + (" through a relay" if relay else ""),
+            unit="s",
+            mininterval=1.0,
+        ) as bar:
             while time.monotonic() - t0 < seconds:
                 for s in sims:
                     s.grow(k)
@@ -181,6 +204,7 @@ def _station_run(robots: int, seconds: float, network, stack, impaired) -> dict:
                 bar.update(2.0)
         wall = time.monotonic() - t0
         cpu = _cpu_seconds(proc.pid) - cpu0
+        relay_cpu = _cpu_seconds(relay_proc.pid) - relay_cpu0 if relay_proc else None
         sent = [link.bytes_sent - b for link, b in zip(links, bytes0)]
         stats = httpx.get(
             f"http://127.0.0.1:{hport}/api/fleet/stats", headers={"Authorization": f"Bearer {TOKEN}"}
@@ -191,8 +215,9 @@ def _station_run(robots: int, seconds: float, network, stack, impaired) -> dict:
         proc.terminate()
         proc.wait(timeout=20)
     lag = {p: (float("nan") if v is None else v) for p, v in stats["lag_ms"].items()}
-    name = f"station_{robots}_robots" + (f"_{network}" if network else "")
-    return {
+    name = f"station_{robots}_robots" + (f"_{network}" if network else "") + ("_through_a_relay" if relay else "")
+    out = {} if relay_cpu is None else {f"{name}.relay_cpu_percent": 100.0 * relay_cpu / wall}
+    return out | {
         f"{name}.change_to_station_ms": lag,
         f"{name}.cpu_percent": 100.0 * cpu / wall,
         f"{name}.rss_mb_max": float(np.max(rss)) if rss else float("nan"),
@@ -206,6 +231,7 @@ def run(quick: bool = False, out_dir: Path | None = None) -> dict:
     for robots in (5,) if quick else (2, 20):
         nested |= station_under_load(robots, 10.0 if quick else 40.0)
     nested |= station_under_load(2, 10.0 if quick else 40.0, network="good-4g")
+    nested |= station_under_load(5 if quick else 20, 10.0 if quick else 40.0, relay=True)
     flat: dict = {}
     for key, v in nested.items():
         if isinstance(v, dict):

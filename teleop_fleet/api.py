@@ -1,5 +1,6 @@
-"""The station's HTTP side for the fleet console: the fleet's document, and a job given
-to a robot by hand (confirmed, never to a robot an operator holds)."""
+"""The station's HTTP side for the fleet console: the fleet's document, a job given to a
+robot by hand (confirmed, never to a robot an operator holds), a request declined and a
+level set (done by the robot, by its own console's rules)."""
 
 from __future__ import annotations
 
@@ -21,6 +22,24 @@ class Allocation(BaseModel):
     robot: str
     job: str
     confirm: bool = False
+
+
+class Answer(BaseModel):
+    """A console's answer to a robot's request (declined from here)."""
+
+    robot: str
+    request: str
+    answer: str = "decline"
+    by: str = "console"
+
+
+class Level(BaseModel):
+    """A console's choice of a robot's level of autonomy, confirmed."""
+
+    robot: str
+    level: int
+    confirm: bool = False
+    by: str = "console"
 
 
 def make_app(station, token: str) -> FastAPI:
@@ -55,6 +74,27 @@ def make_app(station, token: str) -> FastAPI:
         except ValueError as e:
             raise HTTPException(409, str(e)) from None
         return {"robot": body.robot, "job": body.job}
+
+    def ask(robot: str, message: dict) -> dict:
+        try:
+            answer = station.ask(robot, message)
+        except ValueError as e:
+            raise HTTPException(409, str(e)) from None
+        if not answer.get("ok"):
+            raise HTTPException(409, f"{robot}: {answer.get('reason')}")
+        return {"robot": robot} | answer
+
+    @app.post("/api/fleet/answer")
+    def answer(body: Answer, authorization: str | None = Header(default=None)) -> dict:
+        check(authorization)
+        return ask(body.robot, {"type": "answer", "request": body.request, "answer": body.answer, "by": body.by})
+
+    @app.post("/api/fleet/level")
+    def level(body: Level, authorization: str | None = Header(default=None)) -> dict:
+        check(authorization)
+        if not body.confirm:
+            raise HTTPException(409, f"{body.robot} to level {body.level} needs confirm=true")
+        return ask(body.robot, {"type": "level", "level": body.level, "by": body.by})
 
     app.mount("/", StaticFiles(directory=PUBLIC), name="public")
     return app

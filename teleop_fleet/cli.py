@@ -4,7 +4,6 @@ or the process that started it gone)."""
 from __future__ import annotations
 
 import os
-import secrets
 import signal
 import threading
 from pathlib import Path
@@ -20,11 +19,9 @@ def _pose(text: str) -> tuple[str, tuple[float, float, float]]:
 
 
 def run(args) -> int:
-    import uvicorn
-
     from teleop_core.parent_watch import watch_parent
-    from teleop_fleet.api import make_app
     from teleop_fleet.station import Station
+    from teleop_fleet.station_http import StationServer
     from teleop_fleet.zenoh_config import TlsFiles
 
     if args.make_certificates:
@@ -33,31 +30,47 @@ def run(args) -> int:
         files = make_station_certificates(Path(args.make_certificates), tuple(args.host or ("localhost",)))
         print(f"teleop station: the CA for the robots in {files.ca}; the station's in {files.certificate}, {files.key}")
         return 0
+    if args.relay_to:
+        return _relay(args)
     offsets = dict(_pose(p) for p in args.robot_pose or ())
     tls = TlsFiles(Path(args.ca), Path(args.tls_cert), Path(args.tls_key)) if args.tls_cert else None
-    station = Station(args.listen, Path(args.credentials) if args.credentials else None, tls, offsets).start()
-    token = os.environ.get("TELEOP_STATION_TOKEN") or secrets.token_urlsafe(16)
-    server = uvicorn.Server(
-        uvicorn.Config(make_app(station, token), host="127.0.0.1", port=args.http_port, log_level="warning")
-    )
-    thread = threading.Thread(target=server.run, name="station-http", daemon=True)
-    thread.start()
+    listen = args.listen or ["tcp/127.0.0.1:7447"]
+    station = Station(listen, Path(args.credentials) if args.credentials else None, tls, offsets)
     stopping = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stopping.set())
     if args.exit_with_parent:
         watch_parent(stopping.set)
-    shown = "" if os.environ.get("TELEOP_STATION_TOKEN") else f" (token {token})"
-    print(
-        f"teleop station: robots join at {args.listen}; the fleet at http://127.0.0.1:{args.http_port}/api/fleet{shown}",
-        flush=True,
-    )
+    given = os.environ.get("TELEOP_STATION_TOKEN")
+    with StationServer(station, args.http_port, given) as srv:
+        shown = "" if given else f" (token {srv.token})"
+        print(
+            f"teleop station: robots join at {', '.join(listen)}; the fleet at {srv.url}/api/fleet{shown}", flush=True
+        )
+        stopping.wait()
+    return 0
+
+
+def _relay(args) -> int:
+    """A region's router between its robots and the station (federation): no state of its own."""
+    import zenoh
+
+    from teleop_core.parent_watch import watch_parent
+    from teleop_fleet.zenoh_config import TlsFiles, relay_config, zenoh_config
+
+    listen = args.listen or ["tcp/127.0.0.1:7448"]
+    tls = TlsFiles(Path(args.ca), Path(args.tls_cert), Path(args.tls_key)) if args.tls_cert else None
+    stopping = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stopping.set())
+    if args.exit_with_parent:
+        watch_parent(stopping.set)
+    session = zenoh.open(zenoh_config(relay_config(listen, args.relay_to, tls)))
+    print(f"teleop station: a relay for robots at {', '.join(listen)}, joined to {args.relay_to}", flush=True)
     try:
         stopping.wait()
     finally:
-        server.should_exit = True
-        thread.join(timeout=5)
-        station.stop()
+        session.close()
     return 0
 
 
@@ -67,7 +80,11 @@ def add_parser(sub) -> None:
         help="the control station: a Zenoh router the robots join (teleop serve --station), their merged "
         "S-graph, the job allocation across robots and the fleet's state for the console",
     )
-    p.add_argument("--listen", default="tcp/127.0.0.1:7447", help="Zenoh endpoint (tls/0.0.0.0:PORT with --tls-cert)")
+    p.add_argument(
+        "--listen",
+        action="append",
+        help="Zenoh endpoint, repeatable (default tcp/127.0.0.1:7447; tls/0.0.0.0:PORT with --tls-cert)",
+    )
     p.add_argument(
         "--credentials",
         default=None,
@@ -91,5 +108,12 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--host", action="append", help="with --make-certificates: the station's host name (repeatable)")
     p.add_argument("--http-port", type=int, default=8470, help="the fleet's API on this machine (the console's)")
+    p.add_argument(
+        "--relay-to",
+        default=None,
+        metavar="ENDPOINT",
+        help="run a region's router instead: robots join it at --listen, and it joins the station at ENDPOINT "
+        "(Zenoh federation; the station's state stays at the station)",
+    )
     p.add_argument("--exit-with-parent", action="store_true", help="stop when the process that started this one ends")
     p.set_defaults(func=run)

@@ -4,7 +4,10 @@ the allocation. Pure logic: the Zenoh side (`station.py`) feeds it, with the tim
 
 Each robot's changes come numbered (`wire.Receiver`): applied once and in order, a gap
 waits for the robot's log. A robot's places keep its name (`spot/p12`); an object is
-one node whoever saw it (the lab's ids), `seen_by` each robot that did.
+one node whoever saw it (the lab's ids), `seen_by` each robot that did, its status the
+furthest any robot took it (a person one robot's operator declined is not asked about
+again by another). What one robot found, the others are told (`shared`), so a robot with
+an arm is asked about the bottle a robot without one saw.
 """
 
 from __future__ import annotations
@@ -21,6 +24,13 @@ from teleop_fleet.wire import Receiver
 LOST_AFTER = 3.0
 #: Frontiers this close (m, map frame) are one job whoever offers them.
 SAME_FRONTIER = 1.0
+#: How far an object's status has gone: a robot that has not acted on it does not undo
+#: another's answer.
+STATUS_RANK = {"new": 0, "requested": 1, "handled": 2, "declined": 2}
+
+
+def _rank(status) -> int:
+    return STATUS_RANK.get(status, 0) if status is not None else -1
 
 
 def _same_frontier(cells: dict, x: float, y: float) -> str:
@@ -46,6 +56,7 @@ class RobotRecord:
     heard_at: float = -math.inf
     alive: bool = False  # its Zenoh session is there (its liveliness token)
     offset: tuple = (0.0, 0.0, 0.0)  # its odometry frame in the map frame: x, y, yaw
+    objects: dict = field(default_factory=dict)  # object id -> the status the robot last gave
 
     def lost(self, now: float) -> bool:
         return not self.alive or now - self.heard_at > LOST_AFTER
@@ -54,6 +65,11 @@ class RobotRecord:
         ox, oy, yaw = self.offset
         c, s = math.cos(yaw), math.sin(yaw)
         return ox + c * x - s * y, oy + s * x + c * y
+
+    def from_map(self, x: float, y: float) -> tuple[float, float]:
+        ox, oy, yaw = self.offset
+        c, s = math.cos(yaw), math.sin(yaw)
+        return c * (x - ox) + s * (y - oy), -s * (x - ox) + c * (y - oy)
 
 
 class FleetState:
@@ -116,7 +132,11 @@ class FleetState:
             node["x"], node["y"] = rec.to_map(float(node.get("x", 0.0)), float(node.get("y", 0.0)))
             if node.get("kind") == "object":  # one node whoever saw it
                 old = dict(self.graph.nodes[nid]) if nid in self.graph else {}
+                rec.objects[nid] = node.get("status")
                 node["seen_by"] = set(old.get("seen_by", set())) | {rec.name}
+                node["found_by"] = old.get("found_by", rec.name)
+                if _rank(old.get("status")) > _rank(node.get("status")):
+                    node["status"] = old["status"]
                 self.graph.add_node(nid, **(old | node))
             else:
                 self.graph.add_node(f"{rec.name}/{nid}", **(node | {"robot": rec.name}))
@@ -187,8 +207,33 @@ class FleetState:
                 "job": local.get((slot.name, mine)) if mine else None,
                 "leave": sorted(others),
                 "fleet": fleet,  # for its operators' pages: the robots they may switch to
+                "shared": self.shared(slot.name),
             }
         return commands
+
+    def shared(self, name: str) -> list[dict]:
+        """The objects others found that this robot lacks, or whose status has gone further
+        than it knows (in its own frame)."""
+        rec = self.robots[name]
+        out = []
+        for nid, d in self.graph.nodes(data=True):
+            if d.get("kind") != "object" or not d.get("seen_by", set()) - {name}:
+                continue
+            if nid in rec.objects and _rank(rec.objects[nid]) >= _rank(d.get("status")):
+                continue
+            x, y = rec.from_map(float(d["x"]), float(d["y"]))
+            out.append(
+                {
+                    "id": nid,
+                    "label": d.get("label", ""),
+                    "x": round(x, 3),
+                    "y": round(y, 3),
+                    "z": float(d.get("z", 0.0)),
+                    "status": d.get("status"),
+                    "by": sorted(d.get("seen_by", set()) - {name}),
+                }
+            )
+        return out
 
     def roster(self, now: float) -> list[dict]:
         """Every robot an operator's page may switch to: name, address, who commands it."""

@@ -44,7 +44,12 @@ class FleetHost(Protocol):
         ...
 
     def fleet_command(self, command: dict) -> None:
-        """An allocation ({job, leave}) or a level from the station."""
+        """An allocation from the station: {job, leave, fleet, shared}."""
+        ...
+
+    def fleet_ask(self, ask: dict) -> dict:
+        """A console's act through the station (a request declined, a level set), done
+        by the robot's own rules: {"ok": bool, "reason": str}."""
         ...
 
 
@@ -105,6 +110,7 @@ class FleetLink:
             session.liveliness().declare_token(wire.key(self.name, "alive")),
             session.declare_queryable(wire.key(self.name, "log"), self._on_log_query),
             session.declare_subscriber(wire.key(self.name, "cmd"), self._on_command),
+            session.declare_queryable(wire.key(self.name, "ask"), self._on_ask),
         ]
         self._changes = session.declare_publisher(wire.key(self.name, "changes"))
         self._state = session.declare_publisher(wire.key(self.name, "state"))
@@ -179,3 +185,18 @@ class FleetLink:
         if "fleet" in command:
             self.peers = [dict(r) for r in command["fleet"] if r.get("name") != self.name]
         self.host.fleet_command(command)
+
+    def _on_ask(self, query) -> None:
+        """The station asks the robot to act for a console; the robot's answer goes back."""
+        try:
+            ask = wire.decode(query.payload.to_bytes() if query.payload is not None else b"")
+            answer = self.host.fleet_ask(ask)
+        except ValueError as e:
+            answer = {"ok": False, "reason": f"not an ask: {e}"}
+        except Exception as e:  # the robot's refusal is an answer; a failure is one too
+            rate_log.exception("ask", "fleet: an ask failed")
+            answer = {"ok": False, "reason": f"{type(e).__name__}: {e}"}
+        try:
+            query.reply(query.key_expr, wire.encode(answer))
+        except Exception as e:
+            rate_log.warning("ask-reply", "fleet: the answer to an ask did not go: %s", e)

@@ -31,7 +31,7 @@ class Station:
 
     def __init__(
         self,
-        listen: str,
+        listen: str | list[str],
         credentials: Path | None = None,
         tls: TlsFiles | None = None,
         offsets: dict[str, tuple] | None = None,
@@ -188,3 +188,16 @@ class Station:
         with self.lock:
             self.fleet.pin(robot, job, self.clock.monotonic())
         self.allocate()
+
+    def ask(self, robot: str, ask: dict) -> dict:
+        """A console's act, done by the robot (its own rules): its answer, or why none came."""
+        with self.lock:
+            rec = self.fleet.robots.get(robot)
+            lost = rec is None or rec.lost(self.clock.monotonic())
+        if lost:
+            raise ValueError(f"no robot {robot!r} in reach of the station")
+        replies = self._session.get(wire.key(robot, "ask"), payload=wire.encode(ask), timeout=QUERY_TIMEOUT)
+        for reply in replies:
+            if reply.ok is not None:
+                return wire.decode(reply.ok.payload.to_bytes())
+        raise ValueError(f"{robot} did not answer")

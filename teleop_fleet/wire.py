@@ -5,7 +5,9 @@ Keys (all under `teleop/fleet/<robot>/`): `changes` (each S-graph change, reques
 authority change, numbered from 1 by the robot), `state` (its pose, level, commander,
 link and battery, newest wins), `log` (a queryable: the changes since a number, for
 whoever missed them), `alive` (a liveliness token: the station knows at once that the
-robot's session is gone) and `cmd` (from the station: allocations, levels). A robot's
+robot's session is gone), `cmd` (from the station: allocations, what other robots
+found) and `ask` (a queryable: a console's act through the station, a request declined
+or a level set, answered by the robot's own rules). A robot's
 credential may use its own keys only (the station's access control).
 """
 

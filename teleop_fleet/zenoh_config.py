@@ -43,13 +43,15 @@ def _common(mode: str) -> dict:
     return {"mode": mode, "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}}
 
 
-def station_config(listen: str, credentials: Path | None = None, tls: TlsFiles | None = None) -> dict:
-    """The router. `credentials`: a file of `robot:password` lines (the station's, 0600);
-    each robot may then put, get and declare on `teleop/fleet/<its name>/**` only.
-    Without TLS the station listens on loopback only."""
-    if tls is None and not listen.startswith(("tcp/127.", "tcp/localhost", "udp/127.")):
-        raise ValueError("without TLS the station listens on loopback only (tcp/127.0.0.1:PORT): give --tls-cert")
-    config = _common("router") | {"listen": {"endpoints": [listen]}}
+def station_config(listen: str | list[str], credentials: Path | None = None, tls: TlsFiles | None = None) -> dict:
+    """The router, on one endpoint or several (tcp and udp, say). `credentials`: a file of
+    `robot:password` lines (the station's, 0600); each robot may then put, get and declare
+    on `teleop/fleet/<its name>/**` only. Without TLS the station listens on loopback only."""
+    endpoints = [listen] if isinstance(listen, str) else list(listen)
+    for e in endpoints:
+        if tls is None and not e.startswith(("tcp/127.", "tcp/localhost", "udp/127.")):
+            raise ValueError(f"without TLS the station listens on loopback only (tcp/127.0.0.1:PORT), not {e}")
+    config = _common("router") | {"listen": {"endpoints": endpoints}}
     transport: dict = {}
     if tls is not None:
         if tls.certificate is None or tls.key is None:
@@ -82,6 +84,15 @@ def station_config(listen: str, credentials: Path | None = None, tls: TlsFiles |
         }
     if transport:
         config["transport"] = transport
+    return config
+
+
+def relay_config(listen: str | list[str], station: str, tls: TlsFiles | None = None) -> dict:
+    """A region's router: robots join it as they would the station, and it joins the
+    station's router, which then carries each key across only where someone subscribed
+    (the station's subscriptions reach the robots through it; its queries too)."""
+    config = station_config(listen, None, tls)
+    config["connect"] = {"endpoints": [station]}
     return config
 
 

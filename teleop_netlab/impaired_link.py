@@ -71,13 +71,15 @@ class _Shaper:
 
 
 class ImpairedLink:
-    """Listens on 127.0.0.1 and forwards to `target` through the profile's impairment.
+    """Listens on 127.0.0.1 (or `listen`: the host side of a test's network namespace) and
+    forwards to `target` through the profile's impairment.
 
     `up` is from the peer that sends to this relay (the robot) towards the target, `down`
     the way back. Runs on its own thread and event loop."""
 
-    def __init__(self, target: tuple[str, int], link: LinkProfile | str = "lan", seed: int = 1):
+    def __init__(self, target: tuple[str, int], link: LinkProfile | str = "lan", seed: int = 1, listen="127.0.0.1"):
         self.target = target
+        self.listen = listen
         self.link = profile(link) if isinstance(link, str) else link
         self._rng = random.Random(seed)
         self.up = DirectionCounters()
@@ -142,7 +144,7 @@ class ImpairedLink:
         self._loop = loop
         asyncio.set_event_loop(loop)
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        sock.bind(("127.0.0.1", 0))
+        sock.bind((self.listen, 0))
         self.port = sock.getsockname()[1]
         self._listen, _ = loop.run_until_complete(loop.create_datagram_endpoint(lambda: _FromPeer(self), sock=sock))
         self._ready.set()

@@ -31,6 +31,16 @@ def _cmd_mission(args) -> int:
         record=args.record,
         console=args.console,
     )
+    if args.robots:
+        from teleop_rehearsals import fleet_mission
+
+        report = fleet_mission.run(cfg, tuple(args.robots.split(",")))
+        for name, r in report["robots"].items():
+            print(f"{name}: {r['distance_driven_m']:.1f} m driven, {r['places']} places, {r['requests']} requests")
+        found = {k: v["found_by"] for k, v in report["hazards_found"].items()}
+        print(f"\nbottles in the box: {report['bottles_in_box']}; hazards found by: {found}")
+        print(f"reports: {Path(args.out) / 'report.json'}, map.png; per robot in {Path(args.out)}/<robot>/")
+        return 0 if not report.get("error") else 1
     report = mission.run(cfg)
     print(
         f"\nbottles in the box: {report['bottles_in_box']}; hazards found: {sorted(report['hazards_found'])}; "
@@ -77,6 +87,14 @@ def add_mission_parser(sub) -> None:
         "the Spot API, the server on the Spot backend; ros2: a wheeled base of another make without an arm "
         "(teleop sim ros2 in the lab) over DDS, exploring and asking only what it can act on "
         "(scripted operator only)",
+    )
+    mis.add_argument(
+        "--robots",
+        default=None,
+        metavar="SPOT,ros2",
+        help="a fleet: sim,ros2 or spot,ros2: the Spot (as --robot says) and the base of another make without "
+        "an arm, each in its own copy of the lab, joined to one control station (teleop station in this "
+        "process); the bottles either finds are carried by the Spot; a report per robot and for the mission",
     )
     mis.add_argument("--out", default="results/mission", help="report folder")
     mis.add_argument("--record", action="store_true", help="also record the run (MCAP, manifest) in OUT/record")

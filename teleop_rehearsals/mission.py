@@ -311,7 +311,7 @@ def _server_config(cfg: MissionConfig, work: Path, timeline: Path, out: Path):
 
 def _run_scripted(cfg: MissionConfig) -> dict:
     from teleop_clients.browser_operator import BrowserOperator
-    from teleop_rehearsals.scripted_operator import Feet, ScriptedOperator, bottle_in_box
+    from teleop_rehearsals.scripted_operator import Feet, bottle_in_box
     from teleop_server.runtime import TeleopRuntime
     from teleop_server.serve import ServerThread
 
@@ -319,7 +319,6 @@ def _run_scripted(cfg: MissionConfig) -> dict:
     work = Path(tempfile.mkdtemp(prefix="teleop-mission-"))
     mlog = MissionLog()
     feet = Feet(work / "pedal")
-    spot = cfg.robot == "spot"
     scfg = _server_config(cfg, work, timeline, out)
     result = {}
     with _robot_and_lab(cfg, work) as (robot, lab):
@@ -329,32 +328,7 @@ def _run_scripted(cfg: MissionConfig) -> dict:
             h = runtime.authority.handover
             auto = runtime.authority.autonomy
             with BrowserOperator(log_path=out / "browser.log") as b, _supervisor(cfg, srv, out) as shoot:
-                # Small and at 30 Hz, for the CPU the emulated headset renders with; tall
-                # enough that the page's HUD and its buttons (Power on among them) fit.
-                b.open(
-                    url=f"{srv.url}/?token={srv.config.token}&name=officer",
-                    xr=True,
-                    width=640,
-                    height=440,
-                    display_hz=DISPLAY_HZ,
-                )
-                b.wait_video(frames=5, timeout_ms=90000)
-                if spot:
-                    _power_on(b, runtime, h, mlog)
-                b.enter_vr(timeout_ms=90000)
-                op = ScriptedOperator(
-                    b,
-                    runtime,
-                    feet,
-                    lab=lab,
-                    say=mlog.say,
-                    power_on=(lambda: _power_on_again(srv, runtime)) if spot else None,
-                    deadline=t0 + cfg.time_limit,
-                )
-                if spot:
-                    # In command, then released to the autonomy at level 1.
-                    op.press_until("A", lambda: h.commander == "operator", "command")
-                    op.press_until("B", lambda: h.commander == "autonomy", "the autonomy at level 1")
+                op = _into_the_headset(cfg, b, srv, runtime, lab, feet, mlog, t0)
                 mlog.say("operator in the headset; the autonomy explores at level 1")
                 try:
                     _mission(cfg, op, h, auto, lab, mlog, t0, feet, b, shoot)
@@ -374,6 +348,37 @@ def _run_scripted(cfg: MissionConfig) -> dict:
     report.update(result)
     write_report(report, auto, mlog.trail, out)
     return report
+
+
+def _into_the_headset(cfg, b, srv, runtime, lab, feet, mlog, t0):
+    """The page in the emulated headset, the robot powered on and released to the autonomy
+    at level 1 first where it is a Spot behind its API: the scripted operator in it."""
+    from teleop_rehearsals.scripted_operator import ScriptedOperator
+
+    spot, h = cfg.robot == "spot", runtime.authority.handover
+    # Small and at 30 Hz, for the CPU the emulated headset renders with; tall enough that
+    # the page's HUD and its buttons (Power on among them) fit.
+    b.open(
+        url=f"{srv.url}/?token={srv.config.token}&name=officer", xr=True, width=640, height=440, display_hz=DISPLAY_HZ
+    )
+    b.wait_video(frames=5, timeout_ms=90000)
+    if spot:
+        _power_on(b, runtime, h, mlog)
+    b.enter_vr(timeout_ms=90000)
+    op = ScriptedOperator(
+        b,
+        runtime,
+        feet,
+        lab=lab,
+        say=mlog.say,
+        power_on=(lambda: _power_on_again(srv, runtime)) if spot else None,
+        deadline=t0 + cfg.time_limit,
+    )
+    if spot:
+        # In command, then released to the autonomy at level 1.
+        op.press_until("A", lambda: h.commander == "operator", "command")
+        op.press_until("B", lambda: h.commander == "autonomy", "the autonomy at level 1")
+    return op
 
 
 @contextlib.contextmanager
@@ -430,10 +435,14 @@ def _power_on_again(srv, runtime) -> None:
         raise RuntimeError(f"powering the Spot on again failed: {r.status_code} {r.text}")
 
 
-def _mission(cfg, op, h, auto, robot, mlog, t0, feet, b, shoot=lambda name: None) -> None:
+def _mission(cfg, op, h, auto, robot, mlog, t0, feet, b, shoot=lambda name: None, fleet=None) -> None:
+    """The operator's part until the end; `fleet`: the other robots' requests answered at the
+    fleet console between the headset's (its `tick`), and whether they are done too (`over`)."""
     done: set = set()
     teleop_first = cfg.bottles[-1] if len(cfg.bottles) > 1 else None
     while time.time() - t0 < cfg.time_limit:
+        if fleet is not None:
+            fleet.tick()
         s = h.state
         hud = op.hud()
         req = hud.get("request")
@@ -476,7 +485,7 @@ def _mission(cfg, op, h, auto, robot, mlog, t0, feet, b, shoot=lambda name: None
             op.press_until("A", lambda: h.commander == "operator", "command")
             op.press_until("B", lambda: h.commander == "autonomy" and h.state.level == 1, "level 1")
             continue
-        if set(cfg.bottles) <= done and _over(cfg, s, auto):
+        if set(cfg.bottles) <= done and _over(cfg, s, auto) and (fleet is None or fleet.over()):
             return
         time.sleep(0.4)
     raise TimeoutError("the mission ran out of time")

@@ -89,6 +89,8 @@ class FleetAdapter:
                 node = {"kind": n["kind"], "x": round(x, 3), "y": round(y, 3)}
                 if "label" in n:
                     node |= {"label": n["label"], "status": n.get("status")}
+                if n["kind"] == "object":
+                    node["z"] = round(float(n["position"][2]), 3) if len(n.get("position", ())) > 2 else 0.0
                 out[nid] = node
             return out
 
@@ -98,6 +100,36 @@ class FleetAdapter:
             with auto.lock:
                 auto.fleet_job = command.get("job")
                 auto.fleet_leave = set(command.get("leave") or ())
+                added = auto.recorder.add_reported(list(command.get("shared") or ()))
+            for oid in added:
+                auto.timeline.add("object_reported", node=oid, by=auto.graph.node(oid)["extra"].get("reported_by"))
+
+    def fleet_ask(self, ask: dict) -> dict:
+        """A fleet console's act, by the rules of this robot's own console: a request
+        declined (accepting is the headset's, which then commands), or the autonomy's level
+        set; never from a robot an operator holds, nor past an open request."""
+        a = self.rt.authority
+        if a is None:
+            return {"ok": False, "reason": "this server runs without autonomy"}
+        h, by = a.handover, f"station {str(ask.get('by') or 'console')[:40]}"
+        kind = ask.get("type")
+        if kind == "answer":
+            if ask.get("answer") != "decline":
+                return {"ok": False, "reason": "from the station a request is declined; it is accepted in a headset"}
+            t = h.event("decline", by, id=str(ask.get("request")))
+        elif kind == "level":
+            level, s = ask.get("level"), h.state
+            if level not in (1, 2, 3):
+                return {"ok": False, "reason": "level: 1, 2 or 3"}
+            if s.commander == "operator":
+                return {"ok": False, "reason": "an operator commands this robot from the headset: only they release it"}
+            if s.pending is not None:
+                return {"ok": False, "reason": f"request {s.pending.id} is open: answer it first"}
+            t = h.event("start_autonomy", by, level=level)
+        else:
+            return {"ok": False, "reason": f"unknown ask {kind!r}"}
+        s = h.state
+        return {"ok": t.accepted, "reason": t.reason, "commander": s.commander, "level": s.level}
 
 
 def make_fleet_link(runtime: Any):

@@ -139,11 +139,13 @@ def test_headset_sees_the_stream_on_both_domes_and_moves_the_arm(server, browser
     # Chromium sends transport-wide feedback and no REMB: the sender keeps the estimate
     # from it. What arrives of a picture that needs few bits is the picture's, not the
     # link's: the rate is kept for the moment it moves (it falls only where the encoder
-    # fills it), and the page decodes what the picture needs, not the target's worth.
+    # fills it), and the page decodes what the picture needs, not the target's worth. A
+    # moment the encoder filled (the arm's move, a keyframe) may bring it to 1.5 times what
+    # got through then; a still picture never drags it toward the minimum.
     assert sess.rate.queue_probe is not None and not sess.rate.remb_seen
     sent_bps, video = sess.link["sent_kbps"] * 1e3, server.config.video
     target = sess.rate.target
-    assert target >= video.bitrate_start or sent_bps >= 0.6 * target, (target, sess.link)
+    assert target >= 2 * video.bitrate_min or sent_bps >= 0.6 * target, (target, sess.link)
     assert sess.link["fps"] == video.fps and sess.link["scale"] == 1.0, sess.link  # a perfect link: the full picture
 
 

@@ -82,6 +82,55 @@ def test_the_station_applies_each_change_once_and_in_order():
     assert [e["seq"] for e in r.offer({"seq": 2})] == [2, 3] and not r.gap
 
 
+def _node(seq: int, nid: str, **node) -> dict:
+    return {"epoch": "e1", "seq": seq, "kind": "node", "node": {"id": nid, **node}}
+
+
+def test_what_one_robot_finds_the_others_are_told_and_an_answer_is_not_undone():
+    """The base (no arm) saw a bottle and had a person declined; the Spot, on its own map
+    (its odometry 10 m east of the lab's frame), has seen neither: it is told of both in its
+    own frame, its graph asks about the bottle (it has the arm) and not the person. A Spot
+    that then sees the person itself, new, does not undo the base's answer."""
+    from sgraph_link import affordances
+    from sgraph_link.recording import GraphRecorder
+    from teleop_fleet.fleet_state import FleetState
+
+    fleet = FleetState(offsets={"spot": (10.0, 0.0, 0.0)})
+    fleet.on_state("spot", {"capabilities": ["arm", "gripper"], "jobs": []}, 0.0)
+    fleet.on_state("base", {"capabilities": [], "jobs": []}, 0.0)
+    fleet.on_change("base", _node(1, "bottle_1", kind="object", x=12.0, y=1.0, z=0.8, label="bottle", status="new"))
+    fleet.on_change(
+        "base", _node(2, "person_1", kind="object", x=13.0, y=2.0, z=0.0, label="person", status="declined")
+    )
+    told = {o["id"]: o for o in fleet.shared("spot")}
+    assert set(told) == {"bottle_1", "person_1"} and fleet.shared("base") == []
+    assert (told["bottle_1"]["x"], told["bottle_1"]["y"], told["bottle_1"]["z"]) == (2.0, 1.0, 0.8)  # its frame
+    assert told["person_1"]["status"] == "declined" and told["bottle_1"]["by"] == ["base"]
+
+    rules = affordances.for_robot(affordances.load(), {"arm": True, "gripper": True, "doors": True})
+    spot = GraphRecorder(rules=rules)
+    assert spot.add_reported(list(told.values())) == []  # no place yet: it waits for the next report
+    spot.graph.add_place(-6.0, 1.0, 0.0)
+    assert spot.add_reported(list(told.values())) == []  # its graph has not reached them yet
+    spot.graph.add_place(1.0, 1.0, 0.0)
+    place, _ = spot.graph.nearest_place(1.0, 1.0)
+    assert sorted(spot.add_reported(list(told.values()))) == ["bottle_1", "person_1"]
+    asked = {v for _, v, k, _ in spot.graph.edges(place) if k == "requestTeleop"}
+    assert asked == {"bottle_1"}, "the bottle is asked about; the declined person is not"
+    # The Spot sees the person itself and says so (new): the station keeps the base's answer,
+    # and tells the Spot until the Spot says it too.
+    fleet.on_change("spot", _node(1, "person_1", kind="object", x=3.0, y=2.0, z=0.0, label="person", status="new"))
+    merged = {n: d for n, d in fleet.graph.nodes(data=True)}
+    assert merged["person_1"]["status"] == "declined" and merged["person_1"]["seen_by"] == {"base", "spot"}
+    assert [o["id"] for o in fleet.shared("spot")] == ["bottle_1", "person_1"]
+    fleet.on_change("spot", _node(2, "person_1", kind="object", x=3.0, y=2.0, z=0.0, label="person", status="declined"))
+    assert [o["id"] for o in fleet.shared("spot")] == ["bottle_1"]
+    # A robot's own later status is never lowered by a report: handled stays handled.
+    spot.graph.node("bottle_1")["status"] = "handled"
+    spot.add_reported([told["bottle_1"] | {"status": "requested"}])
+    assert spot.graph.node("bottle_1")["status"] == "handled"
+
+
 # -- over Zenoh ---------------------------------------------------------------------
 class Robot:
     """A robot's server as the link sees it (the FleetHost protocol): a graph that grows."""
@@ -296,15 +345,18 @@ def test_over_the_good_4g_profile_every_change_arrives_once_in_order():
 
 def test_the_fleet_bench_measures_a_station_in_its_own_process():
     """`teleop bench fleet`'s parts, short: the figures come from a real station process
-    and real links (every change the robots made applied there), and the allocation runs."""
+    and real links through a region's router (every change the robots made applied at the
+    station), and the allocation runs."""
     import math
 
     from teleop_benchmarks import fleet
 
     times = fleet.allocation_times(robots_list=(2, 20), places_list=(500,), repeats=1)
     assert set(times) == {"allocate_2x500_ms", "allocate_all_2x500_ms", "allocate_20x500_ms", "allocate_all_20x500_ms"}
-    run = fleet.station_under_load(3, 4.0)
+    # The robots join a region's router, which joins the station's (federation).
+    run = fleet.station_under_load(3, 4.0, relay=True)
+    name = "station_3_robots_through_a_relay"
     # Three robots, a place every 2 s each (and an object with the first): all of it applied.
-    assert run["station_3_robots.changes_applied"] >= 3 * 3, run
-    assert math.isfinite(run["station_3_robots.change_to_station_ms"]["p50"])
-    assert run["station_3_robots.bytes_per_minute_per_robot"] > 0
+    assert run[f"{name}.changes_applied"] >= 3 * 3, run
+    assert math.isfinite(run[f"{name}.change_to_station_ms"]["p50"])
+    assert run[f"{name}.bytes_per_minute_per_robot"] > 0 and run[f"{name}.relay_cpu_percent"] > 0

@@ -2,7 +2,8 @@
 headless Chromium with an emulated Quest 3, the pty pedal): the bottles gripped through
 clutch control and carried to the waste box, with the pedal unplugged mid-drive and the
 operator's link dropped mid-carry on the way; a person in a headset answering the
-autonomy; and the same mission with the sim behind the Spot API."""
+autonomy; the same mission with the sim behind the Spot API; and the fleet's, a Spot and
+a robot of another make joined to one station."""
 
 import json
 
@@ -193,22 +194,44 @@ def test_the_mission_through_the_spot_api(tmp_path):
     assert "powers the Spot on" in " ".join(e["text"] for e in report["narrative"])
 
 
-def test_the_mission_on_a_robot_of_another_make_without_an_arm(tmp_path):
-    """`teleop mission drug-lab --robot ros2`: `teleop sim ros2`'s wheeled base (no arm) in
-    the lab in its own process, the server on the ROS 2 backend over DDS. The autonomy
-    explores with it; the person it finds is asked about, the bottles it sees are not
-    (nothing to grasp with), and no door is opened (it has no door behaviour)."""
-    report = run(MissionConfig(out_dir=tmp_path, robot="ros2", bottles=(), until="explored", time_limit=600))
+def test_the_fleets_mission_a_spot_and_a_robot_of_another_make_without_an_arm(tmp_path):
+    """`teleop mission drug-lab --robots sim,ros2`: the Spot and `teleop sim ros2`'s wheeled
+    base (no arm, over DDS, in its own process) each in a copy of the lab, both joined to
+    one station. The base explores and asks about the person it finds (declined at the
+    fleet console, through the station), never about a bottle (nothing to grasp with), and
+    opens no door; the Spot carries both bottles, whichever robot saw them first, and is not
+    asked about a person the base's operator already answered. A report per robot and one
+    for the mission, its map the station's."""
+    from teleop_rehearsals import fleet_mission
+
+    report = fleet_mission.run(MissionConfig(out_dir=tmp_path, until="hazards", time_limit=600), ("sim", "ros2"))
     assert "error" not in report, report.get("error")
-    assert report["robot"] == "ros2"
-    events = [h["event"] for h in report["handovers"]]
+    assert report["bottles_in_box"] == {"bottle_1": True, "bottle_2": True}
     found = report["hazards_found"]
-    assert "person_1" in found and found["person_1"]["status"] == "declined", found
-    bottles = [o for o, h in found.items() if h["label"] == "bottle"]
-    assert bottles, "it saw a bottle on its way"
-    assert all(found[b]["status"] == "new" for b in bottles), "and was not asked to carry it"
-    assert events.count("request_teleop") == 1, events  # the person's, only
-    assert report["distance_driven_m"] > 5.0
-    assert "nothing worth doing" in " ".join(e["text"] for e in report["narrative"]) or report["graph"]
+    assert {"bottle_1", "bottle_2", "person_1"} <= set(found), found
+    assert found["person_1"]["status"] == "declined"
+    assert all(found[b]["status"] in ("handled", "declined") for b in ("bottle_1", "bottle_2")), found
+    assert {h["found_by"] for h in found.values()} <= {"spot", "ros2"}, found
+    base, spot = (json.loads((tmp_path / n / "report.json").read_text()) for n in ("ros2", "spot"))
+    assert base["robot"] == "ros2" and spot["robot"] == "sim"
+    asked = [h for h in base["handovers"] if h["event"] == "request_teleop"]
+    asked_spot = [h["reason"] for h in spot["handovers"] if h["event"] == "request_teleop"]
+    assert all("bottle" not in h["reason"] for h in asked), "the base is never asked to carry a bottle"
+    # The person was asked about once in the fleet: by whichever robot reached it first.
+    people = [r for r in [h["reason"] for h in asked] + asked_spot if "person" in r]
+    assert len(people) == 1, people
+    if found["person_1"]["found_by"] == "ros2":
+        declined = [h for h in base["handovers"] if h["event"] == "decline"]
+        assert declined and declined[0]["source"].startswith("station"), base["handovers"]
+        assert report["robots"]["ros2"]["declined_at_the_station"] == 1
+    base_jobs = [json.loads(line) for line in (tmp_path / "ros2" / "timeline.jsonl").read_text().splitlines()]
+    assert not [e for e in base_jobs if e["kind"] == "job" and e["behavior"] == "openDoor"], "it has no door behaviour"
+    assert report["robots"]["ros2"]["distance_driven_m"] > 5.0 and report["robots"]["spot"]["places"] > 3
+    assert report["station"]["changes_applied"] > 50
+    assert (tmp_path / "map.png").stat().st_size > 20000
+    assert (tmp_path / "spot" / "report.html").exists() and (tmp_path / "ros2" / "report.html").exists()
+
+
+def test_a_base_without_an_arm_carries_no_bottle():
     with pytest.raises(ValueError, match="no arm"):
         MissionConfig(robot="ros2")  # the bottles by default: nothing to carry them with

@@ -157,8 +157,17 @@ const commands = {
 
   async click({ selector }) { await page.click(selector); return {}; },
 
-  // A mouse click at a point of the page (CSS pixels), as on the console's map.
-  async mouse_click({ x, y }) { await page.mouse.click(x, y); return {}; },
+  // A mouse click at a point of the page (CSS pixels), as on the console's map; with
+  // `confirm` (true or false) the dialog it opens is accepted or dismissed.
+  async mouse_click({ x, y, confirm = null }) {
+    if (confirm === null) { await page.mouse.click(x, y); return {}; }
+    const asked = new Promise((resolve) => page.once('dialog', async (d) => {
+      if (confirm) await d.accept(); else await d.dismiss();
+      resolve(d.message());
+    }));
+    await page.mouse.click(x, y);
+    return { asked: await asked };
+  },
 
   // Until an expression is true in the page, evaluated from here (a page whose CSP
   // forbids eval cannot evaluate a string itself).

@@ -1,6 +1,7 @@
 // The fleet console: every robot on the station's one map with its level, commander,
 // link and battery, the requests of all, and a job clicked given to the robot chosen
-// (confirmed; the station refuses it for a robot an operator holds).
+// (confirmed; the station refuses it for a robot an operator holds); a request declined
+// and a robot's level set from here, done by the robot by its own console's rules.
 const token = new URLSearchParams(location.search).get("token") || "";
 const headers = { Authorization: `Bearer ${token}` };
 const canvas = document.getElementById("map");
@@ -59,11 +60,14 @@ function draw() {
 function table() {
   const rows = Object.entries(doc.robots).sort().map(([name, r]) =>
     `<tr><td style="color:${colour(name)}">${name}</td><td>L${r.level ?? "-"}</td><td>${r.commander ?? "-"}</td>` +
-    `<td>${r.lost ? "lost" : r.link ?? "-"}</td><td>${r.battery ?? "-"}</td><td>${r.job ?? ""}</td></tr>`);
+    `<td>${r.lost ? "lost" : r.link ?? "-"}</td><td>${r.battery ?? "-"}</td><td>${r.job ?? ""}</td>` +
+    `<td>${[1, 2, 3].map((l) => `<button data-robot="${name}" data-level="${l}">L${l}</button>`).join("")}</td></tr>`);
   document.getElementById("robots").innerHTML =
-    "<tr><th>robot</th><th>level</th><th>commander</th><th>link</th><th>battery</th><th>job</th></tr>" + rows.join("");
-  document.getElementById("requests").innerHTML =
-    doc.requests.map((q) => `<li><b>${q.robot}</b>: ${q.reason}</li>`).join("") || "<li>none</li>";
+    "<tr><th>robot</th><th>level</th><th>commander</th><th>link</th><th>battery</th><th>job</th><th>set</th></tr>" +
+    rows.join("");
+  document.getElementById("requests").innerHTML = doc.requests.map((q) =>
+    `<li><b>${q.robot}</b>: ${q.reason} <button data-robot="${q.robot}" data-request="${q.id}">decline</button></li>`)
+    .join("") || "<li>none</li>";
   document.getElementById("count").textContent = `${Object.keys(doc.robots).length} robots`;
   const select = document.getElementById("robot-choice");
   const names = Object.keys(doc.robots).sort();
@@ -79,18 +83,38 @@ async function refresh() {
   } catch (e) { /* the station restarting: the next poll */ }
 }
 
-async function allocate(robot, job, confirmed = window.confirm(`Give ${job} to ${robot}?`)) {
+function allocate(robot, job, confirmed = window.confirm(`Give ${job} to ${robot}?`)) {
   if (!confirmed) return { status: 0, text: "not confirmed" };
-  const r = await fetch("/api/fleet/allocate", {
+  return post("/api/fleet/allocate", { robot, job, confirm: true }, `${job} given to ${robot}`);
+}
+
+async function post(path, body, said) {
+  const r = await fetch(path, {
     method: "POST",
     headers: { ...headers, "Content-Type": "application/json" },
-    body: JSON.stringify({ robot, job, confirm: true }),
+    body: JSON.stringify({ ...body, by: "fleet console" }),
   });
-  const text = r.ok ? `${job} given to ${robot}` : (await r.json()).detail;
+  const text = r.ok ? said : (await r.json()).detail;
   document.getElementById("said").textContent = text;
   await refresh();
   return { status: r.status, text };
 }
+
+function decline(robot, request) {
+  return post("/api/fleet/answer", { robot, request, answer: "decline" }, `${robot}: request ${request} declined`);
+}
+
+function setLevel(robot, level, confirmed = window.confirm(`${robot} to level ${level}?`)) {
+  if (!confirmed) return { status: 0, text: "not confirmed" };
+  return post("/api/fleet/level", { robot, level, confirm: true }, `${robot} at level ${level}`);
+}
+
+document.getElementById("side").addEventListener("click", (ev) => {
+  const b = ev.target.closest("button");
+  if (!b) return;
+  if (b.dataset.request) decline(b.dataset.robot, b.dataset.request);
+  else if (b.dataset.level) setLevel(b.dataset.robot, Number(b.dataset.level));
+});
 
 canvas.addEventListener("click", (ev) => {
   const rect = canvas.getBoundingClientRect();
@@ -105,6 +129,14 @@ canvas.addEventListener("click", (ev) => {
   if (best) allocate(document.getElementById("robot-choice").value, best.id);
 });
 
-window.fleet = { get doc() { return doc; }, allocate, refresh };
+// Where a job is drawn, in the page's CSS pixels (what a click there gives).
+function where(job) {
+  const j = doc.jobs.find((k) => k.id === job && k.x !== undefined);
+  if (!j) return null;
+  const rect = canvas.getBoundingClientRect(), [x, y] = toScreen(j.x, j.y);
+  return { x: rect.left + x * rect.width / canvas.width, y: rect.top + y * rect.height / canvas.height };
+}
+
+window.fleet = { get doc() { return doc; }, allocate, decline, setLevel, refresh, where };
 refresh();
 setInterval(refresh, 1000);
