@@ -57,11 +57,12 @@ class VideoSettings:
     # The H.264 encoder: "auto" (the first hardware encoder that opens, else libx264) or
     # one by name (teleop_webrtc.encoder_backends); one that does not open falls back.
     encoder: str = "auto"
-    # Periodic intra refresh instead of keyframes: no frame many times the others' size, and
-    # a picture that lost a frame heals without asking. Off by default for now: with it, the
-    # sender's estimate from the page's feedback fell below the start rate on a still
-    # picture (test_browser.py's headset run), which the rate controller must first learn.
-    intra_refresh: bool = False
+    # Periodic intra refresh instead of keyframes: no frame many times the others' size (the
+    # stream's p99), and a picture that lost a frame heals without asking; a keyframe only
+    # when a receiver asks, the record wants one or the encoder reopens. On a still picture
+    # the sender's estimate from the page's feedback then settles at 1.5 times what the
+    # picture takes (it falls only where the encoder fills it), never toward the minimum.
+    intra_refresh: bool = True
 
     def __post_init__(self):
         if self.playout_delay not in PLAYOUT_DELAYS:

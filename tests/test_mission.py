@@ -235,3 +235,12 @@ def test_the_fleets_mission_a_spot_and_a_robot_of_another_make_without_an_arm(tm
 def test_a_base_without_an_arm_carries_no_bottle():
     with pytest.raises(ValueError, match="no arm"):
         MissionConfig(robot="ros2")  # the bottles by default: nothing to carry them with
+
+
+def test_a_fleet_is_a_spot_beside_the_base_with_the_scripted_operator():
+    from teleop_rehearsals import fleet_mission
+
+    with pytest.raises(ValueError, match="robots: one of"):
+        fleet_mission.run(MissionConfig(), ("ros2", "ros2"))
+    with pytest.raises(ValueError, match="scripted operator"):
+        fleet_mission.run(MissionConfig(operator="person"), ("sim", "ros2"))
