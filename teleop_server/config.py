@@ -57,12 +57,12 @@ class VideoSettings:
     # The H.264 encoder: "auto" (the first hardware encoder that opens, else libx264) or
     # one by name (teleop_webrtc.encoder_backends); one that does not open falls back.
     encoder: str = "auto"
-    # Periodic intra refresh instead of keyframes: no frame many times the others' size (the
-    # stream's p99), and a picture that lost a frame heals without asking; a keyframe only
-    # when a receiver asks, the record wants one or the encoder reopens. On a still picture
-    # the sender's estimate from the page's feedback then settles at 1.5 times what the
-    # picture takes (it falls only where the encoder fills it), never toward the minimum.
-    intra_refresh: bool = True
+    # Periodic intra refresh instead of keyframes: no frame many times the others' size, and
+    # a picture that lost a frame heals without asking; a keyframe only when a receiver
+    # asks, the record wants one or the encoder reopens. Off by default: measured beside
+    # periodic keyframes (every 600 frames) it cost 14 dB of PSNR at the median and 10 ms of
+    # frame-ready-to-photon (docs/performance.md); a lossy link is where it pays.
+    intra_refresh: bool = False
 
     def __post_init__(self):
         if self.playout_delay not in PLAYOUT_DELAYS:
