@@ -186,7 +186,7 @@ def _station_run(robots: int, seconds: float, network, stack, impaired, relay: b
         for link in links:
             link.start()
         cpu0, t0, rss = _cpu_seconds(proc.pid), time.monotonic(), []
-        relay_cpu0 = _cpu_seconds(relay_proc.pid) if relay_proc else 0.0
+        relay_cpu0, relay_rss = _cpu_seconds(relay_proc.pid) if relay_proc else 0.0, []
         bytes0 = [link.bytes_sent for link in links]
         k = 0
         with tqdm(
@@ -200,6 +200,8 @@ def _station_run(robots: int, seconds: float, network, stack, impaired, relay: b
                     s.grow(k)
                 k += 1
                 rss.append(_rss_mb(proc.pid))
+                if relay_proc is not None:
+                    relay_rss.append(_rss_mb(relay_proc.pid))
                 time.sleep(2.0)  # a new place every 2 s, each robot
                 bar.update(2.0)
         wall = time.monotonic() - t0
@@ -216,7 +218,11 @@ def _station_run(robots: int, seconds: float, network, stack, impaired, relay: b
         proc.wait(timeout=20)
     lag = {p: (float("nan") if v is None else v) for p, v in stats["lag_ms"].items()}
     name = f"station_{robots}_robots" + (f"_{network}" if network else "") + ("_through_a_relay" if relay else "")
-    out = {} if relay_cpu is None else {f"{name}.relay_cpu_percent": 100.0 * relay_cpu / wall}
+    out = (
+        {}
+        if relay_cpu is None
+        else {f"{name}.relay_cpu_percent": 100.0 * relay_cpu / wall, f"{name}.relay_rss_mb_max": max(relay_rss)}
+    )
     return out | {
         f"{name}.change_to_station_ms": lag,
         f"{name}.cpu_percent": 100.0 * cpu / wall,
