@@ -43,6 +43,12 @@ def _common(mode: str) -> dict:
     return {"mode": mode, "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}}
 
 
+#: Zenoh's shared-memory transport is for peers on one host; a station and its robots
+#: never are (on one machine it took 18 MB of the router's memory a robot publishing:
+#: 428 MB with 20, 77 MB without it).
+NO_SHARED_MEMORY = {"shared_memory": {"enabled": False}}
+
+
 def station_config(listen: str | list[str], credentials: Path | None = None, tls: TlsFiles | None = None) -> dict:
     """The router, on one endpoint or several (tcp and udp, say). `credentials`: a file of
     `robot:password` lines (the station's, 0600); each robot may then put, get and declare
@@ -52,7 +58,7 @@ def station_config(listen: str | list[str], credentials: Path | None = None, tls
         if tls is None and not e.startswith(("tcp/127.", "tcp/localhost", "udp/127.")):
             raise ValueError(f"without TLS the station listens on loopback only (tcp/127.0.0.1:PORT), not {e}")
     config = _common("router") | {"listen": {"endpoints": endpoints}}
-    transport: dict = {}
+    transport: dict = dict(NO_SHARED_MEMORY)
     if tls is not None:
         if tls.certificate is None or tls.key is None:
             raise ValueError("the station's TLS needs its certificate and key")
@@ -82,8 +88,7 @@ def station_config(listen: str | list[str], credentials: Path | None = None, tls
             "subjects": [{"id": f"robot_{n}", "usernames": [n]} for n in names],
             "policies": [{"rules": [f"own_{n}"], "subjects": [f"robot_{n}"]} for n in names],
         }
-    if transport:
-        config["transport"] = transport
+    config["transport"] = transport
     return config
 
 
@@ -112,13 +117,12 @@ def robots_in(credentials: Path) -> list[str]:
 def robot_config(connect: str, name: str, password: str | None = None, ca: Path | None = None) -> dict:
     """A robot's client session to the station at `connect` (tls/HOST:PORT with `ca`)."""
     config = _common("client") | {"connect": {"endpoints": [connect], "timeout_ms": 2000}}
-    transport: dict = {}
+    transport: dict = dict(NO_SHARED_MEMORY)
     if password is not None:
         transport["auth"] = {"usrpwd": {"user": check_name(name), "password": password}}
     if ca is not None:
         transport["link"] = {"tls": {"root_ca_certificate": str(ca)}}
-    if transport:
-        config["transport"] = transport
+    config["transport"] = transport
     return config
 
 
