@@ -29,6 +29,19 @@ MESSAGES = [
 ]
 
 
+#: A robot's session must learn that the station subscribes to every robot's changes and
+#: states (one wildcard subscription each, wider than the robot's own keys): without it
+#: the robot's publishers, told of no subscriber, stop sending once their interest is
+#: answered. Only that declaration passes; what a robot may put stays its own keys.
+STATION_LISTENS = {
+    "id": "the_station_listens",
+    "messages": ["declare_subscriber"],
+    "flows": ["egress"],
+    "permission": "allow",
+    "key_exprs": [f"{PREFIX}/*/changes", f"{PREFIX}/*/state"],
+}
+
+
 @dataclass(frozen=True)
 class TlsFiles:
     """The station's certificate and key, and the CA that signed it (the project's)."""
@@ -84,9 +97,10 @@ def station_config(listen: str | list[str], credentials: Path | None = None, tls
                     "key_exprs": [f"{PREFIX}/{n}/**"],
                 }
                 for n in names
-            ],
+            ]
+            + [STATION_LISTENS],
             "subjects": [{"id": f"robot_{n}", "usernames": [n]} for n in names],
-            "policies": [{"rules": [f"own_{n}"], "subjects": [f"robot_{n}"]} for n in names],
+            "policies": [{"rules": [f"own_{n}", STATION_LISTENS["id"]], "subjects": [f"robot_{n}"]} for n in names],
         }
     config["transport"] = transport
     return config

@@ -274,9 +274,17 @@ def test_a_robots_credential_is_its_own(tmp_path):
     link = _link(spot, port, password="spot-secret")
     try:
         spot.add_place(0, 1.0, 1.0)
-        assert wait_for(lambda: len(_applied(station, "spot")) == 1, 15), "the right credential gets in"
+        joined = wait_for(lambda: len(_applied(station, "spot")) == 1, 15)
+        assert joined, ("the right credential gets in", link.connected, station.queries, station.document()["robots"])
+        # And stays in: what it says a while later still arrives (its session has learnt that
+        # the station listens, through the access control).
+        t_joined = station.clock.monotonic()
+        assert wait_for(lambda: station.fleet.robots["spot"].heard_at > t_joined + 2.0, 10), "its states stopped"
+        spot.add_place(1, 2.0, 1.0)
+        assert wait_for(lambda: len(_applied(station, "spot")) == 2, 10), "its later changes stopped"
         with pytest.raises(zenoh.ZError):
             zenoh.open(zenoh_config(robot_config(f"tcp/127.0.0.1:{port}", "base", "spot-secret")))
+        link.stop()  # the robot's own states would overwrite what the next session says as it
         forger = zenoh.open(zenoh_config(robot_config(f"tcp/127.0.0.1:{port}", "spot", "spot-secret")))
         try:
             forger.put(wire.key("base", "state"), wire.encode({"pose": [9, 9, 0], "capabilities": ["arm"]}))
@@ -359,4 +367,6 @@ def test_the_fleet_bench_measures_a_station_in_its_own_process():
     # Three robots, a place every 2 s each (and an object with the first): all of it applied.
     assert run[f"{name}.changes_applied"] >= 3 * 3, run
     assert math.isfinite(run[f"{name}.change_to_station_ms"]["p50"])
-    assert run[f"{name}.bytes_per_minute_per_robot"] > 0 and run[f"{name}.relay_cpu_percent"] > 0
+    # The robots dialled the relay's port only: what the station applied came through it (a
+    # process of its own, measured; its CPU over 4 s may be under the clock's 10 ms tick).
+    assert run[f"{name}.bytes_per_minute_per_robot"] > 0 and run[f"{name}.relay_rss_mb_max"] > 10, run
