@@ -149,7 +149,7 @@ def station_under_load(robots: int, seconds: float, network: str | None = None, 
 
 
 def _start_relay(zport: int, stack) -> tuple[int, subprocess.Popen]:
-    from teleop_server.serve import free_port
+    from teleop_core.ports import free_port
 
     rport = free_port()
     cmd = [sys.executable, "-m", "teleop_server.cli", "station", "--relay-to", f"tcp/127.0.0.1:{zport}"]
@@ -165,8 +165,8 @@ def _station_run(robots: int, seconds: float, network, stack, impaired, relay: b
     import httpx
     from tqdm import tqdm
 
+    from teleop_core.ports import free_port
     from teleop_fleet.link import FleetLink, FleetSettings
-    from teleop_server.serve import free_port
 
     zport, hport = free_port(), free_port()
     env = dict(os.environ, TELEOP_STATION_TOKEN=TOKEN)

@@ -194,7 +194,7 @@ class Station:
         with self.lock:
             rec = self.fleet.robots.get(robot)
             lost = rec is None or rec.lost(self.clock.monotonic())
-        if lost:
+        if lost or self._session is None:
             raise ValueError(f"no robot {robot!r} in reach of the station")
         replies = self._session.get(wire.key(robot, "ask"), payload=wire.encode(ask), timeout=QUERY_TIMEOUT)
         for reply in replies:

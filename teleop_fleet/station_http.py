@@ -4,18 +4,12 @@ a rehearsal that runs the fleet in one process, and tests."""
 from __future__ import annotations
 
 import secrets
-import socket
 import threading
 import time
 
+from teleop_core.ports import free_port
 from teleop_fleet.api import make_app
 from teleop_fleet.station import Station
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class StationServer:
@@ -27,7 +21,7 @@ class StationServer:
 
         self.station = station
         self.token = token or secrets.token_urlsafe(16)
-        self.port = http_port or _free_port()
+        self.port = http_port or free_port()
         self.server = uvicorn.Server(
             uvicorn.Config(make_app(station, self.token), host="127.0.0.1", port=self.port, log_level="warning")
         )

@@ -16,14 +16,9 @@ import time
 from pathlib import Path
 
 from teleop_core.parent_watch import signal_with_parent
+from teleop_core.ports import free_port
 
 REALM = "teleop.test"
-
-
-def _free_port(kind: int = socket.SOCK_DGRAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _free_range(count: int = 200) -> tuple[int, int]:
@@ -66,7 +61,7 @@ class TurnServer:
         self._dir = tempfile.TemporaryDirectory(prefix="teleop-turn-")
         folder = Path(self._dir.name)
         self.log_path = folder / "turnserver.log"
-        self.port = _free_port()
+        self.port = free_port(socket.SOCK_DGRAM)
         low, high = _free_range()
         cmd = [
             self.binary,

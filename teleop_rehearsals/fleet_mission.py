@@ -72,10 +72,10 @@ def run(cfg, robots: tuple[str, ...]) -> dict:
 
 
 @contextlib.contextmanager
-def _station(work: Path):
+def _station():
+    from teleop_core.ports import free_port
     from teleop_fleet.station import Station
     from teleop_fleet.station_http import StationServer
-    from teleop_server.serve import free_port
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with StationServer(Station(endpoint)) as srv:
@@ -108,7 +108,7 @@ def _run(cfg, robots: tuple[str, str]) -> dict:
     logs = {"spot": mlog, "ros2": single.MissionLog()}
     (work / "spot").mkdir(parents=True)
     feet = Feet(work / "spot" / "pedal")
-    with _station(work) as (endpoint, station):
+    with _station() as (endpoint, station):
         scfg_s = _fleet_config(cfg, "spot", robots[0], work, out, endpoint)
         scfg_r = _fleet_config(cfg, "ros2", "ros2", work, out, endpoint)
         with (

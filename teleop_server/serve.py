@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import logging
 import secrets
-import socket
 import ssl
 import threading
 import time
@@ -19,6 +18,7 @@ import uvicorn
 
 from teleop_core import collector
 from teleop_core.parent_watch import watch_parent
+from teleop_core.ports import free_port
 from teleop_server.app import create_app
 from teleop_server.certs import ensure_certificate, lan_addresses
 from teleop_server.config import ServerConfig
@@ -116,12 +116,6 @@ def _print_when_up(server: uvicorn.Server, config: ServerConfig) -> None:
         # tests, leaves its host's collector alone).
         collector.settle()
         print(banner(config), flush=True)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class ServerThread:

@@ -2,7 +2,8 @@
 servers (the MuJoCo Spot, each exploring its own copy of the lab at level 1), each a
 process of its own, every one stopping with its parent: one robot on loopback, the other
 in a network namespace of its own (a host of the test's making) whose way to the station
-crosses a veth pair and the test network's good-4G profile, over UDP."""
+crosses a veth pair and the test network's good-4G profile, over UDP (the same link on
+loopback where the test may not make a namespace)."""
 
 import contextlib
 import json
@@ -11,7 +12,6 @@ import subprocess
 import sys
 
 import httpx
-import pytest
 from helpers import wait_for
 
 from teleop_netlab import namespace
@@ -30,12 +30,15 @@ def _start(cmd: list[str], log, env=None, prefix=()) -> subprocess.Popen:
 @contextlib.contextmanager
 def _over_good_4g(station_udp_port: int):
     """A namespace of its own and the good-4G link from its side to the station's UDP
-    endpoint: (the prefix that runs a command in it, the endpoint a robot there joins)."""
-    if not namespace.available():
-        pytest.skip("making a network namespace needs root and iproute2")
-    with namespace.NetworkNamespace() as ns:
-        with ImpairedLink(("127.0.0.1", station_udp_port), "good-4g", seed=5, listen=ns.host_ip) as net:
-            yield ns.run_prefix, f"udp/{ns.host_ip}:{net.port}", net
+    endpoint: (the prefix that runs a command in it, the endpoint a robot there joins).
+    Where this process may not make one (not root), the same link on loopback."""
+    with contextlib.ExitStack() as stack:
+        prefix, host = [], "127.0.0.1"
+        if namespace.available():
+            ns = stack.enter_context(namespace.NetworkNamespace())
+            prefix, host = ns.run_prefix, ns.host_ip
+        net = stack.enter_context(ImpairedLink(("127.0.0.1", station_udp_port), "good-4g", seed=5, listen=host))
+        yield prefix, f"udp/{host}:{net.port}", net
 
 
 def _fleet(http_port: int) -> dict:

@@ -100,7 +100,7 @@ class Server:
     `teleop sim spot-api` (started first)."""
 
     def __init__(self, spec: RunSpec, pedal_path: str, state_dir: Path, network=None):
-        from teleop_server.serve import free_port
+        from teleop_core.ports import free_port
 
         self.spot_api = SpotApiProcess(state_dir, SPOT_CREDENTIALS) if spec.robot == "spot" else None
         self.ros2 = Ros2SimProcess(state_dir, 150 + secrets.randbelow(80)) if spec.robot == "ros2" else None
