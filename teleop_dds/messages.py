@@ -4,8 +4,9 @@ nodes and these exchange samples without a ROS installation on this side.
 
 Only the messages the robot backend and the sim speak are here: time and headers, the
 base (Twist, TwistStamped, Odometry, TFMessage), the arm (JointState, JointTrajectory),
-a forward command (Float64MultiArray) and the URDF (String). (No postponed annotations
-here: Cyclone DDS reads the field types from the class itself.)
+a forward command (Float64MultiArray), the URDF (String) and the cameras (CompressedImage,
+Image, CameraInfo). (No postponed annotations here: Cyclone DDS reads the field types
+from the class itself.)
 """
 
 from dataclasses import dataclass, field
@@ -263,3 +264,32 @@ class Image(IdlStruct, typename="sensor_msgs::msg::dds_::Image_"):
     is_bigendian: uint8 = 0
     step: uint32 = 0
     data: sequence[uint8] = field(default_factory=list)
+
+
+@dataclass
+class RegionOfInterest(IdlStruct, typename="sensor_msgs::msg::dds_::RegionOfInterest_"):
+    """ROS 2's sensor_msgs/RegionOfInterest."""
+
+    x_offset: uint32 = 0
+    y_offset: uint32 = 0
+    height: uint32 = 0
+    width: uint32 = 0
+    do_rectify: bool = False
+
+
+@dataclass
+class CameraInfo(IdlStruct, typename="sensor_msgs::msg::dds_::CameraInfo_"):
+    """ROS 2's sensor_msgs/CameraInfo: the lens (k, d under `distortion_model`) and, for a
+    stereo pair, each camera's rectifying rotation r and projection p."""
+
+    header: Header = field(default_factory=Header)
+    height: uint32 = 0
+    width: uint32 = 0
+    distortion_model: str = ""
+    d: sequence[float64] = field(default_factory=list)
+    k: array[float64, 9] = field(default_factory=lambda: [0.0] * 9)
+    r: array[float64, 9] = field(default_factory=lambda: [0.0] * 9)
+    p: array[float64, 12] = field(default_factory=lambda: [0.0] * 12)
+    binning_x: uint32 = 0
+    binning_y: uint32 = 0
+    roi: RegionOfInterest = field(default_factory=RegionOfInterest)

@@ -129,9 +129,15 @@ def _run(cfg, robots: tuple[str, str]) -> dict:
                     scfg_s[0],
                     (srv, rt_s, spot_lab, feet, mlog, console, out, t0),
                     # What the mission ended with, before the page closes (not part of it).
-                    lambda: (time.time(), rt_s.status(), rt_r.status(), station.station.document()),
+                    lambda: (
+                        time.time(),
+                        rt_s.status(),
+                        rt_r.status(),
+                        station.station.document(),
+                        _api(scfg_s[0].robot, rt_s),
+                    ),
                 )
-                result, (t_over, status_s, status_r, fleet_doc) = ended
+                result, (t_over, status_s, status_r, fleet_doc, spot_api) = ended
                 fleet_stats = station.station.stats()
             per_robot = {}
             for name, rcfg, rt, lab, st in (
@@ -139,6 +145,8 @@ def _run(cfg, robots: tuple[str, str]) -> dict:
                 ("ros2", scfg_r, rt_r, base_lab, status_r),
             ):
                 rep = mission_figures(rcfg[0], rt, logs[name], st, lab, t0, rcfg[2], bottle_in_box, t_over)
+                if name == "spot":
+                    rep["spot_api"] = spot_api  # as the robot ended, before the server let it go
                 if name == "ros2":
                     rep["bottles_in_box"] = {}  # carried by the Spot, in the Spot's lab
                     rep["narrative"] = []  # the operator's is the Spot's
@@ -150,6 +158,13 @@ def _run(cfg, robots: tuple[str, str]) -> dict:
     (out / "report.json").write_text(json.dumps(report, indent=1, default=float) + "\n")
     _draw_fleet(fleet_doc, logs, out / "map.png")
     return report
+
+
+def _api(robot: str, rt) -> dict | None:
+    """What went through the Spot API (None for the in-process sim)."""
+    from teleop_rehearsals.report import spot_api_figures
+
+    return spot_api_figures(rt.robot) if robot == "spot" else None
 
 
 def _operate(spot_cfg, parts: tuple, at_end) -> tuple[dict, tuple]:

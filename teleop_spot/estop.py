@@ -151,4 +151,4 @@ class SpotEstop:
                 endpoint.deregister()
             except Exception as e:
                 log.warning("E-Stop: could not deregister the server's endpoint: %s", e)
-        self.registered = False
+        self.registered, self.problem = False, "the server's endpoint left at stop"

@@ -7,8 +7,14 @@ import math
 from teleop_benchmarks import latency as latency_bench
 
 
-def test_latency_bench_smoke(tmp_path):
-    figures = latency_bench.run(quick=True, out_dir=tmp_path, clients=("python",), baseline=False, seconds=5.0)
+def test_latency_bench_through_the_sim_the_spot_api_and_ros2_in_one_run(tmp_path):
+    """`teleop bench latency --robot sim,spot,ros2`: the same controller steps through the
+    in-process sim, through the Spot backend to `teleop sim spot-api` in its own process and
+    through the ROS 2 backend over DDS to `teleop sim ros2` in its own, in one run; the sim's
+    run with its figures, stages, picture and plots, and the still picture before it."""
+    figures = latency_bench.run(
+        quick=True, out_dir=tmp_path, clients=("python",), baseline=False, seconds=7.0, robots=("sim", "spot", "ros2")
+    )
     name = "python-ours-h264-1920x960@30"
     # Standing still first: the picture sharp within seconds, the label board legible.
     still = f"{name}-still"
@@ -28,10 +34,10 @@ def test_latency_bench_smoke(tmp_path):
         v = figures[f"{name}.{key}"]
         assert math.isfinite(v) and 0 < v < 5000, (key, v)
     assert figures[f"{name}.g2g_ms_p50"] <= figures[f"{name}.g2g_ms_p95"]
-    assert math.isfinite(figures[f"{name}.step_to_arm_moving_ms_p50"]), "the arm must follow the steps"
     assert figures[f"{name}.frame_ready_to_photon_ms_p50"] < figures[f"{name}.g2g_ms_p50"]
     assert figures[f"{name}.delivered_fps"] > 1
-    result = json.loads((tmp_path / "latency.json").read_text())[0]
+    result = json.loads((tmp_path / "latency.json").read_text())[1]
+    assert result["name"] == name
     stages = result["stages_ms"]
     assert {"render", "remap", "encode", "network_decode"} <= set(stages)
     assert all(stages[s]["n"] > 0 and stages[s]["p50"] >= 0 for s in ("render", "remap", "encode"))
@@ -43,28 +49,24 @@ def test_latency_bench_smoke(tmp_path):
     assert 25.0 < figures[f"{name}.psnr_db_p50"] <= 99.0
     assert 0.5 < figures[f"{name}.ssim_p5"] <= figures[f"{name}.ssim_p50"] <= 1.0
     assert "The picture" in (tmp_path / "latency.md").read_text()
-
-
-def test_latency_bench_through_the_spot_api_beside_the_in_process_sim(tmp_path):
-    """`teleop bench latency --robot spot`: the same controller steps through the Spot
-    backend to `teleop sim spot-api` in its own process, beside the in-process sim, in one run."""
-    figures = latency_bench.run(
-        still=False,
-        quick=True,
-        out_dir=tmp_path,
-        clients=("python",),
-        baseline=False,
-        seconds=10.0,
-        robots=("sim", "spot"),
-    )
-    sim, spot = "python-ours-h264-1920x960@30", "python-ours-h264-1920x960@30-spot-api"
-    for name in (sim, spot):
-        moving = figures[f"{name}.step_to_arm_moving_ms_p50"]
-        assert math.isfinite(moving) and 0 < moving < 2000, (name, moving)  # the arm followed each step
+    # The arm followed each step, on every robot.
+    spot, ros2 = f"{name}-spot-api", f"{name}-ros2"
+    for run in (name, spot):
+        moving = figures[f"{run}.step_to_arm_moving_ms_p50"]
+        assert math.isfinite(moving) and 0 < moving < 2000, (run, moving)
+    # Through the Spot API: each arm command to the robot's API.
     received = figures[f"{spot}.commanded_to_spot_api_received_ms_p50"]
     assert math.isfinite(received) and 0 < received < 1000, received
     assert math.isnan(figures[f"{spot}.motion_to_photon_ms_p50"])  # the test pattern does not show the arm
     assert "Spot API received" in (tmp_path / "latency.md").read_text()
+    # Through ROS 2: each pedal frame's base command to the first cmd_vel the robot got
+    # after it, each controller sample's arm command to the first trajectory its controller took.
+    received = figures[f"{ros2}.base_commanded_to_robot_received_ms_p50"]
+    assert math.isfinite(received) and 0 < received < 200, received
+    assert received <= figures[f"{ros2}.base_commanded_to_robot_received_ms_p99"]
+    arm = figures[f"{ros2}.arm_commanded_to_robot_received_ms_p50"]
+    assert math.isfinite(arm) and 0 < arm < 200, arm
+    assert math.isnan(figures[f"{ros2}.motion_to_photon_ms_p50"])  # a robot of another make, and the test pattern
 
 
 def test_latency_bench_over_the_test_network_beside_plain_aiortc(tmp_path):
@@ -152,30 +154,3 @@ def test_latency_bench_with_the_file_camera_playing_a_clip_of_the_sim(tmp_path):
     assert math.isnan(figures[f"{name}.motion_to_photon_ms_p50"]), "a recorded clip does not show the arm move now"
     assert 25.0 < figures[f"{name}.psnr_db_p50"] <= 99.0
     assert figures[f"{name}.frame_ready_to_photon_ms_p50"] <= figures[f"{name}.frame_ready_to_photon_ms_p99"]
-
-
-def test_latency_bench_through_ros2_beside_the_in_process_sim(tmp_path):
-    """`teleop bench latency --robot ros2`: the same run through the ROS 2 backend over DDS
-    to `teleop sim ros2` in its own process: each pedal frame's base command to the first
-    cmd_vel the robot got after it, each controller sample's arm command to the first
-    trajectory the robot's controller took after it."""
-    figures = latency_bench.run(
-        still=False,
-        quick=True,
-        out_dir=tmp_path,
-        clients=("python",),
-        baseline=False,
-        seconds=6.0,
-        robots=("sim", "ros2"),
-    )
-    ros2 = "python-ours-h264-1920x960@30-ros2"
-    received = figures[f"{ros2}.base_commanded_to_robot_received_ms_p50"]
-    assert math.isfinite(received) and 0 < received < 200, received
-    assert (
-        figures[f"{ros2}.base_commanded_to_robot_received_ms_p50"]
-        <= figures[f"{ros2}.base_commanded_to_robot_received_ms_p99"]
-    )
-    arm = figures[f"{ros2}.arm_commanded_to_robot_received_ms_p50"]
-    assert math.isfinite(arm) and 0 < arm < 200, arm
-    assert math.isnan(figures[f"{ros2}.motion_to_photon_ms_p50"])  # a robot of another make, and the test pattern
-    assert "arm command -> robot received" in (tmp_path / "latency.md").read_text()

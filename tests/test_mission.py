@@ -175,36 +175,20 @@ def test_a_person_in_a_headset_answers_the_autonomy_over_https(tmp_path, capsys)
     assert (tmp_path / "mission" / "report.html").exists() and (tmp_path / "mission" / "map.png").exists()
 
 
-def test_the_mission_through_the_spot_api(tmp_path):
-    """As with a real robot: the sim in its own process behind the Spot API, the server on
-    the Spot backend (the unmodified SDK). The operator powers the Spot on from the page
-    and releases it to the autonomy; the autonomy drives there through the Spot API, finds
-    bottle_1 and asks; the page's arm and the pedal bring it to the box."""
-    report = run(MissionConfig(out_dir=tmp_path, robot="spot", bottles=("bottle_1",), until="bottles", time_limit=600))
-    assert "error" not in report, report.get("error")
-    assert report["robot"] == "spot"
-    events = [h["event"] for h in report["handovers"]]
-    # Nothing commanded the robot before the operator took it and released it to the autonomy.
-    assert events[0] == "take_over" and events.index("release") < events.index("request_teleop"), events
-    assert events.index("request_teleop") < events.index("accept") < len(events) - 1 - events[::-1].index("release")
-    assert report["bottles_in_box"]["bottle_1"]
-    assert report["distance_driven_m"] > 1.0
-    spot = report["spot_api"]
-    assert spot["arm_trajectories_taken"] > 50 and spot["fault"] is None, spot
-    assert "powers the Spot on" in " ".join(e["text"] for e in report["narrative"])
-
-
-def test_the_fleets_mission_a_spot_and_a_robot_of_another_make_without_an_arm(tmp_path):
-    """`teleop mission drug-lab --robots sim,ros2`: the Spot and `teleop sim ros2`'s wheeled
-    base (no arm, over DDS, in its own process) each in a copy of the lab, both joined to
-    one station. The base explores and asks about the person it finds (declined at the
-    fleet console, through the station), never about a bottle (nothing to grasp with), and
-    opens no door; the Spot carries both bottles, whichever robot saw them first, and is not
-    asked about a person the base's operator already answered. A report per robot and one
-    for the mission, its map the station's."""
+def test_the_fleets_mission_a_spot_through_its_api_and_a_robot_of_another_make_without_an_arm(tmp_path):
+    """`teleop mission drug-lab --robots spot,ros2`: the Spot (the sim in its own process
+    behind the Spot API, the server on the Spot backend through the unmodified SDK, as with
+    a real robot) and `teleop sim ros2`'s wheeled base (no arm, over DDS, in its own
+    process) each in a copy of the lab, both joined to one station. The operator powers the
+    Spot on from the page and releases it to the autonomy. The base explores and asks about
+    the person it finds (declined at the fleet console, through the station), never about a
+    bottle (nothing to grasp with), and opens no door; the Spot carries both bottles through
+    its API, whichever robot saw them first, and is not asked about a person the base's
+    operator already answered. A report per robot and one for the mission, its map the
+    station's."""
     from teleop_rehearsals import fleet_mission
 
-    report = fleet_mission.run(MissionConfig(out_dir=tmp_path, until="hazards", time_limit=600), ("sim", "ros2"))
+    report = fleet_mission.run(MissionConfig(out_dir=tmp_path, until="hazards", time_limit=600), ("spot", "ros2"))
     assert "error" not in report, report.get("error")
     assert report["bottles_in_box"] == {"bottle_1": True, "bottle_2": True}
     found = report["hazards_found"]
@@ -213,7 +197,14 @@ def test_the_fleets_mission_a_spot_and_a_robot_of_another_make_without_an_arm(tm
     assert all(found[b]["status"] in ("handled", "declined") for b in ("bottle_1", "bottle_2")), found
     assert {h["found_by"] for h in found.values()} <= {"spot", "ros2"}, found
     base, spot = (json.loads((tmp_path / n / "report.json").read_text()) for n in ("ros2", "spot"))
-    assert base["robot"] == "ros2" and spot["robot"] == "sim"
+    assert base["robot"] == "ros2" and spot["robot"] == "spot"
+    # Nothing commanded the Spot before the operator took it and released it to the autonomy.
+    events = [h["event"] for h in spot["handovers"]]
+    assert events[0] == "take_over" and events.index("release") < events.index("request_teleop"), events
+    assert events.index("request_teleop") < events.index("accept") < len(events) - 1 - events[::-1].index("release")
+    assert spot["distance_driven_m"] > 1.0
+    assert spot["spot_api"]["arm_trajectories_taken"] > 50 and spot["spot_api"]["fault"] is None, spot["spot_api"]
+    assert "powers the Spot on" in " ".join(e["text"] for e in report["narrative"] + spot["narrative"])
     asked = [h for h in base["handovers"] if h["event"] == "request_teleop"]
     asked_spot = [h["reason"] for h in spot["handovers"] if h["event"] == "request_teleop"]
     assert all("bottle" not in h["reason"] for h in asked), "the base is never asked to carry a bottle"

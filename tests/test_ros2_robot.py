@@ -18,6 +18,7 @@ from teleop_ros2.config import Ros2Config
 from teleop_ros2.robot import Ros2Robot
 
 ARM = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
+EYES = "stereo/left/image_raw/compressed,stereo/right/image_raw/compressed"  # teleop sim ros2's camera
 URDF = "<robot name='arm'>" + "".join(f"<joint name='{j}' type='revolute'/>" for j in ARM) + "</robot>"
 
 
@@ -290,6 +291,112 @@ def test_a_robots_image_topics_are_its_stereo_camera(domain):
         two.stop()
 
 
+def _disk_eye(size: int, centre: tuple[float, float]) -> np.ndarray:
+    import cv2
+
+    img = np.full((size, size, 3), 40, np.uint8)
+    cv2.circle(img, (round(centre[0] * 16), round(centre[1] * 16)), 6 * 16, (255, 255, 255), -1, cv2.LINE_AA, 4)
+    return img
+
+
+def _bright_centroid(eye: np.ndarray) -> np.ndarray:
+    v, u = np.nonzero(eye.mean(axis=2) > 150)
+    return np.array([u.mean(), v.mean()])
+
+
+def _info(k, model="equidistant", d=(0.0, 0.0, 0.0, 0.0), size=320, p03=0.0):
+    fx, fy, cx, cy = k
+    return m.CameraInfo(
+        m.Header(m.Time.of(time.time()), "eye"),
+        size,
+        size,
+        model,
+        list(d),
+        [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
+        [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        [fx, 0.0, cx, p03, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+    )
+
+
+def test_the_pairs_lenses_come_from_camera_info_and_a_model_it_cannot_take_is_a_fault(domain):
+    """Each eye's optical axis off its image's centre (+30, -20 px) and a shorter focal
+    length than the image circle's: with the pair's camera_info the axis lands on each
+    ideal eye's centre; with camera_info=none it does not (so the check can fail); a
+    plumb_bob camera_info is a fault that names it, not a frame on a wrong lens."""
+    from teleop_ros2.camera import Ros2CameraConfig, Ros2StereoCamera
+
+    node = Node(DdsSettings(domain, loopback=True))
+    images = [node.writer(f"{side}/image_raw", m.Image, RELIABLE) for side in ("left", "right")]
+    infos = [node.writer(f"{side}/camera_info", m.CameraInfo, RELIABLE) for side in ("left", "right")]
+    axis = (160 + 30.0, 160 - 20.0)
+    eye = _disk_eye(320, axis)
+    k = (90.0, 90.0, *axis)
+    cams = {
+        option: Ros2StereoCamera(
+            Ros2CameraConfig("left/image_raw,right/image_raw", domain, True, raw=True, eye_size=240, camera_info=option)
+        )
+        for option in ("auto", "none")
+    }
+    state = {"info": _info(k)}
+
+    def publish():
+        stamp = m.Time.of(time.time())
+        for w, i in zip(images, infos):
+            w.write(m.Image(m.Header(stamp, "eye"), 320, 320, "bgr8", 0, 960, eye.tobytes()))
+            i.write(state["info"])
+
+    for cam in cams.values():
+        cam.start()
+    try:
+        for cam in cams.values():
+            assert wait_for(lambda c=cam: (publish(), c.latest() is not None)[1], 10), cam.fault()
+        centre = (240 - 1) / 2.0
+        found = {}
+        for option, cam in cams.items():
+            frame = cam.latest()
+            found[option] = [_bright_centroid(frame.image[:, j * 240 : (j + 1) * 240]) for j in (0, 1)]
+        assert cams["auto"].calibration is not None and cams["auto"].calibration.left.principal_point == axis
+        for c in found["auto"]:
+            assert np.abs(c - centre).max() < 2.0, found
+        for c in found["none"]:
+            assert np.abs(c - centre).max() > 10.0, found
+        state["info"] = _info(k, model="plumb_bob", d=(0.1, 0.01, 0.0, 0.0, 0.0))
+        assert wait_for(lambda: (publish(), "plumb_bob" in (cams["auto"].fault() or ""))[1], 10), cams["auto"].fault()
+        shown, other = cams["auto"].latest().frame_number, cams["none"].latest().frame_number
+        assert wait_for(lambda: (publish(), cams["none"].latest().frame_number >= other + 3)[1], 10)
+        assert cams["auto"].latest().frame_number == shown, "no frame on a lens it cannot take"
+        state["info"] = _info(k)
+        assert wait_for(lambda: (publish(), cams["auto"].fault() is None)[1], 10), cams["auto"].fault()
+    finally:
+        for cam in cams.values():
+            cam.stop()
+
+
+def test_camera_info_of_a_rectified_pair_gives_the_rotation_and_baseline_between_the_eyes():
+    """The r and p that stereo rectification writes into each eye's camera_info (as ROS's
+    camera_calibration does, from cv2.fisheye.stereoRectify) give back the pair's R and T."""
+    import cv2
+
+    from teleop_ros2.camera_info import info_topic, stereo_calibration
+
+    K = np.array([[100.0, 0.0, 161.0], [0.0, 101.0, 158.0], [0.0, 0.0, 1.0]])
+    D = np.array([0.02, -0.01, 0.003, -0.001])
+    R = cv2.Rodrigues(np.array([0.01, -0.03, 0.02]))[0]
+    T = np.array([-0.07, 0.002, -0.001])
+    R1, R2, P1, P2, _ = cv2.fisheye.stereoRectify(K, D, K, D, (320, 320), R, T, cv2.CALIB_ZERO_DISPARITY)
+    msgs = []
+    for r, p in ((R1, P1), (R2, P2)):
+        info = _info((K[0, 0], K[1, 1], K[0, 2], K[1, 2]), d=D)
+        info.r, info.p = r.reshape(-1).tolist(), p.reshape(-1).tolist()
+        msgs.append(info)
+    cal = stereo_calibration(*msgs)
+    assert np.abs(cal.R - R).max() < 1e-6, (cal.R, R)
+    assert np.abs(cal.T - T).max() < 1e-6, (cal.T, T)
+    assert np.allclose(cal.left.D, D) and cal.image_size == (320, 320)
+    assert info_topic("stereo/left/image_raw/compressed") == "stereo/left/camera_info"
+    assert info_topic("left/image_raw") == "left/camera_info" and info_topic("image") == "camera_info"
+
+
 def test_the_headset_page_and_the_foot_pedal_drive_teleop_sim_ros2(domain, tmp_path):
     """The real page in headless Chromium holds control and the pedal on a pty drives the
     wheeled base through DDS: on the toes it moves, back at neutral it stops, and with
@@ -439,6 +546,85 @@ def test_the_arm_of_another_make_follows_the_controller_through_its_own_ik(domai
     assert np.all(q >= arm_config.arm.lower()) and np.all(q <= arm_config.arm.upper())
 
 
+def test_the_robots_participant_gone_holds_and_on_its_return_the_arm_moves_only_on_a_fresh_grip(domain, tmp_path):
+    """`teleop sim ros2` killed while the operator grips (its DDS participant gone without
+    a word): a fault, the server holds. A new one on the same domain is heard again and the
+    fault clears; the grip still held and the hand moving, its arm stays where it stands
+    (no old target sent to it, no jump); released and gripped again, it follows."""
+    import asyncio
+
+    from helpers import local_config, until
+
+    from ik.solver import ArmIK
+    from teleop_clients.python_client import TeleopClient, hand
+    from teleop_server.serve import ServerThread
+
+    sims = [_start_sim(domain, tmp_path / "first.json")]
+    try:
+        cfg = local_config(eye_size=240, robot="ros2", robot_options=_arm_options(domain), camera="test-pattern")
+        head = {"p": [0.0, 1.6, 0.0], "q": [0.0, 0.0, 0.0, 1.0]}
+        with ServerThread(cfg) as srv:
+            rt = srv.runtime
+            fk = ArmIK(rt.control.arm.config)
+
+            def tool() -> np.ndarray:
+                return fk.tool_pose(rt.robot.state().arm_q)[:3, 3]
+
+            async def hold_hand(c, seconds, p, grip):
+                end = time.monotonic() + seconds
+                while time.monotonic() < end:
+                    c.send_pose(right=hand(p, grip=grip), head=head)
+                    await asyncio.sleep(1 / 60)
+
+            async def move(c, p, dp, steps=60):
+                for k in range(steps):
+                    await hold_hand(c, 1 / 60, p + min(1.0, k / (steps - 10)) * dp, grip=1.0)
+                await hold_hand(c, 1.0, p + dp, grip=1.0)
+
+            async def body():
+                c = TeleopClient(srv.url, cfg.token)
+                await c.connect()
+                await until(lambda: rt.robot.fault() is None, 20)
+                p0, up = np.array([0.2, 1.2, -0.4]), np.array([0.0, 0.10, 0.0])
+                await hold_hand(c, 0.5, p0, grip=0.0)
+                await hold_hand(c, 0.3, p0, grip=1.0)
+                start = tool()
+                await move(c, p0, up)
+                out: dict = {"first": tool() - start}
+                sims[0].kill()  # gone without a word
+                sims[0].wait(timeout=10)
+                end = time.monotonic() + 5
+                while time.monotonic() < end and rt.robot.fault() is None:
+                    await hold_hand(c, 0.1, p0 + up, grip=1.0)
+                out["fault"] = rt.robot.fault()
+                sims.append(_start_sim(domain, tmp_path / "second.json"))
+                end = time.monotonic() + 30
+                while time.monotonic() < end and rt.robot.fault() is not None:
+                    await hold_hand(c, 0.1, p0 + up, grip=1.0)
+                out["cleared"] = rt.robot.fault() is None
+                back = tool()
+                await move(c, p0 + up, np.array([0.0, 0.0, -0.10]))  # grip held: nothing
+                out["held"] = float(np.linalg.norm(tool() - back))
+                out["engaged_held"] = rt.control.engaged
+                await hold_hand(c, 0.5, p0, grip=0.0)
+                await hold_hand(c, 0.3, p0, grip=1.0)
+                again = tool()
+                await move(c, p0, up)
+                out["fresh"] = tool() - again
+                await c.close()
+                return out
+
+            out = asyncio.run(body())
+    finally:
+        for sim in sims:
+            sim.terminate()
+            sim.wait(timeout=10)
+    assert np.linalg.norm(out["first"] - [0.0, 0.0, 0.10]) < 0.02, out
+    assert out["fault"] is not None and out["cleared"], out
+    assert out["held"] < 0.01 and not out["engaged_held"], out
+    assert np.linalg.norm(out["fresh"] - [0.0, 0.0, 0.10]) < 0.02, out
+
+
 def test_trajectories_the_controller_refuses_are_a_fault_that_clears_when_the_arm_follows_again(domain):
     """A controller whose range is narrower than the URDF's (a mismatch a real robot can
     have) refuses the trajectory: the arm stays, and the backend says so (the server holds);
@@ -525,8 +711,9 @@ def test_the_headset_page_drives_the_arm_of_another_make_and_draws_its_ghost(dom
 
 def test_teleop_sim_ros2s_camera_topic_is_the_servers_stereo_camera(domain, tmp_path):
     """`teleop sim ros2 --lab --camera-fps`: its stereo fisheye pair rendered in the lab and
-    published as a camera driver does (side-by-side JPEG on stereo/image/compressed); the
-    server's ROS 2 camera backend shows it to a client: the lab, not a blank picture."""
+    published as a stereo camera driver does (each eye's JPEG and camera_info); the
+    server's ROS 2 camera backend takes the lenses from camera_info and shows the pair to
+    a client: the lab, not a blank picture."""
     import asyncio
 
     from helpers import local_config, until
@@ -540,8 +727,8 @@ def test_teleop_sim_ros2s_camera_topic_is_the_servers_stereo_camera(domain, tmp_
             eye_size=240,
             robot="ros2",
             robot_options={"domain_id": domain, "loopback": True},
-            camera="ros2",  # --camera ros2:stereo/image/compressed
-            camera_options={"source": "stereo/image/compressed", "domain_id": domain, "loopback": True, "fps": 4.0},
+            camera="ros2",  # --camera ros2:stereo/left/image_raw/compressed,stereo/right/image_raw/compressed
+            camera_options={"source": EYES, "domain_id": domain, "loopback": True, "fps": 4.0},
         )
         with ServerThread(cfg) as srv:
             rt = srv.runtime
@@ -556,6 +743,7 @@ def test_teleop_sim_ros2s_camera_topic_is_the_servers_stereo_camera(domain, tmp_
             got, _ = asyncio.run(body())
             fault = rt.camera.fault()
             latest = rt.camera.latest()
+            calibration = rt.camera.calibration
     finally:
         sim.terminate()
         sim.wait(timeout=10)
@@ -564,3 +752,6 @@ def test_teleop_sim_ros2s_camera_topic_is_the_servers_stereo_camera(domain, tmp_
     assert image.shape == (240, 480, 3)
     left, right = image[:, :240], image[:, 240:]
     assert left.std() > 10 and right.std() > 10, "each eye shows the lab"
+    assert calibration is not None, "the lenses came from camera_info"
+    assert calibration.image_size == (240, 240) and abs(calibration.baseline - 0.063) < 1e-6, calibration.to_dict()
+    assert abs(calibration.left.focal - 120 / (np.pi / 2)) < 1e-6, calibration.to_dict()

@@ -419,6 +419,7 @@ def test_an_estop_that_cannot_join_says_why_refuses_power_and_joins_once_it_can(
         assert set(tablet.estop_names()) == {"tablet-1-estop", "teleop"}
         robot.stop()  # the server's endpoint leaves the configuration; the tablet's stays
         assert {e.endpoint.name for e in tablet.estop_client.get_status().endpoints} == {"tablet-1-estop"}
+        assert robot.fault() == "E-Stop: the server's endpoint left at stop", robot.fault()  # said, not "None"
         # The server's slot is still in the configuration: joining it while the handler
         # drives would seed it at CUT and stop the robot under them. It waits.
         tablet.robot.power_on(timeout_sec=10)

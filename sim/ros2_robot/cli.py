@@ -84,8 +84,8 @@ def add_parser(sim_sub, pose_type) -> None:
         "--camera-fps",
         type=float,
         default=0.0,
-        help="publish its stereo fisheye pair side by side as JPEG on stereo/image/compressed at this rate "
-        "(0: no camera; rendering costs the CPU)",
+        help="publish its stereo fisheye pair at this rate, each eye as JPEG on stereo/left|right/image_raw/"
+        "compressed with its lens on stereo/left|right/camera_info (0: no camera; rendering costs the CPU)",
     )
     p.add_argument("--eye-size", type=int, default=320, help="each eye's image (px a side)")
     p.add_argument("--cmd-timeout", type=float, default=0.5, help="s without cmd_vel before the base stops itself")

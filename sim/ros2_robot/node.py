@@ -28,7 +28,7 @@ log = logging.getLogger(__name__)
 rate_log = RateLimitedLog(log)
 PUBLISH_EVERY = 4  # physics steps (200 Hz) between state messages: 50 Hz
 ARM_TRAJECTORY = "arm_controller/joint_trajectory"
-STEREO_IMAGE = "stereo/image/compressed"
+STEREO_EYES = ("stereo/left", "stereo/right")  # each eye's image_raw/compressed and camera_info
 GRIPPER_COMMAND = "gripper_controller/commands"
 
 
@@ -96,7 +96,10 @@ class WheeledBaseSim:
         self._description = node.writer("robot_description", m.String, LATCHED)  # kept: a late joiner reads it
         self._description.write(m.String(urdf(self.arm)))
         if self.camera_fps > 0:
-            self._image = node.writer(STEREO_IMAGE, m.CompressedImage, SENSOR_DATA)
+            self._images = [
+                node.writer(f"{e}/image_raw/compressed", m.CompressedImage, SENSOR_DATA) for e in STEREO_EYES
+            ]
+            self._infos = [node.writer(f"{e}/camera_info", m.CameraInfo, SENSOR_DATA) for e in STEREO_EYES]
             self._camera_loop = RealTimeLoop(
                 self._publish_image, 1.0 / self.camera_fps, "ros2-sim-camera", on_exit=self._close_camera, warn=False
             )
@@ -117,8 +120,8 @@ class WheeledBaseSim:
             self._camera.stop()  # its renderer's GL context, on the thread that made it
 
     def _publish_image(self) -> None:
-        """The stereo pair side by side as one JPEG, stamped with its capture (a camera
-        driver's `image/compressed`); rendered on this loop's thread, its GL context's."""
+        """Each eye as a JPEG with its `camera_info`, stamped with their capture (a stereo
+        camera driver's topics); rendered on this loop's thread, its GL context's."""
         import cv2
 
         from sim.camera import SimStereoCamera
@@ -126,11 +129,16 @@ class WheeledBaseSim:
         if getattr(self, "_camera", None) is None:
             self._camera = SimStereoCamera(self, eye_size=self.eye_size)
         frame = self._camera.capture()
-        ok, jpeg = cv2.imencode(".jpg", frame.image[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, 85])
-        if ok:
-            header = m.Header(m.Time.of(frame.capture_time), "stereo_camera")
-            self._image.write(m.CompressedImage(header, "jpeg", jpeg.tobytes()))
-            self.images_sent += 1
+        s = frame.image.shape[0]
+        stamp = m.Time.of(frame.capture_time)
+        for k, (image, info) in enumerate(zip(self._images, self._infos)):
+            ok, jpeg = cv2.imencode(".jpg", frame.image[:, k * s : (k + 1) * s, ::-1], [cv2.IMWRITE_JPEG_QUALITY, 85])
+            if not ok:
+                return
+            header = m.Header(stamp, f"stereo_{('left', 'right')[k]}_optical")
+            image.write(m.CompressedImage(header, "jpeg", jpeg.tobytes()))
+            info.write(camera_info(header, frame.lens, frame.baseline if k else 0.0))
+        self.images_sent += 1
 
     def _qadr(self, joint: str) -> int:
         return int(self.model.jnt_qposadr[self.model.joint(joint).id])
@@ -252,3 +260,20 @@ class WheeledBaseSim:
         tf = m.TransformStamped(m.Header(stamp, "odom"), "base_link")
         tf.transform = m.Transform(m.Vector3(x, y, 0.0), m.quaternion_of_yaw(yaw))
         self._tf.write(m.TFMessage([tf]))
+
+
+def camera_info(header, lens, baseline: float):
+    """An eye's `sensor_msgs/CameraInfo`: the equidistant lens it renders (ROS's fisheye
+    model, k1..k4), no rotation between the eyes, the right eye's `Tx = -fx * baseline`."""
+    f, cx, cy = lens.focal, lens.cx, lens.cy
+    d = [float(c) for c in (lens.distortion or ())][:4]
+    return m.CameraInfo(
+        header,
+        int(lens.height),
+        int(lens.width),
+        "equidistant",
+        d + [0.0] * (4 - len(d)),
+        [f, 0.0, cx, 0.0, f, cy, 0.0, 0.0, 1.0],
+        [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        [f, 0.0, cx, -f * baseline, 0.0, f, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+    )
