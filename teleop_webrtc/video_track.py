@@ -11,6 +11,7 @@ from __future__ import annotations
 import asyncio
 import collections
 import fractions
+import math
 import threading
 import time
 from dataclasses import dataclass
@@ -236,6 +237,38 @@ class RtpFrameIndex:
         return named
 
 
+class FramePacer:
+    """Which camera frames go at the stream's rate: a token bucket, so that a frame over
+    the rate is dropped at once and none is ever held back for its turn (a held frame is
+    a frame late: at a rung's 20 fps from a 30 fps camera, two of each three go, on time).
+    A frame a little early (the camera's jitter) still goes: it may borrow part of a token."""
+
+    BORROW = 0.3  # of a frame: how early a frame may come and still go
+    # Tokens kept: over one frame, or a rate between the camera's and its half loses the
+    # remainder at each frame (20 of 30 would come out as 15); under two, no burst.
+    BURST = 1.5
+    # A frame within this much of an interval after the one before it is dropped: sent,
+    # it would wait for the encoder to finish the other (the sender fell behind once).
+    SPACING = 0.5
+
+    def __init__(self, fps: float):
+        self.fps = float(fps)
+        self._tokens = self.BURST
+        self._last: float | None = None
+        self._sent = -math.inf
+
+    def admit(self, now: float) -> bool:
+        """Whether the frame that arrived at `now` (s, monotonic) goes."""
+        if self._last is not None:
+            self._tokens = min(self.BURST, self._tokens + max(0.0, now - self._last) * self.fps)
+        self._last = now
+        if self._tokens < 1.0 - self.BORROW or now - self._sent < self.SPACING / self.fps:
+            return False
+        self._tokens -= 1.0
+        self._sent = now
+        return True
+
+
 class StereoVideoTrack(MediaStreamTrack):
     """A video track that always sends the newest stereo frame, at most `max_fps`."""
 
@@ -245,13 +278,12 @@ class StereoVideoTrack(MediaStreamTrack):
         super().__init__()
         self.source = source
         self.max_fps = max_fps
-        self.min_interval = 1.0 / max_fps
+        self.pacer = FramePacer(max_fps)
         self.scale = 1.0  # of the full frame's width and height (the link adaptation's ladder)
         self._loop = asyncio.get_running_loop()
         self._event = asyncio.Event()
         self._last_number = -1
         self._last_pts = -1
-        self._last_sent = 0.0
         self._t0: float | None = None
         self.sent = 0
         self.skipped = 0  # camera frames that were never sent (the encoder or pacing was behind)
@@ -280,11 +312,8 @@ class StereoVideoTrack(MediaStreamTrack):
             frame = self.source.latest()
             if frame is None or frame.number == self._last_number:
                 continue
-            wait = self._last_sent + self.min_interval * 0.95 - time.monotonic()
-            if wait > 0:  # pacing: a camera faster than the stream's rate
-                await asyncio.sleep(wait)
-                frame = self.source.latest() or frame
-            break
+            if self.pacer.admit(time.monotonic()):  # over the stream's rate: dropped, never held
+                break
         if self._last_number >= 0:
             self.skipped += max(0, frame.number - self._last_number - 1)
         self._last_number = frame.number
@@ -296,14 +325,13 @@ class StereoVideoTrack(MediaStreamTrack):
         out.pts = pts
         out.time_base = TIME_BASE
         self.rtp_index.sent(frame.number, pts)
-        self._last_sent = time.monotonic()
         self.source.mark_sent(frame.number, time.time(), out)
         self.sent += 1
         return out
 
     def set_quality(self, fps: float, scale: float) -> None:
         """Send at most `fps` frames a second, each `scale` of the full size."""
-        self.min_interval = 1.0 / max(1.0, min(fps, self.max_fps))
+        self.pacer.fps = max(1.0, min(fps, self.max_fps))
         self.scale = float(scale)
 
     def stop(self) -> None:

@@ -99,6 +99,41 @@ def test_a_report_whose_picture_ran_ahead_is_given_to_the_frame_its_rtp_timestam
     assert fresh.frame_of(2, 77) == 2  # too few agreeing reports to know the origin yet
 
 
+def _paced(camera_fps: float, fps: float, seconds: float = 10.0, jitter: float = 0.004) -> list[bool]:
+    from teleop_webrtc.video_track import FramePacer
+
+    rng = np.random.default_rng(7)
+    pacer = FramePacer(fps)
+    n = int(seconds * camera_fps)
+    arrivals = np.arange(n) / camera_fps + rng.uniform(-jitter, jitter, n)
+    return [pacer.admit(float(t)) for t in arrivals]
+
+
+def test_the_pacer_sends_a_camera_at_the_streams_rate_whole_and_a_faster_one_evenly():
+    """Each frame goes or is dropped when it comes (none waits for its turn): a camera at
+    the stream's rate goes whole through its jitter; at a rung of 20 of 30, two of three
+    go, never two dropped in a row; a 60 fps camera at 30 goes every other frame."""
+    whole = _paced(30, 30)
+    assert all(whole), whole.count(False)
+    twenty = _paced(30, 20)
+    assert abs(sum(twenty) - 200) <= 2, sum(twenty)
+    assert "FF" not in "".join("T" if k else "F" for k in twenty)
+    assert abs(sum(_paced(60, 30)) - 300) <= 2
+    assert abs(sum(_paced(30, 10)) - 100) <= 2
+
+
+def test_the_pacer_never_goes_over_the_rate_and_sends_no_burst_after_a_pause():
+    from teleop_webrtc.video_track import FramePacer
+
+    sent = np.flatnonzero(_paced(120, 30, jitter=0.0)) / 120.0
+    windows = [np.sum((sent >= t) & (sent < t + 1.0)) for t in np.arange(0, 9, 0.25)]
+    assert max(windows) <= 31, max(windows)
+    pacer = FramePacer(30)
+    assert pacer.admit(0.0)
+    assert pacer.admit(5.0)  # a camera back after a pause: its first frame goes
+    assert not pacer.admit(5.001)  # and the one right behind it does not
+
+
 def test_unwrap_recovers_the_full_number():
     span = 2**20
     for n in (5, span - 3, span + 7, 10 * span + 12345):
