@@ -421,16 +421,7 @@ class PeerSession:
                     if self.ladder is None and size is not None:
                         self.ladder = QualityLadder(self.track.max_fps, size[0] * size[1])
                     if self.ladder is not None:
-                        sent = self.link.get("sent_kbps")
-                        bound = link_bound(
-                            target,
-                            None if sent is None else sent * 1e3,
-                            self.rate.report.fraction_lost,
-                            self.rate,
-                            now,
-                            since_start=now - self.opened,
-                        )
-                        rung = self.ladder.update(target, now, link_bound=bound)
+                        rung = self._climb_or_step(self.ladder, target, now)
                         self.track.set_quality(rung.fps, rung.scale)
                         if controlled:
                             encoder.fps = min(rung.fps, self.track.max_fps)
@@ -459,6 +450,33 @@ class PeerSession:
                 )
         except asyncio.CancelledError:
             pass
+
+    def _climb_or_step(self, ladder: QualityLadder, target: float, now: float):
+        """The ladder's rung for `target`; a step said in the log (what changed and why)."""
+        sent_kbps = self.link.get("sent_kbps")
+        bound = link_bound(
+            target,
+            None if sent_kbps is None else sent_kbps * 1e3,
+            self.rate.report.fraction_lost,
+            self.rate,
+            now,
+            since_start=now - self.opened,
+        )
+        before = ladder.rung
+        rung = ladder.update(target, now, link_bound=bound)
+        if rung == before:
+            return rung
+        log.info(
+            "session %s (%s): video %g fps at %.0f %% size (target %.2f Mb/s, sent %s, %s)",
+            self.id,
+            self.name,
+            rung.fps,
+            rung.scale * 100,
+            target / 1e6,
+            "-" if sent_kbps is None else f"{sent_kbps / 1e3:.2f} Mb/s",
+            "the link holds it" if bound else "the picture needs less",
+        )
+        return rung
 
     async def close(self) -> None:
         if self.closed.is_set():

@@ -12,6 +12,7 @@ run's record, and makes a keyframe when the record asks for one.
 
 from __future__ import annotations
 
+import collections
 import time
 from collections.abc import Callable
 
@@ -25,14 +26,37 @@ OnEncoded = Callable[[object, float, float, int], None]  # (frame, start, end, b
 OnAccessUnit = Callable[[int, object, bytes], None]  # (encoder id, frame, Annex B access unit)
 
 
-#: A new bitrate reopens libx264 (a keyframe): at most this often, unless it falls fast.
+#: A new bitrate reopens libx264 (PyAV cannot retune its VBV in place), and a new
+#: encoder starts with a keyframe, several times a frame's size and time: the stream's
+#: p99. So a new rate reopens it at most this often, unless it falls fast ...
 REOPEN_EVERY = 1.0  # s
 FAST_FALL = 0.7  # a target below this share of the current one reopens at once
+FALL_STEP = 0.1  # ... and only for a change of more than this share down ...
+RISE_STEP = 0.25  # ... or this share up (a rise is never urgent) ...
+#: ... and only where it changes what is sent: a higher rate where the encoder sends
+#: about what it has (the picture needs more), a lower one where it sends more than
+#: this share of the new one (a picture that needs less is under it already).
+USES_ITS_RATE = 0.8
+OUTPUT_WINDOW = 1.0  # s of the encoder's own output that says what it sends
 #: Keyframes asked for by the receiver (PLI, after a loss) come at most this often: a
 #: lossy link asking for one per lost frame would otherwise get nothing but keyframes.
 #: A keyframe of a new bitrate does not count: it may have gone into the very queue
 #: that overflowed, and the receiver's request after it must not wait for it.
 MIN_KEYFRAME_INTERVAL = 0.5  # s
+
+
+def rate_reopens(current: float, target: float, sent_bps: float | None, since_open: float) -> bool:
+    """Whether a new target is worth a new encoder (and its keyframe): the encoder runs
+    at `current` bits a second, has sent `sent_bps` over the last `OUTPUT_WINDOW` (None:
+    not open that long) and was opened `since_open` seconds ago."""
+    if target < current * FAST_FALL:
+        return True  # the link is much poorer: the encoder's bursts must fit it now
+    rising = target > current
+    if abs(target - current) <= (RISE_STEP if rising else FALL_STEP) * current or since_open < REOPEN_EVERY:
+        return False
+    if sent_bps is None:
+        return True
+    return sent_bps >= USES_ITS_RATE * current if rising else sent_bps > USES_ITS_RATE * target
 
 
 class LowLatencyH264Encoder(H264Encoder):
@@ -50,8 +74,10 @@ class LowLatencyH264Encoder(H264Encoder):
         keyframe_wanted: Callable[[], bool] | None = None,
         backend: EncoderBackend = BACKENDS[SOFTWARE],
         intra_refresh: bool = False,
+        clock: Callable[[], float] = time.monotonic,
     ):
         super().__init__()
+        self.clock = clock
         self.fps = fps
         self.backend = backend
         self.intra_refresh = intra_refresh
@@ -67,6 +93,7 @@ class LowLatencyH264Encoder(H264Encoder):
         self.skipped = 0  # frames not sent while the link drained
         self.keyframe_at = -float("inf")  # monotonic time of the last keyframe, whatever its cause
         self._restart_with_keyframe = False
+        self._output: collections.deque = collections.deque()  # (monotonic s, bytes) of the latest window
 
     @property
     def target_bitrate(self) -> int:
@@ -88,13 +115,19 @@ class LowLatencyH264Encoder(H264Encoder):
         current = codec.bit_rate
         if not current:
             return True
-        change = abs(self.target_bitrate - current) / current
-        if self.target_bitrate < current * FAST_FALL:
-            return True
-        return change > 0.1 and now - self._opened_at >= REOPEN_EVERY
+        return rate_reopens(current, self.target_bitrate, self.sent_bps(now), now - self._opened_at)
+
+    def sent_bps(self, now: float) -> float | None:
+        """What this encoder (since its last opening) put out over the last
+        `OUTPUT_WINDOW`; None until it has been open that long."""
+        while self._output and self._output[0][0] <= now - OUTPUT_WINDOW:
+            self._output.popleft()
+        if now - self._opened_at < OUTPUT_WINDOW:
+            return None
+        return sum(n for _, n in self._output) * 8 / OUTPUT_WINDOW
 
     def _encode_frame(self, frame: av.VideoFrame, force_keyframe: bool):
-        now = time.monotonic()
+        now = self.clock()
         if self.rate is not None and self.rate.draining(now + 1.0 / max(self.fps, 1.0)):
             # The link's queue overflowed and is draining: send nothing into it, and
             # start again with a keyframe, since what was lost is what frames refer to.
@@ -108,6 +141,7 @@ class LowLatencyH264Encoder(H264Encoder):
             self.buffer_pts = None
             self.codec = None
             self.reopened += 1
+            self._output.clear()
         if self.keyframe_wanted is not None and self.keyframe_wanted():
             force_keyframe = True
         if force_keyframe or self._keyframe_owed:
@@ -140,6 +174,7 @@ class LowLatencyH264Encoder(H264Encoder):
             frame.pts, frame.time_base = given.pts, given.time_base
         frame.pict_type = av.video.frame.PictureType.I if force_keyframe else av.video.frame.PictureType.NONE
         data = b"".join(bytes(p) for p in self.codec.encode(frame))
+        self._output.append((now, len(data)))
         if data and self.on_access_unit is not None:
             try:
                 self.on_access_unit(id(self), given, data)

@@ -68,6 +68,10 @@ OVERUSE_EVERY = 0.5  # at most this often (s).
 #: Sending under this share of its target, with nothing lost or queued, the encoder is
 #: limited by the picture, not by the link.
 APP_LIMITED_SHARE = 0.6
+#: The receiver's lower estimate is passed over while the sender's own reading of the
+#: link is this fresh (s) and has shown no queue for this long (s).
+FEEDBACK_FRESH = 1.0
+QUEUE_SEEN = 1.0
 RECEIVED_WINDOW_AFTER_DRAIN = 0.5  # s after a drain before what arrives tells the rate again
 
 
@@ -102,6 +106,7 @@ class RateController:
         self.capacity_cuts = 0
         self._squeezed = 0
         self._queue_at = -float("inf")
+        self._read_at = -float("inf")  # the feedback's latest reading of the link
         self._capacity_drain_at = -float("inf")
         #: How long a packet sent at a given time would queue (transport_feedback's
         #: `DeliveryWatch.queue`), where the receiver sends transport-wide feedback.
@@ -116,16 +121,26 @@ class RateController:
         cap = self.maximum if self.capacity_cap is None else self.capacity_cap
         return int(max(self.minimum, min(self.estimate, self.loss_based, cap, self.maximum)))
 
-    def on_estimate(self, bps: float) -> None:
+    def on_estimate(self, bps: float, now: float | None = None) -> None:
         """The receiver's delay-based estimate (aiortc sets it from REMB). A receiver's
         estimate follows what it gets, so while the encoder sends well under its target
         and nothing is lost (the picture needs few bits) a lower one says nothing of the
         link, and the estimate stays where it is: a still scene keeps the rate it may use
-        the moment it moves."""
+        the moment it moves. So too where the sender reads the link itself from the
+        transport-wide feedback (the same arrivals, with the link's rate from packet
+        pairs) and it has shown no queue lately, nor loss: a receiver's first estimate is
+        what it got, and one that follows the picture says nothing of the link."""
+        now = time.monotonic() if now is None else now
         before = self.target
         self.remb_seen = True
         bps = int(max(self.minimum, min(bps, self.maximum)))
-        if bps >= self.estimate or not self.app_limited():
+        unqueued = (
+            now - self._read_at < FEEDBACK_FRESH
+            and now - self._queue_at > QUEUE_SEEN
+            and self.report.fraction_lost <= 0.02
+            and self.capacity_cap is None
+        )
+        if bps >= self.estimate or not (self.app_limited() or unqueued):
             self.estimate = bps
         self.changes += self.target != before
 
@@ -165,6 +180,7 @@ class RateController:
         before = self.target
         if not self.remb_seen and received_bps is not None:
             self._estimate_from_arrivals(received_bps, queue_s, now)
+        self._read_at = now
         if capacity_bps is None or queue_s is None:
             self._squeezed = 0
         else:

@@ -42,3 +42,8 @@ def test_each_side_gets_its_stages_from_its_full_results_even_from_an_older_comm
     assert flat["python-ours.stage_queue_ms_p50"] == 3.3 and "python-ours.stage_decode_ms_p50" not in flat
     assert flat["python-ours.sent_kbit_per_s"] == 480.0 and flat["python-ours.g2g_ms_p50"] == 100.0
     assert with_stages({"a": 1.0}, tmp_path / "missing.json") == {"a": 1.0}
+    assert "python-ours.keyframes" not in flat  # no raw record of the run: none made up
+    (tmp_path / "raw").mkdir()
+    links = [{"keyframes": 3, "fps": 30}, {"keyframes": 7, "fps": 20}, None]
+    (tmp_path / "raw" / "python-ours.json").write_text(json.dumps({"raw": {"links": links}}))
+    assert with_stages({}, results)["python-ours.keyframes"] == 7  # the run's last count

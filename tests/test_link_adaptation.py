@@ -467,3 +467,95 @@ def test_a_receivers_lower_estimate_is_followed_only_where_the_link_binds():
     rate.on_report(0.06, 20.0)  # little sent, but lost: the link's word too
     rate.on_estimate(0.7e6)
     assert rate.estimate == 700_000
+
+
+def test_a_receivers_lower_estimate_is_passed_over_while_the_senders_own_reading_shows_no_queue():
+    """A receiver's REMB follows what it gets (its first one is what it got), so on a
+    link far faster than the stream it says only what the picture needed, or that the
+    receiver was busy. Where the sender reads the link itself from the transport-wide
+    feedback and that shows no queue nor loss, a lower REMB is passed over; with a queue
+    seen, with no reading, or with the reading gone stale, it is taken."""
+    from teleop_webrtc.link_adaptation import FEEDBACK_FRESH
+
+    def sending(rate):
+        rate.on_sent(1.9e6)  # about what the picture needs: not limited by the picture
+        return rate
+
+    fast = sending(RateController(start=3_000_000, minimum=500_000, maximum=6_000_000))
+    fast.on_delivery(None, None, 1.9e6, now=10.0)  # back-to-back packets arrive unspread
+    fast.on_estimate(2_000_000, now=10.2)
+    assert fast.target == 3_000_000
+    fast.on_estimate(2_000_000, now=10.0 + FEEDBACK_FRESH + 0.1)  # the reading is stale
+    assert fast.target == 2_000_000
+
+    unread = sending(RateController(start=3_000_000, minimum=500_000, maximum=6_000_000))
+    unread.on_estimate(2_000_000, now=10.2)  # no feedback of the sender's own: REMB is all there is
+    assert unread.target == 2_000_000
+
+    queued = sending(RateController(start=3_000_000, minimum=500_000, maximum=6_000_000))
+    queued.on_delivery(None, None, 1.9e6, now=10.0)
+    queued.on_delivery(2.5e6, 0.08, 1.9e6, now=10.1)  # a queue, though not (yet) a squeeze
+    assert queued.capacity_cap is None
+    queued.on_estimate(2_000_000, now=10.2)
+    assert queued.target == 2_000_000
+
+    lossy = sending(RateController(start=3_000_000, minimum=500_000, maximum=6_000_000))
+    lossy.on_delivery(None, None, 1.9e6, now=10.0)
+    lossy.on_report(0.05, 20.0, now=10.1)
+    lossy.on_estimate(2_000_000, now=10.2)
+    assert lossy.target == 2_000_000
+
+
+def test_a_new_rate_reopens_the_encoder_only_where_it_changes_what_is_sent():
+    """A new rate means a new libx264 and a keyframe, the stream's slowest frame. A
+    rise is worth one only where the encoder sends about all it has, a fall only where
+    it sends more than the new rate allows (or the rate falls fast), and neither within
+    a second of the last opening nor for a small step."""
+    from teleop_webrtc.encoders import rate_reopens
+
+    assert rate_reopens(2e6, 2.6e6, sent_bps=1.9e6, since_open=2.0)  # the picture wants more
+    assert not rate_reopens(2e6, 2.6e6, sent_bps=1.2e6, since_open=2.0)  # it has more than it needs
+    assert not rate_reopens(2e6, 2.4e6, sent_bps=1.9e6, since_open=2.0)  # a small rise
+    assert not rate_reopens(2e6, 2.6e6, sent_bps=1.9e6, since_open=0.5)  # too soon
+    assert rate_reopens(2e6, 1.6e6, sent_bps=1.5e6, since_open=2.0)  # over the new rate's share
+    assert not rate_reopens(2e6, 1.6e6, sent_bps=0.9e6, since_open=2.0)  # already under it
+    assert rate_reopens(2e6, 1.3e6, sent_bps=0.2e6, since_open=0.1)  # a fast fall: at once
+    assert rate_reopens(2e6, 2.6e6, sent_bps=None, since_open=2.0)  # output not known yet
+
+    class Target:
+        """The rate controller, as the encoder sees it."""
+
+        def __init__(self, bps):
+            self.target = bps
+
+        def draining(self, now):
+            return False
+
+    def encoder(bps, pictures):
+        clock = iter(k / 30 for k in range(1000))
+        enc = LowLatencyH264Encoder(fps=30, clock=lambda: next(clock))
+        enc.rate = Target(bps)
+        for f in pictures[:40]:  # 1.3 s of frames at 30 a second
+            list(enc._encode_frame(f, False))
+        return enc
+
+    grey = list(_frames(44, w=640, h=320))
+    for f in grey:
+        f.planes[0].update(bytes(f.planes[0].buffer_size))  # (the same flat picture each time)
+    still = encoder(2_000_000, grey)  # a picture that needs a small share of its rate
+    assert still.sent_bps(40 / 30) < 0.2e6
+    still.rate.target = 3_000_000
+    list(still._encode_frame(grey[40], False))
+    still.rate.target = 1_600_000
+    list(still._encode_frame(grey[41], False))
+    assert still.reopened == 0 and still.keyframes == 1 and still.codec.bit_rate == 2_000_000
+    still.rate.target = 1_000_000  # a fast fall: the encoder's bursts must fit it now
+    list(still._encode_frame(grey[42], False))
+    assert still.reopened == 1 and still.keyframes == 2 and still.codec.bit_rate == 1_000_000
+
+    noise = list(_frames(44, w=640, h=320))
+    busy = encoder(500_000, noise)  # a picture that takes all it is given
+    assert busy.sent_bps(40 / 30) >= 0.8 * 500_000, busy.sent_bps(40 / 30)
+    busy.rate.target = 700_000
+    list(busy._encode_frame(noise[40], False))
+    assert busy.reopened == 1 and busy.codec.bit_rate == 700_000

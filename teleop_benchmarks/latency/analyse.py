@@ -181,6 +181,13 @@ def _still_figures(q: dict, ok: list[dict]) -> dict:
     }
 
 
+def keyframes(raw: dict) -> int | None:
+    """Keyframes the server's encoder made in the run (each a slow, large frame), by the
+    link's last record; None where the run kept none."""
+    links = [x for x in raw.get("links", []) if x and x.get("keyframes") is not None]
+    return int(links[-1]["keyframes"]) if links else None
+
+
 def analyse(spec: RunSpec, raw: dict, client: dict, steps_wall, emulator_sent: dict, cpu: dict, seconds: float) -> dict:
     cols = raw["frame_columns"]
     rows = [dict(zip(cols, r)) for r in raw["frames"]]
@@ -205,6 +212,7 @@ def analyse(spec: RunSpec, raw: dict, client: dict, steps_wall, emulator_sent: d
     out["camera_fps"] = raw["camera_frames_in_run"] / seconds
     out["dropped_frames"] = max(0, raw["camera_frames_in_run"] - len(presented_numbers))
     out["encoded_kbit_per_s"] = sum(r["bytes"] for r in ok) * 8 / 1e3 / seconds
+    out["keyframes"] = keyframes(raw)
     out["cpu_percent"] = cpu
     out["control_tick_ms"] = _ms(raw["control_tick_ms"])
     if client.get("quality", {}).get("frames"):

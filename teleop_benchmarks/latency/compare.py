@@ -19,6 +19,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from teleop_benchmarks.latency.analyse import keyframes
+
 #: A figure of the tree this much above the commit's (and by at least GREW_MS for a
 #: time) is flagged as grown; fps and quality figures flag a fall instead.
 GREW_SHARE = 0.10
@@ -71,6 +73,11 @@ def with_stages(flat: dict, results_path: Path) -> dict:
                 flat.setdefault(f"{r['name']}.stage_{stage}_ms_p50", p["p50"])
         if "encoded_kbit_per_s" in r:
             flat.setdefault(f"{r['name']}.sent_kbit_per_s", r["encoded_kbit_per_s"])
+        raw = results_path.parent / "raw" / f"{r['name']}.json"
+        if f"{r['name']}.keyframes" not in flat and raw.exists():
+            count = keyframes(json.loads(raw.read_text()).get("raw", {}))
+            if count is not None:
+                flat[f"{r['name']}.keyframes"] = count
     return flat
 
 

@@ -189,6 +189,8 @@ def flatten(results: list[dict]) -> dict:
                 flat[f"{n}.arm_commanded_to_robot_received_ms_{k}"] = arm[k]
         flat[f"{n}.pedal_to_base_ms_p50"] = r["pedal_to_base_command_ms"]["p50"]
         flat[f"{n}.delivered_fps"] = r["delivered_fps"]
+        if r.get("keyframes") is not None:
+            flat[f"{n}.keyframes"] = r["keyframes"]
         if "record_bytes_per_min" in r:
             flat[f"{n}.record_bytes_per_min"] = r["record_bytes_per_min"]
         for way, m in r.get("mouth_to_ear_ms", {}).items():
