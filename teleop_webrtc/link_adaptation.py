@@ -72,6 +72,9 @@ APP_LIMITED_SHARE = 0.6
 #: link is this fresh (s) and has shown no queue for this long (s).
 FEEDBACK_FRESH = 1.0
 QUEUE_SEEN = 1.0
+#: A receiver's estimate this near what is sent, or above, is what it got (Google
+#: congestion control starts from that, and falls to 0.85 of it on a queue).
+RECEIVED_ALL = 0.9
 RECEIVED_WINDOW_AFTER_DRAIN = 0.5  # s after a drain before what arrives tells the rate again
 
 
@@ -128,19 +131,17 @@ class RateController:
         link, and the estimate stays where it is: a still scene keeps the rate it may use
         the moment it moves. So too where the sender reads the link itself from the
         transport-wide feedback (the same arrivals, with the link's rate from packet
-        pairs) and it has shown no queue lately, nor loss: a receiver's first estimate is
-        what it got, and one that follows the picture says nothing of the link."""
+        pairs) and it has shown no queue lately, nor loss; and so too one about as high as
+        what is sent: the receiver got all of it (a receiver's first estimate is what it
+        got), while one that sees the link's queue grow says less than it got."""
         now = time.monotonic() if now is None else now
         before = self.target
         self.remb_seen = True
         bps = int(max(self.minimum, min(bps, self.maximum)))
-        unqueued = (
-            now - self._read_at < FEEDBACK_FRESH
-            and now - self._queue_at > QUEUE_SEEN
-            and self.report.fraction_lost <= 0.02
-            and self.capacity_cap is None
-        )
-        if bps >= self.estimate or not (self.app_limited() or unqueued):
+        clear = self.report.fraction_lost <= 0.02 and self.capacity_cap is None
+        unqueued = clear and now - self._read_at < FEEDBACK_FRESH and now - self._queue_at > QUEUE_SEEN
+        got_all = clear and self.sent_bps is not None and bps >= RECEIVED_ALL * self.sent_bps
+        if bps >= self.estimate or not (self.app_limited() or unqueued or got_all):
             self.estimate = bps
         self.changes += self.target != before
 

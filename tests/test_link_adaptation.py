@@ -469,41 +469,44 @@ def test_a_receivers_lower_estimate_is_followed_only_where_the_link_binds():
     assert rate.estimate == 700_000
 
 
-def test_a_receivers_lower_estimate_is_passed_over_while_the_senders_own_reading_shows_no_queue():
+def test_a_receivers_lower_estimate_is_passed_over_where_it_says_nothing_of_the_link():
     """A receiver's REMB follows what it gets (its first one is what it got), so on a
     link far faster than the stream it says only what the picture needed, or that the
-    receiver was busy. Where the sender reads the link itself from the transport-wide
-    feedback and that shows no queue nor loss, a lower REMB is passed over; with a queue
-    seen, with no reading, or with the reading gone stale, it is taken."""
+    receiver was busy. It is passed over where the sender reads the link itself from the
+    transport-wide feedback and that shows no queue nor loss, and where it is about what
+    was sent; with a queue seen, with loss, or with the reading gone stale, a REMB under
+    what was sent is taken."""
     from teleop_webrtc.link_adaptation import FEEDBACK_FRESH
 
     def sending(rate):
-        rate.on_sent(1.9e6)  # about what the picture needs: not limited by the picture
+        rate.on_sent(2.5e6)  # about what the picture needs: not limited by the picture
         return rate
 
     fast = sending(RateController(start=3_000_000, minimum=500_000, maximum=6_000_000))
-    fast.on_delivery(None, None, 1.9e6, now=10.0)  # back-to-back packets arrive unspread
+    fast.on_delivery(None, None, 2.5e6, now=10.0)  # back-to-back packets arrive unspread
     fast.on_estimate(2_000_000, now=10.2)
     assert fast.target == 3_000_000
     fast.on_estimate(2_000_000, now=10.0 + FEEDBACK_FRESH + 0.1)  # the reading is stale
     assert fast.target == 2_000_000
 
     unread = sending(RateController(start=3_000_000, minimum=500_000, maximum=6_000_000))
-    unread.on_estimate(2_000_000, now=10.2)  # no feedback of the sender's own: REMB is all there is
+    unread.on_estimate(2_400_000, now=10.2)  # no feedback of its own, but the receiver got it all
+    assert unread.target == 3_000_000
+    unread.on_estimate(2_000_000, now=10.4)  # less than was sent: REMB is all there is
     assert unread.target == 2_000_000
 
     queued = sending(RateController(start=3_000_000, minimum=500_000, maximum=6_000_000))
-    queued.on_delivery(None, None, 1.9e6, now=10.0)
-    queued.on_delivery(2.5e6, 0.08, 1.9e6, now=10.1)  # a queue, though not (yet) a squeeze
+    queued.on_delivery(None, None, 2.5e6, now=10.0)
+    queued.on_delivery(3.0e6, 0.08, 2.5e6, now=10.1)  # a queue, though not (yet) a squeeze
     assert queued.capacity_cap is None
     queued.on_estimate(2_000_000, now=10.2)
     assert queued.target == 2_000_000
 
     lossy = sending(RateController(start=3_000_000, minimum=500_000, maximum=6_000_000))
-    lossy.on_delivery(None, None, 1.9e6, now=10.0)
+    lossy.on_delivery(None, None, 2.5e6, now=10.0)
     lossy.on_report(0.05, 20.0, now=10.1)
-    lossy.on_estimate(2_000_000, now=10.2)
-    assert lossy.target == 2_000_000
+    lossy.on_estimate(2_400_000, now=10.2)
+    assert lossy.target == 2_400_000
 
 
 def test_a_new_rate_reopens_the_encoder_only_where_it_changes_what_is_sent():
