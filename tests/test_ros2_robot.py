@@ -17,6 +17,21 @@ from teleop_dds.domain import LATCHED, LOOPBACK_CONFIG, RELIABLE, DdsSettings, N
 from teleop_ros2.config import Ros2Config
 from teleop_ros2.robot import Ros2Robot
 
+HEAD = {"p": [0.0, 1.6, 0.0], "q": [0.0, 0.0, 0.0, 1.0]}
+
+
+async def hold_hand(c, seconds, p, grip, trigger=0.0):
+    """The right hand held at `p` for `seconds`, sent as a headset sends it."""
+    import asyncio
+
+    from teleop_clients.python_client import hand
+
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        c.send_pose(right=hand(p, grip=grip, trigger=trigger), head=HEAD)
+        await asyncio.sleep(1 / 60)  # a headset sends at its frame rate: a real peer's pacing
+
+
 ARM = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
 EYES = "stereo/left/image_raw/compressed,stereo/right/image_raw/compressed"  # teleop sim ros2's camera
 URDF = "<robot name='arm'>" + "".join(f"<joint name='{j}' type='revolute'/>" for j in ARM) + "</robot>"
@@ -207,14 +222,13 @@ def test_the_server_drives_teleop_sim_ros2_the_base_moves_and_stops(domain, tmp_
     try:
         options = {"domain_id": domain, "loopback": True}
         cfg = local_config(eye_size=240, robot="ros2", robot_options=options, camera="test-pattern")
-        head = {"p": [0.0, 1.6, 0.0], "q": [0.0, 0.0, 0.0, 1.0]}
         with ServerThread(cfg) as srv:
             rt = srv.runtime
 
             async def drive(c, seconds, stick):
                 end = time.monotonic() + seconds
                 while time.monotonic() < end:
-                    c.send_pose(right=hand([0.2, 1.2, -0.4]), left=hand([-0.2, 1.2, -0.4], axes=stick), head=head)
+                    c.send_pose(right=hand([0.2, 1.2, -0.4]), left=hand([-0.2, 1.2, -0.4], axes=stick), head=HEAD)
                     await asyncio.sleep(1 / 60)  # a headset sends at its frame rate: a real peer's pacing
 
             async def body():
@@ -469,13 +483,12 @@ def test_the_arm_of_another_make_follows_the_controller_through_its_own_ik(domai
 
     from ik.config import load
     from ik.solver import ArmIK
-    from teleop_clients.python_client import TeleopClient, hand
+    from teleop_clients.python_client import TeleopClient
     from teleop_server.serve import ServerThread
 
     sim = _start_sim(domain, tmp_path / "received.json")
     try:
         cfg = local_config(eye_size=240, robot="ros2", robot_options=_arm_options(domain), camera="test-pattern")
-        head = {"p": [0.0, 1.6, 0.0], "q": [0.0, 0.0, 0.0, 1.0]}
         with ServerThread(cfg) as srv:
             rt = srv.runtime
             arm_config = rt.control.arm.config
@@ -483,12 +496,6 @@ def test_the_arm_of_another_make_follows_the_controller_through_its_own_ik(domai
 
             def tool() -> np.ndarray:
                 return fk.tool_pose(rt.robot.state().arm_q)[:3, 3]
-
-            async def hold_hand(c, seconds, p, grip, trigger=0.0):
-                end = time.monotonic() + seconds
-                while time.monotonic() < end:
-                    c.send_pose(right=hand(p, grip=grip, trigger=trigger), head=head)
-                    await asyncio.sleep(1 / 60)  # a headset sends at its frame rate: a real peer's pacing
 
             async def body():
                 c = TeleopClient(srv.url, cfg.token)
@@ -556,25 +563,18 @@ def test_the_robots_participant_gone_holds_and_on_its_return_the_arm_moves_only_
     from helpers import local_config, until
 
     from ik.solver import ArmIK
-    from teleop_clients.python_client import TeleopClient, hand
+    from teleop_clients.python_client import TeleopClient
     from teleop_server.serve import ServerThread
 
     sims = [_start_sim(domain, tmp_path / "first.json")]
     try:
         cfg = local_config(eye_size=240, robot="ros2", robot_options=_arm_options(domain), camera="test-pattern")
-        head = {"p": [0.0, 1.6, 0.0], "q": [0.0, 0.0, 0.0, 1.0]}
         with ServerThread(cfg) as srv:
             rt = srv.runtime
             fk = ArmIK(rt.control.arm.config)
 
             def tool() -> np.ndarray:
                 return fk.tool_pose(rt.robot.state().arm_q)[:3, 3]
-
-            async def hold_hand(c, seconds, p, grip):
-                end = time.monotonic() + seconds
-                while time.monotonic() < end:
-                    c.send_pose(right=hand(p, grip=grip), head=head)
-                    await asyncio.sleep(1 / 60)
 
             async def move(c, p, dp, steps=60):
                 for k in range(steps):
