@@ -93,21 +93,27 @@ def _percentiles(ms: list[float]) -> tuple[float, float, float]:
     return tuple(float(np.percentile(ms, p)) for p in (50, 95, 99))
 
 
-def test_health_answers_on_time_while_strangers_post_33_mb_bodies():
+def test_strangers_33_mb_bodies_cost_the_event_loop_nothing_and_health_answers_beside_them():
+    """The event loop's own CPU time, not a wall-clock bound: a busy machine slows every
+    answer, but only a server that reads the strangers' bodies spends its loop on them
+    (about 30 ms of the loop's CPU for each 33 MB body read, measured with the gate off)."""
     with ServerThread(local_config(eye_size=240)) as srv:
         port = int(srv.url.rsplit(":", 1)[1])
+        loop_cpu = time.pthread_getcpuclockid(srv._thread.ident)  # the thread uvicorn's loop runs on
 
-        def health_times(n: int) -> list[float]:
-            out = []
+        def window(n: int) -> tuple[list[float], list[int], float, float]:
+            """n health answers: their times (ms), their codes, the loop's CPU (ms) and the wall (s)."""
+            times, codes = [], []
+            c0, t0 = time.clock_gettime(loop_cpu), time.perf_counter()
             with httpx.Client(timeout=10) as c:
                 for _ in range(n):
                     t = time.perf_counter()
-                    c.get(f"{srv.url}/api/health")
-                    out.append((time.perf_counter() - t) * 1e3)
+                    codes.append(c.get(f"{srv.url}/api/health").status_code)
+                    times.append((time.perf_counter() - t) * 1e3)
                     time.sleep(0.005)  # a monitor asks every few ms, as a watchdog would
-            return out
+            return times, codes, (time.clock_gettime(loop_cpu) - c0) * 1e3, time.perf_counter() - t0
 
-        quiet = health_times(400)
+        quiet = window(400)
         # The strangers are another process, as they would be: their own CPU time is not
         # the server's interpreter's.
         flood = subprocess.Popen(
@@ -116,18 +122,26 @@ def test_health_answers_on_time_while_strangers_post_33_mb_bodies():
         from helpers import wait_for
 
         assert wait_for(lambda: gate_of(srv).refused.get(401, 0) > 0, 20)  # the flood has begun
-        flooded = health_times(400)
+        before = gate_of(srv).refused.get(401, 0)
+        flooded = window(400)
+        strangers = gate_of(srv).refused.get(401, 0) - before  # those that came within the window
         flood.terminate()
-        sent = int((flood.communicate(timeout=30)[0] or "0").split()[-1] or 0)
-        q, f = _percentiles(quiet), _percentiles(flooded)
+        flood.communicate(timeout=30)
+        q, f = _percentiles(quiet[0]), _percentiles(flooded[0])
+        # What the loop spends anyway (the server's own work, 400 health answers) is the
+        # quiet window's rate over the flooded window's length; the rest is the strangers'.
+        extra_ms = flooded[2] - quiet[2] / quiet[3] * flooded[3]
+        per_stranger = extra_ms / max(strangers, 1)
         print(
-            f"/api/health p50/p95/p99 ms: quiet {q[0]:.1f}/{q[1]:.1f}/{q[2]:.1f}, "
-            f"beside {sent} unauthenticated 33 MB POSTs {f[0]:.1f}/{f[1]:.1f}/{f[2]:.1f}"
+            f"/api/health p50/p95/p99 ms: quiet {q[0]:.1f}/{q[1]:.1f}/{q[2]:.1f}, beside {strangers} "
+            f"unauthenticated 33 MB POSTs {f[0]:.1f}/{f[1]:.1f}/{f[2]:.1f}; the event loop's CPU "
+            f"{quiet[2]:.0f} ms quiet, {flooded[2]:.0f} ms flooded: {per_stranger:.2f} ms a stranger"
         )
-        assert sent >= 3
-        # Under 20 ms on a quiet machine; on a loaded one, within 20 ms of its own quiet p99
-        # (of 400 answers: the p99 is then the fourth slowest, not one scheduling hiccup).
-        assert f[2] < q[2] + 20.0, (q, f)
+        assert strangers >= 10, strangers
+        # Every ask answered: 200, or 429 past the rate limit's burst (one address asking 200 times a second).
+        assert set(quiet[1]) <= {200, 429} and set(flooded[1]) <= {200, 429}, (set(quiet[1]), set(flooded[1]))
+        assert flooded[1].count(200) >= quiet[1].count(200) // 2, (quiet[1].count(200), flooded[1].count(200))
+        assert per_stranger < 5.0, (per_stranger, extra_ms, strangers, quiet[2:], flooded[2:])
 
 
 def test_an_authenticated_body_past_its_cap_is_refused_unread():
