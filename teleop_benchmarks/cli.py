@@ -83,6 +83,7 @@ def _cmd_bench(args) -> int:
             "encoder": args.encoder,
             "still": not args.no_still,
             "fps60": args.fps60,
+            "media_layer": args.media_layer,
         }
     results = module.run(quick=args.quick, out_dir=out_dir, **extra)
     width = max(len(k) for k in results)
@@ -115,7 +116,12 @@ def add_parser(sub) -> None:
     bench.add_argument("--quick", action="store_true", help="a short run")
     bench.add_argument("--json", metavar="PATH", help="write the figures as a flat JSON object")
     bench.add_argument("--out", metavar="DIR", help="folder for plots (PNG)")
-    lat = bench.add_argument_group("latency only")
+    _add_latency_arguments(bench.add_argument_group("latency only"))
+    bench.set_defaults(func=_cmd_bench)
+
+
+def _add_latency_arguments(lat) -> None:
+    """`teleop bench latency`'s own flags: which runs, beside which, on what."""
     lat.add_argument("--matrix", action="store_true", help="also compare codecs, sizes and rates (Python client)")
     lat.add_argument("--clients", default="python,browser", help="python, browser or both")
     lat.add_argument("--no-baseline", action="store_true", help="skip the plain-aiortc comparison runs")
@@ -124,6 +130,12 @@ def add_parser(sub) -> None:
         dest="fps60",
         action="store_true",
         help="also the main run at 60 fps capture and stream, beside the 30 fps one",
+    )
+    lat.add_argument(
+        "--media-layer",
+        action="store_true",
+        help="also the browser's main run with the video as a stereo media layer (the server sends VR180; WebXR "
+        "layers from Meta's polyfill), beside the domes",
     )
     lat.add_argument(
         "--no-still",
@@ -182,4 +194,3 @@ def add_parser(sub) -> None:
         action="store_true",
         help="also run ours in the browser without the zero playout-delay extension",
     )
-    bench.set_defaults(func=_cmd_bench)

@@ -8,6 +8,7 @@ from pathlib import Path
 from pedal.mapping import MappingConfig
 from teleop_webrtc.encoder_backends import CHOICES as ENCODER_CHOICES
 from teleop_webrtc.ice import IceSettings
+from teleop_webrtc.vr180 import PROJECTIONS
 
 CODECS = ("h264", "vp8")
 PIPELINES = ("low-latency", "aiortc-default")
@@ -63,8 +64,14 @@ class VideoSettings:
     # periodic keyframes (every 600 frames) it cost 14 dB of PSNR at the median and 10 ms of
     # frame-ready-to-photon (docs/performance.md); a lossy link is where it pays.
     intra_refresh: bool = False
+    # How each eye is sent: "fisheye" as the lens saw it (the page's domes match the lens),
+    # or "vr180" (equirect, 180 degrees an eye, left-right) for a headset with WebXR layers,
+    # whose compositor then samples the video itself as a stereo media layer.
+    projection: str = "fisheye"
 
     def __post_init__(self):
+        if self.projection not in PROJECTIONS:
+            raise ValueError(f"projection must be one of {PROJECTIONS}, got {self.projection!r}")
         if self.playout_delay not in PLAYOUT_DELAYS:
             raise ValueError(f"playout_delay must be one of {PLAYOUT_DELAYS}, got {self.playout_delay!r}")
         if self.pipeline not in PIPELINES:

@@ -73,7 +73,9 @@ class TeleopRuntime:
         v = config.video
         self.robot = robot or make_robot(config)
         self.camera = camera or make_camera(config, self.robot)
-        self.frames = FrameSource(self.camera, rgb=not self.low_latency, keep_luma_every=v.keep_frames_every)
+        self.frames = FrameSource(
+            self.camera, rgb=not self.low_latency, keep_luma_every=v.keep_frames_every, projection=v.projection
+        )
         from teleop_webrtc import encoder_backends, encoders
 
         self.encoder = encoder_backends.choose(v.encoder) if self.low_latency else None
@@ -101,18 +103,7 @@ class TeleopRuntime:
                 intra_refresh=v.intra_refresh,
             )
         )
-        self.audio = None  # the microphone's tap, with --audio
-        self.speaker = None
-        if config.audio:
-            from teleop_webrtc.audio import MicrophoneTap
-
-            self.audio = MicrophoneTap(
-                make_audio(registry.MICROPHONE, config.microphone, config.microphone_options, self.robot)
-            )
-            speaker_options = dict(config.speaker_options)
-            if self.record is not None and config.speaker == "sim" and "wav" not in speaker_options:
-                speaker_options["wav"] = str(self.record.folder / "operator_voice.wav")
-            self.speaker = make_audio(registry.SPEAKER, config.speaker, speaker_options, self.robot)
+        self.audio, self.speaker = self._make_audio(config)  # the microphone's tap and the speaker, with --audio
         self.inputs = make_inputs(config) if inputs is None else list(inputs)
         self.estops = EStopLatch()
         self.faults: dict[str, str] = {}  # loop -> what the watchdog saw; health says 503 while any
@@ -140,6 +131,20 @@ class TeleopRuntime:
             )
 
         self.fleet = make_fleet_link(self)  # the control station's link, with --station
+
+    def _make_audio(self, config: ServerConfig):
+        """The robot's microphone (tapped for the pages) and speaker, or neither without --audio."""
+        if not config.audio:
+            return None, None
+        from teleop_webrtc.audio import MicrophoneTap
+
+        microphone = MicrophoneTap(
+            make_audio(registry.MICROPHONE, config.microphone, config.microphone_options, self.robot)
+        )
+        speaker_options = dict(config.speaker_options)
+        if self.record is not None and config.speaker == "sim" and "wav" not in speaker_options:
+            speaker_options["wav"] = str(self.record.folder / "operator_voice.wav")
+        return microphone, make_audio(registry.SPEAKER, config.speaker, speaker_options, self.robot)
 
     # -- lifecycle -------------------------------------------------------------------
     def start(self) -> None:

@@ -16,6 +16,7 @@ from teleop_server.config import (
     PLAYOUT_DELAYS,
     START_LEVELS,
 )
+from teleop_webrtc.vr180 import PROJECTIONS
 
 FLAGS = (
     Flag(
@@ -79,6 +80,13 @@ FLAGS = (
         "H.264 encoder: auto (the first hardware one that opens: NVENC, Quick Sync, AMF, V4L2 mem2mem), "
         "or one by name; one that does not open here falls back to libx264 with a message",
         choices=ENCODER_CHOICES,
+    ),
+    Flag(
+        "--projection",
+        "video.projection",
+        "each eye as the lens saw it (fisheye: the page's domes), or VR180 equirect for a headset's "
+        "stereo media layer (WebXR layers; the domes where the browser has none)",
+        choices=PROJECTIONS,
     ),
     Flag(
         "--intra-refresh",

@@ -23,7 +23,7 @@ from av import VideoFrame
 
 from teleop_hardware import description as desc
 from teleop_hardware.camera import CameraMount, LensModel, StereoCamera, StereoFrame
-from teleop_webrtc import frame_marker
+from teleop_webrtc import frame_marker, vr180
 
 CLOCK_RATE = 90000
 TIME_BASE = fractions.Fraction(1, CLOCK_RATE)
@@ -59,8 +59,19 @@ class FrameTimes:
 class FrameSource:
     """The camera's frames, converted once on its thread, newest first for every track."""
 
-    def __init__(self, camera: StereoCamera, keep: int = 2000, rgb: bool = False, keep_luma_every: int = 0):
+    def __init__(
+        self,
+        camera: StereoCamera,
+        keep: int = 2000,
+        rgb: bool = False,
+        keep_luma_every: int = 0,
+        projection: str = "fisheye",
+    ):
+        if projection not in vr180.PROJECTIONS:
+            raise ValueError(f"projection must be one of {vr180.PROJECTIONS}, got {projection!r}")
         self.camera = camera
+        self.projection = projection  # "vr180": each eye resampled for a headset's equirect media layer
+        self._vr180: vr180.Vr180Resampler | None = None
         self.rgb = rgb  # also keep the stamped RGB frame (the plain-aiortc baseline track wants RGB)
         self._pending: dict[int, int] = {}  # id(VideoFrame) -> frame number, until encoded
         self._lock = threading.Lock()
@@ -83,10 +94,13 @@ class FrameSource:
             self._prepare(frame)
         if self.lens is None or self.size is None or self.layout is None:
             return {}
-        left, right = self.lenses
+        left, right = (lens.to_dict() for lens in self.lenses)
+        if self._vr180 is not None:
+            left = right = self._vr180.describe()
         return {
-            "lens": left.to_dict(),
-            "lens_right": right.to_dict(),
+            "projection": self.projection,
+            "lens": left,
+            "lens_right": right,
             "baseline": self.baseline,
             "width": self.size[0],
             "height": self.size[1],
@@ -96,7 +110,11 @@ class FrameSource:
 
     def _prepare(self, frame: StereoFrame) -> None:
         h, w = frame.image.shape[:2]
-        self.layout = frame_marker.MarkerLayout.for_frame(h, frame.lens.width)
+        eye_width = frame.lens.width
+        if self.projection == "vr180":
+            self._vr180 = vr180.Vr180Resampler(frame.lenses, size=frame.lens.height)
+            h, w, eye_width = self._vr180.size, 2 * self._vr180.size, self._vr180.size
+        self.layout = frame_marker.MarkerLayout.for_frame(h, eye_width)
         self.size = (w, h)
         self.lenses, self.baseline = frame.lenses, frame.baseline
         self.mount = frame.mount or CameraMount.centred(desc.CAMERA_MOUNT, frame.baseline, desc.CAMERA_PITCH_DEG)
@@ -107,14 +125,15 @@ class FrameSource:
             self._prepare(frame)
         rendered = time.time()
         timing = frame.timing
-        i420 = cv2.cvtColor(frame.image, cv2.COLOR_RGB2YUV_I420)
-        h = frame.image.shape[0]
+        image = frame.image if self._vr180 is None else self._vr180.resample(frame.image)
+        i420 = cv2.cvtColor(image, cv2.COLOR_RGB2YUV_I420)
+        h = image.shape[0]
         layout = self.layout
         assert layout is not None  # prepared above
         frame_marker.stamp(i420[:h], frame.frame_number, layout)
         rgb = None
         if self.rgb:
-            rgb = frame.image.copy()
+            rgb = image.copy()
             for c in range(3):
                 frame_marker.stamp(rgb[..., c], frame.frame_number, layout)
         converted = ConvertedFrame(frame.frame_number, frame.capture_time, time.time(), i420, rgb)

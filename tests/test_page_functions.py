@@ -129,3 +129,32 @@ def test_the_shared_ghost_vectors_are_the_servers_retargeting_and_opencvs_projec
         assert c["pixel"] == pytest.approx(pts[0, 0].tolist(), abs=1e-6)
         checked += 1
     assert checked >= 10 and any(c["pixel"] is None for c in vectors["projection"])
+
+
+def test_the_shared_equirect_vectors_are_where_the_servers_vr180_put_each_direction():
+    """The domes' fallback for a VR180 stream samples each direction where the server's
+    resampler wrote what the lens saw in it."""
+    from teleop_webrtc.vr180 import fisheye_maps
+
+    cases = json.loads((VECTORS / "equirect_uv.json").read_text())["equirect_uv"]
+    checked = 0
+    for c in cases:
+        d = c["lens"]
+        size = d["width"]
+        fisheye = LensModel.ideal(size)
+        nx, ny, nz = c["direction"]  # the page's: looking along -z, x right, y up
+        eye_dir = np.array([-nz, -nx, ny])  # the lens's: x forward, y left, z up
+        if c["uv"] is None:
+            assert abs(np.arctan2(-eye_dir[1], eye_dir[0])) > np.pi / 2  # behind the eye's half
+            continue
+        x = c["uv"][0] * c["frame_width"] - c["eye"] * size - 0.5
+        y = (1 - c["uv"][1]) * d["height"] - 0.5
+        mu, mv = fisheye_maps(fisheye, size)
+        at = (np.array([[x]], np.float32), np.array([[y]], np.float32))
+        u, v = (float(cv2.remap(m, *at, cv2.INTER_LINEAR)[0, 0]) for m in (mu, mv))
+        theta = np.arccos(eye_dir[0] / np.linalg.norm(eye_dir))
+        phi = np.arctan2(-eye_dir[2], -eye_dir[1])
+        r = fisheye.focal * theta
+        assert (u, v) == pytest.approx((fisheye.cx + r * np.cos(phi), fisheye.cy + r * np.sin(phi)), abs=0.1), c
+        checked += 1
+    assert checked >= 10

@@ -131,9 +131,10 @@ def browser_client(server: Server, spec: RunSpec, progress, log_dir: Path, ended
         # One machine, one wall clock: the page need not estimate the server's over the link.
         # Every Nth decoded frame's luma kept by the page, for the picture's quality.
         url = f"{server.url}/?token={server.token}&clock=shared&keepluma={QUALITY_EVERY_PAGE}"
-        b.open(url=url, xr=True, width=640, height=360)
+        b.open(url=url, xr=True, width=640, height=360, layers=spec.video_path == "media-layer")
         b.wait_video(frames=10, timeout_ms=60000)
         b.enter_vr(timeout_ms=60000)
+        b.wait_for(expr=f"teleop.videoPath === {spec.video_path!r}", ms=10000, timeout=20)  # the path measured
         b.controller(hand="right", position=HAND0.tolist(), quaternion=[0, 0, 0, 1], buttons={"squeeze": 0})
         if spec.audio:  # the robot's bursts heard, the page's own bursts sent
             b.wait_for(expr="teleop.audio.playing", ms=20000, timeout=30)

@@ -92,7 +92,10 @@ def _serve_command(spec: RunSpec, port: int, token: str, pedal_path: str, state_
         str(QUALITY_EVERY),
         "--encoder",
         spec.encoder,
-    ] + (["--camera", spec.camera] if spec.robot == "sim" and spec.camera != "sim" else [])
+    ] + (
+        (["--camera", spec.camera] if spec.robot == "sim" and spec.camera != "sim" else [])
+        + (["--projection", "vr180"] if spec.video_path == "media-layer" else [])
+    )
 
 
 class Server:

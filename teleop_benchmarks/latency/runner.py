@@ -106,6 +106,7 @@ def run(
     encoder: str = "auto",
     still: bool = True,
     fps60: bool = False,
+    media_layer: bool = False,
 ) -> dict:
     from tqdm import tqdm
 
@@ -113,7 +114,19 @@ def run(
     out_dir.mkdir(parents=True, exist_ok=True)
     results = []
     specs = plan(
-        quick, matrix, clients, baseline, seconds, playout_compare, robots, record, networks, audio, still, fps60
+        quick,
+        matrix,
+        clients,
+        baseline,
+        seconds,
+        playout_compare,
+        robots,
+        record,
+        networks,
+        audio,
+        still,
+        fps60,
+        media_layer,
     )
     if only_networks:
         specs = [s for s in specs if s.network]

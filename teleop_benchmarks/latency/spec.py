@@ -60,6 +60,10 @@ class RunSpec:
     # (the robot stands where it started, the label board in view): how soon the picture
     # is sharp, and the smallest stroke on the board that stays legible.
     scene: str = "moving"
+    # How the page shows the video in the headset: "domes" (the fisheye stream on the page's
+    # domes), or "media-layer" (the server sends VR180 and the headset's compositor draws it
+    # as a stereo media layer; here Meta's layers polyfill over the emulated headset).
+    video_path: str = "domes"
 
     @property
     def name(self) -> str:
@@ -73,6 +77,7 @@ class RunSpec:
         where += "-file-camera" if self.camera.startswith("file") else ""
         where += "" if self.encoder == "auto" else f"-{self.encoder}"
         where += "-still" if self.scene == "still" else ""
+        where += "-media-layer" if self.video_path == "media-layer" else ""
         return f"{self.client}-{ours}-{self.codec}-{2 * self.eye_size}x{self.eye_size}@{self.fps:g}{where}"
 
 
@@ -89,6 +94,7 @@ def plan(
     audio: bool = False,
     still: bool = True,
     fps60: bool = False,
+    media_layer: bool = False,
 ) -> list[RunSpec]:
     secs = seconds or (5.0 if quick else 20.0)
     specs = []
@@ -111,6 +117,8 @@ def plan(
         specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs))
         if fps60:  # the same run at 60 fps, next to it: the frame interval's share of the figures
             specs.append(RunSpec(client, "h264", 960, 60.0, "low-latency", secs))
+        if media_layer and client == "browser":  # the compositor's path, next to the domes'
+            specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs, video_path="media-layer"))
         if record:  # the same run with the recording on, next to it
             specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs, record=True))
         if audio and client == "browser":  # the same run with two-way audio, next to it

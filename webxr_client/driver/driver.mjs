@@ -13,6 +13,7 @@ import { chromium } from 'playwright-core';
 const require = createRequire(import.meta.url);
 const here = dirname(fileURLToPath(import.meta.url));
 const IWER_PATH = require.resolve('iwer/build/iwer.min.js', { paths: [join(here, '..')] });
+const LAYERS_PATH = require.resolve('webxr-layers-polyfill/build/webxr-layers-polyfill.min.js', { paths: [join(here, '..')] });
 const CHROMIUM = process.env.CHROMIUM_PATH || '/usr/bin/chromium';
 const FLAGS = [
   '--no-sandbox', '--disable-gpu', '--enable-unsafe-swiftshader', '--use-angle=swiftshader',
@@ -72,8 +73,9 @@ function installHeadset(displayHz) {
 const commands = {
   // microphone: a WAV file the page's getUserMedia hears (Chromium's fake capture device).
   // display_hz: the emulated headset's display rate (default: the window's, 60 Hz).
+  // layers: the headset has WebXR layers (XRMediaBinding), polyfilled.
   async open({ url, xr = true, width = 1280, height = 720, page_only = false, microphone = null,
-               display_hz = null }) {
+               display_hz = null, layers = false }) {
     profile = mkdtempSync(join(tmpdir(), 'teleop-chromium-'));
     const args = microphone
       ? [...FLAGS, '--use-fake-device-for-media-stream', '--use-fake-ui-for-media-stream',
@@ -92,6 +94,12 @@ const commands = {
     if (xr) {
       await page.addInitScript({ path: IWER_PATH });
       await page.addInitScript(installHeadset, display_hz);
+      if (layers) {
+        // WebXR layers as the Quest's browser has them, from Meta's polyfill over the emulated
+        // runtime (installed last, so its XRWebGLBinding, with projection layers, is the one seen).
+        await page.addInitScript({ path: LAYERS_PATH });
+        await page.addInitScript(() => { window.__layers = new WebXRLayersPolyfill(); });
+      }
     }
     await page.goto(url);
     if (!page_only) await page.waitForFunction(() => window.teleop !== undefined, null, { timeout: 20000 });

@@ -160,3 +160,23 @@ test('the Y plane of a decoded frame is packed from its layout, rows at their st
   const data = new Uint8Array([9, 1, 2, 3, 7, 7, 4, 5, 6, 7, 7, 128, 128]); // a leading byte, padded rows, then chroma
   assert.deepEqual([...yPlane(data, [{ offset: 1, stride }], width, height)], [1, 2, 3, 4, 5, 6]);
 });
+
+test('a VR180 eye is sampled where the server put each direction', () => {
+  const { equirect_uv: cases } = vectors('equirect_uv.json');
+  assert.ok(cases.some((c) => c.uv === null) && cases.some((c) => c.eye === 1));
+  for (const c of cases) {
+    const [x, y, z] = c.direction;
+    const uv = lensUV({ x, y, z }, c.lens, c.eye, c.frame_width);
+    if (c.uv === null) assert.equal(uv, null);
+    else assert.ok(Math.abs(uv[0] - c.uv[0]) < 1e-9 && Math.abs(uv[1] - c.uv[1]) < 1e-9, `${uv} vs ${c.uv}`);
+  }
+});
+
+test('the media layer is used only for a VR180 stream on a browser with layers, and says why not', async () => {
+  const { mediaLayerRefusal } = await import('../public/js/media_layer.js');
+  const params = (q) => new URLSearchParams(q);
+  assert.equal(mediaLayerRefusal({ projection: 'vr180' }, params(''), true), null);
+  assert.match(mediaLayerRefusal({ projection: 'fisheye' }, params(''), true), /fisheye/);
+  assert.match(mediaLayerRefusal({ projection: 'vr180' }, params(''), false), /no WebXR layers/);
+  assert.match(mediaLayerRefusal({ projection: 'vr180' }, params('layers=off'), true), /off/);
+});

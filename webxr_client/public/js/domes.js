@@ -15,8 +15,15 @@ export function distortedAngle(theta, lens) {
 }
 
 // Texture coordinates of direction n (viewer looks along -z) in one eye of the
-// side-by-side frame. Returns null outside the lens's field of view.
+// side-by-side frame. Returns null outside the lens's field of view. An "equirect" eye
+// (the server's VR180) is longitude and latitude at `focal` pixels a radian.
 export function lensUV(n, lens, eye, frameWidth) {
+  if (lens.model === 'equirect') {
+    const lon = Math.atan2(n.x, -n.z), lat = Math.asin(Math.max(-1, Math.min(1, n.y)));
+    if (Math.abs(lon) > (lens.fov_deg * Math.PI) / 360 + 1e-6) return null;
+    const ex = lens.cx + 0.5 + lens.focal * lon, ey = lens.cy + 0.5 - lens.focal * lat;
+    return [(eye * lens.width + ex) / frameWidth, 1 - ey / lens.height];
+  }
   const theta = Math.acos(Math.max(-1, Math.min(1, -n.z)));
   const half = (lens.fov_deg * Math.PI) / 360;
   if (theta > half + 1e-6) return null;

@@ -85,10 +85,16 @@ export function bodyToEye(mount, eye, point) {
 export const eyeToDome = (e) => [-e[1], e[2], -e[0]];
 
 // Where a direction in the eye's frame lands in that eye's image (pixels, y down), or null
-// outside the lens: r = f * d(theta), as LensModel and domes.js's lensUV.
+// outside the lens: r = f * d(theta), as LensModel and domes.js's lensUV (an "equirect"
+// eye, the server's VR180: longitude and latitude at `focal` pixels a radian).
 export function eyePixel(lens, e) {
   const n = norm(e);
   if (n < 1e-9) return null;
+  if (lens.model === 'equirect') {
+    const lon = Math.atan2(-e[1], e[0]), lat = Math.asin(Math.max(-1, Math.min(1, e[2] / n)));
+    if (Math.abs(lon) > (lens.fov_deg * Math.PI) / 360 + 1e-6) return null;
+    return [lens.cx + lens.focal * lon, lens.cy - lens.focal * lat];
+  }
   const theta = Math.acos(Math.max(-1, Math.min(1, e[0] / n)));
   if (theta > (lens.fov_deg * Math.PI) / 360 + 1e-6) return null;
   let d = theta;
