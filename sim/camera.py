@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 from teleop_core.realtime import RealTimeLoop
 from teleop_hardware.camera import StereoCamera, StereoFrame
+from teleop_hardware.equirect import PROJECTIONS
 
 
 @dataclass(frozen=True)
@@ -37,8 +38,16 @@ class SimStereoCamera(StereoCamera):
         self.eye_size = eye_size
         self.fps = fps
         self._renderer = None
+        self.projection = "fisheye"
         self._latest: StereoFrame | None = None
         self._loop: RealTimeLoop | None = None
+
+    def offer_projection(self, projection: str) -> bool:
+        """The renderer remaps its faces anyway: VR180 comes from the same remap (from the next render)."""
+        if projection not in PROJECTIONS:
+            return False
+        self.projection = projection
+        return True
 
     @classmethod
     def from_config(cls, config: SimCameraConfig, robot=None) -> SimStereoCamera:
@@ -72,8 +81,10 @@ class SimStereoCamera(StereoCamera):
         when started; tests and snapshots call it directly)."""
         from sim.stereo_camera import StereoFisheyeRenderer
 
+        if self._renderer is not None and self._renderer.projection != self.projection:
+            self._close_renderer()
         if self._renderer is None:
-            self._renderer = StereoFisheyeRenderer(self.robot.sim, self.eye_size)
+            self._renderer = StereoFisheyeRenderer(self.robot.sim, self.eye_size, self.projection)
         capture_time = time.time()
         with self.robot.lock:
             self._renderer.load_state(self.robot.data)

@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from teleop_hardware.camera import LensModel
+from teleop_hardware.equirect import equirect_directions
 
 
 @dataclass(frozen=True)
@@ -147,11 +148,18 @@ def atlas_layout(fov_deg: float, face_size: int, eyes: int = 2) -> tuple[list[Fa
     return windows, (y, n)
 
 
-def build_remap(lens: LensModel, face_size: int, eyes: int = 2) -> tuple[np.ndarray, np.ndarray, list[FaceWindow]]:
-    """Float32 maps from the side-by-side fisheye frame into the face atlas
-    (`atlas_layout`). Pixels outside the lens circle map outside the atlas: black."""
+def build_remap(
+    lens: LensModel, face_size: int, eyes: int = 2, projection: str = "fisheye"
+) -> tuple[np.ndarray, np.ndarray, list[FaceWindow]]:
+    """Float32 maps from the side-by-side frame into the face atlas (`atlas_layout`): each
+    eye as the lens sees it, or ("vr180") the equirect eye of the same size, in the same
+    pass. Pixels outside the lens's field map outside the atlas: black."""
     windows, (atlas_h, _) = atlas_layout(lens.fov_deg, face_size, eyes)
-    dirs, inside = pixel_directions(lens)
+    if projection == "vr180":
+        dirs = equirect_directions(lens.width)
+        inside = np.arccos(np.clip(dirs[..., 0], -1.0, 1.0)) <= np.deg2rad(lens.fov_deg / 2.0)
+    else:
+        dirs, inside = pixel_directions(lens)
     faces = faces_needed(lens.fov_deg)
     forwards = np.stack([f.forward for f in faces])  # (F, 3)
     which = np.argmax(dirs @ forwards.T, axis=-1)
@@ -178,12 +186,13 @@ def build_remap(lens: LensModel, face_size: int, eyes: int = 2) -> tuple[np.ndar
 
 
 class FisheyeRemapper:
-    """Turns a face atlas into the side-by-side fisheye frame with one cv2.remap."""
+    """Turns a face atlas into the side-by-side frame (fisheye, or VR180) with one cv2.remap."""
 
-    def __init__(self, lens: LensModel, face_size: int, eyes: int = 2):
+    def __init__(self, lens: LensModel, face_size: int, eyes: int = 2, projection: str = "fisheye"):
         self.lens = lens
         self.face_size = face_size
-        mx, my, self.windows = build_remap(lens, face_size, eyes)
+        self.projection = projection
+        mx, my, self.windows = build_remap(lens, face_size, eyes, projection)
         _, self.atlas_shape = atlas_layout(lens.fov_deg, face_size, eyes)
         # Fixed-point maps make cv2.remap about twice as fast as float maps.
         self._map1, self._map2 = cv2.convertMaps(mx, my, cv2.CV_16SC2)

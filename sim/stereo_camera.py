@@ -34,13 +34,14 @@ def matched_face_size(eye_size: int, fov_deg: float, most: int) -> int:
 class StereoFisheyeRenderer:
     """Must be created and used on one thread (it owns an OpenGL context)."""
 
-    def __init__(self, sim: SimModel, eye_size: int = 960):
+    def __init__(self, sim: SimModel, eye_size: int = 960, projection: str = "fisheye"):
         self.sim = sim
         m = sim.model
         rig = sim.rig
         self.lens = make_lens(eye_size, rig.fov_deg)
         self.face_size = matched_face_size(eye_size, rig.fov_deg, rig.face_size)
-        self.remapper = FisheyeRemapper(self.lens, self.face_size)
+        self.projection = projection  # "vr180": the equirect eye, in the same remap
+        self.remapper = FisheyeRemapper(self.lens, self.face_size, projection=projection)
         h, w = self.remapper.atlas_shape
         if h > m.vis.global_.offheight or w > m.vis.global_.offwidth:
             raise ValueError(
@@ -109,6 +110,7 @@ class StereoFisheyeRenderer:
             baseline=self.sim.rig.baseline,
             mount=self.sim.rig.camera_mount(),
             timing=dict(self.last_timing),
+            projection=self.projection,
         )
 
     @property

@@ -118,6 +118,9 @@ class StereoFrame:
     lens_right: LensModel | None = None  # None: the same as the left
     timing: dict = field(default_factory=dict)  # how the frame was made, ms (render, remap)
     mount: CameraMount | None = None  # None: the robot's nominal mount (hardware.description)
+    # "fisheye": each eye as its lens saw it; "vr180": already resampled to the equirect eye
+    # (teleop_hardware.equirect) by a backend that resamples anyway, the lenses saying what saw it.
+    projection: str = "fisheye"
 
     @property
     def lenses(self) -> tuple[LensModel, LensModel]:
@@ -145,6 +148,12 @@ class StereoCamera(abc.ABC):
     @abc.abstractmethod
     def latest(self) -> StereoFrame | None:
         """The newest frame (latest wins; never a queue), or None before the first."""
+
+    def offer_projection(self, projection: str) -> bool:
+        """Deliver each eye in `projection` ("vr180": teleop_hardware.equirect) from the next
+        frame on, where the backend resamples anyway and so can at no extra cost; False where
+        it cannot (the stream then resamples the fisheye itself)."""
+        return projection == "fisheye"
 
     def fault(self) -> str | None:
         """Why no frame comes now (a device unplugged, a calibration for another size), or

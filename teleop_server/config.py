@@ -6,9 +6,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from pedal.mapping import MappingConfig
+from teleop_hardware.equirect import PROJECTIONS
 from teleop_webrtc.encoder_backends import CHOICES as ENCODER_CHOICES
 from teleop_webrtc.ice import IceSettings
-from teleop_webrtc.vr180 import PROJECTIONS
 
 CODECS = ("h264", "vp8")
 PIPELINES = ("low-latency", "aiortc-default")

@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from teleop_hardware import registry
+from teleop_hardware.equirect import PROJECTIONS
 from teleop_server.cli_flags import Flag
 from teleop_server.config import (
     AUTONOMY_MODES,
@@ -16,7 +17,6 @@ from teleop_server.config import (
     PLAYOUT_DELAYS,
     START_LEVELS,
 )
-from teleop_webrtc.vr180 import PROJECTIONS
 
 FLAGS = (
     Flag(

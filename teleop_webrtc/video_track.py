@@ -71,7 +71,10 @@ class FrameSource:
             raise ValueError(f"projection must be one of {vr180.PROJECTIONS}, got {projection!r}")
         self.camera = camera
         self.projection = projection  # "vr180": each eye resampled for a headset's equirect media layer
-        self._vr180: vr180.Vr180Resampler | None = None
+        self._vr180: vr180.Vr180Resampler | None = None  # where the camera does not deliver it itself
+        self._eye_lens: dict | None = None  # how the stream describes a VR180 eye
+        if projection != "fisheye":
+            camera.offer_projection(projection)  # a backend that resamples anyway makes it in that pass
         self.rgb = rgb  # also keep the stamped RGB frame (the plain-aiortc baseline track wants RGB)
         self._pending: dict[int, int] = {}  # id(VideoFrame) -> frame number, until encoded
         self._lock = threading.Lock()
@@ -95,8 +98,8 @@ class FrameSource:
         if self.lens is None or self.size is None or self.layout is None:
             return {}
         left, right = (lens.to_dict() for lens in self.lenses)
-        if self._vr180 is not None:
-            left = right = self._vr180.describe()
+        if self._eye_lens is not None:
+            left = right = self._eye_lens
         return {
             "projection": self.projection,
             "lens": left,
@@ -112,8 +115,12 @@ class FrameSource:
         h, w = frame.image.shape[:2]
         eye_width = frame.lens.width
         if self.projection == "vr180":
-            self._vr180 = vr180.Vr180Resampler(frame.lenses, size=frame.lens.height)
-            h, w, eye_width = self._vr180.size, 2 * self._vr180.size, self._vr180.size
+            size = h
+            if frame.projection != "vr180":
+                self._vr180 = vr180.Vr180Resampler(frame.lenses, size=frame.lens.height)
+                size = self._vr180.size
+            self._eye_lens = vr180.equirect_lens(size)
+            h, w, eye_width = size, 2 * size, size
         self.layout = frame_marker.MarkerLayout.for_frame(h, eye_width)
         self.size = (w, h)
         self.lenses, self.baseline = frame.lenses, frame.baseline

@@ -16,40 +16,18 @@ import math
 import numpy as np
 
 from teleop_hardware.camera import LensModel
+from teleop_hardware.equirect import PROJECTIONS, equirect_directions, equirect_lens
 
-PROJECTIONS = ("fisheye", "vr180")
-FIELD_DEG = 180.0  # each eye's equirect spans this much across and up and down
+__all__ = ["PROJECTIONS", "Vr180Resampler", "equirect_lens", "fisheye_maps"]
+
 OFF = -30000.0  # a map's "outside": off any image even after the right eye's offset, within int16
-
-
-def equirect_lens(size: int) -> dict:
-    """How the stream describes a VR180 eye: `size` pixels over 180 degrees each way,
-    longitude = (x - cx) / focal, latitude = (cy - y) / focal, in radians."""
-    c = (size - 1) / 2.0
-    return {
-        "model": "equirect",
-        "fov_deg": FIELD_DEG,
-        "width": size,
-        "height": size,
-        "cx": c,
-        "cy": c,
-        "radius": size / 2.0,
-        "focal": size / math.radians(FIELD_DEG),
-        "distortion": [],
-    }
 
 
 def fisheye_maps(lens: LensModel, size: int) -> tuple[np.ndarray, np.ndarray]:
     """Float maps: for every pixel of a `size`-square VR180 eye, where it lies in the
     fisheye eye image (outside the lens: off the image, so black)."""
-    k = np.arange(size, dtype=np.float64)
-    c, f = (size - 1) / 2.0, size / math.radians(FIELD_DEG)
-    lon = (k[None, :] - c) / f  # right positive
-    lat = (c - k[:, None]) / f  # up positive
-    # The eye's frame: x forward, y left, z up (as the renderer's and the lens's).
-    x = np.cos(lat) * np.cos(lon)
-    y = -np.cos(lat) * np.sin(lon) * np.ones_like(lat)
-    z = np.sin(lat) * np.ones_like(lon)
+    d = equirect_directions(size)
+    x, y, z = d[..., 0], d[..., 1], d[..., 2]
     theta = np.arccos(np.clip(x, -1.0, 1.0))
     phi = np.arctan2(-z, -y)  # image angle from x right, y down
     r = lens.focal * lens.distorted_angle(theta)
@@ -83,6 +61,3 @@ class Vr180Resampler:
         return cv2.remap(
             image, self._map1, self._map2, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0
         )
-
-    def describe(self) -> dict:
-        return equirect_lens(self.size)

@@ -135,3 +135,25 @@ def test_left_and_right_differ_by_the_baseline_parallax():
     expected = 2 * lens.focal * math.atan(rig.baseline / 2 / 0.6)
     assert (ul - ur) == pytest.approx(expected, abs=1.0)
     assert ul > ur, "the left eye sees a near point to its right, the right eye to its left"
+
+
+@pytest.mark.parametrize("theta_deg,phi_deg", [(0, 0), (40, 30), (75, 200), (85, -60)])
+def test_the_renderer_makes_vr180_in_the_same_remap(theta_deg, phi_deg):
+    """Asked for VR180 (a headset's media layer), the faces are remapped straight to the
+    equirect eye: a sphere lands at its longitude and latitude, within a pixel."""
+    rig = CameraRigConfig(face_size=400)
+    th, ph = math.radians(theta_deg), math.radians(phi_deg)
+    d = np.array([math.cos(th), -math.sin(th) * math.cos(ph), -math.sin(th) * math.sin(ph)])
+    left_eye = np.array([0.0, 0.0, 0.46]) + rig.eye_position("left")
+    sim, data = _scene_with_markers([left_eye + 2.0 * d])
+    r = StereoFisheyeRenderer(sim, eye_size=EYE, projection="vr180")
+    try:
+        r.load_state(data)
+        frame = r.render()
+        assert frame.projection == "vr180" and frame.image.shape == (EYE, 2 * EYE, 3)
+        (ul, vl), _ = _red_centroids(frame.image)
+        f, c = EYE / math.pi, (EYE - 1) / 2
+        lon, lat = math.atan2(-d[1], d[0]), math.atan2(d[2], math.hypot(d[0], d[1]))
+        assert math.hypot(ul - (c + f * lon), vl - (c - f * lat)) < 1.0, (ul, vl, c + f * lon, c - f * lat)
+    finally:
+        r.close()

@@ -114,3 +114,30 @@ def test_a_vr180_stream_is_resampled_before_its_marker_and_described_as_equirect
     assert frame.i420[round(ey), round(ex)] > 200  # the dot, where VR180 puts it
     with pytest.raises(ValueError, match="projection"):
         FrameSource(_OneShot(), projection="cubemap")
+
+
+class _MakesVr180(_OneShot):
+    """A backend that resamples anyway, and so makes VR180 itself when offered it."""
+
+    def __init__(self):
+        super().__init__()
+        self.offered: list[str] = []
+
+    def offer_projection(self, projection):
+        self.offered.append(projection)
+        return True
+
+    def give(self, image: np.ndarray, number: int) -> None:
+        self._publish(StereoFrame(image, number, time.time(), 0.0, CALIBRATED, 0.063, projection="vr180"))
+
+
+def test_a_camera_that_makes_vr180_itself_is_not_resampled_again():
+    camera = _MakesVr180()
+    source = FrameSource(camera, projection="vr180")
+    assert camera.offered == ["vr180"] and not _OneShot().offer_projection("vr180")  # the contract's default: no
+    image = np.zeros((EYE, 2 * EYE, 3), np.uint8)
+    paint(image, 0, (40.0, 50.0), (255, 255, 255))  # where it is drawn, not where a lens would put it
+    camera.give(image, 7)
+    frame = source.latest()
+    assert frame is not None and frame.i420[50, 40] > 200  # passed through as it came
+    assert source.describe()["lens"]["model"] == "equirect"
