@@ -458,8 +458,13 @@ function onXRFrame(time, frame) {
   }
   renderer.render(scene, camera);
   if (snapshotWanted && ghostOpacityNow >= snapshotWanted.opacity) {
-    // Read in the same task as the render, before the frame is handed on.
-    snapshotWanted.resolve(canvas.toDataURL('image/png'));
+    // Read in the same task as the render, before the frame is handed on; a polyfilled
+    // compositor (Meta's layers polyfill) draws the layers after this callback and runs
+    // its task queue once they are drawn.
+    const { resolve } = snapshotWanted;
+    const read = () => resolve(canvas.toDataURL('image/png'));
+    if (mediaLayer && session && Array.isArray(session.taskQueue)) session.taskQueue.push(read);
+    else read();
     snapshotWanted = null;
   }
   const step = ghostSteps[ghostSteps.length - 1];
