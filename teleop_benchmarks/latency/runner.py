@@ -130,8 +130,7 @@ def run(
     )
     if only_networks:
         specs = [s for s in specs if s.network]
-    camera = _camera(camera, out_dir)
-    specs = [dataclasses.replace(s, camera=camera, encoder=encoder) for s in specs]
+    specs = [dataclasses.replace(s, camera=_camera(camera, out_dir, s.fps), encoder=encoder) for s in specs]
     for spec in specs:
         with tqdm(total=int(spec.seconds), desc=spec.name, unit="s", mininterval=1.0) as bar:
             results.append(run_one(spec, out_dir, bar))
@@ -143,9 +142,10 @@ def run(
     return flatten(results)
 
 
-def _camera(camera: str, out_dir: Path) -> str:
-    """The runs' camera: the sim's renderer, or the file camera playing CLIP ("file"
-    alone: the sim's clip, rendered into the results folder once)."""
+def _camera(camera: str, out_dir: Path, fps: float = 30.0) -> str:
+    """A run's camera: the sim's renderer, or the file camera playing CLIP ("file" alone:
+    the sim's clip at the run's rate, rendered into the results folder once, so a 60 fps
+    run has a 60 fps camera)."""
     if camera == "sim":
         return camera
     kind, _, clip = camera.partition(":")
@@ -155,19 +155,19 @@ def _camera(camera: str, out_dir: Path) -> str:
         if not Path(clip).exists():
             raise ValueError(f"no clip at {clip}")
         return f"file:{Path(clip).resolve()}"
-    path = out_dir / "sim_clip.mp4"
+    path = out_dir / ("sim_clip.mp4" if fps == 30.0 else f"sim_clip_{fps:g}fps.mp4")
     if not path.exists():
         from tqdm import tqdm
 
         from teleop_benchmarks.latency.clip import make_clip
 
-        with tqdm(desc="rendering the clip", unit="frame", mininterval=1.0) as bar:
+        with tqdm(desc=f"rendering the clip at {fps:g} fps", unit="frame", mininterval=1.0) as bar:
 
             def progress(done: int, total: int) -> None:
                 bar.total = total
                 bar.update(done - bar.n)
 
-            make_clip(path, progress=progress)
+            make_clip(path, fps=fps, progress=progress)
     return f"file:{path.resolve()}"
 
 
