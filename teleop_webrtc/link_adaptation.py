@@ -316,9 +316,13 @@ class QualityLadder:
 
     def __init__(self, full_fps: float, pixels: int, ladder: tuple[Rung, ...] = LADDER):
         factor = pixels / FULL_PIXELS
-        self.rungs = [
-            Rung(r.min_bps * factor, min(r.fps, full_fps), r.scale) for r in sorted(ladder, key=lambda r: -r.min_bps)
-        ]
+        rungs = sorted(ladder, key=lambda r: -r.min_bps)
+        top = rungs[0]
+        if full_fps > top.fps:
+            # A faster stream (--fps 60) is a rung of its own above the ladder, for as many
+            # more bits as it has frames: where the link has them, the full rate is sent.
+            rungs.insert(0, Rung(top.min_bps * full_fps / top.fps, full_fps, top.scale))
+        self.rungs = [Rung(r.min_bps * factor, min(r.fps, full_fps), r.scale) for r in rungs]
         self.index = 0  # the best rung: the start bitrate is trusted until told otherwise
         self._above_since: float | None = None
         self.steps = 0

@@ -562,3 +562,14 @@ def test_a_new_rate_reopens_the_encoder_only_where_it_changes_what_is_sent():
     busy.rate.target = 700_000
     list(busy._encode_frame(noise[40], False))
     assert busy.reopened == 1 and busy.codec.bit_rate == 700_000
+
+
+def test_a_faster_stream_is_a_rung_of_its_own_above_the_ladder():
+    """--fps 60 sends 60 where the link has the bits for it, and the ladder below it as before."""
+    ladder = QualityLadder(full_fps=60, pixels=2 * 960 * 960)
+    assert [r.fps for r in ladder.rungs] == [60, 30, 20, 15, 10]
+    assert ladder.rung.fps == 60 and ladder.rungs[0].min_bps == 4.0e6  # twice the frames, twice the bits
+    assert ladder.update(3.0e6, now=0.0).fps == 30  # 30 fps's bits: 30 fps of the full picture
+    assert ladder.update(5.5e6, now=0.1).fps == 30  # 25 % above the rung, but not for 2 s yet
+    assert ladder.update(5.5e6, now=2.2).fps == 60
+    assert [r.fps for r in QualityLadder(full_fps=30, pixels=2 * 960 * 960).rungs] == [30, 20, 15, 10]
