@@ -275,6 +275,20 @@ def test_the_live_view_serves_the_recording_to_the_foxglove_app_on_this_machine(
         assert advertised.get(topic) == EXPECTED_SCHEMAS[topic], (topic, advertised)
 
 
+def power_cut_copy(folder, cut) -> bool:
+    """Copy the record as a power cut would leave it, at one instant; False where the
+    writer closed a file and listed it during the copy (a copy takes a while, longer on a
+    busy machine), which no power cut does: the caller takes it again."""
+    import shutil
+
+    before = (folder / "manifest.json").read_bytes()
+    shutil.copytree(folder, cut)
+    if (folder / "manifest.json").read_bytes() == before:
+        return True
+    shutil.rmtree(cut)
+    return False
+
+
 def test_a_record_cut_off_mid_session_is_told_from_tampering_recovered_and_replayed(tmp_path):
     """The folder as a kill or a power cut leaves it (copied while the server writes): the
     closed files and the manifest whole, the open file without its footer. `verify` calls
@@ -282,7 +296,6 @@ def test_a_record_cut_off_mid_session_is_told_from_tampering_recovered_and_repla
     MCAP file the reference reader reads to the end, whose first video frame decodes;
     `replay` builds the report from what survived. An operator's name edited in the
     manifest shows."""
-    import shutil
 
     cfg = local_config(record=tmp_path / "record", autonomy="builtin", start_level=None)
     cut = tmp_path / "cut"
@@ -298,8 +311,12 @@ def test_a_record_cut_off_mid_session_is_told_from_tampering_recovered_and_repla
                 listed = {e["name"] for e in json.loads((folder / "manifest.json").read_text())["files"]}
                 return any(p.stat().st_size > 32_000 for p in folder.glob("*.mcap") if p.name not in listed)
 
-            assert await until(open_file_holds_chunks, 10)
-            shutil.copytree(folder, cut)  # what the disk holds if the power goes now
+            for _ in range(20):  # what the disk holds if the power goes now
+                assert await until(open_file_holds_chunks, 10)
+                if power_cut_copy(folder, cut):
+                    break
+            else:
+                raise AssertionError("the recorder closed a file during each of 20 copies")
             await c.close()
 
         asyncio.run(body())
