@@ -127,6 +127,7 @@ class MissionRecord:
                 "software": f"teleop {version}",
                 "robot": cfg.robot,
                 "camera": cfg.camera,
+                "projection": cfg.video.projection,
                 "autonomy": cfg.autonomy,
             },
             settings,
@@ -220,6 +221,12 @@ class MissionRecord:
             return
         lenses = getattr(self.rt.frames, "lenses", None)
         if not lenses:
+            return
+        if getattr(self.rt.frames, "projection", "fisheye") != "fisheye":
+            # A VR180 eye is no camera model a calibration message has: none rather than a lens
+            # that does not describe the picture (the session's manifest says the projection).
+            log.info("recording: the stream is %s, so no camera calibration is recorded", self.rt.frames.projection)
+            self._calibrated = True
             return
         from foxglove.messages import CameraCalibration, Timestamp
 

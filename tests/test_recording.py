@@ -397,3 +397,21 @@ def test_the_newest_files_deleted_with_their_entries_are_caught_by_the_key_and_t
     out = subprocess.run([*cli, "--head", f"{head['files']}:{head['head']}"], capture_output=True, text=True)
     assert out.returncode == 1 and "a console kept" in out.stdout, out.stdout
     assert hashlib.sha256(secret).hexdigest() not in (folder / "manifest.json").read_text()  # the key is not there
+
+
+def test_a_vr180_stream_is_recorded_without_a_camera_calibration_that_would_not_describe_it(tmp_path):
+    """A VR180 eye is no camera model: the record keeps the video and says the projection,
+    and no `/camera/*/calibration` claims a fisheye lens the picture no longer has."""
+    cfg = local_config(record=tmp_path / "record")
+    cfg.video.projection = "vr180"
+    with ServerThread(cfg) as server:
+
+        async def body():
+            c = await _operate(server, 2.0)
+            await c.close()
+
+        asyncio.run(body())
+        folder = server.runtime.record.folder
+    topics = {topic for path in sorted(folder.glob("*.mcap")) for topic, *_ in _messages(path)}
+    assert "/video/stereo" in topics and not {t for t in topics if t.startswith("/camera/")}, topics
+    assert json.loads((folder / "manifest.json").read_text())["session"]["projection"] == "vr180"
