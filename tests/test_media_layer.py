@@ -4,6 +4,8 @@ Chromium), the domes where it has none. The camera's picture says which way is u
 which eye got which half (`quadrant_camera.py`), and the headset's picture is read back
 as the emulated headset shows it."""
 
+import base64
+
 import cv2
 import numpy as np
 import pytest
@@ -73,6 +75,11 @@ def test_a_vr180_stream_is_a_stereo_media_layer_with_the_hud_drawn_over_it(serve
         # The page's own layer (the HUD) is drawn over the video, not under it or instead of it.
         seen = colour_at(picture, HUD)
         assert seen.max() < 0.8 * BLUE[2] and not np.allclose(seen, 0, atol=5), seen.round()
+        # The page's own picture of the eyes (the bench's ghost picture) is taken once the
+        # layers are drawn: it shows the video too.
+        url = browser.eval(expr="window.teleop.ghostSnapshot(0)")["value"]
+        png = np.frombuffer(base64.b64decode(url.split(",", 1)[1]), np.uint8)
+        assert_quadrants(cv2.cvtColor(cv2.imdecode(png, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB))
 
 
 def test_without_layers_or_asked_not_to_the_domes_draw_the_vr180_stream_alike(server, tmp_path):

@@ -13,7 +13,7 @@ import { renderFleet, switchTarget } from './fleet_switch.js';
 import { AudioBench, PushToTalk, RobotAudio } from './audio.js';
 import { GhostOverlay, GhostView, ghostPixels } from './ghost.js';
 import { GhostPredictor, ghostOpacity, ghostText, loadGhostOn, norm, saveGhostOn, sub } from './ghost_model.js';
-import { MediaLayer, mediaLayerRefusal } from './media_layer.js';
+import { VideoPath } from './media_layer.js';
 
 const params = new URLSearchParams(location.search);
 // The token leaves the address bar (and so the history) at once; the API then takes it
@@ -61,46 +61,18 @@ let domes = [];
 function buildDomes(info) {
   for (const d of domes) { scene.remove(d); d.geometry.dispose(); }
   domes = [0, 1].map((eye) => makeDome(texture, (eye && info.lens_right) || info.lens, eye, info.width));
-  for (const d of domes) { d.visible = !mediaLayer; scene.add(d); }
+  for (const d of domes) scene.add(d);
+  videoPath.setDomes(domes);
 }
 
 // In a headset with WebXR layers and a VR180 stream, the compositor draws the video
 // (media_layer.js) and the domes are hidden; otherwise the domes draw it.
-let mediaLayer = null;
-let videoPath = 'domes';
-let sessionFrames = 0; // XR frames of this session: its layers exist once it has drawn one
-function showDomes(on) {
-  domes.forEach((d) => { d.visible = on; });
-  renderer.setClearColor(0x000000, on ? 1 : 0); // the page's layer is clear where the video shows through
-}
-function chooseVideoPath(session, info) {
-  const refusal = mediaLayerRefusal(info, params);
-  if (!session || !info) return;
-  if (mediaLayer && refusal !== null) { // the stream is no longer VR180: back to the domes
-    session.updateRenderState({ layers: [renderer.xr.getBaseLayer()] });
-    mediaLayer = null;
-    videoPath = 'domes';
-    showDomes(true);
-  }
-  if (mediaLayer) return;
-  if (refusal === null) {
-    try {
-      mediaLayer = new MediaLayer(session, renderer.xr.getReferenceSpace(), video);
-      mediaLayer.attach(renderer.xr.getBaseLayer());
-      showDomes(false);
-      videoPath = 'media-layer';
-    } catch (e) {
-      mediaLayer = null;
-      hud.update({ notice: `video on the domes: the media layer failed (${e.message})` });
-    }
-  } else if (info.projection === 'vr180') {
-    hud.update({ notice: `video on the domes: ${refusal}` });
-  }
-}
+const videoPath = new VideoPath(renderer, video, params, (notice) => hud.update({ notice }));
+let sessionFrames = 0; // XR frames of this session: three.js's layer exists once it has drawn one
 
 link.addEventListener('video-info', (e) => {
   buildDomes(e.detail);
-  if (sessionFrames > 1) chooseVideoPath(xrSession, e.detail);
+  if (sessionFrames > 1) videoPath.choose(xrSession, e.detail);
 });
 
 // --- the gripper's ghost: where the arm is commanded to be, ahead of the video -----------
@@ -398,7 +370,7 @@ function onXRFrame(time, frame) {
   sessionFrames += 1;
   const session = renderer.xr.getSession();
   // The video's path is chosen once the session has drawn (three.js's layer exists then).
-  if (sessionFrames === 2) chooseVideoPath(session, link.videoInfo);
+  if (sessionFrames === 2) videoPath.choose(session, link.videoInfo);
   const ref = renderer.xr.getReferenceSpace();
   const dt = lastXRTime == null ? 0 : Math.min(0.1, (time - lastXRTime) / 1000);
   lastXRTime = time;
@@ -410,7 +382,9 @@ function onXRFrame(time, frame) {
     const nextJob = edges.pressed('Y', !!(l && l.buttons[5]));
     const pickJob = edges.pressed('X', !!(l && l.buttons[4]));
     const adjusting = adjustComfortFrom(hands, dt);
-    if (adjusting || hud.state.adjusting) hud.update({ adjusting, comfort: comfortText(comfort) });
+    // One stereo layer has one pose: of the comfort settings it takes the yaw trim alone.
+    const onLayer = videoPath.layer ? ' (media layer: yaw only; ?layers=off for the rest)' : '';
+    if (adjusting || hud.state.adjusting) hud.update({ adjusting, comfort: comfortText(comfort) + onLayer });
     if (Object.keys(hands).length) sender.send(hands, head, 'xr');
     const before = updateGhost(hands.right || null, sender.lastT);
     placeGhost(frame, ref, time, hands.right, before);
@@ -433,7 +407,7 @@ function onXRFrame(time, frame) {
     }
     if (head) {
       placeDomes(head);
-      if (mediaLayer) mediaLayer.place(head, (comfort.yaw_trim_deg * Math.PI) / 180);
+      videoPath.place(head, (comfort.yaw_trim_deg * Math.PI) / 180);
       robotAudio.listen(head);
       if (lastTelemetry && lastTelemetry.audio) {
         robotAudio.place(head.p, lastTelemetry.audio.direction, (comfort.yaw_trim_deg * Math.PI) / 180);
@@ -448,23 +422,12 @@ function onXRFrame(time, frame) {
     }
   }
   hud.drawPanel();
-  if (mediaLayer) {
-    // A polyfilled compositor draws the media layer with the page's WebGL context: three.js
-    // forgets what it believes is bound (and keeps the frame's target) rather than draw with
-    // the compositor's leftovers.
-    const target = renderer.getRenderTarget();
-    renderer.resetState();
-    renderer.setRenderTarget(target);
-  }
+  videoPath.beforeRender();
   renderer.render(scene, camera);
   if (snapshotWanted && ghostOpacityNow >= snapshotWanted.opacity) {
-    // Read in the same task as the render, before the frame is handed on; a polyfilled
-    // compositor (Meta's layers polyfill) draws the layers after this callback and runs
-    // its task queue once they are drawn.
+    // Read in the same task as the render, before the frame is handed on (once its layers are drawn).
     const { resolve } = snapshotWanted;
-    const read = () => resolve(canvas.toDataURL('image/png'));
-    if (mediaLayer && session && Array.isArray(session.taskQueue)) session.taskQueue.push(read);
-    else read();
+    videoPath.afterCompositing(session, () => resolve(canvas.toDataURL('image/png')));
     snapshotWanted = null;
   }
   const step = ghostSteps[ghostSteps.length - 1];
@@ -515,9 +478,7 @@ async function enterVR() {
   document.body.classList.add('xr');
   session.addEventListener('end', () => {
     xrSession = null;
-    mediaLayer = null;
-    videoPath = 'domes';
-    showDomes(true);
+    videoPath.end();
     document.body.classList.remove('xr');
     triggerTalking = false;
     releaseTalk('the VR session ended');
@@ -538,7 +499,7 @@ window.teleop = {
   link, hud, events: [], enterVR, audio: robotAudio, talk,
   audioBench: new AudioBench(robotAudio, link),
   get xrFrames() { return xrFrames; },
-  get videoPath() { return videoPath; },
+  get videoPath() { return videoPath.name; },
   get domesShown() { return domes.length > 0 && domes.every((d) => d.visible); },
   get keptLumas() { return link.lumas ? [...link.lumas.kept.keys()] : []; },
   keptLuma(n) { return link.lumas ? link.lumas.base64(n) : null; },
