@@ -33,6 +33,7 @@ HAZARDS = ("bottle_1", "bottle_2", "person_1")
 BOTTLE_2_POSE = (6.3, 3.75)
 FAULTS = ("drop-link", "unplug-pedal")
 GRASP_ATTEMPTS = 3  # a missed grasp is tried again, at most this often in all
+LOOSE_GRIP = 0.04  # m from the tool point: a bottle this far off it is held by the jaws' tips
 # The emulated headset's display: WebGL renders on the CPU here, beside the robot stack
 # (Chromium's GPU process took about two thirds of a core at 60 Hz during the mission,
 # about half at 30); a headset at 30 Hz still sends a pose a frame.
@@ -563,7 +564,12 @@ def _intervention(cfg, op, h, bottle, mlog, feet, b, first: bool) -> None:
             "moved_m": float(np.linalg.norm(robot.state().base_pose[:2] - x0[:2])),
         }
         mlog.say("link back: the operator resumes")
-    op.drop_in_box(approach=(1, 0) if bottle == "bottle_1" else (0, -1), bottle=bottle)
+    # A bottle hanging off the jaws' tips (a grasp that closed off centre) is carried as a
+    # person would carry it: at half the pace.
+    loose = np.linalg.norm(robot.body_position(bottle) - robot.tool_position()) > LOOSE_GRIP
+    if loose:
+        mlog.say(f"{bottle} hangs off the jaws: carrying it slowly")
+    op.drop_in_box(approach=(1, 0) if bottle == "bottle_1" else (0, -1), bottle=bottle, slow=loose)
 
 
 def _mission_folder(cfg: MissionConfig) -> tuple[Path, Path]:

@@ -377,8 +377,11 @@ class ScriptedOperator:
             self.feet.stand()
             time.sleep(0.5)
 
-    def drive_path(self, x: float, y: float, yaw: float | None = None, gentle: bool = False) -> None:
-        """Around obstacles: the way a person would take (A* on the autonomy's map)."""
+    def drive_path(
+        self, x: float, y: float, yaw: float | None = None, gentle: bool = False, slow: bool = False
+    ) -> None:
+        """Around obstacles: the way a person would take (A* on the autonomy's map); `gentle`
+        while carrying, `slow` while carrying something loosely held."""
         px, py, _ = self._pose()
         autonomy = self.rt.authority.autonomy if self.rt.authority else None
         grid = None
@@ -387,6 +390,8 @@ class ScriptedOperator:
                 grid = self._with_tables(autonomy.recorder.map) if autonomy.recorder.map is not None else None
         path = plan_path(grid, (px, py), (x, y), radius=0.45) if grid is not None else None
         kw = {"speed": 0.3, "turn": 0.35} if gentle else {}  # carrying: no sudden swings
+        if slow:
+            kw = {"speed": 0.15, "turn": 0.2}
         for wx, wy in (path or [(x, y)])[:-1]:
             self.drive_to(wx, wy, tol=0.25, **kw)
         self.drive_to(x, y, yaw, **kw)
@@ -535,12 +540,14 @@ class ScriptedOperator:
         self.move_tool(self.body_point(TUCKED_REACH, self.lab.tool_position()[2]), tol=ROUGHLY)
         self.grip(False)
 
-    def drop_in_box(self, box: str = "waste_box", approach=(1, 0), bottle: str | None = None) -> None:
+    def drop_in_box(
+        self, box: str = "waste_box", approach=(1, 0), bottle: str | None = None, slow: bool = False
+    ) -> None:
         bx, by, _ = self.lab.body_position(box)
         ax, ay = approach
         self.say("operator: carrying it to the waste box")
         self.watch, self._dropped = bottle, False
-        self.drive_path(bx + ax * 0.85, by + ay * 0.85, math.atan2(-ay, -ax), gentle=True)
+        self.drive_path(bx + ax * 0.85, by + ay * 0.85, math.atan2(-ay, -ax), gentle=True, slow=slow)
         self.watch = None
         if bottle is not None:
             gap = np.linalg.norm(self.lab.tool_position() - self.lab.body_position(bottle))
