@@ -72,15 +72,18 @@ class TestPatternCamera(StereoCamera):
         number = 0
         while not self._stop.wait(1.0 / self.config.fps):
             number += 1
-            eye = self._disc.copy()
-            eye[self._sweep(number) & self._inside] = 200
-            pair = np.concatenate([eye, eye], axis=1)
-            if self.config.grain:
-                grain = self._rng.integers(0, self.config.grain, pair.shape, dtype=np.uint8)
-                pair = np.where(pair > 0, pair + grain, pair).astype(np.uint8)
-            image = np.repeat(pair[..., None], 3, axis=2)
-            self._latest = StereoFrame(image, number, time.time(), time.monotonic(), self.lens, 0.063)
+            self._latest = StereoFrame(self._image(number), number, time.time(), time.monotonic(), self.lens, 0.063)
             self._publish(self._latest)
+
+    def _image(self, number: int) -> np.ndarray:
+        """Frame `number`'s side-by-side RGB picture."""
+        eye = self._disc.copy()
+        eye[self._sweep(number) & self._inside] = 200
+        pair = np.concatenate([eye, eye], axis=1)
+        if self.config.grain:
+            grain = self._rng.integers(0, self.config.grain, pair.shape, dtype=np.uint8)
+            pair = np.where(pair > 0, pair + grain, pair).astype(np.uint8)
+        return np.repeat(pair[..., None], 3, axis=2)
 
     def _sweep(self, number: int) -> np.ndarray:
         """The bar: pixels within 0.15 rad of its angle (0.1 rad further each frame)."""

@@ -389,9 +389,8 @@ class ScriptedOperator:
             with autonomy.lock:  # a copy, while the autonomy is not changing it
                 grid = self._with_tables(autonomy.recorder.map) if autonomy.recorder.map is not None else None
         path = plan_path(grid, (px, py), (x, y), radius=0.45) if grid is not None else None
-        kw = {"speed": 0.3, "turn": 0.35} if gentle else {}  # carrying: no sudden swings
-        if slow:
-            kw = {"speed": 0.15, "turn": 0.2}
+        # Carrying: no sudden swings; carrying something loosely held: half the pace.
+        kw = {"speed": 0.15, "turn": 0.2} if slow else {"speed": 0.3, "turn": 0.35} if gentle else {}
         for wx, wy in (path or [(x, y)])[:-1]:
             self.drive_to(wx, wy, tol=0.25, **kw)
         self.drive_to(x, y, yaw, **kw)

@@ -23,7 +23,9 @@ from av import VideoFrame
 
 from teleop_hardware import description as desc
 from teleop_hardware.camera import CameraMount, LensModel, StereoCamera, StereoFrame
-from teleop_webrtc import frame_marker, vr180
+from teleop_hardware.equirect import PROJECTIONS, equirect_lens
+from teleop_webrtc import frame_marker
+from teleop_webrtc.vr180 import Vr180Resampler
 
 CLOCK_RATE = 90000
 TIME_BASE = fractions.Fraction(1, CLOCK_RATE)
@@ -67,11 +69,11 @@ class FrameSource:
         keep_luma_every: int = 0,
         projection: str = "fisheye",
     ):
-        if projection not in vr180.PROJECTIONS:
-            raise ValueError(f"projection must be one of {vr180.PROJECTIONS}, got {projection!r}")
+        if projection not in PROJECTIONS:
+            raise ValueError(f"projection must be one of {PROJECTIONS}, got {projection!r}")
         self.camera = camera
         self.projection = projection  # "vr180": each eye resampled for a headset's equirect media layer
-        self._vr180: vr180.Vr180Resampler | None = None  # where the camera does not deliver it itself
+        self._vr180: Vr180Resampler | None = None  # made for the first frame the camera did not make VR180
         self._eye_lens: dict | None = None  # how the stream describes a VR180 eye
         if projection != "fisheye":
             camera.offer_projection(projection)  # a backend that resamples anyway makes it in that pass
@@ -114,25 +116,29 @@ class FrameSource:
     def _prepare(self, frame: StereoFrame) -> None:
         h, w = frame.image.shape[:2]
         eye_width = frame.lens.width
-        if self.projection == "vr180":
-            size = h
-            if frame.projection != "vr180":
-                self._vr180 = vr180.Vr180Resampler(frame.lenses, size=frame.lens.height)
-                size = self._vr180.size
-            self._eye_lens = vr180.equirect_lens(size)
-            h, w, eye_width = size, 2 * size, size
+        if self.projection == "vr180":  # square eyes as high as the frame
+            self._eye_lens = equirect_lens(h)
+            w, eye_width = 2 * h, h
         self.layout = frame_marker.MarkerLayout.for_frame(h, eye_width)
         self.size = (w, h)
         self.lenses, self.baseline = frame.lenses, frame.baseline
         self.mount = frame.mount or CameraMount.centred(desc.CAMERA_MOUNT, frame.baseline, desc.CAMERA_PITCH_DEG)
         self.lens = frame.lens  # last: describe() treats a lens as "ready"
 
+    def _as_sent(self, frame: StereoFrame) -> np.ndarray:
+        """The frame's picture in the stream's projection, resampled only where the camera did not make it so."""
+        if self.projection == "fisheye" or frame.projection == self.projection:
+            return frame.image
+        if self._vr180 is None:
+            self._vr180 = Vr180Resampler(frame.lenses, size=frame.image.shape[0])
+        return self._vr180.resample(frame.image)
+
     def _on_frame(self, frame: StereoFrame) -> None:
         if self.layout is None:
             self._prepare(frame)
         rendered = time.time()
         timing = frame.timing
-        image = frame.image if self._vr180 is None else self._vr180.resample(frame.image)
+        image = self._as_sent(frame)
         i420 = cv2.cvtColor(image, cv2.COLOR_RGB2YUV_I420)
         h = image.shape[0]
         layout = self.layout

@@ -13,12 +13,11 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 
 from teleop_hardware.camera import LensModel
-from teleop_hardware.equirect import PROJECTIONS, equirect_directions, equirect_lens
-
-__all__ = ["PROJECTIONS", "Vr180Resampler", "equirect_lens", "fisheye_maps"]
+from teleop_hardware.equirect import equirect_directions
 
 OFF = -30000.0  # a map's "outside": off any image even after the right eye's offset, within int16
 
@@ -50,14 +49,10 @@ class Vr180Resampler:
             maps.append((u + eye * left.width, v))  # the right eye's pixels start after the left's
         mx = np.concatenate([m[0] for m in maps], axis=1)
         my = np.concatenate([m[1] for m in maps], axis=1)
-        import cv2  # here: the projection's name alone (the configuration) needs no OpenCV
-
-        self._cv2 = cv2
         # Fixed-point maps: about twice as fast as float ones.
         self._map1, self._map2 = cv2.convertMaps(mx, my, cv2.CV_16SC2)
 
     def resample(self, image: np.ndarray) -> np.ndarray:
-        cv2 = self._cv2
         return cv2.remap(
             image, self._map1, self._map2, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0
         )
