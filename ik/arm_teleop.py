@@ -24,6 +24,7 @@ log = logging.getLogger(__name__)
 rate_log = RateLimitedLog(log)
 #: The trigger "takes" the gripper when its opening comes this close to the gripper's.
 GRIPPER_PICKUP = 0.05
+MIN_DT = 1e-4  # s: the shortest step a tick advances the motion by
 
 
 @dataclass(frozen=True)
@@ -123,8 +124,13 @@ class ArmTeleop:
         return None
 
     # -- control loop ----------------------------------------------------------------
-    def tick(self, now: float | None = None) -> ArmCommand:
-        """One control tick; `now` on the samples' clock, for the staleness check."""
+    def tick(self, now: float | None = None, dt: float | None = None) -> ArmCommand:
+        """One control tick; `now` on the samples' clock, for the staleness check. `dt`: the
+        time since the previous tick where it is not the configured period (a loop that ticks
+        at once on a new sample), so the motion keeps to its limits in real time."""
+        step = self.config.dt if dt is None else min(max(dt, MIN_DT), self.config.dt)
+        if step != self.joints.dt:
+            self.joints.dt = self.gripper.dt = step
         with self._state:
             try:
                 return self._tick(now)

@@ -21,7 +21,6 @@ class JerkLimitedFilter:
     def __init__(
         self, dt: float, max_velocity, max_acceleration, max_jerk, position=None, min_position=None, max_position=None
     ):
-        self.dt = dt
         self.dofs = len(np.atleast_1d(max_velocity))
         self._otg = Ruckig(self.dofs, dt)
         self._inp = InputParameter(self.dofs)
@@ -32,6 +31,16 @@ class JerkLimitedFilter:
         self._lo = None if min_position is None else np.atleast_1d(min_position).astype(float)
         self._hi = None if max_position is None else np.atleast_1d(max_position).astype(float)
         self.reset(np.zeros(self.dofs) if position is None else position)
+
+    @property
+    def dt(self) -> float:
+        return self._otg.delta_time
+
+    @dt.setter
+    def dt(self, dt: float) -> None:
+        """The next ticks' step: a loop that ticks early on a new sample advances the motion
+        by the time that really passed, never by a whole period."""
+        self._otg.delta_time = float(dt)
 
     def reset(self, position) -> None:
         """Start at rest at `position` (no motion produced)."""

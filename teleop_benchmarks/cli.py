@@ -84,6 +84,8 @@ def _cmd_bench(args) -> int:
             "still": not args.no_still,
             "fps60": args.fps60,
             "media_layer": args.media_layer,
+            "control_process": args.control_process,
+            "busy": args.busy,
         }
     results = module.run(quick=args.quick, out_dir=out_dir, **extra)
     width = max(len(k) for k in results)
@@ -150,6 +152,18 @@ def _add_latency_arguments(lat) -> None:
         help="spot: also run through the Spot backend against `teleop sim spot-api` in its own process; "
         "ros2: through the ROS 2 backend over DDS against `teleop sim ros2` (a wheeled base with its arm); "
         "spot,ros2: both, beside the in-process sim, in one run",
+    )
+    lat.add_argument(
+        "--control-process",
+        action="store_true",
+        help="with --robot ros2: also a run with the arm's IK and commands in a control process of its own",
+    )
+    lat.add_argument(
+        "--busy",
+        type=int,
+        default=0,
+        metavar="N",
+        help="N processes spinning on the CPU beside every run (a loaded machine)",
     )
     lat.add_argument("--seconds", type=float, default=None, help="length of each run")
     lat.add_argument(

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from teleop_hardware.arm import ArmModel, spot_arm
+from teleop_hardware.arm_channel import ArmChannelSpec
 
 
 @dataclass(frozen=True)
@@ -128,6 +129,15 @@ class Robot(abc.ABC):
         """The arm the IK drives (its chain, limits, poses; the Spot's unless a backend
         reads its own from the robot's URDF), or None for a robot without one."""
         return spot_arm() if self.capabilities().arm else None
+
+    def arm_channel(self) -> ArmChannelSpec | None:
+        """How another process may command this arm on its own connection to the robot
+        (the control process), or None where only the server's process can (the in-process sim)."""
+        return None
+
+    def arm_commanded_elsewhere(self, q: np.ndarray) -> None:
+        """The joints another process sent this arm through `arm_channel()`, for a backend
+        that checks its arm follows what it was sent. By default nothing to do."""
 
     @abc.abstractmethod
     def start(self) -> None:

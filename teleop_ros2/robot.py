@@ -22,6 +22,7 @@ import numpy as np
 
 from teleop_core.ratelog import RateLimitedLog
 from teleop_hardware.arm import ArmModel, arm_from_urdf, spot_arm
+from teleop_hardware.arm_channel import ArmChannelSpec
 from teleop_hardware.robot import (
     Capabilities,
     LocalGrid,
@@ -32,6 +33,7 @@ from teleop_hardware.robot import (
     checked_arm_target,
     checked_opening,
 )
+from teleop_ros2.arm_channel import Ros2ArmChannel, gripper_command, trajectory
 from teleop_ros2.config import Ros2Config
 
 log = logging.getLogger(__name__)
@@ -61,7 +63,8 @@ class Ros2Robot(Robot):
         self._base: tuple[float, float, float, float] | None = None  # v_x, v_y, yaw rate, until (monotonic)
         self._zeros_owed = 0
         self._arm_q: np.ndarray | None = None
-        self._arm_sent: np.ndarray | None = None
+        self._arm_sent: np.ndarray | None = None  # the arm's newest target sent, by us or the control process
+        self._arm_ours: np.ndarray | None = None  # the newest this backend sent itself
         self._base_sent: np.ndarray | None = None
         self._gripper: float | None = None
         self._gripper_sent: float | None = None
@@ -92,6 +95,16 @@ class Ros2Robot(Robot):
         self._connect()
         assert self._arm is not None  # read at connect, or it raised
         return self._arm
+
+    def arm_channel(self) -> ArmChannelSpec | None:
+        """The arm through a DDS participant of the other process's own (the control process)."""
+        if not self.capabilities().arm:
+            return None
+        return ArmChannelSpec("teleop_ros2.arm_channel:Ros2ArmChannel", Ros2ArmChannel.options(self.config))
+
+    def arm_commanded_elsewhere(self, q: np.ndarray) -> None:
+        """What the control process sent: the arm is checked against it as against our own."""
+        self._arm_sent = np.asarray(q, float).copy()
 
     # -- lifecycle -------------------------------------------------------------------
     def start(self) -> None:
@@ -228,7 +241,7 @@ class Ros2Robot(Robot):
                         last_base, self._base_sent, sent = now, np.zeros(3), True
                         with self._lock:
                             self._zeros_owed = max(0, self._zeros_owed - 1)
-                if arm is not None and arm_target_changed(arm, self._arm_sent):
+                if arm is not None and arm_target_changed(arm, self._arm_ours):
                     self._send_arm(arm)
                     sent = True
                 if sent:
@@ -249,20 +262,14 @@ class Ros2Robot(Robot):
         self.sent["cmd_vel"] += 1
 
     def _send_arm(self, q: np.ndarray) -> None:
-        m = _messages()
-        point = m.JointTrajectoryPoint(positions=q.tolist(), time_from_start=m.Duration.of(self.config.arm_lookahead))
         assert self._trajectory is not None  # an arm is configured
-        self._trajectory.write(m.JointTrajectory(m.Header(), list(self.config.arm_joints), [point]))
-        self._arm_sent = q
+        self._trajectory.write(trajectory(self.config, q))
+        self._arm_sent = self._arm_ours = q
         self.sent["trajectories"] += 1
 
     def _send_gripper(self, opening: float) -> None:
-        m = _messages()
         if self._gripper_writer is not None:
-            c = self.config
-            self._gripper_writer.write(
-                m.Float64MultiArray(data=[c.gripper_closed + opening * (c.gripper_open - c.gripper_closed)])
-            )
+            self._gripper_writer.write(gripper_command(self.config, opening))
             self.sent["gripper"] += 1
         self._gripper_sent = opening
 
@@ -382,10 +389,3 @@ class Ros2Robot(Robot):
             return None
         off = float(np.abs(self._state.arm_q - sent).max())
         return f"the arm does not follow its trajectories on {self.config.arm_trajectory} ({off:.2f} rad away)"
-
-
-def _messages() -> Any:
-    """The DDS message types (their sequence fields take lists; typed loosely here)."""
-    from teleop_dds import messages
-
-    return messages

@@ -22,6 +22,30 @@ def make_robot(config: ServerConfig) -> Robot:
     return registry.create(registry.ROBOT, config.robot, config.robot_options)
 
 
+def make_arm_process(robot: Robot, config: ServerConfig):
+    """The arm in a control process of its own (`--control-process`), on the robot's own
+    channel to its arm; a robot only the server's process can command is a clear error."""
+    channel, model = robot.arm_channel(), robot.arm_model()
+    if channel is None or model is None:
+        raise ValueError(
+            "--control-process: this robot's arm can only be commanded from the server's own process "
+            f"({config.robot}); it needs a robot outside it with an arm (--robot ros2)"
+        )
+    from teleop_control.process_arm import ProcessArm
+
+    c, state = config.control, robot.state()
+    return ProcessArm(
+        model,
+        channel,
+        state.arm_q,
+        state.gripper_opening,
+        rate_hz=c.rate_hz,
+        sample_timeout=c.arm_sample_timeout,
+        server_timeout=c.heartbeat_timeout,
+        realtime_priority=c.realtime_priority,
+    )
+
+
 def make_camera(config: ServerConfig, robot: Robot) -> StereoCamera:
     """The configured camera backend (`--camera`); the stream's eye size and rate are
     what it is asked for, where it takes them."""

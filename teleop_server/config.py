@@ -32,6 +32,10 @@ class ControlSettings:
     # then (tracking lost: what the hand did meanwhile is dropped, never caught up).
     arm_sample_timeout: float = 0.3
     realtime_priority: int | None = 20  # SCHED_FIFO priority of the loop's thread, where allowed
+    # The arm's IK, smoothing and commands in a process of their own (teleop_control), fed
+    # each sample as it arrives through shared memory: for a robot outside the server's
+    # process (ROS 2), which that process commands on a connection of its own.
+    process: bool = False
     mapping: MappingConfig = field(default_factory=MappingConfig)
 
 

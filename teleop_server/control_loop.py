@@ -33,6 +33,7 @@ import numpy as np
 
 from ik.arm_teleop import ArmCommand, ArmTeleop
 from ik.config import load as load_arm_config
+from teleop_control.process_arm import ProcessArm
 from teleop_core.clock import SYSTEM_CLOCK, Clock
 from teleop_core.ratelog import RateLimitedLog
 from teleop_core.realtime import RealTimeLoop
@@ -105,6 +106,7 @@ class ControlTimes:
     created: float
     arrived: float
     applied: float  # the arm command was issued to the robot (the sim applies it at its next step)
+    offered: float | None = None  # handed to the control process (in shared memory), where there is one
 
 
 class ControlLoop:
@@ -117,7 +119,7 @@ class ControlLoop:
     def __init__(
         self,
         robot: Robot,
-        arm: ArmTeleop | None = None,
+        arm: ArmTeleop | ProcessArm | None = None,
         settings: ControlSettings | None = None,
         inputs: Sequence[InputDevice] = (),
         commander: Callable[[], str] | None = None,
@@ -138,6 +140,12 @@ class ControlLoop:
                 config, q0=state.arm_q, gripper0=state.gripper_opening, sample_timeout=self.settings.arm_sample_timeout
             )
         self.arm = arm
+        # An arm run in a control process of its own (teleop_control) takes each sample as it
+        # arrives and commands the robot itself; this loop gates it, watches it and brakes.
+        self.arm_process = arm if isinstance(arm, ProcessArm) else None
+        self.arm_elsewhere = self.arm_process is not None
+        self._operating = False
+        self._braked = False  # the arm was told to stay where it is since its process went
         self.thumbstick = HeadsetThumbstick(self.settings.mapping, self.settings.heartbeat_timeout)
         self.inputs: list[InputDevice] = [*inputs, self.thumbstick]
         self._commander = commander
@@ -191,6 +199,8 @@ class ControlLoop:
     def stop(self) -> None:
         self._loop.stop()
         self.robot.stop_base()
+        if self.arm_process is not None:
+            self.arm_process.close()
 
     @property
     def stats(self):
@@ -264,6 +274,9 @@ class ControlLoop:
                 self._pose_fresh = True
                 self.thumbstick.feed(msg, arrival_mono)
                 self._heartbeat = max(self._heartbeat, arrival_mono)
+        if reason is None and self.arm_process is not None and self._operating and ARM_HAND in msg.hands:
+            # To the control process now, not at this loop's next tick.
+            self._feed_arm(msg, self._mapper.offset or 0.0, arrival)
         if reason is not None:
             self.rejected.add(reason)
         if released_at is not None:
@@ -333,8 +346,9 @@ class ControlLoop:
                     event["silent_for"] = round(got.heard_until - got.heartbeat, 4)
                 self._emit(event)
 
-    def _feed_arm(self, msg: PoseMessage, clock_offset: float) -> bool:
-        """The arm's hand from a fresh pose message; False when the arm refused it."""
+    def _feed_arm(self, msg: PoseMessage, clock_offset: float, arrival: float | None = None) -> bool:
+        """The arm's hand from a fresh pose message; False when the arm refused it. With
+        `arrival`, offered to the control process as it arrives."""
         h = msg.hands[ARM_HAND]
         sample = ControllerSample(
             t=msg.t / 1e3 + clock_offset,
@@ -343,7 +357,11 @@ class ControlLoop:
             grip=h.grip >= GRIP_PRESSED,
             trigger=h.trigger,
         )
-        if (reason := self.arm.feed(sample)) is not None:
+        if arrival is not None and self.arm_process is not None:
+            reason = self.arm_process.offer(sample, msg.t / 1e3, arrival)
+        else:
+            reason = self.arm.feed(sample)
+        if reason is not None:
             self.rejected.add(reason)
             return False
         self.arm_sample_page_t = msg.t
@@ -376,8 +394,11 @@ class ControlLoop:
             fresh = False
         else:
             self.hold_reason = LATE_SAMPLES if got.starved else None
+        self._operating = operating
+        if self.arm_process is not None:
+            self.arm_process.beat(now, operating, self.robot.state().arm_q)
         msg = got.pose
-        if fresh and msg is not None and ARM_HAND in msg.hands:
+        if fresh and msg is not None and ARM_HAND in msg.hands and not self.arm_elsewhere:
             fresh = self._feed_arm(msg, got.clock_offset)
         if not self.engaged and now - self._measured_at >= MEASURED_ARM_EVERY:
             self._measured_at = now
@@ -386,15 +407,12 @@ class ControlLoop:
         cmd = self.arm.tick(now)
         self.engaged = cmd.engaged
         self.arm_command = cmd  # what the robot was last asked (the record samples it)
-        try:
-            if self.capabilities.arm:  # a robot without an arm is never sent one's joints
-                self.robot.command_arm(cmd.q)
-            if self.capabilities.gripper:
-                self.robot.command_gripper(cmd.gripper)
-        except Exception:
-            rate_log.exception("arm", "arm command refused")
-        if fresh and msg is not None:
-            self.timings.append(ControlTimes(msg.t / 1e3, got.arrival, self.clock.time()))
+        if self.arm_process is not None:
+            self._watch_arm_process(self.arm_process, cmd)
+        else:
+            self._command_arm(cmd)
+            if fresh and msg is not None:
+                self.timings.append(ControlTimes(msg.t / 1e3, got.arrival, self.clock.time()))
         if operating:
             vx, wz = self._base_command(now)
             self.robot.command_base(vx, 0.0, wz, timeout=self.settings.base_command_timeout)
@@ -403,6 +421,31 @@ class ControlLoop:
             self.base_velocity, self.base_source = (0.0, 0.0), "none"
         self.last_tick = now
         self.tick_times.append(time.perf_counter() - t0)
+
+    def _command_arm(self, cmd: ArmCommand) -> None:
+        try:
+            if self.capabilities.arm:  # a robot without an arm is never sent one's joints
+                self.robot.command_arm(cmd.q)
+            if self.capabilities.gripper:
+                self.robot.command_gripper(cmd.gripper)
+        except Exception:
+            rate_log.exception("arm", "arm command refused")
+
+    def _watch_arm_process(self, process: ProcessArm, cmd: ArmCommand) -> None:
+        """The control process commands the arm; while it is down the arm is told, once, to
+        stay where it is measured (the base stops by the runtime's watchdog)."""
+        for a in process.take_applied():
+            self.timings.append(ControlTimes(a.created, a.arrived, a.applied, a.offered))
+        if process.down:
+            if not self._braked:
+                self._braked = True
+                try:
+                    self.robot.command_arm(self.robot.state().arm_q)
+                except Exception:
+                    rate_log.exception("arm", "arm command refused")
+        else:
+            self._braked = False
+            self.robot.arm_commanded_elsewhere(cmd.q)
 
     def _check_video(self, now: float) -> bool:
         """True while the newest camera frame is too old to steer by: the operator would move blind."""
@@ -465,8 +508,10 @@ class ControlLoop:
         t = list(self.timings)
         arrive_to_apply = [(x.applied - x.arrived) * 1e3 for x in t]
         create_to_apply = [(x.applied - x.created) * 1e3 for x in t]
+        offered = [(x.offered - x.arrived) * 1e3 for x in t if x.offered is not None]
         return {
             "samples": len(t),
+            "arrival_to_shared_memory_ms": percentiles(offered) if offered else None,
             "arrival_to_command_ms": percentiles(arrive_to_apply),
             "created_to_command_ms": percentiles(create_to_apply),
             "tick_ms": percentiles(np.asarray(self.tick_times) * 1e3),

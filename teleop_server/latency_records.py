@@ -62,6 +62,7 @@ def latency_records(rt) -> dict:
             for s in rt.sessions.values()
         ],
         "control": [[c.created, c.arrived, c.applied] for c in list(rt.control.timings)],
+        "control_offered": [[c.arrived, c.offered] for c in list(rt.control.timings) if c.offered is not None],
         "arm_applied": [list(x) for x in arm.applied],
         "arm_onsets": list(arm.onsets),
         "pedal_used": [list(x) for d in rt.inputs for x in d.used()],

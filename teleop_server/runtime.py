@@ -16,7 +16,14 @@ from teleop_hardware.camera import StereoCamera
 from teleop_hardware.input_device import InputDevice
 from teleop_hardware.robot import Robot
 from teleop_server.arm_preview import ArmPreview
-from teleop_server.assembly import configure_transport, make_audio, make_camera, make_inputs, make_robot
+from teleop_server.assembly import (
+    configure_transport,
+    make_arm_process,
+    make_audio,
+    make_camera,
+    make_inputs,
+    make_robot,
+)
 from teleop_server.config import ServerConfig
 from teleop_server.console import ConsoleHub
 from teleop_server.control_loop import ControlLoop
@@ -107,7 +114,10 @@ class TeleopRuntime:
         self.inputs = make_inputs(config) if inputs is None else list(inputs)
         self.estops = EStopLatch()
         self.faults: dict[str, str] = {}  # loop -> what the watchdog saw; health says 503 while any
-        self.control = ControlLoop(self.robot, settings=config.control, inputs=self.inputs, frame_age=self.frames.age)
+        arm = make_arm_process(self.robot, config) if config.control.process else None
+        self.control = ControlLoop(
+            self.robot, arm=arm, settings=config.control, inputs=self.inputs, frame_age=self.frames.age
+        )
         self.control.on_event = self._on_control_event
         self.arm_preview = ArmPreview(self.control.arm.config)
         self._preview: tuple[float, dict] | None = None
@@ -185,6 +195,11 @@ class TeleopRuntime:
         faults = {}
         if now - self.control.last_tick > LOOP_SILENCE:
             faults["control"] = f"no control tick for {now - self.control.last_tick:.1f} s"
+        process = self.control.arm_process
+        if process is not None:
+            process.supervise()
+            if why := process.fault():
+                faults["control process"] = why
         robot_fault = self.robot.fault()
         if robot_fault:
             faults["robot"] = robot_fault

@@ -127,6 +127,12 @@ FLAGS = (
         "seconds: a controller sample this much later than the fastest recent one is dropped as too old",
     ),
     Flag(
+        "--control-process",
+        "control.process",
+        "run the arm's IK, smoothing and commands in a process of their own, fed each controller sample "
+        "through shared memory as it arrives (a robot outside the server's process: ros2)",
+    ),
+    Flag(
         "--loopback-ice", "loopback_ice", "offer 127.0.0.1 to WebRTC (a client on this machine with no other network)"
     ),
     # A configuration made in code runs without autonomy unless asked; the command line,

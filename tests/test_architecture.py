@@ -30,6 +30,7 @@ PACKAGES = (
     "teleop_ros2",
     "teleop_fleet",
     "teleop_dds",
+    "teleop_control",
 )
 LINT_IMPORTS = Path(sys.executable).with_name("lint-imports")
 

@@ -164,10 +164,18 @@ def test_an_external_s_graph_system_drives_the_same_handover(tmp_path):
                     await http.post(f"{base}/api/authority/events", headers=auth, json={"event": "launch"})
                 ).status_code
                 out["no_token"] = (await http.get(f"{base}/api/authority")).status_code
-                t0 = time.monotonic()
-                n = h.timeline.count
-                waited = (await http.get(f"{base}/api/timeline?since={n}&wait=0.5", headers=auth)).json()
-                out["long_poll"] = (waited["entries"], time.monotonic() - t0)
+                # A long poll with nothing new waits its time out. On a loaded machine the operator's
+                # heartbeat can lapse and come back meanwhile, which rightly ends the wait early with
+                # that entry: ask again from past it (a few times at most) until a quiet one.
+                out["long_poll"] = None
+                for _ in range(5):
+                    t0 = time.monotonic()
+                    n = h.timeline.count
+                    waited = (await http.get(f"{base}/api/timeline?since={n}&wait=0.5", headers=auth)).json()
+                    out["long_poll"] = (waited["entries"], time.monotonic() - t0)
+                    if not waited["entries"]:
+                        break
+                    assert all(e["event"] in ("operator_lost", "operator_back") for e in waited["entries"]), waited
             await c.close()
             return out
 

@@ -99,13 +99,18 @@ def _control_figures(spec: RunSpec, raw: dict) -> dict:
         # The arm over DDS: each trajectory the robot's controller took -> the newest
         # controller sample commanded before it (a trajectory goes only when the target
         # changes, at most 100 Hz: an arm at rest sends none, and is not counted).
-        commanded = np.array(sorted(c for _, _, c in raw["control"]))  # wall, as the sim's
-        arm = []
+        timed = sorted((c, a) for _, a, c in raw["control"])  # (commanded, arrived), wall, as the sim's
+        commanded = np.array([c for c, _ in timed])
+        arm, arm_from_arrival = [], []
         for taken, _ in raw.get("ros2_trajectories", []):
             k = int(np.searchsorted(commanded, taken)) - 1
             if k >= 0 and taken - commanded[k] < 0.5:
                 arm.append((taken - commanded[k]) * 1e3)
+                arm_from_arrival.append((taken - timed[k][1]) * 1e3)
         out["arm_commanded_to_robot_received"] = _ms(arm)
+        out["arm_arrived_to_robot_received"] = _ms(arm_from_arrival)
+        offered = raw.get("control_offered", [])  # with --control-process: the server's part
+        out["arrived_to_shared_memory"] = _ms([(o - a) * 1e3 for a, o in offered])
     return out
 
 

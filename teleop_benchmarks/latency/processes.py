@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import secrets
+import signal
 import subprocess
 import sys
 import time
@@ -98,6 +99,15 @@ def _serve_command(spec: RunSpec, port: int, token: str, pedal_path: str, state_
     )
 
 
+def busy_loops(n: int) -> list[subprocess.Popen]:
+    """`n` processes spinning on the CPU at normal priority (a loaded machine), each gone
+    with the thread that started them (the kernel's parent-death signal)."""
+    from teleop_core.parent_watch import signal_with_parent
+
+    spin = [sys.executable, "-c", "while True: pass"]
+    return [subprocess.Popen(spin, preexec_fn=signal_with_parent(signal.SIGKILL)) for _ in range(n)]
+
+
 class Server:
     """`teleop serve` in its own process: on the sim, or on the Spot backend against
     `teleop sim spot-api` (started first)."""
@@ -122,6 +132,8 @@ class Server:
             env["TELEOP_TURN_SECRET"] = network.turn.secret
         if self.ros2 is not None:  # the wheeled base and its arm over DDS on this machine, the test pattern as camera
             cmd += ["--robot", "ros2", "--camera", "test-pattern", "--robot-option", f"config={self.ros2.config_path}"]
+        if spec.control_process:
+            cmd += ["--control-process"]
         if self.spot_api is not None:
             cmd += ["--robot", "spot", "--camera", "test-pattern", "--robot-option", "hostname=127.0.0.1"]
             cmd += ["--robot-option", f"port={self.spot_api.port}", "--robot-option", f"ca={self.spot_api.ca}"]

@@ -88,16 +88,22 @@ def _arm_table(results: list[dict]) -> list[str]:
             "",
             "Over DDS (p50 / p95 / p99 ms): a pedal frame -> its base command -> the first cmd_vel "
             "`teleop sim ros2` got after it; each trajectory its arm's controller took <- the newest "
-            "controller sample commanded before it",
+            "controller sample commanded before it; a sample arrived at the server -> its arm command "
+            "sent (in the server's loop, or with --control-process in the control process) -> the "
+            "robot's controller took it; of that, with --control-process, the server's own part (arrived -> "
+            "in shared memory)",
             "",
-            "| run | pedal -> base command | base command -> robot received | arm command -> robot received |",
-            "| --- | --- | --- | --- |",
+            "| run | pedal -> base command | base command -> robot received | arm command -> robot received "
+            "| sample arrived -> arm command | sample arrived -> robot received | sample arrived -> in shared memory |",
+            "| --- | --- | --- | --- | --- | --- | --- |",
         ]
         for r in over_dds:
             c = r["control_ms"]
             lines.append(
                 f"| {r['name']} | {_fmt(r['pedal_to_base_command_ms'])} | "
-                f"{_fmt(c['base_commanded_to_robot_received'])} | {_fmt(c['arm_commanded_to_robot_received'])} |"
+                f"{_fmt(c['base_commanded_to_robot_received'])} | {_fmt(c['arm_commanded_to_robot_received'])} | "
+                f"{_fmt(c['arrived_to_commanded'])} | {_fmt(c['arm_arrived_to_robot_received'])} | "
+                f"{_fmt(c['arrived_to_shared_memory'])} |"
             )
     return lines
 

@@ -14,7 +14,7 @@ from pathlib import Path
 from teleop_benchmarks.latency.analyse import analyse, network_figures
 from teleop_benchmarks.latency.clients import browser_client, picture_quality, python_client
 from teleop_benchmarks.latency.plots import network_plots, picture_plot, stage_plots
-from teleop_benchmarks.latency.processes import Server, TestNetwork, cpu_seconds
+from teleop_benchmarks.latency.processes import Server, TestNetwork, busy_loops, cpu_seconds
 from teleop_benchmarks.latency.report import report
 from teleop_benchmarks.latency.spec import RunSpec, plan
 
@@ -32,6 +32,7 @@ def run_one(spec: RunSpec, out_dir: Path, progress_bar=None) -> dict:
         if network is not None:
             network.stop()
         raise
+    busy = busy_loops(spec.busy)
     try:
         cpu0 = {"server": cpu_seconds(server.proc.pid), "client": cpu_seconds(os.getpid())}
         frames0 = server.get("/api/status")["video"]["frames"]
@@ -66,6 +67,9 @@ def run_one(spec: RunSpec, out_dir: Path, progress_bar=None) -> dict:
         client["quality"] = picture_quality(server, client.pop("kept_lumas"), spec.scene == "still")
         sent = dict(emu.sent_at)
     finally:
+        for p in busy:
+            p.kill()
+            p.wait()
         robot_timing = server.stop()
         emu.close()
         link_summary = network.stop() if network is not None else None
@@ -107,6 +111,8 @@ def run(
     still: bool = True,
     fps60: bool = False,
     media_layer: bool = False,
+    control_process: bool = False,
+    busy: int = 0,
 ) -> dict:
     from tqdm import tqdm
 
@@ -127,10 +133,11 @@ def run(
         still,
         fps60,
         media_layer,
+        control_process,
     )
     if only_networks:
         specs = [s for s in specs if s.network]
-    specs = [dataclasses.replace(s, camera=_camera(camera, out_dir, s.fps), encoder=encoder) for s in specs]
+    specs = [dataclasses.replace(s, camera=_camera(camera, out_dir, s.fps), encoder=encoder, busy=busy) for s in specs]
     for spec in specs:
         with tqdm(total=int(spec.seconds), desc=spec.name, unit="s", mininterval=1.0) as bar:
             results.append(run_one(spec, out_dir, bar))
@@ -200,6 +207,9 @@ def flatten(results: list[dict]) -> dict:
             arm = r["control_ms"]["arm_commanded_to_robot_received"]
             for k in ("p50", "p95", "p99"):
                 flat[f"{n}.arm_commanded_to_robot_received_ms_{k}"] = arm[k]
+                flat[f"{n}.arm_arrived_to_robot_received_ms_{k}"] = r["control_ms"]["arm_arrived_to_robot_received"][k]
+        for k in ("p50", "p99"):
+            flat[f"{n}.control_arrived_to_commanded_ms_{k}"] = r["control_ms"]["arrived_to_commanded"][k]
         flat[f"{n}.pedal_to_base_ms_p50"] = r["pedal_to_base_command_ms"]["p50"]
         flat[f"{n}.delivered_fps"] = r["delivered_fps"]
         if r.get("keyframes") is not None:

@@ -64,6 +64,10 @@ class RunSpec:
     # domes), or "media-layer" (the server sends VR180 and the headset's compositor draws it
     # as a stereo media layer; here Meta's layers polyfill over the emulated headset).
     video_path: str = "domes"
+    # The arm's IK and commands in a control process of its own (`--control-process`; a robot
+    # outside the server: ros2), fed each sample through shared memory as it arrives.
+    control_process: bool = False
+    busy: int = 0  # this many processes spinning on the CPU beside the run (a loaded machine)
 
     @property
     def name(self) -> str:
@@ -78,6 +82,8 @@ class RunSpec:
         where += "" if self.encoder == "auto" else f"-{self.encoder}"
         where += "-still" if self.scene == "still" else ""
         where += "-media-layer" if self.video_path == "media-layer" else ""
+        where += "-control-process" if self.control_process else ""
+        where += f"-busy{self.busy}" if self.busy else ""
         return f"{self.client}-{ours}-{self.codec}-{2 * self.eye_size}x{self.eye_size}@{self.fps:g}{where}"
 
 
@@ -95,6 +101,7 @@ def plan(
     still: bool = True,
     fps60: bool = False,
     media_layer: bool = False,
+    control_process: bool = False,
 ) -> list[RunSpec]:
     secs = seconds or (5.0 if quick else 20.0)
     specs = []
@@ -130,4 +137,6 @@ def plan(
         for robot in robots:
             if robot != "sim":
                 specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs, robot=robot))
+            if robot == "ros2" and control_process:  # the arm in its own process, next to the loop in the server
+                specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs, robot=robot, control_process=True))
     return specs

@@ -1,0 +1,115 @@
+"""The control process itself (`python -m teleop_control.child`, its arguments pickled
+on stdin): attach the server's blocks, open the robot's arm on a connection of its own,
+and run the driver on the control rate's grid, woken early by a byte on the wake pipe
+for each new sample so that none waits for the next tick."""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import os
+import pickle
+import select
+import sys
+import time
+from dataclasses import dataclass
+
+from ik.arm_teleop import ArmTeleop
+from ik.config import load as load_arm_config
+from teleop_control.driver import ArmDriver
+from teleop_control.shared import Blocks
+from teleop_core.collector import settle
+from teleop_core.ratelog import RateLimitedLog
+from teleop_hardware.arm import ArmModel
+from teleop_hardware.arm_channel import ArmChannelSpec, open_arm_channel
+
+log = logging.getLogger(__name__)
+rate_log = RateLimitedLog(log)
+
+GAP = 0.1  # s between two steps past which the process was not running (stopped, starved): hold
+OWN_SHARE = 0.5  # of a core: a real-time process whose own steps take more goes back to normal priority
+
+
+@dataclass(frozen=True)
+class ChildArgs:
+    """What the server hands its control process (plain data, pickled across the spawn)."""
+
+    names: tuple[str, str, str]
+    arm: ArmModel
+    channel: ArmChannelSpec
+    q0: tuple[float, ...]
+    gripper0: float
+    rate_hz: float
+    sample_timeout: float
+    server_timeout: float
+    realtime_priority: int | None
+
+
+def _priority(level: int | None) -> str:
+    if level is None:
+        return "normal"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(level))
+        return f"fifo {level}"
+    except (OSError, AttributeError) as e:
+        log.info("control process: no real-time priority (%s)", e)
+        return "normal"
+
+
+def main(args: ChildArgs, wake: int) -> None:
+    """The process's body: until the server says stop or goes away. `wake`: the pipe's
+    read end, a byte on it for each new sample, and its end the server's (no thread of
+    its own watches for that: a Python thread at normal priority that held the GIL when
+    preempted would stall this real-time one behind the machine's other work)."""
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    blocks = Blocks(args.arm.dof, args.names)
+    config = dataclasses.replace(load_arm_config(arm=args.arm), control_rate_hz=args.rate_hz)
+    arm = ArmTeleop(config, q0=list(args.q0), gripper0=args.gripper0, sample_timeout=args.sample_timeout)
+    channel = open_arm_channel(args.channel)
+    driver = ArmDriver(arm, channel, blocks, args.server_timeout, GAP)
+    settle()  # what start-up built is never walked by the collector again: no long pause mid-motion
+    scheduling = _priority(args.realtime_priority)
+    log.info("control process %d at %s, %.0f Hz", os.getpid(), scheduling, args.rate_hz)
+    period = 1.0 / args.rate_hz
+    deadline = time.monotonic()
+    window, busy, took = deadline, 0.0, 0.0
+    try:
+        while True:
+            wait = deadline - time.monotonic()
+            woken = wait > 0 and bool(select.select([wake], [], [], wait)[0])
+            if woken and not os.read(wake, 4096):
+                break  # the server closed its end: it is gone
+            # Several samples meanwhile: one step takes the newest.
+            now = time.monotonic()
+            if now - deadline > GAP:
+                rate_log.warning(
+                    "late",
+                    "a step began %.0f ms late (the one before took %.1f ms)",
+                    (now - deadline) * 1e3,
+                    took * 1e3,
+                )
+            if not driver.step(now, time.time()):
+                break
+            took = time.monotonic() - now
+            busy += took
+            if now - window >= 1.0:
+                # Real time is given back only when this process's own steps would take half a
+                # core: a stall from outside (a preemption, the machine throttled) is no reason.
+                if busy > OWN_SHARE * (now - window) and scheduling.startswith("fifo"):
+                    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+                    scheduling = "normal (gave up fifo)"
+                    log.warning(
+                        "control process: its steps took %.0f %% of a core: back to normal priority",
+                        100 * busy / (now - window),
+                    )
+                window, busy = now, 0.0
+            deadline = now + period if woken or now > deadline + period else deadline + period
+    finally:
+        channel.close()
+        blocks.close()
+
+
+if __name__ == "__main__":
+    fd = int(sys.argv[1])
+    os.set_blocking(fd, False)
+    main(pickle.load(sys.stdin.buffer), fd)

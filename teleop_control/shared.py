@@ -1,0 +1,167 @@
+"""Shared memory between the server and its control process.
+
+Three blocks, each with one writer: the newest hand sample (the server's network thread,
+as it arrives), the gate (the server's control loop: may the arm move, the holds, the
+robot's measured joints, the server's heartbeat) and the arm's side (the control process:
+what it commanded, its heartbeat, when each sample reached the robot). Each block keeps
+its newest complete record readable while the next is written (`SeqBlock`). Neither side
+ever waits for the other, and a side that dies leaves the other a block that only goes
+stale.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from multiprocessing import resource_tracker, shared_memory
+
+import numpy as np
+
+READ_TRIES = 8  # reads of a slot rewritten under the reader before the last consistent copy is taken
+APPLIED_RING = 256  # the arm side's record of samples taken, read by the server each tick
+CLAMP_CHARS = 96
+
+
+def sample_dtype() -> np.dtype:
+    """The newest hand sample, on the server's clock, with when it was made and came."""
+    return np.dtype(
+        [
+            ("seq", "u8"),
+            ("t", "f8"),
+            ("position", "f8", 3),
+            ("orientation", "f8", 4),
+            ("grip", "u1"),
+            ("trigger", "f8"),
+            ("created", "f8"),
+            ("arrived", "f8"),
+        ]
+    )
+
+
+def gate_dtype(dof: int) -> np.dtype:
+    """What the server's control loop allows: its heartbeat, whether the arm may move, the
+    holds and pauses it ordered (counters, each with its time), the robot's measured arm."""
+    return np.dtype(
+        [
+            ("beat", "f8"),
+            ("operating", "u1"),
+            ("hold", "u8"),
+            ("hold_at", "f8"),
+            ("pause", "u8"),
+            ("release_seen", "f8"),
+            ("arm_q", "f8", dof),
+            ("measured", "u1"),
+            ("gripper", "f8"),
+            ("stop", "u1"),
+        ]
+    )
+
+
+def arm_dtype(dof: int) -> np.dtype:
+    """What the control process did: its heartbeat, the command it sent, its clutch, the
+    intent for the ghost, and a ring of (sample seq, sent at wall time) per sample taken."""
+    return np.dtype(
+        [
+            ("beat", "f8"),
+            ("ticks", "u8"),
+            ("q", "f8", dof),
+            ("gripper", "f8"),
+            ("gripper_target", "f8"),
+            ("engaged", "u1"),
+            ("needs_release", "u1"),
+            ("gripper_follows", "u1"),
+            ("clamp", f"S{CLAMP_CHARS}"),
+            ("ik_q", "f8", dof),
+            ("target", "f8", (4, 4)),
+            ("has_target", "u1"),
+            ("jumps", "u8"),
+            ("applied_n", "u8"),
+            ("applied", "f8", (APPLIED_RING, 2)),
+        ]
+    )
+
+
+class SeqBlock:
+    """One record of `dtype` in shared memory, the newest complete one always readable:
+    two slots, each under a seqlock, and the index of the one last completed. The writer
+    fills the other slot and then flips the index (one aligned 8-byte store), so a writer
+    preempted mid-write (the server's thread waiting for its interpreter) hides nothing
+    from a reader but the record it has not finished. `untrack`: an attached block is left
+    for its maker to remove (off for one attached in the process that made it)."""
+
+    def __init__(self, dtype: np.dtype, name: str | None = None, untrack: bool = True):
+        self.dtype = dtype
+        self.owner = name is None
+        slot = 8 + -(-dtype.itemsize // 8) * 8
+        self.shm = shared_memory.SharedMemory(name=name, create=name is None, size=8 + 2 * slot)
+        self.name = self.shm.name
+        if not self.owner and untrack:
+            # The segment is the server's to remove; a child that attached must not have it
+            # removed when it exits (Python's tracker would, since 3.8).
+            resource_tracker.unregister(self.shm._name, "shared_memory")  # type: ignore[attr-defined]
+        buf = self.shm.buf
+        self._index = np.ndarray((1,), np.uint64, buf, 0)
+        self._seq = [np.ndarray((1,), np.uint64, buf, 8 + k * slot) for k in (0, 1)]
+        self._rec = [np.ndarray((1,), dtype, buf, 16 + k * slot) for k in (0, 1)]
+        self._lock = threading.Lock()  # writers in one process take turns; the slots are for readers
+        self._last: np.void | None = None  # the last consistent read
+        self.torn = 0  # reads that found the slot rewritten under them and gave the last consistent copy
+        if self.owner:
+            for rec in self._rec:
+                rec[0] = np.zeros((), dtype)
+
+    def write(self, **fields) -> None:
+        """Set these fields at once (a reader sees all of them or none)."""
+        with self._lock:
+            current = int(self._index[0])
+            staged = self._rec[current].copy()
+            for k, v in fields.items():
+                staged[0][k] = v
+            other = 1 - current
+            self._seq[other][0] += 1
+            self._rec[other][:] = staged
+            self._seq[other][0] += 1
+            self._index[0] = other
+
+    def read(self) -> np.void:
+        """A consistent copy of the newest complete record; where the writer rewrote its slot
+        while it was read (it wrote twice meanwhile), tried again a few times, then the last
+        consistent one. A real-time reader never spins on a writer."""
+        for _ in range(READ_TRIES):
+            k = int(self._index[0])
+            s = int(self._seq[k][0])
+            if s % 2 == 0:
+                copy = self._rec[k].copy()[0]
+                if int(self._seq[k][0]) == s:
+                    self._last = copy
+                    return copy
+        if self._last is not None:
+            self.torn += 1
+            return self._last
+        time.sleep(1e-4)  # none read yet: wait for the writer (only at the very start)
+        return self.read()
+
+    def close(self) -> None:
+        del self._index, self._seq, self._rec
+        self.shm.close()
+        if self.owner:
+            self.shm.unlink()
+
+
+class Blocks:
+    """The three blocks of one control process, made by the server and attached by name in the child."""
+
+    def __init__(self, dof: int, names: tuple[str, str, str] | None = None):
+        n = names or (None, None, None)
+        self.dof = dof
+        self.sample = SeqBlock(sample_dtype(), n[0])
+        self.gate = SeqBlock(gate_dtype(dof), n[1])
+        self.arm = SeqBlock(arm_dtype(dof), n[2])
+
+    @property
+    def names(self) -> tuple[str, str, str]:
+        return (self.sample.name, self.gate.name, self.arm.name)
+
+    def close(self) -> None:
+        for b in (self.sample, self.gate, self.arm):
+            b.close()

@@ -1,0 +1,277 @@
+"""The arm's control loop in a process of its own (`--control-process`): the driver's
+rules on a clock the test moves, over real shared memory; then the server, the process
+and `teleop sim ros2` (a robot outside the server, over DDS): the arm follows through the
+process, and a process stopped or killed holds the robot, the base included, and from
+then on the arm moves only on a fresh grip."""
+
+import asyncio
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+from helpers import local_config, until
+from test_ros2_robot import HEAD, _arm_options, _start_sim, domain  # noqa: F401  (a fixture)
+
+from ik.arm_teleop import ArmTeleop
+from ik.bench import xr_sample
+from ik.config import load
+from teleop_control.driver import ArmDriver
+from teleop_control.shared import Blocks, SeqBlock
+
+UP = np.array([0.0, 0.10, 0.0])  # WebXR: +y is up
+
+
+class SentArm:
+    """The arm channel's far end, as the robot would see it: what was sent, in order."""
+
+    def __init__(self):
+        self.sent: list[np.ndarray] = []
+
+    def send(self, q, gripper):
+        self.sent.append(np.array(q, float))
+
+    def close(self):
+        pass
+
+
+def _driver(clock_start: float = 100.0):
+    cfg = load()
+    arm = ArmTeleop(cfg)
+    blocks = Blocks(cfg.arm.dof)
+    channel = SentArm()
+    return ArmDriver(arm, channel, blocks, server_timeout=0.3, gap=0.1), blocks, channel
+
+
+def _hand(blocks, seq, t, p, grip):
+    s = xr_sample(t, p, np.eye(3), grip=grip)
+    blocks.sample.write(seq=seq, t=t, position=s.position, orientation=s.orientation, grip=grip, trigger=0.0)
+
+
+def _run(driver, blocks, start, seconds, moving=True, grip=True, beat=True, seq0=0, dt=0.002, p0=None):
+    """`seconds` of steps: the server's heartbeat each step (if `beat`), a hand sample every
+    7 steps (a headset's rate), moving up 10 cm a second while `moving`."""
+    p0 = np.array([0.6, 0.0, 0.4]) if p0 is None else p0
+    now, seq = start, seq0
+    for k in range(int(seconds / dt)):
+        now = start + k * dt
+        if beat:
+            blocks.gate.write(beat=now, operating=1)
+        if k % 7 == 0:
+            seq += 1
+            _hand(blocks, seq, now, p0 + (np.array([0, 0, 0.1 * (now - start)]) if moving else 0), grip)
+        driver.step(now, now + 1.7e9)
+    return now, seq
+
+
+def _moved(channel, since: int) -> float:
+    q = np.array(channel.sent[since:])
+    return float(np.abs(q - q[0]).max()) if len(q) else 0.0
+
+
+def test_the_driver_moves_only_while_the_server_lets_it_and_a_silent_server_or_a_stall_holds():
+    driver, blocks, channel = _driver()
+    try:
+        # The gate closed (not operating): samples are not taken.
+        blocks.gate.write(beat=100.0, operating=0)
+        for k in range(50):
+            _hand(blocks, k + 1, 100.0 + k * 0.014, np.array([0.6, 0, 0.4 + 0.01 * k]), True)
+            driver.step(100.0 + k * 0.014, 0.0)
+        assert _moved(channel, 0) < 1e-6
+        # Open, a release then a press, the hand moving: the arm follows.
+        now, seq = _run(driver, blocks, 101.0, 0.2, moving=False, grip=False, seq0=100)
+        n = len(channel.sent)
+        now, seq = _run(driver, blocks, now + 0.002, 1.0, seq0=seq)
+        assert _moved(channel, n) > 0.05, "the arm follows a fresh grip"
+        # The server's heartbeat stops (it hung or died): the arm brakes and holds; the grip
+        # still held and the hand moving, it stays held even once the server beats again.
+        holds = driver.holds
+        now, seq = _run(driver, blocks, now + 0.002, 0.5, beat=False, seq0=seq)
+        n = len(channel.sent)
+        now, seq = _run(driver, blocks, now + 0.002, 1.0, seq0=seq)
+        assert _moved(channel, n) < 1e-3 and driver.holds == holds + 1, _moved(channel, n)
+        assert driver.arm.needs_release
+        # Released and pressed again: it follows; then a step 0.3 s after the last (this
+        # process was stopped): it holds, and the held grip moves nothing.
+        now, seq = _run(driver, blocks, now + 0.002, 0.2, moving=False, grip=False, seq0=seq)
+        n = len(channel.sent)
+        now, seq = _run(driver, blocks, now + 0.002, 0.6, seq0=seq)
+        assert _moved(channel, n) > 0.02
+        now, seq = _run(driver, blocks, now + 0.3, 0.3, seq0=seq)  # braking, from the stall's hold
+        n = len(channel.sent)
+        now, seq = _run(driver, blocks, now + 0.002, 1.0, seq0=seq)
+        assert _moved(channel, n) < 1e-3 and driver.holds == holds + 2
+        # A hold the server orders (a new counter) holds too.
+        now, seq = _run(driver, blocks, now + 0.002, 0.2, moving=False, grip=False, seq0=seq)
+        now, seq = _run(driver, blocks, now + 0.002, 0.4, seq0=seq)
+        blocks.gate.write(hold=1, hold_at=now)
+        now, seq = _run(driver, blocks, now + 0.002, 0.3, seq0=seq)
+        n = len(channel.sent)
+        now, seq = _run(driver, blocks, now + 0.002, 0.8, seq0=seq)
+        assert _moved(channel, n) < 1e-3 and driver.arm.needs_release
+        # The server asks it to stop: the step says so.
+        blocks.gate.write(stop=1)
+        assert driver.step(now + 0.002, 0.0) is False
+    finally:
+        blocks.close()
+
+
+WRITER = """
+import sys, time
+import numpy as np
+from teleop_control.shared import SeqBlock
+block = SeqBlock(np.dtype([("v", "f8", 4096)]), sys.argv[1])
+end, k = time.monotonic() + float(sys.argv[2]), 0
+while time.monotonic() < end:
+    k += 1
+    block.write(v=np.full(4096, float(k)))
+print(k)
+"""
+
+
+def test_a_reader_of_a_block_never_sees_half_a_write():
+    """The seqlock across processes (no interpreter lock between them): a writer process
+    keeps writing a record of 4096 numbers, all one number each time; the reader never
+    reads two different numbers in one record, and does read many different records."""
+    import subprocess
+    import sys
+
+    block = SeqBlock(np.dtype([("v", "f8", 4096)]))
+    writer = subprocess.Popen([sys.executable, "-c", WRITER, block.name, "2.0"], stdout=subprocess.PIPE, text=True)
+    torn, seen = 0, set()
+    try:
+        while writer.poll() is None:
+            v = block.read()["v"]
+            torn += int(v.min() != v.max())
+            seen.add(float(v[0]))
+        writes = int(writer.stdout.read())
+    finally:
+        writer.kill()
+        block.close()
+    assert torn == 0, torn
+    assert writes > 1000 and len(seen) > 100, (writes, len(seen))
+
+
+def test_the_control_process_needs_a_robot_outside_the_server():
+    from teleop_server.runtime import TeleopRuntime
+
+    cfg = local_config(eye_size=240)
+    cfg.control.process = True
+    with pytest.raises(ValueError, match="--control-process: this robot's arm can only be commanded"):
+        TeleopRuntime(cfg)
+
+
+def test_the_arm_follows_through_the_control_process_and_its_stop_or_death_holds_the_robot(domain, tmp_path):  # noqa: F811
+    """`teleop sim ros2`'s arm driven by a control process of its own: the samples reach it
+    as they arrive and it, not the server's backend, sends the trajectories. Stopped
+    (SIGSTOP) while the operator grips, moves the hand and drives the base: a fault, the
+    base stops, the arm stays; let go on (SIGCONT), the held grip moves nothing until a
+    fresh one. Killed: the same, and a new process is started from which the arm again
+    moves only on a fresh grip."""
+    from ik.solver import ArmIK
+    from teleop_clients.python_client import TeleopClient, hand
+    from teleop_server.serve import ServerThread
+
+    sim = _start_sim(domain, tmp_path / "received.json")
+    try:
+        cfg = local_config(eye_size=240, robot="ros2", robot_options=_arm_options(domain), camera="test-pattern")
+        cfg.control.process = True
+        with ServerThread(cfg) as srv:
+            rt = srv.runtime
+            process = rt.control.arm_process
+            fk = ArmIK(rt.control.arm.config)
+
+            def tool() -> np.ndarray:
+                return fk.tool_pose(rt.robot.state().arm_q)[:3, 3]
+
+            async def drive(c, seconds, p, grip=1.0, stick=0.0):
+                end = time.monotonic() + seconds
+                while time.monotonic() < end:
+                    c.send_pose(
+                        right=hand(p, grip=grip), left=hand([-0.2, 1.2, -0.4], axes=(0, 0, 0, stick)), head=HEAD
+                    )
+                    await asyncio.sleep(1 / 60)  # a headset sends at its frame rate: a real peer's pacing
+
+            async def move(c, p, dp, steps=60, stick=0.0):
+                for k in range(steps):
+                    await drive(c, 1 / 60, p + min(1.0, k / (steps - 10)) * dp, stick=stick)
+                await drive(c, 1.0, p + dp, stick=stick)
+
+            async def fresh_grip(c, p):
+                await drive(c, 0.5, p, grip=0.0)
+                await drive(c, 0.3, p, grip=1.0)
+
+            async def lose(c, p, why):
+                """The hand moving down and the stick forward while the process is `why`."""
+                out = {"tool": tool()}
+                end = time.monotonic() + 5
+                while time.monotonic() < end and "control process" not in rt.faults:
+                    await drive(c, 0.05, p, stick=-1.0)
+                out["fault"] = rt.faults.get("control process")
+                await move(c, p, np.array([0.0, -0.08, 0.0]), stick=-1.0)
+                out["base_speed"] = float(abs(rt.robot.state().base_velocity[0]))
+                out["drift"] = float(np.linalg.norm(tool() - out["tool"]))
+                return out
+
+            async def body():
+                c = TeleopClient(srv.url, cfg.token)
+                await c.connect()
+                await until(lambda: rt.robot.fault() is None, 20)
+                p0 = np.array([0.2, 1.2, -0.4])
+                out: dict = {"pid": process.pid, "server_pid": os.getpid()}
+                await drive(c, 0.5, p0, grip=0.0)  # the base's stick at neutral, the grip released
+                await drive(c, 0.3, p0)
+                start = tool()
+                await move(c, p0, UP)
+                out["first"] = tool() - start
+                out["backend_sent"] = rt.robot.sent["trajectories"]
+                # Stopped: the server sees it, holds, stops the base.
+                await drive(c, 0.4, p0 + UP, stick=-1.0)
+                out["base_before"] = float(abs(rt.robot.state().base_velocity[0]))
+                os.kill(process.pid, signal.SIGSTOP)
+                try:
+                    out["stopped"] = await lose(c, p0 + UP, "stopped")
+                finally:
+                    os.kill(process.pid, signal.SIGCONT)
+                out["cleared"] = await until(lambda: "control process" not in rt.faults, 10)
+                back = tool()
+                await move(c, p0 + UP, -UP)  # the grip still held: nothing
+                out["held"] = float(np.linalg.norm(tool() - back))
+                await fresh_grip(c, p0)
+                again = tool()
+                await move(c, p0, UP)
+                out["after_stop"] = tool() - again
+                # Killed: the same, and another process takes over.
+                os.kill(process.pid, signal.SIGKILL)
+                out["killed"] = await lose(c, p0 + UP, "killed")
+                out["restarted"] = await until(lambda: "control process" not in rt.faults, 30)
+                out["new_pid"] = process.pid
+                back = tool()
+                await move(c, p0 + UP, -UP)
+                out["held_after_kill"] = float(np.linalg.norm(tool() - back))
+                await fresh_grip(c, p0)
+                again = tool()
+                await move(c, p0, UP)
+                out["after_kill"] = tool() - again
+                out["latency"] = rt.control.latency_summary()
+                await c.close()
+                return out
+
+            out = asyncio.run(body())
+    finally:
+        sim.terminate()
+        sim.wait(timeout=10)
+    assert out["pid"] != out["server_pid"]
+    assert np.linalg.norm(out["first"] - [0.0, 0.0, 0.10]) < 0.02, out
+    assert out["backend_sent"] == 0, "the process sends the arm's trajectories, not the server's backend"
+    assert out["latency"]["samples"] > 100, out["latency"]
+    for what in ("stopped", "killed"):
+        lost = out[what]
+        assert lost["fault"] is not None, (what, lost)
+        assert lost["base_speed"] < 0.02 and lost["drift"] < 0.02, (what, lost, out["base_before"])
+    assert out["base_before"] > 0.05, "the base was driving when the process went"
+    assert out["cleared"] and out["restarted"] and out["new_pid"] != out["pid"], out
+    assert out["held"] < 0.01 and out["held_after_kill"] < 0.01, out
+    assert np.linalg.norm(out["after_stop"] - [0.0, 0.0, 0.10]) < 0.02, out
+    assert np.linalg.norm(out["after_kill"] - [0.0, 0.0, 0.10]) < 0.02, out
