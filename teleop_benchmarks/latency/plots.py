@@ -148,3 +148,45 @@ def picture_plot(results: list[dict], out_dir: Path) -> None:
             ax.grid(alpha=0.3)
         by_rate.legend(fontsize=8)
         fig.suptitle("The picture the operator reads: decoded luma against the one sent")
+
+
+def control_plot(results: list[dict], out_dir: Path) -> None:
+    """Over DDS: each sample's arrival -> its arm command, the server's loop beside the control
+    process; and the process's runs split at shared memory (the server's part, the process's)."""
+    runs = [r for r in results if "arm_arrived_to_robot_received" in r["control_ms"]]
+    if not runs:
+        return
+    raw_dir = out_dir / "raw"
+    with figure(out_dir / "control_process.png", 1, 2, figsize=(11, 4.2)) as (fig, (left, right)):
+        for r in runs:
+            doc = json.loads((raw_dir / f"{r['name']}.json").read_text())["raw"]
+            d = np.sort([(c - a) * 1e3 for _, a, c in doc["control"]])
+            if len(d):
+                left.plot(d, np.arange(1, len(d) + 1) / len(d), label=r["name"].split("-ours-")[0] + _short(r))
+            if doc.get("control_offered"):
+                offered = {a: o for a, o in doc["control_offered"]}
+                server = np.sort([(o - a) * 1e3 for a, o in doc["control_offered"]])
+                process = np.sort([(c - offered[a]) * 1e3 for _, a, c in doc["control"] if a in offered])
+                who = r["name"].split("-ours-")[0]
+                right.plot(
+                    server, np.arange(1, len(server) + 1) / len(server), label=f"{who}: arrived -> shared memory"
+                )
+                right.plot(
+                    process, np.arange(1, len(process) + 1) / len(process), label=f"{who}: -> arm command", ls="--"
+                )
+        for ax, title in (
+            (left, "sample arrived -> arm command sent"),
+            (right, "with the control process: the server's part, the process's"),
+        ):
+            ax.axvline(2.0, color="k", lw=0.8, ls=":", label="goal: p99 <= 2 ms")
+            ax.axhline(0.99, color="grey", lw=0.6)
+            ax.set_xscale("log")
+            ax.set_xlabel("ms")
+            ax.set_ylabel("fraction of samples")
+            ax.set_title(title, fontsize=9)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7)
+
+
+def _short(r: dict) -> str:
+    return ": control process" if r["name"].find("control-process") >= 0 else ": the server's loop"

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from teleop_benchmarks.latency.analyse import analyse, network_figures
 from teleop_benchmarks.latency.clients import browser_client, picture_quality, python_client
-from teleop_benchmarks.latency.plots import network_plots, picture_plot, stage_plots
+from teleop_benchmarks.latency.plots import control_plot, network_plots, picture_plot, stage_plots
 from teleop_benchmarks.latency.processes import Server, TestNetwork, busy_loops, cpu_seconds
 from teleop_benchmarks.latency.report import report
 from teleop_benchmarks.latency.spec import RunSpec, plan
@@ -146,6 +146,7 @@ def run(
     stage_plots(results, out_dir)
     network_plots(results, out_dir)
     picture_plot(results, out_dir)
+    control_plot(results, out_dir)
     return flatten(results)
 
 
