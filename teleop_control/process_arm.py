@@ -254,6 +254,7 @@ class ProcessArm:
             seq, wall = a["applied"][k % APPLIED_RING]
             times = self._pending.pop(int(seq), None)
             if times is not None and math.isfinite(times[0]):
+                # Its time in shared memory may not be noted yet (taken between the write and the note).
                 out.append(Applied(times[0], times[1], float(wall), times[2]))
         self._applied_read = n
         return out

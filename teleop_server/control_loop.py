@@ -435,7 +435,8 @@ class ControlLoop:
         """The control process commands the arm; while it is down the arm is told, once, to
         stay where it is measured (the base stops by the runtime's watchdog)."""
         for a in process.take_applied():
-            self.timings.append(ControlTimes(a.created, a.arrived, a.applied, a.offered))
+            offered = a.offered if math.isfinite(a.offered) else None
+            self.timings.append(ControlTimes(a.created, a.arrived, a.applied, offered))
         if process.down:
             if not self._braked:
                 self._braked = True

@@ -8,12 +8,19 @@ from teleop_benchmarks import latency as latency_bench
 
 
 def test_latency_bench_through_the_sim_the_spot_api_and_ros2_in_one_run(tmp_path):
-    """`teleop bench latency --robot sim,spot,ros2`: the same controller steps through the
-    in-process sim, through the Spot backend to `teleop sim spot-api` in its own process and
-    through the ROS 2 backend over DDS to `teleop sim ros2` in its own, in one run; the sim's
+    """`teleop bench latency --robot sim,spot,ros2 --control-process`: the same controller
+    steps through the in-process sim, through the Spot backend to `teleop sim spot-api` in its
+    own process and through the ROS 2 backend over DDS to `teleop sim ros2` in its own (with
+    the arm driven from the server's loop, and from a control process), in one run; the sim's
     run with its figures, stages, picture and plots, and the still picture before it."""
     figures = latency_bench.run(
-        quick=True, out_dir=tmp_path, clients=("python",), baseline=False, seconds=7.0, robots=("sim", "spot", "ros2")
+        quick=True,
+        out_dir=tmp_path,
+        clients=("python",),
+        baseline=False,
+        seconds=7.0,
+        robots=("sim", "spot", "ros2"),
+        control_process=True,
     )
     name = "python-ours-h264-1920x960@30"
     # Standing still first: the picture sharp within seconds, the label board legible.
@@ -67,6 +74,18 @@ def test_latency_bench_through_the_sim_the_spot_api_and_ros2_in_one_run(tmp_path
     arm = figures[f"{ros2}.arm_commanded_to_robot_received_ms_p50"]
     assert math.isfinite(arm) and 0 < arm < 200, arm
     assert math.isnan(figures[f"{ros2}.motion_to_photon_ms_p50"])  # a robot of another make, and the test pattern
+    # With the arm in a control process of its own: each sample's arm command, and the
+    # trajectory the robot took, from its arrival; the plot beside the server's loop.
+    process = f"{ros2}-control-process"
+    for run in (ros2, process):
+        sent, took = (
+            figures[f"{run}.{k}"]
+            for k in ("control_arrived_to_commanded_ms_p99", "arm_arrived_to_robot_received_ms_p99")
+        )
+        assert math.isfinite(sent) and 0 < sent <= took < 1000, (run, sent, took)
+    assert figures[f"{ros2}.arm_commanded_to_robot_received_ms_p50"] > 0
+    assert (tmp_path / "control_process.png").stat().st_size > 5000
+    assert "in shared memory" in (tmp_path / "latency.md").read_text()
 
 
 def test_latency_bench_over_the_test_network_beside_plain_aiortc(tmp_path):

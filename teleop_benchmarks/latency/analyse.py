@@ -110,7 +110,7 @@ def _control_figures(spec: RunSpec, raw: dict) -> dict:
         out["arm_commanded_to_robot_received"] = _ms(arm)
         out["arm_arrived_to_robot_received"] = _ms(arm_from_arrival)
         offered = raw.get("control_offered", [])  # with --control-process: the server's part
-        out["arrived_to_shared_memory"] = _ms([(o - a) * 1e3 for a, o in offered])
+        out["arrived_to_shared_memory"] = _ms([(o - a) * 1e3 for a, o in offered if o is not None])
     return out
 
 

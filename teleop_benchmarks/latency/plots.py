@@ -163,9 +163,10 @@ def control_plot(results: list[dict], out_dir: Path) -> None:
             d = np.sort([(c - a) * 1e3 for _, a, c in doc["control"]])
             if len(d):
                 left.plot(d, np.arange(1, len(d) + 1) / len(d), label=r["name"].split("-ours-")[0] + _short(r))
-            if doc.get("control_offered"):
-                offered = {a: o for a, o in doc["control_offered"]}
-                server = np.sort([(o - a) * 1e3 for a, o in doc["control_offered"]])
+            pairs = [(a, o) for a, o in doc.get("control_offered", []) if o is not None]
+            if pairs:
+                offered = dict(pairs)
+                server = np.sort([(o - a) * 1e3 for a, o in pairs])
                 process = np.sort([(c - offered[a]) * 1e3 for _, a, c in doc["control"] if a in offered])
                 who = r["name"].split("-ours-")[0]
                 right.plot(
