@@ -118,8 +118,35 @@ def add_parser(sub) -> None:
     bench.add_argument("--quick", action="store_true", help="a short run")
     bench.add_argument("--json", metavar="PATH", help="write the figures as a flat JSON object")
     bench.add_argument("--out", metavar="DIR", help="folder for plots (PNG)")
-    _add_latency_arguments(bench.add_argument_group("latency only"))
+    group = bench.add_argument_group("latency only")
+    _add_latency_arguments(group)
+    _add_robot_arguments(group)
     bench.set_defaults(func=_cmd_bench)
+
+
+def _add_robot_arguments(lat) -> None:
+    """`teleop bench latency`'s robots, the arm's control process and the machine's load."""
+    lat.add_argument(
+        "--robot",
+        type=_robots,
+        default="sim",
+        metavar="sim|spot|ros2[,...]",
+        help="spot: also run through the Spot backend against `teleop sim spot-api` in its own process; "
+        "ros2: through the ROS 2 backend over DDS against `teleop sim ros2` (a wheeled base with its arm); "
+        "spot,ros2: both, beside the in-process sim, in one run",
+    )
+    lat.add_argument(
+        "--control-process",
+        action="store_true",
+        help="with --robot ros2: also a run with the arm's IK and commands in a control process of its own",
+    )
+    lat.add_argument(
+        "--busy",
+        type=int,
+        default=0,
+        metavar="N",
+        help="N processes spinning on the CPU beside every run (a loaded machine)",
+    )
 
 
 def _add_latency_arguments(lat) -> None:
@@ -143,27 +170,6 @@ def _add_latency_arguments(lat) -> None:
         "--no-still",
         action="store_true",
         help="skip the still runs (how soon a still picture is sharp; the label board's smallest legible stroke)",
-    )
-    lat.add_argument(
-        "--robot",
-        type=_robots,
-        default="sim",
-        metavar="sim|spot|ros2[,...]",
-        help="spot: also run through the Spot backend against `teleop sim spot-api` in its own process; "
-        "ros2: through the ROS 2 backend over DDS against `teleop sim ros2` (a wheeled base with its arm); "
-        "spot,ros2: both, beside the in-process sim, in one run",
-    )
-    lat.add_argument(
-        "--control-process",
-        action="store_true",
-        help="with --robot ros2: also a run with the arm's IK and commands in a control process of its own",
-    )
-    lat.add_argument(
-        "--busy",
-        type=int,
-        default=0,
-        metavar="N",
-        help="N processes spinning on the CPU beside every run (a loaded machine)",
     )
     lat.add_argument("--seconds", type=float, default=None, help="length of each run")
     lat.add_argument(
