@@ -18,6 +18,7 @@ import os
 import pickle
 import subprocess
 import sys
+import threading
 import time
 from typing import Any
 
@@ -85,6 +86,7 @@ class ProcessArm:
             realtime_priority=realtime_priority,
         )
         self._wake: int | None = None  # the write end of the process's wake pipe
+        self._wake_lock = threading.Lock()  # a poke never writes to an end closed (and its number reused)
         self._seq = 0
         self._hold = 0
         self._pause = 0
@@ -110,10 +112,12 @@ class ProcessArm:
         self._arm = self.blocks.arm.read()
         self.blocks.arm.write(beat=0.0, applied_n=0, ticks=0)  # a new process starts unheard
         args = dataclasses.replace(self._args, q0=tuple(float(v) for v in q0))
-        if self._wake is not None:
-            os.close(self._wake)
-        read, self._wake = os.pipe()
-        os.set_blocking(self._wake, False)
+        read, write = os.pipe()
+        os.set_blocking(write, False)
+        with self._wake_lock:
+            old, self._wake = self._wake, write
+        if old is not None:
+            os.close(old)
         self.process = subprocess.Popen(
             [sys.executable, "-m", "teleop_control.child", str(read)], stdin=subprocess.PIPE, pass_fds=(read,)
         )
@@ -127,11 +131,12 @@ class ProcessArm:
 
     def _poke(self) -> None:
         """A byte on the wake pipe: the process steps now (a full pipe is already a wake)."""
-        try:
-            if self._wake is not None:
-                os.write(self._wake, b"s")
-        except (BlockingIOError, BrokenPipeError):
-            pass
+        with self._wake_lock:
+            try:
+                if self._wake is not None:
+                    os.write(self._wake, b"s")
+            except (BlockingIOError, BrokenPipeError):
+                pass
 
     def _wait_first_tick(self) -> None:
         deadline = time.monotonic() + START_TIMEOUT
@@ -187,9 +192,10 @@ class ProcessArm:
             except subprocess.TimeoutExpired:
                 self.process.kill()
                 self.process.wait(timeout=3)
-        if self._wake is not None:
-            os.close(self._wake)
-            self._wake = None
+        with self._wake_lock:
+            old, self._wake = self._wake, None
+        if old is not None:
+            os.close(old)
         self.blocks.close()
 
     # -- what the control loop calls -----------------------------------------------------

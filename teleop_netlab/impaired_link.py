@@ -30,6 +30,7 @@ class DirectionCounters:
     delivered: int = 0
     lost: int = 0  # random loss and outages
     overflowed: int = 0  # dropped at the tail of a full queue (the rate cap)
+    last_overflow_at: float = 0.0  # wall time of the newest such drop (0: none)
     bytes_delivered: int = 0
     max_backlog_ms: float = 0.0  # the longest a packet waited in the cap's queue since the last change
 
@@ -57,6 +58,7 @@ class _Shaper:
             self.counters.max_backlog_ms = max(self.counters.max_backlog_ms, (start - now) * 1e3)
             if start - now > d.queue_ms / 1e3:
                 self.counters.overflowed += 1
+                self.counters.last_overflow_at = time.time()
                 return None
             sent = start + size * 8 / d.rate_bps
             self.free_at = sent
@@ -205,6 +207,7 @@ class ImpairedLink:
                 "delivered": c.delivered,
                 "lost": c.lost,
                 "overflowed": c.overflowed,
+                "last_overflow_at": c.last_overflow_at,
                 "bytes_delivered": c.bytes_delivered,
                 "max_backlog_ms": c.max_backlog_ms,
             }

@@ -275,3 +275,66 @@ def test_the_arm_follows_through_the_control_process_and_its_stop_or_death_holds
     assert out["held"] < 0.01 and out["held_after_kill"] < 0.01, out
     assert np.linalg.norm(out["after_stop"] - [0.0, 0.0, 0.10]) < 0.02, out
     assert np.linalg.norm(out["after_kill"] - [0.0, 0.0, 0.10]) < 0.02, out
+
+
+def _children(pid: int) -> list[int]:
+    """The processes whose parent is `pid` (from /proc)."""
+    out = []
+    for stat in os.listdir("/proc"):
+        if stat.isdigit():
+            try:
+                fields = open(f"/proc/{stat}/stat").read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                out.append(int(stat))
+    return out
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return open(f"/proc/{pid}/cmdline").read().replace("\0", " ")
+    except OSError:
+        return ""
+
+
+def test_the_control_process_goes_with_a_server_killed_outright(tmp_path, domain):  # noqa: F811
+    """`teleop serve --robot ros2 --control-process` killed with SIGKILL (no goodbye): its
+    control process sees the end of its wake pipe and exits, rather than live on holding a
+    connection to the robot."""
+    import subprocess
+    import sys
+
+    import httpx
+
+    from sim.ros2_robot.process import Ros2SimProcess
+    from teleop_core.ports import free_port
+
+    sim = Ros2SimProcess(tmp_path, domain)
+    port = free_port()
+    cmd = [sys.executable, "-m", "teleop_server.cli", "serve", "--http", "--port", str(port), "--robot", "ros2"]
+    cmd += ["--robot-option", f"config={sim.config_path}", "--camera", "test-pattern", "--control-process"]
+    cmd += ["--state-dir", str(tmp_path / "state"), "--exit-with-parent"]
+    server = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 90
+        child = None
+        while time.monotonic() < deadline and child is None:
+            try:
+                if httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=1).status_code == 200:
+                    child = next((c for c in _children(server.pid) if "teleop_control.child" in _cmdline(c)), None)
+            except httpx.HTTPError:
+                pass
+            assert server.poll() is None, "the server exited at start"
+            time.sleep(0.2)  # the server's own start: its pace
+        assert child is not None, "no control process beside the server"
+        server.kill()
+        server.wait(timeout=10)
+        gone = time.monotonic() + 5
+        while time.monotonic() < gone and _cmdline(child):
+            time.sleep(0.05)  # the child's own exit: its pace
+        assert not _cmdline(child), "the control process outlived its server"
+    finally:
+        if server.poll() is None:
+            server.kill()
+        sim.stop()

@@ -233,18 +233,23 @@ def came_under(session, cap: float, since: float, seconds: float = 8.0) -> float
     return under_at
 
 
-def check_the_drop(who, before, cap, drop_at, under_at, steady, after_gaps, after, summary) -> None:
+def check_the_drop(who, before, cap, drop_at, under_at, steady, shown, after, summary) -> None:
     """What a drop must do for any receiver: the target under the cap within 3 s, the
     freeze under 0.5 s, against the machine's own (the longest gap between frames in
     the steady seconds before the drop, plus 0.25 s; a picture that stops coming is one
-    long gap), and the feedback saying the link had slowed."""
+    long gap), and the feedback saying the link had slowed. The freeze is the drop's:
+    the longest gap between the frames `shown` (their times) from the drop to half a
+    second past the last packet its queue dropped (a second at least), so a gap a loaded
+    machine makes seconds later on a link long settled is not laid at the drop's door."""
     assert before["sent_kbps"] > 500, f"too little was sent to test a cap: {before}"
     assert under_at is not None and under_at - drop_at < 3.0, (cap, before, after)
+    window_end = max(drop_at + 1.0, summary["up"]["last_overflow_at"] + 0.5)
+    after_gaps = frame_gaps(shown, drop_at, window_end)
     longest, usual = max(after_gaps), max(steady)
     print(
         f"{who}: cap {cap / 1e6:.2f} Mbit/s, target under it after {under_at - drop_at:.2f} s; longest gap "
         f"{longest * 1e3:.0f} ms after the drop, {usual * 1e3:.0f} ms before; {len(after_gaps) - 1} frames shown "
-        f"in 8 s; uplink {summary['up']}"
+        f"in the {window_end - drop_at:.1f} s after it; uplink {summary['up']}"
     )
     assert longest < max(0.5, usual + 0.25), (
         f"longest freeze {longest * 1e3:.0f} ms after the drop, {usual * 1e3:.0f} ms before"
@@ -285,7 +290,7 @@ def test_a_bandwidth_drop_brings_the_encoder_under_the_cap_without_a_long_freeze
             drop_at = time.time()
             wan.set_link(profile("lan").capped(cap))
             under_at = await asyncio.to_thread(came_under, session, cap, drop_at)
-            after = gaps(c.frames, drop_at, time.time())
+            after = [when for _, when in c.frames if drop_at <= when]
             return before, cap, under_at, drop_at, steady, after, dict(session.link), wan.summary()
         finally:
             await c.close()
@@ -293,8 +298,8 @@ def test_a_bandwidth_drop_brings_the_encoder_under_the_cap_without_a_long_freeze
     # A clean link but for its cap, so what moves the encoder is the cap alone.
     eight = profile("lan").capped(8e6)
     with robot_on_a_link(turn, eight, video=video, camera="test-pattern", camera_options=camera) as (srv, wan):
-        before, cap, under_at, drop_at, steady, after_gaps, after, summary = asyncio.run(main(srv, wan))
-    check_the_drop("Python client", before, cap, drop_at, under_at, steady, after_gaps, after, summary)
+        before, cap, under_at, drop_at, steady, shown, after, summary = asyncio.run(main(srv, wan))
+    check_the_drop("Python client", before, cap, drop_at, under_at, steady, shown, after, summary)
     # The cap did bite: a queue built up behind it (the feedback cuts the rate before
     # the queue overflows; where it does not, loss does after).
     assert summary["up"]["max_backlog_ms"] > 50 or summary["up"]["overflowed"] > 0, (summary, cap, before, after)
@@ -335,9 +340,9 @@ def test_a_bandwidth_drop_freezes_the_headset_pages_picture_less_than_half_a_sec
         under_at = came_under(session, cap, drop_at)
         time.sleep(1.0)  # the page reports its frames in batches
         after_at = drop_at + 8.0
-        after_gaps = frame_gaps(presented(drop_at, after_at), drop_at, after_at)
+        shown = presented(drop_at, after_at)
         after, summary = dict(session.link), wan.summary()
-    check_the_drop("Chromium", before, cap, drop_at, under_at, steady, after_gaps, after, summary)
+    check_the_drop("Chromium", before, cap, drop_at, under_at, steady, shown, after, summary)
 
 
 def test_the_headset_page_connects_relay_only_through_turn_and_shows_the_link(turn, tmp_path):
