@@ -98,10 +98,8 @@ class ProcessArm:
         self._arm = self.blocks.arm.read()
         self.rejected: dict[str, int] = {}
         self.intent = ArmIntent(False, None, q0.copy(), q0.copy(), None)
-        self.restarts = 0
         self.process: Any = None
         self._gone_at: float | None = None
-        self._started_at = 0.0
         self.blocks.gate.write(arm_q=q0, measured=1, gripper=gripper0, beat=clock.monotonic())
         self._start(q0)
         self._wait_first_tick()
@@ -125,7 +123,6 @@ class ProcessArm:
         assert self.process.stdin is not None
         self.process.stdin.write(pickle.dumps(args))
         self.process.stdin.close()
-        self._started_at = self.clock.monotonic()
         self._gone_at = None
         log.info("control process %d started", self.process.pid)
 
@@ -176,7 +173,6 @@ class ProcessArm:
             self._gone_at = now
             log.error("the control process exited (code %s): holding the robot", p.returncode)
         elif now - self._gone_at >= RESTART_AFTER:
-            self.restarts += 1
             self._start(np.asarray(self.blocks.gate.read()["arm_q"], float))
 
     @property
@@ -279,10 +275,8 @@ class ProcessArm:
         self.blocks.gate.write(release_seen=t)
 
     def follow_measured(self, q, tol: float = 0.05) -> bool:
-        """The robot's measured arm, for the process to start from while the clutch is out."""
-        q = np.asarray(q, float)
-        if q.shape == (self.config.arm.dof,) and np.all(np.isfinite(q)):
-            self.blocks.gate.write(arm_q=q, measured=1)
+        """Nothing to do here: the measured arm goes to the process with every `beat`, and the
+        process follows it itself while the clutch is out."""
         return False
 
     @property

@@ -90,7 +90,6 @@ class SeqBlock:
     for its maker to remove (off for one attached in the process that made it)."""
 
     def __init__(self, dtype: np.dtype, name: str | None = None, untrack: bool = True):
-        self.dtype = dtype
         self.owner = name is None
         slot = 8 + -(-dtype.itemsize // 8) * 8
         self.shm = shared_memory.SharedMemory(name=name, create=name is None, size=8 + 2 * slot)
@@ -105,7 +104,6 @@ class SeqBlock:
         self._rec = [np.ndarray((1,), dtype, buf, 16 + k * slot) for k in (0, 1)]
         self._lock = threading.Lock()  # writers in one process take turns; the slots are for readers
         self._last: np.void | None = None  # the last consistent read
-        self.torn = 0  # reads that found the slot rewritten under them and gave the last consistent copy
         if self.owner:
             for rec in self._rec:
                 rec[0] = np.zeros((), dtype)
@@ -136,7 +134,6 @@ class SeqBlock:
                     self._last = copy
                     return copy
         if self._last is not None:
-            self.torn += 1
             return self._last
         time.sleep(1e-4)  # none read yet: wait for the writer (only at the very start)
         return self.read()
@@ -153,7 +150,6 @@ class Blocks:
 
     def __init__(self, dof: int, names: tuple[str, str, str] | None = None):
         n = names or (None, None, None)
-        self.dof = dof
         self.sample = SeqBlock(sample_dtype(), n[0])
         self.gate = SeqBlock(gate_dtype(dof), n[1])
         self.arm = SeqBlock(arm_dtype(dof), n[2])

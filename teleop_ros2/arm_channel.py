@@ -5,7 +5,6 @@ writes (`Ros2Robot.arm_channel()` names this class and its configuration)."""
 from __future__ import annotations
 
 import dataclasses
-import time
 from typing import Any
 
 import numpy as np
@@ -52,7 +51,6 @@ class Ros2ArmChannel:
         self._q: np.ndarray | None = None
         self._opening: float | None = None
         self.sent = {"trajectories": 0, "gripper": 0}
-        self.sent_at = -float("inf")  # monotonic: when the last trajectory went
 
     @classmethod
     def options(cls, config: Ros2Config) -> dict:
@@ -63,7 +61,7 @@ class Ros2ArmChannel:
         q = np.asarray(q, float)
         if arm_target_changed(q, self._q):
             self._trajectory.write(trajectory(self.config, q))
-            self._q, self.sent_at = q.copy(), time.monotonic()
+            self._q = q.copy()
             self.sent["trajectories"] += 1
         if self._gripper is not None and gripper != self._opening:
             self._gripper.write(gripper_command(self.config, gripper))

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 import pytest
-from helpers import local_config, until
+from helpers import local_config, until, wait_for
 from test_ros2_robot import HEAD, _arm_options, _start_sim, domain  # noqa: F401  (a fixture)
 
 from ik.arm_teleop import ArmTeleop
@@ -316,24 +316,24 @@ def test_the_control_process_goes_with_a_server_killed_outright(tmp_path, domain
     cmd += ["--robot-option", f"config={sim.config_path}", "--camera", "test-pattern", "--control-process"]
     cmd += ["--state-dir", str(tmp_path / "state"), "--exit-with-parent"]
     server = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    found: list[int] = []
+
+    def up() -> bool:
+        assert server.poll() is None, "the server exited at start"
+        try:
+            if httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=1).status_code != 200:
+                return False
+        except httpx.HTTPError:
+            return False
+        found[:] = [c for c in _children(server.pid) if "teleop_control.child" in _cmdline(c)]
+        return bool(found)
+
     try:
-        deadline = time.monotonic() + 90
-        child = None
-        while time.monotonic() < deadline and child is None:
-            try:
-                if httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=1).status_code == 200:
-                    child = next((c for c in _children(server.pid) if "teleop_control.child" in _cmdline(c)), None)
-            except httpx.HTTPError:
-                pass
-            assert server.poll() is None, "the server exited at start"
-            time.sleep(0.2)  # the server's own start: its pace
-        assert child is not None, "no control process beside the server"
+        assert wait_for(up, 90, period=0.2), "no control process beside the server"
+        child = found[0]
         server.kill()
         server.wait(timeout=10)
-        gone = time.monotonic() + 5
-        while time.monotonic() < gone and _cmdline(child):
-            time.sleep(0.05)  # the child's own exit: its pace
-        assert not _cmdline(child), "the control process outlived its server"
+        assert wait_for(lambda: not _cmdline(child), 5), "the control process outlived its server"
     finally:
         if server.poll() is None:
             server.kill()

@@ -190,4 +190,4 @@ def control_plot(results: list[dict], out_dir: Path) -> None:
 
 
 def _short(r: dict) -> str:
-    return ": control process" if r["name"].find("control-process") >= 0 else ": the server's loop"
+    return ": control process" if "control-process" in r["name"] else ": the server's loop"
