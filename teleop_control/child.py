@@ -11,6 +11,7 @@ import os
 import pickle
 import select
 import sys
+import threading
 import time
 from dataclasses import dataclass
 
@@ -43,30 +44,40 @@ class ChildArgs:
     sample_timeout: float
     server_timeout: float
     realtime_priority: int | None
+    renewal_n: int = 0  # the gate's renewals the channel's options already include
+
+
+def _schedule(policy: int, level: int) -> None:
+    """Every thread of the process at one policy: a channel's own threads (its I/O, its
+    client library's) take the interpreter's lock too, and one preempted at a lower
+    priority while it holds it would stall the loop. Threads started later inherit it."""
+    for t in threading.enumerate():
+        if t.native_id is not None:
+            os.sched_setscheduler(t.native_id, policy, os.sched_param(level))
 
 
 def _priority(level: int | None) -> str:
     if level is None:
         return "normal"
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(level))
+        _schedule(os.SCHED_FIFO, level)
         return f"fifo {level}"
     except (OSError, AttributeError) as e:
         log.info("control process: no real-time priority (%s)", e)
+        _schedule(os.SCHED_OTHER, 0)
         return "normal"
 
 
 def main(args: ChildArgs, wake: int) -> None:
     """The process's body: until the server says stop or goes away. `wake`: the pipe's
     read end, a byte on it for each new sample, and its end the server's (no thread of
-    its own watches for that: a Python thread at normal priority that held the GIL when
-    preempted would stall this real-time one behind the machine's other work)."""
+    its own watches for that: a thread is one more to take the interpreter's lock)."""
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     blocks = Blocks(args.arm.dof, args.names)
     config = dataclasses.replace(load_arm_config(arm=args.arm), control_rate_hz=args.rate_hz)
     arm = ArmTeleop(config, q0=list(args.q0), gripper0=args.gripper0, sample_timeout=args.sample_timeout)
     channel = open_arm_channel(args.channel)
-    driver = ArmDriver(arm, channel, blocks, args.server_timeout, GAP)
+    driver = ArmDriver(arm, channel, blocks, args.server_timeout, GAP, renewal_seen=args.renewal_n)
     settle()  # what start-up built is never walked by the collector again: no long pause mid-motion
     scheduling = _priority(args.realtime_priority)
     log.info("control process %d at %s, %.0f Hz", os.getpid(), scheduling, args.rate_hz)
@@ -96,7 +107,7 @@ def main(args: ChildArgs, wake: int) -> None:
                 # Real time is given back only when this process's own steps would take half a
                 # core: a stall from outside (a preemption, the machine throttled) is no reason.
                 if busy > OWN_SHARE * (now - window) and scheduling.startswith("fifo"):
-                    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+                    _schedule(os.SCHED_OTHER, 0)
                     scheduling = "normal (gave up fifo)"
                     log.warning(
                         "control process: its steps took %.0f %% of a core: back to normal priority",

@@ -4,11 +4,14 @@ All of it on the time it is handed (`step(now, wall)`), so a test drives it on a
 of its own. The arm moves only while the server's gate says the operator commands and
 the server's heartbeat is fresh: a server gone silent, or a step that comes long after
 the last (this process stopped or starved), holds the arm, and from there it moves only
-on a fresh grip, as after any hold in the server.
+on a fresh grip, as after any hold in the server. While the gate says quiet (the robot's
+own behaviour has the arm) nothing is sent, and the process says so only once nothing
+it sent before can still reach the robot.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 
 import numpy as np
@@ -28,7 +31,15 @@ class ArmDriver:
     """The arm's loop body in the control process: reads the server's blocks, ticks the arm,
     sends to the robot, writes back what it did."""
 
-    def __init__(self, arm: ArmTeleop, channel: ArmChannel, blocks: Blocks, server_timeout: float, gap: float):
+    def __init__(
+        self,
+        arm: ArmTeleop,
+        channel: ArmChannel,
+        blocks: Blocks,
+        server_timeout: float,
+        gap: float,
+        renewal_seen: int = 0,
+    ):
         self.arm = arm
         self.channel = channel
         self.blocks = blocks
@@ -42,6 +53,9 @@ class ArmDriver:
         self._sent_at = -np.inf
         self._measured_at = -np.inf
         self._alone = False  # the server's heartbeat is stale
+        self._quiet = False
+        self._quiet_n = 0  # the gate's quiet counter honoured
+        self._renewal = renewal_seen  # the channel was opened with these already
         self._ring = np.zeros((APPLIED_RING, 2))  # (sample seq, sent at wall), the newest APPLIED_RING
         self._applied_n = 0
         self.ticks = 0
@@ -68,6 +82,10 @@ class ArmDriver:
             log.warning("control process: %s: holding the arm", "the server is silent" if alone else "it stalled")
             self.arm.hold(now)
         self._alone = alone
+        self._take_renewal(g)
+        if bool(g["quiet"]) != self._quiet:
+            self._quiet = bool(g["quiet"])
+            self.arm.hold(now)  # after the robot's behaviour, the arm moves only on a fresh grip
         dt = None if self._last is None else now - self._last
         self._last = now
         fresh = self._take_sample(g, alone)
@@ -75,14 +93,29 @@ class ArmDriver:
             self._measured_at = now
             self.arm.follow_measured(np.asarray(g["arm_q"], float))
         cmd = self.arm.tick(now, dt)
-        if fresh is not None or now - self._sent_at >= SEND_EVERY:
+        if self._quiet:
+            fresh = None
+        elif fresh is not None or now - self._sent_at >= SEND_EVERY:
             self.channel.send(cmd.q, cmd.gripper)
             self._sent_at = now
             if fresh is not None:
                 self._note_applied(fresh, wall)
+        if int(g["quiet_n"]) != self._quiet_n and not (self._quiet and self.channel.busy()):
+            self._quiet_n = int(g["quiet_n"])
         self._publish(now, cmd)
         self.ticks += 1
         return True
+
+    def _take_renewal(self, g) -> None:
+        """The channel's renewed options, once each (a bad one is said and skipped)."""
+        n = int(g["renewal_n"])
+        if n == self._renewal:
+            return
+        self._renewal = n
+        try:
+            self.channel.renew(**json.loads(bytes(g["renewal"]).decode()))
+        except Exception as e:
+            log.error("control process: the channel's renewal was refused: %s: %s", type(e).__name__, e)
 
     def _take_sample(self, g, alone: bool) -> int | None:
         """The newest sample, if new, fed to the arm while the server lets it move; its seq."""
@@ -124,4 +157,5 @@ class ArmDriver:
             jumps=sum(v for k, v in self.arm.rejected.items() if "jumped" in k),
             applied_n=self._applied_n,
             applied=self._ring,
+            quiet_n=self._quiet_n,
         )

@@ -5,13 +5,16 @@ to shared memory and a semaphore's post, on the network thread: no wait for the 
 own loop) and the control loop's gate every tick, and reads back what the arm did. It
 watches it: a process that exits or stops ticking is a fault, so the server holds the
 robot (the base stops, the arm is told to stay where it is measured), and a new process
-is started, from which the arm moves only on a fresh grip.
+is started, from which the arm moves only on a fresh grip. A robot whose own behaviour
+takes the arm asks it to go quiet first (`quiet`), and one whose commands of its own make
+the channel's credentials stale hands newer ones (`renew`).
 """
 
 from __future__ import annotations
 
 import collections
 import dataclasses
+import json
 import logging
 import math
 import os
@@ -20,6 +23,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -28,7 +32,7 @@ from ik.arm_teleop import ArmCommand, ArmIntent
 from ik.config import load as load_arm_config
 from ik.retarget import ClutchRetargeter, ControllerSample, validate_sample
 from teleop_control.child import ChildArgs
-from teleop_control.shared import APPLIED_RING, Blocks
+from teleop_control.shared import APPLIED_RING, RENEWAL_CHARS, Blocks
 from teleop_core.clock import SYSTEM_CLOCK, Clock
 from teleop_hardware.arm import ArmModel
 from teleop_hardware.arm_channel import ArmChannelSpec
@@ -38,6 +42,7 @@ log = logging.getLogger(__name__)
 SILENT_AFTER = 0.2  # s without the process's heartbeat (once it ticked): a fault
 RESTART_AFTER = 1.0  # s after it went before a new one is started
 START_TIMEOUT = 60.0  # s for the first process's first tick (it imports the IK)
+QUIET_POLL = 0.002  # s between looks for the process's word that it went quiet
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,16 +58,15 @@ class Applied:
 
 class ProcessArm:
     """The arm as the control loop sees it (`feed`, `tick`, `hold`, `pause`...), run in a
-    process of its own that commands the robot's arm itself."""
+    process of its own that commands the robot's arm itself. Started with the control loop
+    (`start`), once the robot is connected and its arm measured."""
 
     drives_robot = True  # the control loop sends the robot no arm command of its own
 
     def __init__(
         self,
         model: ArmModel,
-        channel: ArmChannelSpec,
-        q0,
-        gripper0: float,
+        channel: Callable[[], ArmChannelSpec | None],
         rate_hz: float,
         sample_timeout: float,
         server_timeout: float,
@@ -73,13 +77,13 @@ class ProcessArm:
         self.retarget = ClutchRetargeter(self.config.retarget, self.config.workspace)  # its definition, for the page
         self.clock = clock
         self.blocks = Blocks(model.dof)
-        q0 = np.asarray(q0, float)
+        self._channel = channel  # asked anew at each start: a restarted process gets today's credentials
         self._args = ChildArgs(
             names=self.blocks.names,
             arm=model,
-            channel=channel,
+            channel=ArmChannelSpec(""),
             q0=(),
-            gripper0=float(gripper0),
+            gripper0=0.0,
             rate_hz=rate_hz,
             sample_timeout=sample_timeout,
             server_timeout=server_timeout,
@@ -90,6 +94,9 @@ class ProcessArm:
         self._seq = 0
         self._hold = 0
         self._pause = 0
+        self._gate_lock = threading.Lock()  # the control loop and the robot's threads write the gate
+        self._quiet_n = 0
+        self._renewal_n = 0
         self._pending: collections.OrderedDict[int, list[float]] = (
             collections.OrderedDict()
         )  # created, arrived, offered
@@ -97,19 +104,34 @@ class ProcessArm:
         self._newest: ControllerSample | None = None
         self._arm = self.blocks.arm.read()
         self.rejected: dict[str, int] = {}
-        self.intent = ArmIntent(False, None, q0.copy(), q0.copy(), None)
+        q0 = np.zeros(model.dof)
+        self.intent = ArmIntent(False, None, q0, q0.copy(), None)
         self.process: Any = None
         self._gone_at: float | None = None
-        self.blocks.gate.write(arm_q=q0, measured=1, gripper=gripper0, beat=clock.monotonic())
+
+    # -- the process -------------------------------------------------------------------
+    def start(self, q0, gripper0: float) -> None:
+        """The first process, from the arm as measured now; back once it ticks."""
+        q0 = np.asarray(q0, float)
+        self.intent = ArmIntent(False, None, q0.copy(), q0.copy(), None)
+        self._args = dataclasses.replace(self._args, gripper0=float(gripper0))
+        self._gate(arm_q=q0, measured=1, gripper=gripper0, beat=self.clock.monotonic())
         self._start(q0)
         self._wait_first_tick()
 
-    # -- the process -------------------------------------------------------------------
+    def _gate(self, **fields) -> None:
+        with self._gate_lock:
+            self.blocks.gate.write(**fields)
+
     def _start(self, q0) -> None:
         self._applied_read = 0
         self._arm = self.blocks.arm.read()
         self.blocks.arm.write(beat=0.0, applied_n=0, ticks=0)  # a new process starts unheard
-        args = dataclasses.replace(self._args, q0=tuple(float(v) for v in q0))
+        renewal_n = self._renewal_n  # read before the spec: a renewal after it is newer still
+        spec = self._channel()
+        if spec is None:
+            raise RuntimeError("the robot offers no channel to its arm now")
+        args = dataclasses.replace(self._args, channel=spec, q0=tuple(float(v) for v in q0), renewal_n=renewal_n)
         read, write = os.pipe()
         os.set_blocking(write, False)
         with self._wake_lock:
@@ -173,14 +195,18 @@ class ProcessArm:
             self._gone_at = now
             log.error("the control process exited (code %s): holding the robot", p.returncode)
         elif now - self._gone_at >= RESTART_AFTER:
-            self._start(np.asarray(self.blocks.gate.read()["arm_q"], float))
+            try:
+                self._start(np.asarray(self.blocks.gate.read()["arm_q"], float))
+            except Exception as e:  # the robot's channel not to be had now: the next round tries again
+                self._gone_at = now
+                log.error("the control process could not be started again: %s: %s", type(e).__name__, e)
 
     @property
     def down(self) -> bool:
         return self.fault() is not None
 
     def close(self) -> None:
-        self.blocks.gate.write(stop=1)
+        self._gate(stop=1)
         self._poke()
         if self.process is not None:
             try:
@@ -230,9 +256,9 @@ class ProcessArm:
         and where the robot's arm is (a new process starts from there, never from an old pose)."""
         q = np.asarray(measured_q, float)
         if q.shape == (self.config.arm.dof,) and np.all(np.isfinite(q)):
-            self.blocks.gate.write(beat=now, operating=operating, arm_q=q, measured=1)
+            self._gate(beat=now, operating=operating, arm_q=q, measured=1)
         else:
-            self.blocks.gate.write(beat=now, operating=operating)
+            self._gate(beat=now, operating=operating)
 
     def tick(self, now: float | None = None) -> ArmCommand:
         """What the process last commanded (it ticks by itself)."""
@@ -264,15 +290,47 @@ class ProcessArm:
     def hold(self, now: float | None = None) -> None:
         self._hold += 1
         self._newest = None
-        self.blocks.gate.write(hold=self._hold, hold_at=math.inf if now is None else now)
+        self._gate(hold=self._hold, hold_at=math.inf if now is None else now)
 
     def pause(self) -> None:
         self._pause += 1
         self._newest = None
-        self.blocks.gate.write(pause=self._pause)
+        self._gate(pause=self._pause)
 
     def release_seen(self, t: float) -> None:
-        self.blocks.gate.write(release_seen=t)
+        self._gate(release_seen=t)
+
+    # -- what the robot asks (`teleop_hardware.arm_channel.ArmElsewhere`) ----------------
+    def quiet(self, on: bool, timeout: float) -> bool:
+        """Send nothing (`on`) or again. True once the process says nothing of its own can
+        still reach the robot, or when there is no process to send (a new one starts
+        quiet); False when that is not confirmed in `timeout` (a process stopped, say)."""
+        with self._gate_lock:
+            self._quiet_n += 1
+            n = self._quiet_n
+            self.blocks.gate.write(quiet=int(on), quiet_n=n)
+        self._poke()
+        if not on:
+            return True
+        deadline = self.clock.monotonic() + timeout
+        while int(self.blocks.arm.read()["quiet_n"]) < n:
+            p = self.process
+            if p is None or p.poll() is not None:
+                return True
+            if self.clock.monotonic() > deadline:
+                return False
+            time.sleep(QUIET_POLL)  # the process's own step: it answers within one
+        return True
+
+    def renew(self, options: dict[str, Any]) -> None:
+        """New values for the channel's options, taken by the process at its next step."""
+        text = json.dumps(options).encode()
+        if len(text) > RENEWAL_CHARS:
+            raise ValueError(f"a renewal of {len(text)} bytes does not fit the gate ({RENEWAL_CHARS})")
+        with self._gate_lock:
+            self._renewal_n += 1
+            self.blocks.gate.write(renewal=text, renewal_n=self._renewal_n)
+        self._poke()
 
     def follow_measured(self, q, tol: float = 0.05) -> bool:
         """Nothing to do here: the measured arm goes to the process with every `beat`, and the

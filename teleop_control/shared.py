@@ -20,6 +20,7 @@ import numpy as np
 READ_TRIES = 8  # reads of a slot rewritten under the reader before the last consistent copy is taken
 APPLIED_RING = 256  # the arm side's record of samples taken, read by the server each tick
 CLAMP_CHARS = 96
+RENEWAL_CHARS = 2048  # a channel's renewed options, as JSON (a lease, a token)
 
 
 def sample_dtype() -> np.dtype:
@@ -40,7 +41,9 @@ def sample_dtype() -> np.dtype:
 
 def gate_dtype(dof: int) -> np.dtype:
     """What the server's control loop allows: its heartbeat, whether the arm may move, the
-    holds and pauses it ordered (counters, each with its time), the robot's measured arm."""
+    holds and pauses it ordered (counters, each with its time), the robot's measured arm;
+    whether the process must send nothing (the robot's own behaviour has the arm) and the
+    channel's newest renewal, each with a counter the process acknowledges."""
     return np.dtype(
         [
             ("beat", "f8"),
@@ -53,13 +56,18 @@ def gate_dtype(dof: int) -> np.dtype:
             ("measured", "u1"),
             ("gripper", "f8"),
             ("stop", "u1"),
+            ("quiet", "u1"),
+            ("quiet_n", "u8"),
+            ("renewal", f"S{RENEWAL_CHARS}"),
+            ("renewal_n", "u8"),
         ]
     )
 
 
 def arm_dtype(dof: int) -> np.dtype:
     """What the control process did: its heartbeat, the command it sent, its clutch, the
-    intent for the ghost, and a ring of (sample seq, sent at wall time) per sample taken."""
+    intent for the ghost, a ring of (sample seq, sent at wall time) per sample taken, and
+    the gate's quiet counter it has honoured (nothing of its own left on the way)."""
     return np.dtype(
         [
             ("beat", "f8"),
@@ -77,6 +85,7 @@ def arm_dtype(dof: int) -> np.dtype:
             ("jumps", "u8"),
             ("applied_n", "u8"),
             ("applied", "f8", (APPLIED_RING, 2)),
+            ("quiet_n", "u8"),
         ]
     )
 

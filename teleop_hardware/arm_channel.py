@@ -29,10 +29,28 @@ class ArmChannel(Protocol):
     """The arm's commands from another process: joints and the gripper, newest wins."""
 
     def send(self, q: np.ndarray, gripper: float) -> None:
-        """Joint targets (radians, already smoothed and in range) and the gripper's opening (0..1)."""
+        """Joint targets (radians, already smoothed and in range) and the gripper's opening (0..1).
+        Never waits on the robot: a channel whose sends take time sends the newest on its own."""
+
+    def busy(self) -> bool:
+        """True while a command handed to `send` may still reach the robot."""
+
+    def renew(self, **options: Any) -> None:
+        """New values for some of the options it was opened with (a newer lease, say)."""
 
     def close(self) -> None:
         """Let go of the connection to the robot."""
+
+
+class ArmElsewhere(Protocol):
+    """What a robot asks of the process that commands its arm on such a channel: to go
+    quiet while the robot's own behaviour (a door) has the arm, and to take a renewal."""
+
+    def quiet(self, on: bool, timeout: float) -> bool:
+        """Send nothing from now (`on`) or again; True once it is so, False if not confirmed in time."""
+
+    def renew(self, options: dict[str, Any]) -> None:
+        """Hand the channel new option values (the robot's lease after a command of its own)."""
 
 
 def open_arm_channel(spec: ArmChannelSpec) -> ArmChannel:

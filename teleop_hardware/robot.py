@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from teleop_hardware.arm import ArmModel, spot_arm
-from teleop_hardware.arm_channel import ArmChannelSpec
+from teleop_hardware.arm_channel import ArmChannelSpec, ArmElsewhere
 
 
 @dataclass(frozen=True)
@@ -138,6 +138,11 @@ class Robot(abc.ABC):
     def arm_commanded_elsewhere(self, q: np.ndarray) -> None:
         """The joints another process sent this arm through `arm_channel()`, for a backend
         that checks its arm follows what it was sent. By default nothing to do."""
+
+    def attach_arm_elsewhere(self, elsewhere: ArmElsewhere | None) -> None:
+        """The process commanding the arm through `arm_channel()` (None: none now), for a
+        backend whose own behaviours or commands must first quiet it or renew its channel.
+        By default nothing to do."""
 
     @abc.abstractmethod
     def start(self) -> None:

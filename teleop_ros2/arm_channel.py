@@ -68,5 +68,11 @@ class Ros2ArmChannel:
             self._opening = gripper
             self.sent["gripper"] += 1
 
+    def busy(self) -> bool:
+        return False  # a DDS write is on its way when it returns
+
+    def renew(self, **options) -> None:
+        """Nothing here changes while the robot runs."""
+
     def close(self) -> None:
         self.node = None

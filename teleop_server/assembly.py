@@ -24,21 +24,20 @@ def make_robot(config: ServerConfig) -> Robot:
 
 def make_arm_process(robot: Robot, config: ServerConfig):
     """The arm in a control process of its own (`--control-process`), on the robot's own
-    channel to its arm; a robot only the server's process can command is a clear error."""
+    channel to its arm (started with the control loop, once the robot is connected); a
+    robot only the server's process can command is a clear error."""
     channel, model = robot.arm_channel(), robot.arm_model()
     if channel is None or model is None:
         raise ValueError(
             "--control-process: this robot's arm can only be commanded from the server's own process "
-            f"({config.robot}); it needs a robot outside it with an arm (--robot ros2)"
+            f"({config.robot}); it needs a robot outside it with an arm (--robot ros2 or spot)"
         )
     from teleop_control.process_arm import ProcessArm
 
-    c, state = config.control, robot.state()
+    c = config.control
     return ProcessArm(
         model,
-        channel,
-        state.arm_q,
-        state.gripper_opening,
+        robot.arm_channel,  # asked again at each start: the credentials of that moment
         rate_hz=c.rate_hz,
         sample_timeout=c.arm_sample_timeout,
         server_timeout=c.heartbeat_timeout,

@@ -194,12 +194,17 @@ class ControlLoop:
 
     # -- lifecycle -------------------------------------------------------------------
     def start(self) -> None:
+        if self.arm_process is not None:  # from the arm as the connected robot measures it
+            state = self.robot.state()
+            self.arm_process.start(state.arm_q, state.gripper_opening)
+            self.robot.attach_arm_elsewhere(self.arm_process)
         self._loop.start()
 
     def stop(self) -> None:
         self._loop.stop()
         self.robot.stop_base()
         if self.arm_process is not None:
+            self.robot.attach_arm_elsewhere(None)
             self.arm_process.close()
 
     @property

@@ -27,6 +27,7 @@ import numpy as np
 
 from teleop_core.ratelog import RateLimitedLog
 from teleop_hardware import description as desc
+from teleop_hardware.arm_channel import ArmChannelSpec, ArmElsewhere
 from teleop_hardware.robot import (
     ArmTiming,
     LeaseStatus,
@@ -39,6 +40,7 @@ from teleop_hardware.robot import (
     checked_opening,
 )
 from teleop_spot.config import SpotConfig, credentials
+from teleop_spot.door import SpotDoors
 from teleop_spot.estop import EstopNotRegistered, SpotEstop
 from teleop_spot.identity import RobotIdentityError, check_serial, explain_connect_error
 from teleop_spot.lease import SpotLease
@@ -51,7 +53,6 @@ GRIPPER_JOINT = "arm0.f1x"
 GRIPPER_OPEN_RAD = 1.5708
 RECONNECT_AFTER = 1.0  # s of failing state reads: the connection is gone
 RECONNECT_EVERY = 2.0  # s between reconnection attempts
-DOOR_TIMEOUT = 45.0  # s for the door behaviour to report the door open
 LEASE_LOOK_EVERY = 1.0  # s between looks at who holds a lease that is not ours
 
 
@@ -76,7 +77,8 @@ class SpotRobot(Robot):
         # placeholder state above must never become a target.
         self._state_known = False
         self.expired_commands = 0  # base commands the robot refused as arriving after their end time
-        self._doors: dict[str, str] = {}  # door -> "opening", "open" or "failed: why"
+        self.doors = SpotDoors(self)
+        self.arm_elsewhere: ArmElsewhere | None = None  # the process commanding the arm, where one does
         self._gripper: float | None = None
         self._gripper_sent: float | None = None
         self._state = RobotState(
@@ -85,7 +87,7 @@ class SpotRobot(Robot):
         self._fault: str | None = "not connected"
         self._stop = threading.Event()
         self._wake = threading.Event()  # a new arm target or a stop: send now
-        self._sending = threading.Lock()  # the send loop's commands, and the door behaviour's start
+        self.sending = threading.Lock()  # the send loop's commands, and the door behaviour's start
         self._threads: list[threading.Thread] = []
         self.powered = False
         self.robot: Any = None  # the SDK's robot: one for the backend's life, and one time-sync thread
@@ -160,6 +162,7 @@ class SpotRobot(Robot):
         if self.lease_holder is None:
             self.lease_holder = SpotLease(robot.ensure_client(LeaseClient.default_service_name), cfg.client_name)
         self._had_lease = self.lease_holder.connect()
+        self.renew_arm_elsewhere()  # a lease acquired anew: the arm's process commands on it
         self._arm_sent = None
         self.connected = True
         self._fault = None
@@ -254,26 +257,23 @@ class SpotRobot(Robot):
         self.powered = False
         self.lease_holder.take(from_owner)
         self._had_lease = True
+        self.renew_arm_elsewhere()
         log.warning("Spot: the lease is the server's again (the operator's action, from %s)", from_owner or "nobody")
 
     def stop_behaviour(self, why: str) -> None:
         """A door behaviour in progress is stopped by a stop command before anyone drives."""
         from bosdyn.client.robot_command import RobotCommandBuilder, RobotCommandClient
 
-        with self._lock:
-            running = [d for d, p in self._doors.items() if p == "opening"]
-            for d in running:
-                self._doors[d] = f"failed: stopped ({why})"
+        running = self.doors.stop(why)
         if running and self.robot is not None and self.lease_holder is not None and self.lease_holder.ours:
             client = self.robot.ensure_client(RobotCommandClient.default_service_name)
             client.robot_command(RobotCommandBuilder.stop_command())
+            self.renew_arm_elsewhere()  # the stop used the arm: the process's lease is older now
             log.warning("Spot: door behaviour for %s stopped: %s", ", ".join(running), why)
 
     def behaviour_running(self) -> bool:
-        with self._lock:
-            return any(p == "opening" for p in self._doors.values())
+        return self.doors.running()
 
-    # -- commands (the control loop's thread; never blocks) ----------------------------
     def command_base(self, v_x: float, v_y: float, yaw_rate: float, timeout: float | None = None) -> None:
         v = (float(v_x), float(v_y), float(yaw_rate))
         if not all(np.isfinite(v)):
@@ -335,76 +335,73 @@ class SpotRobot(Robot):
     def open_door(self, door_id: str, position=None) -> None:
         """Spot's door behaviour (the door service): the search ray runs from the body to
         where the S-graph has the door's opening, in the odom frame; the robot grasps the
-        handle, opens the door and reports through the door feedback."""
+        handle, opens the door and reports through the door feedback (`spot.door`)."""
         if position is None:
             raise ValueError("the Spot's door behaviour needs where the door is (the S-graph's door node)")
         if not self.powered or self.robot is None:
             raise ValueError("power the robot on first")
-        with self._lock:
-            self._doors[door_id] = "opening"
-        threading.Thread(
-            target=self._open_door, args=(door_id, [float(v) for v in position]), name="spot-door", daemon=True
-        ).start()
+        self.doors.open(door_id, [float(v) for v in position])
 
     def door_progress(self, door_id: str) -> str:
+        return self.doors.progress(door_id)
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop.is_set()
+
+    # -- the arm from another process (`teleop_control`) -------------------------------
+    def arm_channel(self) -> ArmChannelSpec | None:
+        """The arm through a Spot API client of the other process's own, on this backend's
+        login and a sublease of its lease (none while the lease is another's: the process's
+        commands wait for a renewal)."""
+        limits = _arm_limits()
+        cfg = self.config
+        options = {
+            "hostname": cfg.hostname,
+            "port": cfg.port,
+            "ca": cfg.ca,
+            "client_name": f"{cfg.client_name}-arm",
+            "serial": cfg.serial,
+            "token": getattr(self.robot, "user_token", None) or "",
+            "lease": self._lease_for_elsewhere(),
+            "arm_lookahead": cfg.arm_lookahead,
+            "max_velocity": limits[0],
+            "max_acceleration": limits[1],
+        }
+        return ArmChannelSpec("teleop_spot.arm_channel:SpotArmChannel", options)
+
+    def arm_commanded_elsewhere(self, q: np.ndarray) -> None:
+        """The control process commands the arm (again): a wish of this backend's own from
+        while it was down (a brake) is over and never sent after, and the next brake goes
+        whatever this backend sent before."""
         with self._lock:
-            return self._doors.get(door_id, "failed: never asked to open")
+            self._arm_q, self._arm_sent = None, None
 
-    def _open_door(self, door_id: str, position: list[float]) -> None:
-        from bosdyn.api import basic_command_pb2
-        from bosdyn.api.spot import door_pb2
-        from bosdyn.client.door import DoorClient
+    def attach_arm_elsewhere(self, elsewhere: ArmElsewhere | None) -> None:
+        self.arm_elsewhere = elsewhere
+        self.renew_arm_elsewhere()
 
-        def done(progress: str) -> None:
-            with self._lock:
-                if self._doors.get(door_id) != "opening":
-                    return  # stopped meanwhile: that says why
-                self._doors[door_id] = progress
-            log.info("door %s: %s", door_id, progress)
+    def renew_arm_elsewhere(self) -> None:
+        """A newer sublease (and the login) to the process commanding the arm elsewhere, after
+        a command of this backend's own that used the arm made the one it has stale."""
+        elsewhere = self.arm_elsewhere
+        if elsewhere is None or self.robot is None:
+            return
+        lease = self._lease_for_elsewhere()
+        if lease:
+            elsewhere.renew({"lease": lease, "token": self.robot.user_token or ""})
 
+    def _lease_for_elsewhere(self) -> str:
+        """The body lease advanced past every command this backend sent, as text ("" when not ours)."""
+        from teleop_spot.arm_channel import lease_text
+
+        if self.robot is None or self.lease_holder is None or not self.lease_holder.ours:
+            return ""
         try:
-            client = self.robot.ensure_client(DoorClient.default_service_name)
-            x, y, _ = self._state.base_pose
-            request = door_pb2.OpenDoorCommandRequest()
-            grasp = request.door_command.auto_grasp_command
-            grasp.frame_name = "odom"
-            grasp.search_ray_start_in_frame.x, grasp.search_ray_start_in_frame.y = float(x), float(y)
-            grasp.search_ray_start_in_frame.z = float(position[2])
-            end = grasp.search_ray_end_in_frame
-            end.x, end.y, end.z = position[0], position[1], position[2]
-            grasp.hinge_side = door_pb2.DoorCommand.HINGE_SIDE_UNKNOWN
-            grasp.swing_direction = door_pb2.DoorCommand.SWING_DIRECTION_UNKNOWN
-            with self._sending:  # no command of the loop's is on its way meanwhile
-                response = client.open_door(request)
-        except Exception as e:  # the lease refused, or the link
-            done(f"failed: {type(e).__name__}: {e}")
-            return
-        if response.status != door_pb2.OpenDoorCommandResponse.STATUS_OK:  # no door where shown, motors off
-            status = door_pb2.OpenDoorCommandResponse.Status.Name(response.status)
-            done(f"failed: the robot says {status}" + (f" ({response.message})" if response.message else ""))
-            return
-        feedback = door_pb2.DoorCommand.Feedback
-        deadline = time.time() + DOOR_TIMEOUT
-        while time.time() < deadline and not self._stop.is_set():
-            try:
-                reply = client.open_door_feedback(
-                    door_pb2.OpenDoorFeedbackRequest(door_command_id=response.door_command_id)
-                )
-            except Exception as e:
-                done(f"failed: {type(e).__name__}: {e}")
-                return
-            if reply.status == basic_command_pb2.RobotCommandFeedbackStatus.STATUS_COMMAND_OVERRIDDEN:
-                done("failed: another command pre-empted the door behaviour")
-                return
-            status = reply.feedback.status
-            if status == feedback.STATUS_COMPLETED:
-                done("open")
-                return
-            if status in (feedback.STATUS_STALLED, feedback.STATUS_NOT_DETECTED):
-                done(f"failed: the robot says {feedback.Status.Name(status)}")
-                return
-            time.sleep(0.2)
-        done(f"failed: not open after {DOOR_TIMEOUT:.0f} s")
+            return lease_text(self.robot.lease_wallet.advance())
+        except Exception as e:  # not in the wallet (lost meanwhile): nothing to hand on
+            log.info("no lease to hand the arm's process: %s", type(e).__name__)
+            return ""
 
     # -- the I/O threads ---------------------------------------------------------------
     def _send_loop(self) -> None:
@@ -428,10 +425,10 @@ class SpotRobot(Robot):
                 continue
             if self.lease_holder is None or not self.lease_holder.ours:
                 continue  # another client's robot now: nothing from here
-            capped = False
+            capped = renew = False
             # Checked and sent under one lock with the door behaviour's start: a command
             # from here never reaches the robot after the behaviour's and pre-empts it.
-            with self._sending:
+            with self.sending:
                 if self.behaviour_running():
                     continue  # the robot's own door behaviour: a command would pre-empt it
                 if not self._state_known:
@@ -462,7 +459,7 @@ class SpotRobot(Robot):
                         client.robot_command(cmd)
                         self._arm_sent = arm
                         self.arm_applied.append((arm_at, time.time()))
-                        capped = True
+                        capped = renew = True
                     held, held_wish = self._gripper_hold
                     if grip is not None and held and grip == held_wish:
                         grip = None  # the wish from before the loss: the gripper stays as it is
@@ -471,12 +468,15 @@ class SpotRobot(Robot):
                     if grip is not None and grip != self._gripper_sent:
                         client.robot_command(RobotCommandBuilder.claw_gripper_open_fraction_command(grip))
                         self._gripper_sent = grip
+                        renew = True
                     if self._fault and self._fault.startswith("command"):
                         self._fault = None
                 except Exception as e:  # a refused or lost command: hold, and say why
                     self._fault = f"command refused: {type(e).__name__}: {e}"
                     self._arm_sent = None
                     rate_log.warning("command", "Spot command failed: %s", e)
+            if renew:
+                self.renew_arm_elsewhere()  # a brake of ours while the arm's process was down
             if capped:
                 self._stop.wait(arm_period)  # the next target after the cap, coalesced
 

@@ -28,9 +28,17 @@ class SentArm:
 
     def __init__(self):
         self.sent: list[np.ndarray] = []
+        self.in_flight = False  # a command handed on but not yet answered
+        self.renewals: list[dict] = []
 
     def send(self, q, gripper):
         self.sent.append(np.array(q, float))
+
+    def busy(self):
+        return self.in_flight
+
+    def renew(self, **options):
+        self.renewals.append(options)
 
     def close(self):
         pass
@@ -113,6 +121,49 @@ def test_the_driver_moves_only_while_the_server_lets_it_and_a_silent_server_or_a
         # The server asks it to stop: the step says so.
         blocks.gate.write(stop=1)
         assert driver.step(now + 0.002, 0.0) is False
+    finally:
+        blocks.close()
+
+
+def test_a_quiet_gate_sends_nothing_said_only_once_nothing_is_on_its_way_and_renewals_reach_the_channel():
+    """The robot's own behaviour (Spot's door) asks for quiet: from that step nothing is sent,
+    whatever the hand does; the process says it is quiet only once its channel has nothing
+    on the way; after it, the arm moves only on a fresh grip. A renewal of the channel's
+    options is handed on once, and one the channel was opened with is not handed again."""
+    driver, blocks, channel = _driver()
+    try:
+        now, seq = _run(driver, blocks, 100.0, 0.2, moving=False, grip=False)
+        now, seq = _run(driver, blocks, now + 0.002, 0.5, seq0=seq)
+        assert _moved(channel, 0) > 0.02, "the arm follows the grip"
+        channel.in_flight = True
+        blocks.gate.write(quiet=1, quiet_n=1)
+        n = len(channel.sent)
+        now, seq = _run(driver, blocks, now + 0.002, 0.5, seq0=seq)
+        assert len(channel.sent) == n, "nothing is sent while the gate says quiet"
+        assert blocks.arm.read()["quiet_n"] == 0, "not quiet while a command may still reach the robot"
+        channel.in_flight = False
+        now, seq = _run(driver, blocks, now + 0.002, 0.01, seq0=seq)
+        assert blocks.arm.read()["quiet_n"] == 1
+        blocks.gate.write(quiet=0, quiet_n=2)
+        now, seq = _run(driver, blocks, now + 0.002, 0.2, seq0=seq)
+        assert blocks.arm.read()["quiet_n"] == 2
+        n = len(channel.sent)
+        now, seq = _run(driver, blocks, now + 0.002, 0.8, seq0=seq)
+        assert _moved(channel, n) < 1e-3 and driver.arm.needs_release, "after the behaviour: a fresh grip first"
+        now, seq = _run(driver, blocks, now + 0.002, 0.2, moving=False, grip=False, seq0=seq)
+        n = len(channel.sent)
+        now, seq = _run(driver, blocks, now + 0.002, 0.5, seq0=seq)
+        assert _moved(channel, n) > 0.02
+        # Renewals: each once, in the order written.
+        blocks.gate.write(renewal=b'{"lease": "A"}', renewal_n=1)
+        now, seq = _run(driver, blocks, now + 0.002, 0.05, seq0=seq)
+        blocks.gate.write(renewal=b'{"lease": "B", "token": "t"}', renewal_n=2)
+        now, seq = _run(driver, blocks, now + 0.002, 0.05, seq0=seq)
+        assert channel.renewals == [{"lease": "A"}, {"lease": "B", "token": "t"}]
+        # A process started after renewal 2 (its channel opened with what that said) skips it.
+        later = ArmDriver(ArmTeleop(load()), SentArm(), blocks, server_timeout=0.3, gap=0.1, renewal_seen=2)
+        later.step(now + 0.004, 0.0)
+        assert later.channel.renewals == []
     finally:
         blocks.close()
 

@@ -51,6 +51,18 @@ class EstopState:
     level: int  # the level it last asked for
 
 
+RESOURCES = ("mobility", "arm", "gripper")  # the body's parts a command may use
+
+
+def command_resources(cmd) -> tuple[str, ...]:
+    """The body's parts a RobotCommand uses: a full-body command all of them."""
+    if not cmd.HasField("synchronized_command"):
+        return RESOURCES
+    sync = cmd.synchronized_command
+    used = (sync.HasField("mobility_command"), sync.HasField("arm_command"), sync.HasField("gripper_command"))
+    return tuple(r for r, u in zip(RESOURCES, used) if u)
+
+
 def _ts(t: float):
     from google.protobuf.timestamp_pb2 import Timestamp
 
@@ -82,6 +94,7 @@ class SpotApiSim:
         self.lease_seq = 0
         self.lease_owner: str | None = None
         self.lease_retained = 0.0
+        self.lease_newest: dict = {}  # resource -> the newest lease a command on it came with
         # E-Stop: one configuration, its endpoints, the level in force.
         self.estop_config_id = "config-0"
         self.estop_config = estop_pb2.EstopConfig(unique_id=self.estop_config_id)
@@ -131,6 +144,28 @@ class SpotApiSim:
                 return lease_pb2.LeaseUseResult.STATUS_OLDER
             if lease.sequence[0] > self.lease_seq:
                 return lease_pb2.LeaseUseResult.STATUS_INVALID_LEASE
+            return None
+
+    def lease_newest_problem(self, lease, resources: tuple[str, ...]):
+        """(LeaseUseResult status, the newest lease seen) when `lease` is older than the
+        newest a command on any of `resources` came with, as the robot refuses it (it runs
+        the newest command for each resource); else None, and `lease` is the newest now."""
+        from bosdyn.api import lease_pb2
+        from bosdyn.client.lease import Lease
+
+        attempt = Lease(lease)
+        with self.lock:
+            for r in resources:
+                newest = self.lease_newest.get(r)
+                if newest is None:
+                    continue
+                status = Lease.compare_result_to_lease_use_result_status(
+                    attempt.compare(newest, ignore_resources=True), allow_super_leases=False
+                )
+                if status != lease_pb2.LeaseUseResult.STATUS_OK:
+                    return status, newest.lease_proto
+            for r in resources:
+                self.lease_newest[r] = attempt
             return None
 
     def _lease_stale(self) -> bool:

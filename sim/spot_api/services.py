@@ -44,6 +44,7 @@ from bosdyn.api.spot import door_pb2, door_service_pb2_grpc
 from bosdyn.client.estop import response_from_challenge
 from google.protobuf.timestamp_pb2 import Timestamp
 
+from sim.spot_api.rules import RESOURCES, command_resources
 from sim.spot_api.tls import API_AUTHORITY, make_tls
 
 log = logging.getLogger(__name__)
@@ -96,6 +97,16 @@ def _lease_ok(sim, out, lease) -> bool:
     out.lease_use_result.attempted_lease.CopyFrom(lease)
     out.lease_use_result.latest_known_lease.CopyFrom(sim.current_lease())
     return problem is None
+
+
+def _newest_lease_ok(sim, out, lease, resources) -> bool:
+    """A current lease older than the newest seen for a part the command uses is refused, into `out`."""
+    problem = sim.lease_newest_problem(lease, resources)
+    if problem is None:
+        return True
+    out.lease_use_result.status, newest = problem
+    out.lease_use_result.latest_known_lease.CopyFrom(newest)
+    return False
 
 
 def rpc(response_type, *, token: bool = True, lock: bool = True, lease_refused=None):
@@ -344,7 +355,10 @@ class RobotCommand(_Servicer, robot_command_service_pb2_grpc.RobotCommandService
 
     @rpc(robot_command_pb2.RobotCommandResponse, lease_refused=robot_command_pb2.RobotCommandResponse.STATUS_UNKNOWN)
     def RobotCommand(self, request, out):
-        out.status, out.message, out.robot_command_id = self.sim.command(request.command)
+        if _newest_lease_ok(self.sim, out, request.lease, command_resources(request.command)):
+            out.status, out.message, out.robot_command_id = self.sim.command(request.command)
+        else:
+            out.status = robot_command_pb2.RobotCommandResponse.STATUS_UNKNOWN
 
     @rpc(robot_command_pb2.RobotCommandFeedbackResponse)
     def RobotCommandFeedback(self, request, out):
@@ -371,7 +385,10 @@ class Door(_Servicer, door_service_pb2_grpc.DoorServiceServicer):
 
     @rpc(door_pb2.OpenDoorCommandResponse, lease_refused=door_pb2.OpenDoorCommandResponse.STATUS_UNKNOWN)
     def OpenDoor(self, request, out):
-        out.status, out.message, out.door_command_id = self.sim.open_door(request.door_command)
+        if _newest_lease_ok(self.sim, out, request.lease, RESOURCES):
+            out.status, out.message, out.door_command_id = self.sim.open_door(request.door_command)
+        else:
+            out.status = door_pb2.OpenDoorCommandResponse.STATUS_UNKNOWN
 
     @rpc(door_pb2.OpenDoorFeedbackResponse)
     def OpenDoorFeedback(self, request, out):

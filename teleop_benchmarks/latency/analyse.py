@@ -86,6 +86,9 @@ def _control_figures(spec: RunSpec, raw: dict) -> dict:
             if k < len(received) and received[k] <= accepted:
                 to_received.append((received[k] - asked) * 1e3)
         out["commanded_to_spot_api_received"] = _ms(to_received)
+        # Each arm command the robot got <- the newest sample commanded before it (from the
+        # server's loop, or with --control-process from the process's own client).
+        out.update(_to_robot_received(raw, list(received)))
     if spec.robot == "ros2":
         # The base over DDS: each pedal frame's base command -> the first cmd_vel the robot
         # got after it (the backend sends a changed velocity at once, else at 20 Hz).
@@ -99,19 +102,28 @@ def _control_figures(spec: RunSpec, raw: dict) -> dict:
         # The arm over DDS: each trajectory the robot's controller took -> the newest
         # controller sample commanded before it (a trajectory goes only when the target
         # changes, at most 100 Hz: an arm at rest sends none, and is not counted).
-        timed = sorted((c, a) for _, a, c in raw["control"])  # (commanded, arrived), wall, as the sim's
-        commanded = np.array([c for c, _ in timed])
-        arm, arm_from_arrival = [], []
-        for taken, _ in raw.get("ros2_trajectories", []):
-            k = int(np.searchsorted(commanded, taken)) - 1
-            if k >= 0 and taken - commanded[k] < 0.5:
-                arm.append((taken - commanded[k]) * 1e3)
-                arm_from_arrival.append((taken - timed[k][1]) * 1e3)
-        out["arm_commanded_to_robot_received"] = _ms(arm)
-        out["arm_arrived_to_robot_received"] = _ms(arm_from_arrival)
-        offered = raw.get("control_offered", [])  # with --control-process: the server's part
-        out["arrived_to_shared_memory"] = _ms([(o - a) * 1e3 for a, o in offered if o is not None])
+        out.update(_to_robot_received(raw, [taken for taken, _ in raw.get("ros2_trajectories", [])]))
     return out
+
+
+def _to_robot_received(raw: dict, taken_at: list[float]) -> dict:
+    """Each arm command the robot took (wall times, as the sim's) <- the newest controller
+    sample commanded before it: from its command and from its arrival at the server; and,
+    with --control-process, the server's own part (arrived -> in shared memory)."""
+    timed = sorted((c, a) for _, a, c in raw["control"])  # (commanded, arrived), wall
+    commanded = np.array([c for c, _ in timed])
+    arm, arm_from_arrival = [], []
+    for taken in taken_at:
+        k = int(np.searchsorted(commanded, taken)) - 1
+        if k >= 0 and taken - commanded[k] < 0.5:
+            arm.append((taken - commanded[k]) * 1e3)
+            arm_from_arrival.append((taken - timed[k][1]) * 1e3)
+    offered = raw.get("control_offered", [])
+    return {
+        "arm_commanded_to_robot_received": _ms(arm),
+        "arm_arrived_to_robot_received": _ms(arm_from_arrival),
+        "arrived_to_shared_memory": _ms([(o - a) * 1e3 for a, o in offered if o is not None]),
+    }
 
 
 def _motion_figures(spec: RunSpec, raw: dict, ok: list[dict], steps_wall) -> dict:

@@ -151,8 +151,9 @@ def picture_plot(results: list[dict], out_dir: Path) -> None:
 
 
 def control_plot(results: list[dict], out_dir: Path) -> None:
-    """Over DDS: each sample's arrival -> its arm command, the server's loop beside the control
-    process; and the process's runs split at shared memory (the server's part, the process's)."""
+    """To a robot outside the server (DDS, the Spot API): each sample's arrival -> its arm
+    command, the server's loop beside the control process; and the process's runs split at
+    shared memory (the server's part, the process's)."""
     runs = [r for r in results if "arm_arrived_to_robot_received" in r["control_ms"]]
     if not runs:
         return

@@ -70,17 +70,23 @@ def _arm_table(results: list[dict]) -> list[str]:
         "",
         "The arm's way (p50 / p95 / p99 ms): controller step -> the arm setting off in the sim; sample "
         "arrived -> applied (in-process: in the actuators; over the Spot API: the robot accepted the "
-        "trajectory); commanded -> the Spot API received it",
+        "trajectory); commanded -> the Spot API received it; a sample arrived at the server -> the "
+        "robot got the arm command it led to (from the server's loop, or with --control-process from "
+        "the process); of that, with --control-process, the server's own part (arrived -> in shared memory)",
         "",
-        "| run | step -> arm moving | arrived -> applied | commanded -> Spot API received | control tick |",
-        "| --- | --- | --- | --- | --- |",
+        "| run | step -> arm moving | arrived -> applied | commanded -> Spot API received "
+        "| sample arrived -> robot received | sample arrived -> in shared memory | control tick |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in results:
         c = r["control_ms"]
-        spot = _fmt(c["commanded_to_spot_api_received"]) if "commanded_to_spot_api_received" in c else "-"
+        cells = [
+            _fmt(c[k]) if k in c else "-"
+            for k in ("commanded_to_spot_api_received", "arm_arrived_to_robot_received", "arrived_to_shared_memory")
+        ]
         lines.append(
             f"| {r['name']} | {_fmt(r['motion_to_photon_stages_ms']['step_to_arm_moving'])} | "
-            f"{_fmt(c['arrived_to_applied'])} | {spot} | {_fmt(r['control_tick_ms'])} |"
+            f"{_fmt(c['arrived_to_applied'])} | {' | '.join(cells)} | {_fmt(r['control_tick_ms'])} |"
         )
     over_dds = [r for r in results if "base_commanded_to_robot_received" in r["control_ms"]]
     if over_dds:

@@ -205,6 +205,7 @@ def flatten(results: list[dict]) -> dict:
             received = r["control_ms"]["base_commanded_to_robot_received"]
             for k in ("p50", "p95", "p99"):
                 flat[f"{n}.base_commanded_to_robot_received_ms_{k}"] = received[k]
+        if "arm_arrived_to_robot_received" in r["control_ms"]:
             arm = r["control_ms"]["arm_commanded_to_robot_received"]
             for k in ("p50", "p95", "p99"):
                 flat[f"{n}.arm_commanded_to_robot_received_ms_{k}"] = arm[k]

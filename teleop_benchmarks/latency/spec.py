@@ -137,6 +137,6 @@ def plan(
         for robot in robots:
             if robot != "sim":
                 specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs, robot=robot))
-            if robot == "ros2" and control_process:  # the arm in its own process, next to the loop in the server
+            if robot in ("ros2", "spot") and control_process:  # the arm in its own process, beside the server's loop
                 specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs, robot=robot, control_process=True))
     return specs
