@@ -6,8 +6,9 @@ The robot takes a command when its lease is not older than the newest it has see
 the resources the command uses: the arm's trajectories go on a sublease the server made
 for this process, and the server hands a newer one (`renew`) after any command of its
 own that used the arm (a brake, the door behaviour, a stop), so that neither side's
-commands make the other's stale by accident. The calls block for a round trip, so they
-go from one thread of the channel's own; `send` only replaces the newest wish.
+commands make the other's stale by accident. The calls go from one thread of the
+channel's own, each as its wish comes, not waiting for the answer to the one before (a
+round trip on a busy link is tens of ms); `send` only replaces the newest wish.
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ from teleop_hardware.robot import arm_target_changed
 
 log = logging.getLogger(__name__)
 rate_log = RateLimitedLog(log)
+
+IN_FLIGHT = 4  # commands on their way at once, at most
 
 
 def lease_text(lease) -> str:
@@ -78,11 +81,12 @@ class SpotArmChannel:
         self._lock = threading.Condition()
         self._lease = None  # the newest lease of this process's, advanced for every command
         self._wish: tuple[np.ndarray, float] | None = None  # newest not yet sent
-        self._sending = False
+        self._in_flight = 0  # commands on their way, not yet answered
+        self._fired = 0
         self._closed = False
         self._q: np.ndarray | None = None  # what went last
         self._opening: float | None = None
-        self.sent = {"commands": 0, "refused": 0}
+        self.sent = {"commands": 0, "refused": 0, "superseded": 0}
         self.renew(lease=lease)
         self._thread: threading.Thread | None = None  # started at the first send: it inherits the caller's priority
 
@@ -109,7 +113,7 @@ class SpotArmChannel:
 
     def busy(self) -> bool:
         with self._lock:
-            return self._sending or self._wish is not None
+            return self._in_flight > 0 or self._wish is not None
 
     def close(self) -> None:
         with self._lock:
@@ -119,22 +123,19 @@ class SpotArmChannel:
             self._thread.join(timeout=2)
 
     def _run(self) -> None:
+        """Each wish goes as it comes, without waiting for the answer to the one before
+        (a round trip on a busy link is tens of ms); at most IN_FLIGHT on their way."""
         while True:
             with self._lock:
-                while self._wish is None and not self._closed:
+                while (self._wish is None or self._in_flight >= IN_FLIGHT) and not self._closed:
                     self._lock.wait()
                 wish, self._wish = self._wish, None
                 if self._closed or wish is None:
                     return
-                q, opening = wish
-                lease, self._sending = self._lease, True
+                lease = self._lease
                 if lease is not None:
                     self._lease = lease = lease.create_newer()
-            try:
-                self._command(q, opening, lease)
-            finally:
-                with self._lock:
-                    self._sending = False
+            self._command(*wish, lease)
 
     def _command(self, q: np.ndarray, opening: float, lease) -> None:
         """One synchronised arm-and-gripper command for what changed, on `lease`."""
@@ -158,13 +159,34 @@ class SpotArmChannel:
             parts.append(RobotCommandBuilder.claw_gripper_open_fraction_command(opening))
         if not parts:
             return
-        try:
-            self.client.robot_command(RobotCommandBuilder.build_synchro_command(*parts), lease=lease.lease_proto)
-            self.sent["commands"] += 1
-        except Exception as e:  # refused (a lease made stale, motors off) or the link: said, the next goes
-            self.sent["refused"] += 1
-            rate_log.warning("refused", "the Spot refused the arm's command: %s: %s", type(e).__name__, e)
-        # What went, taken or not: the same wish is not resent (the arm stays; a gripper
-        # holding something keeps it) until it changes.
         with self._lock:
+            # What went, taken or not: the same wish is not resent (the arm stays; a gripper
+            # holding something keeps it) until it changes.
             self._q, self._opening = (q.copy() if arm else self._q), opening
+            self._in_flight += 1
+            self._fired += 1
+            n = self._fired
+        try:
+            future = self.client.robot_command_async(
+                RobotCommandBuilder.build_synchro_command(*parts), lease=lease.lease_proto
+            )
+        except Exception as e:
+            self._answered(n, e)
+            return
+        future.add_done_callback(lambda f: self._answered(n, f.exception()))
+
+    def _answered(self, n: int, error: BaseException | None) -> None:
+        """The robot's answer to command `n` (from the client library's thread)."""
+        from bosdyn.client.exceptions import LeaseUseError
+
+        with self._lock:
+            self._in_flight -= 1
+            superseded = n < self._fired
+            self._lock.notify()
+        if error is None:
+            self.sent["commands"] += 1
+        elif superseded and isinstance(error, LeaseUseError):
+            self.sent["superseded"] += 1  # a newer one of ours came first: the robot takes the newest
+        else:  # refused (a lease made stale, motors off) or the link: said, the next goes
+            self.sent["refused"] += 1
+            rate_log.warning("refused", "the Spot refused the arm's command: %s: %s", type(error).__name__, error)
