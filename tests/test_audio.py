@@ -104,6 +104,25 @@ def median_page_level(b, readings: int = 15, limit: float = 15.0) -> float:
     return float(np.median(values))
 
 
+PAGE_AUDIO_SENT = """teleop.link.pc.getStats().then((stats) => {
+  let n = 0;
+  stats.forEach((r) => { if (r.type === 'outbound-rtp' && r.kind === 'audio') n += r.packetsSent; });
+  return n;
+})"""
+
+
+def page_sent(b) -> int:
+    """The audio packets the page itself has sent (its peer connection's own count)."""
+    return int(b.eval(expr=PAGE_AUDIO_SENT)["value"])
+
+
+def page_sending(b, seconds: float) -> int:
+    """The audio packets the page sends in `seconds`."""
+    start = page_sent(b)
+    b.sleep(ms=int(seconds * 1000))
+    return page_sent(b) - start
+
+
 def test_the_page_hears_the_person_louder_as_the_robot_nears_and_push_to_talk_reaches_the_robot(tmp_path):
     wav = tmp_path / "operator.wav"
     tone_wav(wav, OPERATOR_HZ)
@@ -139,21 +158,15 @@ def test_the_page_hears_the_person_louder_as_the_robot_nears_and_push_to_talk_re
         assert abs(rt.speaker.frequency() - OPERATOR_HZ) < 0.02 * OPERATOR_HZ, rt.speaker.frequency()
         assert wait_for(lambda: rt.audio_status(session)["operator_heard"], 5)
         b.wait_for(expr="document.getElementById('hud-audio').textContent.includes('heard')", ms=5000)
-        # Released: the page stops sending. What was on its way still comes (a busy
-        # machine's page acts on the key late and its packets wait): then nothing.
+        # Released: the page stops sending (its own count of the packets it sent stops; a
+        # busy machine's page may act on the key late), and the robot gets no more than it sent.
         b.key(key="v", action="up")
         b.wait_for(expr="document.getElementById('hud-audio').textContent.includes('hold V')", ms=5000)
-        counts = []
-
-        def settled() -> bool:
-            counts.append(session.voice.frames)
-            return len(counts) > 5 and counts[-1] == counts[-6]  # none for 0.5 s
-
-        assert wait_for(settled, 8, period=0.1), counts[-10:]
-        sent = session.voice.frames
-        b.sleep(ms=1500)
-        assert session.voice.frames - sent <= 2, (sent, session.voice.frames)
-        assert wait_for(lambda: not rt.audio_status(session)["operator_heard"], 3)
+        assert wait_for(lambda: page_sending(b, 0.5) == 0, 8)
+        sent = page_sent(b)
+        assert page_sending(b, 1.5) == 0, "the page sends nothing while push-to-talk is up"
+        assert wait_for(lambda: not rt.audio_status(session)["operator_heard"], 5)
+        assert session.voice.frames <= sent, (session.voice.frames, sent)
 
         # Talking, the page loses focus with V still held: the microphone closes, and the
         # key held from before opens nothing again; only a fresh press does.
@@ -166,8 +179,8 @@ def test_the_page_hears_the_person_louder_as_the_robot_nears_and_push_to_talk_re
         assert wait_for(lambda: rt.audio_status(session)["operator_heard"], 10)
         b.eval(expr="window.dispatchEvent(new Event('blur'))")
         b.wait_for(expr="document.getElementById('hud-notice').textContent.includes('microphone closed')", ms=5000)
-        assert wait_for(lambda: sending(0.5) == 0, 8)
-        assert sending(1.5) <= 2  # the key is still down: nothing
+        assert wait_for(lambda: page_sending(b, 0.5) == 0, 8)
+        assert page_sending(b, 1.5) == 0  # the key is still down: nothing
         b.key(key="v", action="up")
         b.key(key="v", action="down")
         assert wait_for(lambda: sending(0.5) > 5, 10)

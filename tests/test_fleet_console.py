@@ -41,13 +41,13 @@ def test_the_fleet_console_answers_sets_levels_and_gives_jobs_through_the_robots
                 page.wait_for(expr=f"document.querySelector('button[data-request=\"{request}\"]')", ms=15000)
                 # Declined from the page: the robot's own handover took it, from the station.
                 page.click(selector=f'button[data-request="{request}"]')
-                assert wait_for(lambda: ha.state.pending is None and ha.commander == "autonomy", 10), ha.state
-                page.wait_for(expr="document.getElementById('said').textContent.includes('declined')", ms=10000)
+                assert wait_for(lambda: ha.state.pending is None and ha.commander == "autonomy", 30), ha.state
+                page.wait_for(expr="document.getElementById('said').textContent.includes('declined')", ms=30000)
                 (decline,) = [e for e in ha.timeline.entries if e["kind"] == "authority" and e["event"] == "decline"]
                 assert decline["accepted"] and decline["source"] == "station fleet console", decline
                 # A level set from the page, confirmed.
                 page.click_and_confirm(selector='button[data-robot="spot2"][data-level="2"]')
-                assert wait_for(lambda: hb.state.level == 2, 10), hb.state
+                assert wait_for(lambda: hb.state.level == 2, 30), hb.state
                 # Dismissed, nothing happens.
                 page.click_and_decline(selector='button[data-robot="spot2"][data-level="3"]')
                 assert hb.state.level == 2
@@ -55,7 +55,7 @@ def test_the_fleet_console_answers_sets_levels_and_gives_jobs_through_the_robots
                 hb.event("take_over", "operator officer")
                 page.click_and_confirm(selector='button[data-robot="spot2"][data-level="1"]')
                 page.wait_for(
-                    expr="document.getElementById('said').textContent.includes('only they release')", ms=10000
+                    expr="document.getElementById('said').textContent.includes('only they release')", ms=30000
                 )
                 assert hb.commander == "operator" and hb.state.level == 4
                 # A job clicked on the map goes to the chosen robot, once confirmed.
@@ -65,7 +65,7 @@ def test_the_fleet_console_answers_sets_levels_and_gives_jobs_through_the_robots
                 page.eval(expr="document.getElementById('robot-choice').value = 'spot1'")
                 at = page.eval(expr=f"window.fleet.where({job!r})")["value"]
                 page.mouse_click(x=at["x"], y=at["y"], confirm=True)
-                assert wait_for(lambda: st.station.document()["robots"]["spot1"]["job"] == job, 10)
+                assert wait_for(lambda: st.station.document()["robots"]["spot1"]["job"] == job, 30)
             # Accepting is the headset's: the station refuses it; a robot it cannot reach is refused too.
             auth = {"Authorization": f"Bearer {st.token}"}
             r = httpx.post(

@@ -106,6 +106,7 @@ class SpotApiSim:
         self.command_ids = 0
         self.commands: dict[int, str] = {}  # id -> kind, for feedback
         self.trajectory: list[tuple[float, np.ndarray]] = []  # (robot time, arm q)
+        self.arm_setpoint: np.ndarray | None = None  # where the trajectory under way has the arm now
         self.arm_received: collections.deque = collections.deque(maxlen=20000)  # wall times, for the benchmark
         self.door_commands: dict[int, str] = {}  # door command id -> door
         self.doors_active: set[int] = set()  # door commands not yet ended
@@ -250,7 +251,8 @@ class SpotApiSim:
         for (t0, q0), (t1, q1) in zip(traj, traj[1:]):
             if t0 <= now <= t1:
                 a = (now - t0) / max(t1 - t0, 1e-6)
-                self.robot.command_arm(q0 + a * (q1 - q0))
+                self.arm_setpoint = q0 + a * (q1 - q0)
+                self.robot.command_arm(self.arm_setpoint)
                 return
 
     # -- the commands ----------------------------------------------------------------
@@ -434,7 +436,11 @@ class SpotApiSim:
                 points.append((ref + _seconds(p.time_since_reference), q))
             now = self.now()
             self.arm_received.append(time.time())
-            start = (now, self.robot.state().arm_q)
+            # A trajectory that replaces one under way starts where that one's setpoint is, as
+            # the robot's own controller blends: from the measured arm (behind its setpoint
+            # while moving) every replacement would set the arm back.
+            moving = bool(self.trajectory) and self.arm_setpoint is not None
+            start = (now, self.arm_setpoint.copy() if moving else self.robot.state().arm_q)
             self.trajectory = [start] + [pt for pt in points if pt[0] > now] or [points[-1]]
         elif kind == "stop_request":
             self.trajectory = []
