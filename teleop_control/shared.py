@@ -20,7 +20,7 @@ import numpy as np
 READ_TRIES = 8  # reads of a slot rewritten under the reader before the last consistent copy is taken
 APPLIED_RING = 256  # the arm side's record of samples taken, read by the server each tick
 CLAMP_CHARS = 96
-RENEWAL_CHARS = 2048  # a channel's renewed options, as JSON (a lease, a token)
+RENEWAL_CHARS = 4096  # a channel's renewed options, as JSON (a lease, a login token)
 
 
 def sample_dtype() -> np.dtype:

@@ -388,8 +388,12 @@ class SpotRobot(Robot):
         if elsewhere is None or self.robot is None:
             return
         lease = self._lease_for_elsewhere()
-        if lease:
+        if not lease:
+            return
+        try:
             elsewhere.renew({"lease": lease, "token": self.robot.user_token or ""})
+        except Exception as e:  # said, never the end of the thread that asked (the sender, the door)
+            log.error("Spot: the arm's process could not be handed a newer lease: %s: %s", type(e).__name__, e)
 
     def _lease_for_elsewhere(self) -> str:
         """The body lease advanced past every command this backend sent, as text ("" when not ours)."""
