@@ -8,6 +8,7 @@ robot's door behaviour is not pre-empted by the process: it goes quiet first."""
 import asyncio
 import math
 import os
+import shutil
 import signal
 import tempfile
 import time
@@ -171,6 +172,7 @@ def test_the_spot_arm_follows_through_the_control_process_and_a_brake_or_the_doo
             out = asyncio.run(body())
     finally:
         api.stop()
+        shutil.rmtree(work, ignore_errors=True)
     assert np.linalg.norm(out["first"] - [0.0, 0.0, 0.10]) < 0.02, out
     assert out["backend_sent"] == 0, "the process sends the arm's trajectories, not the server's backend"
     assert out["fault"] and out["stopped_drift"] < 0.02, out

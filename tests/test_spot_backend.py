@@ -1,6 +1,7 @@
 """The Spot backend with the unmodified Spot SDK against `teleop sim spot-api`: the
 MuJoCo Spot in its own process, serving the Spot API over TLS as a robot does."""
 
+import shutil
 import sys
 import tempfile
 import time
@@ -317,3 +318,4 @@ def test_the_door_behaviour_opens_a_door_through_the_spot_api(tmp_path):
         if robot is not None:
             robot.close()
         api.stop()
+        shutil.rmtree(work, ignore_errors=True)

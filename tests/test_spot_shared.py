@@ -6,6 +6,7 @@ the robot is `teleop sim spot-api`."""
 
 import asyncio
 import math
+import shutil
 import tempfile
 import threading
 import time
@@ -254,6 +255,7 @@ def test_the_door_behaviour_is_not_pre_empted_and_a_take_over_stops_it_first():
         if robot is not None:
             robot.close()
         api.stop()
+        shutil.rmtree(work, ignore_errors=True)
 
 
 def _start_in_process(tmp_path, **kw):

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -102,6 +103,7 @@ def compare(rev: str, argv: list[str], rounds: int = 2, out_dir: Path | None = N
             sides["tree"].append(_run_side(tree, args, work, f"tree-{i + 1}"))
     finally:
         subprocess.run(["git", "worktree", "remove", "--force", str(worktree)], cwd=tree, check=False)
+        shutil.rmtree(worktree.parent, ignore_errors=True)
     table = side_by_side(sides[commit], sides["tree"])
     text = format_table(table, commit)
     (work / "compare.md").write_text(text)

@@ -7,6 +7,7 @@ import base64
 import dataclasses
 import json
 import os
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -90,6 +91,10 @@ def run_one(spec: RunSpec, out_dir: Path, progress_bar=None) -> dict:
     if picture:
         (out_dir / f"ghost_{spec.name}.png").write_bytes(base64.b64decode(picture.split(",", 1)[1]))
     (out_dir / "raw" / f"{spec.name}.json").write_text(json.dumps({"raw": raw, "client": client}, default=float))
+    # The run's own folder (the pedal's link, the server's state and record) goes; its log is kept beside the figures.
+    if (work / "server.log").exists():
+        shutil.copy(work / "server.log", out_dir / "raw" / f"{spec.name}.server.log")
+    shutil.rmtree(work, ignore_errors=True)
     return result
 
 
