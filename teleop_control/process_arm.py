@@ -94,7 +94,7 @@ class ProcessArm:
         self._seq = 0
         self._hold = 0
         self._pause = 0
-        self._gate_lock = threading.Lock()  # the control loop and the robot's threads write the gate
+        self._counters = threading.Lock()  # a quiet or a renewal written in its counter's order
         self._quiet_n = 0
         self._renewal_n = 0
         self._pending: collections.OrderedDict[int, list[float]] = (
@@ -115,13 +115,9 @@ class ProcessArm:
         q0 = np.asarray(q0, float)
         self.intent = ArmIntent(False, None, q0.copy(), q0.copy(), None)
         self._args = dataclasses.replace(self._args, gripper0=float(gripper0))
-        self._gate(arm_q=q0, measured=1, gripper=gripper0, beat=self.clock.monotonic())
+        self.blocks.gate.write(arm_q=q0, measured=1, gripper=gripper0, beat=self.clock.monotonic())
         self._start(q0)
         self._wait_first_tick()
-
-    def _gate(self, **fields) -> None:
-        with self._gate_lock:
-            self.blocks.gate.write(**fields)
 
     def _start(self, q0) -> None:
         self._applied_read = 0
@@ -206,7 +202,7 @@ class ProcessArm:
         return self.fault() is not None
 
     def close(self) -> None:
-        self._gate(stop=1)
+        self.blocks.gate.write(stop=1)
         self._poke()
         if self.process is not None:
             try:
@@ -256,9 +252,9 @@ class ProcessArm:
         and where the robot's arm is (a new process starts from there, never from an old pose)."""
         q = np.asarray(measured_q, float)
         if q.shape == (self.config.arm.dof,) and np.all(np.isfinite(q)):
-            self._gate(beat=now, operating=operating, arm_q=q, measured=1)
+            self.blocks.gate.write(beat=now, operating=operating, arm_q=q, measured=1)
         else:
-            self._gate(beat=now, operating=operating)
+            self.blocks.gate.write(beat=now, operating=operating)
 
     def tick(self, now: float | None = None) -> ArmCommand:
         """What the process last commanded (it ticks by itself)."""
@@ -290,22 +286,22 @@ class ProcessArm:
     def hold(self, now: float | None = None) -> None:
         self._hold += 1
         self._newest = None
-        self._gate(hold=self._hold, hold_at=math.inf if now is None else now)
+        self.blocks.gate.write(hold=self._hold, hold_at=math.inf if now is None else now)
 
     def pause(self) -> None:
         self._pause += 1
         self._newest = None
-        self._gate(pause=self._pause)
+        self.blocks.gate.write(pause=self._pause)
 
     def release_seen(self, t: float) -> None:
-        self._gate(release_seen=t)
+        self.blocks.gate.write(release_seen=t)
 
     # -- what the robot asks (`teleop_hardware.arm_channel.ArmElsewhere`) ----------------
     def quiet(self, on: bool, timeout: float) -> bool:
         """Send nothing (`on`) or again. True once the process says nothing of its own can
         still reach the robot, or when there is no process to send (a new one starts
         quiet); False when that is not confirmed in `timeout` (a process stopped, say)."""
-        with self._gate_lock:
+        with self._counters:
             self._quiet_n += 1
             n = self._quiet_n
             self.blocks.gate.write(quiet=int(on), quiet_n=n)
@@ -327,7 +323,7 @@ class ProcessArm:
         text = json.dumps(options).encode()
         if len(text) > RENEWAL_CHARS:
             raise ValueError(f"a renewal of {len(text)} bytes does not fit the gate ({RENEWAL_CHARS})")
-        with self._gate_lock:
+        with self._counters:
             self._renewal_n += 1
             self.blocks.gate.write(renewal=text, renewal_n=self._renewal_n)
         self._poke()

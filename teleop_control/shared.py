@@ -1,8 +1,9 @@
 """Shared memory between the server and its control process.
 
-Three blocks, each with one writer: the newest hand sample (the server's network thread,
-as it arrives), the gate (the server's control loop: may the arm move, the holds, the
-robot's measured joints, the server's heartbeat) and the arm's side (the control process:
+Three blocks, each written by one process: the newest hand sample (the server's network
+thread, as it arrives), the gate (the server's control loop: may the arm move, the holds,
+the robot's measured joints, the server's heartbeat; the robot backend's threads: quiet,
+a renewal; a block's writes are serialised in its process) and the arm's side (the control process:
 what it commanded, its heartbeat, when each sample reached the robot). Each block keeps
 its newest complete record readable while the next is written (`SeqBlock`). Neither side
 ever waits for the other, and a side that dies leaves the other a block that only goes

@@ -374,12 +374,13 @@ class SpotRobot(Robot):
         """The control process commands the arm (again): a wish of this backend's own from
         while it was down (a brake) is over and never sent after, and the next brake goes
         whatever this backend sent before."""
+        if self._arm_q is None and self._arm_sent is None:
+            return  # each control tick: nothing to forget
         with self._lock:
             self._arm_q, self._arm_sent = None, None
 
     def attach_arm_elsewhere(self, elsewhere: ArmElsewhere | None) -> None:
-        self.arm_elsewhere = elsewhere
-        self.renew_arm_elsewhere()
+        self.arm_elsewhere = elsewhere  # it was started on a lease of its own (`arm_channel()`)
 
     def renew_arm_elsewhere(self) -> None:
         """A newer sublease (and the login) to the process commanding the arm elsewhere, after

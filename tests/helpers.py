@@ -51,6 +51,36 @@ async def until(pred, timeout=10.0, period=0.02) -> bool:
     return False
 
 
+HEAD = {"p": [0.0, 1.6, 0.0], "q": [0.0, 0.0, 0.0, 1.0]}
+
+
+class Headset:
+    """A headset's hands through the Python client, sent at a headset's frame rate: the
+    right hand at `p` with its grip, the left hand's thumbstick forward or back (`stick`)."""
+
+    def __init__(self, client):
+        self.client = client
+
+    async def drive(self, seconds, p, grip=1.0, stick=0.0):
+        from teleop_clients.python_client import hand
+
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            left = hand([-0.2, 1.2, -0.4], axes=(0, 0, 0, stick))
+            self.client.send_pose(right=hand(p, grip=grip), left=left, head=HEAD)
+            await asyncio.sleep(1 / 60)  # a headset sends at its frame rate: a real peer's pacing
+
+    async def move(self, p, dp, steps=60, stick=0.0):
+        """The hand from `p` by `dp` over `steps` frames, then held there a second."""
+        for k in range(steps):
+            await self.drive(1 / 60, p + min(1.0, k / (steps - 10)) * dp, stick=stick)
+        await self.drive(1.0, p + dp, stick=stick)
+
+    async def fresh_grip(self, p):
+        await self.drive(0.5, p, grip=0.0)
+        await self.drive(0.3, p, grip=1.0)
+
+
 def wait_for(pred, timeout=10.0, period=0.02) -> bool:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:

@@ -11,8 +11,8 @@ import time
 
 import numpy as np
 import pytest
-from helpers import local_config, until, wait_for
-from test_ros2_robot import HEAD, _arm_options, _start_sim, domain  # noqa: F401  (a fixture)
+from helpers import Headset, local_config, until, wait_for
+from test_ros2_robot import _arm_options, _start_sim, domain  # noqa: F401  (a fixture)
 
 from ik.arm_teleop import ArmTeleop
 from ik.bench import xr_sample
@@ -221,7 +221,7 @@ def test_the_arm_follows_through_the_control_process_and_its_stop_or_death_holds
     fresh one. Killed: the same, and a new process is started from which the arm again
     moves only on a fresh grip."""
     from ik.solver import ArmIK
-    from teleop_clients.python_client import TeleopClient, hand
+    from teleop_clients.python_client import TeleopClient
     from teleop_server.serve import ServerThread
 
     sim = _start_sim(domain, tmp_path / "received.json")
@@ -236,31 +236,14 @@ def test_the_arm_follows_through_the_control_process_and_its_stop_or_death_holds
             def tool() -> np.ndarray:
                 return fk.tool_pose(rt.robot.state().arm_q)[:3, 3]
 
-            async def drive(c, seconds, p, grip=1.0, stick=0.0):
-                end = time.monotonic() + seconds
-                while time.monotonic() < end:
-                    c.send_pose(
-                        right=hand(p, grip=grip), left=hand([-0.2, 1.2, -0.4], axes=(0, 0, 0, stick)), head=HEAD
-                    )
-                    await asyncio.sleep(1 / 60)  # a headset sends at its frame rate: a real peer's pacing
-
-            async def move(c, p, dp, steps=60, stick=0.0):
-                for k in range(steps):
-                    await drive(c, 1 / 60, p + min(1.0, k / (steps - 10)) * dp, stick=stick)
-                await drive(c, 1.0, p + dp, stick=stick)
-
-            async def fresh_grip(c, p):
-                await drive(c, 0.5, p, grip=0.0)
-                await drive(c, 0.3, p, grip=1.0)
-
-            async def lose(c, p, why):
+            async def lose(op, p, why):
                 """The hand moving down and the stick forward while the process is `why`."""
                 out = {"tool": tool()}
                 end = time.monotonic() + 5
                 while time.monotonic() < end and "control process" not in rt.faults:
-                    await drive(c, 0.05, p, stick=-1.0)
+                    await op.drive(0.05, p, stick=-1.0)
                 out["fault"] = rt.faults.get("control process")
-                await move(c, p, np.array([0.0, -0.08, 0.0]), stick=-1.0)
+                await op.move(p, np.array([0.0, -0.08, 0.0]), stick=-1.0)
                 out["base_speed"] = float(abs(rt.robot.state().base_velocity[0]))
                 out["drift"] = float(np.linalg.norm(tool() - out["tool"]))
                 return out
@@ -268,42 +251,43 @@ def test_the_arm_follows_through_the_control_process_and_its_stop_or_death_holds
             async def body():
                 c = TeleopClient(srv.url, cfg.token)
                 await c.connect()
+                op = Headset(c)
                 await until(lambda: rt.robot.fault() is None, 20)
                 p0 = np.array([0.2, 1.2, -0.4])
                 out: dict = {"pid": process.pid, "server_pid": os.getpid()}
-                await drive(c, 0.5, p0, grip=0.0)  # the base's stick at neutral, the grip released
-                await drive(c, 0.3, p0)
+                await op.drive(0.5, p0, grip=0.0)  # the base's stick at neutral, the grip released
+                await op.drive(0.3, p0)
                 start = tool()
-                await move(c, p0, UP)
+                await op.move(p0, UP)
                 out["first"] = tool() - start
                 out["backend_sent"] = rt.robot.sent["trajectories"]
                 # Stopped: the server sees it, holds, stops the base.
-                await drive(c, 0.4, p0 + UP, stick=-1.0)
+                await op.drive(0.4, p0 + UP, stick=-1.0)
                 out["base_before"] = float(abs(rt.robot.state().base_velocity[0]))
                 os.kill(process.pid, signal.SIGSTOP)
                 try:
-                    out["stopped"] = await lose(c, p0 + UP, "stopped")
+                    out["stopped"] = await lose(op, p0 + UP, "stopped")
                 finally:
                     os.kill(process.pid, signal.SIGCONT)
                 out["cleared"] = await until(lambda: "control process" not in rt.faults, 10)
                 back = tool()
-                await move(c, p0 + UP, -UP)  # the grip still held: nothing
+                await op.move(p0 + UP, -UP)  # the grip still held: nothing
                 out["held"] = float(np.linalg.norm(tool() - back))
-                await fresh_grip(c, p0)
+                await op.fresh_grip(p0)
                 again = tool()
-                await move(c, p0, UP)
+                await op.move(p0, UP)
                 out["after_stop"] = tool() - again
                 # Killed: the same, and another process takes over.
                 os.kill(process.pid, signal.SIGKILL)
-                out["killed"] = await lose(c, p0 + UP, "killed")
+                out["killed"] = await lose(op, p0 + UP, "killed")
                 out["restarted"] = await until(lambda: "control process" not in rt.faults, 30)
                 out["new_pid"] = process.pid
                 back = tool()
-                await move(c, p0 + UP, -UP)
+                await op.move(p0 + UP, -UP)
                 out["held_after_kill"] = float(np.linalg.norm(tool() - back))
-                await fresh_grip(c, p0)
+                await op.fresh_grip(p0)
                 again = tool()
-                await move(c, p0, UP)
+                await op.move(p0, UP)
                 out["after_kill"] = tool() - again
                 out["latency"] = rt.control.latency_summary()
                 await c.close()

@@ -18,11 +18,10 @@ import numpy as np
 import pytest
 from bosdyn.client.exceptions import LeaseUseError
 from bosdyn.client.robot_command import RobotCommandBuilder, RobotCommandClient
-from helpers import local_config, until
+from helpers import Headset, local_config, until
 from spot_users import connect
 
 UP = np.array([0.0, 0.10, 0.0])  # WebXR: +y is up
-HEAD = {"p": [0.0, 1.6, 0.0], "q": [0.0, 0.0, 0.0, 1.0]}
 DOOR = (2.6, 11.0, 1.0)  # the storage door's opening, 2.3 m ahead of the start pose below (its panel clears the arm)
 
 
@@ -53,34 +52,6 @@ def test_the_robot_refuses_a_lease_older_than_the_newest_for_the_part_it_command
         client.robot_command(_arm_move(q), lease=renewed.lease_proto)
     finally:
         spot.close()
-
-
-class Operator:
-    """A headset's right hand through the Python client, at a headset's rate."""
-
-    def __init__(self, client):
-        self.c = client
-
-    async def drive(self, seconds, p, grip=1.0):
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.c.send_pose(right=_hand(p, grip), left=_hand([-0.2, 1.2, -0.4], 0.0), head=HEAD)
-            await asyncio.sleep(1 / 60)  # a headset sends at its frame rate: a real peer's pacing
-
-    async def move(self, p, dp, steps=60):
-        for k in range(steps):
-            await self.drive(1 / 60, p + min(1.0, k / (steps - 10)) * dp)
-        await self.drive(1.0, p + dp)
-
-    async def fresh_grip(self, p):
-        await self.drive(0.5, p, grip=0.0)
-        await self.drive(0.3, p, grip=1.0)
-
-
-def _hand(p, grip):
-    from teleop_clients.python_client import hand
-
-    return hand(p, grip=grip)
 
 
 def test_the_spot_arm_follows_through_the_control_process_and_a_brake_or_the_door_leaves_it_able(monkeypatch, tmp_path):
@@ -118,16 +89,19 @@ def test_the_spot_arm_follows_through_the_control_process_and_a_brake_or_the_doo
             def tool() -> np.ndarray:
                 return fk.tool_pose(rt.robot.state().arm_q)[:3, 3]
 
+            def still() -> bool:
+                return float(np.abs(rt.robot.state().arm_dq).max()) < 0.01
+
             async def settled_move(op, p, dp) -> np.ndarray:
                 start = tool()
                 await op.move(p, dp)
-                await asyncio.sleep(0.5)  # the trajectory's look-ahead and the state's stream
+                await until(still, 5)  # the trajectory's look-ahead and the state's stream
                 return tool() - start
 
             async def body():
                 c = TeleopClient(srv.url, cfg.token)
                 await c.connect()
-                op = Operator(c)
+                op = Headset(c)
                 await asyncio.to_thread(rt.robot.set_power, True)
                 p0 = np.array([0.2, 1.2, -0.4])
                 out: dict = {}
@@ -162,7 +136,7 @@ def test_the_spot_arm_follows_through_the_control_process_and_a_brake_or_the_doo
                 out["swung"] = math.degrees(math.acos(float(np.clip((np.trace(closed.T @ opened) - 1) / 2, -1, 1))))
                 held = tool()
                 await op.move(p0 + UP, -UP)  # the grip held through the door: nothing
-                await asyncio.sleep(0.5)
+                await until(still, 5)
                 out["held_after_door"] = float(np.linalg.norm(tool() - held))
                 await op.fresh_grip(p0 + UP)
                 out["after_door"] = await settled_move(op, p0 + UP, -UP)
