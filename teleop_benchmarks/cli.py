@@ -85,6 +85,7 @@ def _cmd_bench(args) -> int:
             "fps60": args.fps60,
             "media_layer": args.media_layer,
             "control_process": args.control_process,
+            "pose_link": args.pose_link,
             "busy": args.busy,
         }
     results = module.run(quick=args.quick, out_dir=out_dir, **extra)
@@ -139,6 +140,12 @@ def _add_robot_arguments(lat) -> None:
         "--control-process",
         action="store_true",
         help="with --robot ros2: also a run with the arm's IK and commands in a control process of its own",
+    )
+    lat.add_argument(
+        "--pose-link",
+        action="store_true",
+        help="with --robot ros2 or spot: also a run with the control process and the client's samples "
+        "on a pose link of their own, read outside the server's interpreter",
     )
     lat.add_argument(
         "--busy",

@@ -57,6 +57,7 @@ class TeleopClient:
         link_timeout: float | None = 5.0,
         reconnect: bool = False,
         keep_luma_every: int = 0,
+        pose_link: bool = True,
     ):
         self.url, self.token, self.name, self.control = url.rstrip("/"), token, name, control
         # What the server says to use, unless this client reaches the TURN server by
@@ -71,6 +72,10 @@ class TeleopClient:
         self.heartbeat_period = 1.0 / heartbeat_hz
         self.verify = verify
         self.pc: RTCPeerConnection | None = None
+        # The hand samples on a peer of their own where the server offers one (--pose-link).
+        self.use_pose_link = pose_link
+        self.link_pc: RTCPeerConnection | None = None
+        self.link_channel = None
         self.session_id: str | None = None
         self.video: dict = {}
         self.channels: dict = {}
@@ -132,9 +137,33 @@ class TeleopClient:
                 headers=self.headers,
             )
             r.raise_for_status()
-        await asyncio.wait_for(self.welcome.wait(), timeout)
+            await asyncio.wait_for(self.welcome.wait(), timeout)
+            if body.get("pose_link") and self.use_pose_link:
+                await self._open_pose_link(http, timeout)
         self.last_heard = time.monotonic()
         self.connects += 1
+
+    async def _open_pose_link(self, http: httpx.AsyncClient, timeout: float) -> None:
+        """A peer of its own for the hand samples, offered by this client (as the page does)."""
+        pc = RTCPeerConnection(ice.client_configuration(self.ice_override or self.ice))
+        channel = pc.createDataChannel("pose", ordered=False, maxRetransmits=0)
+        opened = asyncio.Event()
+        channel.on("open", opened.set)
+        await pc.setLocalDescription(await pc.createOffer())
+        r = await http.post(
+            f"{self.url}/api/sessions/{self.session_id}/pose-link",
+            json={"sdp": pc.localDescription.sdp, "type": "offer"},
+            headers=self.headers,
+        )
+        r.raise_for_status()
+        await pc.setRemoteDescription(RTCSessionDescription(**r.json()))
+        await asyncio.wait_for(opened.wait(), timeout)
+        self.link_pc, self.link_channel = pc, channel
+
+    async def _close_pose_link(self) -> None:
+        pc, self.link_pc, self.link_channel = self.link_pc, None, None
+        if pc is not None:
+            await pc.close()
 
     # -- the link's watch ------------------------------------------------------------
     def _on_state(self, pc) -> None:
@@ -163,6 +192,7 @@ class TeleopClient:
         self._drop_tasks.append(asyncio.ensure_future(self._after_drop(old)))
 
     async def _after_drop(self, old) -> None:
+        await self._close_pose_link()
         await old.close()
         while self.reconnect:
             await asyncio.sleep(self._backoff)
@@ -197,6 +227,8 @@ class TeleopClient:
         self.last_heard = time.monotonic()
         msg = json.loads(raw)
         self.events.append(msg)
+        if msg.get("type") == "pose_link" and msg.get("state") == "closed":  # the session's own channel, then
+            self._link_tasks.append(asyncio.ensure_future(self._close_pose_link()))
         if msg.get("type") == "welcome":
             self.video = msg.get("video") or self.video
             self.welcome.set()
@@ -267,6 +299,11 @@ class TeleopClient:
             self.send_control(msg)
 
     def send_raw_pose(self, raw) -> None:
+        """On the pose link where it is open, the session's own pose channel otherwise."""
+        link = self.link_channel
+        if link is not None and link.readyState == "open":
+            link.send(raw)
+            return
         ch = self.channels.get("pose")
         if ch is not None and ch.readyState == "open":
             ch.send(raw)
@@ -295,5 +332,6 @@ class TeleopClient:
             _, still = await asyncio.wait(pending, timeout=DROP_CLOSE_WAIT)
             for t in still:  # a reconnect under way: its old peer is closed already
                 t.cancel()
+        await self._close_pose_link()
         if self.pc is not None:
             await self.pc.close()

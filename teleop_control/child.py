@@ -35,7 +35,7 @@ OWN_SHARE = 0.5  # of a core: a real-time process whose own steps take more goes
 class ChildArgs:
     """What the server hands its control process (plain data, pickled across the spawn)."""
 
-    names: tuple[str, str, str]
+    names: tuple[str, ...]
     arm: ArmModel
     channel: ArmChannelSpec
     q0: tuple[float, ...]
@@ -56,8 +56,11 @@ def _schedule(policy: int, level: int) -> None:
             os.sched_setscheduler(t.native_id, policy, os.sched_param(level))
 
 
-def _priority(level: int | None) -> str:
+def set_priority(level: int | None) -> str:
+    """Every thread of this process at SCHED_FIFO `level` where the OS allows it, else (or
+    for None) at normal priority; which one it got, in words."""
     if level is None:
+        _schedule(os.SCHED_OTHER, 0)
         return "normal"
     try:
         _schedule(os.SCHED_FIFO, level)
@@ -68,10 +71,12 @@ def _priority(level: int | None) -> str:
         return "normal"
 
 
-def main(args: ChildArgs, wake: int) -> None:
+def main(args: ChildArgs, wake: int, link_wake: int | None = None) -> None:
     """The process's body: until the server says stop or goes away. `wake`: the pipe's
     read end, a byte on it for each new sample, and its end the server's (no thread of
-    its own watches for that: a thread is one more to take the interpreter's lock)."""
+    its own watches for that: a thread is one more to take the interpreter's lock).
+    `link_wake`: the pose link's pipe, a byte for each sample it wrote (its end is only
+    the link's: the server is watched on `wake` alone)."""
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     blocks = Blocks(args.arm.dof, args.names)
     config = dataclasses.replace(load_arm_config(arm=args.arm), control_rate_hz=args.rate_hz)
@@ -79,17 +84,21 @@ def main(args: ChildArgs, wake: int) -> None:
     channel = open_arm_channel(args.channel)
     driver = ArmDriver(arm, channel, blocks, args.server_timeout, GAP, renewal_seen=args.renewal_n)
     settle()  # what start-up built is never walked by the collector again: no long pause mid-motion
-    scheduling = _priority(args.realtime_priority)
+    scheduling = set_priority(args.realtime_priority)
     log.info("control process %d at %s, %.0f Hz", os.getpid(), scheduling, args.rate_hz)
     period = 1.0 / args.rate_hz
     deadline = time.monotonic()
     window, busy, took = deadline, 0.0, 0.0
+    watched = [wake] if link_wake is None else [wake, link_wake]
     try:
         while True:
             wait = deadline - time.monotonic()
-            woken = wait > 0 and bool(select.select([wake], [], [], wait)[0])
-            if woken and not os.read(wake, 4096):
+            ready = select.select(watched, [], [], wait)[0] if wait > 0 else []
+            woken = bool(ready)
+            if wake in ready and not os.read(wake, 4096):
                 break  # the server closed its end: it is gone
+            if link_wake in ready and not _drain(link_wake):
+                watched = [wake]  # the pose link is gone: the server's samples still come
             # Several samples meanwhile: one step takes the newest.
             now = time.monotonic()
             if now - deadline > GAP:
@@ -120,7 +129,16 @@ def main(args: ChildArgs, wake: int) -> None:
         blocks.close()
 
 
+def _drain(fd: int) -> bool:
+    """The wake bytes waiting on `fd`; False once its writer is gone."""
+    try:
+        return bool(os.read(fd, 4096))
+    except BlockingIOError:  # another reader took them: still open
+        return True
+
+
 if __name__ == "__main__":
-    fd = int(sys.argv[1])
-    os.set_blocking(fd, False)
-    main(pickle.load(sys.stdin.buffer), fd)
+    fds = [int(a) for a in sys.argv[1:]]
+    for fd in fds:
+        os.set_blocking(fd, False)
+    main(pickle.load(sys.stdin.buffer), fds[0], fds[1] if len(fds) > 1 else None)

@@ -47,7 +47,8 @@ class ArmDriver:
         self.gap = gap  # s between two steps past which this process was not running: hold
         self._hold = 0
         self._pause = 0
-        self._sample = 0
+        self._sample = 0  # the newest seq seen from the server's block
+        self._linked = 0  # and from the pose link's
         self._release_seen = -np.inf
         self._last: float | None = None
         self._sent_at = -np.inf
@@ -118,22 +119,24 @@ class ArmDriver:
             log.error("control process: the channel's renewal was refused: %s: %s", type(e).__name__, e)
 
     def _take_sample(self, g, alone: bool) -> int | None:
-        """The newest sample, if new, fed to the arm while the server lets it move; its seq."""
-        s = self.blocks.sample.read()
-        seq = int(s["seq"])
-        if seq == self._sample:
+        """The newest sample, if new, fed to the arm while the server lets it move; its seq.
+        Two blocks bring samples (the server's, the pose link's): of those new since the
+        last step, the newest (the arm itself refuses one older than a sample it took)."""
+        s, link = self.blocks.sample.read(), self.blocks.link.read()
+        seq, linked = int(s["seq"]), int(link["seq"])
+        new = [r for r, fresh in ((s, seq != self._sample), (link, linked != self._linked)) if fresh]
+        self._sample, self._linked = seq, linked
+        if not new or alone or not g["operating"]:
             return None
-        self._sample = seq
-        if alone or not g["operating"]:
-            return None
+        r = max(new, key=lambda r: float(r["t"]))
         sample = ControllerSample(
-            t=float(s["t"]),
-            position=tuple(float(v) for v in s["position"]),
-            orientation=tuple(float(v) for v in s["orientation"]),
-            grip=bool(s["grip"]),
-            trigger=float(s["trigger"]),
+            t=float(r["t"]),
+            position=tuple(float(v) for v in r["position"]),
+            orientation=tuple(float(v) for v in r["orientation"]),
+            grip=bool(r["grip"]),
+            trigger=float(r["trigger"]),
         )
-        return seq if self.arm.feed(sample) is None else None
+        return int(r["seq"]) if self.arm.feed(sample) is None else None
 
     def _note_applied(self, seq: int, wall: float) -> None:
         self._ring[self._applied_n % APPLIED_RING] = (seq, wall)

@@ -32,7 +32,7 @@ from ik.arm_teleop import ArmCommand, ArmIntent
 from ik.config import load as load_arm_config
 from ik.retarget import ClutchRetargeter, ControllerSample, validate_sample
 from teleop_control.child import ChildArgs
-from teleop_control.shared import APPLIED_RING, RENEWAL_CHARS, Blocks
+from teleop_control.shared import APPLIED_RING, HOLDER_CHARS, LINK_SEQ0, RENEWAL_CHARS, Blocks
 from teleop_core.clock import SYSTEM_CLOCK, Clock
 from teleop_hardware.arm import ArmModel
 from teleop_hardware.arm_channel import ArmChannelSpec
@@ -90,6 +90,10 @@ class ProcessArm:
             realtime_priority=realtime_priority,
         )
         self._wake: int | None = None  # the write end of the process's wake pipe
+        # The pose link's wake pipe: one for the server's life, its read end handed to each
+        # process, its write end to each pose link (both kept here, so either restarts).
+        self.link_wake_read, self.link_wake = os.pipe()
+        os.set_blocking(self.link_wake, False)
         self._wake_lock = threading.Lock()  # a poke never writes to an end closed (and its number reused)
         self._seq = 0
         self._hold = 0
@@ -101,6 +105,9 @@ class ProcessArm:
             collections.OrderedDict()
         )  # created, arrived, offered
         self._applied_read = 0
+        self._linked_lock = threading.Lock()  # the pose link's word and the loop's read of the ring
+        self._unmatched: collections.OrderedDict[int, float] = collections.OrderedDict()  # link seq -> sent
+        self._late: list[Applied] = []
         self._newest: ControllerSample | None = None
         self._arm = self.blocks.arm.read()
         self.rejected: dict[str, int] = {}
@@ -134,8 +141,11 @@ class ProcessArm:
             old, self._wake = self._wake, write
         if old is not None:
             os.close(old)
+        link = self.link_wake_read
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "teleop_control.child", str(read)], stdin=subprocess.PIPE, pass_fds=(read,)
+            [sys.executable, "-m", "teleop_control.child", str(read), str(link)],
+            stdin=subprocess.PIPE,
+            pass_fds=(read, link),
         )
         os.close(read)
         assert self.process.stdin is not None
@@ -214,6 +224,8 @@ class ProcessArm:
             old, self._wake = self._wake, None
         if old is not None:
             os.close(old)
+        os.close(self.link_wake)
+        os.close(self.link_wake_read)
         self.blocks.close()
 
     # -- what the control loop calls -----------------------------------------------------
@@ -247,14 +259,28 @@ class ProcessArm:
     def feed(self, sample: ControllerSample) -> str | None:
         return self.offer(sample, math.nan, math.nan)
 
-    def beat(self, now: float, operating: bool, measured_q) -> None:
+    def beat(self, now: float, operating: bool, measured_q, holder: str | None = None) -> None:
         """The control loop's tick: it runs, whether the operator's input may move the arm,
-        and where the robot's arm is (a new process starts from there, never from an old pose)."""
+        whose samples the pose link may hand on, and where the robot's arm is (a new process
+        starts from there, never from an old pose)."""
+        who = (holder or "").encode()[:HOLDER_CHARS]
         q = np.asarray(measured_q, float)
         if q.shape == (self.config.arm.dof,) and np.all(np.isfinite(q)):
-            self.blocks.gate.write(beat=now, operating=operating, arm_q=q, measured=1)
+            self.blocks.gate.write(beat=now, operating=operating, holder=who, arm_q=q, measured=1)
         else:
-            self.blocks.gate.write(beat=now, operating=operating)
+            self.blocks.gate.write(beat=now, operating=operating, holder=who)
+
+    def linked(self, seq: int, created: float, arrived: float, offered: float) -> None:
+        """A sample the pose link wrote (its seq, the page's time, when it came and was in
+        shared memory): for the figures of the samples taken, as the server's own are."""
+        with self._linked_lock:
+            wall = self._unmatched.pop(seq, None)
+            if wall is not None:
+                self._late.append(Applied(created, arrived, wall, offered))
+                return
+            self._pending[seq] = [created, arrived, offered]
+            while len(self._pending) > 4 * APPLIED_RING:
+                self._pending.popitem(last=False)
 
     def tick(self, now: float | None = None) -> ArmCommand:
         """What the process last commanded (it ticks by itself)."""
@@ -273,13 +299,18 @@ class ProcessArm:
         """The samples the process sent to the robot since the last call."""
         a = self._arm
         n = int(a["applied_n"])
-        out = []
-        for k in range(max(self._applied_read, n - APPLIED_RING), n):
-            seq, wall = a["applied"][k % APPLIED_RING]
-            times = self._pending.pop(int(seq), None)
-            if times is not None and math.isfinite(times[0]):
-                # Its time in shared memory may not be noted yet (taken between the write and the note).
-                out.append(Applied(times[0], times[1], float(wall), times[2]))
+        with self._linked_lock:
+            out, self._late = self._late, []
+            for k in range(max(self._applied_read, n - APPLIED_RING), n):
+                seq, wall = int(a["applied"][k % APPLIED_RING][0]), float(a["applied"][k % APPLIED_RING][1])
+                times = self._pending.pop(seq, None)
+                if times is not None and math.isfinite(times[0]):
+                    # Its time in shared memory may not be noted yet (taken between the write and the note).
+                    out.append(Applied(times[0], times[1], wall, times[2]))
+                elif times is None and seq >= LINK_SEQ0:  # the pose link's word of it is still on its way
+                    self._unmatched[seq] = wall
+                    while len(self._unmatched) > APPLIED_RING:
+                        self._unmatched.popitem(last=False)
         self._applied_read = n
         return out
 

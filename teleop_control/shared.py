@@ -1,10 +1,12 @@
 """Shared memory between the server and its control process.
 
-Three blocks, each written by one process: the newest hand sample (the server's network
-thread, as it arrives), the gate (the server's control loop: may the arm move, the holds,
-the robot's measured joints, the server's heartbeat; the robot backend's threads: quiet,
-a renewal; a block's writes are serialised in its process) and the arm's side (the control process:
-what it commanded, its heartbeat, when each sample reached the robot). Each block keeps
+Four blocks, each written by one process: the newest hand sample (the server's network
+thread, as it arrives), the newest one the pose link read (`teleop_server.pose_link`: the
+operator's samples on a peer connection of their own, in a process of its own), the gate
+(the server's control loop: may the arm move, the holds, the robot's measured joints,
+the server's heartbeat, who holds control; the robot backend's threads: quiet, a
+renewal; a block's writes are serialised in its process) and the arm's side (the control
+process: what it commanded, its heartbeat, when each sample reached the robot). Each block keeps
 its newest complete record readable while the next is written (`SeqBlock`). Neither side
 ever waits for the other, and a side that dies leaves the other a block that only goes
 stale.
@@ -21,6 +23,8 @@ import numpy as np
 READ_TRIES = 8  # reads of a slot rewritten under the reader before the last consistent copy is taken
 APPLIED_RING = 256  # the arm side's record of samples taken, read by the server each tick
 CLAMP_CHARS = 96
+HOLDER_CHARS = 32  # a session's id: whose samples the pose link may hand on
+LINK_SEQ0 = 1 << 40  # the pose link's samples are numbered from here: never one of the server's
 RENEWAL_CHARS = 4096  # a channel's renewed options, as JSON (a lease, a login token)
 
 
@@ -42,9 +46,10 @@ def sample_dtype() -> np.dtype:
 
 def gate_dtype(dof: int) -> np.dtype:
     """What the server's control loop allows: its heartbeat, whether the arm may move, the
-    holds and pauses it ordered (counters, each with its time), the robot's measured arm;
-    whether the process must send nothing (the robot's own behaviour has the arm) and the
-    channel's newest renewal, each with a counter the process acknowledges."""
+    holds and pauses it ordered (counters, each with its time), the robot's measured arm,
+    the session whose samples the pose link may hand on; whether the process must send
+    nothing (the robot's own behaviour has the arm) and the channel's newest renewal, each
+    with a counter the process acknowledges."""
     return np.dtype(
         [
             ("beat", "f8"),
@@ -57,6 +62,7 @@ def gate_dtype(dof: int) -> np.dtype:
             ("measured", "u1"),
             ("gripper", "f8"),
             ("stop", "u1"),
+            ("holder", f"S{HOLDER_CHARS}"),
             ("quiet", "u1"),
             ("quiet_n", "u8"),
             ("renewal", f"S{RENEWAL_CHARS}"),
@@ -156,18 +162,20 @@ class SeqBlock:
 
 
 class Blocks:
-    """The three blocks of one control process, made by the server and attached by name in the child."""
+    """The four blocks of one control process, made by the server and attached by name in
+    the child and the pose link."""
 
-    def __init__(self, dof: int, names: tuple[str, str, str] | None = None):
-        n = names or (None, None, None)
+    def __init__(self, dof: int, names: tuple[str, ...] | None = None):
+        n = names or (None, None, None, None)
         self.sample = SeqBlock(sample_dtype(), n[0])
         self.gate = SeqBlock(gate_dtype(dof), n[1])
         self.arm = SeqBlock(arm_dtype(dof), n[2])
+        self.link = SeqBlock(sample_dtype(), n[3])
 
     @property
-    def names(self) -> tuple[str, str, str]:
-        return (self.sample.name, self.gate.name, self.arm.name)
+    def names(self) -> tuple[str, ...]:
+        return (self.sample.name, self.gate.name, self.arm.name, self.link.name)
 
     def close(self) -> None:
-        for b in (self.sample, self.gate, self.arm):
+        for b in (self.sample, self.gate, self.arm, self.link):
             b.close()

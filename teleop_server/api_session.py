@@ -1,5 +1,6 @@
 """The headset page's routes: the page itself (the printed URL), and a session's
-signaling: the server's offer, the page's answer, the session's end."""
+signaling: the server's offer, the page's answer, its pose link's offer and answer, the
+session's end."""
 
 from __future__ import annotations
 
@@ -19,6 +20,13 @@ class SessionRequest(BaseModel):
     name: str = Field("operator", pattern=NAME_PATTERN)
     control: bool = True  # ask for control (granted only if nobody holds it)
     client: str | None = Field(None, pattern=r"^[A-Za-z0-9_-]{1,64}$")  # the page's own id: a reconnect resumes
+
+
+class LinkOffer(BaseModel):
+    """The page's SDP offer for its pose link (a peer with one data channel, "pose")."""
+
+    sdp: str = Field(..., max_length=100_000)
+    type: str = Field("offer", pattern="^offer$")
 
 
 class Answer(BaseModel):
@@ -46,6 +54,8 @@ async def open_session(req: SessionRequest, rt: TeleopRuntime = Depends(operator
         "video": rt.frames.describe(),
         # short-lived TURN credentials where the server has coturn's secret
         "ice": ice.browser_configuration(rt.config.ice, session.name),
+        # the page may send its hand samples on a link of their own (`/pose-link`)
+        "pose_link": rt.pose_link is not None,
     }
 
 
@@ -61,6 +71,25 @@ async def answer(session_id: str, body: Answer, rt: TeleopRuntime = Depends(oper
     except Exception as e:  # whatever aiortc makes of a broken SDP, it is the client's error
         await session.close()
         raise HTTPException(400, f"bad answer: {type(e).__name__}: {e}") from None
+
+
+@router.post("/api/sessions/{session_id}/pose-link")
+async def pose_link(session_id: str, body: LinkOffer, rt: TeleopRuntime = Depends(operator)):
+    """The link's answer to the page's offer: its hand samples go the link's way from then."""
+    session = rt.sessions.get(session_id)
+    if session is None:
+        raise HTTPException(404, "no such session (it may have timed out)")
+    if rt.pose_link is None:
+        raise HTTPException(404, "this server has no pose link (--pose-link)")
+    if not session.connected:
+        raise HTTPException(409, "the session is not connected yet")
+    try:
+        sdp = await rt.pose_link.answer(session.id, body.sdp)
+    except ValueError as e:  # the link's word on a broken offer
+        raise HTTPException(400, f"bad offer: {e}") from None
+    except (RuntimeError, TimeoutError) as e:
+        raise HTTPException(503, f"the pose link is not to be had now: {e}") from None
+    return {"sdp": sdp, "type": "answer"}
 
 
 @router.delete("/api/sessions/{session_id}", status_code=204)

@@ -45,6 +45,18 @@ def make_arm_process(robot: Robot, config: ServerConfig):
     )
 
 
+def make_pose_link(arm, config: ServerConfig, sessions):
+    """The pages' pose link in a process of its own (`--pose-link`), writing into the
+    control process's shared memory: without one it is a clear error."""
+    if not config.control.pose_link:
+        return None
+    if arm is None:
+        raise ValueError("--pose-link hands the samples to the control process: it needs --control-process")
+    from teleop_server.pose_link import PoseLink
+
+    return PoseLink(arm, config, sessions)
+
+
 def make_camera(config: ServerConfig, robot: Robot) -> StereoCamera:
     """The configured camera backend (`--camera`); the stream's eye size and rate are
     what it is asked for, where it takes them."""

@@ -36,6 +36,9 @@ class ControlSettings:
     # each sample as it arrives through shared memory: for a robot outside the server's
     # process (ROS 2), which that process commands on a connection of its own.
     process: bool = False
+    # With the process: the pages' hand samples on a peer connection of their own, read in
+    # a process of its own and written to the control process's shared memory from there.
+    pose_link: bool = False
     mapping: MappingConfig = field(default_factory=MappingConfig)
 
 

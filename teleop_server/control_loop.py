@@ -28,6 +28,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -81,6 +82,20 @@ class ClockMapper:
             q.popleft()
         self.offset = q[0][1]
         return sent + self.offset, d - self.offset
+
+
+class Linked(Protocol):
+    """A pose that came on the page's pose link: when, and its seq in the control process's
+    link block (0: the link did not hand it on)."""
+
+    @property
+    def arrival(self) -> float: ...
+    @property
+    def arrival_mono(self) -> float: ...
+    @property
+    def seq(self) -> int: ...
+    @property
+    def written(self) -> float: ...
 
 
 @dataclass(frozen=True)
@@ -255,9 +270,14 @@ class ControlLoop:
         with self._lock:
             self._heard_until, self._listened_at = self._listened_at, now
 
-    def submit(self, client_id: str, msg: PoseMessage) -> str | None:
-        """Offer a pose message; returns why it was dropped, or None. Latest wins."""
-        arrival, arrival_mono = self.clock.time(), self.clock.monotonic()
+    def submit(self, client_id: str, msg: PoseMessage, linked: Linked | None = None) -> str | None:
+        """Offer a pose message; returns why it was dropped, or None. Latest wins. `linked`:
+        it came on the page's pose link, which gave the control process its sample already
+        where its seq is set (its arrival, not this one, is the sample's)."""
+        if linked is None:
+            arrival, arrival_mono = self.clock.time(), self.clock.monotonic()
+        else:
+            arrival, arrival_mono = linked.arrival, linked.arrival_mono
         released_at = None
         reason: str | None
         with self._lock:
@@ -280,8 +300,11 @@ class ControlLoop:
                 self.thumbstick.feed(msg, arrival_mono)
                 self._heartbeat = max(self._heartbeat, arrival_mono)
         if reason is None and self.arm_process is not None and self._operating and ARM_HAND in msg.hands:
-            # To the control process now, not at this loop's next tick.
-            self._feed_arm(msg, self._mapper.offset or 0.0, arrival)
+            if linked is not None and linked.seq:  # the link wrote it: its times, for the figures
+                self.arm_process.linked(linked.seq, msg.t / 1e3, arrival, linked.written)
+                self.arm_sample_page_t = msg.t
+            else:  # to the control process now, not at this loop's next tick
+                self._feed_arm(msg, self._mapper.offset or 0.0, arrival)
         if reason is not None:
             self.rejected.add(reason)
         if released_at is not None:
@@ -401,7 +424,7 @@ class ControlLoop:
             self.hold_reason = LATE_SAMPLES if got.starved else None
         self._operating = operating
         if self.arm_process is not None:
-            self.arm_process.beat(now, operating, self.robot.state().arm_q)
+            self.arm_process.beat(now, operating, self.robot.state().arm_q, got.holder)
         msg = got.pose
         if fresh and msg is not None and ARM_HAND in msg.hands and not self.arm_elsewhere:
             fresh = self._feed_arm(msg, got.clock_offset)

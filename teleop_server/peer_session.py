@@ -13,6 +13,7 @@ import collections
 import logging
 import secrets
 import time
+from typing import TYPE_CHECKING
 
 from aiortc import RTCPeerConnection, RTCRtpSender, RTCSessionDescription
 
@@ -36,6 +37,9 @@ from teleop_webrtc import careful_resend, frame_marker, ice, sctp_link, transpor
 from teleop_webrtc.link_adaptation import QualityLadder, RateController, link_bound, link_quality
 from teleop_webrtc.transport_feedback import DeliveryReading, DeliveryWatch
 from teleop_webrtc.video_track import PlainAiortcTrack, StereoVideoTrack
+
+if TYPE_CHECKING:
+    from teleop_server.pose_link import LinkedPose
 
 log = logging.getLogger(__name__)
 
@@ -198,12 +202,13 @@ class PeerSession:
         if state in ("failed", "closed"):
             await self.close()
 
-    def _on_pose(self, raw) -> None:
+    def _on_pose(self, raw, linked: LinkedPose | None = None) -> None:
         """The pose channel (unreliable): poses, and the frequent messages the next one
-        replaces (heartbeats, frame reports); each decoded once and dispatched on its type."""
-        arrival = time.time()
+        replaces (heartbeats, frame reports); each decoded once and dispatched on its type.
+        `linked`: a pose that came on the page's pose link (when, and whether the arm has it)."""
+        arrival = time.time() if linked is None else linked.arrival
         self.last_seen = time.monotonic()
-        if not self._pose_limit.allow():
+        if linked is None and not self._pose_limit.allow():  # the link keeps its own
             self.rejected.add("pose rate")
             return
         try:
@@ -217,12 +222,25 @@ class PeerSession:
             return
         self.received["pose"] += 1
         self.pose_oneway.append(arrival * 1e3 - msg.t)
-        reason = self.runtime.control.submit(self.id, msg)
+        reason = self.runtime.control.submit(self.id, msg, linked)
         if reason is not None:
             self.rejected.add(f"pose: {reason}")
         record = self.runtime.record
         if record is not None:  # after the control loop has it
             record.pose(self, msg)
+
+    def linked_pose(self, pose: LinkedPose) -> None:
+        """A message the page's pose link brought (`teleop_server.pose_link`)."""
+        self.received["linked"] += 1
+        self._on_pose(pose.raw, pose)
+
+    def link_refused(self, reason: str) -> None:
+        self.rejected.add(f"pose link: {reason}")
+
+    def link_closed(self) -> None:
+        """The page's pose link is gone: its samples come the session's own way again."""
+        if not self.closed.is_set():
+            self.send({"type": "pose_link", "state": "closed"})
 
     def _on_unreliable(self, msg: ControlMessage) -> None:
         if msg.type not in UNRELIABLE_TYPES and msg.type != "estop":

@@ -22,6 +22,7 @@ from teleop_server.assembly import (
     make_audio,
     make_camera,
     make_inputs,
+    make_pose_link,
     make_robot,
 )
 from teleop_server.config import ServerConfig
@@ -123,6 +124,7 @@ class TeleopRuntime:
         self._preview: tuple[float, dict] | None = None
         self.arbiter = ControlArbiter()
         self.sessions: dict[str, PeerSession] = {}
+        self.pose_link = make_pose_link(arm, config, self.sessions)  # with --pose-link, else None
         self.loop: asyncio.AbstractEventLoop | None = None
         self.started = 0.0
         self._tasks: list[asyncio.Task] = []  # the session reaper and the listening marks
@@ -280,6 +282,8 @@ class TeleopRuntime:
             attempt("the station's link", self.fleet.stop)
         if self.authority is not None:
             attempt("the autonomy", self.authority.stop)
+        if self.pose_link is not None:
+            attempt("the pose link", self.pose_link.close)
         attempt("the control loop", self.control.stop)
         for device in self.inputs:
             attempt(device.name, device.stop)
@@ -340,6 +344,8 @@ class TeleopRuntime:
         self.arbiter.leave(session.id)
         self.control.set_holder(self.arbiter.holder)
         self.arbiter.broadcast()
+        if self.pose_link is not None:
+            self.pose_link.close_session(session.id)
         if was_holder and self.authority is not None:
             self.authority.operator_lost(f"operator {session.name} disconnected")
 

@@ -133,6 +133,13 @@ FLAGS = (
         "through shared memory as it arrives (a robot outside the server's process: ros2)",
     ),
     Flag(
+        "--pose-link",
+        "control.pose_link",
+        "with --control-process: the pages send their hand samples on a peer connection of their own "
+        "to a process of its own, which writes them into the control process's shared memory "
+        "(the sample never waits for the server's interpreter)",
+    ),
+    Flag(
         "--loopback-ice", "loopback_ice", "offer 127.0.0.1 to WebRTC (a client on this machine with no other network)"
     ),
     # A configuration made in code runs without autonomy unless asked; the command line,

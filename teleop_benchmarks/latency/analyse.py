@@ -63,9 +63,10 @@ def _frame_figures(spec: RunSpec, ok: list[dict]) -> dict:
 def _control_figures(spec: RunSpec, raw: dict) -> dict:
     """Control: created at the client -> arrived -> commanded -> applied at a physics step."""
     applied = np.array(raw["arm_applied"]) if raw["arm_applied"] else np.zeros((0, 2))
-    created_arrived, arrived_cmd, arrived_applied = [], [], []
+    created_arrived, arrived_cmd, arrived_applied, created_cmd = [], [], [], []
     for created, arrived, commanded in raw["control"]:
         created_arrived.append((arrived - created) * 1e3)
+        created_cmd.append((commanded - created) * 1e3)  # the client's clock is this machine's
         arrived_cmd.append((commanded - arrived) * 1e3)
         if len(applied):
             k = np.searchsorted(applied[:, 0], commanded, side="right") - 1
@@ -75,6 +76,7 @@ def _control_figures(spec: RunSpec, raw: dict) -> dict:
         "created_to_arrived": _ms(created_arrived),
         "arrived_to_commanded": _ms(arrived_cmd),
         "arrived_to_applied": _ms(arrived_applied),
+        "created_to_commanded": _ms(created_cmd),
     }
     if spec.robot == "spot":
         # Over the Spot API "applied" is the robot accepting the trajectory (the RPC's

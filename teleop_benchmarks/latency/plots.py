@@ -169,7 +169,7 @@ def control_plot(results: list[dict], out_dir: Path) -> None:
                 offered = dict(pairs)
                 server = np.sort([(o - a) * 1e3 for a, o in pairs])
                 process = np.sort([(c - offered[a]) * 1e3 for _, a, c in doc["control"] if a in offered])
-                who = r["name"].split("-ours-")[0]
+                who = r["name"].split("-ours-")[0] + _short(r)
                 right.plot(
                     server, np.arange(1, len(server) + 1) / len(server), label=f"{who}: arrived -> shared memory"
                 )
@@ -191,4 +191,6 @@ def control_plot(results: list[dict], out_dir: Path) -> None:
 
 
 def _short(r: dict) -> str:
+    if "pose-link" in r["name"]:
+        return ": control process, pose link"
     return ": control process" if "control-process" in r["name"] else ": the server's loop"

@@ -134,6 +134,8 @@ class Server:
             cmd += ["--robot", "ros2", "--camera", "test-pattern", "--robot-option", f"config={self.ros2.config_path}"]
         if spec.control_process:
             cmd += ["--control-process"]
+        if spec.pose_link:
+            cmd += ["--pose-link"]
         if self.spot_api is not None:
             cmd += ["--robot", "spot", "--camera", "test-pattern", "--robot-option", "hostname=127.0.0.1"]
             cmd += ["--robot-option", f"port={self.spot_api.port}", "--robot-option", f"ca={self.spot_api.ca}"]

@@ -72,11 +72,14 @@ def _arm_table(results: list[dict]) -> list[str]:
         "arrived -> applied (in-process: in the actuators; over the Spot API: the robot accepted the "
         "trajectory); commanded -> the Spot API received it; a sample arrived at the server -> the "
         "robot got the arm command it led to (from the server's loop, or with --control-process from "
-        "the process); of that, with --control-process, the server's own part (arrived -> in shared memory)",
+        "the process); of that, with --control-process, the server's own part (arrived -> in shared memory; "
+        "with --pose-link the link's); a sample made in the client -> its arm command (one clock: the client "
+        "runs on this machine)",
         "",
         "| run | step -> arm moving | arrived -> applied | commanded -> Spot API received "
-        "| sample arrived -> robot received | sample arrived -> in shared memory | control tick |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| sample arrived -> robot received | sample arrived -> in shared memory | control tick "
+        "| sample made -> arm command |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in results:
         c = r["control_ms"]
@@ -86,7 +89,8 @@ def _arm_table(results: list[dict]) -> list[str]:
         ]
         lines.append(
             f"| {r['name']} | {_fmt(r['motion_to_photon_stages_ms']['step_to_arm_moving'])} | "
-            f"{_fmt(c['arrived_to_applied'])} | {' | '.join(cells)} | {_fmt(r['control_tick_ms'])} |"
+            f"{_fmt(c['arrived_to_applied'])} | {' | '.join(cells)} | {_fmt(r['control_tick_ms'])} | "
+            f"{_fmt(c['created_to_commanded']) if 'created_to_commanded' in c else '-'} |"
         )
     over_dds = [r for r in results if "base_commanded_to_robot_received" in r["control_ms"]]
     if over_dds:

@@ -117,6 +117,7 @@ def run(
     fps60: bool = False,
     media_layer: bool = False,
     control_process: bool = False,
+    pose_link: bool = False,
     busy: int = 0,
 ) -> dict:
     from tqdm import tqdm
@@ -139,6 +140,7 @@ def run(
         fps60,
         media_layer,
         control_process,
+        pose_link,
     )
     if only_networks:
         specs = [s for s in specs if s.network]

@@ -67,6 +67,9 @@ class RunSpec:
     # The arm's IK and commands in a control process of its own (`--control-process`; a robot
     # outside the server: ros2), fed each sample through shared memory as it arrives.
     control_process: bool = False
+    # With the process: the client's samples on a peer of their own to the pose link's
+    # process, which writes them into shared memory (`--pose-link`).
+    pose_link: bool = False
     busy: int = 0  # this many processes spinning on the CPU beside the run (a loaded machine)
 
     @property
@@ -83,6 +86,7 @@ class RunSpec:
         where += "-still" if self.scene == "still" else ""
         where += "-media-layer" if self.video_path == "media-layer" else ""
         where += "-control-process" if self.control_process else ""
+        where += "-pose-link" if self.pose_link else ""
         where += f"-busy{self.busy}" if self.busy else ""
         return f"{self.client}-{ours}-{self.codec}-{2 * self.eye_size}x{self.eye_size}@{self.fps:g}{where}"
 
@@ -102,6 +106,7 @@ def plan(
     fps60: bool = False,
     media_layer: bool = False,
     control_process: bool = False,
+    pose_link: bool = False,
 ) -> list[RunSpec]:
     secs = seconds or (5.0 if quick else 20.0)
     specs = []
@@ -139,4 +144,18 @@ def plan(
                 specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs, robot=robot))
             if robot in ("ros2", "spot") and control_process:  # the arm in its own process, beside the server's loop
                 specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs, robot=robot, control_process=True))
+            if robot in ("ros2", "spot") and pose_link:  # and the samples read outside the server too
+                specs.append(
+                    RunSpec(
+                        client,
+                        "h264",
+                        960,
+                        30.0,
+                        "low-latency",
+                        secs,
+                        robot=robot,
+                        control_process=True,
+                        pose_link=True,
+                    )
+                )
     return specs

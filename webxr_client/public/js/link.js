@@ -1,6 +1,8 @@
 // The connection to the teleop server: signaling over HTTPS, one WebRTC peer with the
 // stereo video and two data channels, heartbeats, clock sync, frame reports, and
-// reconnection with backoff whenever any of it drops.
+// reconnection with backoff whenever any of it drops. Where the server offers a pose link
+// (--pose-link), the hand samples go on a second peer of their own, read by a process
+// that hands them straight to the arm; the session's own pose channel when it is not open.
 import { MarkerReader } from './marker.js';
 import { LumaKeeper } from './luma.js';
 
@@ -28,6 +30,8 @@ export class Link extends EventTarget {
     this.pc = null;
     this.pose = null;
     this.control = null;
+    this.linkPc = null; // the pose link's peer, and its channel
+    this.linkPose = null;
     this.sessionId = null;
     this.videoInfo = null;
     this.marker = null;
@@ -121,6 +125,40 @@ export class Link extends EventTarget {
       body: JSON.stringify({ sdp: pc.localDescription.sdp, type: 'answer' }) });
     if (!r2.ok) throw new Error(`answer refused: HTTP ${r2.status}`);
     this.stats.connects += 1;
+    this.poseLinkOffered = !!body.pose_link;
+    this._ice = body.ice || { iceServers: [] };
+  }
+
+  // The pose link: a peer with one unreliable channel, offered by the page once its session
+  // has joined. Its failure costs nothing: the session's own pose channel carries the poses.
+  async _openPoseLink() {
+    if (!this.poseLinkOffered || this.linkPc) return;
+    const pc = new RTCPeerConnection(this._ice);
+    const ch = pc.createDataChannel('pose', { ordered: false, maxRetransmits: 0 });
+    this.linkPc = pc;
+    ch.onopen = () => { if (this.linkPc === pc) { this.linkPose = ch; this.stats.poseLink = 'open'; } };
+    ch.onclose = () => this._closePoseLink(pc);
+    pc.onconnectionstatechange = () => {
+      if (['failed', 'closed', 'disconnected'].includes(pc.connectionState)) this._closePoseLink(pc);
+    };
+    try {
+      await pc.setLocalDescription(await pc.createOffer());
+      await this._gathered(pc, 3000);
+      const r = await fetch(`/api/sessions/${this.sessionId}/pose-link`, { method: 'POST', headers: this.headers(),
+        body: JSON.stringify({ sdp: pc.localDescription.sdp, type: 'offer' }) });
+      if (!r.ok) throw new Error(`HTTP ${r.status}`);
+      await pc.setRemoteDescription(await r.json());
+    } catch (e) {
+      this.stats.poseLink = `refused: ${e.message || e}`;
+      this._closePoseLink(pc);
+    }
+  }
+
+  _closePoseLink(pc = this.linkPc) {
+    if (!pc || pc !== this.linkPc) return;
+    this.linkPc = null; this.linkPose = null;
+    if (this.stats.poseLink === 'open') this.stats.poseLink = 'closed';
+    try { pc.close(); } catch (e) { /* closed */ }
   }
 
   // The page's own view of the video it receives: loss since the last look, jitter,
@@ -246,6 +284,7 @@ export class Link extends EventTarget {
       ch.onclose = () => this._drop && this._drop('control channel closed');
       const start = () => {
         this.sendControl({ type: 'hello', t: nowMs() });
+        this._openPoseLink();
         this._timers.push(setInterval(() => this.sendUnreliable({ type: 'heartbeat', t: nowMs() }), HEARTBEAT_MS));
         this._timers.push(setInterval(() => this.ping(), PING_MS));
         this._timers.push(setInterval(() => this._receiptStats(), 1000));
@@ -273,6 +312,7 @@ export class Link extends EventTarget {
         this.clockOffset = this._clockSamples.reduce((a, b) => (b[0] < a[0] ? b : a))[1];
       }
     }
+    if (msg.type === 'pose_link' && msg.state === 'closed') this._closePoseLink();
     if (msg.type === 'welcome') {
       this._setVideoInfo(msg.video);
       if (msg.arm) { this.armInfo = msg.arm; this.dispatchEvent(new CustomEvent('arm-info', { detail: msg.arm })); }
@@ -301,6 +341,13 @@ export class Link extends EventTarget {
   }
 
   sendPose(msg) {
+    const link = this.linkPose;
+    if (link && link.readyState === 'open' && link.bufferedAmount < POSE_QUEUE_BYTES) {
+      link.send(JSON.stringify(msg));
+      this.stats.posesSent += 1;
+      this.stats.posesLinked = (this.stats.posesLinked || 0) + 1;
+      return true;
+    }
     if (this.pose && this.pose.readyState === 'open' && this.pose.bufferedAmount < POSE_QUEUE_BYTES) {
       this.pose.send(JSON.stringify(msg));
       this.stats.posesSent += 1;
@@ -313,6 +360,7 @@ export class Link extends EventTarget {
     for (const t of this._timers) clearInterval(t);
     this._receipt = null;
     this._timers = [];
+    this._closePoseLink();
     if (this.pc) { try { this.pc.close(); } catch (e) { /* closed */ } }
     this.pc = null; this.pose = null; this.control = null;
     this.video.srcObject = null;

@@ -1,0 +1,82 @@
+"""The pose link's rule for a hand sample: the server's own (`ControlLoop.submit`), kept
+where the sample is read, so that it reaches the control process's shared memory without
+the server's interpreter.
+
+A sample is handed on only from the session the gate names (the server's control loop
+writes who holds control) while the gate lets the operator move the arm, never one older than
+the newest, never one later than the fastest recent delivery by more than the server
+allows; its time mapped to this machine's clock by the server's own rule over the same
+arrivals (the server is told each arrival, so its mapping is this one).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+from ik.retarget import ControllerSample, validate_sample
+from teleop_control.shared import LINK_SEQ0, Blocks
+from teleop_server.control_loop import ARM_HAND, GRIP_PRESSED, ClockMapper
+from teleop_server.messages import PoseMessage
+
+
+class LinkWriter:
+    """Writes the pose link's samples into the control process's link block and wakes it."""
+
+    def __init__(self, blocks: Blocks, wake: int | None, max_lateness: float):
+        self.blocks = blocks
+        self.wake = wake  # the control process's link wake pipe (write end, non-blocking)
+        self.max_lateness = max_lateness
+        self.mapper = ClockMapper()
+        self.seq = LINK_SEQ0
+        self._last_t: float | None = None
+        self.rejected: dict[str, int] = {}
+
+    def offer(self, session: str, msg: PoseMessage, arrival: float, arrival_mono: float) -> tuple[int, str | None]:
+        """A pose from `session` that came at `arrival` (wall) / `arrival_mono`: its seq in
+        the link block, or 0 and why not (None: a pose with no arm hand, nothing wrong)."""
+        seq, reason = self._offer(session, msg, arrival, arrival_mono)
+        if reason is not None:
+            self.rejected[reason] = self.rejected.get(reason, 0) + 1
+        return seq, reason
+
+    def _offer(self, session: str, msg: PoseMessage, arrival: float, arrival_mono: float) -> tuple[int, str | None]:
+        g = self.blocks.gate.read()
+        if bytes(g["holder"]).decode() != session:
+            return 0, "not in control"
+        if self._last_t is not None and msg.t <= self._last_t:
+            return 0, "stale (older than the newest)"
+        _, lateness = self.mapper.map(msg.t / 1e3, arrival_mono)
+        if lateness > self.max_lateness:
+            return 0, "late"
+        self._last_t = msg.t
+        h = msg.hands.get(ARM_HAND)
+        if h is None or not g["operating"]:
+            return 0, None  # the server's rule: taken, but not for the arm
+        sample = ControllerSample(
+            t=msg.t / 1e3 + (self.mapper.offset or 0.0),
+            position=h.pose.position,
+            orientation=h.pose.orientation,
+            grip=h.grip >= GRIP_PRESSED,
+            trigger=h.trigger,
+        )
+        reason = validate_sample(sample)
+        if reason is not None or not math.isfinite(sample.t):
+            return 0, reason or "bad time"
+        self.seq += 1
+        self.blocks.link.write(
+            seq=self.seq,
+            t=sample.t,
+            position=sample.position,
+            orientation=sample.orientation,
+            grip=sample.grip,
+            trigger=sample.trigger,
+            created=msg.t / 1e3,
+            arrived=arrival,
+        )
+        if self.wake is not None:
+            try:
+                os.write(self.wake, b"l")
+            except (BlockingIOError, BrokenPipeError):  # a full pipe is a wake already
+                pass
+        return self.seq, None
