@@ -4,11 +4,11 @@ A page may send its hand samples on a peer connection of their own to a process 
 own (`pose_link_child`), which writes each one into the control process's shared memory
 as it comes, so that a sample's way to the arm never waits for the server's interpreter
 (its video's threads). The server signals that peer (`answer`: the page's offer, through
-its own authenticated session), closes it with the session, and reads back every
-message the link brought (`on_pose`), with when it came and whether the arm has it: its
-records, heartbeat and base input see those messages as the session's own. A link process
-that dies is started again at the next page's offer; its pages fall back to the session's
-own pose channel meanwhile.
+its own authenticated session), closes it with the session, and reads back every message
+the link brought (`linked_pose`), with when it came and whether the arm has it: its
+records, heartbeat and base input see those messages as the session's own. The link
+process is started with the server; one that dies is started again for the next page's
+offer, its pages told, back on the session's own pose channel meanwhile.
 """
 
 from __future__ import annotations
@@ -57,7 +57,7 @@ class LinkedSession(Protocol):
 
 
 class PoseLink:
-    """The pose link process, started on the first page's offer and again after it died."""
+    """The pose link process, started with the server and again, after it died, for the next offer."""
 
     def __init__(self, arm: ProcessArm, config: ServerConfig, sessions: Mapping[str, LinkedSession]):
         c = config.control
@@ -85,6 +85,14 @@ class PoseLink:
     @property
     def pid(self) -> int | None:
         return None if self.process is None else self.process.pid
+
+    async def start(self) -> None:
+        """Up before the first page asks (its start imports aiortc); a failure is said, and
+        the first offer tries again."""
+        try:
+            await self._running()
+        except Exception as e:
+            log.error("the pose link did not start: %s: %s", type(e).__name__, e)
 
     async def answer(self, session: str, sdp: str) -> str:
         """The link's SDP answer to a page's offer for `session`."""

@@ -27,7 +27,7 @@ from teleop_control.child import OWN_SHARE, set_priority
 from teleop_control.shared import Blocks
 from teleop_server.messages import MAX_POSE_BYTES, MessageError, RateLimit, decode, pose_from
 from teleop_server.pose_link_writer import LinkWriter
-from teleop_webrtc import ice
+from teleop_webrtc import ice, sctp_link
 from teleop_webrtc.patches import PATCHES
 
 log = logging.getLogger(__name__)
@@ -99,6 +99,7 @@ class PoseLinkProcess:
 
         await pc.setRemoteDescription(RTCSessionDescription(sdp=sdp, type="offer"))
         await pc.setLocalDescription(await pc.createAnswer())
+        sctp_link.widen_receive_buffers(pc)  # a burst waits in the kernel, not dropped
         return pc.localDescription.sdp
 
     async def close(self, session: str) -> None:
@@ -162,6 +163,8 @@ async def main(wake: int) -> None:
     PATCHES.cap_dtls()
     if args.loopback_ice:
         PATCHES.offer_loopback()
+    import aiortc  # noqa: F401  (before the first page's offer waits for it)
+
     blocks = Blocks(args.dof, args.names)
     link = PoseLinkProcess(args, LinkWriter(blocks, wake, args.max_lateness), out)  # type: ignore[arg-type]
     scheduling = set_priority(args.realtime_priority)

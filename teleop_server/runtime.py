@@ -184,6 +184,8 @@ class TeleopRuntime:
             asyncio.ensure_future(self._tell_control_we_listen()),
             asyncio.ensure_future(self._watch_loops()),
         ]
+        if self.pose_link is not None:
+            self._tasks.append(asyncio.ensure_future(self.pose_link.start()))
 
     async def _tell_control_we_listen(self) -> None:
         """Lets the control loop tell a silent operator from a server too busy to read."""
