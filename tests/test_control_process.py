@@ -333,10 +333,18 @@ def _cmdline(pid: int) -> str:
         return ""
 
 
+def _mapped_shared_memory(pid: int) -> bool:
+    try:
+        return "/dev/shm/" in open(f"/proc/{pid}/maps").read()
+    except OSError:
+        return False
+
+
 def test_the_control_process_goes_with_a_server_killed_outright(tmp_path, domain):  # noqa: F811
-    """`teleop serve --robot ros2 --control-process` killed with SIGKILL (no goodbye): its
-    control process sees the end of its wake pipe and exits, rather than live on holding a
-    connection to the robot."""
+    """`teleop serve --robot ros2 --control-process --pose-link` killed with SIGKILL (no
+    goodbye): its control process sees the end of its wake pipe and exits, rather than live
+    on holding a connection to the robot, and its pose link (up: the shared memory mapped)
+    the end of its stdin."""
     import subprocess
     import sys
 
@@ -349,6 +357,7 @@ def test_the_control_process_goes_with_a_server_killed_outright(tmp_path, domain
     port = free_port()
     cmd = [sys.executable, "-m", "teleop_server.cli", "serve", "--http", "--port", str(port), "--robot", "ros2"]
     cmd += ["--robot-option", f"config={sim.config_path}", "--camera", "test-pattern", "--control-process"]
+    cmd += ["--pose-link"]
     cmd += ["--state-dir", str(tmp_path / "state"), "--exit-with-parent"]
     server = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     found: list[int] = []
@@ -360,15 +369,19 @@ def test_the_control_process_goes_with_a_server_killed_outright(tmp_path, domain
                 return False
         except httpx.HTTPError:
             return False
-        found[:] = [c for c in _children(server.pid) if "teleop_control.child" in _cmdline(c)]
-        return bool(found)
+        children = {_cmdline(c): c for c in _children(server.pid)}
+        found[:] = [c for name, c in children.items() if "teleop_control.child" in name] + [
+            c for name, c in children.items() if "teleop_server.pose_link_child" in name and _mapped_shared_memory(c)
+        ]
+        return len(found) == 2
 
     try:
-        assert wait_for(up, 90, period=0.2), "no control process beside the server"
-        child = found[0]
+        assert wait_for(up, 90, period=0.2), "no control process and pose link beside the server"
+        child, link = found
         server.kill()
         server.wait(timeout=10)
         assert wait_for(lambda: not _cmdline(child), 5), "the control process outlived its server"
+        assert wait_for(lambda: not _cmdline(link), 5), "the pose link outlived its server"
     finally:
         if server.poll() is None:
             server.kill()
