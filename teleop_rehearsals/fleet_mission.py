@@ -17,12 +17,12 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
-import tempfile
 import time
 from pathlib import Path
 
 from teleop_rehearsals import mission as single
 from teleop_rehearsals.report import mission_figures, write_report
+from teleop_rehearsals.work_folder import work_folder
 
 FLEETS = (("sim", "ros2"), ("spot", "ros2"))
 
@@ -97,13 +97,20 @@ def _fleet_config(cfg, name: str, robot: str, work: Path, out: Path, endpoint: s
 
 
 def _run(cfg, robots: tuple[str, str]) -> dict:
+    ended: dict = {}
+    with work_folder("teleop-fleet-mission-", ended) as work:
+        report = _run_in(cfg, robots, work)
+        ended["error"] = report.get("error")
+    return report
+
+
+def _run_in(cfg, robots: tuple[str, str], work: Path) -> dict:
     from teleop_rehearsals.scripted_operator import Feet, bottle_in_box
     from teleop_server.runtime import TeleopRuntime
     from teleop_server.serve import ServerThread
 
     out = Path(cfg.out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    work = Path(tempfile.mkdtemp(prefix="teleop-fleet-mission-"))
     mlog = single.MissionLog()  # the operator's narration, grasps and faults, and the Spot's trail
     logs = {"spot": mlog, "ros2": single.MissionLog()}
     (work / "spot").mkdir(parents=True)

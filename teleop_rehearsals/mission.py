@@ -16,7 +16,6 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
-import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
@@ -25,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from teleop_rehearsals.report import mission_figures, write_report
+from teleop_rehearsals.work_folder import work_folder
 
 log = logging.getLogger(__name__)
 
@@ -311,17 +311,21 @@ def _server_config(cfg: MissionConfig, work: Path, timeline: Path, out: Path):
 
 
 def _run_scripted(cfg: MissionConfig) -> dict:
+    result: dict = {}
+    with work_folder("teleop-mission-", result) as work:
+        return _scripted(cfg, work, result)
+
+
+def _scripted(cfg: MissionConfig, work: Path, result: dict) -> dict:
     from teleop_clients.browser_operator import BrowserOperator
     from teleop_rehearsals.scripted_operator import Feet, bottle_in_box
     from teleop_server.runtime import TeleopRuntime
     from teleop_server.serve import ServerThread
 
     out, timeline = _mission_folder(cfg)
-    work = Path(tempfile.mkdtemp(prefix="teleop-mission-"))
     mlog = MissionLog()
     feet = Feet(work / "pedal")
     scfg = _server_config(cfg, work, timeline, out)
-    result = {}
     with _robot_and_lab(cfg, work) as (robot, lab):
         runtime = TeleopRuntime(scfg, robot=robot)
         t0 = time.time()

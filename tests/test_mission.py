@@ -11,6 +11,31 @@ import pytest
 
 from teleop_rehearsals.mission import MissionConfig, run
 from teleop_rehearsals.report import safety_and_link_holds
+from teleop_rehearsals.work_folder import work_folder
+
+
+def test_a_rehearsals_working_folder_goes_when_it_ends_and_stays_where_it_stopped_on_an_error():
+    """Removed after a rehearsal that ended well; kept after one that ended on an error or
+    stopped on an exception (its path in the log)."""
+    kept = []
+    for outcome in ("well", "error", "exception"):
+        report: dict = {}
+        try:
+            with work_folder("teleop-test-rehearsal-", report) as work:
+                (work / "pedal").write_text("a link")
+                kept.append(work)
+                if outcome == "error":
+                    report["error"] = "RuntimeError: the bottle fell"
+                if outcome == "exception":
+                    raise RuntimeError("the sim died")
+        except RuntimeError:
+            pass
+    try:
+        assert [w.exists() for w in kept] == [False, True, True]
+    finally:
+        for w in kept[1:]:
+            (w / "pedal").unlink()
+            w.rmdir()
 
 
 def test_brief_link_holds_are_told_apart_from_safety_events():
