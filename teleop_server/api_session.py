@@ -4,6 +4,8 @@ session's end."""
 
 from __future__ import annotations
 
+import asyncio
+
 from fastapi import APIRouter, Depends, HTTPException, Request
 from pydantic import BaseModel, Field
 
@@ -12,6 +14,7 @@ from teleop_server.runtime import SessionLimit, TeleopRuntime
 from teleop_webrtc import ice
 
 router = APIRouter()
+JOIN_WAIT_STEPS = 50  # of 0.1 s: how long a pose link's offer waits for its session to join
 
 
 class SessionRequest(BaseModel):
@@ -81,7 +84,11 @@ async def pose_link(session_id: str, body: LinkOffer, rt: TeleopRuntime = Depend
         raise HTTPException(404, "no such session (it may have timed out)")
     if rt.pose_link is None:
         raise HTTPException(404, "this server has no pose link (--pose-link)")
-    if not session.connected:
+    for _ in range(JOIN_WAIT_STEPS):  # a page may ask the moment its channel opened, before the join
+        if session.connected:
+            break
+        await asyncio.sleep(0.1)
+    else:
         raise HTTPException(409, "the session is not connected yet")
     try:
         sdp = await rt.pose_link.answer(session.id, body.sdp)

@@ -80,12 +80,9 @@ class PoseLinkProcess:
     async def open(self, session: str, sdp: str) -> str:
         from aiortc import RTCPeerConnection, RTCSessionDescription
 
-        await self.close(session)  # a page's new link replaces its old one
-        if len(self.links) >= self.args.max_links:
+        if session not in self.links and len(self.links) >= self.args.max_links:
             raise RuntimeError(f"this link takes at most {self.args.max_links} pages")
         pc = RTCPeerConnection(ice.aiortc_configuration(self.args.ice))
-        self.links[session] = pc
-        self.limits[session] = RateLimit(POSE_RATE, POSE_BURST)
 
         @pc.on("datachannel")
         def on_channel(channel) -> None:
@@ -97,9 +94,16 @@ class PoseLinkProcess:
             if pc.connectionState in ("failed", "closed") and self.links.get(session) is pc:
                 await self.close(session)
 
-        await pc.setRemoteDescription(RTCSessionDescription(sdp=sdp, type="offer"))
-        await pc.setLocalDescription(await pc.createAnswer())
+        try:
+            await pc.setRemoteDescription(RTCSessionDescription(sdp=sdp, type="offer"))
+            await pc.setLocalDescription(await pc.createAnswer())
+        except Exception:  # a broken offer costs the page's link under way nothing
+            await pc.close()
+            raise
         sctp_link.widen_receive_buffers(pc)  # a burst waits in the kernel, not dropped
+        await self.close(session)  # a page's new link replaces its old one
+        self.links[session] = pc
+        self.limits[session] = RateLimit(POSE_RATE, POSE_BURST)
         return pc.localDescription.sdp
 
     async def close(self, session: str) -> None:

@@ -11,6 +11,7 @@ import asyncio
 import os
 import signal
 
+import httpx
 import numpy as np
 from helpers import Headset, local_config, until
 from test_control_process import SentArm, _hand, _moved
@@ -153,6 +154,19 @@ def test_the_arm_follows_through_the_pose_link_and_a_dead_link_leaves_the_sessio
                 out["server_written"] = int(rt.control.arm_process.blocks.sample.read()["seq"])
                 out["link_written"] = int(rt.control.arm_process.blocks.link.read()["seq"]) - LINK_SEQ0
                 session = rt.sessions[c.session_id]
+                # Bad input on the link, and a broken offer for it: refused, the link kept.
+                c.link_channel.send("{not json")
+                c.link_channel.send('{"type": "heartbeat", "t": 1}')
+                async with httpx.AsyncClient() as http:
+                    r = await http.post(
+                        f"{srv.url}/api/sessions/{c.session_id}/pose-link",
+                        json={"sdp": "v=0 broken", "type": "offer"},
+                        headers=c.headers,
+                    )
+                out["broken_offer"] = (r.status_code, r.json().get("detail", ""))
+                await op.drive(0.3, p0 + UP)
+                out["refused"] = {k: v for k, v in session.rejected.items() if k.startswith("pose link")}
+                out["still_linked"] = (c.link_channel is not None, len(rt.pose_link.linked))
                 out["received_linked"] = session.received["linked"]
                 out["applied"] = rt.control.latency_summary()["samples"]
                 # A watcher's page on its own link: refused there, nothing moves.
@@ -194,6 +208,9 @@ def test_the_arm_follows_through_the_pose_link_and_a_dead_link_leaves_the_sessio
     assert out["linked"], "the client opened the pose link the server offered"
     assert np.linalg.norm(out["first"] - [0.0, 0.0, 0.10]) < 0.02, out
     assert out["server_written"] == 0, "the server wrote samples itself: they did not go the link's way"
+    assert out["broken_offer"][0] == 400 and "bad offer" in out["broken_offer"][1], out["broken_offer"]
+    assert len(out["refused"]) == 2 and "only poses on the pose link" in " ".join(out["refused"]), out["refused"]
+    assert out["still_linked"] == (True, 1), out
     assert out["link_written"] > 50 and out["received_linked"] > 50, out
     assert out["applied"] > 50, out
     assert out["watcher_linked"] and out["watcher_refused"] > 20 and out["watcher_moved"] < 0.005, out
