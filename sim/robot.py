@@ -17,11 +17,13 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from sim.arm_channel import SimArmInbox
 from sim.base_controller import BaseController, BaseLimits
 from sim.lab import ROBOT_START, LabObject
 from sim.model import BASE_JOINTS, CameraRigConfig, SimModel, build, initial_state
 from teleop_core.realtime import RealTimeLoop
 from teleop_hardware import description as desc
+from teleop_hardware.arm_channel import ArmChannelSpec
 from teleop_hardware.robot import ArmTiming, Robot, RobotState
 
 log = logging.getLogger(__name__)
@@ -85,6 +87,7 @@ class SimRobot(Robot):
         self.arm_onsets: collections.deque = collections.deque(maxlen=1000)  # wall times the arm began to move
         self._arm_still_since: float | None = None
         self._arm_moving = False
+        self._inbox: SimArmInbox | None = None  # the control process's commands, once it asks
 
     @classmethod
     def from_config(cls, config: SimRobotConfig) -> SimRobot:
@@ -100,6 +103,20 @@ class SimRobot(Robot):
     def stop(self) -> None:
         self._physics.stop()
         self.base.stop()
+
+    def close(self) -> None:
+        self.stop()
+        if self._inbox is not None:
+            self._inbox.close()
+            self._inbox = None
+
+    def arm_channel(self) -> ArmChannelSpec | None:
+        """The control process's way to this arm: an inbox in shared memory the physics
+        step reads (`sim.arm_channel`), made on the first ask."""
+        with self.lock:
+            if self._inbox is None:
+                self._inbox = SimArmInbox()
+            return ArmChannelSpec("sim.arm_channel:SimArmChannel", {"name": self._inbox.name})
 
     @property
     def physics_stats(self):
@@ -223,10 +240,23 @@ class SimRobot(Robot):
             c, s = math.cos(yaw), math.sin(yaw)
             d.ctrl[self._base_pos_act] = target
             d.ctrl[self._base_vel_act] = (c * vx - s * vy, s * vx + c * vy, wz)
+            if self._inbox is not None:
+                self._take_inbox()
             d.ctrl[self._arm_act] = self._arm_step()
             d.ctrl[self._grip_act] = self._gripper_target
             mujoco.mj_step(m, d)
             self._watch_arm_motion(d.qvel[self._arm_dofadr])
+
+    def _take_inbox(self) -> None:
+        """A new command from the control process: the arm's target from this step on (the
+        caller holds the lock)."""
+        got = self._inbox.take() if self._inbox is not None else None
+        if got is not None:
+            q, opening = got
+            self._arm_target = np.clip(q, self._arm_range[:, 0], self._arm_range[:, 1])
+            self._gripper_target = desc.gripper_angle(min(1.0, max(0.0, opening)))
+            now = time.time()
+            self.arm_applied.append((now, now))
 
     def _arm_step(self) -> np.ndarray:
         """The arm servos' set-point one physics step nearer the target, within the arm's

@@ -4,7 +4,7 @@ The control process (`teleop_control`) runs the IK and the smoothing outside the
 interpreter and sends the arm's joints to the robot itself, without a hop through the
 server. A robot that can be reached so says how (`Robot.arm_channel()`): a class by name
 and plain options, which the other process imports and opens on its own connection to
-the robot. A robot that lives inside the server's process (the in-process sim) has none.
+the robot (the in-process sim: an inbox in shared memory its physics step reads).
 """
 
 from __future__ import annotations

@@ -132,7 +132,7 @@ class Robot(abc.ABC):
 
     def arm_channel(self) -> ArmChannelSpec | None:
         """How another process may command this arm on its own connection to the robot
-        (the control process), or None where only the server's process can (the in-process sim)."""
+        (the control process), or None where only the server's process can."""
         return None
 
     def arm_commanded_elsewhere(self, q: np.ndarray) -> None:

@@ -25,12 +25,12 @@ def make_robot(config: ServerConfig) -> Robot:
 def make_arm_process(robot: Robot, config: ServerConfig):
     """The arm in a control process of its own (`--control-process`), on the robot's own
     channel to its arm (started with the control loop, once the robot is connected); a
-    robot only the server's process can command is a clear error."""
+    robot that offers none is a clear error."""
     channel, model = robot.arm_channel(), robot.arm_model()
     if channel is None or model is None:
         raise ValueError(
             "--control-process: this robot's arm can only be commanded from the server's own process "
-            f"({config.robot}); it needs a robot outside it with an arm (--robot ros2 or spot)"
+            f"({config.robot}); it needs a robot with an arm that offers a channel to it (sim, ros2, spot)"
         )
     from teleop_control.process_arm import ProcessArm
 

@@ -33,8 +33,8 @@ class ControlSettings:
     arm_sample_timeout: float = 0.3
     realtime_priority: int | None = 20  # SCHED_FIFO priority of the loop's thread, where allowed
     # The arm's IK, smoothing and commands in a process of their own (teleop_control), fed
-    # each sample as it arrives through shared memory: for a robot outside the server's
-    # process (ROS 2), which that process commands on a connection of its own.
+    # each sample as it arrives through shared memory; that process commands the arm on a
+    # channel of its own (DDS, the Spot API, the in-process sim's inbox).
     process: bool = False
     # With the process: the pages' hand samples on a peer connection of their own, read in
     # a process of its own and written to the control process's shared memory from there.

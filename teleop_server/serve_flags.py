@@ -130,7 +130,7 @@ FLAGS = (
         "--control-process",
         "control.process",
         "run the arm's IK, smoothing and commands in a process of their own, fed each controller sample "
-        "through shared memory as it arrives (a robot outside the server's process: ros2)",
+        "through shared memory as it arrives, on a channel of their own to the robot's arm",
     ),
     Flag(
         "--pose-link",

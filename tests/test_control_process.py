@@ -204,13 +204,74 @@ def test_a_reader_of_a_block_never_sees_half_a_write():
     assert writes > 1000 and len(seen) > 100, (writes, len(seen))
 
 
-def test_the_control_process_needs_a_robot_outside_the_server():
+def test_the_control_process_needs_a_robot_that_offers_a_channel_to_its_arm(monkeypatch):
+    from sim.robot import SimRobot
     from teleop_server.runtime import TeleopRuntime
 
     cfg = local_config(eye_size=240)
     cfg.control.process = True
+    monkeypatch.setattr(SimRobot, "arm_channel", lambda self: None)  # a robot that offers none
     with pytest.raises(ValueError, match="--control-process: this robot's arm can only be commanded"):
         TeleopRuntime(cfg)
+
+
+def test_the_in_process_sims_arm_follows_through_the_control_process_and_its_death_holds_it():
+    """The in-process sim's arm driven by a control process: its commands reach the sim's
+    physics through the sim's inbox (the server's backend sends none); killed while the
+    operator grips and moves the hand: a fault, the arm stays; a new process is started,
+    from which the held grip moves nothing and a fresh one moves the arm 10 cm."""
+    from ik.solver import ArmIK
+    from teleop_clients.python_client import TeleopClient
+    from teleop_server.serve import ServerThread
+
+    cfg = local_config(eye_size=240, camera="test-pattern")
+    cfg.control.process = True
+    with ServerThread(cfg) as srv:
+        rt = srv.runtime
+        process = rt.control.arm_process
+        fk = ArmIK(rt.control.arm.config)
+        called = []
+        own = rt.robot.command_arm
+        rt.robot.command_arm = lambda q: (called.append(np.array(q)), own(q))  # the server's own commands, counted
+
+        def tool() -> np.ndarray:
+            return fk.tool_pose(rt.robot.state().arm_q)[:3, 3]
+
+        async def body():
+            c = TeleopClient(srv.url, cfg.token)
+            await c.connect()
+            op = Headset(c)
+            p0 = np.array([0.2, 1.2, -0.4])
+            out: dict = {}
+            await op.drive(0.5, p0, grip=0.0)
+            await op.drive(0.3, p0)
+            start = tool()
+            await op.move(p0, UP)
+            out["first"] = tool() - start
+            out["server_commands"] = len(called)
+            out["inbox"] = int(rt.robot._inbox.block.read()["n"])
+            os.kill(process.pid, signal.SIGKILL)
+            out["fault"] = await until(lambda: "control process" in rt.faults, 5)
+            held = tool()
+            await op.move(p0 + UP, -UP)
+            out["drift"] = float(np.linalg.norm(tool() - held))
+            out["restarted"] = await until(lambda: "control process" not in rt.faults, 30)
+            back = tool()
+            await op.move(p0 + UP, -UP)
+            out["held"] = float(np.linalg.norm(tool() - back))
+            await op.fresh_grip(p0)
+            again = tool()
+            await op.move(p0, UP)
+            out["after"] = tool() - again
+            await c.close()
+            return out
+
+        out = asyncio.run(body())
+    assert np.linalg.norm(out["first"] - [0.0, 0.0, 0.10]) < 0.02, out
+    assert out["server_commands"] == 0 and out["inbox"] > 50, out
+    assert out["fault"] and out["drift"] < 0.02, out
+    assert out["restarted"] and out["held"] < 0.01, out
+    assert np.linalg.norm(out["after"] - [0.0, 0.0, 0.10]) < 0.02, out
 
 
 def test_the_arm_follows_through_the_control_process_and_its_stop_or_death_holds_the_robot(domain, tmp_path):  # noqa: F811
