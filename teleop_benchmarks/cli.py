@@ -139,13 +139,13 @@ def _add_robot_arguments(lat) -> None:
     lat.add_argument(
         "--control-process",
         action="store_true",
-        help="with --robot ros2: also a run with the arm's IK and commands in a control process of its own",
+        help="also a run with the arm's IK and commands in a control process of its own, for each robot",
     )
     lat.add_argument(
         "--pose-link",
         action="store_true",
-        help="with --robot ros2 or spot: also a run with the control process and the client's samples "
-        "on a pose link of their own, read outside the server's interpreter",
+        help="also a run with the control process and the client's samples on a pose link of their "
+        "own, read outside the server's interpreter, for each robot",
     )
     lat.add_argument(
         "--busy",

@@ -64,11 +64,18 @@ def _control_figures(spec: RunSpec, raw: dict) -> dict:
     """Control: created at the client -> arrived -> commanded -> applied at a physics step."""
     applied = np.array(raw["arm_applied"]) if raw["arm_applied"] else np.zeros((0, 2))
     created_arrived, arrived_cmd, arrived_applied, created_cmd = [], [], [], []
+    # The in-process sim's arm from the control process: a command is in the actuators at
+    # the first physics step that took it from the sim's inbox after it was sent.
+    inbox = spec.robot == "sim" and spec.control_process
     for created, arrived, commanded in raw["control"]:
         created_arrived.append((arrived - created) * 1e3)
         created_cmd.append((commanded - created) * 1e3)  # the client's clock is this machine's
         arrived_cmd.append((commanded - arrived) * 1e3)
-        if len(applied):
+        if len(applied) and inbox:
+            j = int(np.searchsorted(applied[:, 1], commanded, side="left"))
+            if j < len(applied) and applied[j, 1] - commanded < 0.05:
+                arrived_applied.append((applied[j, 1] - arrived) * 1e3)
+        elif len(applied):
             k = np.searchsorted(applied[:, 0], commanded, side="right") - 1
             if k >= 0 and commanded - applied[k, 0] < 0.005:
                 arrived_applied.append((applied[k, 1] - arrived) * 1e3)

@@ -142,9 +142,9 @@ def plan(
         for robot in robots:
             if robot != "sim":
                 specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs, robot=robot))
-            if robot in ("ros2", "spot") and control_process:  # the arm in its own process, beside the server's loop
+            if control_process:  # the arm in its own process, beside the server's loop
                 specs.append(RunSpec(client, "h264", 960, 30.0, "low-latency", secs, robot=robot, control_process=True))
-            if robot in ("ros2", "spot") and pose_link:  # and the samples read outside the server too
+            if pose_link:  # and the samples read outside the server too
                 specs.append(
                     RunSpec(
                         client,
