@@ -503,3 +503,33 @@ def test_the_python_client_notices_a_dead_relay_and_reconnects_as_the_page_does(
     assert "no video and no message" in why and peer_state == "connected"
     assert when - dead_at < link_timeout + 2.0
     assert back and resumed and again != first
+
+
+def test_the_pose_link_goes_relay_only_through_turn_too(turn):
+    """With `--control-process --pose-link` on a relay-only server, the hand samples' own
+    peer takes TURN as the session's does (the link's candidates and the client's relay
+    only), and the arm follows the samples it brings."""
+
+    async def main(srv):
+        c = TeleopClient(srv.url, srv.config.token)
+        await c.connect(timeout=30)
+        try:
+            assert c.link_pc is not None, "no pose link opened"
+            types = (candidate_types(c.link_pc.localDescription.sdp), candidate_types(c.link_pc.remoteDescription.sdp))
+            session = next(iter(srv.runtime.sessions.values()))
+            rt = srv.runtime
+            tool0 = rt.robot.tool_position().copy()
+            await stream_hand(c, 0.5, grip=0.0)  # released first: a fresh press follows
+            await stream_hand(c, 2.0, step=(0.0, 0.08, 0.0))  # 8 cm up
+            await stream_hand(c, 1.0, start=HAND0 + (0.0, 0.08, 0.0))
+            return types, rt.robot.tool_position() - tool0, session.received["linked"]
+        finally:
+            await c.close()
+
+    control = relaxed_control()
+    control.process, control.pose_link = True, True
+    with robot_on_a_link(turn, "lan", camera="test-pattern", eye_size=240, control=control) as (srv, wan):
+        types, moved, linked = asyncio.run(main(srv))
+    assert types == ({"relay"}, {"relay"}), types
+    assert linked > 100, linked
+    assert moved[2] > 0.06, f"the tool rose {moved[2] * 100:.1f} cm for 8 cm of hand"
