@@ -3,10 +3,12 @@ where the sample is read, so that it reaches the control process's shared memory
 the server's interpreter.
 
 A sample is handed on only from the session the gate names (the server's control loop
-writes who holds control) while the gate lets the operator move the arm, never one older than
-the newest, never one later than the fastest recent delivery by more than the server
-allows; its time mapped to this machine's clock by the server's own rule over the same
-arrivals (the server is told each arrival, so its mapping is this one).
+writes who holds control), never one older than the newest, never one later than the
+fastest recent delivery by more than the server allows; its time mapped to this machine's
+clock by the server's own rule over the same arrivals (the server is told each arrival,
+so its mapping is this one). Whether the arm may move now is the control process's to
+judge when it takes the sample (the gate's `operating`, read at that step): judged here
+too, a sample read just before the gate opened would go the server's slower way.
 """
 
 from __future__ import annotations
@@ -51,8 +53,8 @@ class LinkWriter:
             return 0, "late"
         self._last_t = msg.t
         h = msg.hands.get(ARM_HAND)
-        if h is None or not g["operating"]:
-            return 0, None  # the server's rule: taken, but not for the arm
+        if h is None:
+            return 0, None  # taken, with nothing for the arm
         sample = ControllerSample(
             t=msg.t / 1e3 + (self.mapper.offset or 0.0),
             position=h.pose.position,

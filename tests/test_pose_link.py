@@ -32,10 +32,10 @@ def _pose(t_ms: float, p=(0.2, 1.2, -0.4), grip=1.0) -> dict:
     return {"type": "pose", "seq": 1, "t": t_ms, "source": "xr", "hands": {"right": hand}}
 
 
-def test_the_link_writes_only_the_holders_fresh_samples_while_the_arm_may_move():
+def test_the_link_writes_only_the_holders_fresh_samples_and_the_process_takes_them_only_while_the_arm_may_move():
     """Written with its time on this machine's clock and a seq of the link's own, and the
-    control process woken; refused: another session's, an older one, a late one; taken but
-    not written while the gate says the arm may not move."""
+    control process woken; refused: another session's, an older one, a late one. Written
+    while the gate says the arm may not move, but not taken by the process then."""
     cfg = load()
     blocks = Blocks(cfg.arm.dof)
     read, write = os.pipe()
@@ -57,12 +57,20 @@ def test_the_link_writes_only_the_holders_fresh_samples_while_the_arm_may_move()
             "stale (older than the newest)",
         )
         assert writer.offer("abc", pose_from(_pose(sent + 20)), wall, mono + 0.5)[1] == "late"
-        blocks.gate.write(operating=0)
-        assert writer.offer("abc", pose_from(_pose(sent + 30)), wall, mono + 0.03) == (0, None)
         assert int(blocks.link.read()["seq"]) == LINK_SEQ0 + 1, "nothing written but the first"
-        blocks.gate.write(operating=1)
         seq, why = writer.offer("abc", pose_from(_pose(sent + 40)), wall, mono + 0.04)
         assert why is None and seq == LINK_SEQ0 + 2
+        # The gate shut: still written, but the process's step takes nothing from it.
+        driver = ArmDriver(ArmTeleop(cfg), SentArm(), blocks, server_timeout=0.3, gap=0.1)
+        blocks.gate.write(operating=0, beat=mono + 0.05)
+        seq, why = writer.offer("abc", pose_from(_pose(sent + 50)), wall, mono + 0.05)
+        assert why is None and seq == LINK_SEQ0 + 3
+        driver.step(mono + 0.05, wall)
+        assert driver.arm.newest_sample is None, "the process took a sample while the arm may not move"
+        blocks.gate.write(operating=1, beat=mono + 0.06)
+        writer.offer("abc", pose_from(_pose(sent + 60)), wall, mono + 0.06)
+        driver.step(mono + 0.06, wall)
+        assert driver.arm.newest_sample is not None, "and takes the next once it may"
     finally:
         os.close(read)
         os.close(write)
