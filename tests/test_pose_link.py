@@ -269,6 +269,8 @@ def test_the_headset_page_sends_its_hand_samples_on_the_pose_link(domain, tmp_pa
             b.move(hand="right", to=[0.2, 1.3, -0.4], seconds=1.0)
             moved = wait_for(lambda: np.linalg.norm(tool() - start - [0.0, 0.0, 0.10]) < 0.02, 10)
             stats = b.eval(expr="teleop.link.stats")["value"]
+            hud = "document.getElementById('hud-latency').textContent"
+            told = wait_for(lambda: "poses: own link" in b.eval(expr=hud)["value"], 10)
             server1, link1 = int(blocks.sample.read()["seq"]), int(blocks.link.read()["seq"])
             end = tool() - start
     finally:
@@ -277,3 +279,4 @@ def test_the_headset_page_sends_its_hand_samples_on_the_pose_link(domain, tmp_pa
     assert stats["posesLinked"] > 50 and link1 - link0 > 30, (stats, link0, link1)
     assert server1 == server0, "the server wrote samples itself: the page's went its session's way"
     assert moved, end
+    assert told, "the HUD does not say the poses go on their own link"

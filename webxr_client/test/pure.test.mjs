@@ -180,3 +180,11 @@ test('the media layer is used only for a VR180 stream on a browser with layers, 
   assert.match(mediaLayerRefusal({ projection: 'vr180' }, params(''), false), /no WebXR layers/);
   assert.match(mediaLayerRefusal({ projection: 'vr180' }, params('layers=off'), true), /off/);
 });
+
+test('the HUD says which way the hand samples go', async () => {
+  const { posesText } = await import('../public/js/hud.js');
+  assert.equal(posesText(undefined), ''); // no pose link offered: nothing to say
+  assert.equal(posesText('open'), 'poses: own link');
+  assert.equal(posesText('closed'), 'poses: session channel (link closed)');
+  assert.match(posesText('refused: HTTP 503'), /^poses: session channel \(link refused: HTTP 503\)$/);
+});

@@ -31,6 +31,14 @@ export function linkText(l, page) {
   return `${poor ? 'LINK POOR' : `link ${l.quality || 'good'}`}: ${parts.join(', ')}`;
 }
 
+// Which way the hand samples go where the server offers a pose link (--pose-link): on a
+// peer of their own, straight to the arm's process, or on the session's channel (slower,
+// behind the server's video) while that link is down; nothing where none is offered.
+export function posesText(poseLink) {
+  if (!poseLink) return '';
+  return poseLink === 'open' ? 'poses: own link' : `poses: session channel (link ${poseLink})`;
+}
+
 // The robot's microphone level as a meter, and push-to-talk: the operator must know
 // whether they are heard on site.
 export function audioText(a, talking, pageLevel) {
@@ -84,7 +92,9 @@ export class Hud {
     if (lease) $('hud-lease').textContent = lease;
     $('hud-link').textContent = `${s.link}${s.rtt != null ? `, rtt ${s.rtt.toFixed(0)} ms` : ''}, ${s.fps.toFixed(0)} fps`
       + `${s.frameAge != null ? `, frame ${frameAgeText(s.frameAge)} old` : ''}${recordingText(s.recording)}`;
-    $('hud-latency').textContent = s.latency ? `glass-to-glass ${s.latency.p50.toFixed(0)} ms (p95 ${s.latency.p95.toFixed(0)})` : '-';
+    const poses = posesText(s.poseLink);
+    $('hud-latency').textContent = (s.latency ? `glass-to-glass ${s.latency.p50.toFixed(0)} ms (p95 ${s.latency.p95.toFixed(0)})` : '-')
+      + (poses ? `, ${poses}` : '');
     $('hud-quality').textContent = linkText(s.linkQuality, s.pageLink) || '-';
     const audio = audioText(s.audio, s.talking, s.audioLevel);
     $('hud-audio-row').hidden = !audio;
@@ -118,6 +128,7 @@ export class Hud {
     if (s.lease && !s.lease.ours) lines.push(`lease ${leaseText(s.lease)}`);
     const quality = linkText(s.linkQuality, s.pageLink);
     if (quality) lines.push(quality);
+    if (s.poseLink && s.poseLink !== 'open') lines.push(posesText(s.poseLink)); // the slower way: say so
     if (s.ghost && /^STOPPED|^blocked/.test(s.ghost)) lines.push(`ghost: ${s.ghost}`);
 
     lines.forEach((l, i) => {

@@ -192,7 +192,7 @@ link.addEventListener('message', (e) => {
       base: m.base_waiting_for_neutral ? `${m.base_waiting_for_neutral}: back to neutral to drive`
         : `${m.base_source} ${m.base_velocity.map((v) => v.toFixed(2)).join(' / ')}`,
       frameAge: m.frame_age_ms, hold: m.hold, estop: m.estop, recording: m.recording, audio: m.audio, lease: m.lease,
-      linkQuality: m.link, pageLink: link.stats.inbound,
+      linkQuality: m.link, pageLink: link.stats.inbound, poseLink: link.stats.poseLink,
       request: a && a.request ? a.request : null,
       autonomy: a && a.autonomy ? (a.autonomy.job ? `${a.autonomy.job.behavior} ${a.autonomy.job.target}`
         : a.autonomy.idle) : '-',
