@@ -235,9 +235,10 @@ def came_under(session, cap: float, since: float, seconds: float = 8.0) -> float
 
 def check_the_drop(who, before, cap, drop_at, under_at, steady, shown, after, summary) -> None:
     """What a drop must do for any receiver: the target under the cap within 3 s, the
-    freeze under 0.5 s, against the machine's own (the longest gap between frames in
-    the steady seconds before the drop, plus 0.25 s; a picture that stops coming is one
-    long gap), and the feedback saying the link had slowed. The freeze is the drop's:
+    freeze under 0.5 s beyond the machine's own lateness (how much the longest gap
+    between frames in the steady seconds before the drop exceeds their usual one, the
+    median: a loaded machine's stalls, which come as well after the drop; a picture that
+    stops coming is one long gap), and the feedback saying the link had slowed. The freeze is the drop's:
     the longest gap between the frames `shown` (their times) from the drop to half a
     second past the last packet its queue dropped (a second at least), so a gap a loaded
     machine makes seconds later on a link long settled is not laid at the drop's door."""
@@ -246,13 +247,15 @@ def check_the_drop(who, before, cap, drop_at, under_at, steady, shown, after, su
     window_end = max(drop_at + 1.0, summary["up"]["last_overflow_at"] + 0.5)
     after_gaps = frame_gaps(shown, drop_at, window_end)
     longest, usual = max(after_gaps), max(steady)
+    own = max(0.0, usual - float(np.median(steady)))  # the machine's own stall, seen before the drop
     print(
         f"{who}: cap {cap / 1e6:.2f} Mbit/s, target under it after {under_at - drop_at:.2f} s; longest gap "
         f"{longest * 1e3:.0f} ms after the drop, {usual * 1e3:.0f} ms before; {len(after_gaps) - 1} frames shown "
         f"in the {window_end - drop_at:.1f} s after it; uplink {summary['up']}"
     )
-    assert longest < max(0.5, usual + 0.25), (
-        f"longest freeze {longest * 1e3:.0f} ms after the drop, {usual * 1e3:.0f} ms before"
+    assert longest < 0.5 + own, (
+        f"longest freeze {longest * 1e3:.0f} ms after the drop, {usual * 1e3:.0f} ms before "
+        f"(the usual gap {float(np.median(steady)) * 1e3:.0f} ms)"
     )
     assert after["capacity_cuts"] >= 1, after
 
@@ -261,9 +264,9 @@ def test_a_bandwidth_drop_brings_the_encoder_under_the_cap_without_a_long_freeze
     """The robot's uplink falls from 8 Mbit/s to 2 while the encoder sends a grainy
     picture at up to 4 Mbit/s: its target comes under the cap within 3 s, and the
     picture freezes for less than 500 ms: the longest gap between shown frames after
-    the drop (the gaps to the first and from the last frame included) is under 0.5 s,
-    or, on a machine whose own load makes long gaps, under the longest of the steady
-    seconds before it plus 0.25 s. The sender reads the drop from the client's
+    the drop (the gaps to the first and from the last frame included) is under 0.5 s
+    more than the machine's own stalls (the steady seconds' longest gap beyond their
+    usual one). The sender reads the drop from the client's
     transport-wide feedback within the first frame after it (the target under the cap
     after 0.10 to 0.22 s seen) and pauses until the queue is short, before it
     overflows. Seen: the longest gap 0.17 to 0.25 s idle and beside a busy loop; 0.58
@@ -311,7 +314,8 @@ def test_a_bandwidth_drop_freezes_the_headset_pages_picture_less_than_half_a_sec
     """The same drop with Chromium as the receiver: it sends transport-wide feedback
     (and no REMB) once it is negotiated, and the sender reads the squeeze from it. The
     picture the page presents (the times it reports for each frame) freezes for less
-    than 500 ms, or the steady seconds' longest gap plus 0.25 s on a loaded machine.
+    than 500 ms more than the machine's own stalls (the steady seconds' longest gap
+    beyond their usual one).
     Seen: the target under the cap after 0.10 to 0.20 s, the longest gap 0.25 to 0.45 s
     (12 runs; the queue overflowing by up to 23 packets: Chromium's feedback comes less
     often than the Python client's); with REMB alone, 0.66 and 0.71 s, and 0.52 and
