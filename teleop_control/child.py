@@ -75,8 +75,8 @@ def main(args: ChildArgs, wake: int, link_wake: int | None = None) -> None:
     """The process's body: until the server says stop or goes away. `wake`: the pipe's
     read end, a byte on it for each new sample, and its end the server's (no thread of
     its own watches for that: a thread is one more to take the interpreter's lock).
-    `link_wake`: the pose link's pipe, a byte for each sample it wrote (its end is only
-    the link's: the server is watched on `wake` alone)."""
+    `link_wake`: the pose link's pipe, a byte for each sample it wrote (the server keeps
+    its write end for the next link, so the server is watched on `wake` alone)."""
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     blocks = Blocks(args.arm.dof, args.names)
     config = dataclasses.replace(load_arm_config(arm=args.arm), control_rate_hz=args.rate_hz)
@@ -97,8 +97,8 @@ def main(args: ChildArgs, wake: int, link_wake: int | None = None) -> None:
             woken = bool(ready)
             if wake in ready and not os.read(wake, 4096):
                 break  # the server closed its end: it is gone
-            if link_wake in ready and not _drain(link_wake):
-                watched = [wake]  # the pose link is gone: the server's samples still come
+            if link_wake in ready:
+                _drain(link_wake)
             # Several samples meanwhile: one step takes the newest.
             now = time.monotonic()
             if now - deadline > GAP:
@@ -129,12 +129,12 @@ def main(args: ChildArgs, wake: int, link_wake: int | None = None) -> None:
         blocks.close()
 
 
-def _drain(fd: int) -> bool:
-    """The wake bytes waiting on `fd`; False once its writer is gone."""
+def _drain(fd: int) -> None:
+    """The wake bytes waiting on `fd` (the step that follows takes the newest sample)."""
     try:
-        return bool(os.read(fd, 4096))
-    except BlockingIOError:  # another reader took them: still open
-        return True
+        os.read(fd, 4096)
+    except BlockingIOError:  # taken already
+        pass
 
 
 if __name__ == "__main__":

@@ -32,7 +32,7 @@ from ik.arm_teleop import ArmCommand, ArmIntent
 from ik.config import load as load_arm_config
 from ik.retarget import ClutchRetargeter, ControllerSample, validate_sample
 from teleop_control.child import ChildArgs
-from teleop_control.shared import APPLIED_RING, HOLDER_CHARS, LINK_SEQ0, RENEWAL_CHARS, Blocks
+from teleop_control.shared import APPLIED_RING, HOLDER_CHARS, LINK_SEQ0, RENEWAL_CHARS, Blocks, write_sample
 from teleop_core.clock import SYSTEM_CLOCK, Clock
 from teleop_hardware.arm import ArmModel
 from teleop_hardware.arm_channel import ArmChannelSpec
@@ -241,16 +241,7 @@ class ProcessArm:
         times = self._pending[self._seq] = [created, arrived, math.nan]
         while len(self._pending) > 4 * APPLIED_RING:
             self._pending.popitem(last=False)
-        self.blocks.sample.write(
-            seq=self._seq,
-            t=sample.t,
-            position=sample.position,
-            orientation=sample.orientation,
-            grip=sample.grip,
-            trigger=sample.trigger,
-            created=created,
-            arrived=arrived,
-        )
+        write_sample(self.blocks.sample, self._seq, sample, created, arrived)
         times[2] = self.clock.time()  # in shared memory now, complete
         self._poke()
         self._newest = sample

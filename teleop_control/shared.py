@@ -41,6 +41,20 @@ def sample_dtype() -> np.dtype:
     )
 
 
+def write_sample(block: SeqBlock, seq: int, sample, created: float, arrived: float) -> None:
+    """A hand sample (`ik.retarget.ControllerSample`) into a sample block, under `seq`."""
+    block.write(
+        seq=seq,
+        t=sample.t,
+        position=sample.position,
+        orientation=sample.orientation,
+        grip=sample.grip,
+        trigger=sample.trigger,
+        created=created,
+        arrived=arrived,
+    )
+
+
 def gate_dtype(dof: int) -> np.dtype:
     """What the server's control loop allows: its heartbeat, whether the arm may move, the
     holds and pauses it ordered (counters, each with its time), the robot's measured arm,

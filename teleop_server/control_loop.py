@@ -58,6 +58,18 @@ LATE_REASON_FOR = 1.0  # s: a late drop this recent, and no usable sample since,
 MEASURED_ARM_EVERY = 0.1  # s between comparisons of the held arm with the robot's measured one
 
 
+def arm_sample(msg: PoseMessage, clock_offset: float) -> ControllerSample:
+    """The arm's hand in a pose message (it has one), on this machine's clock."""
+    h = msg.hands[ARM_HAND]
+    return ControllerSample(
+        t=msg.t / 1e3 + clock_offset,
+        position=h.pose.position,
+        orientation=h.pose.orientation,
+        grip=h.grip >= GRIP_PRESSED,
+        trigger=h.trigger,
+    )
+
+
 class ClockMapper:
     """Client timestamps -> this machine's monotonic clock.
 
@@ -377,14 +389,7 @@ class ControlLoop:
     def _feed_arm(self, msg: PoseMessage, clock_offset: float, arrival: float | None = None) -> bool:
         """The arm's hand from a fresh pose message; False when the arm refused it. With
         `arrival`, offered to the control process as it arrives."""
-        h = msg.hands[ARM_HAND]
-        sample = ControllerSample(
-            t=msg.t / 1e3 + clock_offset,
-            position=h.pose.position,
-            orientation=h.pose.orientation,
-            grip=h.grip >= GRIP_PRESSED,
-            trigger=h.trigger,
-        )
+        sample = arm_sample(msg, clock_offset)
         if arrival is not None and self.arm_process is not None:
             reason = self.arm_process.offer(sample, msg.t / 1e3, arrival)
         else:

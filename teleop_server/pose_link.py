@@ -78,7 +78,6 @@ class PoseLink:
         self._waiting: dict[int, asyncio.Future] = {}
         self._ready: asyncio.Future | None = None
         self._buffer = b""
-        self.rejected: dict[str, int] = {}
         self.linked: set[str] = set()  # the sessions with a link open
         self.starts = 0
 
@@ -216,10 +215,8 @@ class PoseLink:
                 else:
                     fut.set_exception(ValueError(str(item.get("error"))))
         elif op == "rejected":
-            reason = str(item.get("reason"))
-            self.rejected[reason] = self.rejected.get(reason, 0) + 1
             if session is not None:
-                session.link_refused(reason)
+                session.link_refused(str(item.get("reason")))
         elif op == "closed":
             self._closed(str(item.get("session")))
         elif op == "ready" and self._ready is not None and not self._ready.done():

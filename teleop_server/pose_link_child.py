@@ -25,12 +25,14 @@ from dataclasses import dataclass
 
 from teleop_control.child import OWN_SHARE, set_priority
 from teleop_control.shared import Blocks
+from teleop_core.ratelog import RateLimitedLog
 from teleop_server.messages import MAX_POSE_BYTES, MessageError, RateLimit, decode, pose_from
 from teleop_server.pose_link_writer import LinkWriter
 from teleop_webrtc import ice, sctp_link
 from teleop_webrtc.patches import PATCHES
 
 log = logging.getLogger(__name__)
+rate_log = RateLimitedLog(log)
 
 POSE_RATE, POSE_BURST = 250.0, 50.0  # as on the session's own pose channel
 MAX_BACKLOG = 1 << 20  # bytes for the server not yet written: beyond, its copies are dropped
@@ -58,12 +60,11 @@ class PoseLinkProcess:
         self.out = out
         self.links: dict[str, object] = {}
         self.limits: dict[str, RateLimit] = {}
-        self.dropped = 0
 
     def say(self, item: dict) -> None:
         if self.out.get_write_buffer_size() > MAX_BACKLOG:
-            self.dropped += 1  # the server is not reading: the arm's part is done already
-            return
+            rate_log.warning("backlog", "the server is not reading: its copies of the link's messages are dropped")
+            return  # the arm's part is done already
         self.out.write((json.dumps(item) + "\n").encode())
 
     async def request(self, req: dict) -> None:

@@ -16,9 +16,9 @@ from __future__ import annotations
 import math
 import os
 
-from ik.retarget import ControllerSample, validate_sample
-from teleop_control.shared import LINK_SEQ0, Blocks
-from teleop_server.control_loop import ARM_HAND, GRIP_PRESSED, ClockMapper
+from ik.retarget import validate_sample
+from teleop_control.shared import LINK_SEQ0, Blocks, write_sample
+from teleop_server.control_loop import ARM_HAND, ClockMapper, arm_sample
 from teleop_server.messages import PoseMessage
 
 
@@ -32,17 +32,10 @@ class LinkWriter:
         self.mapper = ClockMapper()
         self.seq = LINK_SEQ0
         self._last_t: float | None = None
-        self.rejected: dict[str, int] = {}
 
     def offer(self, session: str, msg: PoseMessage, arrival: float, arrival_mono: float) -> tuple[int, str | None]:
         """A pose from `session` that came at `arrival` (wall) / `arrival_mono`: its seq in
         the link block, or 0 and why not (None: a pose with no arm hand, nothing wrong)."""
-        seq, reason = self._offer(session, msg, arrival, arrival_mono)
-        if reason is not None:
-            self.rejected[reason] = self.rejected.get(reason, 0) + 1
-        return seq, reason
-
-    def _offer(self, session: str, msg: PoseMessage, arrival: float, arrival_mono: float) -> tuple[int, str | None]:
         g = self.blocks.gate.read()
         if bytes(g["holder"]).decode() != session:
             return 0, "not in control"
@@ -52,30 +45,14 @@ class LinkWriter:
         if lateness > self.max_lateness:
             return 0, "late"
         self._last_t = msg.t
-        h = msg.hands.get(ARM_HAND)
-        if h is None:
+        if ARM_HAND not in msg.hands:
             return 0, None  # taken, with nothing for the arm
-        sample = ControllerSample(
-            t=msg.t / 1e3 + (self.mapper.offset or 0.0),
-            position=h.pose.position,
-            orientation=h.pose.orientation,
-            grip=h.grip >= GRIP_PRESSED,
-            trigger=h.trigger,
-        )
+        sample = arm_sample(msg, self.mapper.offset or 0.0)
         reason = validate_sample(sample)
         if reason is not None or not math.isfinite(sample.t):
             return 0, reason or "bad time"
         self.seq += 1
-        self.blocks.link.write(
-            seq=self.seq,
-            t=sample.t,
-            position=sample.position,
-            orientation=sample.orientation,
-            grip=sample.grip,
-            trigger=sample.trigger,
-            created=msg.t / 1e3,
-            arrived=arrival,
-        )
+        write_sample(self.blocks.link, self.seq, sample, msg.t / 1e3, arrival)
         if self.wake is not None:
             try:
                 os.write(self.wake, b"l")

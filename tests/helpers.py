@@ -76,9 +76,24 @@ class Headset:
             await self.drive(1 / 60, p + min(1.0, k / (steps - 10)) * dp, stick=stick)
         await self.drive(1.0, p + dp, stick=stick)
 
+    async def moved(self, tool, p, dp, stick=0.0):
+        """How far `tool()` went while the hand moved from `p` by `dp` (and held there)."""
+        start = tool()
+        await self.move(p, dp, stick=stick)
+        return tool() - start
+
     async def fresh_grip(self, p):
         await self.drive(0.5, p, grip=0.0)
         await self.drive(0.3, p, grip=1.0)
+
+
+def arm_tool(runtime):
+    """The robot's tool point now (in its body frame), from its measured arm through the
+    server's own model of the arm."""
+    from ik.solver import ArmIK
+
+    fk = ArmIK(runtime.control.arm.config)
+    return lambda: fk.tool_pose(runtime.robot.state().arm_q)[:3, 3]
 
 
 def wait_for(pred, timeout=10.0, period=0.02) -> bool:

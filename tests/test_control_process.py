@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 import pytest
-from helpers import Headset, local_config, until, wait_for
+from helpers import Headset, arm_tool, local_config, until, wait_for
 from test_ros2_robot import _arm_options, _start_sim, domain  # noqa: F401  (a fixture)
 
 from ik.arm_teleop import ArmTeleop
@@ -220,7 +220,6 @@ def test_the_in_process_sims_arm_follows_through_the_control_process_and_its_dea
     physics through the sim's inbox (the server's backend sends none); killed while the
     operator grips and moves the hand: a fault, the arm stays; a new process is started,
     from which the held grip moves nothing and a fresh one moves the arm 10 cm."""
-    from ik.solver import ArmIK
     from teleop_clients.python_client import TeleopClient
     from teleop_server.serve import ServerThread
 
@@ -229,13 +228,10 @@ def test_the_in_process_sims_arm_follows_through_the_control_process_and_its_dea
     with ServerThread(cfg) as srv:
         rt = srv.runtime
         process = rt.control.arm_process
-        fk = ArmIK(rt.control.arm.config)
         called = []
         own = rt.robot.command_arm
         rt.robot.command_arm = lambda q: (called.append(np.array(q)), own(q))  # the server's own commands, counted
-
-        def tool() -> np.ndarray:
-            return fk.tool_pose(rt.robot.state().arm_q)[:3, 3]
+        tool = arm_tool(rt)
 
         async def body():
             c = TeleopClient(srv.url, cfg.token)
@@ -245,24 +241,16 @@ def test_the_in_process_sims_arm_follows_through_the_control_process_and_its_dea
             out: dict = {}
             await op.drive(0.5, p0, grip=0.0)
             await op.drive(0.3, p0)
-            start = tool()
-            await op.move(p0, UP)
-            out["first"] = tool() - start
+            out["first"] = await op.moved(tool, p0, UP)
             out["server_commands"] = len(called)
             out["inbox"] = int(rt.robot._inbox.block.read()["n"])
             os.kill(process.pid, signal.SIGKILL)
             out["fault"] = await until(lambda: "control process" in rt.faults, 5)
-            held = tool()
-            await op.move(p0 + UP, -UP)
-            out["drift"] = float(np.linalg.norm(tool() - held))
+            out["drift"] = float(np.linalg.norm(await op.moved(tool, p0 + UP, -UP)))
             out["restarted"] = await until(lambda: "control process" not in rt.faults, 30)
-            back = tool()
-            await op.move(p0 + UP, -UP)
-            out["held"] = float(np.linalg.norm(tool() - back))
+            out["held"] = float(np.linalg.norm(await op.moved(tool, p0 + UP, -UP)))
             await op.fresh_grip(p0)
-            again = tool()
-            await op.move(p0, UP)
-            out["after"] = tool() - again
+            out["after"] = await op.moved(tool, p0, UP)
             await c.close()
             return out
 
@@ -281,7 +269,6 @@ def test_the_arm_follows_through_the_control_process_and_its_stop_or_death_holds
     base stops, the arm stays; let go on (SIGCONT), the held grip moves nothing until a
     fresh one. Killed: the same, and a new process is started from which the arm again
     moves only on a fresh grip."""
-    from ik.solver import ArmIK
     from teleop_clients.python_client import TeleopClient
     from teleop_server.serve import ServerThread
 
@@ -292,10 +279,7 @@ def test_the_arm_follows_through_the_control_process_and_its_stop_or_death_holds
         with ServerThread(cfg) as srv:
             rt = srv.runtime
             process = rt.control.arm_process
-            fk = ArmIK(rt.control.arm.config)
-
-            def tool() -> np.ndarray:
-                return fk.tool_pose(rt.robot.state().arm_q)[:3, 3]
+            tool = arm_tool(rt)
 
             async def lose(op, p, why):
                 """The hand moving down and the stick forward while the process is `why`."""
@@ -318,9 +302,7 @@ def test_the_arm_follows_through_the_control_process_and_its_stop_or_death_holds
                 out: dict = {"pid": process.pid, "server_pid": os.getpid()}
                 await op.drive(0.5, p0, grip=0.0)  # the base's stick at neutral, the grip released
                 await op.drive(0.3, p0)
-                start = tool()
-                await op.move(p0, UP)
-                out["first"] = tool() - start
+                out["first"] = await op.moved(tool, p0, UP)
                 out["backend_sent"] = rt.robot.sent["trajectories"]
                 # Stopped: the server sees it, holds, stops the base.
                 await op.drive(0.4, p0 + UP, stick=-1.0)
@@ -331,25 +313,17 @@ def test_the_arm_follows_through_the_control_process_and_its_stop_or_death_holds
                 finally:
                     os.kill(process.pid, signal.SIGCONT)
                 out["cleared"] = await until(lambda: "control process" not in rt.faults, 10)
-                back = tool()
-                await op.move(p0 + UP, -UP)  # the grip still held: nothing
-                out["held"] = float(np.linalg.norm(tool() - back))
+                out["held"] = float(np.linalg.norm(await op.moved(tool, p0 + UP, -UP)))  # the grip still held: nothing
                 await op.fresh_grip(p0)
-                again = tool()
-                await op.move(p0, UP)
-                out["after_stop"] = tool() - again
+                out["after_stop"] = await op.moved(tool, p0, UP)
                 # Killed: the same, and another process takes over.
                 os.kill(process.pid, signal.SIGKILL)
                 out["killed"] = await lose(op, p0 + UP, "killed")
                 out["restarted"] = await until(lambda: "control process" not in rt.faults, 30)
                 out["new_pid"] = process.pid
-                back = tool()
-                await op.move(p0 + UP, -UP)
-                out["held_after_kill"] = float(np.linalg.norm(tool() - back))
+                out["held_after_kill"] = float(np.linalg.norm(await op.moved(tool, p0 + UP, -UP)))
                 await op.fresh_grip(p0)
-                again = tool()
-                await op.move(p0, UP)
-                out["after_kill"] = tool() - again
+                out["after_kill"] = await op.moved(tool, p0, UP)
                 out["latency"] = rt.control.latency_summary()
                 await c.close()
                 return out

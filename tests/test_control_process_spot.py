@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from bosdyn.client.exceptions import LeaseUseError
 from bosdyn.client.robot_command import RobotCommandBuilder, RobotCommandClient
-from helpers import Headset, local_config, until
+from helpers import Headset, arm_tool, local_config, until
 from spot_users import connect
 
 UP = np.array([0.0, 0.10, 0.0])  # WebXR: +y is up
@@ -61,7 +61,6 @@ def test_the_spot_arm_follows_through_the_control_process_and_a_brake_or_the_doo
     server's brake. The door behaviour asked while the operator grips and moves the hand:
     the door opens, not pre-empted; the grip held through it moves nothing after it (the
     arm would jump to where the hand went meanwhile), a fresh one moves the arm again."""
-    from ik.solver import ArmIK
     from sim.lab_view import RemoteLabView
     from sim.spot_api.process import SpotApiProcess
     from teleop_clients.python_client import TeleopClient
@@ -84,10 +83,7 @@ def test_the_spot_arm_follows_through_the_control_process_and_a_brake_or_the_doo
         with ServerThread(cfg) as srv:
             rt = srv.runtime
             process = rt.control.arm_process
-            fk = ArmIK(rt.control.arm.config)
-
-            def tool() -> np.ndarray:
-                return fk.tool_pose(rt.robot.state().arm_q)[:3, 3]
+            tool = arm_tool(rt)
 
             def still() -> bool:
                 return float(np.abs(rt.robot.state().arm_dq).max()) < 0.01

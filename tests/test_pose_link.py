@@ -13,7 +13,7 @@ import signal
 
 import httpx
 import numpy as np
-from helpers import Headset, local_config, until
+from helpers import Headset, arm_tool, local_config, until
 from test_control_process import SentArm, _hand, _moved
 from test_ros2_robot import _arm_options, _start_sim, domain  # noqa: F401  (a fixture)
 
@@ -131,7 +131,6 @@ def test_the_arm_follows_through_the_pose_link_and_a_dead_link_leaves_the_sessio
     page, not in control, moving its hand on its own link moves nothing; the link killed,
     the page is told, its samples come on the session's own channel and the arm follows
     on a fresh grip; a new link is started for the next page's offer."""
-    from ik.solver import ArmIK
     from teleop_clients.python_client import TeleopClient
     from teleop_server.serve import ServerThread
 
@@ -142,10 +141,7 @@ def test_the_arm_follows_through_the_pose_link_and_a_dead_link_leaves_the_sessio
         cfg.control.pose_link = True
         with ServerThread(cfg) as srv:
             rt = srv.runtime
-            fk = ArmIK(rt.control.arm.config)
-
-            def tool() -> np.ndarray:
-                return fk.tool_pose(rt.robot.state().arm_q)[:3, 3]
+            tool = arm_tool(rt)
 
             async def body():
                 c = TeleopClient(srv.url, cfg.token)
@@ -156,9 +152,7 @@ def test_the_arm_follows_through_the_pose_link_and_a_dead_link_leaves_the_sessio
                 p0 = np.array([0.2, 1.2, -0.4])
                 await op.drive(0.5, p0, grip=0.0)
                 await op.drive(0.3, p0)
-                start = tool()
-                await op.move(p0, UP)
-                out["first"] = tool() - start
+                out["first"] = await op.moved(tool, p0, UP)
                 out["server_written"] = int(rt.control.arm_process.blocks.sample.read()["seq"])
                 out["link_written"] = int(rt.control.arm_process.blocks.link.read()["seq"]) - LINK_SEQ0
                 session = rt.sessions[c.session_id]
@@ -195,9 +189,7 @@ def test_the_arm_follows_through_the_pose_link_and_a_dead_link_leaves_the_sessio
                 before = session.received["pose"]
                 await op.drive(0.3, p0 + UP, grip=0.0)
                 await op.drive(0.3, p0 + UP)
-                again = tool()
-                await op.move(p0 + UP, -UP)
-                out["after_kill"] = tool() - again
+                out["after_kill"] = await op.moved(tool, p0 + UP, -UP)
                 out["own_channel"] = (
                     session.received["pose"] - before - (session.received["linked"] - out["received_linked"])
                 )
@@ -234,7 +226,6 @@ def test_the_headset_page_sends_its_hand_samples_on_the_pose_link(domain, tmp_pa
     grip and a 10 cm step of the controller move `teleop sim ros2`'s arm 10 cm."""
     from helpers import grip_until_engaged, relaxed_control, wait_for
 
-    from ik.solver import ArmIK
     from teleop_clients.browser_operator import BrowserOperator
     from teleop_server.serve import ServerThread
 
@@ -252,10 +243,7 @@ def test_the_headset_page_sends_its_hand_samples_on_the_pose_link(domain, tmp_pa
         with ServerThread(cfg) as srv, BrowserOperator(log_path=tmp_path / "browser.log") as b:
             rt = srv.runtime
             blocks = rt.control.arm_process.blocks
-            fk = ArmIK(rt.control.arm.config)
-
-            def tool() -> np.ndarray:
-                return fk.tool_pose(rt.robot.state().arm_q)[:3, 3]
+            tool = arm_tool(rt)
 
             b.open(url=f"{srv.url}/?token={cfg.token}")
             b.wait_video(frames=5, timeout_ms=60000)
